@@ -1,0 +1,69 @@
+//! Communication-agent trainer (thesis chapter 4) service. Its science arrives with its own issue; until then every RPC answers
+//! UNIMPLEMENTED with a message that says so, and the server still answers health and
+//! reflection so deployments and clients can be wired up now.
+
+use dyad_kit::server::Limits;
+use dyad_proto::comms::v1 as pb;
+use std::future::Future;
+use tokio::net::TcpListener;
+use tonic::{Request, Response, Status};
+
+const NOT_BUILT: &str = "the communication-agent trainer is not built yet; see the the communication-agent trainer issue";
+
+/// The gRPC service; holds no state yet.
+#[derive(Debug, Default)]
+pub struct Service;
+
+#[tonic::async_trait]
+impl pb::comms_trainer_server::CommsTrainer for Service {
+    async fn start_run(
+        &self,
+        _req: Request<pb::StartRunRequest>,
+    ) -> Result<Response<pb::Run>, Status> {
+        Err(Status::unimplemented(NOT_BUILT))
+    }
+    async fn get_run(&self, _req: Request<pb::GetRunRequest>) -> Result<Response<pb::Run>, Status> {
+        Err(Status::unimplemented(NOT_BUILT))
+    }
+}
+
+/// Serves the Communication-agent trainer (thesis chapter 4) service on `listener` until `shutdown` resolves.
+pub async fn serve(
+    listener: TcpListener,
+    limits: &Limits,
+    shutdown: impl Future<Output = ()> + Send,
+) -> anyhow::Result<()> {
+    let svc = pb::comms_trainer_server::CommsTrainerServer::new(Service)
+        .max_decoding_message_size(dyad_kit::server::MAX_MESSAGE_BYTES)
+        .max_encoding_message_size(dyad_kit::server::MAX_MESSAGE_BYTES);
+    dyad_kit::server::serve(
+        listener,
+        dyad_proto::service_names::COMMS,
+        tonic::service::Routes::new(svc),
+        limits,
+        shutdown,
+    )
+    .await
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use pb::comms_trainer_server::CommsTrainer as _;
+
+    #[tokio::test]
+    async fn rpcs_say_unimplemented() {
+        let e = Service
+            .start_run(Request::new(pb::StartRunRequest::default()))
+            .await
+            .unwrap_err();
+        assert_eq!(e.code(), tonic::Code::Unimplemented);
+        assert!(e.message().contains("not built yet"));
+        let e = Service
+            .get_run(Request::new(pb::GetRunRequest::default()))
+            .await
+            .unwrap_err();
+        assert_eq!(e.code(), tonic::Code::Unimplemented);
+        assert!(e.message().contains("not built yet"));
+    }
+}
