@@ -1,0 +1,281 @@
+//! The `dyad` command.
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use clap::{Parser, Subcommand, ValueEnum};
+use dyad_kit::server::Limits;
+use dyad_proto::common::v1::Group;
+
+use crate::{clinic, demo, platform};
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "dyad",
+    version,
+    about = "Dyad: robot-assisted rehabilitation research platform"
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum Service {
+    DeviceSim,
+    Records,
+    Assessment,
+    CommsTrainer,
+    TaskLibrary,
+    Gait,
+    Gateway,
+}
+
+impl Service {
+    /// The name `dyad serve` takes, as in [`platform::SERVICES`].
+    pub fn name(self) -> &'static str {
+        match self {
+            Service::DeviceSim => "device-sim",
+            Service::Records => "records",
+            Service::Assessment => "assessment",
+            Service::CommsTrainer => "comms-trainer",
+            Service::TaskLibrary => "task-library",
+            Service::Gait => "gait",
+            Service::Gateway => "gateway",
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum GroupArg {
+    AbleBodied,
+    Stroke,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Run one service.
+    Serve {
+        service: Service,
+        /// Address to listen on; defaults to 127.0.0.1 and the service's conventional port
+        /// (gateway 50051, device-sim 50052, records 50053, assessment 50054,
+        /// comms-trainer 50055, task-library 50056, gait 50057).
+        #[arg(long, env = "DYAD_ADDR")]
+        addr: Option<SocketAddr>,
+        /// Data directory (records keeps `records.db` here).
+        #[arg(long, env = "DYAD_DATA_DIR", default_value = "dyad-data")]
+        data_dir: PathBuf,
+        /// Gateway only: the device simulator's address.
+        #[arg(long, env = "DYAD_DEVICE_ADDR", default_value = "127.0.0.1:50052")]
+        device_addr: SocketAddr,
+        /// Gateway only: the records service's address.
+        #[arg(long, env = "DYAD_RECORDS_ADDR", default_value = "127.0.0.1:50053")]
+        records_addr: SocketAddr,
+        /// Gateway only: the assessment service's address.
+        #[arg(long, env = "DYAD_ASSESSMENT_ADDR", default_value = "127.0.0.1:50054")]
+        assessment_addr: SocketAddr,
+        #[command(flatten)]
+        limits: Limits,
+    },
+    /// Run the whole platform locally and print each service's address.
+    Up {
+        #[arg(long, env = "DYAD_DATA_DIR", default_value = "dyad-data")]
+        data_dir: PathBuf,
+        /// Host to bind every service to.
+        #[arg(long, default_value = "127.0.0.1")]
+        host: std::net::IpAddr,
+        /// First port; services take consecutive ports. 0 lets the OS pick free ports.
+        #[arg(long, default_value_t = 0)]
+        base_port: u16,
+        /// Also write the addresses as JSON to this file (for scripts and tests).
+        #[arg(long)]
+        addr_file: Option<PathBuf>,
+        #[command(flatten)]
+        limits: Limits,
+    },
+    /// Start the platform, run a demo clinic session for a simulated participant, print the
+    /// session table and keep the records in DIR/records.db.
+    Demo {
+        #[arg(long, default_value = "demo-data")]
+        data_dir: PathBuf,
+        /// Pseudonymous code of the simulated participant.
+        #[arg(long, default_value = "SIM01")]
+        participant: String,
+        #[arg(long, value_enum, default_value = "able-bodied")]
+        group: GroupArg,
+        /// UE-FMA total (0-66) of a simulated stroke survivor.
+        #[arg(long, default_value_t = 40, value_parser = clap::value_parser!(u32).range(0..=66))]
+        fma: u32,
+        /// Repetitions of each (resonance, arm) condition.
+        #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u32).range(1..=10))]
+        repetitions: u32,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Haptic rendering of the ball on.
+        #[arg(long)]
+        haptics: bool,
+    },
+    /// Exit 0 when the service at ADDR reports SERVING, 1 otherwise.
+    Healthcheck {
+        #[arg(long)]
+        addr: SocketAddr,
+        /// Service name to ask about; empty asks about the server as a whole.
+        #[arg(long, default_value = "")]
+        service: String,
+        #[arg(long, default_value_t = 3000)]
+        timeout_ms: u64,
+    },
+}
+
+/// Entry point of the `dyad` binary.
+pub fn main() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    dyad_kit::telemetry::init();
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()?;
+    rt.block_on(run(cli.command))
+}
+
+async fn run(cmd: Command) -> anyhow::Result<()> {
+    match cmd {
+        Command::Serve {
+            service,
+            addr,
+            data_dir,
+            device_addr,
+            records_addr,
+            assessment_addr,
+            limits,
+        } => {
+            let addr = addr.unwrap_or_else(|| {
+                SocketAddr::from(([127, 0, 0, 1], platform::default_port(service.name())))
+            });
+            let listener = dyad_kit::server::bind(addr).await?;
+            let sd = dyad_kit::server::shutdown_signal();
+            match service {
+                Service::DeviceSim => dyad_device_sim::serve(listener, &limits, sd).await,
+                Service::Records => {
+                    std::fs::create_dir_all(&data_dir)?;
+                    dyad_records::serve(listener, &data_dir.join("records.db"), &limits, sd).await
+                }
+                Service::Assessment => dyad_assessment::serve(listener, &limits, sd).await,
+                Service::CommsTrainer => dyad_comms_trainer::serve(listener, &limits, sd).await,
+                Service::TaskLibrary => dyad_task_library::serve(listener, &limits, sd).await,
+                Service::Gait => dyad_gait::serve(listener, &limits, sd).await,
+                Service::Gateway => {
+                    let down = clinic::Downstream {
+                        device: device_addr,
+                        records: records_addr,
+                        assessment: assessment_addr,
+                    };
+                    clinic::serve(listener, down, &limits, sd).await
+                }
+            }
+        }
+        Command::Up {
+            data_dir,
+            host,
+            base_port,
+            addr_file,
+            limits,
+        } => {
+            let mut p = platform::start(platform::Config {
+                data_dir,
+                host,
+                base_port,
+                limits,
+            })
+            .await?;
+            for (name, addr) in &p.addrs {
+                println!("{name:<14} {addr}");
+            }
+            println!("records db     {}", p.records_db.display());
+            if let Some(f) = addr_file {
+                let json: serde_json::Map<String, serde_json::Value> = p
+                    .addrs
+                    .iter()
+                    .map(|(k, v)| (k.to_string(), serde_json::Value::String(v.to_string())))
+                    .collect();
+                // Write then rename, so a reader never sees half a file.
+                let tmp = f.with_extension("tmp");
+                std::fs::write(&tmp, serde_json::Value::Object(json).to_string())?;
+                std::fs::rename(&tmp, &f)?;
+            }
+            println!("ready; Ctrl-C stops");
+            tokio::select! {
+                r = p.wait_any() => r,
+                _ = dyad_kit::server::shutdown_signal() => p.stop().await,
+            }
+        }
+        Command::Demo {
+            data_dir,
+            participant,
+            group,
+            fma,
+            repetitions,
+            seed,
+            haptics,
+        } => {
+            let group = match group {
+                GroupArg::AbleBodied => Group::AbleBodied,
+                GroupArg::Stroke => Group::Stroke,
+            };
+            demo::run(demo::DemoOptions {
+                data_dir,
+                participant_code: participant,
+                group,
+                ue_fma: fma,
+                repetitions,
+                seed,
+                haptics,
+            })
+            .await
+            .map(|_| ())
+        }
+        Command::Healthcheck {
+            addr,
+            service,
+            timeout_ms,
+        } => match healthcheck(addr, &service, Duration::from_millis(timeout_ms)).await {
+            Ok(()) => {
+                println!("SERVING");
+                Ok(())
+            }
+            Err(e) => {
+                eprintln!("not serving: {e}");
+                std::process::exit(1);
+            }
+        },
+    }
+}
+
+/// Asks `grpc.health.v1.Health/Check` at `addr`.
+pub async fn healthcheck(addr: SocketAddr, service: &str, timeout: Duration) -> anyhow::Result<()> {
+    use tonic_health::pb::{
+        HealthCheckRequest, health_check_response::ServingStatus, health_client::HealthClient,
+    };
+    let channel = tonic::transport::Endpoint::from_shared(format!("http://{addr}"))?
+        .connect_timeout(timeout)
+        .timeout(timeout)
+        .connect()
+        .await?;
+    let status = HealthClient::new(channel)
+        .check(HealthCheckRequest {
+            service: service.to_string(),
+        })
+        .await?
+        .into_inner()
+        .status;
+    if status == ServingStatus::Serving as i32 {
+        Ok(())
+    } else {
+        anyhow::bail!(
+            "status {}",
+            ServingStatus::try_from(status)
+                .map(|s| s.as_str_name())
+                .unwrap_or("unknown")
+        )
+    }
+}

@@ -1,0 +1,168 @@
+//! `dyad demo`: a whole clinic session for a simulated participant over the real platform.
+
+use std::io::Write;
+use std::path::PathBuf;
+
+use dyad_kit::auth::{Caller, Role};
+use dyad_proto::clinic::v1 as pb;
+use dyad_proto::common::v1::{ArmRole, Group, Side};
+
+use crate::platform;
+
+/// What the demo runs.
+#[derive(Debug, Clone)]
+pub struct DemoOptions {
+    pub data_dir: PathBuf,
+    /// Pseudonymous code of the simulated participant.
+    pub participant_code: String,
+    pub group: Group,
+    /// UE-FMA total for stroke survivors (0-66).
+    pub ue_fma: u32,
+    pub repetitions: u32,
+    pub seed: u64,
+    pub haptics: bool,
+}
+
+/// The staff identity the demo acts as.
+pub fn demo_caller() -> Caller {
+    Caller {
+        actor: "demo-clinician".into(),
+        role: Role::Clinician,
+    }
+}
+
+fn side_name(v: i32) -> &'static str {
+    match Side::try_from(v) {
+        Ok(Side::Left) => "left",
+        Ok(Side::Right) => "right",
+        _ => "?",
+    }
+}
+
+fn role_name(v: i32) -> &'static str {
+    match ArmRole::try_from(v) {
+        Ok(ArmRole::Paretic) => "paretic",
+        Ok(ArmRole::Nonparetic) => "nonparetic",
+        Ok(ArmRole::Unaffected) => "",
+        _ => "?",
+    }
+}
+
+/// Writes the session table: trial, arm, resonance, energy@resonance, score.
+pub fn write_table(out: &mut impl Write, s: &pb::SessionSummary) -> std::io::Result<()> {
+    writeln!(
+        out,
+        "{:<22} {:<16} {:>12} {:>17} {:>6}  note",
+        "trial", "arm", "resonance_hz", "energy@resonance", "score"
+    )?;
+    for t in &s.trials {
+        let arm = match role_name(t.arm_role) {
+            "" => side_name(t.side).to_string(),
+            r => format!("{} ({r})", side_name(t.side)),
+        };
+        let note = if t.excluded {
+            format!("excluded: {}", t.exclusion_reason)
+        } else {
+            String::new()
+        };
+        writeln!(
+            out,
+            "{:<22} {:<16} {:>12.2} {:>17.4} {:>6}  {note}",
+            t.trial_id, arm, t.resonance_hz, t.energy_at_resonance, t.score
+        )?;
+    }
+    Ok(())
+}
+
+/// Starts the platform, enrols the participant, runs the session through the gateway's
+/// clinic API and prints progress and the table to stdout.
+pub async fn run(opts: DemoOptions) -> anyhow::Result<pb::SessionSummary> {
+    let p = platform::start(platform::Config::loopback(&opts.data_dir)).await?;
+    let result = drive(&p, &opts).await;
+    let stopped = p.stop().await;
+    let summary = result?;
+    stopped?;
+    Ok(summary)
+}
+
+async fn drive(p: &platform::Platform, opts: &DemoOptions) -> anyhow::Result<pb::SessionSummary> {
+    let mut clinic = pb::clinic_client::ClinicClient::connect(p.url("gateway")).await?;
+    let caller = demo_caller();
+    let participant_id = format!("demo-{}", opts.participant_code);
+    let stroke = opts.group == Group::Stroke;
+    let enrol = clinic
+        .enrol_participant(caller.request(pb::EnrolParticipantRequest {
+            participant_id: participant_id.clone(),
+            code: opts.participant_code.clone(),
+            group: opts.group as i32,
+            age: 58,
+            sex: String::new(),
+            dominant_hand: Side::Right as i32,
+            affected_side: if stroke {
+                Side::Left as i32
+            } else {
+                Side::Unspecified as i32
+            },
+            years_since_stroke: if stroke { 4.0 } else { 0.0 },
+            ue_fma_total: if stroke { opts.ue_fma } else { 0 },
+        }))
+        .await?
+        .into_inner();
+    let mut stdout = std::io::stdout();
+    writeln!(
+        stdout,
+        "participant {participant_id} ({}){}",
+        if stroke {
+            format!("stroke, UE-FMA {}", opts.ue_fma)
+        } else {
+            "able-bodied".into()
+        },
+        if enrol.created {
+            ", enrolled now"
+        } else {
+            ", already enrolled"
+        }
+    )?;
+    let mut events = clinic
+        .run_session(caller.request(pb::RunSessionRequest {
+            session_id: String::new(),
+            participant_id,
+            repetitions: opts.repetitions,
+            resonances_hz: vec![],
+            seed: opts.seed,
+            window_hz: 0.0,
+            haptics: opts.haptics,
+        }))
+        .await?
+        .into_inner();
+    while let Some(ev) = events.message().await? {
+        match ev.event {
+            Some(pb::session_event::Event::TrialStored(t)) => {
+                writeln!(
+                    stdout,
+                    "[{:>2}/{}] stored trial {} ({} arm, {:.2} Hz)",
+                    ev.done,
+                    ev.total,
+                    t.trial_id,
+                    side_name(t.side),
+                    t.resonance_hz
+                )?;
+                stdout.flush()?;
+            }
+            Some(pb::session_event::Event::Summary(s)) => {
+                writeln!(
+                    stdout,
+                    "\nsession {} {}: {} trials",
+                    s.session_id,
+                    s.status,
+                    s.trials.len()
+                )?;
+                write_table(&mut stdout, &s)?;
+                writeln!(stdout, "records: {}", p.records_db.display())?;
+                return Ok(s);
+            }
+            None => {}
+        }
+    }
+    anyhow::bail!("the gateway ended the session stream without a summary")
+}

@@ -1,0 +1,225 @@
+//! Tests of the `dyad` binary itself: the demo, its data directory, and crash safety.
+
+use std::io::{BufRead, BufReader};
+use std::path::Path;
+use std::process::{Command, Stdio};
+
+use dyad_kit::auth::{Caller, Role};
+use dyad_proto::records::v1 as rpb;
+use rpb::records_client::RecordsClient;
+
+const DYAD: &str = env!("CARGO_BIN_EXE_dyad");
+
+fn admin() -> Caller {
+    Caller {
+        actor: "test-admin".into(),
+        role: Role::Admin,
+    }
+}
+
+/// Serves records on `db` on 127.0.0.1:0 and returns a client and a stop handle.
+async fn open_records(
+    db: &Path,
+) -> (
+    RecordsClient<tonic::transport::Channel>,
+    tokio::sync::oneshot::Sender<()>,
+    tokio::task::JoinHandle<anyhow::Result<()>>,
+) {
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap();
+    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+    let db = db.to_path_buf();
+    let task = tokio::spawn(async move {
+        dyad_records::serve(listener, &db, &dyad_kit::server::Limits::default(), async {
+            let _ = rx.await;
+        })
+        .await
+    });
+    let client = RecordsClient::connect(format!("http://{addr}"))
+        .await
+        .unwrap()
+        .max_decoding_message_size(dyad_kit::server::MAX_MESSAGE_BYTES);
+    (client, tx, task)
+}
+
+fn demo(dir: &Path, extra: &[&str]) -> std::process::Output {
+    Command::new(DYAD)
+        .args(["demo", "--data-dir"])
+        .arg(dir)
+        .args(extra)
+        .output()
+        .expect("dyad runs")
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn demo_prints_the_table_and_a_second_run_keeps_the_first() {
+    let dir = tempfile::tempdir().unwrap();
+    let first = demo(dir.path(), &["--repetitions", "1"]);
+    let out = String::from_utf8_lossy(&first.stdout);
+    assert!(
+        first.status.success(),
+        "demo failed: {out}\n{}",
+        String::from_utf8_lossy(&first.stderr)
+    );
+    let header = out
+        .lines()
+        .find(|l| l.starts_with("trial "))
+        .expect("table header");
+    for col in ["arm", "resonance_hz", "energy@resonance", "score"] {
+        assert!(header.contains(col), "{header}");
+    }
+    let rows: Vec<&str> = out
+        .lines()
+        .filter(|l| l.contains("-t0"))
+        .filter(|l| !l.starts_with('['))
+        .collect();
+    assert_eq!(rows.len(), 8, "{out}");
+    assert!(dir.path().join("records.db").exists());
+
+    let second = demo(dir.path(), &["--repetitions", "1", "--seed", "2"]);
+    assert!(
+        second.status.success(),
+        "{}",
+        String::from_utf8_lossy(&second.stderr)
+    );
+    assert!(String::from_utf8_lossy(&second.stdout).contains("already enrolled"));
+
+    let (mut rec, stop, task) = open_records(&dir.path().join("records.db")).await;
+    let sessions = rec
+        .list_sessions(admin().request(rpb::ListSessionsRequest {
+            participant_id: String::new(),
+        }))
+        .await
+        .unwrap()
+        .into_inner()
+        .sessions;
+    assert_eq!(sessions.len(), 2, "both demo sessions are kept");
+    assert_ne!(sessions[0].session_id, sessions[1].session_id);
+    for s in &sessions {
+        assert_eq!(s.status, "completed");
+        let trials = rec
+            .list_trials(admin().request(rpb::ListTrialsRequest {
+                session_id: s.session_id.clone(),
+            }))
+            .await
+            .unwrap()
+            .into_inner()
+            .trials;
+        assert_eq!(trials.len(), 8);
+    }
+    stop.send(()).unwrap();
+    task.await.unwrap().unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn records_survive_sigkill_mid_session() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut child = Command::new(DYAD)
+        .args(["demo", "--repetitions", "4", "--data-dir"])
+        .arg(dir.path())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let stdout = child.stdout.take().unwrap();
+    let mut reported = Vec::new();
+    for line in BufReader::new(stdout).lines() {
+        let line = line.unwrap();
+        if let Some(rest) = line.split("stored trial ").nth(1) {
+            reported.push(rest.split_whitespace().next().unwrap().to_string());
+            if reported.len() == 3 {
+                break;
+            }
+        }
+    }
+    // SIGKILL: no destructors, no graceful shutdown, a session half done.
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert_eq!(
+        reported.len(),
+        3,
+        "demo reported fewer than 3 trials before the kill"
+    );
+
+    let (mut rec, stop, task) = open_records(&dir.path().join("records.db")).await;
+    for id in &reported {
+        let t = rec
+            .get_trial(admin().request(rpb::GetTrialRequest {
+                trial_id: id.clone(),
+            }))
+            .await
+            .unwrap_or_else(|e| panic!("trial {id} reported stored is missing: {e}"))
+            .into_inner();
+        let fx = t
+            .series
+            .unwrap()
+            .channels
+            .into_iter()
+            .find(|c| c.name == "fx")
+            .unwrap();
+        assert_eq!(fx.values.len(), 600);
+        let scores = rec
+            .list_scores(admin().request(rpb::ListScoresRequest {
+                trial_id: id.clone(),
+                session_id: String::new(),
+            }))
+            .await
+            .unwrap()
+            .into_inner()
+            .scores;
+        assert_eq!(scores.len(), 1, "trial {id} was reported with its score");
+    }
+    let sessions = rec
+        .list_sessions(admin().request(rpb::ListSessionsRequest {
+            participant_id: String::new(),
+        }))
+        .await
+        .unwrap()
+        .into_inner()
+        .sessions;
+    assert_eq!(sessions.len(), 1);
+    assert_eq!(
+        sessions[0].status, "open",
+        "the killed session was not completed"
+    );
+    stop.send(()).unwrap();
+    task.await.unwrap().unwrap();
+
+    // The database file itself is consistent.
+    use sqlx::{Connection, Row};
+    let url = format!("sqlite://{}", dir.path().join("records.db").display());
+    let mut conn = sqlx::SqliteConnection::connect(&url).await.unwrap();
+    let row = sqlx::query("PRAGMA integrity_check")
+        .fetch_one(&mut conn)
+        .await
+        .unwrap();
+    assert_eq!(row.get::<String, _>(0), "ok");
+}
+
+#[test]
+fn healthcheck_fails_on_a_closed_port() {
+    let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = l.local_addr().unwrap();
+    drop(l);
+    let out = Command::new(DYAD)
+        .args([
+            "healthcheck",
+            "--timeout-ms",
+            "500",
+            "--addr",
+            &addr.to_string(),
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+}
+
+#[test]
+fn demo_refuses_bad_flags_with_a_clear_message() {
+    let out = Command::new(DYAD)
+        .args(["demo", "--fma", "80"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--fma"));
+}

@@ -1,0 +1,33 @@
+#!/usr/bin/env bash
+# The whole test suite, as CI runs it: Rust unit and end-to-end tests (every service on
+# 127.0.0.1:0 over a real SQLite file), then the outside-client tests, in which a plain
+# Python grpcio client talks to a platform started by `dyad up`.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+echo "== installing the Python packages of the outside-client tests"
+python3 -m pip install --quiet --disable-pip-version-check -r tests/python/requirements.txt
+
+echo "== cargo test"
+cargo build --locked --bin dyad
+cargo test --workspace --locked
+
+echo "== outside-client tests (Python grpcio against dyad up)"
+work=$(mktemp -d)
+target/debug/dyad up --data-dir "$work/data" --addr-file "$work/addrs.json" >"$work/up.log" 2>&1 &
+up_pid=$!
+cleanup() {
+    kill "$up_pid" 2>/dev/null || true
+    wait "$up_pid" 2>/dev/null || true
+    rm -rf "$work"
+}
+trap cleanup EXIT
+for _ in $(seq 1 300); do
+    [ -s "$work/addrs.json" ] && break
+    if ! kill -0 "$up_pid" 2>/dev/null; then
+        echo "dyad up exited early:"; cat "$work/up.log"; exit 1
+    fi
+    sleep 0.1
+done
+[ -s "$work/addrs.json" ] || { echo "dyad up did not start in 30 s:"; cat "$work/up.log"; exit 1; }
+DYAD_ADDR_FILE="$work/addrs.json" python3 -m pytest -q -p no:cacheprovider tests/python

@@ -1,0 +1,21 @@
+//! `dyad-records`: participants, clinical assessments, sessions, trials with their raw time
+//! series, scores and an audit log, in SQLite (SPEC.md section 2).
+//!
+//! - [`store`]: the [`Store`]: transactional, idempotent writes (client-chosen ids), each with
+//!   its audit row; durable on power loss (WAL + `synchronous=FULL`);
+//! - [`validate`]: request checks, run before anything is written;
+//! - [`server`]: the gRPC service (role checks, mapping) and [`serve`].
+//!
+//! Participant data is health data: participants are known by pseudonymous codes only, and
+//! logs and the audit log carry ids, never codes or details.
+
+mod digest;
+pub mod server;
+pub mod store;
+pub mod validate;
+
+#[cfg(test)]
+mod tests;
+
+pub use server::{RecordsService, serve};
+pub use store::{ScoreScope, Store, Stored};

@@ -1,0 +1,245 @@
+//! The gRPC face of the store: role checks, request mapping, and the server entry point.
+
+use std::future::Future;
+use std::path::Path;
+
+use dyad_kit::auth::{Caller, Role};
+use dyad_kit::server::{Limits, MAX_MESSAGE_BYTES};
+use dyad_kit::{Error, Result};
+use dyad_proto::records::v1 as pb;
+use dyad_proto::records::v1::records_server::{Records, RecordsServer};
+use tokio::net::TcpListener;
+use tonic::{Request, Response, Status};
+
+use crate::store::{ScoreScope, Store};
+
+/// Enrolment and clinical scores are clinical acts (records.proto).
+const CLINICAL: &[Role] = &[Role::Clinician, Role::Admin];
+/// Running sessions and storing their data is also research work.
+const SESSION_WORK: &[Role] = &[Role::Clinician, Role::Researcher, Role::Admin];
+/// The audit log says who touched which participant's data: administrators only.
+const AUDIT_READERS: &[Role] = &[Role::Admin];
+
+/// The Records gRPC service over a [`Store`].
+#[derive(Debug, Clone)]
+pub struct RecordsService {
+    store: Store,
+}
+
+impl RecordsService {
+    pub fn new(store: Store) -> Self {
+        RecordsService { store }
+    }
+
+    /// The store this service writes to.
+    pub fn store(&self) -> &Store {
+        &self.store
+    }
+}
+
+/// The caller of `req`, refused unless its role is in `allowed` (`None`: any role).
+fn authorize<T>(req: &Request<T>, allowed: Option<&[Role]>, action: &str) -> Result<Caller> {
+    let caller = Caller::from_metadata(req.metadata())?;
+    if let Some(allowed) = allowed {
+        caller.require(allowed, action)?;
+    }
+    Ok(caller)
+}
+
+/// Runs one RPC body and turns its domain error into a status.
+fn reply<T>(r: Result<T>) -> std::result::Result<Response<T>, Status> {
+    r.map(Response::new).map_err(Status::from)
+}
+
+#[tonic::async_trait]
+impl Records for RecordsService {
+    async fn create_participant(
+        &self,
+        req: Request<pb::Participant>,
+    ) -> std::result::Result<Response<pb::Participant>, Status> {
+        let caller = authorize(&req, Some(CLINICAL), "enrol participants")?;
+        reply(
+            self.store
+                .create_participant(&caller, req.get_ref())
+                .await
+                .map(|s| s.record),
+        )
+    }
+
+    async fn get_participant(
+        &self,
+        req: Request<pb::GetParticipantRequest>,
+    ) -> std::result::Result<Response<pb::Participant>, Status> {
+        authorize(&req, None, "read participants")?;
+        reply(
+            self.store
+                .get_participant(&req.get_ref().participant_id)
+                .await,
+        )
+    }
+
+    async fn record_assessment(
+        &self,
+        req: Request<pb::ClinicalAssessment>,
+    ) -> std::result::Result<Response<pb::ClinicalAssessment>, Status> {
+        let caller = authorize(&req, Some(CLINICAL), "record clinical assessments")?;
+        reply(
+            self.store
+                .record_assessment(&caller, req.get_ref())
+                .await
+                .map(|s| s.record),
+        )
+    }
+
+    async fn list_assessments(
+        &self,
+        req: Request<pb::ListAssessmentsRequest>,
+    ) -> std::result::Result<Response<pb::ListAssessmentsResponse>, Status> {
+        authorize(&req, None, "read clinical assessments")?;
+        let assessments = self
+            .store
+            .list_assessments(&req.get_ref().participant_id)
+            .await;
+        reply(assessments.map(|assessments| pb::ListAssessmentsResponse { assessments }))
+    }
+
+    async fn create_session(
+        &self,
+        req: Request<pb::Session>,
+    ) -> std::result::Result<Response<pb::Session>, Status> {
+        let caller = authorize(&req, Some(SESSION_WORK), "open sessions")?;
+        reply(
+            self.store
+                .create_session(&caller, req.get_ref())
+                .await
+                .map(|s| s.record),
+        )
+    }
+
+    async fn get_session(
+        &self,
+        req: Request<pb::GetSessionRequest>,
+    ) -> std::result::Result<Response<pb::Session>, Status> {
+        authorize(&req, None, "read sessions")?;
+        reply(self.store.get_session(&req.get_ref().session_id).await)
+    }
+
+    async fn list_sessions(
+        &self,
+        req: Request<pb::ListSessionsRequest>,
+    ) -> std::result::Result<Response<pb::ListSessionsResponse>, Status> {
+        authorize(&req, None, "read sessions")?;
+        let pid = req.get_ref().participant_id.as_str();
+        let sessions = self
+            .store
+            .list_sessions((!pid.is_empty()).then_some(pid))
+            .await;
+        reply(sessions.map(|sessions| pb::ListSessionsResponse { sessions }))
+    }
+
+    async fn update_session_status(
+        &self,
+        req: Request<pb::UpdateSessionStatusRequest>,
+    ) -> std::result::Result<Response<pb::Session>, Status> {
+        let caller = authorize(&req, Some(SESSION_WORK), "change session status")?;
+        reply(
+            self.store
+                .update_session_status(&caller, req.get_ref())
+                .await,
+        )
+    }
+
+    async fn store_trial(
+        &self,
+        req: Request<pb::Trial>,
+    ) -> std::result::Result<Response<pb::TrialRef>, Status> {
+        let caller = authorize(&req, Some(SESSION_WORK), "store trials")?;
+        reply(self.store.store_trial(&caller, req.get_ref()).await)
+    }
+
+    async fn get_trial(
+        &self,
+        req: Request<pb::GetTrialRequest>,
+    ) -> std::result::Result<Response<pb::Trial>, Status> {
+        authorize(&req, None, "read trials")?;
+        reply(self.store.get_trial(&req.get_ref().trial_id).await)
+    }
+
+    async fn list_trials(
+        &self,
+        req: Request<pb::ListTrialsRequest>,
+    ) -> std::result::Result<Response<pb::ListTrialsResponse>, Status> {
+        authorize(&req, None, "read trials")?;
+        let trials = self.store.list_trials(&req.get_ref().session_id).await;
+        reply(trials.map(|trials| pb::ListTrialsResponse { trials }))
+    }
+
+    async fn store_score(
+        &self,
+        req: Request<pb::Score>,
+    ) -> std::result::Result<Response<pb::Score>, Status> {
+        let caller = authorize(&req, Some(SESSION_WORK), "store scores")?;
+        reply(
+            self.store
+                .store_score(&caller, req.get_ref())
+                .await
+                .map(|s| s.record),
+        )
+    }
+
+    async fn list_scores(
+        &self,
+        req: Request<pb::ListScoresRequest>,
+    ) -> std::result::Result<Response<pb::ListScoresResponse>, Status> {
+        authorize(&req, None, "read scores")?;
+        let r = req.get_ref();
+        let scope = match (r.trial_id.is_empty(), r.session_id.is_empty()) {
+            (false, true) => ScoreScope::Trial(&r.trial_id),
+            (true, false) => ScoreScope::Session(&r.session_id),
+            _ => {
+                return Err(Error::invalid(
+                    "trial_id, session_id",
+                    format!("{:?}, {:?}", r.trial_id, r.session_id),
+                    "give exactly one of the two",
+                )
+                .into());
+            }
+        };
+        let scores = self.store.list_scores(scope).await;
+        reply(scores.map(|scores| pb::ListScoresResponse { scores }))
+    }
+
+    async fn list_audit(
+        &self,
+        req: Request<pb::ListAuditRequest>,
+    ) -> std::result::Result<Response<pb::ListAuditResponse>, Status> {
+        authorize(&req, Some(AUDIT_READERS), "read the audit log")?;
+        let entries = self.store.list_audit(req.get_ref().limit).await;
+        reply(entries.map(|entries| pb::ListAuditResponse { entries }))
+    }
+}
+
+/// Opens (or creates) the records database at `db_path` and serves the Records service on
+/// `listener`, with health and reflection, until `shutdown` resolves.
+pub async fn serve(
+    listener: TcpListener,
+    db_path: &Path,
+    limits: &Limits,
+    shutdown: impl Future<Output = ()> + Send,
+) -> anyhow::Result<()> {
+    let store = Store::open(db_path).await?;
+    let svc = RecordsServer::new(RecordsService::new(store.clone()))
+        .max_decoding_message_size(MAX_MESSAGE_BYTES)
+        .max_encoding_message_size(MAX_MESSAGE_BYTES);
+    let served = dyad_kit::server::serve(
+        listener,
+        dyad_proto::service_names::RECORDS,
+        tonic::service::Routes::new(svc),
+        limits,
+        shutdown,
+    )
+    .await;
+    // Checkpoints the WAL and closes the file cleanly once the last request is done.
+    store.close().await;
+    served
+}

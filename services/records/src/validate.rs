@@ -1,0 +1,530 @@
+//! Request validation: every create and update is checked here, before anything is written.
+//!
+//! Each refusal is INVALID_ARGUMENT naming the field (with its path, e.g.
+//! `series.channels[fx].values[3]`) and the bad value.
+
+use dyad_kit::validate::{all_finite, client_id, finite};
+use dyad_kit::{Error, Result};
+use dyad_proto::common::v1 as common;
+use dyad_proto::records::v1 as pb;
+
+/// Highest age in years a participant can be recorded with.
+pub const MAX_AGE: u32 = 120;
+/// Upper-extremity Fugl-Meyer: total motor score and its arm-only part (SPEC.md section 2).
+pub const MAX_UE_FMA_TOTAL: u32 = 66;
+pub const MAX_UE_FMA_ARM: u32 = 42;
+/// Ball-in-bowl resonances are in (0, 4] Hz: the spectra the scorer reads stop at 4 Hz.
+pub const MAX_RESONANCE_HZ: f64 = 4.0;
+/// Highest sample rate accepted; the device records at 20-1000 Hz.
+pub const MAX_SAMPLE_RATE_HZ: f64 = 100_000.0;
+/// Most values (samples times channels) one trial may carry: 80 MB of f64, above the
+/// 64 MiB message limit, so this only bites if that limit is raised.
+pub const MAX_TRIAL_VALUES: usize = 10_000_000;
+/// Longest channel name and unit, in bytes.
+pub const MAX_CHANNEL_NAME: usize = 64;
+pub const MAX_UNIT: usize = 32;
+/// Longest free-text field (exclusion reasons, code versions), in bytes.
+pub const MAX_TEXT: usize = 4096;
+/// Longest JSON document (configuration, parameters, metrics), in bytes.
+pub const MAX_JSON: usize = 1 << 20;
+
+/// Statuses of a session.
+pub const SESSION_STATUSES: [&str; 3] = ["open", "completed", "aborted"];
+/// Statuses of a trial.
+pub const TRIAL_STATUSES: [&str; 3] = ["completed", "aborted", "failed"];
+
+/// A participant's pseudonymous study code: 1-32 characters of `[A-Za-z0-9._-]`.
+pub fn code(field: &str, value: &str) -> Result<()> {
+    let ok = !value.is_empty()
+        && value.len() <= 32
+        && value
+            .bytes()
+            .all(|b| b.is_ascii_alphanumeric() || matches!(b, b'.' | b'_' | b'-'));
+    if ok {
+        Ok(())
+    } else {
+        Err(Error::invalid(
+            field,
+            format!("{value:?}"),
+            "must be 1-32 characters of [A-Za-z0-9._-] (a pseudonymous code, never a name)",
+        ))
+    }
+}
+
+/// An enrolment.
+pub fn participant(p: &pb::Participant) -> Result<()> {
+    client_id("participant_id", &p.participant_id)?;
+    code("code", &p.code)?;
+    if p.age > MAX_AGE {
+        return Err(Error::invalid(
+            "age",
+            p.age,
+            "must be 0-120 (0 = not recorded)",
+        ));
+    }
+    if !matches!(p.sex.as_str(), "" | "female" | "male" | "other") {
+        return Err(Error::invalid(
+            "sex",
+            format!("{:?}", p.sex),
+            "must be \"female\", \"male\", \"other\" or \"\" (not recorded)",
+        ));
+    }
+    side("dominant_hand", p.dominant_hand)?;
+    side("affected_side", p.affected_side)?;
+    non_negative("years_since_stroke", p.years_since_stroke)?;
+    match common::Group::try_from(p.group) {
+        Ok(common::Group::Unspecified) => Err(Error::invalid(
+            "group",
+            "GROUP_UNSPECIFIED",
+            "a group is required",
+        )),
+        Ok(_) => Ok(()),
+        Err(_) => Err(Error::invalid("group", p.group, "is not a known group")),
+    }
+}
+
+/// A clinical assessment.
+pub fn assessment(a: &pb::ClinicalAssessment) -> Result<()> {
+    client_id("assessment_id", &a.assessment_id)?;
+    client_id("participant_id", &a.participant_id)?;
+    date("assessed_on", &a.assessed_on)?;
+    if a.ue_fma_total > MAX_UE_FMA_TOTAL {
+        return Err(Error::invalid(
+            "ue_fma_total",
+            a.ue_fma_total,
+            "must be 0-66",
+        ));
+    }
+    if a.ue_fma_arm > MAX_UE_FMA_ARM {
+        return Err(Error::invalid("ue_fma_arm", a.ue_fma_arm, "must be 0-42"));
+    }
+    non_negative("knee_to_nose_left_s", a.knee_to_nose_left_s)?;
+    non_negative("knee_to_nose_right_s", a.knee_to_nose_right_s)?;
+    Ok(())
+}
+
+/// A session opening. Its status is output only: empty or "open".
+pub fn session(s: &pb::Session) -> Result<()> {
+    client_id("session_id", &s.session_id)?;
+    client_id("participant_id", &s.participant_id)?;
+    // Protocol names are identifiers such as "demo-block" or "stroke".
+    client_id("protocol", &s.protocol)?;
+    if !matches!(s.status.as_str(), "" | "open") {
+        return Err(Error::invalid(
+            "status",
+            format!("{:?}", s.status),
+            "a session is created \"open\"; change it with UpdateSessionStatus",
+        ));
+    }
+    Ok(())
+}
+
+/// A session status change.
+pub fn session_status(r: &pb::UpdateSessionStatusRequest) -> Result<()> {
+    client_id("session_id", &r.session_id)?;
+    if !SESSION_STATUSES.contains(&r.status.as_str()) {
+        return Err(Error::invalid(
+            "status",
+            format!("{:?}", r.status),
+            "must be \"open\", \"completed\" or \"aborted\"",
+        ));
+    }
+    Ok(())
+}
+
+/// A trial with its series. Returns the number of samples per channel.
+pub fn trial(t: &pb::Trial) -> Result<usize> {
+    client_id("trial_id", &t.trial_id)?;
+    client_id("session_id", &t.session_id)?;
+    let c = t
+        .conditions
+        .as_ref()
+        .ok_or_else(|| Error::invalid("conditions", "unset", "every trial needs its conditions"))?;
+    conditions(c)?;
+    if !TRIAL_STATUSES.contains(&t.status.as_str()) {
+        return Err(Error::invalid(
+            "status",
+            format!("{:?}", t.status),
+            "must be \"completed\", \"aborted\" or \"failed\"",
+        ));
+    }
+    text("exclusion_reason", &t.exclusion_reason, MAX_TEXT)?;
+    json("config_json", &t.config_json)?;
+    let s = t
+        .series
+        .as_ref()
+        .ok_or_else(|| Error::invalid("series", "unset", "every trial needs its recording"))?;
+    series(s)
+}
+
+fn conditions(c: &common::TrialConditions) -> Result<()> {
+    let task = match common::Task::try_from(c.task) {
+        Ok(common::Task::Unspecified) => {
+            return Err(Error::invalid(
+                "conditions.task",
+                "TASK_UNSPECIFIED",
+                "the task is required",
+            ));
+        }
+        Ok(task) => task,
+        Err(_) => {
+            return Err(Error::invalid(
+                "conditions.task",
+                c.task,
+                "is not a known task",
+            ));
+        }
+    };
+    finite("conditions.resonance_hz", c.resonance_hz)?;
+    if task == common::Task::BallInBowl
+        && !(c.resonance_hz > 0.0 && c.resonance_hz <= MAX_RESONANCE_HZ)
+    {
+        return Err(Error::invalid(
+            "conditions.resonance_hz",
+            c.resonance_hz,
+            "ball-in-bowl resonance must be in (0, 4] Hz",
+        ));
+    }
+    if common::BallMotion::try_from(c.ball).is_err() {
+        return Err(Error::invalid(
+            "conditions.ball",
+            c.ball,
+            "is not a known ball motion",
+        ));
+    }
+    side("conditions.side", c.side)?;
+    if common::ArmRole::try_from(c.arm_role).is_err() {
+        return Err(Error::invalid(
+            "conditions.arm_role",
+            c.arm_role,
+            "is not a known arm role",
+        ));
+    }
+    let loading = finite("conditions.loading_fraction", c.loading_fraction)?;
+    if !(0.0..1.0).contains(&loading) {
+        return Err(Error::invalid(
+            "conditions.loading_fraction",
+            loading,
+            "must be in [0, 1) (a fraction of the measured maximum)",
+        ));
+    }
+    non_negative("conditions.duration_s", c.duration_s)?;
+    Ok(())
+}
+
+fn series(s: &common::TimeSeries) -> Result<usize> {
+    let rate = finite("series.sample_rate_hz", s.sample_rate_hz)?;
+    if !(rate > 0.0 && rate <= MAX_SAMPLE_RATE_HZ) {
+        return Err(Error::invalid(
+            "series.sample_rate_hz",
+            rate,
+            "must be in (0, 100000] Hz",
+        ));
+    }
+    finite("series.start_time_s", s.start_time_s)?;
+    let Some(first) = s.channels.first() else {
+        return Err(Error::invalid(
+            "series.channels",
+            "[]",
+            "a recording needs at least one channel",
+        ));
+    };
+    // Names first, so every later message can name its channel.
+    let mut names = std::collections::HashSet::with_capacity(s.channels.len());
+    for (i, ch) in s.channels.iter().enumerate() {
+        if ch.name.is_empty() || ch.name.len() > MAX_CHANNEL_NAME {
+            return Err(Error::invalid(
+                &format!("series.channels[{i}].name"),
+                format!("{:?}", ch.name),
+                "must be 1-64 bytes",
+            ));
+        }
+        if !names.insert(ch.name.as_str()) {
+            return Err(Error::invalid(
+                &format!("series.channels[{i}].name"),
+                format!("{:?}", ch.name),
+                "channel names must be unique within a series",
+            ));
+        }
+        text(
+            &format!("series.channels[{}].unit", ch.name),
+            &ch.unit,
+            MAX_UNIT,
+        )?;
+    }
+    let n = first.values.len();
+    if n == 0 {
+        return Err(Error::invalid(
+            &format!("series.channels[{}].values", first.name),
+            "[]",
+            "a recording needs at least one sample",
+        ));
+    }
+    // Checked before any value is scanned, so an oversized request costs no more than its size.
+    let total = n.saturating_mul(s.channels.len());
+    if total > MAX_TRIAL_VALUES {
+        return Err(Error::invalid(
+            "series.channels",
+            format!("{} channels of {n} samples", s.channels.len()),
+            "at most 10000000 values per trial",
+        ));
+    }
+    for ch in &s.channels {
+        let field = format!("series.channels[{}].values", ch.name);
+        if ch.values.len() != n {
+            return Err(Error::invalid(
+                &field,
+                format!("{} samples", ch.values.len()),
+                &format!("every channel must have as many samples as the first ({n})"),
+            ));
+        }
+        all_finite(&field, &ch.values)?;
+    }
+    Ok(n)
+}
+
+/// A score of a trial.
+pub fn score(s: &pb::Score) -> Result<()> {
+    client_id("score_id", &s.score_id)?;
+    client_id("trial_id", &s.trial_id)?;
+    if s.method.is_empty() {
+        return Err(Error::invalid(
+            "method",
+            "\"\"",
+            "the scoring method is required",
+        ));
+    }
+    text("method", &s.method, 64)?;
+    json("parameters_json", &s.parameters_json)?;
+    text("code_version", &s.code_version, 128)?;
+    finite("energy_at_resonance", s.energy_at_resonance)?;
+    finite("valid_seconds", s.valid_seconds)?;
+    text("exclusion_reason", &s.exclusion_reason, MAX_TEXT)?;
+    json("metrics_json", &s.metrics_json)?;
+    Ok(())
+}
+
+/// A date written YYYY-MM-DD that exists in the calendar (1900 or later).
+pub fn date(field: &str, value: &str) -> Result<()> {
+    let bad = || Error::invalid(field, format!("{value:?}"), "must be a date YYYY-MM-DD");
+    let b = value.as_bytes();
+    if b.len() != 10 || b[4] != b'-' || b[7] != b'-' {
+        return Err(bad());
+    }
+    let number = |s: &str| -> Result<u32> {
+        if s.bytes().all(|c| c.is_ascii_digit()) {
+            s.parse().map_err(|_| bad())
+        } else {
+            Err(bad())
+        }
+    };
+    let year = number(value.get(0..4).ok_or_else(bad)?)?;
+    let month = number(value.get(5..7).ok_or_else(bad)?)?;
+    let day = number(value.get(8..10).ok_or_else(bad)?)?;
+    let leap = (year % 4 == 0 && year % 100 != 0) || year % 400 == 0;
+    let days_in_month = match month {
+        1 | 3 | 5 | 7 | 8 | 10 | 12 => 31,
+        4 | 6 | 9 | 11 => 30,
+        2 if leap => 29,
+        2 => 28,
+        _ => return Err(bad()),
+    };
+    if year < 1900 || day == 0 || day > days_in_month {
+        return Err(bad());
+    }
+    Ok(())
+}
+
+fn side(field: &str, value: i32) -> Result<()> {
+    common::Side::try_from(value)
+        .map(|_| ())
+        .map_err(|_| Error::invalid(field, value, "is not a known side"))
+}
+
+fn non_negative(field: &str, value: f64) -> Result<()> {
+    if finite(field, value)? < 0.0 {
+        return Err(Error::invalid(field, value, "must be >= 0"));
+    }
+    Ok(())
+}
+
+fn text(field: &str, value: &str, max: usize) -> Result<()> {
+    if value.len() > max {
+        return Err(Error::invalid(
+            field,
+            format!("{} bytes", value.len()),
+            &format!("at most {max} bytes"),
+        ));
+    }
+    Ok(())
+}
+
+/// Empty, or one well-formed JSON document.
+fn json(field: &str, value: &str) -> Result<()> {
+    if value.is_empty() {
+        return Ok(());
+    }
+    text(field, value, MAX_JSON)?;
+    serde_json::from_str::<serde::de::IgnoredAny>(value)
+        .map(|_| ())
+        .map_err(|e| {
+            Error::invalid(
+                field,
+                format!("{} bytes", value.len()),
+                &format!("is not valid JSON: {e}"),
+            )
+        })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn channel(name: &str, values: Vec<f64>) -> common::Channel {
+        common::Channel {
+            name: name.into(),
+            unit: "N".into(),
+            values,
+        }
+    }
+
+    fn trial_with(series: common::TimeSeries) -> pb::Trial {
+        pb::Trial {
+            trial_id: "t1".into(),
+            session_id: "s1".into(),
+            conditions: Some(common::TrialConditions {
+                task: common::Task::BallInBowl as i32,
+                resonance_hz: 1.0,
+                ..Default::default()
+            }),
+            status: "completed".into(),
+            series: Some(series),
+            ..Default::default()
+        }
+    }
+
+    fn message(e: Error) -> String {
+        assert_eq!(e.code(), tonic::Code::InvalidArgument, "{e}");
+        e.to_string()
+    }
+
+    #[test]
+    fn dates() {
+        assert!(date("d", "2024-02-29").is_ok());
+        assert!(date("d", "2023-12-31").is_ok());
+        for bad in [
+            "2023-02-29",
+            "2023-13-01",
+            "2023-00-10",
+            "2023-1-01",
+            "23-01-01",
+            "2023/01/01",
+            "+023-01-01",
+            "1899-12-31",
+            "",
+        ] {
+            let m = message(date("assessed_on", bad).unwrap_err());
+            assert!(m.starts_with("assessed_on = "), "{m}");
+        }
+    }
+
+    #[test]
+    fn codes() {
+        assert!(code("code", "S07").is_ok());
+        assert!(code("code", &"x".repeat(33)).is_err());
+        assert!(code("code", "Jane Doe").is_err());
+        assert!(code("code", "").is_err());
+    }
+
+    #[test]
+    fn unequal_channels_are_named() {
+        let t = trial_with(common::TimeSeries {
+            sample_rate_hz: 20.0,
+            start_time_s: 0.0,
+            channels: vec![channel("fx", vec![1.0, 2.0]), channel("fy", vec![1.0])],
+        });
+        let m = message(trial(&t).unwrap_err());
+        assert!(
+            m.starts_with("series.channels[fy].values = 1 samples"),
+            "{m}"
+        );
+    }
+
+    #[test]
+    fn duplicate_and_empty_channel_names_are_refused() {
+        let dup = trial_with(common::TimeSeries {
+            sample_rate_hz: 20.0,
+            start_time_s: 0.0,
+            channels: vec![channel("fx", vec![1.0]), channel("fx", vec![2.0])],
+        });
+        assert!(message(trial(&dup).unwrap_err()).starts_with("series.channels[1].name = \"fx\""));
+        let empty = trial_with(common::TimeSeries {
+            sample_rate_hz: 20.0,
+            start_time_s: 0.0,
+            channels: vec![channel("", vec![1.0])],
+        });
+        assert!(message(trial(&empty).unwrap_err()).starts_with("series.channels[0].name"));
+    }
+
+    #[test]
+    fn too_many_values_are_refused_before_scanning() {
+        let t = trial_with(common::TimeSeries {
+            sample_rate_hz: 20.0,
+            start_time_s: 0.0,
+            channels: (0..11)
+                .map(|i| channel(&format!("c{i}"), vec![0.0; 1_000_000]))
+                .collect(),
+        });
+        assert!(message(trial(&t).unwrap_err()).starts_with("series.channels = 11 channels"));
+    }
+
+    #[test]
+    fn conditions_are_checked() {
+        let mut t = trial_with(common::TimeSeries {
+            sample_rate_hz: 20.0,
+            start_time_s: 0.0,
+            channels: vec![channel("fx", vec![1.0])],
+        });
+        assert_eq!(trial(&t), Ok(1));
+        if let Some(c) = t.conditions.as_mut() {
+            c.loading_fraction = 1.0;
+        }
+        assert!(message(trial(&t).unwrap_err()).starts_with("conditions.loading_fraction = 1"));
+        if let Some(c) = t.conditions.as_mut() {
+            c.loading_fraction = 0.35;
+            c.side = 9;
+        }
+        assert!(message(trial(&t).unwrap_err()).starts_with("conditions.side = 9"));
+        if let Some(c) = t.conditions.as_mut() {
+            c.side = 0;
+            c.task = common::Task::NailAndHammer as i32;
+            c.resonance_hz = 0.0;
+        }
+        assert_eq!(trial(&t), Ok(1), "other tasks ignore the resonance");
+    }
+
+    #[test]
+    fn score_json_must_parse() {
+        let s = pb::Score {
+            score_id: "sc".into(),
+            trial_id: "t".into(),
+            method: "standard".into(),
+            parameters_json: "{\"w_f\": 0.4}".into(),
+            ..Default::default()
+        };
+        assert!(score(&s).is_ok());
+        let bad = pb::Score {
+            metrics_json: "{not json".into(),
+            ..s.clone()
+        };
+        assert!(
+            message(score(&bad).unwrap_err())
+                .starts_with("metrics_json = 9 bytes: is not valid JSON")
+        );
+        let nan = pb::Score {
+            valid_seconds: f64::NAN,
+            ..s
+        };
+        assert!(message(score(&nan).unwrap_err()).starts_with("valid_seconds = NaN"));
+    }
+}
