@@ -183,7 +183,10 @@ impl Ball {
         let phi = rng.range(0.0, std::f64::consts::FRAC_PI_2);
         let tx = rng.sign() * tilt_rad * phi.cos();
         let ty = rng.sign() * tilt_rad * phi.sin();
-        Ball { theta: [tx, ty], omega: [0.0, 0.0] }
+        Ball {
+            theta: [tx, ty],
+            omega: [0.0, 0.0],
+        }
     }
 }
 
@@ -349,7 +352,10 @@ impl BallInBowl {
         self.ball.step(u, &self.cfg.ball, self.dt);
         self.step_index += 1;
         let collected = self.collect_if_reached();
-        StepReport { haptic_force: haptic, collected }
+        StepReport {
+            haptic_force: haptic,
+            collected,
+        }
     }
 
     /// Collects the nearest target if the arm is lifted, the ball green and the bowl centre
@@ -409,7 +415,10 @@ mod tests {
     /// Frequency of free oscillation from the upward zero crossings of theta, interpolated
     /// within the step, and the largest relative energy drift, over `seconds`.
     fn free_oscillation(p: &BallParams, theta0: f64, seconds: f64, dt: f64) -> (f64, f64) {
-        let mut ball = Ball { theta: [theta0, 0.0], omega: [0.0, 0.0] };
+        let mut ball = Ball {
+            theta: [theta0, 0.0],
+            omega: [0.0, 0.0],
+        };
         let e0 = ball.energy(p);
         let mut crossings = Vec::new();
         let mut max_drift: f64 = 0.0;
@@ -441,12 +450,18 @@ mod tests {
     #[test]
     fn study_lengths_give_study_resonances() {
         // Thesis §2.2: h = 0.995, 0.249, 0.111, 0.04 m for 0.5, 1, 1.5, 2.5 Hz.
-        for (h, f0) in [0.995, 0.249, 0.111, 0.04].into_iter().zip(STUDY_RESONANCES_HZ) {
+        for (h, f0) in [0.995, 0.249, 0.111, 0.04]
+            .into_iter()
+            .zip(STUDY_RESONANCES_HZ)
+        {
             assert!((resonance_for_length(h) - f0).abs() / f0 < 0.01, "h {h}");
             let mut p = BallParams::for_resonance(f0);
             p.length_m = h;
             let (f, _) = free_oscillation(&p, 0.05, 30.0, 1e-3);
-            assert!((f - f0).abs() / f0 < 0.01, "h {h}: measured {f} Hz, want {f0}");
+            assert!(
+                (f - f0).abs() / f0 < 0.01,
+                "h {h}: measured {f} Hz, want {f0}"
+            );
             assert!((length_for_resonance(f0) - h).abs() / h < 0.02, "h {h}");
         }
     }
@@ -465,15 +480,31 @@ mod tests {
         let p = BallParams::for_resonance(1.0);
         // Tilt whose height h (1 - cos theta) is exactly 0.3 h.
         let theta = (1.0_f64 - 0.3).acos();
-        let just_below = Ball { theta: [theta - 1e-6, 0.0], omega: [0.0, 0.0] };
-        let just_above = Ball { theta: [theta + 1e-6, 0.0], omega: [0.0, 0.0] };
+        let just_below = Ball {
+            theta: [theta - 1e-6, 0.0],
+            omega: [0.0, 0.0],
+        };
+        let just_above = Ball {
+            theta: [theta + 1e-6, 0.0],
+            omega: [0.0, 0.0],
+        };
         assert!(just_below.green(&p));
         assert!(!just_above.green(&p));
         assert!(Ball::at_rest().green(&p));
         // Kinetic energy counts too: at the bottom with 1/2 m h^2 w^2 = 0.31 m g h.
         let w = (2.0 * 0.31 * p.gravity_m_per_s2 / p.length_m).sqrt();
-        assert!(!Ball { theta: [0.0, 0.0], omega: [0.0, w] }.green(&p));
-        let e = Ball { theta: [theta, 0.0], omega: [0.0, 0.0] }.energy(&p);
+        assert!(
+            !Ball {
+                theta: [0.0, 0.0],
+                omega: [0.0, w]
+            }
+            .green(&p)
+        );
+        let e = Ball {
+            theta: [theta, 0.0],
+            omega: [0.0, 0.0],
+        }
+        .energy(&p);
         assert!((e - p.green_energy_j()).abs() < 1e-12);
     }
 
@@ -496,7 +527,10 @@ mod tests {
 
     #[test]
     fn haptic_force_has_constant_magnitude_along_the_ball() {
-        let b = Ball { theta: [0.3, -0.1], omega: [1.0, 0.0] };
+        let b = Ball {
+            theta: [0.3, -0.1],
+            omega: [1.0, 0.0],
+        };
         let f = b.haptic_force(0.5);
         assert!((f[0].hypot(f[1]) - 0.5).abs() < 1e-12);
         assert!(f[0] > 0.0 && f[1] < 0.0);
@@ -507,7 +541,10 @@ mod tests {
     fn moving_the_bowl_with_the_ball_velocity_removes_energy() {
         // dE/dt = -m h u cos(theta) theta_dot: u proportional to theta_dot must drain energy.
         let p = BallParams::for_resonance(1.0);
-        let mut ball = Ball { theta: [0.6, 0.0], omega: [0.0, 0.0] };
+        let mut ball = Ball {
+            theta: [0.6, 0.0],
+            omega: [0.0, 0.0],
+        };
         let e0 = ball.energy(&p);
         for _ in 0..5000 {
             let u = 0.5 * p.length_m * ball.omega[0];
@@ -537,7 +574,11 @@ mod tests {
         }
         assert!(!task.lifted());
         assert!(task.robot().state().position[X] > 0.01, "the bowl moved");
-        assert_eq!(task.ball(), reference.ball(), "but the ball did not feel it");
+        assert_eq!(
+            task.ball(),
+            reference.ball(),
+            "but the ball did not feel it"
+        );
     }
 
     #[test]
@@ -557,14 +598,21 @@ mod tests {
             let before = task.targets().to_vec();
             if task.step(f).collected {
                 let p = task.robot().state().position;
-                let changed: Vec<usize> =
-                    (0..5).filter(|i| before[*i] != task.targets()[*i]).collect();
+                let changed: Vec<usize> = (0..5)
+                    .filter(|i| before[*i] != task.targets()[*i])
+                    .collect();
                 assert_eq!(changed.len(), 1, "exactly one target replaced");
                 let old = before[changed[0]];
-                assert!((old[0] - p[X]).hypot(old[1] - p[Y]) <= 0.02, "within the radius");
+                assert!(
+                    (old[0] - p[X]).hypot(old[1] - p[Y]) <= 0.02,
+                    "within the radius"
+                );
                 let new = task.targets()[changed[0]];
                 assert!((new[0] - p[X]).hypot(new[1] - p[Y]) >= 0.05, "placed away");
-                assert!(new[0].abs() <= 0.15 && new[1].abs() <= 0.15, "in the workspace");
+                assert!(
+                    new[0].abs() <= 0.15 && new[1].abs() <= 0.15,
+                    "in the workspace"
+                );
                 assert!(task.lifted());
                 assert_eq!(task.score(), 1);
                 assert!(!task.green(), "kicked");

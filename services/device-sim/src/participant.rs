@@ -147,9 +147,7 @@ impl ParticipantParams {
     /// (SPEC §1: "loading lowers it further").
     pub fn derive(profile: &Profile) -> Self {
         let impairment = match (profile.group, profile.arm_role) {
-            (Group::Stroke, ArmRole::Paretic) => {
-                1.0 - f64::from(profile.ue_fma.min(66)) / 66.0
-            }
+            (Group::Stroke, ArmRole::Paretic) => 1.0 - f64::from(profile.ue_fma.min(66)) / 66.0,
             _ => 0.0,
         };
         let capacity = 1.0 - 0.6 * impairment;
@@ -200,7 +198,11 @@ struct DelayLine {
 
 impl DelayLine {
     fn new(max_delay_steps: usize) -> Self {
-        DelayLine { buf: vec![Percept::default(); max_delay_steps + 1], head: 0, len: 0 }
+        DelayLine {
+            buf: vec![Percept::default(); max_delay_steps + 1],
+            head: 0,
+            len: 0,
+        }
     }
 
     fn push(&mut self, p: Percept) {
@@ -285,14 +287,16 @@ impl SimulatedParticipant {
         let w0 = std::f64::consts::TAU * obs.resonance_hz;
         let h = GRAVITY_M_PER_S2 / (w0 * w0);
         let k = p.ball_damping_per_cycle * obs.resonance_hz;
-        let (c, s) = ((w0 * p.prediction_horizon_s).cos(), (w0 * p.prediction_horizon_s).sin());
+        let (c, s) = (
+            (w0 * p.prediction_horizon_s).cos(),
+            (w0 * p.prediction_horizon_s).sin(),
+        );
         let mut f = [0.0; 2];
         for axis in 0..2 {
             // Linear free-pendulum prediction over the horizon (the internal model).
             let omega_pred = -seen.theta[axis] * w0 * s + seen.omega[axis] * c;
             let u = k * h * omega_pred;
-            f[axis] =
-                p.inertia_estimate_kg * u - p.hold_damping_n_s_per_m * obs.velocity[axis];
+            f[axis] = p.inertia_estimate_kg * u - p.hold_damping_n_s_per_m * obs.velocity[axis];
         }
         f
     }
@@ -329,7 +333,11 @@ impl Participant for SimulatedParticipant {
             green: obs.ball_green,
             haptic_force: obs.haptic_force,
         });
-        let delay = if obs.haptics_on { self.haptic_delay_steps } else { self.visual_delay_steps };
+        let delay = if obs.haptics_on {
+            self.haptic_delay_steps
+        } else {
+            self.visual_delay_steps
+        };
         let seen = self.percepts.delayed(delay);
         self.green_since = match (seen.green, self.green_since) {
             (true, Some(since)) => Some(since),
@@ -337,11 +345,16 @@ impl Participant for SimulatedParticipant {
             (false, _) => None,
         };
         let dwell_s = self.params.settle_dwell_cycles / obs.resonance_hz;
-        let settled = self.green_since.is_some_and(|since| obs.t - since >= dwell_s);
+        let settled = self
+            .green_since
+            .is_some_and(|since| obs.t - since >= dwell_s);
         let just_settled = settled && !self.settled;
         self.settled = settled;
-        let mut planar =
-            if settled { self.reach(obs, just_settled) } else { self.stabilise(&seen, obs) };
+        let mut planar = if settled {
+            self.reach(obs, just_settled)
+        } else {
+            self.stabilise(&seen, obs)
+        };
         if obs.haptics_on {
             // Involuntary following of the felt push (haptic delay): in phase with the
             // ball's tilt, so it adds motion at resonance and, being late, feeds the ball.
@@ -389,32 +402,48 @@ mod tests {
     use super::*;
 
     fn profile(group: Group, ue_fma: u32, arm_role: ArmRole, loading: f64) -> Profile {
-        Profile { group, ue_fma, arm_role, loading_fraction: loading }
+        Profile {
+            group,
+            ue_fma,
+            arm_role,
+            loading_fraction: loading,
+        }
     }
 
     #[test]
     fn paretic_arm_is_slower_and_weaker_with_severity_and_loading() {
-        let able = ParticipantParams::derive(&profile(Group::AbleBodied, 0, ArmRole::Unaffected, 0.0));
-        let nonparetic = ParticipantParams::derive(&profile(Group::Stroke, 20, ArmRole::Nonparetic, 0.0));
+        let able =
+            ParticipantParams::derive(&profile(Group::AbleBodied, 0, ArmRole::Unaffected, 0.0));
+        let nonparetic =
+            ParticipantParams::derive(&profile(Group::Stroke, 20, ArmRole::Nonparetic, 0.0));
         let mild = ParticipantParams::derive(&profile(Group::Stroke, 60, ArmRole::Paretic, 0.0));
         let severe = ParticipantParams::derive(&profile(Group::Stroke, 20, ArmRole::Paretic, 0.0));
-        let severe_loaded = ParticipantParams::derive(&profile(Group::Stroke, 20, ArmRole::Paretic, 0.35));
+        let severe_loaded =
+            ParticipantParams::derive(&profile(Group::Stroke, 20, ArmRole::Paretic, 0.35));
         assert_eq!(able.motor_cutoff_hz, 3.5);
-        assert_eq!(nonparetic, able, "the nonparetic arm is modelled as unaffected");
+        assert_eq!(
+            nonparetic, able,
+            "the nonparetic arm is modelled as unaffected"
+        );
         assert!(mild.motor_cutoff_hz > 3.0, "mild stroke nearly unaffected");
         assert!(severe.motor_cutoff_hz < mild.motor_cutoff_hz);
         assert!(severe_loaded.motor_cutoff_hz < severe.motor_cutoff_hz);
         assert!(severe.max_planar_force_n < able.max_planar_force_n);
         // UE-FMA is ignored for able-bodied participants.
-        let able_fma = ParticipantParams::derive(&profile(Group::AbleBodied, 10, ArmRole::Unaffected, 0.0));
+        let able_fma =
+            ParticipantParams::derive(&profile(Group::AbleBodied, 10, ArmRole::Unaffected, 0.0));
         assert_eq!(able_fma, able);
     }
 
     #[test]
     fn delay_line_returns_what_was_seen_n_steps_ago() {
         let mut d = DelayLine::new(3);
-        let percept =
-            |v: f64| Percept { theta: [v, 0.0], omega: [0.0; 2], green: false, haptic_force: [0.0; 2] };
+        let percept = |v: f64| Percept {
+            theta: [v, 0.0],
+            omega: [0.0; 2],
+            green: false,
+            haptic_force: [0.0; 2],
+        };
         d.push(percept(1.0));
         assert_eq!(d.delayed(3).theta[0], 1.0, "oldest before the buffer fills");
         for v in 2..=10 {
@@ -427,7 +456,8 @@ mod tests {
 
     #[test]
     fn motor_noise_after_the_low_pass_has_the_documented_size() {
-        let mut params = ParticipantParams::derive(&profile(Group::AbleBodied, 0, ArmRole::Unaffected, 0.0));
+        let mut params =
+            ParticipantParams::derive(&profile(Group::AbleBodied, 0, ArmRole::Unaffected, 0.0));
         params.noise_signal_fraction = 0.0;
         let mut sim = SimulatedParticipant::new(params.clone(), 5, 1000.0);
         // Hold the hand exactly at the lift height with a green ball and no targets: the
@@ -454,6 +484,9 @@ mod tests {
             sum2 += sim.force(&obs)[X].powi(2);
         }
         let sd = (sum2 / f64::from(n)).sqrt();
-        assert!((sd - params.noise_floor_n).abs() / params.noise_floor_n < 0.05, "sd {sd}");
+        assert!(
+            (sd - params.noise_floor_n).abs() / params.noise_floor_n < 0.05,
+            "sd {sd}"
+        );
     }
 }

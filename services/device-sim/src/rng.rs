@@ -47,7 +47,10 @@ impl Rng {
             // SplitMix64 in practice, but cheap to rule out.
             s[0] = 1;
         }
-        Rng { s, spare_normal: None }
+        Rng {
+            s,
+            spare_normal: None,
+        }
     }
 
     /// Next 64 random bits.
@@ -75,7 +78,11 @@ impl Rng {
 
     /// +1 or -1 with equal probability.
     pub fn sign(&mut self) -> f64 {
-        if self.next_u64() >> 63 == 0 { 1.0 } else { -1.0 }
+        if self.next_u64() >> 63 == 0 {
+            1.0
+        } else {
+            -1.0
+        }
     }
 
     /// Standard normal (mean 0, variance 1) by Box-Muller; both values of a pair are used.

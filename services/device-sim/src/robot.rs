@@ -63,7 +63,13 @@ pub struct Robot {
 impl Robot {
     /// A robot at rest at `position` (the trial's home position is on the table, z = 0).
     pub fn new(params: RobotParams, position: [f64; 3]) -> Self {
-        Robot { params, state: RobotState { position, velocity: [0.0; 3] } }
+        Robot {
+            params,
+            state: RobotState {
+                position,
+                velocity: [0.0; 3],
+            },
+        }
     }
 
     pub fn params(&self) -> &RobotParams {

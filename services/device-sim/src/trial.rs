@@ -101,7 +101,11 @@ pub struct TrialSpec {
 impl TrialSpec {
     /// A ball-in-bowl trial at the default physics rate.
     pub fn new(conditions: Conditions, participant: ParticipantSpec) -> Self {
-        TrialSpec { conditions, participant, physics_rate_hz: DEFAULT_PHYSICS_RATE_HZ }
+        TrialSpec {
+            conditions,
+            participant,
+            physics_rate_hz: DEFAULT_PHYSICS_RATE_HZ,
+        }
     }
 
     /// Checks every field and returns a copy with defaults filled in (duration 0 -> 30 s).
@@ -110,7 +114,11 @@ impl TrialSpec {
         let c = &self.conditions;
         let f0 = c.resonance_hz;
         if !(f0.is_finite() && f0 > 0.0 && f0 <= MAX_RESONANCE_HZ) {
-            return Err(Error::invalid("conditions.resonance_hz", f0, "must be in (0, 4] Hz"));
+            return Err(Error::invalid(
+                "conditions.resonance_hz",
+                f0,
+                "must be in (0, 4] Hz",
+            ));
         }
         let d = c.duration_s;
         if !(d.is_finite() && (0.0..=MAX_DURATION_S).contains(&d)) {
@@ -130,11 +138,19 @@ impl TrialSpec {
         }
         let l = c.loading_fraction;
         if !(l.is_finite() && (0.0..1.0).contains(&l)) {
-            return Err(Error::invalid("conditions.loading_fraction", l, "must be in [0, 1)"));
+            return Err(Error::invalid(
+                "conditions.loading_fraction",
+                l,
+                "must be in [0, 1)",
+            ));
         }
         let p = &self.participant;
         if p.ue_fma > MAX_UE_FMA {
-            return Err(Error::invalid("participant.ue_fma", p.ue_fma, "must be 0-66"));
+            return Err(Error::invalid(
+                "participant.ue_fma",
+                p.ue_fma,
+                "must be 0-66",
+            ));
         }
         match (p.group, c.arm_role) {
             (Group::AbleBodied, ArmRole::Paretic | ArmRole::Nonparetic) => {
@@ -270,7 +286,10 @@ impl Recording {
 
     /// The values of channel `name`, if present.
     pub fn channel(&self, name: &str) -> Option<&[f64]> {
-        self.channels.iter().find(|c| c.name == name).map(|c| c.values.as_slice())
+        self.channels
+            .iter()
+            .find(|c| c.name == name)
+            .map(|c| c.values.as_slice())
     }
 }
 
@@ -295,7 +314,11 @@ pub fn run_ball_in_bowl(
 ) -> Result<Recording, Error> {
     let spec = spec.validated()?;
     if !(loading_force_n.is_finite() && loading_force_n >= 0.0) {
-        return Err(Error::invalid("loading_force_n", loading_force_n, "must be finite and >= 0"));
+        return Err(Error::invalid(
+            "loading_force_n",
+            loading_force_n,
+            "must be finite and >= 0",
+        ));
     }
     let c = &spec.conditions;
     let cfg = BallInBowlConfig {
@@ -342,14 +365,24 @@ pub fn run_ball_in_bowl(
             task.step(force);
         }
     }
-    if let Some(i) = columns.iter().position(|c| c.iter().any(|v| !v.is_finite())) {
-        return Err(Error::internal(format!("non-finite value in channel {}", CHANNELS[i].0)));
+    if let Some(i) = columns
+        .iter()
+        .position(|c| c.iter().any(|v| !v.is_finite()))
+    {
+        return Err(Error::internal(format!(
+            "non-finite value in channel {}",
+            CHANNELS[i].0
+        )));
     }
     let count = |name: &str| {
         let i = CHANNELS.iter().position(|(n, _)| *n == name).unwrap_or(0);
         columns[i].iter().filter(|v| **v > 0.5).count() as f64 / BALL_IN_BOWL_SAMPLE_RATE_HZ
     };
-    let summary = Summary { score: task.score(), lifted_s: count("lifted"), green_s: count("green") };
+    let summary = Summary {
+        score: task.score(),
+        lifted_s: count("lifted"),
+        green_s: count("green"),
+    };
     let channels = CHANNELS
         .iter()
         .zip(columns)
@@ -412,7 +445,11 @@ mod tests {
                 loading_fraction: 0.0,
                 duration_s: 0.0,
             },
-            ParticipantSpec { group: Group::AbleBodied, ue_fma: 0, seed },
+            ParticipantSpec {
+                group: Group::AbleBodied,
+                ue_fma: 0,
+                seed,
+            },
         )
     }
 
@@ -427,7 +464,8 @@ mod tests {
     }
 
     fn channel<'a>(rec: &'a Recording, name: &str) -> &'a [f64] {
-        rec.channel(name).unwrap_or_else(|| panic!("no channel {name}"))
+        rec.channel(name)
+            .unwrap_or_else(|| panic!("no channel {name}"))
     }
 
     /// Valid seconds (arm lifted, ball not green) and the energy@frequency of the combined x/y
@@ -438,8 +476,11 @@ mod tests {
     fn valid_time_and_energy_at(rec: &Recording, centres: &[f64]) -> (f64, Vec<f64>) {
         let lifted = channel(rec, "lifted");
         let green = channel(rec, "green");
-        let valid: Vec<bool> =
-            lifted.iter().zip(green).map(|(l, g)| *l > 0.5 && *g < 0.5).collect();
+        let valid: Vec<bool> = lifted
+            .iter()
+            .zip(green)
+            .map(|(l, g)| *l > 0.5 && *g < 0.5)
+            .collect();
         let n_valid = valid.iter().filter(|v| **v).count();
         let fs = rec.sample_rate_hz;
         let n = valid.len();
@@ -448,10 +489,18 @@ mod tests {
         let mut combined = vec![0.0; bins.len()];
         for name in ["fx", "fy"] {
             let f = channel(rec, name);
-            let mean = f.iter().zip(&valid).filter(|(_, v)| **v).map(|(x, _)| x).sum::<f64>()
+            let mean = f
+                .iter()
+                .zip(&valid)
+                .filter(|(_, v)| **v)
+                .map(|(x, _)| x)
+                .sum::<f64>()
                 / n_valid.max(1) as f64;
-            let x: Vec<f64> =
-                f.iter().zip(&valid).map(|(x, v)| if *v { x - mean } else { 0.0 }).collect();
+            let x: Vec<f64> = f
+                .iter()
+                .zip(&valid)
+                .map(|(x, v)| if *v { x - mean } else { 0.0 })
+                .collect();
             let power: Vec<f64> = bins
                 .iter()
                 .map(|&k| {
@@ -499,7 +548,10 @@ mod tests {
             assert!(c.values.iter().all(|v| v.is_finite()), "{}", c.name);
         }
         for mask in ["lifted", "green"] {
-            assert!(channel(&rec, mask).iter().all(|v| *v == 0.0 || *v == 1.0), "{mask}");
+            assert!(
+                channel(&rec, mask).iter().all(|v| *v == 0.0 || *v == 1.0),
+                "{mask}"
+            );
         }
         for (k, t) in channel(&rec, "t").iter().enumerate() {
             assert_eq!(*t, k as f64 / 20.0);
@@ -511,7 +563,11 @@ mod tests {
         assert_eq!(rec.summary.lifted_s, lifted_s);
         // Haptics on: 0.5 N whenever the ball is off the bottom.
         let (hx, hy) = (channel(&rec, "haptic_fx"), channel(&rec, "haptic_fy"));
-        assert!(hx.iter().zip(hy).all(|(x, y)| (x.hypot(*y) - 0.5).abs() < 1e-9));
+        assert!(
+            hx.iter()
+                .zip(hy)
+                .all(|(x, y)| (x.hypot(*y) - 0.5).abs() < 1e-9)
+        );
         // The energy channel is the ball's energy from the recorded angles (SPEC §1).
         let h = crate::ball_in_bowl::length_for_resonance(1.0);
         let (tx, ty) = (channel(&rec, "ball_theta_x"), channel(&rec, "ball_theta_y"));
@@ -520,7 +576,10 @@ mod tests {
             let e = 9.81 * h * (1.0 - tx[i].cos() * ty[i].cos())
                 + 0.5 * h * h * (wx[i].powi(2) + wy[i].powi(2));
             assert!((channel(&rec, "ball_energy")[i] - e).abs() < 1e-12);
-            assert_eq!(channel(&rec, "green")[i], if e < 0.3 * 9.81 * h { 1.0 } else { 0.0 });
+            assert_eq!(
+                channel(&rec, "green")[i],
+                if e < 0.3 * 9.81 * h { 1.0 } else { 0.0 }
+            );
         }
     }
 
@@ -544,7 +603,10 @@ mod tests {
         assert_eq!(a, b);
         assert_ne!(channel(&a, "fx"), channel(&c, "fx"));
         assert_ne!(channel(&a, "target_x"), channel(&c, "target_x"));
-        assert_ne!(a.config_json, c.config_json, "the seed is in the configuration");
+        assert_ne!(
+            a.config_json, c.config_json,
+            "the seed is in the configuration"
+        );
     }
 
     #[test]
@@ -573,15 +635,20 @@ mod tests {
         let still = run_trial(&spec).unwrap();
         assert_eq!(channel(&still, "ball_energy")[0], 0.0);
         assert_eq!(channel(&still, "green")[0], 1.0);
-        assert!(still.summary.score >= 1, "targets collected with a still ball");
+        assert!(
+            still.summary.score >= 1,
+            "targets collected with a still ball"
+        );
         // Each collection kicks the ball, even in the still condition.
         assert!(channel(&still, "green").iter().any(|g| *g == 0.0));
         let moving = run_trial(&able_bodied(1.0, false, 3)).unwrap();
         assert_eq!(channel(&moving, "green")[0], 0.0);
-        assert!((channel(&moving, "ball_theta_x")[0].hypot(channel(&moving, "ball_theta_y")[0])
-            - std::f64::consts::PI / 3.5)
-            .abs()
-            < 1e-12);
+        assert!(
+            (channel(&moving, "ball_theta_x")[0].hypot(channel(&moving, "ball_theta_y")[0])
+                - std::f64::consts::PI / 3.5)
+                .abs()
+                < 1e-12
+        );
     }
 
     #[test]
@@ -627,7 +694,11 @@ mod tests {
                 .zip(lifted)
                 .filter(|(_, l)| **l == 1.0)
                 .fold((0.0, 0.0), |(s, n), (f, _)| (s + f, n + 1.0));
-            assert!((sum / n - load).abs() < 1.0, "{what}: mean fz {} vs load {load}", sum / n);
+            assert!(
+                (sum / n - load).abs() < 1.0,
+                "{what}: mean fz {} vs load {load}",
+                sum / n
+            );
         }
     }
 
