@@ -69,7 +69,7 @@ pub enum Command {
         /// Gateway only: the device simulator's address.
         #[arg(long, env = "DYAD_DEVICE_ADDR", default_value = "127.0.0.1:50052")]
         device_addr: SocketAddr,
-        /// Gateway only: the records service's address.
+        /// Gateway and assessment: the records service's address.
         #[arg(long, env = "DYAD_RECORDS_ADDR", default_value = "127.0.0.1:50053")]
         records_addr: SocketAddr,
         /// Gateway only: the assessment service's address.
@@ -160,7 +160,10 @@ async fn run(cmd: Command) -> anyhow::Result<()> {
                     std::fs::create_dir_all(&data_dir)?;
                     dyad_records::serve(listener, &data_dir.join("records.db"), &limits, sd).await
                 }
-                Service::Assessment => dyad_assessment::serve(listener, &limits, sd).await,
+                Service::Assessment => {
+                    let cfg = dyad_assessment::Config { records_addr: Some(records_addr) };
+                    dyad_assessment::serve(listener, &cfg, &limits, sd).await
+                }
                 Service::CommsTrainer => dyad_comms_trainer::serve(listener, &limits, sd).await,
                 Service::TaskLibrary => dyad_task_library::serve(listener, &limits, sd).await,
                 Service::Gait => dyad_gait::serve(listener, &limits, sd).await,

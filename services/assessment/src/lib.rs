@@ -3,10 +3,12 @@
 //! [`standard`] is the platform's default method. The domain code here has no gRPC in it;
 //! [`server`] maps protobuf onto it.
 
+pub mod records_link;
 pub mod server;
 pub mod standard;
+pub mod stats;
 
-pub use server::serve;
+pub use server::{Config, serve};
 
 /// Version of the scoring code, recorded with every score.
 pub const CODE_VERSION: &str = concat!("dyad-assessment ", env!("CARGO_PKG_VERSION"));

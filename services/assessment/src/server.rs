@@ -11,9 +11,18 @@ use tonic::{Request, Response, Status};
 
 use crate::standard::{self, Input, Params};
 
-/// The assessment gRPC service. Stateless: scoring is pure.
+/// How the assessment service reaches the rest of the platform.
+#[derive(Debug, Clone, Default)]
+pub struct Config {
+    /// Records, for scoring stored trials by id and for statistics over stored scores.
+    pub records_addr: Option<std::net::SocketAddr>,
+}
+
+/// The assessment gRPC service. Scoring itself is pure; records is reached over gRPC.
 #[derive(Debug, Default, Clone)]
-pub struct Service;
+pub struct Service {
+    pub records: crate::records_link::RecordsLink,
+}
 
 /// Looks a channel up by name.
 fn channel<'a>(series: &'a TimeSeries, name: &str) -> Option<&'a [f64]> {
@@ -107,10 +116,12 @@ impl pb::assessment_server::Assessment for Service {
 /// Serves the assessment service on `listener` until `shutdown` resolves.
 pub async fn serve(
     listener: TcpListener,
+    cfg: &Config,
     limits: &Limits,
     shutdown: impl Future<Output = ()> + Send,
 ) -> anyhow::Result<()> {
-    let svc = pb::assessment_server::AssessmentServer::new(Service)
+    let records = crate::records_link::RecordsLink::new(cfg.records_addr)?;
+    let svc = pb::assessment_server::AssessmentServer::new(Service { records })
         .max_decoding_message_size(MAX_MESSAGE_BYTES)
         .max_encoding_message_size(MAX_MESSAGE_BYTES);
     dyad_kit::server::serve(

@@ -2,7 +2,7 @@
 //! that moves with the robot's end-effector, with a resonant frequency set by the bowl's size.
 //!
 //! The ball is two decoupled planar pendulums (x and y) of length `h`, without damping
-//! (thesis §2.2: "there is no damping or friction in the simulated ball-in-bowl system"):
+//! (thesis ch. 2, methods: "there is no damping or friction in the simulated ball-in-bowl system"):
 //!
 //! `theta_dd = -(g/h) sin(theta) - (u/h) cos(theta)`,
 //!
@@ -40,7 +40,7 @@ pub struct BallParams {
     /// Resonant frequency of the bowl in Hz (the trial condition).
     pub resonance_hz: f64,
     /// Pendulum length h = g / (2 pi f0)^2 in m (0.995, 0.249, 0.111, 0.04 m for the study's
-    /// 0.5, 1, 1.5, 2.5 Hz; thesis §2.2).
+    /// 0.5, 1, 1.5, 2.5 Hz; thesis ch. 2, methods).
     pub length_m: f64,
     /// Gravity in m/s^2.
     pub gravity_m_per_s2: f64,
@@ -52,7 +52,7 @@ pub struct BallParams {
     pub green_height_fraction: f64,
     /// Total tilt of a kick in rad: pi / 3.5 (SPEC §1), split between the axes.
     pub kick_tilt_rad: f64,
-    /// Magnitude of the rendered haptic force in N: constant 0.5 N (thesis §2.2).
+    /// Magnitude of the rendered haptic force in N: constant 0.5 N (thesis ch. 2, methods).
     pub haptic_force_n: f64,
     /// Targets visible at once: 5 (SPEC §1; the lab's code used 3).
     pub visible_targets: usize,
@@ -129,11 +129,11 @@ impl Ball {
 
     /// Advances both axes by `dt` under bowl acceleration `u` (m/s^2).
     pub fn step(&mut self, u: [f64; 2], p: &BallParams, dt: f64) {
-        for axis in 0..2 {
+        for (axis, &u_axis) in u.iter().enumerate() {
             let (t, w) = pendulum_rk4(
                 self.theta[axis],
                 self.omega[axis],
-                u[axis],
+                u_axis,
                 p.gravity_m_per_s2,
                 p.length_m,
                 dt,
@@ -163,8 +163,8 @@ impl Ball {
 
     /// Haptic force on the hand in N: the direction of the ball's normal force on the bowl,
     /// projected on the xy plane, `(sin tx, sin ty)`, rendered at a constant magnitude
-    /// (thesis §2.2: "consistently rendered as a 0.5 N vector"). Zero when the ball is exactly
-    /// at the bottom, where that direction is undefined.
+    /// (thesis ch. 2, methods: "consistently rendered as a 0.5 N vector"). Zero when the ball
+    /// is exactly at the bottom, where that direction is undefined.
     pub fn haptic_force(&self, magnitude_n: f64) -> [f64; 2] {
         let (sx, sy) = (self.theta[0].sin(), self.theta[1].sin());
         let norm = sx.hypot(sy);
@@ -449,7 +449,7 @@ mod tests {
 
     #[test]
     fn study_lengths_give_study_resonances() {
-        // Thesis §2.2: h = 0.995, 0.249, 0.111, 0.04 m for 0.5, 1, 1.5, 2.5 Hz.
+        // Thesis ch. 2, methods: h = 0.995, 0.249, 0.111, 0.04 m for 0.5, 1, 1.5, 2.5 Hz.
         for (h, f0) in [0.995, 0.249, 0.111, 0.04]
             .into_iter()
             .zip(STUDY_RESONANCES_HZ)

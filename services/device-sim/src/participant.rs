@@ -79,9 +79,9 @@ pub struct ParticipantParams {
     /// left with a residual lag that costs most at high resonance, which haptics remove.
     pub prediction_horizon_s: f64,
     /// First-order low-pass cutoff of the motor output in Hz (the arm's bandwidth): 3.5 Hz
-    /// unaffected (open-loop ceiling 3-5 Hz, thesis §2.3), lower with impairment and loading.
+    /// unaffected (open-loop ceiling 3-5 Hz, thesis Fig. 2.4), lower with impairment and loading.
     pub motor_cutoff_hz: f64,
-    /// Largest planar force the arm produces, N (thesis §2.2: forces rarely exceed 10 N).
+    /// Largest planar force the arm produces, N (thesis ch. 2, methods: forces rarely exceed 10 N).
     pub max_planar_force_n: f64,
     /// Maximum shoulder abduction force, N: what calibration would measure; the loading
     /// condition is a fraction of it (SPEC §1).
@@ -95,7 +95,7 @@ pub struct ParticipantParams {
     /// Gain of the involuntary following of the felt haptic force (with the haptic delay):
     /// the hand adds this multiple of the felt push. It is in phase with the ball's tilt, so it
     /// moves the hand at resonance, and being late it feeds energy to the ball, a first model
-    /// of why haptics raise energy@resonance (thesis §2.4).
+    /// of why haptics raise energy@resonance (thesis ch. 2, results).
     pub haptic_following_gain: f64,
     /// Fraction of the ball's energy the stabilising control removes per ball cycle (in the
     /// linear limit the energy decays as `exp(-this * f0 * t)`): the participant corrects once
@@ -106,8 +106,11 @@ pub struct ParticipantParams {
     pub inertia_estimate_kg: f64,
     /// Arm viscosity while stabilising the ball, N s/m: keeps the bowl from drifting.
     pub hold_damping_n_s_per_m: f64,
-    /// Rhythm of target reaching, Hz (SPEC §1: a default near 1 Hz), as the natural frequency
-    /// of the reaching PD with the robot's inertia.
+    /// Natural frequency in Hz of the reaching PD (with the robot's inertia): 0.6 Hz for an
+    /// unaffected arm. SPEC §1 asks for a target-reaching rhythm near 1 Hz; a 1 Hz PD arrived
+    /// at targets so fast that its braking after the collection kick (which falls in the
+    /// valid, not-green samples) dominated the force spectrum. The rhythm of the whole
+    /// settle-and-reach cycle is not calibrated yet.
     pub reach_frequency_hz: f64,
     /// Damping ratio of target reaching.
     pub reach_damping_ratio: f64,
@@ -292,11 +295,11 @@ impl SimulatedParticipant {
             (w0 * p.prediction_horizon_s).sin(),
         );
         let mut f = [0.0; 2];
-        for axis in 0..2 {
+        for (axis, f_axis) in f.iter_mut().enumerate() {
             // Linear free-pendulum prediction over the horizon (the internal model).
             let omega_pred = -seen.theta[axis] * w0 * s + seen.omega[axis] * c;
             let u = k * h * omega_pred;
-            f[axis] = p.inertia_estimate_kg * u - p.hold_damping_n_s_per_m * obs.velocity[axis];
+            *f_axis = p.inertia_estimate_kg * u - p.hold_damping_n_s_per_m * obs.velocity[axis];
         }
         f
     }

@@ -85,7 +85,7 @@ pub fn trial_spec_from_request(req: &pb::RunTrialRequest) -> Result<TrialSpec, E
             ));
         }
     };
-    // An unspecified ball motion means "moving": the studies' main condition (thesis §2.2).
+    // An unspecified ball motion means "moving": the studies' main condition (thesis ch. 2).
     let ball = match common::BallMotion::try_from(c.ball) {
         Ok(common::BallMotion::Moving | common::BallMotion::Unspecified) => BallMotion::Moving,
         Ok(common::BallMotion::Still) => BallMotion::Still,
@@ -182,7 +182,7 @@ fn chunk(rec: &Recording, index: usize, chunk_samples: usize) -> pb::TrialChunk 
         config_json: rec.config_json.clone(),
         simulator_version: crate::SIMULATOR_VERSION.to_string(),
     });
-    let summary = (end >= total).then(|| pb::TrialSummary {
+    let summary = (end >= total).then_some(pb::TrialSummary {
         score: rec.summary.score,
         lifted_s: rec.summary.lifted_s,
         green_s: rec.summary.green_s,
@@ -376,7 +376,8 @@ mod tests {
 
     #[tokio::test]
     async fn bad_requests_are_refused_with_the_field() {
-        let cases: Vec<(Box<dyn Fn(&mut pb::RunTrialRequest)>, tonic::Code, &str)> = vec![
+        type Edit = Box<dyn Fn(&mut pb::RunTrialRequest)>;
+        let cases: Vec<(Edit, tonic::Code, &str)> = vec![
             (
                 Box::new(|r| r.conditions = None),
                 tonic::Code::InvalidArgument,

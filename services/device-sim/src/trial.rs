@@ -9,11 +9,11 @@ use crate::ball_in_bowl::{BallInBowl, BallInBowlConfig, BallParams};
 use crate::participant::{Participant, ParticipantParams, Profile, SimulatedParticipant};
 use crate::robot::{RobotParams, X, Y, Z};
 
-/// Default ball-in-bowl trial length in s (thesis §2.2: 30-second attempts).
+/// Default ball-in-bowl trial length in s (thesis ch. 2, methods: 30-second attempts).
 pub const DEFAULT_DURATION_S: f64 = 30.0;
 /// Longest trial accepted, s: bounds the work and the size of one recording.
 pub const MAX_DURATION_S: f64 = 600.0;
-/// Ball-in-bowl recording rate in Hz (thesis §3.2: forces recorded at 20 Hz).
+/// Ball-in-bowl recording rate in Hz (thesis ch. 3, methods: forces recorded at 20 Hz).
 pub const BALL_IN_BOWL_SAMPLE_RATE_HZ: f64 = 20.0;
 /// Default physics rate in Hz (SPEC §1: 1 kHz or finer).
 pub const DEFAULT_PHYSICS_RATE_HZ: f64 = 1000.0;
@@ -640,7 +640,7 @@ mod tests {
             "targets collected with a still ball"
         );
         // Each collection kicks the ball, even in the still condition.
-        assert!(channel(&still, "green").iter().any(|g| *g == 0.0));
+        assert!(channel(&still, "green").contains(&0.0));
         let moving = run_trial(&able_bodied(1.0, false, 3)).unwrap();
         assert_eq!(channel(&moving, "green")[0], 0.0);
         assert!(

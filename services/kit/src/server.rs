@@ -51,14 +51,25 @@ pub async fn serve(
     limits: &Limits,
     shutdown: impl Future<Output = ()> + Send,
 ) -> anyhow::Result<()> {
+    serve_many(listener, &[service_name], routes, limits, shutdown).await
+}
+
+/// Like [`serve`] for a server that hosts several gRPC services (all in `routes`); health
+/// reports each of `service_names` as SERVING.
+pub async fn serve_many(
+    listener: TcpListener,
+    service_names: &[&'static str],
+    routes: Routes,
+    limits: &Limits,
+    shutdown: impl Future<Output = ()> + Send,
+) -> anyhow::Result<()> {
     let addr = listener.local_addr()?;
     let (reporter, health) = tonic_health::server::health_reporter();
-    reporter
-        .set_service_status(service_name, ServingStatus::Serving)
-        .await;
-    reporter
-        .set_service_status("", ServingStatus::Serving)
-        .await;
+    for name in service_names {
+        reporter.set_service_status(*name, ServingStatus::Serving).await;
+    }
+    reporter.set_service_status("", ServingStatus::Serving).await;
+    let service_name = service_names.join(",");
 
     let reflection_v1 = tonic_reflection::server::Builder::configure()
         .register_encoded_file_descriptor_set(dyad_proto::FILE_DESCRIPTOR_SET)
@@ -74,7 +85,7 @@ pub async fn serve(
         .add_service(reflection_v1)
         .add_service(reflection_v1alpha);
 
-    tracing::info!(service = service_name, %addr, "serving");
+    tracing::info!(service = %service_name, %addr, "serving");
     tonic::transport::Server::builder()
         .timeout(Duration::from_millis(limits.request_timeout_ms))
         .concurrency_limit_per_connection(limits.concurrency_per_connection)
@@ -82,7 +93,7 @@ pub async fn serve(
         .add_routes(routes)
         .serve_with_incoming_shutdown(TcpListenerStream::new(listener), shutdown)
         .await?;
-    tracing::info!(service = service_name, %addr, "stopped");
+    tracing::info!(service = %service_name, %addr, "stopped");
     Ok(())
 }
 

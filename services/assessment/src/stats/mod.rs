@@ -1,0 +1,1 @@
+//! Study statistics over scores (SPEC §3): being written.
