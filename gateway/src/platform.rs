@@ -137,8 +137,7 @@ pub async fn start(cfg: Config) -> anyhow::Result<Platform> {
     };
     let records_db = cfg.data_dir.join("records.db");
     // Open the database before serving so a bad data dir fails start-up, not the first call.
-    let store = dyad_records::Store::open(&records_db).await?;
-    drop(store);
+    dyad_records::Store::open(&records_db).await?.close().await;
     let down = Downstream {
         device: addrs["device-sim"],
         records: addrs["records"],
