@@ -300,22 +300,23 @@ impl Store {
         let id = a.assessment_id.as_str();
         let mut tx = self.begin_write().await?;
 
-        let existing = sqlx::query(&format!(
+        let select = format!(
             "SELECT {ASSESSMENT_COLUMNS}, digest FROM clinical_assessments WHERE assessment_id = ?"
-        ))
-        .bind(id)
-        .fetch_optional(tx.conn())
-        .await
-        .map_err(db)?;
-        if let Some(row) = existing {
-            return if get::<String>(&row, "digest")? == digest {
-                Ok(Stored {
-                    record: assessment_from_row(&row)?,
-                    created: false,
-                })
-            } else {
-                Err(conflict("assessment", id))
-            };
+        );
+        if let Some(record) = repeat_of(
+            tx.conn(),
+            &select,
+            id,
+            &digest,
+            "assessment",
+            assessment_from_row,
+        )
+        .await?
+        {
+            return Ok(Stored {
+                record,
+                created: false,
+            });
         }
         if !exists(
             tx.conn(),
@@ -391,23 +392,15 @@ impl Store {
         let id = s.session_id.as_str();
         let mut tx = self.begin_write().await?;
 
-        let existing = sqlx::query(&format!(
-            "SELECT {SESSION_COLUMNS}, digest FROM sessions WHERE session_id = ?"
-        ))
-        .bind(id)
-        .fetch_optional(tx.conn())
-        .await
-        .map_err(db)?;
-        if let Some(row) = existing {
-            return if get::<String>(&row, "digest")? == digest {
-                // The stored status may have moved on since; the repeat returns it as it is.
-                Ok(Stored {
-                    record: session_from_row(&row)?,
-                    created: false,
-                })
-            } else {
-                Err(conflict("session", id))
-            };
+        let select = format!("SELECT {SESSION_COLUMNS}, digest FROM sessions WHERE session_id = ?");
+        if let Some(record) =
+            repeat_of(tx.conn(), &select, id, &digest, "session", session_from_row).await?
+        {
+            // The stored status may have moved on since; the repeat returns it as it is.
+            return Ok(Stored {
+                record,
+                created: false,
+            });
         }
         if !exists(
             tx.conn(),
@@ -718,22 +711,14 @@ impl Store {
         let id = s.score_id.as_str();
         let mut tx = self.begin_write().await?;
 
-        let existing = sqlx::query(&format!(
-            "SELECT {SCORE_COLUMNS}, digest FROM scores WHERE score_id = ?"
-        ))
-        .bind(id)
-        .fetch_optional(tx.conn())
-        .await
-        .map_err(db)?;
-        if let Some(row) = existing {
-            return if get::<String>(&row, "digest")? == digest {
-                Ok(Stored {
-                    record: score_from_row(&row)?,
-                    created: false,
-                })
-            } else {
-                Err(conflict("score", id))
-            };
+        let select = format!("SELECT {SCORE_COLUMNS}, digest FROM scores WHERE score_id = ?");
+        if let Some(record) =
+            repeat_of(tx.conn(), &select, id, &digest, "score", score_from_row).await?
+        {
+            return Ok(Stored {
+                record,
+                created: false,
+            });
         }
         if !exists(
             tx.conn(),
@@ -925,6 +910,32 @@ where
         .await
         .map_err(db)?;
     Ok(row.is_some())
+}
+
+/// The idempotency check of a create: `select` (which must return the record's columns and
+/// its `digest`) finds the stored record with this id. Same digest: the stored record (an
+/// idempotent repeat); other digest: ALREADY_EXISTS; no row: `None`, the record is new.
+async fn repeat_of<T>(
+    conn: &mut SqliteConnection,
+    select: &str,
+    id: &str,
+    digest: &str,
+    kind: &str,
+    from_row: fn(&SqliteRow) -> Result<T>,
+) -> Result<Option<T>> {
+    let Some(row) = sqlx::query(select)
+        .bind(id)
+        .fetch_optional(conn)
+        .await
+        .map_err(db)?
+    else {
+        return Ok(None);
+    };
+    if get::<String>(&row, "digest")? == digest {
+        from_row(&row).map(Some)
+    } else {
+        Err(conflict(kind, id))
+    }
 }
 
 fn conflict(kind: &str, id: &str) -> Error {
