@@ -10,6 +10,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "dyad/device/v1/device.proto",
         "dyad/records/v1/records.proto",
         "dyad/assessment/v1/assessment.proto",
+        "dyad/assessment/v1/stats.proto",
         "dyad/comms/v1/comms.proto",
         "dyad/tasks/v1/tasks.proto",
         "dyad/gait/v1/gait.proto",

@@ -116,6 +116,16 @@ pub enum Command {
         #[arg(long)]
         haptics: bool,
     },
+    /// Simulate one trial with a simulated participant and write it as CSV (synthetic data).
+    Simulate(dyad_device_sim::cli::SimulateArgs),
+    /// Score a recording from a CSV file (columns fx, fy; optional lifted, green) and print
+    /// every QADR metric as JSON. The same code as the assessment service.
+    Score(dyad_assessment::cli::ScoreArgs),
+    /// Study statistics over a long-format CSV table, printed as JSON (matches R).
+    Stats {
+        #[command(subcommand)]
+        command: dyad_assessment::stats::cli::StatsCommand,
+    },
     /// Exit 0 when the service at ADDR reports SERVING, 1 otherwise.
     Healthcheck {
         #[arg(long)]
@@ -161,7 +171,9 @@ async fn run(cmd: Command) -> anyhow::Result<()> {
                     dyad_records::serve(listener, &data_dir.join("records.db"), &limits, sd).await
                 }
                 Service::Assessment => {
-                    let cfg = dyad_assessment::Config { records_addr: Some(records_addr) };
+                    let cfg = dyad_assessment::Config {
+                        records_addr: Some(records_addr),
+                    };
                     dyad_assessment::serve(listener, &cfg, &limits, sd).await
                 }
                 Service::CommsTrainer => dyad_comms_trainer::serve(listener, &limits, sd).await,
@@ -237,6 +249,9 @@ async fn run(cmd: Command) -> anyhow::Result<()> {
             .await
             .map(|_| ())
         }
+        Command::Simulate(args) => dyad_device_sim::cli::simulate(&args),
+        Command::Score(args) => print_json(&dyad_assessment::cli::score_file(&args)?),
+        Command::Stats { command } => print_json(&dyad_assessment::stats::cli::run(&command)?),
         Command::Healthcheck {
             addr,
             service,
@@ -252,6 +267,11 @@ async fn run(cmd: Command) -> anyhow::Result<()> {
             }
         },
     }
+}
+
+fn print_json(v: &serde_json::Value) -> anyhow::Result<()> {
+    println!("{}", serde_json::to_string_pretty(v)?);
+    Ok(())
 }
 
 /// Asks `grpc.health.v1.Health/Check` at `addr`.

@@ -374,10 +374,11 @@ impl Clinic {
                 caller,
                 deadline,
                 apb::ScoreTrialRequest {
-                    series: Some(scoring_series),
+                    source: Some(apb::score_trial_request::Source::Series(scoring_series)),
                     task_frequency_hz: t.resonance_hz,
                     window_hz: block.window_hz,
                     method: apb::Method::Standard as i32,
+                    ..Default::default()
                 },
             ))
             .await

@@ -156,8 +156,12 @@ pub async fn start(cfg: Config) -> anyhow::Result<Platform> {
                 tokio::spawn(async move { dyad_records::serve(listener, &db, &limits, sd).await })
             }
             "assessment" => {
-                let cfg = dyad_assessment::Config { records_addr: Some(down.records) };
-                tokio::spawn(async move { dyad_assessment::serve(listener, &cfg, &limits, sd).await })
+                let cfg = dyad_assessment::Config {
+                    records_addr: Some(down.records),
+                };
+                tokio::spawn(
+                    async move { dyad_assessment::serve(listener, &cfg, &limits, sd).await },
+                )
             }
             "comms-trainer" => {
                 tokio::spawn(async move { dyad_comms_trainer::serve(listener, &limits, sd).await })

@@ -223,3 +223,57 @@ fn demo_refuses_bad_flags_with_a_clear_message() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("--fma"));
 }
+
+/// Kills a child process when dropped, so a failed assertion leaves no server behind.
+struct KillOnDrop(std::process::Child);
+
+impl Drop for KillOnDrop {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+#[test]
+fn every_service_serves_alone_and_answers_healthcheck() {
+    let dir = tempfile::tempdir().unwrap();
+    for service in dyad_gateway::platform::SERVICES {
+        // A free port: bind, read it, release it for the server.
+        let port = std::net::TcpListener::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port();
+        let addr = format!("127.0.0.1:{port}");
+        let _server = KillOnDrop(
+            Command::new(DYAD)
+                .args(["serve", service, "--addr", &addr, "--data-dir"])
+                .arg(dir.path())
+                .stdout(Stdio::null())
+                .stderr(Stdio::null())
+                .spawn()
+                .unwrap(),
+        );
+        // Poll (bounded: 10 s) until the process has started and answers.
+        let healthy = (0..100).any(|attempt| {
+            if attempt > 0 {
+                std::thread::sleep(std::time::Duration::from_millis(100));
+            }
+            Command::new(DYAD)
+                .args(["healthcheck", "--timeout-ms", "500", "--addr", &addr])
+                .stdout(Stdio::null())
+                .stderr(Stdio::null())
+                .status()
+                .unwrap()
+                .success()
+        });
+        assert!(
+            healthy,
+            "dyad serve {service} never reported SERVING on {addr}"
+        );
+    }
+    assert!(
+        dir.path().join("records.db").exists(),
+        "dyad serve records made its database"
+    );
+}

@@ -306,10 +306,10 @@ async fn assessment_scores_a_sinusoid_and_refuses_bad_input_over_grpc() {
     let h = Harness::start().await.unwrap();
     let mut a = h.assessment().await.unwrap();
     let score = |s: TimeSeries, f0: f64| apb::ScoreTrialRequest {
-        series: Some(s),
+        source: Some(apb::score_trial_request::Source::Series(s)),
         task_frequency_hz: f0,
         window_hz: 0.4,
-        method: 0,
+        ..Default::default()
     };
     let ok = a
         .score_trial(score(series(20.0, sine(1.5, 20.0, 600)), 1.5))

@@ -16,7 +16,7 @@
 
 use serde::Serialize;
 
-use crate::participant::Observation;
+use crate::calibration::Workspace;
 use crate::rng::{Rng, Stream};
 use crate::robot::{Robot, RobotParams, X, Y, Z};
 
@@ -58,11 +58,6 @@ pub struct BallParams {
     pub visible_targets: usize,
     /// A target is collected when the bowl centre is within this distance, m.
     pub target_radius_m: f64,
-    /// Workspace rectangle in which targets appear, m, centred on the home position. A first
-    /// stand-in for the calibrated reachable workspace (SPEC §1 calibration): +-0.15 m.
-    pub workspace_x_m: [f64; 2],
-    /// See `workspace_x_m`.
-    pub workspace_y_m: [f64; 2],
     /// A new target is not placed closer than this to the bowl, m, so a collection never
     /// triggers another one in place; after `target_placement_tries` tries the last draw is kept.
     pub target_min_distance_m: f64,
@@ -83,8 +78,6 @@ impl BallParams {
             haptic_force_n: 0.5,
             visible_targets: 5,
             target_radius_m: 0.02,
-            workspace_x_m: [-0.15, 0.15],
-            workspace_y_m: [-0.15, 0.15],
             target_min_distance_m: 0.05,
             target_placement_tries: 32,
         }
@@ -197,8 +190,14 @@ pub struct BallInBowlConfig {
     pub robot: RobotParams,
     /// Whether the haptic force is rendered.
     pub haptics: bool,
-    /// Whether the ball is kicked at the start ("moving") or rests at the bottom ("still").
-    pub kick_at_start: bool,
+    /// Whether the ball moves: kicked at the start and at every collection ("moving"), or
+    /// resting at the bottom for the whole trial ("still": thesis §2.2, "the ball rests at
+    /// the bottom of the bowl, while the participant is asked to collect targets without
+    /// needing to consider the ball's movements").
+    pub ball_moving: bool,
+    /// Where targets appear: the participant's calibrated reachable workspace (SPEC §1:
+    /// "targets are placed only inside it").
+    pub workspace: Workspace,
     /// Downward shoulder-abduction load on z in N (loading fraction times the participant's
     /// calibrated maximum abduction force); 0 means full gravity support (SPEC §1).
     pub loading_force_n: f64,
@@ -235,7 +234,7 @@ impl BallInBowl {
     pub fn new(cfg: BallInBowlConfig, seed: u64) -> Self {
         let mut rng = Rng::new(seed, Stream::Task);
         let robot = Robot::new(cfg.robot.clone(), [0.0, 0.0, 0.0]);
-        let ball = if cfg.kick_at_start {
+        let ball = if cfg.ball_moving {
             Ball::kicked(&mut rng, cfg.ball.kick_tilt_rad)
         } else {
             Ball::at_rest()
@@ -314,25 +313,22 @@ impl BallInBowl {
         nearest(&self.targets, [p[X], p[Y]]).map_or([p[X], p[Y]], |(_, t)| t)
     }
 
-    /// What the participant (simulated, replayed or real) can sense now.
-    pub fn observation(&self) -> Observation<'_> {
-        let s = self.robot.state();
-        Observation {
-            t: self.time(),
-            dt: self.dt,
-            position: s.position,
-            velocity: s.velocity,
-            lifted: self.lifted(),
-            ball_theta: self.ball.theta,
-            ball_omega: self.ball.omega,
-            ball_green: self.green(),
+    /// What the participant (simulated, replayed or real) sees of the task now.
+    pub fn view(&self) -> BallView<'_> {
+        BallView {
+            resonance_hz: self.cfg.ball.resonance_hz,
+            theta: self.ball.theta,
+            omega: self.ball.omega,
+            green: self.green(),
+            ball_moving: self.cfg.ball_moving,
             targets: &self.targets,
             target_radius_m: self.cfg.ball.target_radius_m,
-            haptic_force: self.haptic_force(),
-            haptics_on: self.cfg.haptics,
-            loading_force_n: self.cfg.loading_force_n,
-            resonance_hz: self.cfg.ball.resonance_hz,
         }
+    }
+
+    /// Mutable robot, for a device that reports its own height (`Interact`'s `z`).
+    pub fn robot_mut(&mut self) -> &mut Robot {
+        &mut self.robot
     }
 
     /// Advances one physics step with the participant's force `participant_force` (N, x y z,
@@ -374,7 +370,9 @@ impl BallInBowl {
         self.score += 1;
         let replacement = self.place_target();
         self.targets[index] = replacement;
-        self.ball = Ball::kicked(&mut self.rng, self.cfg.ball.kick_tilt_rad);
+        if self.cfg.ball_moving {
+            self.ball = Ball::kicked(&mut self.rng, self.cfg.ball.kick_tilt_rad);
+        }
         true
     }
 
@@ -384,16 +382,31 @@ impl BallInBowl {
         let p = self.robot.state().position;
         let mut candidate = [0.0, 0.0];
         for _ in 0..b.target_placement_tries.max(1) {
-            candidate = [
-                self.rng.range(b.workspace_x_m[0], b.workspace_x_m[1]),
-                self.rng.range(b.workspace_y_m[0], b.workspace_y_m[1]),
-            ];
+            candidate = self.cfg.workspace.sample(&mut self.rng);
             if (candidate[0] - p[X]).hypot(candidate[1] - p[Y]) >= b.target_min_distance_m {
                 break;
             }
         }
         candidate
     }
+}
+
+/// What the participant sees of the ball-in-bowl task.
+#[derive(Debug, Clone, Copy)]
+pub struct BallView<'a> {
+    /// The bowl's resonance in Hz (participants train on each bowl before the trials).
+    pub resonance_hz: f64,
+    /// Ball tilt angles in rad on x and y, and angular velocities in rad/s.
+    pub theta: [f64; 2],
+    pub omega: [f64; 2],
+    /// Whether the ball is green (safe).
+    pub green: bool,
+    /// Whether the ball moves in this trial (the "moving" condition).
+    pub ball_moving: bool,
+    /// Visible targets, m.
+    pub targets: &'a [[f64; 2]],
+    /// Collection radius of a target, m.
+    pub target_radius_m: f64,
 }
 
 /// Index and position of the target nearest to `p`, or `None` when there is none.
@@ -558,7 +571,8 @@ mod tests {
             ball: BallParams::for_resonance(1.0),
             robot: RobotParams::default(),
             haptics,
-            kick_at_start: kick,
+            ball_moving: kick,
+            workspace: Workspace::rectangle([-0.15, 0.15], [-0.15, 0.15]),
             loading_force_n: 0.0,
             physics_rate_hz: 1000.0,
         }
@@ -583,7 +597,8 @@ mod tests {
 
     #[test]
     fn a_green_ball_on_a_target_is_collected_and_kicked() {
-        let mut task = BallInBowl::new(config(false, false), 9);
+        let mut task = BallInBowl::new(config(false, true), 9);
+        task.ball = Ball::at_rest();
         assert!(task.green());
         assert_eq!(task.targets().len(), 5);
         // Drive the robot with a stiff PD to the nearest target while lifted.

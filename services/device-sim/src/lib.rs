@@ -1,32 +1,43 @@
 //! `dyad-device-sim`: the device simulator (SPEC §1; thesis chapters 2 and 3).
 //!
 //! It stands in for the ACT-3D robot (a HapticMASTER admittance robot with a load cell) and
-//! renders the virtual dynamic tasks. This first cut builds the ball-in-bowl task with a
-//! simulated participant; nail-and-hammer, object hit, open loop, calibration and the
-//! device-in-the-loop stream answer UNIMPLEMENTED.
+//! renders the virtual dynamic tasks: ball-in-bowl, nail-and-hammer, object hit, the
+//! open-loop test, and the calibration procedures.
 //!
 //! Domain code is pure and deterministic given a seed, with no gRPC in it:
 //! - [`robot`]: the admittance model and the haptic table;
-//! - [`ball_in_bowl`]: the ball, targets, haptic force and the task engine;
-//! - [`participant`]: the [`Participant`] trait and the simulated human operator;
-//! - [`trial`]: trial specification, validation, the run loop and the recording.
+//! - [`ball_in_bowl`], [`nail_and_hammer`], [`object_hit`], [`open_loop`]: the task engines;
+//! - [`calibration`]: arm weight, maximum abduction, reachable workspace;
+//! - [`participant`]: the [`Participant`] trait, what a participant senses, the replay;
+//! - [`human`]: the simulated human operator;
+//! - [`cohort`]: a study population like the thesis's;
+//! - [`trial`]: trial specification, validation, the period-by-period run loop, recordings.
 //!
-//! [`server`] maps the `dyad.device.v1` protobuf API onto it.
-//!
-//! Entry points: [`run_trial`] (what the server and the gateway's CLI call) and [`serve`].
+//! [`server`] maps the `dyad.device.v1` protobuf API onto it (`RunTrial`, `RunReplay`,
+//! `Interact`, `Calibrate`); [`cli`] is `dyad simulate`.
 
 pub mod ball_in_bowl;
+pub mod calibration;
+pub mod cli;
+pub mod cohort;
+pub mod human;
+pub mod interact;
+pub mod nail_and_hammer;
+pub mod object_hit;
+pub mod open_loop;
 pub mod participant;
 pub mod rng;
 pub mod robot;
 pub mod server;
 pub mod trial;
 
-pub use participant::{Observation, Participant, ParticipantParams, SimulatedParticipant};
+pub use human::{ArmParams, PersonTraits, SimulatedParticipant};
+pub use participant::{HandForces, Observation, Participant, ReplayParticipant};
 pub use server::serve;
 pub use trial::{
-    ArmRole, BallMotion, CHANNELS, Channel, Conditions, Group, ParticipantSpec, Recording, Side,
-    Summary, TrialSpec, run_ball_in_bowl, run_trial,
+    ArmRole, BallMotion, CHANNELS, Channel, Conditions, Group, ParticipantSpec, Recording, Setup,
+    Side, Summary, TaskKind, TrialRun, TrialSpec, TrialStatus, run_ball_in_bowl, run_trial,
+    run_with,
 };
 
 /// Name and version of the simulator, stored with every recording.

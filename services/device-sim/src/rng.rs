@@ -3,16 +3,10 @@
 //! reproducible from `config_json` alone).
 //!
 //! xoshiro256** (Blackman & Vigna 2018, <https://prng.di.unimi.it/>) seeded through
-//! SplitMix64, as its authors recommend; normals by the Box-Muller transform.
+//! SplitMix64 (the kit's [`dyad_kit::rng::SplitMix64`]), as its authors recommend; normals
+//! by the Box-Muller transform.
 
-/// SplitMix64 step (Steele, Lea & Flood 2014): used to expand a 64-bit seed into state.
-fn splitmix64(state: &mut u64) -> u64 {
-    *state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    let mut z = *state;
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
+use dyad_kit::rng::SplitMix64;
 
 /// Independent named streams derived from one seed, so that, e.g., the participant's noise
 /// and the task's target placement do not shift each other when one of them draws more.
@@ -20,8 +14,14 @@ fn splitmix64(state: &mut u64) -> u64 {
 pub enum Stream {
     /// Target placement and ball kicks (the task engine).
     Task = 1,
-    /// The simulated participant's motor noise.
+    /// The simulated participant's motor and timing noise.
     Participant = 2,
+    /// A person's traits (open-loop ceiling, delays, strength...), drawn once per person.
+    Person = 3,
+    /// Calibration procedures (try-to-try variation).
+    Calibration = 4,
+    /// The object-hit task's ball schedule.
+    Schedule = 5,
 }
 
 /// xoshiro256** generator with a cached second Box-Muller normal.
@@ -36,11 +36,10 @@ impl Rng {
     pub fn new(seed: u64, stream: Stream) -> Self {
         // Mix the stream id through SplitMix64 before combining, so that streams of nearby
         // seeds do not share shifted copies of one SplitMix64 sequence.
-        let mut id = stream as u64;
-        let mut sm = seed ^ splitmix64(&mut id);
+        let mut sm = SplitMix64::new(seed ^ SplitMix64::new(stream as u64).next_u64());
         let mut s = [0u64; 4];
         for word in &mut s {
-            *word = splitmix64(&mut sm);
+            *word = sm.next_u64();
         }
         if s == [0; 4] {
             // The all-zero state is the one fixed point of xoshiro; never reachable from

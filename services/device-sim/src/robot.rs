@@ -80,6 +80,13 @@ impl Robot {
         &self.state
     }
 
+    /// Sets the height to `z` m at rest on z: a device in the loop that reports its own
+    /// measured height (`Interact`'s `z`) overrides the simulated z axis this way.
+    pub fn set_z(&mut self, z: f64) {
+        self.state.position[Z] = z;
+        self.state.velocity[Z] = 0.0;
+    }
+
     /// Whether the arm is lifted above the table (SPEC §1: z > +0.01 m).
     pub fn lifted(&self) -> bool {
         self.state.position[Z] > self.params.lift_threshold_m

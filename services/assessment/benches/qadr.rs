@@ -1,0 +1,396 @@
+//! QADR scoring benchmark, side by side with the numpy reference in one run.
+//!
+//! `cargo bench -p dyad-assessment --bench qadr` (release profile) builds a study's worth of
+//! trials (1500 ball-in-bowl trials of 30 s at 20 Hz with lifted/green masks, plus 200
+//! object-hit trials of 2 min at 200 Hz), scores them with both methods on one thread and on
+//! every core, writes the same data to a temporary directory and times
+//! `python3 scripts/reference/qadr_numpy.py --bench DIR` on it (the checksums of
+//! energy@resonance must agree), then streams trials through ScoreTrials over loopback gRPC.
+//! Prints a Markdown report. Environment: `QADR_BENCH_STREAM_TRIALS` (default 30000),
+//! `QADR_BENCH_SKIP_NUMPY=1`.
+
+use std::io::Write as _;
+use std::time::Instant;
+
+use dyad_assessment::{Input, Method, Params};
+use dyad_proto::assessment::v1 as pb;
+use dyad_proto::common::v1::{Channel, TimeSeries};
+
+/// Uniform [-1, 1) from splitmix64 (the same generator as the fixtures).
+fn uniform(seed: u64, n: usize) -> Vec<f64> {
+    (1..=n as u64)
+        .map(|i| {
+            let mut z = seed.wrapping_add(i.wrapping_mul(0x9E37_79B9_7F4A_7C15));
+            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            z ^= z >> 31;
+            (z >> 11) as f64 * (1.0 / (1u64 << 53) as f64) * 2.0 - 1.0
+        })
+        .collect()
+}
+
+/// One synthetic trial: a tone at the task frequency, a target-reaching rhythm near 1 Hz, a
+/// random walk and noise; masks as runs.
+struct Trial {
+    fx: Vec<f64>,
+    fy: Vec<f64>,
+    lifted: Vec<f64>,
+    green: Vec<f64>,
+}
+
+fn trial(seed: u64, n: usize, fs: f64, f0: f64, masks: bool) -> Trial {
+    let ch = |s: u64, phase: f64| -> Vec<f64> {
+        let noise = uniform(s, n);
+        let steps = uniform(s ^ 0x5555, n);
+        let mut walk = 0.0;
+        (0..n)
+            .map(|i| {
+                let t = i as f64 / fs;
+                walk += steps[i];
+                2.0 * (2.0 * std::f64::consts::PI * f0 * t + phase).sin()
+                    + (2.0 * std::f64::consts::PI * 1.05 * t).sin()
+                    + 0.05 * walk
+                    + 0.3 * noise[i]
+            })
+            .collect()
+    };
+    let u = uniform(seed ^ 0xAAAA, n);
+    let (mut lifted, mut green) = (vec![1.0; n], vec![0.0; n]);
+    if masks {
+        // Rest on the table for the first 1.5 s; the ball settles green in a few stretches.
+        for (i, v) in lifted.iter_mut().enumerate().take((1.5 * fs) as usize) {
+            *v = if i % 7 == 0 { 1.0 } else { 0.0 };
+        }
+        let mut i = 0;
+        while i < n {
+            let len = (u[i].abs() * 3.0 * fs) as usize + 1;
+            if u[(i + 1) % n] > 0.4 {
+                for g in green.iter_mut().skip(i).take(len) {
+                    *g = 1.0;
+                }
+            }
+            i += len + (2.0 * fs) as usize;
+        }
+    }
+    Trial {
+        fx: ch(seed, 0.0),
+        fy: ch(seed.wrapping_mul(31).wrapping_add(7), 1.1),
+        lifted,
+        green,
+    }
+}
+
+struct Group {
+    name: &'static str,
+    rate: f64,
+    samples: usize,
+    f0: f64,
+    window: f64,
+    trials: Vec<Trial>,
+}
+
+fn study() -> Vec<Group> {
+    let freqs = dyad_assessment::TASK_FREQUENCIES_HZ;
+    let short = (0..1500)
+        .map(|i| trial(1000 + i as u64, 600, 20.0, freqs[i % 4], true))
+        .collect();
+    let long = (0..200)
+        .map(|i| trial(9000 + i as u64, 24_000, 200.0, 1.5, false))
+        .collect();
+    vec![
+        Group {
+            name: "ball-in-bowl 30 s @ 20 Hz",
+            rate: 20.0,
+            samples: 600,
+            f0: 1.5,
+            window: 0.6,
+            trials: short,
+        },
+        Group {
+            name: "object hit 2 min @ 200 Hz",
+            rate: 200.0,
+            samples: 24_000,
+            f0: 1.5,
+            window: 0.6,
+            trials: long,
+        },
+    ]
+}
+
+/// Scores a group; returns (seconds, checksum of energy@resonance over included trials).
+fn score_group(g: &Group, m: Method, threads: usize) -> (f64, f64) {
+    let p = Params::resonant(g.f0, g.window);
+    let t0 = Instant::now();
+    let chunk = g.trials.len().div_ceil(threads);
+    let sums: Vec<f64> = std::thread::scope(|s| {
+        let hs: Vec<_> = g
+            .trials
+            .chunks(chunk)
+            .map(|part| {
+                s.spawn(move || {
+                    let mut sum = 0.0;
+                    for t in part {
+                        let x = Input {
+                            sample_rate_hz: g.rate,
+                            fx: &t.fx,
+                            fy: &t.fy,
+                            lifted: Some(&t.lifted),
+                            green: Some(&t.green),
+                        };
+                        let sc = dyad_assessment::score(&x, &p, m).expect("valid trial");
+                        if !sc.is_excluded() {
+                            sum += sc.energy_at_resonance.unwrap_or(0.0);
+                        }
+                    }
+                    sum
+                })
+            })
+            .collect();
+        hs.into_iter().map(|h| h.join().expect("scoring thread")).collect()
+    });
+    (t0.elapsed().as_secs_f64(), sums.iter().sum())
+}
+
+/// Best of `reps` runs (the machine is shared; the minimum is the least disturbed).
+fn best(reps: usize, f: impl Fn() -> (f64, f64)) -> (f64, f64) {
+    (0..reps)
+        .map(|_| f())
+        .fold((f64::MAX, 0.0), |a, b| if b.0 < a.0 { b } else { a })
+}
+
+fn write_study(dir: &std::path::Path, groups: &[Group]) -> std::io::Result<()> {
+    let mut manifest = Vec::new();
+    for (gi, g) in groups.iter().enumerate() {
+        let file = format!("group{gi}.f64");
+        let mut w = std::io::BufWriter::new(std::fs::File::create(dir.join(&file))?);
+        for t in &g.trials {
+            for ch in [&t.fx, &t.fy, &t.lifted, &t.green] {
+                for v in ch.iter() {
+                    w.write_all(&v.to_le_bytes())?;
+                }
+            }
+        }
+        w.flush()?;
+        manifest.push(serde_json::json!({
+            "name": g.name, "file": file, "trials": g.trials.len(), "samples": g.samples,
+            "rate_hz": g.rate, "task_frequency_hz": g.f0, "window_hz": g.window,
+        }));
+    }
+    std::fs::write(
+        dir.join("manifest.json"),
+        serde_json::json!({ "groups": manifest }).to_string(),
+    )
+}
+
+fn series(t: &Trial, rate: f64) -> TimeSeries {
+    let c = |name: &str, unit: &str, v: &[f64]| Channel {
+        name: name.into(),
+        unit: unit.into(),
+        values: v.to_vec(),
+    };
+    TimeSeries {
+        sample_rate_hz: rate,
+        start_time_s: 0.0,
+        channels: vec![
+            c("fx", "N", &t.fx),
+            c("fy", "N", &t.fy),
+            c("lifted", "1", &t.lifted),
+            c("green", "1", &t.green),
+        ],
+    }
+}
+
+/// Streams `total` trials through ScoreTrials; returns (seconds, replies, scored ok).
+async fn stream(
+    url: String,
+    reqs: Vec<pb::ScoreTrialRequest>,
+    total: usize,
+) -> anyhow::Result<(f64, usize, usize)> {
+    let mut client = pb::assessment_client::AssessmentClient::connect(url)
+        .await?
+        .max_decoding_message_size(64 << 20)
+        .max_encoding_message_size(64 << 20);
+    let outbound = futures_util::stream::iter((0..total).map(move |i| {
+        let mut r = reqs[i % reqs.len()].clone();
+        r.request_id = i.to_string();
+        r
+    }));
+    let t0 = Instant::now();
+    let mut inbound = client.score_trials(outbound).await?.into_inner();
+    let (mut n, mut ok) = (0, 0);
+    while let Some(r) = inbound.message().await? {
+        if r.index as usize != n {
+            anyhow::bail!("reply {n} has index {}", r.index);
+        }
+        n += 1;
+        if matches!(r.result, Some(pb::score_trials_response::Result::Score(_))) {
+            ok += 1;
+        }
+    }
+    Ok((t0.elapsed().as_secs_f64(), n, ok))
+}
+
+fn main() -> anyhow::Result<()> {
+    // `cargo bench` passes `--bench`; nothing else is expected.
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    eprintln!("building the study...");
+    let groups = study();
+    let mut out = String::new();
+    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../..");
+
+    out += "### Scoring a study: Rust vs the numpy reference (one run)\n\n";
+    out += &format!("Rust: best of 3 runs, {cores} threads and 1 thread. numpy: one run, one thread.\n\n");
+    out += "| trials | method | Rust, all cores (ms) | Rust, 1 thread (ms) | numpy (ms) | speed-up (all cores) | speed-up (1 thread) |\n|---|---|---:|---:|---:|---:|---:|\n";
+
+    // Warm the FFT plans of every thread once, as a long-running service would be.
+    for g in &groups {
+        for m in [Method::Standard, Method::DynamicTasks] {
+            score_group(g, m, cores);
+        }
+    }
+    let mut rust = Vec::new();
+    for g in &groups {
+        for m in [Method::Standard, Method::DynamicTasks] {
+            let all = best(3, || score_group(g, m, cores));
+            let one = best(3, || score_group(g, m, 1));
+            rust.push((g.name, m, all, one));
+        }
+    }
+
+    let numpy: Option<serde_json::Value> = if std::env::var("QADR_BENCH_SKIP_NUMPY").is_ok() {
+        None
+    } else {
+        let dir = tempfile_dir()?;
+        write_study(&dir, &groups)?;
+        eprintln!("running the numpy reference...");
+        let o = std::process::Command::new("python3")
+            .arg(format!("{root}/scripts/reference/qadr_numpy.py"))
+            .arg("--bench")
+            .arg(&dir)
+            .output()?;
+        let _ = std::fs::remove_dir_all(&dir);
+        if !o.status.success() {
+            anyhow::bail!("numpy reference failed: {}", String::from_utf8_lossy(&o.stderr));
+        }
+        Some(serde_json::from_slice(&o.stdout)?)
+    };
+
+    let mut totals = [(0.0, 0.0, 0.0); 2];
+    for (gi, g) in groups.iter().enumerate() {
+        for (mi, m) in [Method::Standard, Method::DynamicTasks].into_iter().enumerate() {
+            let (_, _, all, one) = rust[gi * 2 + mi];
+            let np = numpy
+                .as_ref()
+                .map(|v| &v["groups"][gi][m.as_str()])
+                .and_then(|v| Some((v["seconds"].as_f64()?, v["checksum"].as_f64()?)));
+            if let Some((_, sum)) = np {
+                let rel = (sum - all.1).abs() / sum.abs().max(1e-300);
+                if rel > 1e-9 {
+                    anyhow::bail!("{} {m}: checksum {} vs numpy {sum}", g.name, all.1);
+                }
+            }
+            totals[mi].0 += all.0;
+            totals[mi].1 += one.0;
+            totals[mi].2 += np.map_or(f64::NAN, |x| x.0);
+            out += &format!(
+                "| {} x {} | {m} | {:.1} | {:.1} | {} | {} | {} |\n",
+                g.trials.len(),
+                g.name,
+                all.0 * 1e3,
+                one.0 * 1e3,
+                np.map_or("-".into(), |x| format!("{:.1}", x.0 * 1e3)),
+                np.map_or("-".into(), |x| format!("{:.1}x", x.0 / all.0)),
+                np.map_or("-".into(), |x| format!("{:.1}x", x.0 / one.0)),
+            );
+        }
+    }
+    for (mi, m) in [Method::Standard, Method::DynamicTasks].into_iter().enumerate() {
+        let (a, o, n) = totals[mi];
+        out += &format!(
+            "| **whole study (1700 trials)** | {m} | **{:.1}** | {:.1} | {:.1} | **{:.1}x** | {:.1}x |\n",
+            a * 1e3,
+            o * 1e3,
+            n * 1e3,
+            n / a,
+            n / o
+        );
+    }
+    out += "\nThe checksums (sum of energy@resonance over the study) of Rust and numpy agree to 1e-9.\n\n";
+
+    // Streaming over loopback gRPC.
+    let total: usize = std::env::var("QADR_BENCH_STREAM_TRIALS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(30_000);
+    let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
+    let short = &groups[0];
+    let reqs = |omit: bool, m: pb::Method| -> Vec<pb::ScoreTrialRequest> {
+        short.trials[..64]
+            .iter()
+            .enumerate()
+            .map(|(i, t)| pb::ScoreTrialRequest {
+                source: Some(pb::score_trial_request::Source::Series(series(t, short.rate))),
+                task_frequency_hz: dyad_assessment::TASK_FREQUENCIES_HZ[i % 4],
+                window_hz: 0.6,
+                method: m as i32,
+                omit_spectrum: omit,
+                ..Default::default()
+            })
+            .collect()
+    };
+    out += &format!(
+        "### ScoreTrials streaming over loopback gRPC\n\n{total} trials of 30 s at 20 Hz (fx, fy, lifted, green: 4 x 600 samples, about 19 KB per request) streamed by one client in the same process; server and client share the {cores} cores.\n\n| method | reply | seconds | trials/s |\n|---|---|---:|---:|\n"
+    );
+    let results = rt.block_on(async {
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await?;
+        let addr = listener.local_addr()?;
+        let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+        let server = tokio::spawn(async move {
+            dyad_assessment::serve(
+                listener,
+                &dyad_assessment::Config::default(),
+                &dyad_kit::server::Limits::default(),
+                async {
+                    let _ = stopped.await;
+                },
+            )
+            .await
+        });
+        let url = format!("http://{addr}");
+        // Warm-up.
+        stream(url.clone(), reqs(true, pb::Method::Standard), 2000).await?;
+        let mut res = Vec::new();
+        for (m, omit) in [
+            (pb::Method::Standard, true),
+            (pb::Method::Standard, false),
+            (pb::Method::Dynamictasks, false),
+        ] {
+            let (secs, n, ok) = stream(url.clone(), reqs(omit, m), total).await?;
+            if n != total || ok != total {
+                anyhow::bail!("streamed {total}, got {n} replies, {ok} scores");
+            }
+            res.push((m, omit, secs));
+        }
+        let _ = stop.send(());
+        server.await??;
+        anyhow::Ok(res)
+    })?;
+    for (m, omit, secs) in results {
+        out += &format!(
+            "| {} | {} | {:.2} | **{:.0}** |\n",
+            if m == pb::Method::Standard { "standard" } else { "dynamictasks" },
+            if omit { "metrics only (omit_spectrum)" } else { "metrics + spectrum" },
+            secs,
+            total as f64 / secs
+        );
+    }
+    println!("{out}");
+    Ok(())
+}
+
+/// A fresh temporary directory (std only: the bench has no tempfile dependency).
+fn tempfile_dir() -> std::io::Result<std::path::PathBuf> {
+    let d = std::env::temp_dir().join(format!("qadr-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&d)?;
+    Ok(d)
+}

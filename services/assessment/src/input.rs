@@ -1,0 +1,241 @@
+//! A trial's recording and scoring parameters, their validation, and the masking rule shared
+//! by both methods.
+//!
+//! Masking (SPEC §3; thesis §3.3.2: "timesteps where the participant is resting their arm on
+//! the haptic table or when the ball is green are not counted"): a sample is valid when the
+//! arm is lifted and the ball is not green, for the masks that are given; every sample is
+//! valid when neither mask is given.
+
+use dyad_kit::Error;
+
+use crate::{BAND_MAX_HZ, EDGE_TOLERANCE_HZ};
+
+/// Largest series scored in one call (samples per channel): 24 h at 100 Hz.
+pub const MAX_SAMPLES: usize = 8_640_000;
+
+/// Largest sample rate accepted, in Hz.
+pub const MAX_SAMPLE_RATE_HZ: f64 = 100_000.0;
+
+/// An axis "carries no motion" when the RMS of its analysed samples about their mean is at
+/// most this fraction of their largest magnitude. Far below any load cell's resolution, it
+/// separates a constant force (whose FFT is pure rounding noise, which normalization would
+/// blow up to unit energy) from real motion. See docs/qadr.md.
+pub const NO_MOTION_RMS_RATIO: f64 = 1e-12;
+
+/// An axis "carries no motion in the band" when its in-band spectral energy is at most this
+/// fraction of its total energy (Parseval): e.g. a tone above 4 Hz exactly on a bin, whose
+/// in-band content is rounding noise. See docs/qadr.md.
+pub const NO_BAND_ENERGY_RATIO: f64 = 1e-20;
+
+/// One trial's force recording and masks, borrowed from the caller.
+#[derive(Debug, Clone, Copy)]
+pub struct Input<'a> {
+    /// Sample rate in Hz.
+    pub sample_rate_hz: f64,
+    /// Participant force on x and y (N).
+    pub fx: &'a [f64],
+    pub fy: &'a [f64],
+    /// 1 where the arm is lifted above the table, 0 otherwise.
+    pub lifted: Option<&'a [f64]>,
+    /// 1 where the ball is green (safe), 0 otherwise.
+    pub green: Option<&'a [f64]>,
+}
+
+/// Parameters of the window metrics.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Params {
+    /// The task's resonant frequency f0 in Hz, in (0, 4]; `None` for tasks without a resonance
+    /// (nail-and-hammer, object hit), which get no energy@resonance.
+    pub task_frequency_hz: Option<f64>,
+    /// Window width w_f in Hz (0.4 in the validation study, 0.6 in the stroke study).
+    pub window_hz: f64,
+}
+
+impl Params {
+    /// Parameters of a resonant task at `f0` with window `w`.
+    pub fn resonant(f0: f64, w: f64) -> Params {
+        Params {
+            task_frequency_hz: Some(f0),
+            window_hz: w,
+        }
+    }
+}
+
+/// Checks the parameters, naming the request field of a bad one.
+///
+/// The window must fit in the band: `0 < w_f <= 4 Hz` (no window wider than the analysed
+/// band), and with a resonance, `[f0 - w_f/2, f0 + w_f/2]` must lie within `[0, 4]` Hz, so the
+/// resonance window is never silently truncated. energy@frequency at the fixed 0.5-2.5 Hz
+/// centres uses the same w_f and is truncated at 0 Hz when `w_f > 1` (documented).
+pub fn validate_params(p: &Params) -> Result<(), Error> {
+    let w = p.window_hz;
+    if !(w.is_finite() && w > 0.0 && w <= BAND_MAX_HZ) {
+        return Err(Error::invalid(
+            "window_hz",
+            w,
+            "must be in (0, 4] Hz: the window cannot be wider than the 0-4 Hz band",
+        ));
+    }
+    if let Some(f0) = p.task_frequency_hz {
+        if !(f0.is_finite() && f0 > 0.0 && f0 <= BAND_MAX_HZ) {
+            return Err(Error::invalid(
+                "task_frequency_hz",
+                f0,
+                "must be in (0, 4] Hz",
+            ));
+        }
+        let (lo, hi) = (f0 - w / 2.0, f0 + w / 2.0);
+        if lo < -EDGE_TOLERANCE_HZ || hi > BAND_MAX_HZ + EDGE_TOLERANCE_HZ {
+            return Err(Error::invalid(
+                "window_hz",
+                w,
+                &format!(
+                    "the window [{lo}, {hi}] Hz around task_frequency_hz = {f0} must lie within the 0-4 Hz band"
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Checks the recording, naming the field of a bad value.
+pub fn validate_input(x: &Input<'_>) -> Result<(), Error> {
+    let fs = x.sample_rate_hz;
+    if !(fs.is_finite() && fs > 0.0 && fs <= MAX_SAMPLE_RATE_HZ) {
+        return Err(Error::invalid(
+            "series.sample_rate_hz",
+            fs,
+            "must be finite, > 0 and <= 100000 Hz",
+        ));
+    }
+    let n = x.fx.len();
+    if n == 0 {
+        return Err(Error::invalid(
+            "series.channels[fx]",
+            "[]",
+            "series is empty",
+        ));
+    }
+    if n > MAX_SAMPLES {
+        return Err(Error::invalid(
+            "series.channels[fx]",
+            format!("{n} samples"),
+            "at most 8640000 samples per channel",
+        ));
+    }
+    let channels = [("fy", Some(x.fy)), ("lifted", x.lifted), ("green", x.green)];
+    for (name, c) in channels {
+        if let Some(c) = c
+            && c.len() != n
+        {
+            return Err(Error::invalid(
+                &format!("series.channels[{name}]"),
+                format!("{} samples", c.len()),
+                &format!("must have as many samples as fx ({n})"),
+            ));
+        }
+    }
+    // Fast whole-array checks first; the index of a bad value is looked for only on failure.
+    if !crate::kernels::all_finite(x.fx) {
+        dyad_kit::validate::all_finite("series.channels[fx].values", x.fx)?;
+    }
+    if !crate::kernels::all_finite(x.fy) {
+        dyad_kit::validate::all_finite("series.channels[fy].values", x.fy)?;
+    }
+    for (name, m) in [("lifted", x.lifted), ("green", x.green)] {
+        if let Some(m) = m
+            && !crate::kernels::all_binary(m)
+            && let Some(i) = m.iter().position(|v| *v != 0.0 && *v != 1.0)
+        {
+            return Err(Error::invalid(
+                &format!("series.channels[{name}].values[{i}]"),
+                m[i],
+                "masks must be 0 or 1",
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Which samples count: arm lifted and ball not green (where those masks exist).
+pub fn valid_mask(x: &Input<'_>) -> Vec<bool> {
+    (0..x.fx.len())
+        .map(|i| {
+            let lifted = x.lifted.is_none_or(|m| m[i] == 1.0);
+            let green = x.green.is_some_and(|m| m[i] == 1.0);
+            lifted && !green
+        })
+        .collect()
+}
+
+/// The masking rule as 0/1 weights (`lifted * (1 - green)`, masks validated as 0/1), so the
+/// hot loops can multiply instead of branch; `None` when every sample is valid. Borrows the
+/// lifted mask when it is the only one.
+pub fn valid_weights<'a>(x: &Input<'a>) -> Option<std::borrow::Cow<'a, [f64]>> {
+    use std::borrow::Cow;
+    match (x.lifted, x.green) {
+        (None, None) => None,
+        (Some(l), None) => Some(Cow::Borrowed(l)),
+        (None, Some(g)) => Some(Cow::Owned(g.iter().map(|g| 1.0 - g).collect())),
+        (Some(l), Some(g)) => Some(Cow::Owned(
+            l.iter().zip(g).map(|(l, g)| l * (1.0 - g)).collect(),
+        )),
+    }
+}
+
+/// The no-motion rule from an axis's sums over its `n` analysed samples: the RMS about the mean
+/// (`sqrt(ss / n)`, `ss` the sum of squared deviations) at most [`NO_MOTION_RMS_RATIO`] of the
+/// largest magnitude `peak` (always true for no samples or all zeros).
+pub fn no_motion(n: usize, ss: f64, peak: f64) -> bool {
+    n == 0 || peak == 0.0 || (ss / n as f64).sqrt() <= NO_MOTION_RMS_RATIO * peak
+}
+
+/// The no-motion rule on an axis's analysed samples: true when their RMS about their mean is
+/// at most [`NO_MOTION_RMS_RATIO`] of their largest magnitude (always true for no samples).
+pub fn is_constant(values: impl Iterator<Item = f64> + Clone) -> bool {
+    let (mut n, mut sum, mut peak) = (0usize, 0.0f64, 0.0f64);
+    for v in values.clone() {
+        n += 1;
+        sum += v;
+        peak = peak.max(v.abs());
+    }
+    if n == 0 || peak == 0.0 {
+        return true;
+    }
+    let mean = sum / n as f64;
+    let ss: f64 = values.map(|v| (v - mean) * (v - mean)).sum();
+    let rms = (ss / n as f64).sqrt();
+    rms <= NO_MOTION_RMS_RATIO * peak
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn window_must_fit_in_the_band() {
+        assert!(validate_params(&Params::resonant(1.0, 0.4)).is_ok());
+        assert!(validate_params(&Params::resonant(0.5, 1.0)).is_ok());
+        let e = validate_params(&Params::resonant(0.5, 1.2)).unwrap_err();
+        assert!(e.to_string().starts_with("window_hz = 1.2"), "{e}");
+        let e = validate_params(&Params::resonant(3.9, 0.4)).unwrap_err();
+        assert!(e.to_string().contains("within the 0-4 Hz band"), "{e}");
+        let e = validate_params(&Params {
+            task_frequency_hz: None,
+            window_hz: 4.5,
+        })
+        .unwrap_err();
+        assert!(e.to_string().starts_with("window_hz = 4.5"), "{e}");
+        // Edges exactly on the band limits are fine.
+        assert!(validate_params(&Params::resonant(3.8, 0.4)).is_ok());
+    }
+
+    #[test]
+    fn constant_detection_is_relative() {
+        assert!(is_constant([0.1; 600].into_iter()));
+        assert!(is_constant([0.0; 3].into_iter()));
+        assert!(is_constant(std::iter::empty()));
+        assert!(!is_constant([1e-6, 2e-6, 1e-6].into_iter()));
+        assert!(!is_constant([1000.0, 1000.0 + 1e-6].into_iter()));
+    }
+}

@@ -1,0 +1,159 @@
+//! Hot loops over a trial's samples, written with four independent accumulators so they
+//! pipeline (and vectorize) instead of waiting on one running sum. Summation order differs
+//! from a single running sum only in the last bits, far inside the 1e-9 parity with numpy
+//! (whose own sums are pairwise).
+
+const LANES: usize = 4;
+
+/// `max(a, b)` for finite values as one `maxsd` (`f64::max` carries NaN handling the
+/// compiler will not vectorize).
+#[inline(always)]
+fn fmax(a: f64, b: f64) -> f64 {
+    if b > a { b } else { a }
+}
+
+/// `(sum, max |v|)` of the valid samples: `weights` are 0/1 (`None` = all valid), so the sum
+/// is `sum v w` and the peak `max |v| w`.
+pub fn sum_peak(values: &[f64], weights: Option<&[f64]>) -> (f64, f64) {
+    let mut s = [0.0f64; LANES];
+    let mut p = [0.0f64; LANES];
+    match weights {
+        None => {
+            let mut it = values.chunks_exact(LANES);
+            for c in it.by_ref() {
+                for l in 0..LANES {
+                    s[l] += c[l];
+                    p[l] = fmax(p[l], c[l].abs());
+                }
+            }
+            for (l, v) in it.remainder().iter().enumerate() {
+                s[l] += v;
+                p[l] = fmax(p[l], v.abs());
+            }
+        }
+        Some(w) => {
+            let mut it = values.chunks_exact(LANES).zip(w.chunks_exact(LANES));
+            for (c, w) in it.by_ref() {
+                for l in 0..LANES {
+                    s[l] += c[l] * w[l];
+                    p[l] = fmax(p[l], c[l].abs() * w[l]);
+                }
+            }
+            let done = values.len() / LANES * LANES;
+            for (l, (v, w)) in values[done..].iter().zip(&w[done..]).enumerate() {
+                s[l] += v * w;
+                p[l] = fmax(p[l], v.abs() * w);
+            }
+        }
+    }
+    ((s[0] + s[1]) + (s[2] + s[3]), fmax(fmax(p[0], p[1]), fmax(p[2], p[3])))
+}
+
+/// Writes `(v - mean) * w` into `out` (masked samples become 0) and returns its sum of
+/// squares, the valid samples' sum of squared deviations.
+pub fn center(values: &[f64], weights: Option<&[f64]>, mean: f64, out: &mut [f64]) -> f64 {
+    let mut ss = [0.0f64; LANES];
+    let n = values.len().min(out.len());
+    let (values, out) = (&values[..n], &mut out[..n]);
+    let done = n / LANES * LANES;
+    match weights {
+        None => {
+            for (o, v) in out.chunks_exact_mut(LANES).zip(values.chunks_exact(LANES)) {
+                for l in 0..LANES {
+                    let x = v[l] - mean;
+                    o[l] = x;
+                    ss[l] += x * x;
+                }
+            }
+            for (l, (o, v)) in out[done..].iter_mut().zip(&values[done..]).enumerate() {
+                let x = v - mean;
+                *o = x;
+                ss[l] += x * x;
+            }
+        }
+        Some(w) => {
+            let w = &w[..n.min(w.len())];
+            for ((o, v), w) in out
+                .chunks_exact_mut(LANES)
+                .zip(values.chunks_exact(LANES))
+                .zip(w.chunks_exact(LANES))
+            {
+                for l in 0..LANES {
+                    let x = (v[l] - mean) * w[l];
+                    o[l] = x;
+                    ss[l] += x * x;
+                }
+            }
+            for (l, ((o, v), w)) in out[done..]
+                .iter_mut()
+                .zip(&values[done..])
+                .zip(&w[done.min(w.len())..])
+                .enumerate()
+            {
+                let x = (v - mean) * w;
+                *o = x;
+                ss[l] += x * x;
+            }
+        }
+    }
+    (ss[0] + ss[1]) + (ss[2] + ss[3])
+}
+
+/// `(sum (v - mean)^2, sum v^2)`.
+pub fn deviations(values: &[f64], mean: f64) -> (f64, f64) {
+    let mut d = [0.0f64; LANES];
+    let mut q = [0.0f64; LANES];
+    let mut it = values.chunks_exact(LANES);
+    for c in it.by_ref() {
+        for l in 0..LANES {
+            let x = c[l] - mean;
+            d[l] += x * x;
+            q[l] += c[l] * c[l];
+        }
+    }
+    for (l, v) in it.remainder().iter().enumerate() {
+        d[l] += (v - mean) * (v - mean);
+        q[l] += v * v;
+    }
+    ((d[0] + d[1]) + (d[2] + d[3]), (q[0] + q[1]) + (q[2] + q[3]))
+}
+
+/// Whether every value is finite, without an early exit so the loop vectorizes; the caller
+/// looks for the first bad index only when this fails.
+pub fn all_finite(values: &[f64]) -> bool {
+    values
+        .chunks(64)
+        .all(|c| c.iter().fold(true, |ok, v| ok & v.is_finite()))
+}
+
+/// Whether every value is 0 or 1 (same shape as [`all_finite`]).
+pub fn all_binary(values: &[f64]) -> bool {
+    values
+        .chunks(64)
+        .all(|c| c.iter().fold(true, |ok, v| ok & ((*v == 0.0) | (*v == 1.0))))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn kernels_agree_with_plain_loops() {
+        let v: Vec<f64> = (0..1003).map(|i| ((i * 7919) % 101) as f64 - 50.3).collect();
+        let w: Vec<f64> = (0..1003).map(|i| f64::from(u8::from(i % 3 != 0))).collect();
+        let (s, p) = sum_peak(&v, Some(&w));
+        let s0: f64 = v.iter().zip(&w).map(|(a, b)| a * b).sum();
+        let p0 = v.iter().zip(&w).map(|(a, b)| a.abs() * b).fold(0.0, f64::max);
+        assert!((s - s0).abs() < 1e-9 && p == p0);
+        let mut out = vec![0.0; v.len()];
+        let ss = center(&v, Some(&w), 1.5, &mut out);
+        let ss0: f64 = v.iter().zip(&w).map(|(a, b)| ((a - 1.5) * b).powi(2)).sum();
+        assert!((ss - ss0).abs() < 1e-9 * ss0);
+        assert_eq!(out[0], 0.0);
+        let (d, q) = deviations(&v, 2.0);
+        assert!((d - v.iter().map(|a| (a - 2.0).powi(2)).sum::<f64>()).abs() < 1e-8);
+        assert!((q - v.iter().map(|a| a * a).sum::<f64>()).abs() < 1e-8);
+        assert!(all_finite(&v) && !all_finite(&[1.0, f64::NAN]));
+        assert!(all_binary(&w) && !all_binary(&[0.0, 0.5]));
+    }
+}

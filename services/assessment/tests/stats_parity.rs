@@ -1,0 +1,575 @@
+//! Parity of the study statistics with R. The fixtures are written by
+//! `scripts/reference/stats_r.R` (R 4.2.2, car 3.1-1, rstatix 0.7.2) with every double at 17
+//! significant digits, so CI needs no R.
+//!
+//! Tolerance: 1e-9 relative on every reported quantity (F, p, ges, W, epsilons, t, df, CIs,
+//! r, rho, adjusted p), against R's full-precision values; our special functions are accurate
+//! to ~1e-13, so this leaves room for summation order only. A value R gives as exactly 0 must
+//! be 0 (or below 1e-300). On top, every ANOVA quantity must round to what rstatix prints
+//! (3 decimals, or 3 significant digits below 0.001) - "agreement to R's printed digits".
+
+use std::path::PathBuf;
+
+use dyad_assessment::stats::anova::rm_anova;
+use dyad_assessment::stats::cli::{self, StatsCommand};
+use dyad_assessment::stats::correlation::{SpearmanMethod, pearson, spearman};
+use dyad_assessment::stats::pairwise::{Adjust, pairwise_t};
+use dyad_assessment::stats::special;
+use dyad_assessment::stats::table::{Duplicates, LongTable, Row, WithinDesign};
+use dyad_assessment::stats::ttest::{TTestKind, t_test};
+use serde_json::Value;
+
+const REL: f64 = 1e-9;
+
+fn fixtures() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures")
+}
+
+fn load() -> Value {
+    let text =
+        std::fs::read_to_string(fixtures().join("stats_r.json")).expect("fixture stats_r.json");
+    serde_json::from_str(&text).expect("fixture is JSON")
+}
+
+fn num(v: &Value) -> f64 {
+    v.as_f64().unwrap_or_else(|| panic!("not a number: {v}"))
+}
+
+fn nums(v: &Value) -> Vec<f64> {
+    v.as_array().expect("array").iter().map(num).collect()
+}
+
+/// Relative agreement; records the worst relative error seen.
+#[track_caller]
+fn check(what: &str, ours: f64, r: f64, worst: &mut f64) {
+    let err = if r == 0.0 {
+        ours.abs()
+    } else {
+        ((ours - r) / r).abs()
+    };
+    let ok = if r == 0.0 {
+        ours.abs() < 1e-300
+    } else {
+        err <= REL
+    };
+    assert!(ok, "{what}: ours {ours:e}, R {r:e}, relative error {err:e}");
+    if r != 0.0 {
+        if err > 1e-13 && std::env::var_os("STATS_PARITY_VERBOSE").is_some() {
+            eprintln!("{what}: relative error {err:e}");
+        }
+        *worst = worst.max(err);
+    }
+}
+
+/// rstatix's `round_value(x, 3)`: round to 3 decimals, or 3 significant digits below 0.001.
+fn rstatix_round(x: f64) -> f64 {
+    if x.abs() > 1e-3 {
+        (x * 1e3).round() / 1e3
+    } else if x == 0.0 {
+        0.0
+    } else {
+        let mag = 10f64.powi(x.abs().log10().floor() as i32 - 2);
+        (x / mag).round() * mag
+    }
+}
+
+#[track_caller]
+fn check_printed(what: &str, ours: f64, printed: f64) {
+    let r = rstatix_round(ours);
+    assert!(
+        (r - printed).abs() <= 1e-12 * printed.abs().max(1e-300),
+        "{what}: ours {ours} rounds to {r}, rstatix prints {printed}"
+    );
+}
+
+#[test]
+fn distribution_functions_match_r() {
+    let f = load();
+    let d = &f["distributions"];
+    let mut worst = 0.0f64;
+    for c in d["pt"].as_array().unwrap() {
+        let (x, df) = (num(&c["x"]), num(&c["df"]));
+        let (lo, up) = special::pt(x, df);
+        check(&format!("pt({x}, {df})"), lo, num(&c["lower"]), &mut worst);
+        check(
+            &format!("pt({x}, {df}, upper)"),
+            up,
+            num(&c["upper"]),
+            &mut worst,
+        );
+    }
+    for c in d["pf"].as_array().unwrap() {
+        let (x, a, b) = (num(&c["x"]), num(&c["df1"]), num(&c["df2"]));
+        check(
+            &format!("pf({x}, {a}, {b}, upper)"),
+            special::pf_upper(x, a, b),
+            num(&c["upper"]),
+            &mut worst,
+        );
+    }
+    for c in d["pchisq"].as_array().unwrap() {
+        let (x, k) = (num(&c["x"]), num(&c["df"]));
+        check(
+            &format!("pchisq({x}, {k}, upper)"),
+            special::pchisq_upper(x, k),
+            num(&c["upper"]),
+            &mut worst,
+        );
+    }
+    for c in d["pnorm"].as_array().unwrap() {
+        let x = num(&c["x"]);
+        check(
+            &format!("pnorm({x})"),
+            special::pnorm(x).0,
+            num(&c["lower"]),
+            &mut worst,
+        );
+    }
+    for c in d["qt"].as_array().unwrap() {
+        let (p, df) = (num(&c["p"]), num(&c["df"]));
+        check(
+            &format!("qt({p}, {df})"),
+            special::qt(p, df),
+            num(&c["q"]),
+            &mut worst,
+        );
+    }
+    for c in d["qnorm"].as_array().unwrap() {
+        let p = num(&c["p"]);
+        check(
+            &format!("qnorm({p})"),
+            special::qnorm(p),
+            num(&c["q"]),
+            &mut worst,
+        );
+    }
+    eprintln!("distribution functions: worst relative error {worst:e}");
+}
+
+#[test]
+fn correlations_match_cor_test() {
+    let f = load();
+    let mut worst = 0.0f64;
+    for c in f["correlations"].as_array().unwrap() {
+        let name = c["name"].as_str().unwrap();
+        let (x, y) = (nums(&c["x"]), nums(&c["y"]));
+        let p = pearson(&x, &y, 0.95).unwrap();
+        let rp = &c["pearson"];
+        check(&format!("{name} r"), p.r, num(&rp["r"]), &mut worst);
+        check(&format!("{name} t"), p.t, num(&rp["t"]), &mut worst);
+        check(&format!("{name} pearson p"), p.p, num(&rp["p"]), &mut worst);
+        match (p.conf_int, rp["conf_int"][0].as_f64()) {
+            (Some((lo, hi)), Some(_)) => {
+                let ci = nums(&rp["conf_int"]);
+                check(&format!("{name} ci low"), lo, ci[0], &mut worst);
+                check(&format!("{name} ci high"), hi, ci[1], &mut worst);
+            }
+            (None, None) => {}
+            other => panic!("{name}: conf_int presence differs: {other:?}"),
+        }
+        let s = spearman(&x, &y).unwrap();
+        let rs = &c["spearman"];
+        check(&format!("{name} rho"), s.rho, num(&rs["rho"]), &mut worst);
+        check(&format!("{name} S"), s.s, num(&rs["s"]), &mut worst);
+        check(
+            &format!("{name} spearman p"),
+            s.p,
+            num(&rs["p"]),
+            &mut worst,
+        );
+        assert_eq!(s.ties, rs["ties"].as_bool().unwrap(), "{name} ties");
+        assert_eq!(
+            s.method != SpearmanMethod::TApproximation,
+            rs["exact"].as_bool().unwrap(),
+            "{name} method"
+        );
+    }
+    eprintln!("correlations: worst relative error {worst:e}");
+}
+
+#[test]
+fn t_tests_match_t_test() {
+    let f = load();
+    let mut worst = 0.0f64;
+    for c in f["t_tests"].as_array().unwrap() {
+        let name = c["name"].as_str().unwrap();
+        let kind = match (
+            c["paired"].as_bool().unwrap(),
+            c["var_equal"].as_bool().unwrap(),
+        ) {
+            (true, _) => TTestKind::Paired,
+            (false, true) => TTestKind::Pooled,
+            (false, false) => TTestKind::Welch,
+        };
+        let r = t_test(kind, &nums(&c["x"]), &nums(&c["y"]), 0.95).unwrap();
+        check(&format!("{name} t"), r.t, num(&c["t"]), &mut worst);
+        check(&format!("{name} df"), r.df, num(&c["df"]), &mut worst);
+        check(&format!("{name} p"), r.p, num(&c["p"]), &mut worst);
+        let ci = nums(&c["conf_int"]);
+        check(&format!("{name} ci low"), r.conf_int.0, ci[0], &mut worst);
+        check(&format!("{name} ci high"), r.conf_int.1, ci[1], &mut worst);
+        check(
+            &format!("{name} stderr"),
+            r.stderr,
+            num(&c["stderr"]),
+            &mut worst,
+        );
+        let est = nums(&c["estimate"]);
+        if kind == TTestKind::Paired {
+            check(
+                &format!("{name} mean difference"),
+                r.mean_difference,
+                est[0],
+                &mut worst,
+            );
+        } else {
+            check(&format!("{name} mean x"), r.mean_x, est[0], &mut worst);
+            check(&format!("{name} mean y"), r.mean_y, est[1], &mut worst);
+        }
+    }
+    eprintln!("t-tests: worst relative error {worst:e}");
+}
+
+fn design_table(c: &Value) -> LongTable {
+    let within: Vec<String> = c["within"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_str().unwrap().to_string())
+        .collect();
+    let rows = c["rows"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| Row {
+            subject: r["subject"].as_str().unwrap().to_string(),
+            levels: within
+                .iter()
+                .map(|w| r[w].as_str().unwrap().to_string())
+                .collect(),
+            value: num(&r["value"]),
+        })
+        .collect();
+    LongTable::new(within, rows).unwrap()
+}
+
+#[test]
+fn repeated_measures_anova_matches_rstatix() {
+    let f = load();
+    let mut worst = 0.0f64;
+    for c in f["anova"].as_array().unwrap() {
+        let name = c["name"].as_str().unwrap();
+        let d = WithinDesign::from_table(&design_table(c), Duplicates::Refuse).unwrap();
+        let a = rm_anova(&d).unwrap();
+        // R's table starts with the intercept row; ours has only the effects.
+        let effects: Vec<&Value> = c["effects"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|e| e["effect"] != "(Intercept)")
+            .collect();
+        assert_eq!(a.effects.len(), effects.len(), "{name}: number of effects");
+        for (ours, r) in a.effects.iter().zip(&effects) {
+            let what = format!("{name} {}", ours.effect);
+            assert_eq!(
+                ours.effect,
+                r["effect"].as_str().unwrap(),
+                "{name}: effect order"
+            );
+            check(&format!("{what} DFn"), ours.dfn, num(&r["dfn"]), &mut worst);
+            check(&format!("{what} DFd"), ours.dfd, num(&r["dfd"]), &mut worst);
+            check(&format!("{what} SSn"), ours.ssn, num(&r["ssn"]), &mut worst);
+            check(&format!("{what} SSd"), ours.ssd, num(&r["ssd"]), &mut worst);
+            check(&format!("{what} F"), ours.f, num(&r["f"]), &mut worst);
+            check(&format!("{what} p"), ours.p, num(&r["p"]), &mut worst);
+            check(&format!("{what} ges"), ours.ges, num(&r["ges"]), &mut worst);
+        }
+        let rm = c["mauchly"].as_array().unwrap();
+        assert_eq!(a.mauchly.len(), rm.len(), "{name}: mauchly rows");
+        for (ours, r) in a.mauchly.iter().zip(rm) {
+            assert_eq!(ours.effect, r["effect"].as_str().unwrap());
+            check(
+                &format!("{name} {} W", ours.effect),
+                ours.w,
+                num(&r["w"]),
+                &mut worst,
+            );
+            check(
+                &format!("{name} {} Mauchly p", ours.effect),
+                ours.p,
+                num(&r["p"]),
+                &mut worst,
+            );
+        }
+        let rs = c["sphericity"].as_array().unwrap();
+        assert_eq!(a.sphericity.len(), rs.len(), "{name}: sphericity rows");
+        for (ours, r) in a.sphericity.iter().zip(rs) {
+            let what = format!("{name} {}", ours.effect);
+            assert_eq!(ours.effect, r["effect"].as_str().unwrap());
+            check(
+                &format!("{what} GGe"),
+                ours.gg_epsilon,
+                num(&r["gg_epsilon"]),
+                &mut worst,
+            );
+            check(
+                &format!("{what} p[GG]"),
+                ours.p_gg,
+                num(&r["p_gg"]),
+                &mut worst,
+            );
+            check(
+                &format!("{what} HFe"),
+                ours.hf_epsilon,
+                num(&r["hf_epsilon"]),
+                &mut worst,
+            );
+            check(
+                &format!("{what} p[HF]"),
+                ours.p_hf,
+                num(&r["p_hf"]),
+                &mut worst,
+            );
+        }
+        // What rstatix prints.
+        let pr = &c["printed"];
+        for (ours, r) in a.effects.iter().zip(pr["effects"].as_array().unwrap()) {
+            let what = format!("{name} printed {}", ours.effect);
+            check_printed(&format!("{what} F"), ours.f, num(&r["f"]));
+            check_printed(&format!("{what} p"), ours.p, num(&r["p"]));
+            check_printed(&format!("{what} ges"), ours.ges, num(&r["ges"]));
+        }
+        for (ours, r) in a.mauchly.iter().zip(pr["mauchly"].as_array().unwrap()) {
+            check_printed(
+                &format!("{name} printed {} W", ours.effect),
+                ours.w,
+                num(&r["w"]),
+            );
+            check_printed(
+                &format!("{name} printed {} p", ours.effect),
+                ours.p,
+                num(&r["p"]),
+            );
+        }
+        for (ours, r) in a
+            .sphericity
+            .iter()
+            .zip(pr["sphericity"].as_array().unwrap())
+        {
+            let what = format!("{name} printed {}", ours.effect);
+            check_printed(
+                &format!("{what} GGe"),
+                ours.gg_epsilon,
+                num(&r["gg_epsilon"]),
+            );
+            check_printed(&format!("{what} p[GG]"), ours.p_gg, num(&r["p_gg"]));
+            check_printed(
+                &format!("{what} HFe"),
+                ours.hf_epsilon,
+                num(&r["hf_epsilon"]),
+            );
+            check_printed(&format!("{what} p[HF]"), ours.p_hf, num(&r["p_hf"]));
+        }
+    }
+    eprintln!("anova: worst relative error {worst:e}");
+}
+
+#[test]
+fn fixtures_cover_the_hard_cases() {
+    // The R script picks seeds so that these cases exist; make sure they still do.
+    let f = load();
+    let sph: Vec<&Value> = f["anova"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .flat_map(|c| c["sphericity"].as_array().unwrap())
+        .collect();
+    assert!(
+        sph.iter().any(|s| num(&s["hf_epsilon"]) > 1.0),
+        "a case with HF epsilon > 1"
+    );
+    let m: Vec<&Value> = f["anova"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .flat_map(|c| c["mauchly"].as_array().unwrap())
+        .collect();
+    assert!(
+        m.iter().any(|s| num(&s["p"]) < 0.01),
+        "a case with sphericity violated"
+    );
+}
+
+#[test]
+fn pairwise_t_tests_match_pairwise_t_test() {
+    let f = load();
+    let mut worst = 0.0f64;
+    for c in f["pairwise"].as_array().unwrap() {
+        let name = c["name"].as_str().unwrap();
+        let factor = c["factor"].as_str().unwrap();
+        let rows = c["rows"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|r| Row {
+                subject: r["subject"].as_str().unwrap().to_string(),
+                levels: vec![r["level"].as_str().unwrap().to_string()],
+                value: num(&r["value"]),
+            })
+            .collect();
+        let t = LongTable::new(vec![factor.to_string()], rows).unwrap();
+        let adjust = Adjust::parse(c["adjust"].as_str().unwrap()).unwrap();
+        let r = pairwise_t(
+            &t,
+            factor,
+            c["paired"].as_bool().unwrap(),
+            Some(c["pool_sd"].as_bool().unwrap()),
+            adjust,
+            Duplicates::Refuse,
+        )
+        .unwrap();
+        let expected = c["comparisons"].as_array().unwrap();
+        assert_eq!(r.comparisons.len(), expected.len(), "{name}");
+        for (ours, e) in r.comparisons.iter().zip(expected) {
+            assert_eq!(
+                (ours.a.as_str(), ours.b.as_str()),
+                (e["a"].as_str().unwrap(), e["b"].as_str().unwrap()),
+                "{name}"
+            );
+            check(
+                &format!("{name} {}-{}", ours.a, ours.b),
+                ours.p,
+                num(&e["p"]),
+                &mut worst,
+            );
+        }
+    }
+    eprintln!("pairwise: worst relative error {worst:e}");
+}
+
+#[derive(clap::Parser)]
+struct Cli {
+    #[command(subcommand)]
+    cmd: StatsCommand,
+}
+
+fn run_cli(args: &[&str]) -> Value {
+    use clap::Parser;
+    let cmd = Cli::try_parse_from(std::iter::once("stats").chain(args.iter().copied()))
+        .unwrap()
+        .cmd;
+    cli::run(&cmd).unwrap()
+}
+
+#[test]
+fn cli_matches_r_on_the_csv_fixtures() {
+    let f = load();
+    let mut worst = 0.0f64;
+    let csv = fixtures().join("stats_r_anova_2x4.csv");
+    let v = run_cli(&[
+        "anova",
+        "--csv",
+        csv.to_str().unwrap(),
+        "--subject",
+        "subject",
+        "--within",
+        "arm,resonance",
+        "--value",
+        "value",
+    ]);
+    let c = f["anova"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|c| c["name"] == "twoway_2x4")
+        .unwrap();
+    let effects: Vec<&Value> = c["effects"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|e| e["effect"] != "(Intercept)")
+        .collect();
+    for (ours, r) in v["effects"].as_array().unwrap().iter().zip(&effects) {
+        assert_eq!(ours["effect"], r["effect"]);
+        for k in ["dfn", "dfd", "f", "p", "ges"] {
+            check(
+                &format!("cli {} {k}", r["effect"]),
+                num(&ours[k]),
+                num(&r[k]),
+                &mut worst,
+            );
+        }
+    }
+    for (ours, r) in v["mauchly"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .zip(c["mauchly"].as_array().unwrap())
+    {
+        for k in ["w", "p"] {
+            check(
+                &format!("cli mauchly {k}"),
+                num(&ours[k]),
+                num(&r[k]),
+                &mut worst,
+            );
+        }
+    }
+    for (ours, r) in v["sphericity"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .zip(c["sphericity"].as_array().unwrap())
+    {
+        for k in ["gg_epsilon", "p_gg", "hf_epsilon", "p_hf"] {
+            check(
+                &format!("cli sphericity {k}"),
+                num(&ours[k]),
+                num(&r[k]),
+                &mut worst,
+            );
+        }
+    }
+
+    let csv = fixtures().join("stats_r_corr.csv");
+    let v = run_cli(&[
+        "correlate",
+        "--csv",
+        csv.to_str().unwrap(),
+        "--x",
+        "x",
+        "--y",
+        "y",
+    ]);
+    let c = f["correlations"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|c| c["name"] == "n24_edgeworth")
+        .unwrap();
+    check(
+        "cli pearson r",
+        num(&v["pearson"]["r"]),
+        num(&c["pearson"]["r"]),
+        &mut worst,
+    );
+    check(
+        "cli pearson p",
+        num(&v["pearson"]["p"]),
+        num(&c["pearson"]["p"]),
+        &mut worst,
+    );
+    check(
+        "cli spearman rho",
+        num(&v["spearman"]["rho"]),
+        num(&c["spearman"]["rho"]),
+        &mut worst,
+    );
+    check(
+        "cli spearman p",
+        num(&v["spearman"]["p"]),
+        num(&c["spearman"]["p"]),
+        &mut worst,
+    );
+    eprintln!("cli: worst relative error {worst:e}");
+}

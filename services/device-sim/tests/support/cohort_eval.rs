@@ -1,0 +1,338 @@
+//! Runs a simulated thesis cohort through the assessment library and reduces it to the
+//! numbers the calibration test checks (shared by `tests/calibration.rs` and
+//! `examples/calibrate.rs`).
+
+#![allow(dead_code)]
+
+use dyad_assessment::spectrum::combine;
+use dyad_assessment::{Input, Method, Params, Score, Spectrum};
+use dyad_device_sim::cohort::{Member, thesis_cohort};
+use dyad_device_sim::trial::{
+    ArmRole, BallMotion, Conditions, Group, ParticipantSpec, Recording, Side, TaskKind, TrialSpec,
+    run_trial,
+};
+
+pub const FREQS: [f64; 4] = [0.5, 1.0, 1.5, 2.5];
+/// Window of the validation study (thesis ch. 2: +-0.2 Hz) and the stroke study (+-0.3 Hz).
+pub const W_VALIDATION: f64 = 0.4;
+pub const W_STROKE: f64 = 0.6;
+
+fn spec(
+    m: &Member,
+    task: TaskKind,
+    f0: f64,
+    haptics: bool,
+    ball: BallMotion,
+    role: ArmRole,
+    loading: f64,
+    seed: u64,
+) -> TrialSpec {
+    let side = match (role, m.paretic_side) {
+        (ArmRole::Paretic, Some(s)) => s,
+        (ArmRole::Nonparetic, Some(Side::Left)) => Side::Right,
+        (ArmRole::Nonparetic, Some(Side::Right)) => Side::Left,
+        _ => Side::Right,
+    };
+    TrialSpec::new(
+        Conditions {
+            task,
+            resonance_hz: f0,
+            haptics,
+            ball,
+            side,
+            arm_role: role,
+            loading_fraction: loading,
+            duration_s: 0.0,
+        },
+        ParticipantSpec {
+            group: m.group,
+            ue_fma: m.ue_fma,
+            seed,
+            person_seed: Some(m.person_seed),
+        },
+    )
+}
+
+pub fn score(rec: &Recording, f0: f64, w: f64) -> Score {
+    let input = Input {
+        sample_rate_hz: rec.sample_rate_hz,
+        fx: rec.channel("fx").unwrap_or_default(),
+        fy: rec.channel("fy").unwrap_or_default(),
+        lifted: rec.channel("lifted"),
+        green: rec.channel("green"),
+    };
+    dyad_assessment::score(&input, &Params::resonant(f0, w), Method::Standard)
+        .expect("scorable recording")
+}
+
+/// Spectra summed and renormalized to unit energy (SPEC §3, percent loss), as the
+/// assessment library combines them.
+pub fn pooled(spectra: &[Spectrum]) -> Spectrum {
+    combine("spectra", spectra).expect("same grid")
+}
+
+pub fn median(v: &[f64]) -> f64 {
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    let n = s.len();
+    if n == 0 {
+        return f64::NAN;
+    }
+    if n % 2 == 1 { s[n / 2] } else { 0.5 * (s[n / 2 - 1] + s[n / 2]) }
+}
+
+pub fn mean(v: &[f64]) -> f64 {
+    v.iter().sum::<f64>() / v.len().max(1) as f64
+}
+
+/// Peak frequency of the x force over (0.5, 10] Hz by a direct DFT (the assessment's band
+/// stops at 4 Hz; the open-loop ceiling may lie above it).
+pub fn peak_frequency(rec: &Recording) -> f64 {
+    let fx = rec.channel("fx").unwrap_or_default();
+    let n = fx.len();
+    let fs = rec.sample_rate_hz;
+    let m = fx.iter().sum::<f64>() / n as f64;
+    let df = fs / n as f64;
+    let (mut best, mut best_f) = (0.0, 0.0);
+    let mut k = (0.5 / df).ceil() as usize;
+    while k as f64 * df <= 10.0 {
+        let (mut re, mut im) = (0.0, 0.0);
+        let w = std::f64::consts::TAU * k as f64 / n as f64;
+        for (j, v) in fx.iter().enumerate() {
+            let ph = w * j as f64;
+            re += (v - m) * ph.cos();
+            im -= (v - m) * ph.sin();
+        }
+        let p = re * re + im * im;
+        if p > best {
+            best = p;
+            best_f = k as f64 * df;
+        }
+        k += 1;
+    }
+    best_f
+}
+
+/// Every number the calibration test checks, for one cohort seed.
+#[derive(Debug, Clone, Default)]
+pub struct CohortReport {
+    /// Able-bodied, mean over people: [haptics off, on][task f0 index][frequency index].
+    pub energy_at_frequency: [[[f64; 4]; 4]; 2],
+    /// Able-bodied mean energy@resonance, moving ball: [haptics off, on][f0 index].
+    pub able_e_at_r: [[f64; 4]; 2],
+    /// Able-bodied mean energy@resonance with a still ball (haptics on).
+    pub able_still_e_at_r: [f64; 4],
+    /// Median percent loss at 1, 1.5, 2.5 Hz: moderate-severe, mild.
+    pub loss_moderate_severe: [f64; 3],
+    pub loss_mild: [f64; 3],
+    pub losses_moderate_severe: Vec<[f64; 3]>,
+    pub losses_mild: Vec<[f64; 3]>,
+    /// Nail-and-hammer median of the trials' median frequencies: all nonparetic arms,
+    /// moderate-severe paretic, mild paretic.
+    pub nail_nonparetic_hz: f64,
+    pub nail_moderate_severe_paretic_hz: f64,
+    pub nail_mild_paretic_hz: f64,
+    /// Open-loop peak frequency per able-bodied person.
+    pub open_loop_peaks_hz: Vec<f64>,
+    pub trials: usize,
+}
+
+/// Runs `jobs` on two threads (the machine has 2 cores), keeping order.
+fn par_map<T: Send, R: Send>(jobs: Vec<T>, f: impl Fn(T) -> R + Sync) -> Vec<R> {
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).min(4);
+    let mut slots: Vec<Option<R>> = (0..jobs.len()).map(|_| None).collect();
+    let chunks: Vec<Vec<(usize, T)>> = {
+        let mut c: Vec<Vec<(usize, T)>> = (0..threads).map(|_| Vec::new()).collect();
+        for (i, j) in jobs.into_iter().enumerate() {
+            c[i % threads].push((i, j));
+        }
+        c
+    };
+    let results: Vec<Vec<(usize, R)>> = std::thread::scope(|s| {
+        let handles: Vec<_> = chunks
+            .into_iter()
+            .map(|chunk| s.spawn(|| chunk.into_iter().map(|(i, j)| (i, f(j))).collect::<Vec<_>>()))
+            .collect();
+        handles.into_iter().map(|h| h.join().expect("worker")).collect()
+    });
+    for r in results.into_iter().flatten() {
+        slots[r.0] = Some(r.1);
+    }
+    slots.into_iter().map(|s| s.expect("every job ran")).collect()
+}
+
+#[derive(Clone, Copy)]
+enum Job {
+    Able { who: usize, f: usize, haptics: bool, ball: BallMotion },
+    Stroke { who: usize, f: usize, role: ArmRole, loading: usize },
+    Nail { who: usize, role: ArmRole, loading: usize },
+    OpenLoop { who: usize },
+}
+
+pub fn run_cohort(seed: u64) -> CohortReport {
+    let cohort = thesis_cohort(seed);
+    let able: Vec<Member> = cohort.iter().filter(|m| m.group == Group::AbleBodied).cloned().collect();
+    let stroke: Vec<Member> = cohort.iter().filter(|m| m.group == Group::Stroke).cloned().collect();
+    let loadings = [0.0, 0.35];
+    let stroke_freqs = [1.0, 1.5, 2.5];
+    let mut jobs = Vec::new();
+    for who in 0..able.len() {
+        for f in 0..4 {
+            for haptics in [false, true] {
+                jobs.push(Job::Able { who, f, haptics, ball: BallMotion::Moving });
+            }
+            jobs.push(Job::Able { who, f, haptics: true, ball: BallMotion::Still });
+        }
+        jobs.push(Job::OpenLoop { who });
+    }
+    for who in 0..stroke.len() {
+        for role in [ArmRole::Paretic, ArmRole::Nonparetic] {
+            for loading in 0..2 {
+                for f in 0..3 {
+                    jobs.push(Job::Stroke { who, f, role, loading });
+                }
+                jobs.push(Job::Nail { who, role, loading });
+            }
+        }
+    }
+    let trial_seed = |i: u64| dyad_kit::rng::derive_seed(seed ^ 0x5EED, i);
+    let indexed: Vec<(u64, Job)> = jobs.into_iter().enumerate().map(|(i, j)| (trial_seed(i as u64), j)).collect();
+    let n = indexed.len();
+    let results = par_map(indexed, |(s, job)| match job {
+        Job::Able { who, f, haptics, ball } => {
+            let rec = run_trial(&spec(&able[who], TaskKind::BallInBowl, FREQS[f], haptics, ball, ArmRole::Unaffected, 0.0, s)).expect("trial");
+            (job, Some(score(&rec, FREQS[f], W_VALIDATION)), 0.0)
+        }
+        Job::Stroke { who, f, role, loading } => {
+            let rec = run_trial(&spec(&stroke[who], TaskKind::BallInBowl, stroke_freqs[f], true, BallMotion::Moving, role, loadings[loading], s)).expect("trial");
+            (job, Some(score(&rec, stroke_freqs[f], W_STROKE)), 0.0)
+        }
+        Job::Nail { who, role, loading } => {
+            let rec = run_trial(&spec(&stroke[who], TaskKind::NailAndHammer, 0.0, true, BallMotion::Moving, role, loadings[loading], s)).expect("trial");
+            let sc = score(&rec, 2.0, W_STROKE);
+            let m = sc.median_frequency_hz;
+            (job, None, m)
+        }
+        Job::OpenLoop { who } => {
+            let rec = run_trial(&spec(&able[who], TaskKind::OpenLoop, 0.0, false, BallMotion::Moving, ArmRole::Unaffected, 0.0, s)).expect("trial");
+            (job, None, peak_frequency(&rec))
+        }
+    });
+    let mut r = CohortReport { trials: n, ..Default::default() };
+    let mut ef: Vec<Vec<Vec<[f64; 4]>>> = vec![vec![Vec::new(); 4]; 2];
+    let mut er: Vec<Vec<Vec<f64>>> = vec![vec![Vec::new(); 4]; 2];
+    let mut still: Vec<Vec<f64>> = vec![Vec::new(); 4];
+    // stroke spectra: [who][role 0 paretic 1 nonparetic][f] -> spectra of both loadings
+    let mut spectra: Vec<Vec<Vec<Vec<Spectrum>>>> = vec![vec![vec![Vec::new(); 3]; 2]; stroke.len()];
+    let (mut nail_np, mut nail_ms, mut nail_mild) = (Vec::new(), Vec::new(), Vec::new());
+    for (job, sc, value) in results {
+        match job {
+            Job::Able { f, haptics, ball, .. } => {
+                let sc = sc.expect("score");
+                match ball {
+                    BallMotion::Moving => {
+                        ef[usize::from(haptics)][f].push(sc.energy_at_frequency.map(|e| e.1));
+                        er[usize::from(haptics)][f].push(sc.energy_at_resonance.unwrap_or(0.0));
+                    }
+                    BallMotion::Still => still[f].push(sc.energy_at_resonance.unwrap_or(0.0)),
+                }
+            }
+            Job::Stroke { who, f, role, .. } => {
+                let sc = sc.expect("score");
+                let ri = usize::from(role == ArmRole::Nonparetic);
+                spectra[who][ri][f].push(sc.spectrum);
+            }
+            Job::Nail { who, role, .. } => match role {
+                ArmRole::Nonparetic => nail_np.push(value),
+                _ if stroke[who].moderate_severe() => nail_ms.push(value),
+                _ => nail_mild.push(value),
+            },
+            Job::OpenLoop { .. } => r.open_loop_peaks_hz.push(value),
+        }
+    }
+    for h in 0..2 {
+        for f in 0..4 {
+            for k in 0..4 {
+                let v: Vec<f64> = ef[h][f].iter().map(|e| e[k]).collect();
+                r.energy_at_frequency[h][f][k] = mean(&v);
+            }
+            r.able_e_at_r[h][f] = mean(&er[h][f]);
+        }
+    }
+    for f in 0..4 {
+        r.able_still_e_at_r[f] = mean(&still[f]);
+    }
+    for (who, m) in stroke.iter().enumerate() {
+        let mut loss = [0.0; 3];
+        for (f, f0) in stroke_freqs.iter().enumerate() {
+            let e = |ri: usize| {
+                pooled(&spectra[who][ri][f]).energy_within(*f0, W_STROKE)
+            };
+            let (p, np) = (e(0), e(1));
+            loss[f] = (np - p) / np * 100.0;
+        }
+        if m.moderate_severe() {
+            r.losses_moderate_severe.push(loss);
+        } else {
+            r.losses_mild.push(loss);
+        }
+    }
+    for f in 0..3 {
+        r.loss_moderate_severe[f] = median(&r.losses_moderate_severe.iter().map(|l| l[f]).collect::<Vec<_>>());
+        r.loss_mild[f] = median(&r.losses_mild.iter().map(|l| l[f]).collect::<Vec<_>>());
+    }
+    r.nail_nonparetic_hz = median(&nail_np);
+    r.nail_moderate_severe_paretic_hz = median(&nail_ms);
+    r.nail_mild_paretic_hz = median(&nail_mild);
+    r
+}
+
+/// Every trend the calibration test asserts; the failures, described (empty when all hold).
+pub fn check(r: &CohortReport) -> Vec<String> {
+    let mut bad = Vec::new();
+    for h in 0..2 {
+        for f in 0..4 {
+            let e = r.energy_at_frequency[h][f];
+            for k in 0..4 {
+                if k != f && e[f] <= e[k] {
+                    bad.push(format!("haptics {h} task {} Hz: E@F {e:?} not peaked at resonance", FREQS[f]));
+                }
+            }
+        }
+    }
+    for f in 0..3 {
+        if r.able_e_at_r[1][f] <= r.able_e_at_r[0][f] {
+            bad.push(format!("{} Hz: haptics do not raise E@R ({:.3} vs {:.3})", FREQS[f], r.able_e_at_r[1][f], r.able_e_at_r[0][f]));
+        }
+    }
+    for f in 0..4 {
+        if r.able_still_e_at_r[f] >= r.able_e_at_r[1][f] {
+            bad.push(format!("{} Hz: still ball E@R {:.3} >= moving {:.3}", FREQS[f], r.able_still_e_at_r[f], r.able_e_at_r[1][f]));
+        }
+    }
+    let ms = r.loss_moderate_severe;
+    let ranges = [(-10.0, 10.0), (0.0, 25.0), (25.0, 60.0)];
+    for (i, (lo, hi)) in ranges.iter().enumerate() {
+        if !(ms[i] >= *lo && ms[i] <= *hi) {
+            bad.push(format!("moderate-severe median loss at {} Hz = {:.1} % not in [{lo}, {hi}]", [1.0, 1.5, 2.5][i], ms[i]));
+        }
+        if !(r.loss_mild[i].abs() <= 15.0) {
+            bad.push(format!("mild median loss at {} Hz = {:.1} %", [1.0, 1.5, 2.5][i], r.loss_mild[i]));
+        }
+    }
+    if !(1.8..=2.3).contains(&r.nail_nonparetic_hz) {
+        bad.push(format!("nail nonparetic median frequency {:.2} Hz", r.nail_nonparetic_hz));
+    }
+    if r.nail_moderate_severe_paretic_hz > r.nail_nonparetic_hz - 0.2 {
+        bad.push(format!(
+            "nail moderate-severe paretic {:.2} Hz not 0.2 Hz below nonparetic {:.2}",
+            r.nail_moderate_severe_paretic_hz, r.nail_nonparetic_hz
+        ));
+    }
+    for p in &r.open_loop_peaks_hz {
+        if !(3.0..=5.0).contains(p) {
+            bad.push(format!("open-loop peak {p:.2} Hz"));
+        }
+    }
+    bad
+}
