@@ -413,27 +413,29 @@ def build_fixture(seed):
 # Benchmark
 
 
-def bench(directory):
+def bench(directory, repeat):
+    """Best of `repeat` runs per group and method: wall time and this thread's CPU time (the
+    latter is not inflated by other processes on a shared machine)."""
     with open(f"{directory}/manifest.json") as fh:
         manifest = json.load(fh)
-    out = {"numpy": np.__version__, "groups": []}
-    total = {"standard": 0.0, "dynamictasks": 0.0}
+    out = {"numpy": np.__version__, "repeat": repeat, "groups": []}
     for g in manifest["groups"]:
         data = np.fromfile(f"{directory}/{g['file']}", dtype="<f8").reshape(g["trials"], 4, g["samples"])
         res = {"name": g["name"], "trials": g["trials"], "samples": g["samples"]}
         for method in ("standard", "dynamictasks"):
-            t0 = time.perf_counter()
-            checksum = 0.0
-            for t in range(g["trials"]):
-                fx, fy, lifted, green = data[t]
-                r = score(method, fx, fy, lifted, green, g["rate_hz"], g["task_frequency_hz"], g["window_hz"])
-                if r.get("excluded") is None:
-                    checksum += r["energy_at_resonance"]
-            dt = time.perf_counter() - t0
-            total[method] += dt
-            res[method] = {"seconds": dt, "checksum": checksum}
+            best_wall, best_cpu, checksum = math.inf, math.inf, 0.0
+            for _ in range(repeat):
+                w0, c0 = time.perf_counter(), time.thread_time()
+                checksum = 0.0
+                for t in range(g["trials"]):
+                    fx, fy, lifted, green = data[t]
+                    r = score(method, fx, fy, lifted, green, g["rate_hz"], g["task_frequency_hz"], g["window_hz"])
+                    if r.get("excluded") is None:
+                        checksum += r["energy_at_resonance"]
+                best_wall = min(best_wall, time.perf_counter() - w0)
+                best_cpu = min(best_cpu, time.thread_time() - c0)
+            res[method] = {"seconds": best_wall, "cpu_seconds": best_cpu, "checksum": checksum}
         out["groups"].append(res)
-    out["total_seconds"] = total
     json.dump(out, sys.stdout)
     print()
 
@@ -443,6 +445,7 @@ def main():
     ap.add_argument("--fixture", help="write the JSON fixture here")
     ap.add_argument("--seed", type=int, default=20240607)
     ap.add_argument("--bench", help="time the reference on the study in this directory")
+    ap.add_argument("--repeat", type=int, default=3, help="with --bench: best of this many runs")
     a = ap.parse_args()
     if a.fixture:
         fx = build_fixture(a.seed)
@@ -451,7 +454,7 @@ def main():
             fh.write("\n")
         print(f"wrote {a.fixture}: {len(fx['cases'])} cases, {len(fx['groups'])} groups")
     elif a.bench:
-        bench(a.bench)
+        bench(a.bench, a.repeat)
     else:
         ap.error("give --fixture FILE or --bench DIR")
 

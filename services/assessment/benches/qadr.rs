@@ -117,38 +117,73 @@ fn study() -> Vec<Group> {
     ]
 }
 
-/// Scores a group; returns (seconds, checksum of energy@resonance over included trials).
-fn score_group(g: &Group, m: Method, threads: usize) -> (f64, f64) {
+/// (wall seconds, checksum) of a run on the pool.
+type WallSum = (f64, f64);
+/// (wall seconds, CPU seconds, checksum) of a run on one thread.
+type CpuRun = (f64, f64, f64);
+
+/// Sums energy@resonance over the included trials of `trials`.
+fn score_trials(g: &Group, trials: &[Trial], m: Method) -> f64 {
     let p = Params::resonant(g.f0, g.window);
-    let t0 = Instant::now();
-    let chunk = g.trials.len().div_ceil(threads);
-    let sums: Vec<f64> = std::thread::scope(|s| {
-        let hs: Vec<_> = g
-            .trials
-            .chunks(chunk)
-            .map(|part| {
+    let mut sum = 0.0;
+    for t in trials {
+        let x = Input {
+            sample_rate_hz: g.rate,
+            fx: &t.fx,
+            fy: &t.fy,
+            lifted: Some(&t.lifted),
+            green: Some(&t.green),
+        };
+        let sc = dyad_assessment::score(&x, &p, m).expect("valid trial");
+        if !sc.is_excluded() {
+            sum += sc.energy_at_resonance.unwrap_or(0.0);
+        }
+    }
+    sum
+}
+
+/// Worker threads that live through the whole benchmark, as a service's blocking pool does
+/// (threads spawned per run would pay for fresh FFT buffers every time).
+struct Pool<'a> {
+    jobs: Vec<std::sync::mpsc::Sender<(&'a Group, Method, usize, usize)>>,
+    done: std::sync::mpsc::Receiver<f64>,
+}
+
+impl<'a> Pool<'a> {
+    fn new(s: &'a std::thread::Scope<'a, '_>, threads: usize) -> Pool<'a> {
+        let (done_tx, done) = std::sync::mpsc::channel();
+        let jobs = (0..threads)
+            .map(|_| {
+                let (tx, rx) = std::sync::mpsc::channel::<(&'a Group, Method, usize, usize)>();
+                let done_tx = done_tx.clone();
                 s.spawn(move || {
-                    let mut sum = 0.0;
-                    for t in part {
-                        let x = Input {
-                            sample_rate_hz: g.rate,
-                            fx: &t.fx,
-                            fy: &t.fy,
-                            lifted: Some(&t.lifted),
-                            green: Some(&t.green),
-                        };
-                        let sc = dyad_assessment::score(&x, &p, m).expect("valid trial");
-                        if !sc.is_excluded() {
-                            sum += sc.energy_at_resonance.unwrap_or(0.0);
-                        }
+                    while let Ok((g, m, a, b)) = rx.recv() {
+                        let _ = done_tx.send(score_trials(g, &g.trials[a..b], m));
                     }
-                    sum
-                })
+                });
+                tx
             })
             .collect();
-        hs.into_iter().map(|h| h.join().expect("scoring thread")).collect()
-    });
-    (t0.elapsed().as_secs_f64(), sums.iter().sum())
+        Pool { jobs, done }
+    }
+
+    /// Scores a group split across the workers; returns (seconds, checksum).
+    fn score(&self, g: &'a Group, m: Method) -> (f64, f64) {
+        let t0 = Instant::now();
+        let chunk = g.trials.len().div_ceil(self.jobs.len());
+        let mut sent = 0;
+        for (i, tx) in self.jobs.iter().enumerate() {
+            let (a, b) = (
+                (i * chunk).min(g.trials.len()),
+                ((i + 1) * chunk).min(g.trials.len()),
+            );
+            if a < b && tx.send((g, m, a, b)).is_ok() {
+                sent += 1;
+            }
+        }
+        let sum: f64 = (0..sent).filter_map(|_| self.done.recv().ok()).sum();
+        (t0.elapsed().as_secs_f64(), sum)
+    }
 }
 
 /// Best of `reps` runs (the machine is shared; the minimum is the least disturbed).
@@ -156,6 +191,27 @@ fn best(reps: usize, f: impl Fn() -> (f64, f64)) -> (f64, f64) {
     (0..reps)
         .map(|_| f())
         .fold((f64::MAX, 0.0), |a, b| if b.0 < a.0 { b } else { a })
+}
+
+/// CPU time this thread has run, in seconds (Linux `/proc/thread-self/schedstat`, in ns): not
+/// inflated by other processes sharing the cores, unlike wall time. `None` elsewhere.
+fn thread_cpu() -> Option<f64> {
+    let s = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    let ns: f64 = s.split_whitespace().next()?.parse().ok()?;
+    Some(ns * 1e-9)
+}
+
+/// Scores a group on this thread: (wall seconds, CPU seconds, checksum).
+fn score_group_here(g: &Group, m: Method) -> (f64, f64, f64) {
+    let c0 = thread_cpu();
+    let t0 = Instant::now();
+    let sum = score_trials(g, &g.trials, m);
+    let wall = t0.elapsed().as_secs_f64();
+    let cpu = match (c0, thread_cpu()) {
+        (Some(a), Some(b)) => b - a,
+        _ => wall,
+    };
+    (wall, cpu, sum)
 }
 
 fn write_study(dir: &std::path::Path, groups: &[Group]) -> std::io::Result<()> {
@@ -239,23 +295,36 @@ fn main() -> anyhow::Result<()> {
     let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../..");
 
     out += "### Scoring a study: Rust vs the numpy reference (one run)\n\n";
-    out += &format!("Rust: best of 3 runs, {cores} threads and 1 thread. numpy: one run, one thread.\n\n");
-    out += "| trials | method | Rust, all cores (ms) | Rust, 1 thread (ms) | numpy (ms) | speed-up (all cores) | speed-up (1 thread) |\n|---|---|---:|---:|---:|---:|---:|\n";
+    out += &format!(
+        "Best of 5 runs (Rust) and of 3 runs (numpy). *Wall* is elapsed time, Rust on all {cores} cores \
+         (trials split between threads); *CPU* is the scoring thread's own CPU time on one thread, \
+         which other processes on a shared machine do not inflate. numpy's FFT is single-threaded.\n\n"
+    );
+    out += "| trials | method | Rust wall, all cores (ms) | Rust CPU, 1 thread (ms) | numpy wall (ms) | numpy CPU (ms) | speed-up, wall | speed-up, CPU |\n|---|---|---:|---:|---:|---:|---:|---:|\n";
 
-    // Warm the FFT plans of every thread once, as a long-running service would be.
-    for g in &groups {
-        for m in [Method::Standard, Method::DynamicTasks] {
-            score_group(g, m, cores);
+    let rust: Vec<(WallSum, CpuRun)> = std::thread::scope(|s| {
+        let pool = Pool::new(s, cores);
+        // Warm the FFT plans and buffers once, as a long-running service would be.
+        for g in &groups {
+            for m in [Method::Standard, Method::DynamicTasks] {
+                pool.score(g, m);
+                score_group_here(g, m);
+            }
         }
-    }
-    let mut rust = Vec::new();
-    for g in &groups {
-        for m in [Method::Standard, Method::DynamicTasks] {
-            let all = best(3, || score_group(g, m, cores));
-            let one = best(3, || score_group(g, m, 1));
-            rust.push((g.name, m, all, one));
+        let mut rust = Vec::new();
+        for g in &groups {
+            for m in [Method::Standard, Method::DynamicTasks] {
+                let all = best(5, || pool.score(g, m));
+                let one = (0..5)
+                    .map(|_| score_group_here(g, m))
+                    .fold((f64::MAX, f64::MAX, 0.0), |a, b| {
+                        (a.0.min(b.0), a.1.min(b.1), b.2)
+                    });
+                rust.push((all, one));
+            }
         }
-    }
+        rust
+    });
 
     let numpy: Option<serde_json::Value> = if std::env::var("QADR_BENCH_SKIP_NUMPY").is_ok() {
         None
@@ -270,66 +339,92 @@ fn main() -> anyhow::Result<()> {
             .output()?;
         let _ = std::fs::remove_dir_all(&dir);
         if !o.status.success() {
-            anyhow::bail!("numpy reference failed: {}", String::from_utf8_lossy(&o.stderr));
+            anyhow::bail!(
+                "numpy reference failed: {}",
+                String::from_utf8_lossy(&o.stderr)
+            );
         }
         Some(serde_json::from_slice(&o.stdout)?)
     };
 
-    let mut totals = [(0.0, 0.0, 0.0); 2];
+    // (Rust wall, Rust CPU, numpy wall, numpy CPU) per method.
+    let mut totals = [(0.0, 0.0, 0.0, 0.0); 2];
+    let ms = |x: f64| format!("{:.1}", x * 1e3);
     for (gi, g) in groups.iter().enumerate() {
-        for (mi, m) in [Method::Standard, Method::DynamicTasks].into_iter().enumerate() {
-            let (_, _, all, one) = rust[gi * 2 + mi];
+        for (mi, m) in [Method::Standard, Method::DynamicTasks]
+            .into_iter()
+            .enumerate()
+        {
+            let (all, one) = rust[gi * 2 + mi];
             let np = numpy
                 .as_ref()
                 .map(|v| &v["groups"][gi][m.as_str()])
-                .and_then(|v| Some((v["seconds"].as_f64()?, v["checksum"].as_f64()?)));
-            if let Some((_, sum)) = np {
+                .and_then(|v| {
+                    Some((
+                        v["seconds"].as_f64()?,
+                        v["cpu_seconds"].as_f64()?,
+                        v["checksum"].as_f64()?,
+                    ))
+                });
+            if let Some((_, _, sum)) = np {
                 let rel = (sum - all.1).abs() / sum.abs().max(1e-300);
                 if rel > 1e-9 {
                     anyhow::bail!("{} {m}: checksum {} vs numpy {sum}", g.name, all.1);
                 }
             }
-            totals[mi].0 += all.0;
-            totals[mi].1 += one.0;
-            totals[mi].2 += np.map_or(f64::NAN, |x| x.0);
+            let (nw, nc) = np.map_or((f64::NAN, f64::NAN), |x| (x.0, x.1));
+            let t = &mut totals[mi];
+            t.0 += all.0;
+            t.1 += one.1;
+            t.2 += nw;
+            t.3 += nc;
             out += &format!(
-                "| {} x {} | {m} | {:.1} | {:.1} | {} | {} | {} |\n",
+                "| {} x {} | {m} | {} | {} | {} | {} | {:.1}x | {:.1}x |\n",
                 g.trials.len(),
                 g.name,
-                all.0 * 1e3,
-                one.0 * 1e3,
-                np.map_or("-".into(), |x| format!("{:.1}", x.0 * 1e3)),
-                np.map_or("-".into(), |x| format!("{:.1}x", x.0 / all.0)),
-                np.map_or("-".into(), |x| format!("{:.1}x", x.0 / one.0)),
+                ms(all.0),
+                ms(one.1),
+                ms(nw),
+                ms(nc),
+                nw / all.0,
+                nc / one.1,
             );
         }
     }
-    for (mi, m) in [Method::Standard, Method::DynamicTasks].into_iter().enumerate() {
-        let (a, o, n) = totals[mi];
+    for (mi, m) in [Method::Standard, Method::DynamicTasks]
+        .into_iter()
+        .enumerate()
+    {
+        let (rw, rc, nw, nc) = totals[mi];
         out += &format!(
-            "| **whole study (1700 trials)** | {m} | **{:.1}** | {:.1} | {:.1} | **{:.1}x** | {:.1}x |\n",
-            a * 1e3,
-            o * 1e3,
-            n * 1e3,
-            n / a,
-            n / o
+            "| **whole study (1700 trials)** | {m} | **{}** | **{}** | {} | {} | **{:.1}x** | **{:.1}x** |\n",
+            ms(rw),
+            ms(rc),
+            ms(nw),
+            ms(nc),
+            nw / rw,
+            nc / rc
         );
     }
-    out += "\nThe checksums (sum of energy@resonance over the study) of Rust and numpy agree to 1e-9.\n\n";
+    out += "\nThe checksums (sum of energy@resonance over each group) of Rust and numpy agree to 1e-9.\n\n";
 
     // Streaming over loopback gRPC.
     let total: usize = std::env::var("QADR_BENCH_STREAM_TRIALS")
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(30_000);
-    let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()?;
     let short = &groups[0];
     let reqs = |omit: bool, m: pb::Method| -> Vec<pb::ScoreTrialRequest> {
         short.trials[..64]
             .iter()
             .enumerate()
             .map(|(i, t)| pb::ScoreTrialRequest {
-                source: Some(pb::score_trial_request::Source::Series(series(t, short.rate))),
+                source: Some(pb::score_trial_request::Source::Series(series(
+                    t, short.rate,
+                ))),
                 task_frequency_hz: dyad_assessment::TASK_FREQUENCIES_HZ[i % 4],
                 window_hz: 0.6,
                 method: m as i32,
@@ -378,8 +473,16 @@ fn main() -> anyhow::Result<()> {
     for (m, omit, secs) in results {
         out += &format!(
             "| {} | {} | {:.2} | **{:.0}** |\n",
-            if m == pb::Method::Standard { "standard" } else { "dynamictasks" },
-            if omit { "metrics only (omit_spectrum)" } else { "metrics + spectrum" },
+            if m == pb::Method::Standard {
+                "standard"
+            } else {
+                "dynamictasks"
+            },
+            if omit {
+                "metrics only (omit_spectrum)"
+            } else {
+                "metrics + spectrum"
+            },
             secs,
             total as f64 / secs
         );

@@ -79,10 +79,15 @@ pub fn parse_csv(name: &str, text: &str) -> anyhow::Result<CsvTrial> {
             names.join(",")
         );
     };
-    let cols: Vec<(&str, usize)> = [("fx", Some(fx_i)), ("fy", Some(fy_i)), ("lifted", find("lifted")), ("green", find("green"))]
-        .into_iter()
-        .filter_map(|(c, i)| i.map(|i| (c, i)))
-        .collect();
+    let cols: Vec<(&str, usize)> = [
+        ("fx", Some(fx_i)),
+        ("fy", Some(fy_i)),
+        ("lifted", find("lifted")),
+        ("green", find("green")),
+    ]
+    .into_iter()
+    .filter_map(|(c, i)| i.map(|i| (c, i)))
+    .collect();
     let mut values: Vec<Vec<f64>> = vec![Vec::new(); cols.len()];
     for (i, line) in lines {
         if line.trim().is_empty() {
@@ -131,7 +136,10 @@ pub fn read_csv(path: &Path) -> anyhow::Result<CsvTrial> {
     let name = path.display().to_string();
     let meta = std::fs::metadata(path).with_context(|| format!("cannot read {name}"))?;
     if meta.len() > MAX_CSV_BYTES {
-        bail!("{name}: {} bytes is larger than the 2 GiB limit", meta.len());
+        bail!(
+            "{name}: {} bytes is larger than the 2 GiB limit",
+            meta.len()
+        );
     }
     let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {name}"))?;
     parse_csv(&name, &text)
@@ -193,7 +201,11 @@ mod tests {
     }
 
     fn sine_csv(extra: bool) -> String {
-        let mut s = String::from(if extra { "t, fx ,fy,z,lifted,green\n" } else { "fx,fy\n" });
+        let mut s = String::from(if extra {
+            "t, fx ,fy,z,lifted,green\n"
+        } else {
+            "fx,fy\n"
+        });
         for i in 0..600 {
             let t = i as f64 / 20.0;
             let fx = (2.0 * std::f64::consts::PI * t).sin();
@@ -242,16 +254,30 @@ mod tests {
         let cases = [
             ("a,b\n1,2\n", "missing column fx and fy (header: a,b)"),
             ("fx,b\n1,2\n", "missing column fy"),
-            ("fx,fy\n1,2\n1,abc\n", "line 3, column fy: \"abc\" is not a number"),
-            ("fx,fy\n1,2\nnan,1\n", "line 3, column fx: \"nan\" is not a finite number"),
-            ("fx,fy,lifted\n1,2,1\n1,2,0.5\n", "line 3, column lifted: \"0.5\" must be 0 or 1"),
-            ("fx,fy\n1,2\n3\n", "line 3: has 1 fields, column fy is field 2"),
+            (
+                "fx,fy\n1,2\n1,abc\n",
+                "line 3, column fy: \"abc\" is not a number",
+            ),
+            (
+                "fx,fy\n1,2\nnan,1\n",
+                "line 3, column fx: \"nan\" is not a finite number",
+            ),
+            (
+                "fx,fy,lifted\n1,2,1\n1,2,0.5\n",
+                "line 3, column lifted: \"0.5\" must be 0 or 1",
+            ),
+            (
+                "fx,fy\n1,2\n3\n",
+                "line 3: has 1 fields, column fy is field 2",
+            ),
             ("fx,fy\n", "no data rows"),
             ("", "the file is empty"),
         ];
         for (text, needle) in cases {
             let f = write(text);
-            let e = score_file(&args(&f, Method::Standard)).unwrap_err().to_string();
+            let e = score_file(&args(&f, Method::Standard))
+                .unwrap_err()
+                .to_string();
             assert!(e.contains(needle), "{e} lacks {needle}");
         }
         let f = write(&sine_csv(false));
@@ -264,7 +290,12 @@ mod tests {
         let e = score_file(&a).unwrap_err().to_string();
         assert!(e.contains("--rate = 0"), "{e}");
         a.input = PathBuf::from("/nonexistent/x.csv");
-        assert!(score_file(&a).unwrap_err().to_string().contains("cannot read"));
+        assert!(
+            score_file(&a)
+                .unwrap_err()
+                .to_string()
+                .contains("cannot read")
+        );
     }
 
     #[test]
@@ -276,8 +307,17 @@ mod tests {
             a: ScoreArgs,
         }
         let c = Cli::try_parse_from([
-            "dyad", "--input", "x.csv", "--rate", "20", "--task-frequency", "1.5", "--window",
-            "0.6", "--method", "dynamictasks",
+            "dyad",
+            "--input",
+            "x.csv",
+            "--rate",
+            "20",
+            "--task-frequency",
+            "1.5",
+            "--window",
+            "0.6",
+            "--method",
+            "dynamictasks",
         ])
         .unwrap();
         assert_eq!(c.a.method, Method::DynamicTasks);
@@ -285,6 +325,9 @@ mod tests {
         let c = Cli::try_parse_from(["dyad", "--input", "x.csv", "--rate", "20"]).unwrap();
         assert_eq!(c.a.method, Method::Standard);
         assert_eq!(c.a.window, 0.4);
-        assert!(Cli::try_parse_from(["dyad", "--input", "x", "--rate", "20", "--method", "fft"]).is_err());
+        assert!(
+            Cli::try_parse_from(["dyad", "--input", "x", "--rate", "20", "--method", "fft"])
+                .is_err()
+        );
     }
 }

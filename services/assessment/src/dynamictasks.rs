@@ -17,7 +17,7 @@
 use dyad_kit::Error;
 
 use crate::Method;
-use crate::input::{Input, NO_BAND_ENERGY_RATIO, no_motion, valid_weights};
+use crate::input::{Input, NO_BAND_ENERGY_RATIO, check_finite, no_motion, with_valid};
 use crate::spectrum::Spectrum;
 use crate::standard::{Analysis, magnitude, with_rfft};
 
@@ -44,6 +44,7 @@ pub fn bin_centers() -> [f64; BINS] {
 /// carries no motion in bins 1..24. `n` is the number of kept rows (`weights` 0/1, `None` =
 /// all rows).
 fn axis_binned(
+    name: &str,
     values: &[f64],
     weights: Option<&[f64]>,
     n: usize,
@@ -59,21 +60,30 @@ fn axis_binned(
     let lo: [f64; BINS] = std::array::from_fn(|j| w[j] - half);
     let hi: [f64; BINS] = std::array::from_fn(|j| w[j] + half);
     let mut total = 0.0;
+    let mut finite = true;
     let binned = with_rfft(
         n,
         |buf| {
-            // Drop the masked rows and concatenate the rest.
+            // Drop the masked rows and concatenate the rest (checking every value, masked or
+            // not, is finite).
             match weights {
                 None => buf.extend_from_slice(values),
-                Some(wt) => buf.extend(
-                    values
-                        .iter()
-                        .zip(wt)
-                        .filter(|(_, w)| **w != 0.0)
-                        .map(|(v, _)| *v),
-                ),
+                Some(wt) => {
+                    let mut ok = true;
+                    for (v, w) in values.iter().zip(wt) {
+                        ok &= v.is_finite();
+                        if *w != 0.0 {
+                            buf.push(*v);
+                        }
+                    }
+                    finite = ok;
+                }
             }
             let (sum, peak) = crate::kernels::sum_peak(buf, None);
+            if !(finite && sum.is_finite()) {
+                finite = false;
+                return false;
+            }
             let mean = sum / n as f64;
             let (ss, sq) = crate::kernels::deviations(buf, mean);
             total = sq;
@@ -101,6 +111,14 @@ fn axis_binned(
             (sums, counts)
         },
     )?;
+    if !finite {
+        check_finite(name, values)?;
+        return Err(Error::invalid(
+            &format!("series.channels[{name}].values"),
+            "overflow",
+            "forces are too large to sum",
+        ));
+    }
     let Some((sums, counts)) = binned else {
         return Ok(None);
     };
@@ -113,7 +131,7 @@ fn axis_binned(
     let band: f64 = a[1..].iter().map(|v| v * v).sum();
     // Ortho norm: the full DFT carries sum y^2 (Parseval). A band holding only rounding noise
     // of that (e.g. a constant force, all at DC) is no motion.
-    if !(band > NO_BAND_ENERGY_RATIO * total) {
+    if band <= NO_BAND_ENERGY_RATIO * total || band.is_nan() {
         return Ok(None);
     }
     normalize(&mut a, dw);
@@ -134,12 +152,13 @@ fn normalize(a: &mut [f64; BINS], dw: f64) -> bool {
     true
 }
 
-/// The dynamictasks spectrum of a validated trial.
+/// The dynamictasks spectrum of a trial of checked shape (values are checked here).
 pub fn analyse(x: &Input<'_>) -> Result<Analysis, Error> {
+    with_valid(x, |weights, n| analyse_weighted(x, weights, n))?
+}
+
+fn analyse_weighted(x: &Input<'_>, weights: Option<&[f64]>, n: usize) -> Result<Analysis, Error> {
     let fs = x.sample_rate_hz;
-    let weights = valid_weights(x);
-    let weights = weights.as_deref();
-    let n = weights.map_or(x.fx.len(), |w| w.iter().filter(|w| **w != 0.0).count());
     let done = |spectrum| {
         Ok(Analysis {
             valid_samples: n,
@@ -148,6 +167,8 @@ pub fn analyse(x: &Input<'_>) -> Result<Analysis, Error> {
         })
     };
     if n <= MAX_EXCLUDED_ROWS {
+        check_finite("fx", x.fx)?;
+        check_finite("fy", x.fy)?;
         return done(Err(format!(
             "{MAX_EXCLUDED_ROWS} or fewer valid rows remain ({n}): dynamictasks needs at least {}",
             MAX_EXCLUDED_ROWS + 1
@@ -155,8 +176,8 @@ pub fn analyse(x: &Input<'_>) -> Result<Analysis, Error> {
     }
     let w = bin_centers();
     let dw = w[1] - w[0];
-    let ax = axis_binned(x.fx, weights, n, fs, &w)?;
-    let ay = axis_binned(x.fy, weights, n, fs, &w)?;
+    let ax = axis_binned("fx", x.fx, weights, n, fs, &w)?;
+    let ay = axis_binned("fy", x.fy, weights, n, fs, &w)?;
     let mut a = match (ax, ay) {
         (None, None) => {
             return done(Err(

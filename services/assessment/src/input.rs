@@ -98,8 +98,21 @@ pub fn validate_params(p: &Params) -> Result<(), Error> {
     Ok(())
 }
 
-/// Checks the recording, naming the field of a bad value.
+/// Checks the recording, naming the field of a bad value: its shape
+/// ([`validate_shape`]) and every value (forces finite, masks 0 or 1).
 pub fn validate_input(x: &Input<'_>) -> Result<(), Error> {
+    validate_shape(x)?;
+    for (name, m) in [("lifted", x.lifted), ("green", x.green)] {
+        if let Some(m) = m {
+            check_binary(name, m)?;
+        }
+    }
+    check_finite("fx", x.fx)?;
+    check_finite("fy", x.fy)
+}
+
+/// Checks the sample rate and the lengths (the values are checked as they are read).
+pub fn validate_shape(x: &Input<'_>) -> Result<(), Error> {
     let fs = x.sample_rate_hz;
     if !(fs.is_finite() && fs > 0.0 && fs <= MAX_SAMPLE_RATE_HZ) {
         return Err(Error::invalid(
@@ -135,26 +148,31 @@ pub fn validate_input(x: &Input<'_>) -> Result<(), Error> {
             ));
         }
     }
-    // Fast whole-array checks first; the index of a bad value is looked for only on failure.
-    if !crate::kernels::all_finite(x.fx) {
-        dyad_kit::validate::all_finite("series.channels[fx].values", x.fx)?;
-    }
-    if !crate::kernels::all_finite(x.fy) {
-        dyad_kit::validate::all_finite("series.channels[fy].values", x.fy)?;
-    }
-    for (name, m) in [("lifted", x.lifted), ("green", x.green)] {
-        if let Some(m) = m
-            && !crate::kernels::all_binary(m)
-            && let Some(i) = m.iter().position(|v| *v != 0.0 && *v != 1.0)
-        {
-            return Err(Error::invalid(
-                &format!("series.channels[{name}].values[{i}]"),
-                m[i],
-                "masks must be 0 or 1",
-            ));
-        }
-    }
     Ok(())
+}
+
+/// Every force value finite; the error names the channel and the first bad index. A fast
+/// whole-array check runs first; the index is looked for only on failure.
+pub fn check_finite(name: &str, values: &[f64]) -> Result<(), Error> {
+    if crate::kernels::all_finite(values) {
+        return Ok(());
+    }
+    dyad_kit::validate::all_finite(&format!("series.channels[{name}].values"), values)
+}
+
+/// Every mask value 0 or 1; the error names the mask and the first bad index.
+pub fn check_binary(name: &str, m: &[f64]) -> Result<(), Error> {
+    if crate::kernels::all_binary(m) {
+        return Ok(());
+    }
+    match m.iter().position(|v| *v != 0.0 && *v != 1.0) {
+        Some(i) => Err(Error::invalid(
+            &format!("series.channels[{name}].values[{i}]"),
+            m[i],
+            "masks must be 0 or 1",
+        )),
+        None => Ok(()),
+    }
 }
 
 /// Which samples count: arm lifted and ball not green (where those masks exist).
@@ -168,18 +186,75 @@ pub fn valid_mask(x: &Input<'_>) -> Vec<bool> {
         .collect()
 }
 
-/// The masking rule as 0/1 weights (`lifted * (1 - green)`, masks validated as 0/1), so the
-/// hot loops can multiply instead of branch; `None` when every sample is valid. Borrows the
-/// lifted mask when it is the only one.
-pub fn valid_weights<'a>(x: &Input<'a>) -> Option<std::borrow::Cow<'a, [f64]>> {
-    use std::borrow::Cow;
+thread_local! {
+    // Reused weights buffer: a 2-minute 200 Hz trial's weights are 192 KB, which malloc would
+    // otherwise map and unmap (and fault in) on every trial.
+    static WEIGHTS: std::cell::RefCell<Vec<f64>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// Runs `f` with the masking rule as 0/1 weights (`lifted * (1 - green)`; `None` when every
+/// sample is valid) and the number of valid samples. Checks the masks (0 or 1) in the same
+/// pass that builds the weights.
+pub fn with_valid<R>(
+    x: &Input<'_>,
+    f: impl FnOnce(Option<&[f64]>, usize) -> R,
+) -> Result<R, Error> {
+    let n = x.fx.len();
+    let binary = |v: f64| (v == 0.0) | (v == 1.0);
     match (x.lifted, x.green) {
-        (None, None) => None,
-        (Some(l), None) => Some(Cow::Borrowed(l)),
-        (None, Some(g)) => Some(Cow::Owned(g.iter().map(|g| 1.0 - g).collect())),
-        (Some(l), Some(g)) => Some(Cow::Owned(
-            l.iter().zip(g).map(|(l, g)| l * (1.0 - g)).collect(),
-        )),
+        (None, None) => Ok(f(None, n)),
+        (Some(l), None) => {
+            check_binary("lifted", l)?;
+            let count = l.iter().filter(|v| **v != 0.0).count();
+            Ok(if count == n {
+                f(None, n)
+            } else {
+                f(Some(l), count)
+            })
+        }
+        (lifted, green) => {
+            // Pass 1 reads the masks only: checks them and counts the valid samples. Masks
+            // that leave every sample valid (common: masks recorded, arm up throughout) need
+            // no weights at all, and a long trial's weights are not written for nothing.
+            let weight = |i: usize| -> f64 {
+                let l = lifted.map_or(1.0, |l| l[i]);
+                let g = green.map_or(0.0, |g| g[i]);
+                l * (1.0 - g)
+            };
+            let (mut ok, mut count) = (true, 0usize);
+            match (lifted, green) {
+                (None, Some(g)) => {
+                    for g in g {
+                        ok &= binary(*g);
+                        count += usize::from(*g == 0.0);
+                    }
+                }
+                (Some(l), Some(g)) => {
+                    for (l, g) in l.iter().zip(g) {
+                        ok &= binary(*l) & binary(*g);
+                        count += usize::from(*l * (1.0 - *g) != 0.0);
+                    }
+                }
+                _ => {}
+            }
+            if !ok {
+                if let Some(l) = lifted {
+                    check_binary("lifted", l)?;
+                }
+                if let Some(g) = green {
+                    check_binary("green", g)?;
+                }
+            }
+            if count == n {
+                return Ok(f(None, n));
+            }
+            WEIGHTS.with(|buf| {
+                let mut w = buf.borrow_mut();
+                w.clear();
+                w.extend((0..n).map(weight));
+                Ok(f(Some(&w), count))
+            })
+        }
     }
 }
 

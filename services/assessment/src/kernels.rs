@@ -46,7 +46,10 @@ pub fn sum_peak(values: &[f64], weights: Option<&[f64]>) -> (f64, f64) {
             }
         }
     }
-    ((s[0] + s[1]) + (s[2] + s[3]), fmax(fmax(p[0], p[1]), fmax(p[2], p[3])))
+    (
+        (s[0] + s[1]) + (s[2] + s[3]),
+        fmax(fmax(p[0], p[1]), fmax(p[2], p[3])),
+    )
 }
 
 /// Writes `(v - mean) * w` into `out` (masked samples become 0) and returns its sum of
@@ -128,9 +131,10 @@ pub fn all_finite(values: &[f64]) -> bool {
 
 /// Whether every value is 0 or 1 (same shape as [`all_finite`]).
 pub fn all_binary(values: &[f64]) -> bool {
-    values
-        .chunks(64)
-        .all(|c| c.iter().fold(true, |ok, v| ok & ((*v == 0.0) | (*v == 1.0))))
+    values.chunks(64).all(|c| {
+        c.iter()
+            .fold(true, |ok, v| ok & ((*v == 0.0) | (*v == 1.0)))
+    })
 }
 
 #[cfg(test)]
@@ -139,11 +143,17 @@ mod tests {
 
     #[test]
     fn kernels_agree_with_plain_loops() {
-        let v: Vec<f64> = (0..1003).map(|i| ((i * 7919) % 101) as f64 - 50.3).collect();
+        let v: Vec<f64> = (0..1003)
+            .map(|i| ((i * 7919) % 101) as f64 - 50.3)
+            .collect();
         let w: Vec<f64> = (0..1003).map(|i| f64::from(u8::from(i % 3 != 0))).collect();
         let (s, p) = sum_peak(&v, Some(&w));
         let s0: f64 = v.iter().zip(&w).map(|(a, b)| a * b).sum();
-        let p0 = v.iter().zip(&w).map(|(a, b)| a.abs() * b).fold(0.0, f64::max);
+        let p0 = v
+            .iter()
+            .zip(&w)
+            .map(|(a, b)| a.abs() * b)
+            .fold(0.0, f64::max);
         assert!((s - s0).abs() < 1e-9 && p == p0);
         let mut out = vec![0.0; v.len()];
         let ss = center(&v, Some(&w), 1.5, &mut out);

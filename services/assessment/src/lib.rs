@@ -22,6 +22,7 @@ pub mod server;
 pub mod spectrum;
 pub mod standard;
 pub mod stats;
+pub mod stats_server;
 pub mod study;
 
 pub use input::{Input, Params};
@@ -63,9 +64,7 @@ pub fn average_amplitude_center(i: usize) -> f64 {
 }
 
 /// Which analysis produced a spectrum or a score.
-#[derive(
-    Debug, Clone, Copy, PartialEq, Eq, Hash, Default, serde::Serialize, clap::ValueEnum,
-)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, serde::Serialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum Method {
     /// The platform's method (SPEC §3 `standard`): full-resolution rfft spectrum.

@@ -134,7 +134,10 @@ fn tick_label(v: f64, step: f64) -> String {
         })
         .unwrap_or(6) as usize;
     let s = format!("{v:.decimals$}");
-    if s.trim_start_matches('-').chars().all(|c| c == '0' || c == '.') {
+    if s.trim_start_matches('-')
+        .chars()
+        .all(|c| c == '0' || c == '.')
+    {
         "0".into()
     } else {
         s
@@ -181,7 +184,10 @@ impl Plot {
                 return Err(Error::invalid(
                     &format!("spectra[{i}].amplitude"),
                     format!("{} values", s.amplitude.len()),
-                    &format!("must have one value per frequency ({})", s.frequencies.len()),
+                    &format!(
+                        "must have one value per frequency ({})",
+                        s.frequencies.len()
+                    ),
                 ));
             }
             for (name, vals) in [("frequencies", s.frequencies), ("amplitude", s.amplitude)] {
@@ -382,7 +388,13 @@ impl Plot {
             alpha: 0.9,
         });
         items.push(Item::Line {
-            points: vec![(bx, by), (bx + bw, by), (bx + bw, by + bh), (bx, by + bh), (bx, by)],
+            points: vec![
+                (bx, by),
+                (bx + bw, by),
+                (bx + bw, by + bh),
+                (bx, by + bh),
+                (bx, by),
+            ],
             width: 1.0,
             color: [160, 160, 160],
             dashed: false,
@@ -459,9 +471,15 @@ impl Plot {
                     if points.len() < 2 {
                         continue;
                     }
-                    let pts: Vec<String> =
-                        points.iter().map(|(x, y)| format!("{x:.2},{y:.2}")).collect();
-                    let dash = if *dashed { r#" stroke-dasharray="6,4""# } else { "" };
+                    let pts: Vec<String> = points
+                        .iter()
+                        .map(|(x, y)| format!("{x:.2},{y:.2}"))
+                        .collect();
+                    let dash = if *dashed {
+                        r#" stroke-dasharray="6,4""#
+                    } else {
+                        ""
+                    };
                     let _ = writeln!(
                         o,
                         r#"<polyline points="{}" fill="none" stroke="{}" stroke-width="{width}" stroke-linejoin="round"{dash}/>"#,
@@ -582,9 +600,9 @@ impl Canvas {
         }
         let a = alpha.min(1.0);
         let i = (y * self.w + x) * 3;
-        for k in 0..3 {
-            let old = self.rgb[i + k] as f64;
-            self.rgb[i + k] = (old + (c[k] as f64 - old) * a).round() as u8;
+        for (px, ck) in self.rgb[i..i + 3].iter_mut().zip(c) {
+            let old = *px as f64;
+            *px = (old + (ck as f64 - old) * a).round() as u8;
         }
     }
 
@@ -738,8 +756,14 @@ mod tests {
 
     fn demo() -> (Vec<f64>, Vec<f64>, Vec<f64>) {
         let f: Vec<f64> = (1..=120).map(|k| k as f64 / 30.0).collect();
-        let a: Vec<f64> = f.iter().map(|x| (-(x - 1.5f64).powi(2) / 0.05).exp() + 0.1).collect();
-        let b: Vec<f64> = f.iter().map(|x| (-(x - 1.0f64).powi(2) / 0.1).exp() * 0.7 + 0.05).collect();
+        let a: Vec<f64> = f
+            .iter()
+            .map(|x| (-(x - 1.5f64).powi(2) / 0.05).exp() + 0.1)
+            .collect();
+        let b: Vec<f64> = f
+            .iter()
+            .map(|x| (-(x - 1.0f64).powi(2) / 0.1).exp() * 0.7 + 0.05)
+            .collect();
         (f, a, b)
     }
 
@@ -770,7 +794,7 @@ mod tests {
         assert!(svg.contains("nonparetic &lt;0%&gt;"));
         assert!(svg.contains("resonance 1.5 +- 0.3 Hz"));
         assert!(svg.contains("stroke-dasharray"));
-        assert_eq!(svg.matches("<polyline").count() > 20, true);
+        assert!(svg.matches("<polyline").count() > 20);
         let png = p.png().unwrap();
         assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
         if let Ok(dir) = std::env::var("DYAD_PLOT_OUT") {
@@ -791,7 +815,12 @@ mod tests {
             width: 100,
             ..PlotOptions::default()
         };
-        assert!(Plot::new(&ok, &small).unwrap_err().to_string().starts_with("width = 100"));
+        assert!(
+            Plot::new(&ok, &small)
+                .unwrap_err()
+                .to_string()
+                .starts_with("width = 100")
+        );
         let bad = [Series {
             label: "a",
             frequencies: &f,
@@ -805,7 +834,9 @@ mod tests {
             frequencies: &f,
             amplitude: &nan,
         }];
-        let e = Plot::new(&bad, &PlotOptions::default()).unwrap_err().to_string();
+        let e = Plot::new(&bad, &PlotOptions::default())
+            .unwrap_err()
+            .to_string();
         assert!(e.starts_with("spectra[0].amplitude[4] = NaN"), "{e}");
     }
 

@@ -60,7 +60,13 @@ impl RecordsLink {
         trial_id: &str,
     ) -> Result<rpb::Trial, Error> {
         self.client()?
-            .get_trial(Self::request(caller, deadline, rpb::GetTrialRequest { trial_id: trial_id.into() }))
+            .get_trial(Self::request(
+                caller,
+                deadline,
+                rpb::GetTrialRequest {
+                    trial_id: trial_id.into(),
+                },
+            ))
             .await
             .map(|r| r.into_inner())
             .map_err(|s| Error::from_status("records", &s))
@@ -75,7 +81,13 @@ impl RecordsLink {
     ) -> Result<Vec<(rpb::Trial, Vec<rpb::Score>)>, Error> {
         let mut c = self.client()?;
         let trials = c
-            .list_trials(Self::request(caller, deadline, rpb::ListTrialsRequest { session_id: session_id.into() }))
+            .list_trials(Self::request(
+                caller,
+                deadline,
+                rpb::ListTrialsRequest {
+                    session_id: session_id.into(),
+                },
+            ))
             .await
             .map_err(|s| Error::from_status("records", &s))?
             .into_inner()
@@ -84,7 +96,10 @@ impl RecordsLink {
             .list_scores(Self::request(
                 caller,
                 deadline,
-                rpb::ListScoresRequest { trial_id: String::new(), session_id: session_id.into() },
+                rpb::ListScoresRequest {
+                    trial_id: String::new(),
+                    session_id: session_id.into(),
+                },
             ))
             .await
             .map_err(|s| Error::from_status("records", &s))?

@@ -11,7 +11,7 @@
 use dyad_kit::Error;
 use serde_json::{Value, json};
 
-use crate::input::{Input, Params, validate_input, validate_params};
+use crate::input::{Input, Params, validate_params, validate_shape};
 use crate::spectrum::Spectrum;
 use crate::{Method, dynamictasks, standard};
 
@@ -45,7 +45,9 @@ pub struct Score {
 /// input is INVALID_ARGUMENT naming the field and the value.
 pub fn score(x: &Input<'_>, p: &Params, method: Method) -> Result<Score, Error> {
     validate_params(p)?;
-    validate_input(x)?;
+    // The values (forces finite, masks 0/1) are checked by the methods as they read them, so
+    // a long trial is read from memory as few times as possible.
+    validate_shape(x)?;
     let analysis = match method {
         Method::Standard => standard::analyse(x)?,
         Method::DynamicTasks => dynamictasks::analyse(x)?,
@@ -252,7 +254,10 @@ mod tests {
                 "{}",
                 s.median_frequency_hz
             );
-            let i = crate::TASK_FREQUENCIES_HZ.iter().position(|f| *f == f0).unwrap();
+            let i = crate::TASK_FREQUENCIES_HZ
+                .iter()
+                .position(|f| *f == f0)
+                .unwrap();
             assert!((s.energy_at_frequency[i].1 - 1.0).abs() < 1e-9);
         }
     }
@@ -266,7 +271,11 @@ mod tests {
         let fy = sine(1.05, fs, n, 1.0, 0.0);
         let s = score(&input(fs, &fx, &fy), &P1, Method::DynamicTasks).unwrap();
         assert!((s.energy_at_resonance.unwrap() - 1.0).abs() < 1e-9);
-        assert!((s.median_frequency_hz - 1.05).abs() < 1e-9, "{}", s.median_frequency_hz);
+        assert!(
+            (s.median_frequency_hz - 1.05).abs() < 1e-9,
+            "{}",
+            s.median_frequency_hz
+        );
         assert_eq!(s.spectrum.frequencies.len(), 24);
     }
 
@@ -315,7 +324,10 @@ mod tests {
             let fx = vec![c; 600];
             for m in METHODS {
                 let s = score(&input(20.0, &fx, &fx), &P1, m).unwrap();
-                assert!(s.excluded.as_deref().unwrap().contains("no motion energy"), "{m} {c}");
+                assert!(
+                    s.excluded.as_deref().unwrap().contains("no motion energy"),
+                    "{m} {c}"
+                );
                 assert!(!s.energy_at_resonance.unwrap().is_nan());
                 assert!(!s.median_frequency_hz.is_nan());
             }
@@ -355,7 +367,11 @@ mod tests {
                 Method::DynamicTasks => [6.0 / 24.0, 7.0 / 24.0, 7.0 / 24.0, 5.0 / 24.0],
             };
             for (b, e) in bands.iter().enumerate() {
-                assert!((e - expected[b]).abs() < 0.03, "{m} band {b}: {e} vs {}", expected[b]);
+                assert!(
+                    (e - expected[b]).abs() < 0.03,
+                    "{m} band {b}: {e} vs {}",
+                    expected[b]
+                );
             }
         }
     }
@@ -388,7 +404,10 @@ mod tests {
                 let gy: Vec<f64> = fy.iter().map(|v| v * k).collect();
                 let g = score(&input(fs, &gx, &gy), &p, m).unwrap();
                 let rel = |a: f64, b: f64| (a - b).abs() <= 1e-10 * a.abs().max(1e-3);
-                assert!(rel(s.energy_at_resonance.unwrap(), g.energy_at_resonance.unwrap()));
+                assert!(rel(
+                    s.energy_at_resonance.unwrap(),
+                    g.energy_at_resonance.unwrap()
+                ));
                 assert!(rel(s.median_frequency_hz, g.median_frequency_hz));
                 for (a, b) in s.spectrum.amplitude.iter().zip(&g.spectrum.amplitude) {
                     assert!(rel(*a, *b), "{m} {seed}: {a} vs {b}");
@@ -427,9 +446,35 @@ mod tests {
                 m,
             )
             .unwrap();
-            assert!((a.energy_at_resonance.unwrap() - b.energy_at_resonance.unwrap()).abs() < 1e-12);
+            assert!(
+                (a.energy_at_resonance.unwrap() - b.energy_at_resonance.unwrap()).abs() < 1e-12
+            );
             assert!((a.valid_seconds - 25.0).abs() < 1e-12);
             assert_eq!(a.valid_samples, 500);
+        }
+    }
+
+    #[test]
+    fn masks_that_keep_every_sample_change_nothing() {
+        let fx = noise(11, 997);
+        let fy = noise(12, 997);
+        let (ones, zeros) = (vec![1.0; 997], vec![0.0; 997]);
+        for m in METHODS {
+            let plain = score(&input(50.0, &fx, &fy), &P1, m).unwrap();
+            for (l, g) in [
+                (Some(&ones[..]), None),
+                (None, Some(&zeros[..])),
+                (Some(&ones[..]), Some(&zeros[..])),
+            ] {
+                let masked = Input {
+                    lifted: l,
+                    green: g,
+                    ..input(50.0, &fx, &fy)
+                };
+                let s = score(&masked, &P1, m).unwrap();
+                assert_eq!(s.spectrum, plain.spectrum, "{m}");
+                assert_eq!(s.valid_samples, 997);
+            }
         }
     }
 
@@ -449,7 +494,11 @@ mod tests {
         assert!((s.valid_seconds - 1.2).abs() < 1e-12);
         assert!(s.to_json()["energy_at_resonance"].is_null());
         let d = score(&x, &P1, Method::DynamicTasks).unwrap();
-        assert!(d.excluded.as_deref().unwrap().contains("25 or fewer"), "{:?}", d.excluded);
+        assert!(
+            d.excluded.as_deref().unwrap().contains("25 or fewer"),
+            "{:?}",
+            d.excluded
+        );
         // Exactly 25 valid samples = 1.25 s is kept by standard, excluded by dynamictasks.
         let green: Vec<f64> = (0..n).map(|i| if i < 25 { 0.0 } else { 1.0 }).collect();
         let x = Input {
@@ -457,7 +506,12 @@ mod tests {
             ..input(fs, &fx, &fx)
         };
         assert!(score(&x, &P1, Method::Standard).unwrap().excluded.is_none());
-        assert!(score(&x, &P1, Method::DynamicTasks).unwrap().excluded.is_some());
+        assert!(
+            score(&x, &P1, Method::DynamicTasks)
+                .unwrap()
+                .excluded
+                .is_some()
+        );
     }
 
     #[test]
@@ -489,20 +543,60 @@ mod tests {
         let mut bad_mask = vec![1.0; 600];
         bad_mask[9] = 0.5;
         let cases: Vec<(Input<'_>, Params, &str)> = vec![
-            (input(20.0, &ok, &ok), Params::resonant(4.5, 0.4), "task_frequency_hz = 4.5"),
-            (input(20.0, &ok, &ok), Params::resonant(0.0, 0.4), "task_frequency_hz = 0"),
-            (input(20.0, &ok, &ok), Params::resonant(1.0, -1.0), "window_hz = -1"),
-            (input(20.0, &ok, &ok), Params::resonant(1.0, 5.0), "window_hz = 5"),
-            (input(20.0, &ok, &ok), Params::resonant(0.5, 1.4), "window_hz = 1.4"),
-            (input(20.0, &ok, &ok), Params::resonant(f64::NAN, 0.4), "task_frequency_hz = NaN"),
+            (
+                input(20.0, &ok, &ok),
+                Params::resonant(4.5, 0.4),
+                "task_frequency_hz = 4.5",
+            ),
+            (
+                input(20.0, &ok, &ok),
+                Params::resonant(0.0, 0.4),
+                "task_frequency_hz = 0",
+            ),
+            (
+                input(20.0, &ok, &ok),
+                Params::resonant(1.0, -1.0),
+                "window_hz = -1",
+            ),
+            (
+                input(20.0, &ok, &ok),
+                Params::resonant(1.0, 5.0),
+                "window_hz = 5",
+            ),
+            (
+                input(20.0, &ok, &ok),
+                Params::resonant(0.5, 1.4),
+                "window_hz = 1.4",
+            ),
+            (
+                input(20.0, &ok, &ok),
+                Params::resonant(f64::NAN, 0.4),
+                "task_frequency_hz = NaN",
+            ),
             (input(0.0, &ok, &ok), P1, "series.sample_rate_hz = 0"),
             (input(-20.0, &ok, &ok), P1, "series.sample_rate_hz = -20"),
-            (input(1e9, &ok, &ok), P1, "series.sample_rate_hz = 1000000000"),
+            (
+                input(1e9, &ok, &ok),
+                P1,
+                "series.sample_rate_hz = 1000000000",
+            ),
             (input(f64::NAN, &ok, &ok), P1, "series.sample_rate_hz = NaN"),
             (input(20.0, &[], &[]), P1, "series is empty"),
-            (input(20.0, &nan, &ok), P1, "series.channels[fx].values[17] = NaN"),
-            (input(20.0, &ok, &inf), P1, "series.channels[fy].values[5] = inf"),
-            (input(20.0, &ok, &ok[..10]), P1, "series.channels[fy] = 10 samples"),
+            (
+                input(20.0, &nan, &ok),
+                P1,
+                "series.channels[fx].values[17] = NaN",
+            ),
+            (
+                input(20.0, &ok, &inf),
+                P1,
+                "series.channels[fy].values[5] = inf",
+            ),
+            (
+                input(20.0, &ok, &ok[..10]),
+                P1,
+                "series.channels[fy] = 10 samples",
+            ),
             (
                 Input {
                     lifted: Some(&bad_mask),
@@ -524,7 +618,10 @@ mod tests {
             for m in METHODS {
                 let e = score(&x, &p, m).unwrap_err();
                 assert!(matches!(e, Error::InvalidArgument(_)), "{e:?}");
-                assert!(e.to_string().contains(needle), "{e} does not contain {needle}");
+                assert!(
+                    e.to_string().contains(needle),
+                    "{e} does not contain {needle}"
+                );
             }
         }
     }
@@ -537,7 +634,12 @@ mod tests {
             assert_eq!(j["method"], m.as_str());
             assert_eq!(j["parameters"]["method"], m.as_str());
             assert_eq!(j["parameters"]["window_hz"], 0.4);
-            assert!(j["code_version"].as_str().unwrap().starts_with("dyad-assessment "));
+            assert!(
+                j["code_version"]
+                    .as_str()
+                    .unwrap()
+                    .starts_with("dyad-assessment ")
+            );
             assert!(j["excluded"].is_null());
         }
     }

@@ -10,8 +10,8 @@ use dyad_kit::auth::Caller;
 use dyad_kit::server::{Limits, MAX_MESSAGE_BYTES};
 use dyad_proto::assessment::v1 as pb;
 use dyad_proto::common::v1::{Task, TimeSeries};
-use futures_util::stream::{FuturesOrdered, Stream, StreamExt};
 use futures_util::FutureExt;
+use futures_util::stream::{FuturesOrdered, Stream, StreamExt};
 use pb::score_trial_request::Source;
 use tokio::net::TcpListener;
 use tokio::sync::mpsc;
@@ -470,7 +470,10 @@ fn render(
             return Err(Error::invalid(
                 &format!("spectra[{i}].spectrum.amplitude"),
                 format!("{} values", sp.amplitude.len()),
-                &format!("must have one value per frequency ({})", sp.frequencies.len()),
+                &format!(
+                    "must have one value per frequency ({})",
+                    sp.frequencies.len()
+                ),
             ));
         }
         let label = if s.label.is_empty() {
@@ -497,7 +500,10 @@ fn render(
             return Err(Error::invalid(
                 &format!("trials[{i}]"),
                 &label,
-                &format!("the trial is excluded ({}): it has no spectrum", s.exclusion_reason),
+                &format!(
+                    "the trial is excluded ({}): it has no spectrum",
+                    s.exclusion_reason
+                ),
             ));
         }
         if s.has_energy_at_resonance {
@@ -563,10 +569,15 @@ pub async fn serve(
     let svc = pb::assessment_server::AssessmentServer::new(Service { records })
         .max_decoding_message_size(MAX_MESSAGE_BYTES)
         .max_encoding_message_size(MAX_MESSAGE_BYTES);
-    dyad_kit::server::serve(
+    // One server, two services: QADR scoring and the study statistics over its scores.
+    let stats = crate::stats_server::service(cfg.records_addr)?;
+    dyad_kit::server::serve_many(
         listener,
-        dyad_proto::service_names::ASSESSMENT,
-        tonic::service::Routes::new(svc),
+        &[
+            dyad_proto::service_names::ASSESSMENT,
+            crate::stats_server::SERVICE_NAME,
+        ],
+        tonic::service::Routes::new(svc).add_service(stats),
         limits,
         shutdown,
     )
@@ -644,7 +655,12 @@ mod tests {
         assert!(e.contains("channel fx is required"), "{e}");
         let mut r = req(20.0, vec![0.0; 10], 1.0);
         r.method = 9;
-        assert!(score_request(&r).unwrap_err().to_string().starts_with("method = 9"));
+        assert!(
+            score_request(&r)
+                .unwrap_err()
+                .to_string()
+                .starts_with("method = 9")
+        );
         let mut r = req(20.0, sine(600), 1.0);
         r.channels = Some(pb::ChannelNames {
             lifted: "arm_up".into(),
@@ -652,7 +668,11 @@ mod tests {
         });
         let e = score_request(&r).unwrap_err();
         assert_eq!(e.code(), tonic::Code::InvalidArgument);
-        assert!(e.to_string().starts_with("channels.lifted = \"arm_up\": no such channel"), "{e}");
+        assert!(
+            e.to_string()
+                .starts_with("channels.lifted = \"arm_up\": no such channel"),
+            "{e}"
+        );
         let mut r = req(20.0, sine(600), 1.0);
         r.channels = Some(pb::ChannelNames {
             fx: "fy".into(),
@@ -674,7 +694,12 @@ mod tests {
         assert!(!s.has_energy_at_resonance);
         assert_eq!(s.task_frequency_hz, 0.0);
         r.task_frequency_hz = 1.0;
-        assert!(score_request(&r).unwrap_err().to_string().contains("no_resonance"));
+        assert!(
+            score_request(&r)
+                .unwrap_err()
+                .to_string()
+                .contains("no_resonance")
+        );
     }
 
     #[test]
@@ -692,6 +717,43 @@ mod tests {
         };
         let out = render(&r, &[]).unwrap();
         assert!(out.svg.starts_with("<svg"));
+        // A realistic pair: a noisy trial under both methods, to look at
+        // (DYAD_PLOT_OUT=dir cargo test -p dyad-assessment renders_given).
+        if let Ok(dir) = std::env::var("DYAD_PLOT_OUT") {
+            let fx: Vec<f64> = (0..600)
+                .map(|i| {
+                    let t = i as f64 / 20.0;
+                    (2.0 * std::f64::consts::PI * 1.5 * t).sin()
+                        + 0.6 * (2.0 * std::f64::consts::PI * 0.9 * t).sin()
+                        + 0.4 * ((i * 7919 % 101) as f64 / 50.0 - 1.0)
+                })
+                .collect();
+            let mut a = req(20.0, fx.clone(), 1.5);
+            a.window_hz = 0.6;
+            let mut b = a.clone();
+            b.method = pb::Method::Dynamictasks as i32;
+            let sa = score_request(&a).unwrap();
+            let sb = score_request(&b).unwrap();
+            let r = pb::RenderSpectrumRequest {
+                spectra: vec![
+                    pb::LabeledSpectrum {
+                        label: "standard".into(),
+                        spectrum: sa.spectrum,
+                    },
+                    pb::LabeledSpectrum {
+                        label: "dynamictasks".into(),
+                        spectrum: sb.spectrum,
+                    },
+                ],
+                task_frequency_hz: 1.5,
+                window_hz: 0.6,
+                title: "Ball-in-bowl 1.5 Hz, one trial".into(),
+                ..Default::default()
+            };
+            let out = render(&r, &[]).unwrap();
+            std::fs::write(format!("{dir}/trial.png"), &out.png).unwrap();
+            std::fs::write(format!("{dir}/trial.svg"), &out.svg).unwrap();
+        }
         assert_eq!(&out.png[1..4], b"PNG");
         let e = render(&pb::RenderSpectrumRequest::default(), &[]).unwrap_err();
         assert!(e.to_string().starts_with("spectra = []"), "{e}");

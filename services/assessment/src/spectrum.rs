@@ -39,7 +39,9 @@ impl Spectrum {
     fn candidates(&self, center_hz: f64, width_hz: f64) -> std::ops::Range<usize> {
         let reach = width_hz / 2.0 + 1e-6;
         let start = self.frequencies.partition_point(|f| *f < center_hz - reach);
-        let end = self.frequencies.partition_point(|f| *f <= center_hz + reach);
+        let end = self
+            .frequencies
+            .partition_point(|f| *f <= center_hz + reach);
         // A malformed spectrum (fewer amplitudes than frequencies) is read as far as it goes.
         let end = end.min(self.amplitude.len());
         start.min(end)..end
@@ -87,10 +89,7 @@ impl Spectrum {
         (0..crate::AVERAGE_AMPLITUDE_BANDS)
             .map(|i| {
                 let c = crate::average_amplitude_center(i);
-                (
-                    c,
-                    self.energy_within(c, crate::AVERAGE_AMPLITUDE_WINDOW_HZ),
-                )
+                (c, self.energy_within(c, crate::AVERAGE_AMPLITUDE_WINDOW_HZ))
             })
             .collect()
     }
@@ -146,20 +145,25 @@ pub fn check_same_grid(reference: &Spectrum, others: &[(&str, &[Spectrum])]) -> 
                 return Err(Error::invalid(
                     &format!("{field}.method"),
                     s.method,
-                    &format!("every spectrum must come from one method ({})", reference.method),
+                    &format!(
+                        "every spectrum must come from one method ({})",
+                        reference.method
+                    ),
                 ));
             }
             if s.frequencies.len() != s.amplitude.len() {
                 return Err(Error::invalid(
                     &format!("{field}.amplitude"),
                     format!("{} values", s.amplitude.len()),
-                    &format!("must have one value per frequency ({})", s.frequencies.len()),
+                    &format!(
+                        "must have one value per frequency ({})",
+                        s.frequencies.len()
+                    ),
                 ));
             }
             let same = s.frequencies.len() == reference.frequencies.len()
                 && close(s.bin_width_hz, reference.bin_width_hz)
-                && s
-                    .frequencies
+                && s.frequencies
                     .iter()
                     .zip(&reference.frequencies)
                     .all(|(a, b)| close(*a, *b));
@@ -196,7 +200,11 @@ pub fn check_same_grid(reference: &Spectrum, others: &[(&str, &[Spectrum])]) -> 
 /// Errors name `label` and the index of a spectrum whose grid differs.
 pub fn combine(label: &str, spectra: &[Spectrum]) -> Result<Spectrum, Error> {
     let Some(first) = spectra.first() else {
-        return Err(Error::invalid(label, "[]", "at least one spectrum is required"));
+        return Err(Error::invalid(
+            label,
+            "[]",
+            "at least one spectrum is required",
+        ));
     };
     check_same_grid(first, &[(label, spectra)])?;
     let mut out = Spectrum {
@@ -281,11 +289,20 @@ mod tests {
         let a = flat(Method::Standard, 120, 1.0 / 30.0);
         let b = flat(Method::Standard, 240, 1.0 / 60.0);
         let e = combine("paretic", &[a.clone(), b]).unwrap_err();
-        assert!(e.to_string().starts_with("paretic[1].frequencies = 240 bins"), "{e}");
+        assert!(
+            e.to_string()
+                .starts_with("paretic[1].frequencies = 240 bins"),
+            "{e}"
+        );
         let c = combine("paretic", &[a.clone(), a.clone()]).unwrap();
         assert!((c.energy() - 1.0).abs() < 1e-12);
         assert!(combine("x", &[]).is_err());
         let d = flat(Method::DynamicTasks, 120, 1.0 / 30.0);
-        assert!(combine("x", &[a, d]).unwrap_err().to_string().contains("method"));
+        assert!(
+            combine("x", &[a, d])
+                .unwrap_err()
+                .to_string()
+                .contains("method")
+        );
     }
 }

@@ -18,7 +18,7 @@ use dyad_kit::Error;
 use realfft::num_complex::Complex;
 use realfft::{RealFftPlanner, RealToComplex};
 
-use crate::input::{Input, NO_BAND_ENERGY_RATIO, no_motion, valid_weights};
+use crate::input::{Input, NO_BAND_ENERGY_RATIO, check_finite, no_motion, with_valid};
 use crate::spectrum::Spectrum;
 use crate::{BAND_MAX_HZ, EDGE_TOLERANCE_HZ, MIN_VALID_SECONDS, Method};
 
@@ -112,6 +112,7 @@ pub fn band_bins(n: usize, fs: f64) -> usize {
 /// applied (`weights` 0/1, `None` = all valid); `None` when the axis carries no motion (see
 /// `docs/qadr.md`). Two passes over the samples, then the FFT.
 fn axis_amplitude(
+    name: &str,
     values: &[f64],
     weights: Option<&[f64]>,
     n_valid: usize,
@@ -120,6 +121,15 @@ fn axis_amplitude(
 ) -> Result<Option<Vec<f64>>, Error> {
     // Pass 1: mean and largest magnitude of the valid samples.
     let (sum, peak) = crate::kernels::sum_peak(values, weights);
+    if !sum.is_finite() {
+        // A NaN or an infinity anywhere (masked or not) makes the sum non-finite.
+        check_finite(name, values)?;
+        return Err(Error::invalid(
+            &format!("series.channels[{name}].values"),
+            "overflow",
+            "forces are too large to sum",
+        ));
+    }
     let mean = sum / n_valid as f64;
     let n = values.len();
     // Pass 2 (the FFT input): mean removed, masked samples 0; its energy is the sum of squared
@@ -142,7 +152,7 @@ fn axis_amplitude(
     };
     // Parseval: the full DFT carries N * sum x^2; an axis whose band holds only rounding noise
     // of that is treated as carrying no motion in the band.
-    if !(band_energy > NO_BAND_ENERGY_RATIO * n as f64 * ss) {
+    if band_energy <= NO_BAND_ENERGY_RATIO * n as f64 * ss || band_energy.is_nan() {
         return Ok(None);
     }
     let scale = (band_energy * df).sqrt().recip();
@@ -152,13 +162,20 @@ fn axis_amplitude(
     Ok(Some(amp))
 }
 
-/// The standard method's spectrum of a validated trial.
+/// The standard method's spectrum of a trial of checked shape (values are checked here).
 pub fn analyse(x: &Input<'_>) -> Result<Analysis, Error> {
+    with_valid(x, |weights, valid_samples| {
+        analyse_weighted(x, weights, valid_samples)
+    })?
+}
+
+fn analyse_weighted(
+    x: &Input<'_>,
+    weights: Option<&[f64]>,
+    valid_samples: usize,
+) -> Result<Analysis, Error> {
     let fs = x.sample_rate_hz;
     let n = x.fx.len();
-    let weights = valid_weights(x);
-    let weights = weights.as_deref();
-    let valid_samples = weights.map_or(n, |w| w.iter().filter(|w| **w != 0.0).count());
     let valid_seconds = valid_samples as f64 / fs;
     let done = |spectrum| {
         Ok(Analysis {
@@ -167,20 +184,22 @@ pub fn analyse(x: &Input<'_>) -> Result<Analysis, Error> {
             spectrum,
         })
     };
-    if valid_seconds < MIN_VALID_SECONDS {
-        return done(Err(format!(
-            "under {MIN_VALID_SECONDS} s of valid time ({valid_seconds:.3} s)"
-        )));
-    }
     let bins = band_bins(n, fs);
-    if bins == 0 {
-        return done(Err(format!(
-            "no frequency bin in (0, 4] Hz: the series is too short ({n} samples at {fs} Hz)"
-        )));
+    if valid_seconds < MIN_VALID_SECONDS || bins == 0 {
+        // Excluded before the forces are read: check them all the same.
+        check_finite("fx", x.fx)?;
+        check_finite("fy", x.fy)?;
+        return done(Err(if valid_seconds < MIN_VALID_SECONDS {
+            format!("under {MIN_VALID_SECONDS} s of valid time ({valid_seconds:.3} s)")
+        } else {
+            format!(
+                "no frequency bin in (0, 4] Hz: the series is too short ({n} samples at {fs} Hz)"
+            )
+        }));
     }
     let df = fs / n as f64;
-    let ax = axis_amplitude(x.fx, weights, valid_samples, bins, df)?;
-    let ay = axis_amplitude(x.fy, weights, valid_samples, bins, df)?;
+    let ax = axis_amplitude("fx", x.fx, weights, valid_samples, bins, df)?;
+    let ay = axis_amplitude("fy", x.fy, weights, valid_samples, bins, df)?;
     let amplitude: Vec<f64> = match (ax, ay) {
         (None, None) => {
             return done(Err(
@@ -188,7 +207,11 @@ pub fn analyse(x: &Input<'_>) -> Result<Analysis, Error> {
             ));
         }
         (Some(a), None) | (None, Some(a)) => a,
-        (Some(a), Some(b)) => a.iter().zip(&b).map(|(u, v)| (u * u + v * v).sqrt()).collect(),
+        (Some(a), Some(b)) => a
+            .iter()
+            .zip(&b)
+            .map(|(u, v)| (u * u + v * v).sqrt())
+            .collect(),
     };
     let mut spectrum = Spectrum {
         method: Method::Standard,

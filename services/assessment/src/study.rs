@@ -51,12 +51,15 @@ pub fn percent_loss(
         .first()
         .or(paretic.first())
         .ok_or_else(|| Error::invalid("nonparetic", "[]", "at least one spectrum is required"))?;
-    check_same_grid(reference, &[("nonparetic", nonparetic), ("paretic", paretic)])?;
+    check_same_grid(
+        reference,
+        &[("nonparetic", nonparetic), ("paretic", paretic)],
+    )?;
     let np = combine("nonparetic", nonparetic)?;
     let pa = combine("paretic", paretic)?;
     let e_np = np.energy_within(f0, p.window_hz);
     let e_p = pa.energy_within(f0, p.window_hz);
-    if !(e_np > 0.0) {
+    if e_np <= 0.0 || e_np.is_nan() {
         return Err(Error::invalid(
             "nonparetic",
             format!("energy@resonance {e_np}"),
@@ -75,7 +78,7 @@ pub fn percent_loss(
 pub fn haptic_improvement(e_haptic: f64, e_no_haptic: f64) -> Result<f64, Error> {
     dyad_kit::validate::finite("energy_haptic", e_haptic)?;
     dyad_kit::validate::finite("energy_no_haptic", e_no_haptic)?;
-    if !(e_no_haptic > 0.0) {
+    if e_no_haptic <= 0.0 {
         return Err(Error::invalid(
             "energy_no_haptic",
             e_no_haptic,
@@ -258,7 +261,11 @@ mod tests {
         other.frequencies.pop();
         other.amplitude.pop();
         let e = percent_loss(&[other], &[bumps(&[(1.0, 1.0)])], &p).unwrap_err();
-        assert!(e.to_string().starts_with("paretic[0].frequencies = 119 bins"), "{e}");
+        assert!(
+            e.to_string()
+                .starts_with("paretic[0].frequencies = 119 bins"),
+            "{e}"
+        );
         let e = percent_loss(&[], &[bumps(&[(1.0, 1.0)])], &p).unwrap_err();
         assert!(e.to_string().starts_with("paretic = []"), "{e}");
         let none = Params {
@@ -266,7 +273,10 @@ mod tests {
             window_hz: 0.6,
         };
         let e = percent_loss(&[bumps(&[])], &[bumps(&[])], &none).unwrap_err();
-        assert!(e.to_string().starts_with("task_frequency_hz = unset"), "{e}");
+        assert!(
+            e.to_string().starts_with("task_frequency_hz = unset"),
+            "{e}"
+        );
     }
 
     #[test]
@@ -291,7 +301,12 @@ mod tests {
         // Fig. B.1: nonparetic peaks visibly offset from 2.5 Hz.
         let shifted = inclusion_check(&[bumps(&[(2.0, 1.0)])], &p, &c).unwrap();
         assert!(!shifted.included);
-        assert!(shifted.reason.unwrap().contains("outside the resonance window"));
+        assert!(
+            shifted
+                .reason
+                .unwrap()
+                .contains("outside the resonance window")
+        );
         // A flat spectrum has no peak.
         let flat = inclusion_check(&[bumps(&[])], &p, &c).unwrap();
         assert!(!flat.included);

@@ -117,7 +117,11 @@ async fn scores_inline_and_stored_trials_streams_and_renders() {
         let mut req = inline(20.0, sine(1.5, 20.0, 600), 1.5);
         req.method = m as i32;
         let s = a.score_trial(req).await.unwrap().into_inner();
-        assert!(s.energy_at_resonance > 0.99, "{m:?}: {}", s.energy_at_resonance);
+        assert!(
+            s.energy_at_resonance > 0.99,
+            "{m:?}: {}",
+            s.energy_at_resonance
+        );
         assert_eq!(s.energy_at_frequency.len(), 4);
         assert_eq!(s.average_amplitude.len(), 14);
         assert!(!s.code_version.is_empty());
@@ -229,7 +233,11 @@ async fn scores_inline_and_stored_trials_streams_and_renders() {
             pb::score_trials_response::Result::Error(e) => {
                 assert_eq!(got, 3);
                 assert_eq!(e.code, Code::InvalidArgument as i32);
-                assert!(e.message.starts_with("series.sample_rate_hz = 0"), "{}", e.message);
+                assert!(
+                    e.message.starts_with("series.sample_rate_hz = 0"),
+                    "{}",
+                    e.message
+                );
             }
         }
         got += 1;

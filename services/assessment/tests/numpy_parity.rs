@@ -50,7 +50,10 @@ fn channel(recipe: &Value, n: usize, fs: f64) -> Vec<f64> {
             "walk" => {
                 let a = num(&c["amp"]);
                 let mut acc = 0.0;
-                for (v, u) in x.iter_mut().zip(splitmix_uniform(c["seed"].as_u64().unwrap(), n)) {
+                for (v, u) in x
+                    .iter_mut()
+                    .zip(splitmix_uniform(c["seed"].as_u64().unwrap(), n))
+                {
                     acc += u;
                     *v += a * acc;
                 }
@@ -94,7 +97,12 @@ fn check_sum(what: &str, x: &[f64], c: &Value) {
     let sumsq: f64 = x.iter().map(|v| v * v).sum();
     let scale = x.iter().map(|v| v.abs()).fold(0.0, f64::max) * x.len() as f64;
     close(&format!("{what} sum"), sum, num(&c["sum"]), 1e-12 * scale);
-    close(&format!("{what} sumsq"), sumsq, num(&c["sumsq"]), 1e-12 * scale * scale);
+    close(
+        &format!("{what} sumsq"),
+        sumsq,
+        num(&c["sumsq"]),
+        1e-12 * scale * scale,
+    );
     for (i, h) in c["head"].as_array().unwrap().iter().enumerate() {
         close(&format!("{what}[{i}]"), x[i], num(h), 1e-12);
     }
@@ -108,7 +116,12 @@ fn compare(name: &str, m: Method, s: &Score, r: &Value) {
         "{}",
         what("valid_samples")
     );
-    close(&what("valid_seconds"), s.valid_seconds, num(&r["valid_seconds"]), 0.0);
+    close(
+        &what("valid_seconds"),
+        s.valid_seconds,
+        num(&r["valid_seconds"]),
+        0.0,
+    );
     let theirs_excluded = !r["excluded"].is_null();
     assert_eq!(
         s.is_excluded(),
@@ -145,14 +158,29 @@ fn compare(name: &str, m: Method, s: &Score, r: &Value) {
     for (i, ((_, e), t)) in s.average_amplitude.iter().zip(aa).enumerate() {
         close(&what(&format!("average_amplitude[{i}]")), *e, num(t), 1e-12);
     }
-    close(&what("bin_width_hz"), s.spectrum.bin_width_hz, num(&r["bin_width_hz"]), 0.0);
+    close(
+        &what("bin_width_hz"),
+        s.spectrum.bin_width_hz,
+        num(&r["bin_width_hz"]),
+        0.0,
+    );
     let f = r["frequencies"].as_array().unwrap();
     let a = r["amplitude"].as_array().unwrap();
     assert_eq!(s.spectrum.frequencies.len(), f.len(), "{}", what("bins"));
     let peak = s.spectrum.amplitude.iter().fold(0.0, |m: f64, v| m.max(*v));
     for k in 0..f.len() {
-        close(&what(&format!("f[{k}]")), s.spectrum.frequencies[k], num(&f[k]), 0.0);
-        close(&what(&format!("A[{k}]")), s.spectrum.amplitude[k], num(&a[k]), 1e-12 * peak);
+        close(
+            &what(&format!("f[{k}]")),
+            s.spectrum.frequencies[k],
+            num(&f[k]),
+            0.0,
+        );
+        close(
+            &what(&format!("A[{k}]")),
+            s.spectrum.amplitude[k],
+            num(&a[k]),
+            1e-12 * peak,
+        );
     }
 }
 
@@ -184,7 +212,10 @@ fn every_metric_of_both_methods_matches_numpy() {
             window_hz: num(&c["window_hz"]),
         };
         let mut mine = [None, None];
-        for (i, m) in [Method::Standard, Method::DynamicTasks].into_iter().enumerate() {
+        for (i, m) in [Method::Standard, Method::DynamicTasks]
+            .into_iter()
+            .enumerate()
+        {
             let s = dyad_assessment::score(&input, &params, m).unwrap();
             compare(name, m, &s, &c["results"][m.as_str()]);
             compared += 1;
@@ -213,15 +244,50 @@ fn every_metric_of_both_methods_matches_numpy() {
         let p = Params::resonant(num(&g["task_frequency_hz"]), num(&g["window_hz"]));
         let what = |k: &str| format!("group {gi} [{m}] {k}");
         let pl = study::percent_loss(&a, &b, &p).unwrap();
-        close(&what("energy paretic"), pl.energy_at_resonance_paretic, num(&g["energy_a"]), 1e-12);
-        close(&what("energy nonparetic"), pl.energy_at_resonance_nonparetic, num(&g["energy_b"]), 1e-12);
-        close(&what("percent_loss"), pl.percent_loss, num(&g["percent_loss"]), 1e-10);
+        close(
+            &what("energy paretic"),
+            pl.energy_at_resonance_paretic,
+            num(&g["energy_a"]),
+            1e-12,
+        );
+        close(
+            &what("energy nonparetic"),
+            pl.energy_at_resonance_nonparetic,
+            num(&g["energy_b"]),
+            1e-12,
+        );
+        close(
+            &what("percent_loss"),
+            pl.percent_loss,
+            num(&g["percent_loss"]),
+            1e-10,
+        );
         let (_, _, h) = study::haptic_improvement_spectra(&a, &b, &p).unwrap();
-        close(&what("haptic_improvement"), h, num(&g["haptic_improvement"]), 1e-12);
+        close(
+            &what("haptic_improvement"),
+            h,
+            num(&g["haptic_improvement"]),
+            1e-12,
+        );
         let inc = study::inclusion_check(&b, &p, &InclusionCriteria::default()).unwrap();
         let t = &g["inclusion"];
-        assert_eq!(inc.included, t["included"].as_bool().unwrap(), "{}", what("included"));
-        close(&what("peak_frequency"), inc.peak_frequency_hz, num(&t["peak_frequency_hz"]), 0.0);
-        close(&what("peak_ratio"), inc.peak_ratio, num(&t["peak_ratio"]), 1e-12);
+        assert_eq!(
+            inc.included,
+            t["included"].as_bool().unwrap(),
+            "{}",
+            what("included")
+        );
+        close(
+            &what("peak_frequency"),
+            inc.peak_frequency_hz,
+            num(&t["peak_frequency_hz"]),
+            0.0,
+        );
+        close(
+            &what("peak_ratio"),
+            inc.peak_ratio,
+            num(&t["peak_ratio"]),
+            1e-12,
+        );
     }
 }
