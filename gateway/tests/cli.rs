@@ -277,3 +277,166 @@ fn every_service_serves_alone_and_answers_healthcheck() {
         "dyad serve records made its database"
     );
 }
+
+fn json_of(args: &[&str]) -> serde_json::Value {
+    let out = Command::new(DYAD).args(args).output().unwrap();
+    assert!(
+        out.status.success(),
+        "dyad {args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("stdout is JSON")
+}
+
+#[test]
+fn simulate_then_score_through_the_binary() {
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("trial.csv");
+    let csv_s = csv.to_str().unwrap();
+    let out = Command::new(DYAD)
+        .args([
+            "simulate",
+            "--task",
+            "ball-in-bowl",
+            "--resonance",
+            "1",
+            "--haptics",
+            "on",
+            "--group",
+            "able-bodied",
+            "--arm",
+            "left",
+            "--seed",
+            "4",
+            "--output",
+            csv_s,
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let header = text.lines().next().unwrap();
+    assert!(header.starts_with("t,x,y,z,fx,fy"), "{header}");
+    assert!(header.contains("lifted") && header.contains("green"));
+    assert_eq!(text.lines().count(), 601, "header + 30 s at 20 Hz");
+
+    for method in ["standard", "dynamictasks"] {
+        let v = json_of(&[
+            "score",
+            "--input",
+            csv_s,
+            "--rate",
+            "20",
+            "--task-frequency",
+            "1",
+            "--window",
+            "0.4",
+            "--method",
+            method,
+        ]);
+        for key in [
+            "energy_at_resonance",
+            "median_frequency",
+            "valid_seconds",
+            "excluded",
+        ] {
+            assert!(v.get(key).is_some(), "{method}: no {key}");
+        }
+        for f in ["0.5", "1", "1.5", "2.5"] {
+            assert!(
+                v["energy_at_frequency"][f].is_number(),
+                "{method}: energy_at_frequency[{f}]"
+            );
+        }
+        assert!(v["average_amplitude"][0]["center"].is_number());
+        let freqs = v["spectrum"]["frequencies"].as_array().unwrap();
+        assert_eq!(
+            freqs.len(),
+            v["spectrum"]["amplitude"].as_array().unwrap().len()
+        );
+        let e = v["energy_at_resonance"].as_f64().unwrap();
+        assert!((0.0..=1.0 + 1e-9).contains(&e), "{method}: {e}");
+    }
+}
+
+#[test]
+fn stats_commands_print_their_contract_keys() {
+    let fixtures = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../services/assessment/tests/fixtures"
+    );
+    let anova_csv = format!("{fixtures}/stats_r_anova_2x4.csv");
+    let v = json_of(&[
+        "stats",
+        "anova",
+        "--csv",
+        &anova_csv,
+        "--subject",
+        "subject",
+        "--within",
+        "arm,resonance",
+        "--value",
+        "value",
+    ]);
+    let effects: Vec<&str> = v["effects"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| e["effect"].as_str().unwrap())
+        .collect();
+    assert_eq!(effects, ["arm", "resonance", "arm:resonance"]);
+    for key in ["dfn", "dfd", "f", "p", "ges"] {
+        assert!(v["effects"][0][key].is_number(), "effects[0].{key}");
+    }
+    assert!(v["mauchly"][0]["w"].is_number());
+    assert!(v["sphericity"][0]["gg_epsilon"].is_number() && v["sphericity"][0]["p_hf"].is_number());
+
+    // One factor with 4 levels, 5 subjects: 6 pairs.
+    let dir = tempfile::tempdir().unwrap();
+    let one_way = dir.path().join("one_way.csv");
+    let mut rows = String::from("subject,resonance,value\n");
+    for s in 0..5 {
+        for (l, f) in ["0.5", "1", "1.5", "2.5"].iter().enumerate() {
+            rows += &format!("s{s},{f},{}\n", (s * 7 + l * 3) % 5 + l);
+        }
+    }
+    std::fs::write(&one_way, rows).unwrap();
+    let v = json_of(&[
+        "stats",
+        "pairwise-t",
+        "--csv",
+        one_way.to_str().unwrap(),
+        "--subject",
+        "subject",
+        "--factor",
+        "resonance",
+        "--value",
+        "value",
+        "--paired",
+        "--adjust",
+        "bonferroni",
+    ]);
+    let comparisons = v["comparisons"].as_array().unwrap();
+    assert_eq!(comparisons.len(), 6, "4 levels: 6 pairs");
+    assert!(comparisons.iter().all(|c| c["p"].as_f64().unwrap() <= 1.0));
+
+    let corr_csv = format!("{fixtures}/stats_r_corr.csv");
+    let header = std::fs::read_to_string(&corr_csv).unwrap();
+    let cols: Vec<&str> = header.lines().next().unwrap().split(',').collect();
+    let v = json_of(&[
+        "stats",
+        "correlate",
+        "--csv",
+        &corr_csv,
+        "--x",
+        cols[0],
+        "--y",
+        cols[1],
+    ]);
+    assert!(v["pearson"]["r"].is_number() && v["pearson"]["p"].is_number());
+    assert!(v["spearman"]["rho"].is_number() && v["spearman"]["p"].is_number());
+}
