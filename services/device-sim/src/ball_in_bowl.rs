@@ -91,6 +91,10 @@ impl BallParams {
 
 /// Time derivative of one axis's pendulum state (theta, omega) under bowl acceleration `u`.
 fn pendulum_rate(theta: f64, omega: f64, u: f64, g: f64, h: f64) -> (f64, f64) {
+    // Without input (arm down, or ball green) the cosine term vanishes: skip its cost.
+    if u == 0.0 {
+        return (omega, -(g / h) * theta.sin());
+    }
     (omega, -(g / h) * theta.sin() - (u / h) * theta.cos())
 }
 
@@ -160,7 +164,7 @@ impl Ball {
     /// is exactly at the bottom, where that direction is undefined.
     pub fn haptic_force(&self, magnitude_n: f64) -> [f64; 2] {
         let (sx, sy) = (self.theta[0].sin(), self.theta[1].sin());
-        let norm = sx.hypot(sy);
+        let norm = (sx * sx + sy * sy).sqrt();
         if norm > 0.0 {
             [magnitude_n * sx / norm, magnitude_n * sy / norm]
         } else {
@@ -225,6 +229,11 @@ pub struct BallInBowl {
     score: u32,
     step_index: u64,
     rng: Rng,
+    /// Whether the ball is green, kept in step with `ball` (the energy costs two cosines and
+    /// is asked for several times per physics step).
+    green: bool,
+    /// The haptic force for the current ball state, kept in step likewise.
+    haptic: [f64; 2],
 }
 
 impl BallInBowl {
@@ -248,7 +257,11 @@ impl BallInBowl {
             score: 0,
             step_index: 0,
             rng,
+            green: false,
+            haptic: [0.0; 2],
         };
+        engine.green = engine.ball.green(&engine.cfg.ball);
+        engine.haptic = engine.rendered_haptic_force();
         for _ in 0..engine.cfg.ball.visible_targets {
             let t = engine.place_target();
             engine.targets.push(t);
@@ -291,7 +304,7 @@ impl BallInBowl {
     }
 
     pub fn green(&self) -> bool {
-        self.ball.green(&self.cfg.ball)
+        self.green
     }
 
     pub fn energy(&self) -> f64 {
@@ -300,6 +313,10 @@ impl BallInBowl {
 
     /// The haptic force the task renders in the current state (zero with haptics off).
     pub fn haptic_force(&self) -> [f64; 2] {
+        self.haptic
+    }
+
+    fn rendered_haptic_force(&self) -> [f64; 2] {
         if self.cfg.haptics {
             self.ball.haptic_force(self.cfg.ball.haptic_force_n)
         } else {
@@ -345,7 +362,11 @@ impl BallInBowl {
         ];
         let a = self.robot.step(force, self.dt);
         let u = if input_on { [a[X], a[Y]] } else { [0.0, 0.0] };
-        self.ball.step(u, &self.cfg.ball, self.dt);
+        if u != [0.0, 0.0] || self.ball != Ball::at_rest() {
+            self.ball.step(u, &self.cfg.ball, self.dt);
+            self.green = self.ball.green(&self.cfg.ball);
+            self.haptic = self.rendered_haptic_force();
+        }
         self.step_index += 1;
         let collected = self.collect_if_reached();
         StepReport {
@@ -364,7 +385,8 @@ impl BallInBowl {
         let Some((index, target)) = nearest(&self.targets, [p[X], p[Y]]) else {
             return false;
         };
-        if (target[0] - p[X]).hypot(target[1] - p[Y]) > self.cfg.ball.target_radius_m {
+        let r = self.cfg.ball.target_radius_m;
+        if (target[0] - p[X]).powi(2) + (target[1] - p[Y]).powi(2) > r * r {
             return false;
         }
         self.score += 1;
@@ -372,6 +394,8 @@ impl BallInBowl {
         self.targets[index] = replacement;
         if self.cfg.ball_moving {
             self.ball = Ball::kicked(&mut self.rng, self.cfg.ball.kick_tilt_rad);
+            self.green = self.ball.green(&self.cfg.ball);
+            self.haptic = self.rendered_haptic_force();
         }
         true
     }
@@ -599,6 +623,8 @@ mod tests {
     fn a_green_ball_on_a_target_is_collected_and_kicked() {
         let mut task = BallInBowl::new(config(false, true), 9);
         task.ball = Ball::at_rest();
+        task.green = true;
+        task.haptic = [0.0; 2];
         assert!(task.green());
         assert_eq!(task.targets().len(), 5);
         // Drive the robot with a stiff PD to the nearest target while lifted.

@@ -57,7 +57,11 @@ impl Workspace {
         mut covered: Vec<u32>,
     ) -> Result<Self, Error> {
         if !(cell_m.is_finite() && (0.001..=0.1).contains(&cell_m)) {
-            return Err(Error::invalid(&format!("{field}.cell_m"), cell_m, "must be in [0.001, 0.1] m"));
+            return Err(Error::invalid(
+                &format!("{field}.cell_m"),
+                cell_m,
+                "must be in [0.001, 0.1] m",
+            ));
         }
         if !origin_m.iter().all(|v| v.is_finite() && v.abs() <= 1.0) {
             return Err(Error::invalid(
@@ -68,18 +72,36 @@ impl Workspace {
         }
         for (name, n) in [("nx", nx), ("ny", ny)] {
             if n == 0 || n > MAX_CELLS_PER_SIDE {
-                return Err(Error::invalid(&format!("{field}.{name}"), n, "must be 1-100"));
+                return Err(Error::invalid(
+                    &format!("{field}.{name}"),
+                    n,
+                    "must be 1-100",
+                ));
             }
         }
         covered.sort_unstable();
         covered.dedup();
         if let Some(bad) = covered.iter().find(|c| **c >= nx * ny) {
-            return Err(Error::invalid(&format!("{field}.covered"), bad, "cell index outside the grid"));
+            return Err(Error::invalid(
+                &format!("{field}.covered"),
+                bad,
+                "cell index outside the grid",
+            ));
         }
         if covered.is_empty() {
-            return Err(Error::invalid(&format!("{field}.covered"), "[]", "at least one cell must be covered"));
+            return Err(Error::invalid(
+                &format!("{field}.covered"),
+                "[]",
+                "at least one cell must be covered",
+            ));
         }
-        Ok(Workspace { cell_m, origin_m, nx, ny, covered })
+        Ok(Workspace {
+            cell_m,
+            origin_m,
+            nx,
+            ny,
+            covered,
+        })
     }
 
     /// Centre of cell `index`, m.
@@ -215,10 +237,17 @@ fn measure_abduction(arm: &ArmParams, p: &ProcedureParams, rng: &mut Rng) -> Vec
             let mut best: f64 = 0.0;
             for k in 0..steps {
                 let t = k as f64 * DT;
-                let level = if t < 1.0 { t } else if t < 2.0 { 1.0 } else { (3.0 - t).max(0.0) };
+                let level = if t < 1.0 {
+                    t
+                } else if t < 2.0 {
+                    1.0
+                } else {
+                    (3.0 - t).max(0.0)
+                };
                 let fz = peak * level + arm.noise_floor_n * rng.normal();
                 let s = robot.state();
-                let spring = p.abduction_spring_n_per_m * (0.05 - s.position[Z]) - 60.0 * s.velocity[Z];
+                let spring =
+                    p.abduction_spring_n_per_m * (0.05 - s.position[Z]) - 60.0 * s.velocity[Z];
                 robot.step([0.0, 0.0, fz + spring], DT);
                 best = best.max(fz);
             }
@@ -255,7 +284,7 @@ fn measure_workspace(arm: &ArmParams, p: &ProcedureParams, rng: &mut Rng) -> Wor
         let q = robot.state().position;
         let sector = (((q[Y].atan2(q[X]) + std::f64::consts::PI) / tau * sectors as f64) as usize)
             .min(sectors - 1);
-        reach[sector] = reach[sector].max(q[X].hypot(q[Y]));
+        reach[sector] = reach[sector].max((q[X] * q[X] + q[Y] * q[Y]).sqrt());
     }
     let half = p.workspace_half_width_m;
     let n = ((2.0 * half) / DEFAULT_CELL_M).round() as u32;
@@ -266,7 +295,8 @@ fn measure_workspace(arm: &ArmParams, p: &ProcedureParams, rng: &mut Rng) -> Wor
                 -half + (f64::from(i) + 0.5) * DEFAULT_CELL_M,
                 -half + (f64::from(j) + 0.5) * DEFAULT_CELL_M,
             ];
-            let sector = (((c[1].atan2(c[0]) + std::f64::consts::PI) / tau * sectors as f64) as usize)
+            let sector = (((c[1].atan2(c[0]) + std::f64::consts::PI) / tau * sectors as f64)
+                as usize)
                 .min(sectors - 1);
             if c[0].hypot(c[1]) <= reach[sector] {
                 covered.push(j * n + i);
@@ -306,7 +336,11 @@ mod tests {
     fn procedures_measure_the_arm() {
         let able = arm(Group::AbleBodied, 0, ArmRole::Unaffected);
         let c = calibrate_simulated(&able, 1);
-        assert!((c.arm_weight_n - able.arm_weight_n).abs() < 0.1, "{}", c.arm_weight_n);
+        assert!(
+            (c.arm_weight_n - able.arm_weight_n).abs() < 0.1,
+            "{}",
+            c.arm_weight_n
+        );
         assert_eq!(c.abduction_tries_n.len(), 3);
         let best = c.abduction_tries_n.iter().copied().fold(0.0, f64::max);
         assert_eq!(c.max_abduction_force_n, best, "the highest try is kept");
@@ -316,7 +350,10 @@ mod tests {
         let r = able.reach_radius_m;
         let area = c.workspace.area_m2();
         let expected = std::f64::consts::PI * r * r * (1.0 + 0.16) / 2.0;
-        assert!((area - expected).abs() < 0.3 * expected, "area {area} vs {expected}");
+        assert!(
+            (area - expected).abs() < 0.3 * expected,
+            "area {area} vs {expected}"
+        );
         assert!(c.workspace.contains([0.0, 0.1]));
         assert!(!c.workspace.contains([0.0, 0.25]), "beyond the reach");
         // A severe paretic arm reaches less.
@@ -338,7 +375,11 @@ mod tests {
     #[test]
     fn bad_workspace_parts_name_the_field() {
         let e = Workspace::from_parts("calibration.workspace", 0.0, [0.0, 0.0], 3, 3, vec![1]);
-        assert!(e.unwrap_err().to_string().starts_with("calibration.workspace.cell_m = 0"));
+        assert!(
+            e.unwrap_err()
+                .to_string()
+                .starts_with("calibration.workspace.cell_m = 0")
+        );
         let e = Workspace::from_parts("w", 0.01, [0.0, 0.0], 3, 3, vec![9]);
         assert!(e.unwrap_err().to_string().starts_with("w.covered = 9"));
         let e = Workspace::from_parts("w", 0.01, [0.0, 0.0], 3, 3, vec![]);

@@ -101,8 +101,12 @@ pub fn spec_from_args(args: &SimulateArgs) -> anyhow::Result<TrialSpec> {
         (Group::AbleBodied, ArmArg::Right) => (ArmRole::Unaffected, Side::Right),
         (Group::Stroke, ArmArg::Paretic) => (ArmRole::Paretic, Side::Left),
         (Group::Stroke, ArmArg::Nonparetic) => (ArmRole::Nonparetic, Side::Right),
-        (Group::AbleBodied, _) => anyhow::bail!("--arm: an able-bodied participant's arm is left or right"),
-        (Group::Stroke, _) => anyhow::bail!("--arm: a stroke survivor's arm is paretic or nonparetic"),
+        (Group::AbleBodied, _) => {
+            anyhow::bail!("--arm: an able-bodied participant's arm is left or right")
+        }
+        (Group::Stroke, _) => {
+            anyhow::bail!("--arm: a stroke survivor's arm is paretic or nonparetic")
+        }
     };
     let ue_fma = match (group, args.fma) {
         (Group::Stroke, None) => anyhow::bail!("--fma: required for a stroke survivor (0-66)"),
@@ -118,7 +122,11 @@ pub fn spec_from_args(args: &SimulateArgs) -> anyhow::Result<TrialSpec> {
     let spec = TrialSpec::new(
         Conditions {
             task,
-            resonance_hz: if task == TaskKind::BallInBowl { args.resonance } else { 0.0 },
+            resonance_hz: if task == TaskKind::BallInBowl {
+                args.resonance
+            } else {
+                0.0
+            },
             haptics: args.haptics == OnOff::On,
             ball: match args.ball {
                 BallArg::Moving => BallMotion::Moving,
@@ -179,8 +187,10 @@ pub fn simulate(args: &SimulateArgs) -> anyhow::Result<()> {
     let file = std::fs::File::create(&args.output)
         .with_context(|| format!("--output {}: cannot create", args.output.display()))?;
     let mut w = std::io::BufWriter::new(file);
-    write_csv(&rec, &mut w).with_context(|| format!("--output {}: write failed", args.output.display()))?;
-    w.flush().with_context(|| format!("--output {}: write failed", args.output.display()))?;
+    write_csv(&rec, &mut w)
+        .with_context(|| format!("--output {}: write failed", args.output.display()))?;
+    w.flush()
+        .with_context(|| format!("--output {}: write failed", args.output.display()))?;
     tracing::info!(
         task = spec.conditions.task.name(),
         samples = rec.len(),
@@ -207,13 +217,20 @@ mod tests {
         argv.extend_from_slice(extra);
         let o = out.to_string_lossy().to_string();
         argv.extend_from_slice(&["--output", &o]);
-        Cli::try_parse_from(argv).map(|c| c.args).unwrap_or_else(|e| panic!("{e}"))
+        Cli::try_parse_from(argv)
+            .map(|c| c.args)
+            .unwrap_or_else(|e| panic!("{e}"))
     }
 
     fn read(path: &std::path::Path) -> (Vec<String>, Vec<Vec<f64>>) {
         let text = std::fs::read_to_string(path).unwrap();
         let mut lines = text.lines();
-        let header = lines.next().unwrap().split(',').map(str::to_string).collect();
+        let header = lines
+            .next()
+            .unwrap()
+            .split(',')
+            .map(str::to_string)
+            .collect();
         let rows = lines
             .map(|l| l.split(',').map(|v| v.parse::<f64>().unwrap()).collect())
             .collect();
@@ -224,10 +241,74 @@ mod tests {
     fn writes_a_header_and_one_row_per_sample_for_every_task() {
         let dir = tempfile::tempdir().unwrap();
         let cases: [(&[&str], usize, &str); 4] = [
-            (&["--task", "ball-in-bowl", "--resonance", "1.5", "--haptics", "off", "--ball", "moving", "--group", "able-bodied", "--arm", "right", "--seed", "3"], 600, "ball_energy"),
-            (&["--task", "nail-and-hammer", "--group", "stroke", "--fma", "30", "--arm", "paretic", "--loading", "0.35", "--seed", "4"], 1000, "nail_angle_deg"),
-            (&["--task", "open-loop", "--group", "able-bodied", "--arm", "left", "--seed", "5"], 3000, "effort"),
-            (&["--task", "object-hit", "--group", "stroke", "--fma", "50", "--arm", "nonparetic", "--seed", "6"], 24000, "other_fx"),
+            (
+                &[
+                    "--task",
+                    "ball-in-bowl",
+                    "--resonance",
+                    "1.5",
+                    "--haptics",
+                    "off",
+                    "--ball",
+                    "moving",
+                    "--group",
+                    "able-bodied",
+                    "--arm",
+                    "right",
+                    "--seed",
+                    "3",
+                ],
+                600,
+                "ball_energy",
+            ),
+            (
+                &[
+                    "--task",
+                    "nail-and-hammer",
+                    "--group",
+                    "stroke",
+                    "--fma",
+                    "30",
+                    "--arm",
+                    "paretic",
+                    "--loading",
+                    "0.35",
+                    "--seed",
+                    "4",
+                ],
+                1000,
+                "nail_angle_deg",
+            ),
+            (
+                &[
+                    "--task",
+                    "open-loop",
+                    "--group",
+                    "able-bodied",
+                    "--arm",
+                    "left",
+                    "--seed",
+                    "5",
+                ],
+                3000,
+                "effort",
+            ),
+            (
+                &[
+                    "--task",
+                    "object-hit",
+                    "--group",
+                    "stroke",
+                    "--fma",
+                    "50",
+                    "--arm",
+                    "nonparetic",
+                    "--seed",
+                    "6",
+                ],
+                24000,
+                "other_fx",
+            ),
         ];
         for (i, (argv, rows_expected, own)) in cases.iter().enumerate() {
             let path = dir.path().join(format!("t{i}.csv"));
@@ -235,7 +316,10 @@ mod tests {
             simulate(&args).unwrap();
             let (header, rows) = read(&path);
             for must in ["t", "x", "y", "z", "fx", "fy", "lifted", "green", own] {
-                assert!(header.iter().any(|h| h == must), "{argv:?}: no {must} in {header:?}");
+                assert!(
+                    header.iter().any(|h| h == must),
+                    "{argv:?}: no {must} in {header:?}"
+                );
             }
             assert_eq!(rows.len(), *rows_expected, "{argv:?}");
             assert!(rows.iter().all(|r| r.len() == header.len()));
@@ -252,18 +336,87 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("x.csv");
         let cases: [(&[&str], &str); 5] = [
-            (&["--task", "ball-in-bowl", "--resonance", "5", "--group", "able-bodied", "--arm", "left", "--seed", "1"], "--resonance"),
-            (&["--task", "ball-in-bowl", "--group", "stroke", "--arm", "paretic", "--seed", "1"], "--fma"),
-            (&["--task", "ball-in-bowl", "--group", "stroke", "--fma", "70", "--arm", "paretic", "--seed", "1"], "--fma"),
-            (&["--task", "ball-in-bowl", "--group", "able-bodied", "--arm", "paretic", "--seed", "1"], "--arm"),
-            (&["--task", "open-loop", "--group", "able-bodied", "--arm", "left", "--loading", "1.5", "--seed", "1"], "--loading"),
+            (
+                &[
+                    "--task",
+                    "ball-in-bowl",
+                    "--resonance",
+                    "5",
+                    "--group",
+                    "able-bodied",
+                    "--arm",
+                    "left",
+                    "--seed",
+                    "1",
+                ],
+                "--resonance",
+            ),
+            (
+                &[
+                    "--task",
+                    "ball-in-bowl",
+                    "--group",
+                    "stroke",
+                    "--arm",
+                    "paretic",
+                    "--seed",
+                    "1",
+                ],
+                "--fma",
+            ),
+            (
+                &[
+                    "--task",
+                    "ball-in-bowl",
+                    "--group",
+                    "stroke",
+                    "--fma",
+                    "70",
+                    "--arm",
+                    "paretic",
+                    "--seed",
+                    "1",
+                ],
+                "--fma",
+            ),
+            (
+                &[
+                    "--task",
+                    "ball-in-bowl",
+                    "--group",
+                    "able-bodied",
+                    "--arm",
+                    "paretic",
+                    "--seed",
+                    "1",
+                ],
+                "--arm",
+            ),
+            (
+                &[
+                    "--task",
+                    "open-loop",
+                    "--group",
+                    "able-bodied",
+                    "--arm",
+                    "left",
+                    "--loading",
+                    "1.5",
+                    "--seed",
+                    "1",
+                ],
+                "--loading",
+            ),
         ];
         for (argv, flag) in cases {
             let e = simulate(&parse(argv, &path)).unwrap_err().to_string();
             assert!(e.contains(flag), "{argv:?}: {e}");
         }
         assert!(!path.exists(), "nothing written on bad input");
-        let mut argv = vec!["x", "--task", "juggling", "--group", "stroke", "--arm", "left", "--seed", "1", "--output", "o.csv"];
+        let mut argv = vec![
+            "x", "--task", "juggling", "--group", "stroke", "--arm", "left", "--seed", "1",
+            "--output", "o.csv",
+        ];
         assert!(Cli::try_parse_from(&argv).is_err(), "unknown task");
         argv[2] = "open-loop";
         argv[8] = "-1";

@@ -67,7 +67,11 @@ pub fn thesis_cohort(seed: u64) -> Vec<Member> {
             person_seed: dyad_kit::rng::derive_seed(seed, i as u64),
         });
     }
-    for (i, (fma, side)) in TABLE_3_1_UE_FMA.iter().zip(TABLE_3_1_PARETIC_SIDE).enumerate() {
+    for (i, (fma, side)) in TABLE_3_1_UE_FMA
+        .iter()
+        .zip(TABLE_3_1_PARETIC_SIDE)
+        .enumerate()
+    {
         out.push(Member {
             code: format!("S{}", i + 1),
             group: Group::Stroke,

@@ -11,7 +11,7 @@
 //!   soft-limited by `rhythm_cap_hz`, `rate = d / (1 + (d / cap)^4)^(1/4)` for a desired rate
 //!   d. So a task rhythm well below the cap is followed exactly, one near or above it cannot
 //!   be: the lock slips and the motion runs below the task's frequency (thesis §3.5.3: the
-//!   moderate-severe paretic arm "exhibit[s] a peak to the left of 2.5 Hz"). With no task
+//!   moderate-severe paretic arm "exhibit\[s\] a peak to the left of 2.5 Hz"). With no task
 //!   rhythm (open loop, "as fast as possible") the oscillator runs at the cap itself: the
 //!   open-loop ceiling, 3-5 Hz for able-bodied people (thesis Fig. 2.4).
 //! - **Timing noise.** The oscillator's phase diffuses (`phase_diffusion_*`); vision gives a
@@ -20,13 +20,16 @@
 //! - **Target reaching** at a rhythm near 1 Hz (a PD with natural frequency
 //!   `reach_frequency_hz`; thesis Fig. 2.4: with a still ball motion "largely centers around
 //!   1 Hz").
+//! - **Hammering**: feedforward ballistic strokes through the nail at the preferred rhythm
+//!   (soft-capped like every rhythm).
 //! - **Motor output.** Strength limits, signal-dependent noise (Harris & Wolpert 1998) and a
-//!   first-order low-pass at `motor_cutoff_hz`.
+//!   first-order low-pass at `motor_cutoff_hz`. The task behaviour updates at
+//!   [`CONTROL_RATE_HZ`]; noise, low-pass and the height hold run at the physics rate.
 //!
 //! Stroke (the paretic arm only) lowers the cap with severity, `impairment = 1 - UE-FMA/66`,
 //! and shoulder loading lowers it further (thesis §3.5.4: loading "may be contributing to a
-//! decrease in motion bandwidth"); it also weakens the lock, adds noise, shrinks strength and
-//! the reachable workspace. The nonparetic arm is modelled as unaffected. Individual
+//! decrease in motion bandwidth"); it also adds motor noise, slows target reaching, and
+//! shrinks strength and the reachable workspace. The nonparetic arm is modelled as unaffected. Individual
 //! variation (open-loop ceiling, delays, noise, strength, reach) comes from
 //! [`PersonTraits::drawn`], seeded per person.
 
@@ -48,7 +51,9 @@ pub fn soft_cap(desired: f64, cap: f64) -> f64 {
         return 0.0;
     }
     let r = desired / cap;
-    desired / (1.0 + r * r * r * r).powf(0.25)
+    let r2 = r * r;
+    // Fourth root by two square roots: this runs twice per physics step.
+    desired / (1.0 + r2 * r2).sqrt().sqrt()
 }
 
 /// What differs from person to person, independent of stroke; drawn once per person.
@@ -60,9 +65,8 @@ pub struct PersonTraits {
     pub delay_scale: f64,
     /// Multiplier on the timing noise (0.8-1.2).
     pub timing_noise_scale: f64,
-    /// Hammering rhythm the person prefers when the arm allows it, Hz (thesis §3.5.1: about
-    /// 2 Hz for nonparetic arms; the hits' harmonics raise the measured median a little;
-    /// drawn 1.75-2.05).
+    /// Hammering stroke rhythm the person prefers when the arm allows it, Hz (thesis §3.5.1:
+    /// the median frequency is "around 2 Hz" for nonparetic arms; drawn 1.85-2.15).
     pub hammer_rhythm_hz: f64,
     /// Reach radius of an unaffected arm on the table, m (0.18-0.22).
     pub reach_radius_m: f64,
@@ -80,7 +84,7 @@ impl PersonTraits {
             open_loop_ceiling_hz: 4.0,
             delay_scale: 1.0,
             timing_noise_scale: 1.0,
-            hammer_rhythm_hz: 1.9,
+            hammer_rhythm_hz: 2.0,
             reach_radius_m: 0.2,
             max_abduction_force_n: 40.0,
             arm_weight_n: 25.0,
@@ -94,7 +98,7 @@ impl PersonTraits {
             open_loop_ceiling_hz: rng.range(3.3, 4.5),
             delay_scale: rng.range(0.9, 1.1),
             timing_noise_scale: rng.range(0.8, 1.2),
-            hammer_rhythm_hz: rng.range(1.75, 2.05),
+            hammer_rhythm_hz: rng.range(1.85, 2.15),
             reach_radius_m: rng.range(0.18, 0.22),
             max_abduction_force_n: rng.range(35.0, 45.0),
             arm_weight_n: rng.range(20.0, 30.0),
@@ -122,7 +126,8 @@ pub struct ArmParams {
     /// 0 (none) to 1: `1 - UE-FMA / 66` for a paretic arm, 0 otherwise.
     pub impairment: f64,
     /// Rate limit of the rhythm generator, Hz (see the module docs): the open-loop ceiling,
-    /// lowered by `1 - 0.5 impairment` and by `1 - loading (0.05 + 0.5 impairment)`.
+    /// lowered by `1 - 1.2 impairment^1.5` (mild stroke, impairment < 0.32, loses under
+    /// 22 %) and by `1 - loading (0.05 + 1.4 impairment)`, and never below 1.15 Hz.
     pub rhythm_cap_hz: f64,
     /// First-order low-pass of the motor output, Hz: 1.5 times the rhythm cap, so it shapes
     /// but does not set the bandwidth.
@@ -135,9 +140,10 @@ pub struct ArmParams {
     pub haptic_bandwidth_hz: f64,
     /// Fraction of the feedback delay the internal model predicts away.
     pub prediction_fraction: f64,
-    /// Phase diffusion of the rhythm generator with visual timing, rad^2/s.
+    /// Phase diffusion of the rhythm generator with visual timing, rad^2/s per Hz of the
+    /// rhythm: timing variability grows with the pace (a constant phase error per cycle).
     pub phase_diffusion_visual: f64,
-    /// Phase diffusion with haptic timing, rad^2/s.
+    /// Phase diffusion with haptic timing, rad^2/s per Hz of the rhythm.
     pub phase_diffusion_haptic: f64,
     /// Adler coupling of the oscillator to the predicted ball phase, rad/s per rad.
     pub lock_gain_per_s: f64,
@@ -177,11 +183,19 @@ pub struct ArmParams {
 }
 
 impl ArmParams {
-    /// How much of the rhythm cap stroke takes at the highest impairment.
-    const CAP_LOSS_AT_FULL_IMPAIRMENT: f64 = 0.55;
-    /// Loading's cost to the cap: `loading (LOAD_BASE + LOAD_IMPAIRED impairment)`.
+    /// How much of the rhythm cap stroke takes, times `impairment^1.5` (mild stroke is nearly
+    /// unaffected, thesis §3.5.2). Calibrated with `examples/calibrate.rs` so the
+    /// moderate-severe median percent loss is near the thesis's 0 / 10 / 40 % at 1 / 1.5 /
+    /// 2.5 Hz (§3.5.3).
+    const CAP_LOSS_AT_FULL_IMPAIRMENT: f64 = 1.2;
+    /// Loading's cost to the cap: `loading (LOAD_BASE + LOAD_IMPAIRED impairment)`. Large for
+    /// impaired arms: at 1.5 Hz the loaded paretic peak shows "a secondary peak below
+    /// resonance" (thesis Fig. 3.11), which is where most of the 1.5 Hz loss comes from.
     const LOAD_BASE: f64 = 0.05;
-    const LOAD_IMPAIRED: f64 = 1.6;
+    const LOAD_IMPAIRED: f64 = 1.4;
+    /// No arm's cap falls below this: thesis §3.5.4, "at 1 Hz all stroke survivors are able
+    /// to complete the task".
+    const MIN_RHYTHM_CAP_HZ: f64 = 1.15;
 
     /// The parameters of an arm with `profile`.
     pub fn derive(profile: &Profile) -> Self {
@@ -191,9 +205,10 @@ impl ArmParams {
             _ => 0.0,
         };
         let loading = profile.loading_fraction.clamp(0.0, 1.0);
-        let rhythm_cap_hz = t.open_loop_ceiling_hz
-            * (1.0 - Self::CAP_LOSS_AT_FULL_IMPAIRMENT * impairment)
-            * (1.0 - loading * (Self::LOAD_BASE + Self::LOAD_IMPAIRED * impairment));
+        let rhythm_cap_hz = (t.open_loop_ceiling_hz
+            * (1.0 - Self::CAP_LOSS_AT_FULL_IMPAIRMENT * impairment.powf(1.5))
+            * (1.0 - loading * (Self::LOAD_BASE + Self::LOAD_IMPAIRED * impairment)))
+            .max(Self::MIN_RHYTHM_CAP_HZ);
         ArmParams {
             traits: t,
             impairment,
@@ -286,7 +301,8 @@ impl Motor {
     }
 
     fn drive(&mut self, p: &ArmParams, rng: &mut Rng, mut command: [f64; 3]) -> [f64; 3] {
-        let planar = command[X].hypot(command[Y]);
+        // No overflow is possible at these magnitudes, so skip hypot's care (and cost).
+        let planar = (command[X] * command[X] + command[Y] * command[Y]).sqrt();
         if planar > p.max_planar_force_n {
             let s = p.max_planar_force_n / planar;
             command[X] *= s;
@@ -302,11 +318,10 @@ impl Motor {
     }
 }
 
-/// Wraps an angle to (-pi, pi].
+/// Wraps an angle to [-pi, pi] (`round` is much cheaper than `rem_euclid` per step).
 fn wrap(a: f64) -> f64 {
     let tau = std::f64::consts::TAU;
-    let w = a.rem_euclid(tau);
-    if w > std::f64::consts::PI { w - tau } else { w }
+    a - tau * (a / tau).round()
 }
 
 /// Ball-in-bowl behaviour state.
@@ -331,6 +346,12 @@ struct NailState {
     pending: Option<(f64, NailView)>,
 }
 
+/// Rate at which the operator's task behaviour updates its commands, Hz: a 2 ms control
+/// step, far finer than the model's 0.1-0.2 s delays and its < 5 Hz rhythms; the motor
+/// noise, the low-pass and the height hold still run at the physics rate. (It halves the
+/// cost of a trial at 1 kHz physics.)
+pub const CONTROL_RATE_HZ: f64 = 500.0;
+
 /// The simulated human operator (module docs). Deterministic given its parameters and seed.
 #[derive(Debug, Clone)]
 pub struct SimulatedParticipant {
@@ -349,6 +370,12 @@ pub struct SimulatedParticipant {
     nail: NailState,
     /// Phase of the free rhythm (hammering, open loop), rad.
     rhythm_phase: f64,
+    /// Physics steps per control update, and steps so far.
+    control_every: u64,
+    steps: u64,
+    /// The planar commands of the last control update (held between updates).
+    command: [f64; 2],
+    other_command: [f64; 2],
 }
 
 impl SimulatedParticipant {
@@ -378,6 +405,10 @@ impl SimulatedParticipant {
             ball: BallState::default(),
             nail: NailState::default(),
             rhythm_phase: 0.0,
+            control_every: ((physics_rate_hz / CONTROL_RATE_HZ).round() as u64).max(1),
+            steps: 0,
+            command: [0.0; 2],
+            other_command: [0.0; 2],
         }
     }
 
@@ -393,7 +424,12 @@ impl SimulatedParticipant {
     }
 
     /// A PD toward `goal` with the reaching rhythm, on x and y of the primary hand.
-    fn reach_force(p: &ArmParams, here: [f64; 2], vel: [f64; 2], goal: Option<[f64; 2]>) -> [f64; 2] {
+    fn reach_force(
+        p: &ArmParams,
+        here: [f64; 2],
+        vel: [f64; 2],
+        goal: Option<[f64; 2]>,
+    ) -> [f64; 2] {
         let wn = std::f64::consts::TAU * p.reach_frequency_hz;
         let kp = p.inertia_estimate_kg * wn * wn;
         let kd = 2.0 * p.reach_damping_ratio * wn * p.inertia_estimate_kg;
@@ -408,17 +444,15 @@ impl SimulatedParticipant {
 
     /// Advances one free-running rhythm step at `desired_hz` (soft-capped) with phase noise.
     fn advance_rhythm(&mut self, desired_hz: f64, diffusion: f64, dt: f64) -> f64 {
-        let rate = soft_cap(std::f64::consts::TAU * desired_hz, std::f64::consts::TAU * self.params.rhythm_cap_hz);
+        let rate = soft_cap(
+            std::f64::consts::TAU * desired_hz,
+            std::f64::consts::TAU * self.params.rhythm_cap_hz,
+        );
         self.rhythm_phase += rate * dt + (2.0 * diffusion * dt).sqrt() * self.rng.normal();
         rate
     }
 
     fn ball_in_bowl(&mut self, obs: &Observation<'_>, b: &BallView<'_>) -> [f64; 2] {
-        self.percepts.push(Percept {
-            theta: b.theta,
-            omega: b.omega,
-            green: b.green,
-        });
         let p = self.params.clone();
         let here = [obs.position[X], obs.position[Y]];
         let vel = [obs.velocity[X], obs.velocity[Y]];
@@ -428,9 +462,17 @@ impl SimulatedParticipant {
         }
         let haptic_timing = obs.haptics_on && b.resonance_hz <= p.haptic_bandwidth_hz;
         let (delay_steps, delay_s, diffusion) = if haptic_timing {
-            (self.haptic_delay_steps, p.haptic_delay_s, p.phase_diffusion_haptic)
+            (
+                self.haptic_delay_steps,
+                p.haptic_delay_s,
+                p.phase_diffusion_haptic * b.resonance_hz,
+            )
         } else {
-            (self.visual_delay_steps, p.visual_delay_s, p.phase_diffusion_visual)
+            (
+                self.visual_delay_steps,
+                p.visual_delay_s,
+                p.phase_diffusion_visual * b.resonance_hz,
+            )
         };
         let seen = self.percepts.delayed(delay_steps);
         self.ball.green_since = match (seen.green, self.ball.green_since) {
@@ -476,7 +518,7 @@ impl SimulatedParticipant {
             // Linear pendulum: theta = A cos(phi), theta_dot = -A w0 sin(phi).
             let a = seen.theta[axis];
             let bq = -seen.omega[axis] / w0;
-            let amplitude = a.hypot(bq);
+            let amplitude = (a * a + bq * bq).sqrt();
             let phase_now = bq.atan2(a) + w0 * delay_s * p.prediction_fraction;
             if !self.ball.stabilising {
                 self.ball.psi[axis] = phase_now;
@@ -512,16 +554,21 @@ impl SimulatedParticipant {
             return [0.0, 0.0];
         };
         // Strike along the nail's axis: the hand tracks a point swinging between a stroke
-        // length behind the head and 1 cm into it, at the hammering rhythm.
+        // length behind the head and 1.5 cm past it (a strike through the nail,
+        // stopped by the rendered head), at the hammering rhythm.
         let dt = obs.dt;
-        let rate = self.advance_rhythm(p.hammer_rhythm_hz, p.phase_diffusion_visual, dt);
+        let rate = self.advance_rhythm(
+            p.hammer_rhythm_hz,
+            p.phase_diffusion_visual * p.hammer_rhythm_hz,
+            dt,
+        );
         let m = p.inertia_estimate_kg;
         let stroke = (2.0 * 0.8 * p.max_planar_force_n / (m * rate * rate)).min(0.04);
         let (u, nrm) = (nail.axis, [-nail.axis[1], nail.axis[0]]);
         let c = self.rhythm_phase.cos();
         let s = self.rhythm_phase.sin();
         let head_s = nail.head[0] * u[0] + nail.head[1] * u[1];
-        let s_cmd = head_s + 0.01 - stroke * (1.0 + c) / 2.0;
+        let s_cmd = head_s + 0.015 - stroke * (1.0 + c) / 2.0;
         let v_cmd = stroke * rate * s / 2.0;
         let a_cmd = stroke * rate * rate * c / 2.0;
         let here = [obs.position[X], obs.position[Y]];
@@ -530,10 +577,17 @@ impl SimulatedParticipant {
         let v_now = vel[0] * u[0] + vel[1] * u[1];
         let lat = here[0] * nrm[0] + here[1] * nrm[1];
         let v_lat = vel[0] * nrm[0] + vel[1] * nrm[1];
-        let wn = std::f64::consts::TAU * 2.0;
-        let (kp, kd) = (m * wn * wn, 2.0 * 0.7 * wn * m);
-        let axial = m * a_cmd + 3.0 * v_cmd + kp * (s_cmd - s_now) + kd * (v_cmd - v_now);
-        let lateral = kp * (0.0 - lat) - kd * v_lat;
+        // Strokes are driven feedforward (a ballistic swing, m a + b v of the planned stroke)
+        // with only a slow correction of where the swing sits (0.7 Hz), so the rendered head
+        // stops the hand without the arm's feedback ringing against it; the hand is held on
+        // the nail's axis by a stiffer lateral hold (2 Hz).
+        let wa = std::f64::consts::TAU * 0.7;
+        let axial = m * a_cmd
+            + 3.0 * v_cmd
+            + m * wa * wa * (s_cmd - s_now)
+            + 2.0 * 0.7 * wa * m * (v_cmd - v_now);
+        let wl = std::f64::consts::TAU * 2.0;
+        let lateral = m * wl * wl * (0.0 - lat) - 2.0 * 0.7 * wl * m * v_lat;
         [
             axial * u[0] + lateral * nrm[0],
             axial * u[1] + lateral * nrm[1],
@@ -550,7 +604,12 @@ impl SimulatedParticipant {
         }
         // "As fast as you can": the desired rate is far above any cap, so the oscillator
         // runs at the cap (the open-loop ceiling).
-        let rate = self.advance_rhythm(10.0 * p.rhythm_cap_hz, p.phase_diffusion_haptic, obs.dt);
+        // Proprioceptive timing (no screen): the haptic channel's noise.
+        let rate = self.advance_rhythm(
+            10.0 * p.rhythm_cap_hz,
+            p.phase_diffusion_haptic * p.rhythm_cap_hz,
+            obs.dt,
+        );
         // Small amplitude (thesis §2.2), within the arm's strength at this rate.
         let amp = (0.8 * p.max_planar_force_n / (m * rate * rate)).min(0.01);
         let (c, s) = (self.rhythm_phase.cos(), self.rhythm_phase.sin());
@@ -577,7 +636,8 @@ impl SimulatedParticipant {
                 .map(|b| [b.position[0], v.paddle_y_m])
                 .unwrap_or([home_x, v.paddle_y_m]);
             let mut fast = params.clone();
-            fast.reach_frequency_hz = 1.6 * params.rhythm_cap_hz / params.traits.open_loop_ceiling_hz;
+            fast.reach_frequency_hz =
+                1.6 * params.rhythm_cap_hz / params.traits.open_loop_ceiling_hz;
             Self::reach_force(&fast, here, vel, Some(goal))
         };
         let primary = intercept(
@@ -598,6 +658,53 @@ impl SimulatedParticipant {
 
 impl Participant for SimulatedParticipant {
     fn force(&mut self, obs: &Observation<'_>) -> HandForces {
+        if let Scene::BallInBowl(b) = &obs.scene {
+            // Seen every physics step, so the delays are exact to the step.
+            self.percepts.push(Percept {
+                theta: b.theta,
+                omega: b.omega,
+                green: b.green,
+            });
+        }
+        let update = self.steps.is_multiple_of(self.control_every);
+        self.steps += 1;
+        if update {
+            // The task behaviour runs at the control rate, integrating over its own step.
+            let mut o = *obs;
+            o.dt = obs.dt * self.control_every as f64;
+            (self.command, self.other_command) = self.behave(&o);
+        }
+        let (planar, mut other) = (self.command, self.other_command);
+        let z = self.hold_lift(obs);
+        let primary = self
+            .motor
+            .drive(&self.params, &mut self.rng, [planar[0], planar[1], z]);
+        if matches!(obs.scene, Scene::ObjectHit(_)) {
+            let o = self.other_motor.drive(
+                &self.other_params,
+                &mut self.rng,
+                [other[0], other[1], 0.0],
+            );
+            other = [o[0], o[1]];
+        }
+        HandForces { primary, other }
+    }
+
+    fn describe(&self) -> serde_json::Value {
+        serde_json::json!({
+            "model": "human_operator_v2",
+            "seed": self.seed,
+            "physics_rate_hz": self.physics_rate_hz,
+            "control_rate_hz": self.physics_rate_hz / self.control_every as f64,
+            "params": self.params,
+            "other_hand_params": self.other_params,
+        })
+    }
+}
+
+impl SimulatedParticipant {
+    /// The task behaviour's planar commands for the tested hand and the other one.
+    fn behave(&mut self, obs: &Observation<'_>) -> ([f64; 2], [f64; 2]) {
         let mut other = [0.0; 2];
         let planar = match &obs.scene {
             Scene::BallInBowl(b) => {
@@ -619,27 +726,7 @@ impl Participant for SimulatedParticipant {
                 p
             }
         };
-        let z = self.hold_lift(obs);
-        let primary = self
-            .motor
-            .drive(&self.params, &mut self.rng, [planar[0], planar[1], z]);
-        if matches!(obs.scene, Scene::ObjectHit(_)) {
-            let o = self
-                .other_motor
-                .drive(&self.other_params, &mut self.rng, [other[0], other[1], 0.0]);
-            other = [o[0], o[1]];
-        }
-        HandForces { primary, other }
-    }
-
-    fn describe(&self) -> serde_json::Value {
-        serde_json::json!({
-            "model": "human_operator_v2",
-            "seed": self.seed,
-            "physics_rate_hz": self.physics_rate_hz,
-            "params": self.params,
-            "other_hand_params": self.other_params,
-        })
+        (planar, other)
     }
 }
 
@@ -665,13 +752,19 @@ mod tests {
         let severe = ArmParams::derive(&profile(Group::Stroke, 20, ArmRole::Paretic, 0.0));
         let severe_loaded = ArmParams::derive(&profile(Group::Stroke, 20, ArmRole::Paretic, 0.35));
         assert_eq!(able.rhythm_cap_hz, 4.0);
-        assert_eq!(nonparetic, able, "the nonparetic arm is modelled as unaffected");
+        assert_eq!(
+            nonparetic, able,
+            "the nonparetic arm is modelled as unaffected"
+        );
         assert!(mild.rhythm_cap_hz > 3.7, "mild stroke nearly unaffected");
         assert!(severe.rhythm_cap_hz < mild.rhythm_cap_hz);
         assert!(severe_loaded.rhythm_cap_hz < severe.rhythm_cap_hz);
         assert!(severe.max_planar_force_n < able.max_planar_force_n);
         let able_fma = ArmParams::derive(&profile(Group::AbleBodied, 10, ArmRole::Unaffected, 0.0));
-        assert_eq!(able_fma, able, "UE-FMA is ignored for able-bodied participants");
+        assert_eq!(
+            able_fma, able,
+            "UE-FMA is ignored for able-bodied participants"
+        );
     }
 
     #[test]

@@ -19,7 +19,6 @@
 //! an ABORTED summary, followed by the error status in the invalid case. The simulator
 //! stores nothing itself.
 
-use std::sync::mpsc as std_mpsc;
 use std::time::{Duration, Instant};
 
 use dyad_kit::Error;
@@ -28,12 +27,18 @@ use tokio::sync::mpsc;
 use tonic::{Response, Status, Streaming};
 
 use crate::participant::{HandForces, Observation, Participant};
-use crate::server::{BoxStream, conditions_from_proto, external_spec, header_to_proto, setup_from_proto, summary_to_proto};
+use crate::server::{
+    BoxStream, conditions_from_proto, external_spec, header_to_proto, setup_from_proto,
+    summary_to_proto,
+};
 use crate::trial::TrialRun;
 
 /// Output frames buffered for a slow client; beyond this the trial is aborted rather than
 /// the clock blocked (about 10 s at 100 Hz).
 pub const OUTPUT_QUEUE_FRAMES: usize = 1024;
+/// Inputs buffered for the real-time clock; a client that sends faster than the clock takes
+/// them is slowed down by gRPC flow control, not buffered without bound.
+pub const INPUT_QUEUE_FRAMES: usize = 1024;
 
 /// A participant that returns one force for every step of a period (the held input).
 struct Held(HandForces);
@@ -72,7 +77,11 @@ fn frame_from_input(msg: &pb::InteractInput) -> Result<Frame, Error> {
     if let Some(z) = msg.z
         && !(z.is_finite() && z.abs() <= 1.0)
     {
-        return Err(Error::invalid("z", z, "must be finite, within 1 m of the table"));
+        return Err(Error::invalid(
+            "z",
+            z,
+            "must be finite, within 1 m of the table",
+        ));
     }
     Ok(Frame {
         index: msg.frame,
@@ -100,7 +109,11 @@ fn state_frame(run: &TrialRun, frame: Option<u64>, held: bool) -> pb::InteractOu
         vy: s.velocity[1],
         vz: s.velocity[2],
         lifted: run.robot().lifted(),
-        sample: if frame.is_some() { run.last_row().to_vec() } else { Vec::new() },
+        sample: if frame.is_some() {
+            run.last_row().to_vec()
+        } else {
+            Vec::new()
+        },
         held_input: held,
         header: None,
         channel_names: Vec::new(),
@@ -110,7 +123,11 @@ fn state_frame(run: &TrialRun, frame: Option<u64>, held: bool) -> pb::InteractOu
 
 fn header_frame(run: &TrialRun) -> pb::InteractOutput {
     let mut out = state_frame(run, None, false);
-    out.header = Some(header_to_proto(run.spec(), run.total_samples(), run.config_json()));
+    out.header = Some(header_to_proto(
+        run.spec(),
+        run.total_samples(),
+        run.config_json(),
+    ));
     out.channel_names = run.channels().iter().map(|c| c.0.to_string()).collect();
     out
 }
@@ -144,20 +161,30 @@ fn summary_frame(run: TrialRun, reason: Option<String>, jitter: &[f64]) -> pb::I
 }
 
 /// Reads the configuring message and starts the trial; the response streams its frames.
-pub async fn start(mut inputs: Streaming<pb::InteractInput>) -> Result<Response<BoxStream<pb::InteractOutput>>, Status> {
-    let first = inputs
-        .message()
-        .await?
-        .ok_or_else(|| Error::invalid("config", "none", "the stream ended before the configuring first message"))?;
-    let config = first
-        .config
-        .as_ref()
-        .ok_or_else(|| Error::invalid("config", "none", "the first message must configure the trial"))?;
+pub async fn start(
+    mut inputs: Streaming<pb::InteractInput>,
+) -> Result<Response<BoxStream<pb::InteractOutput>>, Status> {
+    let first = inputs.message().await?.ok_or_else(|| {
+        Error::invalid(
+            "config",
+            "none",
+            "the stream ended before the configuring first message",
+        )
+    })?;
+    let config = first.config.as_ref().ok_or_else(|| {
+        Error::invalid(
+            "config",
+            "none",
+            "the first message must configure the trial",
+        )
+    })?;
     let conditions = conditions_from_proto(config.conditions.as_ref(), "config.conditions")?;
     dyad_kit::validate::finite("config.physics_rate_hz", config.physics_rate_hz)?;
-    let spec = external_spec(conditions, config.seed, config.physics_rate_hz)
-        .map_err(|e| match e {
-            Error::InvalidArgument(m) if !m.starts_with("config.") => Error::InvalidArgument(format!("config.{m}")),
+    let spec =
+        external_spec(conditions, config.seed, config.physics_rate_hz).map_err(|e| match e {
+            Error::InvalidArgument(m) if !m.starts_with("config.") => {
+                Error::InvalidArgument(format!("config.{m}"))
+            }
             other => other,
         })?;
     let setup = setup_from_proto(&spec, config.calibration.as_ref(), "config.calibration")?;
@@ -174,11 +201,18 @@ pub async fn start(mut inputs: Streaming<pb::InteractInput>) -> Result<Response<
         }
         Ok(pb::Clock::Realtime) => realtime(run, inputs, tx),
         Ok(pb::Clock::Unspecified) => {
-            return Err(Error::invalid("config.clock", "CLOCK_UNSPECIFIED", "required: CLOCK_REALTIME or CLOCK_LOCKSTEP").into());
+            return Err(Error::invalid(
+                "config.clock",
+                "CLOCK_UNSPECIFIED",
+                "required: CLOCK_REALTIME or CLOCK_LOCKSTEP",
+            )
+            .into());
         }
         Err(_) => return Err(Error::invalid("config.clock", config.clock, "unknown clock").into()),
     }
-    Ok(Response::new(Box::pin(tokio_stream::wrappers::ReceiverStream::new(rx))))
+    Ok(Response::new(Box::pin(
+        tokio_stream::wrappers::ReceiverStream::new(rx),
+    )))
 }
 
 type Tx = mpsc::Sender<Result<pb::InteractOutput, Status>>;
@@ -196,7 +230,11 @@ async fn lockstep(mut run: TrialRun, mut inputs: Streaming<pb::InteractInput>, t
         let msg = match inputs.message().await {
             Ok(Some(m)) => m,
             Ok(None) => {
-                let why = format!("the client ended the stream after {} of {} periods", run.samples(), run.total_samples());
+                let why = format!(
+                    "the client ended the stream after {} of {} periods",
+                    run.samples(),
+                    run.total_samples()
+                );
                 let _ = tx.send(Ok(summary_frame(run, Some(why), &[]))).await;
                 return;
             }
@@ -222,13 +260,22 @@ async fn lockstep(mut run: TrialRun, mut inputs: Streaming<pb::InteractInput>, t
         });
         match step {
             Ok(index) => {
-                if tx.send(Ok(state_frame(&run, Some(index), false))).await.is_err() {
-                    tracing::warn!(samples = run.samples(), "interact client left mid-trial; trial aborted");
+                if tx
+                    .send(Ok(state_frame(&run, Some(index), false)))
+                    .await
+                    .is_err()
+                {
+                    tracing::warn!(
+                        samples = run.samples(),
+                        "interact client left mid-trial; trial aborted"
+                    );
                     return;
                 }
             }
             Err(e) => {
-                let _ = tx.send(Ok(summary_frame(run, Some(e.to_string()), &[]))).await;
+                let _ = tx
+                    .send(Ok(summary_frame(run, Some(e.to_string()), &[])))
+                    .await;
                 let _ = tx.send(Err(e.into())).await;
                 return;
             }
@@ -249,7 +296,7 @@ enum Event {
 
 /// Real time: a reader task and a clock thread.
 fn realtime(run: TrialRun, mut inputs: Streaming<pb::InteractInput>, tx: Tx) {
-    let (ev_tx, ev_rx) = std_mpsc::channel::<Event>();
+    let (ev_tx, ev_rx) = mpsc::channel::<Event>(INPUT_QUEUE_FRAMES);
     tokio::spawn(async move {
         let mut last_index: Option<u64> = None;
         loop {
@@ -272,7 +319,7 @@ fn realtime(run: TrialRun, mut inputs: Streaming<pb::InteractInput>, tx: Tx) {
                 Err(s) => Event::Gone(s.message().to_string()),
             };
             let stop = !matches!(ev, Event::Input(_));
-            if ev_tx.send(ev).is_err() || stop {
+            if ev_tx.send(ev).await.is_err() || stop {
                 return;
             }
         }
@@ -285,11 +332,13 @@ fn realtime(run: TrialRun, mut inputs: Streaming<pb::InteractInput>, tx: Tx) {
     }
 }
 
-fn clock_thread(mut run: TrialRun, events: std_mpsc::Receiver<Event>, tx: Tx) {
+fn clock_thread(mut run: TrialRun, mut events: mpsc::Receiver<Event>, tx: Tx) {
     let send = |msg: Result<pb::InteractOutput, Status>| -> Result<(), String> {
         tx.try_send(msg).map_err(|e| match e {
             mpsc::error::TrySendError::Full(_) => {
-                format!("the client is not reading its output ({OUTPUT_QUEUE_FRAMES} frames queued)")
+                format!(
+                    "the client is not reading its output ({OUTPUT_QUEUE_FRAMES} frames queued)"
+                )
             }
             mpsc::error::TrySendError::Closed(_) => "the client left".to_string(),
         })
@@ -346,8 +395,8 @@ fn clock_thread(mut run: TrialRun, events: std_mpsc::Receiver<Event>, tx: Tx) {
                     abort = Some((e.to_string(), Some(e)));
                     break;
                 }
-                Err(std_mpsc::TryRecvError::Empty) => break,
-                Err(std_mpsc::TryRecvError::Disconnected) => {
+                Err(mpsc::error::TryRecvError::Empty) => break,
+                Err(mpsc::error::TryRecvError::Disconnected) => {
                     ended = true;
                     break;
                 }
@@ -358,7 +407,11 @@ fn clock_thread(mut run: TrialRun, events: std_mpsc::Receiver<Event>, tx: Tx) {
         }
         if ended && !fresh && pending.is_none() {
             abort = Some((
-                format!("the client ended the stream after {} of {} periods", run.samples(), run.total_samples()),
+                format!(
+                    "the client ended the stream after {} of {} periods",
+                    run.samples(),
+                    run.total_samples()
+                ),
                 None,
             ));
             break;

@@ -7,7 +7,8 @@
 //! position, angle 0 straight ahead (+y), positive angles to +x; each nail's axis points
 //! away from home, so the hammer (the end-effector) strikes outward along it. The nail is a
 //! haptic wall across its axis at its head, 3 cm either side of the axis: pushing into it
-//! meets a 1000 N/m spring (the stiff spring of the lab's calibration). Each hit drives the
+//! meets a stiff 10 kN/m spring, as stiff as the table (a softer head, 1 kN/m, rings with the
+//! 4 kg inertia at 2.5 Hz, inside the assessment's band, and would set the median frequency). Each hit drives the
 //! head 1/7 of the nail's 2 cm length further out. A stroke counts once: the hammer must be
 //! drawn back 1 cm behind the head before the next hit counts.
 
@@ -49,8 +50,8 @@ impl Default for NailParams {
             nail_distance_m: 0.12,
             nail_length_m: 0.02,
             head_half_width_m: 0.03,
-            head_stiffness_n_per_m: 1000.0,
-            head_damping_n_s_per_m: 20.0,
+            head_stiffness_n_per_m: 10_000.0,
+            head_damping_n_s_per_m: 100.0,
         }
     }
 }
@@ -160,7 +161,8 @@ impl NailAndHammer {
         let a = self.angle_rad();
         let axis = [a.sin(), a.cos()];
         let p = &self.cfg.nail;
-        let depth = p.nail_length_m * f64::from(self.hits_on_nail) / f64::from(p.hits_per_nail.max(1));
+        let depth =
+            p.nail_length_m * f64::from(self.hits_on_nail) / f64::from(p.hits_per_nail.max(1));
         let d = p.nail_distance_m + depth;
         NailView {
             nail_index: self.nail_index,
@@ -224,7 +226,8 @@ impl NailAndHammer {
             let v_axial = vx * axis[0] + vy * axis[1];
             let speed = vx.hypot(vy);
             let aligned = speed > 0.0
-                && (v_axial / speed).clamp(-1.0, 1.0).acos() <= p.alignment_tolerance_deg.to_radians();
+                && (v_axial / speed).clamp(-1.0, 1.0).acos()
+                    <= p.alignment_tolerance_deg.to_radians();
             if aligned && v_axial > p.min_speed_m_per_s {
                 self.hits += 1;
                 self.hits_on_nail += 1;
@@ -287,13 +290,20 @@ mod tests {
             let v = t.view();
             assert_eq!(v.hits_on_nail, k);
             drive(&mut t, [v.axis[0] * 0.05, v.axis[1] * 0.05], 400);
-            drive(&mut t, [v.head[0] + v.axis[0] * 0.02, v.head[1] + v.axis[1] * 0.02], 400);
+            drive(
+                &mut t,
+                [v.head[0] + v.axis[0] * 0.02, v.head[1] + v.axis[1] * 0.02],
+                400,
+            );
         }
         assert_eq!(t.hits(), 7);
         assert_eq!(t.nails_done(), 1);
         let next = t.view();
         assert_eq!(next.nail_index, 1);
-        assert_ne!(next.angle_rad, first.angle_rad, "a new nail at another angle");
+        assert_ne!(
+            next.angle_rad, first.angle_rad,
+            "a new nail at another angle"
+        );
         assert_eq!(next.hits_on_nail, 0);
     }
 
@@ -302,7 +312,11 @@ mod tests {
         let mut t = task();
         let v = t.view();
         // Creep onto the head slowly: no hit, and the wall pushes back along the axis.
-        drive(&mut t, [v.head[0] - v.axis[0] * 0.015, v.head[1] - v.axis[1] * 0.015], 1500);
+        drive(
+            &mut t,
+            [v.head[0] - v.axis[0] * 0.015, v.head[1] - v.axis[1] * 0.015],
+            1500,
+        );
         for _ in 0..4000 {
             let s = *t.robot().state();
             let goal = [v.head[0] + v.axis[0] * 0.01, v.head[1] + v.axis[1] * 0.01];
@@ -314,14 +328,27 @@ mod tests {
         }
         assert_eq!(t.hits(), 0);
         let h = t.haptic_force();
-        assert!(h[0] * v.axis[0] + h[1] * v.axis[1] < 0.0, "pushes back: {h:?}");
+        assert!(
+            h[0] * v.axis[0] + h[1] * v.axis[1] < 0.0,
+            "pushes back: {h:?}"
+        );
         // A fast stroke at 45 degrees to the axis misses.
         let mut t = task();
         let v = t.view();
         let side = [v.axis[1], -v.axis[0]];
-        let start = [v.head[0] - 0.04 * (v.axis[0] + side[0]), v.head[1] - 0.04 * (v.axis[1] + side[1])];
+        let start = [
+            v.head[0] - 0.04 * (v.axis[0] + side[0]),
+            v.head[1] - 0.04 * (v.axis[1] + side[1]),
+        ];
         drive(&mut t, start, 800);
-        drive(&mut t, [v.head[0] + 0.03 * (v.axis[0] + side[0]), v.head[1] + 0.03 * (v.axis[1] + side[1])], 400);
+        drive(
+            &mut t,
+            [
+                v.head[0] + 0.03 * (v.axis[0] + side[0]),
+                v.head[1] + 0.03 * (v.axis[1] + side[1]),
+            ],
+            400,
+        );
         assert_eq!(t.hits(), 0);
     }
 }

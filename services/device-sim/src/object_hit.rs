@@ -121,7 +121,11 @@ impl ObjectHit {
     pub fn new(cfg: ObjectHitConfig, seed: u64) -> Self {
         let mut rng = Rng::new(seed, Stream::Schedule);
         let p = &cfg.task;
-        let home = if cfg.primary_is_right { p.right_home_x_m } else { -p.right_home_x_m };
+        let home = if cfg.primary_is_right {
+            p.right_home_x_m
+        } else {
+            -p.right_home_x_m
+        };
         let mut schedule = Vec::with_capacity(p.balls_total as usize);
         let mut block: Vec<u32> = Vec::new();
         for i in 0..p.balls_total {
@@ -195,7 +199,11 @@ impl ObjectHit {
             balls: &self.balls,
             paddle_y_m: p.paddle_y_m,
             paddle_radius_m: p.paddle_radius_m,
-            primary_home_x_m: if self.cfg.primary_is_right { p.right_home_x_m } else { -p.right_home_x_m },
+            primary_home_x_m: if self.cfg.primary_is_right {
+                p.right_home_x_m
+            } else {
+                -p.right_home_x_m
+            },
         }
     }
 
@@ -216,7 +224,10 @@ impl ObjectHit {
             ],
             self.dt,
         );
-        self.other.step([other_force[0] + ho[0], other_force[1] + ho[1], 0.0], self.dt);
+        self.other.step(
+            [other_force[0] + ho[0], other_force[1] + ho[1], 0.0],
+            self.dt,
+        );
         self.step_index += 1;
         let t = self.time();
         let p = self.cfg.task.clone();
@@ -228,7 +239,8 @@ impl ObjectHit {
             let width = (p.field_x_m[1] - p.field_x_m[0]) / f64::from(p.bins.max(1));
             let x = p.field_x_m[0] + (f64::from(bin) + 0.5) * width;
             let frac = (t / p.ramp_s).clamp(0.0, 1.0);
-            let speed = p.speed_start_m_per_s + (p.speed_end_m_per_s - p.speed_start_m_per_s) * frac;
+            let speed =
+                p.speed_start_m_per_s + (p.speed_end_m_per_s - p.speed_start_m_per_s) * frac;
             self.balls.push(FallingBall {
                 position: [x, p.spawn_y_m],
                 velocity: [0.0, -speed],
@@ -246,7 +258,10 @@ impl ObjectHit {
             let dist = |h: [f64; 2]| (ball.position[0] - h[0]).hypot(ball.position[1] - h[1]);
             let speed = ball.velocity[0].hypot(ball.velocity[1]).max(1e-12);
             let push = if self.cfg.haptics {
-                [p.pulse_n * ball.velocity[0] / speed, p.pulse_n * ball.velocity[1] / speed]
+                [
+                    p.pulse_n * ball.velocity[0] / speed,
+                    p.pulse_n * ball.velocity[1] / speed,
+                ]
             } else {
                 [0.0; 2]
             };
@@ -268,7 +283,10 @@ impl ObjectHit {
     /// Position and velocity of the other hand (x, y).
     pub fn other_state(&self) -> ([f64; 2], [f64; 2]) {
         let s = self.other.state();
-        ([s.position[X], s.position[Y]], [s.velocity[X], s.velocity[Y]])
+        (
+            [s.position[X], s.position[Y]],
+            [s.velocity[X], s.velocity[Y]],
+        )
     }
 }
 
@@ -318,7 +336,10 @@ mod tests {
             assert_eq!(bins, (0..10).collect::<Vec<_>>(), "each bin once per block");
         }
         let gaps: Vec<f64> = t.schedule.windows(2).map(|w| w[1].0 - w[0].0).collect();
-        assert!(gaps[0] > 1.5 && gaps[gaps.len() - 1] < 0.25, "the pace rises");
+        assert!(
+            gaps[0] > 1.5 && gaps[gaps.len() - 1] < 0.25,
+            "the pace rises"
+        );
     }
 
     #[test]
@@ -339,6 +360,9 @@ mod tests {
         let (hp, ho) = t.hits();
         assert_eq!(hp + ho + t.misses() + t.on_screen() as u32, 300);
         assert!(hp > 0 && ho > 0);
-        assert!(pulse_steps >= 50 && pulse_steps <= 50 * hp as usize, "{pulse_steps}");
+        assert!(
+            pulse_steps >= 50 && pulse_steps <= 50 * hp as usize,
+            "{pulse_steps}"
+        );
     }
 }

@@ -24,7 +24,10 @@ pub struct HandForces {
 impl HandForces {
     /// Whether every component is finite.
     pub fn is_finite(&self) -> bool {
-        self.primary.iter().chain(&self.other).all(|f| f.is_finite())
+        self.primary
+            .iter()
+            .chain(&self.other)
+            .all(|f| f.is_finite())
     }
 }
 

@@ -4,7 +4,7 @@
 //!
 //! xoshiro256** (Blackman & Vigna 2018, <https://prng.di.unimi.it/>) seeded through
 //! SplitMix64 (the kit's [`dyad_kit::rng::SplitMix64`]), as its authors recommend; normals
-//! by the Box-Muller transform.
+//! by Marsaglia's polar method.
 
 use dyad_kit::rng::SplitMix64;
 
@@ -84,16 +84,22 @@ impl Rng {
         }
     }
 
-    /// Standard normal (mean 0, variance 1) by Box-Muller; both values of a pair are used.
+    /// Standard normal (mean 0, variance 1) by Marsaglia's polar method (Box-Muller without
+    /// the trigonometry, which dominated a trial's cost); both values of a pair are used.
     pub fn normal(&mut self) -> f64 {
         if let Some(z) = self.spare_normal.take() {
             return z;
         }
-        // 1 - uniform() is in (0, 1], so ln never sees 0.
-        let r = (-2.0 * (1.0 - self.uniform()).ln()).sqrt();
-        let phi = std::f64::consts::TAU * self.uniform();
-        self.spare_normal = Some(r * phi.sin());
-        r * phi.cos()
+        loop {
+            let u = 2.0 * self.uniform() - 1.0;
+            let v = 2.0 * self.uniform() - 1.0;
+            let s = u * u + v * v;
+            if s > 0.0 && s < 1.0 {
+                let k = (-2.0 * s.ln() / s).sqrt();
+                self.spare_normal = Some(v * k);
+                return u * k;
+            }
+        }
     }
 }
 

@@ -63,7 +63,11 @@ pub fn conditions_from_proto(
             ));
         }
         Err(_) => {
-            return Err(Error::invalid(&f("arm_role"), c.arm_role, "unknown arm role"));
+            return Err(Error::invalid(
+                &f("arm_role"),
+                c.arm_role,
+                "unknown arm role",
+            ));
         }
     };
     // An unspecified ball motion means "moving": the studies' main condition (thesis ch. 2).
@@ -88,7 +92,9 @@ fn group_from_proto(group: i32, field: &str) -> Result<Group, Error> {
     match common::Group::try_from(group) {
         Ok(common::Group::AbleBodied) => Ok(Group::AbleBodied),
         Ok(common::Group::Stroke) => Ok(Group::Stroke),
-        Ok(common::Group::Unspecified) => Err(Error::invalid(field, "GROUP_UNSPECIFIED", "required")),
+        Ok(common::Group::Unspecified) => {
+            Err(Error::invalid(field, "GROUP_UNSPECIFIED", "required"))
+        }
         Err(_) => Err(Error::invalid(field, group, "unknown group")),
     }
 }
@@ -124,7 +130,11 @@ pub fn trial_spec_from_request(req: &pb::RunTrialRequest) -> Result<TrialSpec, E
 
 /// A spec for a trial driven from outside (replay or Interact): the participant fields only
 /// seed the task.
-pub fn external_spec(conditions: Conditions, seed: u64, physics_rate_hz: f64) -> Result<TrialSpec, Error> {
+pub fn external_spec(
+    conditions: Conditions,
+    seed: u64,
+    physics_rate_hz: f64,
+) -> Result<TrialSpec, Error> {
     let group = group_of_role(conditions.arm_role);
     let mut spec = TrialSpec::new(
         conditions,
@@ -143,9 +153,16 @@ pub fn external_spec(conditions: Conditions, seed: u64, physics_rate_hz: f64) ->
 
 /// A calibration from protobuf, checked (errors name `field`'s subfields).
 pub fn calibration_from_proto(c: &pb::Calibration, field: &str) -> Result<Calibration, Error> {
-    for (name, v) in [("arm_weight_n", c.arm_weight_n), ("max_abduction_force_n", c.max_abduction_force_n)] {
+    for (name, v) in [
+        ("arm_weight_n", c.arm_weight_n),
+        ("max_abduction_force_n", c.max_abduction_force_n),
+    ] {
         if !(v.is_finite() && (0.0..=500.0).contains(&v)) {
-            return Err(Error::invalid(&format!("{field}.{name}"), v, "must be in [0, 500] N"));
+            return Err(Error::invalid(
+                &format!("{field}.{name}"),
+                v,
+                "must be in [0, 500] N",
+            ));
         }
     }
     dyad_kit::validate::all_finite(&format!("{field}.abduction_tries_n"), &c.abduction_tries_n)?;
@@ -187,7 +204,11 @@ pub fn calibration_to_proto(c: &Calibration) -> pb::Calibration {
 }
 
 /// The setup of an externally driven trial: from the given calibration, or uncalibrated.
-pub fn setup_from_proto(spec: &TrialSpec, c: Option<&pb::Calibration>, field: &str) -> Result<Setup, Error> {
+pub fn setup_from_proto(
+    spec: &TrialSpec,
+    c: Option<&pb::Calibration>,
+    field: &str,
+) -> Result<Setup, Error> {
     Ok(match c {
         Some(c) => Setup::from_calibration(spec, calibration_from_proto(c, field)?),
         None => Setup::uncalibrated(spec),
@@ -195,23 +216,45 @@ pub fn setup_from_proto(spec: &TrialSpec, c: Option<&pb::Calibration>, field: &s
 }
 
 /// Replay forces from protobuf: equal lengths, finite, at least `needed` samples.
-pub fn replay_from_proto(f: Option<&pb::ReplayForces>, needed: usize) -> Result<ReplayParticipant, Error> {
+pub fn replay_from_proto(
+    f: Option<&pb::ReplayForces>,
+    needed: usize,
+) -> Result<ReplayParticipant, Error> {
     let f = f.ok_or_else(|| Error::invalid("forces", "none", "required"))?;
     let n = f.fx.len();
-    for (name, v) in [("forces.fx", &f.fx), ("forces.fy", &f.fy), ("forces.fz", &f.fz)] {
+    for (name, v) in [
+        ("forces.fx", &f.fx),
+        ("forces.fy", &f.fy),
+        ("forces.fz", &f.fz),
+    ] {
         if v.len() != n {
-            return Err(Error::invalid(name, format!("{} samples", v.len()), &format!("must have as many samples as forces.fx ({n})")));
+            return Err(Error::invalid(
+                name,
+                format!("{} samples", v.len()),
+                &format!("must have as many samples as forces.fx ({n})"),
+            ));
         }
         dyad_kit::validate::all_finite(name, v)?;
     }
-    for (name, v) in [("forces.other_fx", &f.other_fx), ("forces.other_fy", &f.other_fy)] {
+    for (name, v) in [
+        ("forces.other_fx", &f.other_fx),
+        ("forces.other_fy", &f.other_fy),
+    ] {
         if !v.is_empty() && v.len() != n {
-            return Err(Error::invalid(name, format!("{} samples", v.len()), &format!("must be empty or have {n} samples")));
+            return Err(Error::invalid(
+                name,
+                format!("{} samples", v.len()),
+                &format!("must be empty or have {n} samples"),
+            ));
         }
         dyad_kit::validate::all_finite(name, v)?;
     }
     if n < needed {
-        return Err(Error::invalid("forces.fx", format!("{n} samples"), &format!("the trial needs {needed}")));
+        return Err(Error::invalid(
+            "forces.fx",
+            format!("{n} samples"),
+            &format!("the trial needs {needed}"),
+        ));
     }
     let at = |v: &Vec<f64>, k: usize| v.get(k).copied().unwrap_or(0.0);
     Ok(ReplayParticipant::new(
@@ -367,10 +410,15 @@ impl pb::device_simulator_server::DeviceSimulator for Service {
         let setup = setup_from_proto(&spec, req.calibration.as_ref(), "calibration")?;
         let mut replay = replay_from_proto(req.forces.as_ref(), spec.total_samples())?;
         let chunk_samples = chunk_size(req.chunk_samples);
-        let rec = tokio::task::spawn_blocking(move || crate::trial::run_with(&spec, setup, &mut replay))
-            .await
-            .map_err(Error::internal)??;
-        tracing::info!(samples = rec.len(), task = rec.spec.conditions.task.name(), "trial replayed");
+        let rec =
+            tokio::task::spawn_blocking(move || crate::trial::run_with(&spec, setup, &mut replay))
+                .await
+                .map_err(Error::internal)??;
+        tracing::info!(
+            samples = rec.len(),
+            task = rec.spec.conditions.task.name(),
+            "trial replayed"
+        );
         Ok(stream_recording(rec, chunk_samples))
     }
 
@@ -395,13 +443,25 @@ impl pb::device_simulator_server::DeviceSimulator for Service {
             Ok(common::ArmRole::Unaffected) => ArmRole::Unaffected,
             Ok(common::ArmRole::Nonparetic) => ArmRole::Nonparetic,
             Ok(common::ArmRole::Paretic) => ArmRole::Paretic,
-            _ => return Err(Error::invalid("arm_role", req.arm_role, "required: unaffected, nonparetic or paretic").into()),
+            _ => {
+                return Err(Error::invalid(
+                    "arm_role",
+                    req.arm_role,
+                    "required: unaffected, nonparetic or paretic",
+                )
+                .into());
+            }
         };
         if p.ue_fma > crate::trial::MAX_UE_FMA {
             return Err(Error::invalid("participant.ue_fma", p.ue_fma, "must be 0-66").into());
         }
         if group_of_role(arm_role) != group {
-            return Err(Error::invalid("arm_role", crate::trial::role_name(arm_role), "does not fit the participant's group").into());
+            return Err(Error::invalid(
+                "arm_role",
+                crate::trial::role_name(arm_role),
+                "does not fit the participant's group",
+            )
+            .into());
         }
         let traits = if req.person_seed == 0 {
             crate::human::PersonTraits::typical()
@@ -416,9 +476,11 @@ impl pb::device_simulator_server::DeviceSimulator for Service {
             traits,
         });
         let seed = p.seed;
-        let c = tokio::task::spawn_blocking(move || crate::calibration::calibrate_simulated(&arm, seed))
-            .await
-            .map_err(Error::internal)?;
+        let c = tokio::task::spawn_blocking(move || {
+            crate::calibration::calibrate_simulated(&arm, seed)
+        })
+        .await
+        .map_err(Error::internal)?;
         Ok(Response::new(calibration_to_proto(&c)))
     }
 }
@@ -648,7 +710,14 @@ mod tests {
             assert_eq!(header.sample_rate_hz, rate);
             assert_eq!(header.total_samples, samples);
             assert_eq!(header.conditions.unwrap().task, task as i32);
-            let names: Vec<&str> = chunks[0].samples.as_ref().unwrap().channels.iter().map(|c| c.name.as_str()).collect();
+            let names: Vec<&str> = chunks[0]
+                .samples
+                .as_ref()
+                .unwrap()
+                .channels
+                .iter()
+                .map(|c| c.name.as_str())
+                .collect();
             assert!(names.contains(&own), "{names:?}");
             assert_eq!(&names[..6], ["t", "x", "y", "z", "fx", "fy"]);
             assert_eq!(&names[names.len() - 2..], ["lifted", "green"]);

@@ -169,7 +169,8 @@ pub struct ParticipantSpec {
 
 impl ParticipantSpec {
     pub fn traits(&self) -> PersonTraits {
-        self.person_seed.map_or_else(PersonTraits::typical, PersonTraits::drawn)
+        self.person_seed
+            .map_or_else(PersonTraits::typical, PersonTraits::drawn)
     }
 }
 
@@ -212,7 +213,11 @@ impl TrialSpec {
             ));
         }
         if !f0.is_finite() {
-            return Err(Error::invalid("conditions.resonance_hz", f0, "must be finite"));
+            return Err(Error::invalid(
+                "conditions.resonance_hz",
+                f0,
+                "must be finite",
+            ));
         }
         let d = c.duration_s;
         if !(d.is_finite() && (0.0..=MAX_DURATION_S).contains(&d)) {
@@ -223,7 +228,11 @@ impl TrialSpec {
             ));
         }
         let fs = c.task.sample_rate_hz();
-        let duration_s = if d == 0.0 { c.task.default_duration_s() } else { d };
+        let duration_s = if d == 0.0 {
+            c.task.default_duration_s()
+        } else {
+            d
+        };
         if (duration_s * fs).round() < 1.0 {
             return Err(Error::invalid(
                 "conditions.duration_s",
@@ -526,8 +535,18 @@ impl Recording {
 
     /// The forces of every sample, as a replay participant plays them back.
     pub fn forces(&self) -> Vec<HandForces> {
-        let col = |n: &str| self.channel(n).map(<[f64]>::to_vec).unwrap_or_else(|| vec![0.0; self.len()]);
-        let (fx, fy, fz, ox, oy) = (col("fx"), col("fy"), col("fz"), col("other_fx"), col("other_fy"));
+        let col = |n: &str| {
+            self.channel(n)
+                .map(<[f64]>::to_vec)
+                .unwrap_or_else(|| vec![0.0; self.len()])
+        };
+        let (fx, fy, fz, ox, oy) = (
+            col("fx"),
+            col("fy"),
+            col("fz"),
+            col("other_fx"),
+            col("other_fy"),
+        );
         (0..self.len())
             .map(|k| HandForces {
                 primary: [fx[k], fy[k], fz[k]],
@@ -604,7 +623,14 @@ impl Engine {
         }
     }
 
-    fn observation(&self, sample_index: usize, dt: f64, t: f64, haptics_on: bool, load: f64) -> Observation<'_> {
+    fn observation(
+        &self,
+        sample_index: usize,
+        dt: f64,
+        t: f64,
+        haptics_on: bool,
+        load: f64,
+    ) -> Observation<'_> {
         let s = self.robot().state();
         let (other_position, other_velocity, other_haptic_force) = match self {
             Engine::Hit(e) => {
@@ -729,7 +755,11 @@ pub struct TrialRun {
 impl TrialRun {
     /// A trial at t = 0 for `spec` (validated here) with `setup`; `participant_model` goes
     /// into `config_json` (the participant's `describe()`).
-    pub fn new(spec: &TrialSpec, setup: Setup, participant_model: serde_json::Value) -> Result<Self, Error> {
+    pub fn new(
+        spec: &TrialSpec,
+        setup: Setup,
+        participant_model: serde_json::Value,
+    ) -> Result<Self, Error> {
         let spec = spec.validated()?;
         if !(setup.loading_force_n.is_finite() && setup.loading_force_n >= 0.0) {
             return Err(Error::invalid(
@@ -898,7 +928,11 @@ impl TrialRun {
     /// step; the sample records the state at the period's start and the first step's force.
     /// `z`, when given, overrides the robot's height at every step (a device reporting its
     /// own measured height). Non-finite forces are refused before anything changes.
-    pub fn advance(&mut self, participant: &mut dyn Participant, z: Option<f64>) -> Result<(), Error> {
+    pub fn advance(
+        &mut self,
+        participant: &mut dyn Participant,
+        z: Option<f64>,
+    ) -> Result<(), Error> {
         if self.is_done() {
             return Err(Error::FailedPrecondition(format!(
                 "the trial is complete ({} samples); no more input is taken",
@@ -908,7 +942,11 @@ impl TrialRun {
         if let Some(z) = z
             && !(z.is_finite() && z.abs() <= 1.0)
         {
-            return Err(Error::invalid("z", z, "must be finite, within 1 m of the table"));
+            return Err(Error::invalid(
+                "z",
+                z,
+                "must be finite, within 1 m of the table",
+            ));
         }
         let t0 = self.k as f64 / self.spec.sample_rate_hz();
         for s in 0..self.steps_per_sample {
@@ -942,7 +980,11 @@ impl TrialRun {
     /// The recording so far: complete when every sample was recorded, aborted otherwise
     /// (with `reason`).
     pub fn finish(self, reason: Option<String>) -> Result<Recording, Error> {
-        if let Some(i) = self.columns.iter().position(|c| c.iter().any(|v| !v.is_finite())) {
+        if let Some(i) = self
+            .columns
+            .iter()
+            .position(|c| c.iter().any(|v| !v.is_finite()))
+        {
             return Err(Error::internal(format!(
                 "non-finite value in channel {}",
                 self.channels.get(i).map_or("?", |c| c.0)
@@ -953,7 +995,9 @@ impl TrialRun {
             self.channels
                 .iter()
                 .position(|(n, _)| *n == name)
-                .map_or(0.0, |i| self.columns[i].iter().filter(|v| **v > 0.5).count() as f64 / fs)
+                .map_or(0.0, |i| {
+                    self.columns[i].iter().filter(|v| **v > 0.5).count() as f64 / fs
+                })
         };
         let status = if self.k >= self.total && reason.is_none() {
             TrialStatus::Complete
@@ -1003,7 +1047,8 @@ pub fn simulated_setup(spec: &TrialSpec) -> Result<(SimulatedParticipant, Setup)
     unloaded.conditions.loading_fraction = 0.0;
     let calibration = calibrate_simulated(&unloaded.participant_params(), spec.participant.seed);
     let setup = Setup::from_calibration(&spec, calibration);
-    let participant = SimulatedParticipant::new(params, other, spec.participant.seed, spec.physics_rate_hz);
+    let participant =
+        SimulatedParticipant::new(params, other, spec.participant.seed, spec.physics_rate_hz);
     Ok((participant, setup))
 }
 
@@ -1014,7 +1059,11 @@ pub fn run_trial(spec: &TrialSpec) -> Result<Recording, Error> {
 }
 
 /// Runs a whole trial driven by any participant (simulated, replayed, ...).
-pub fn run_with(spec: &TrialSpec, setup: Setup, participant: &mut dyn Participant) -> Result<Recording, Error> {
+pub fn run_with(
+    spec: &TrialSpec,
+    setup: Setup,
+    participant: &mut dyn Participant,
+) -> Result<Recording, Error> {
     let mut run = TrialRun::new(spec, setup, participant.describe())?;
     while !run.is_done() {
         run.advance(participant, None)?;
@@ -1229,10 +1278,20 @@ mod tests {
         assert_eq!(v["task_config"]["ball"]["resonance_hz"], 1.5);
         let params = &v["participant_model"]["params"];
         let expected = serde_json::to_value(rec.spec.participant_params()).unwrap();
-        assert_eq!(params, &expected);
+        // serde_json's default float parsing may differ in the last bit: compare closely.
+        let (got, want) = (params.as_object().unwrap(), expected.as_object().unwrap());
+        assert_eq!(got.len(), want.len());
+        for (k, w) in want {
+            match (got[k].as_f64(), w.as_f64()) {
+                (Some(g), Some(w)) => assert!((g - w).abs() <= 1e-12 * w.abs().max(1.0), "{k}"),
+                _ => assert_eq!(&got[k].to_string(), &w.to_string(), "{k}"),
+            }
+        }
         assert!(params["rhythm_cap_hz"].as_f64().is_some_and(|f| f < 4.0));
         // Loading: 35 % of the participant's own measured maximum abduction force.
-        let max_abd = v["setup"]["calibration"]["max_abduction_force_n"].as_f64().unwrap();
+        let max_abd = v["setup"]["calibration"]["max_abduction_force_n"]
+            .as_f64()
+            .unwrap();
         let load = v["task_config"]["loading_force_n"].as_f64().unwrap();
         assert!((load - 0.35 * max_abd).abs() < 1e-12);
         assert_eq!(v["setup"]["loading_force_n"].as_f64(), Some(load));

@@ -3,6 +3,8 @@
 //! `examples/calibrate.rs`).
 
 #![allow(dead_code)]
+// Index loops over the small fixed condition grids read more plainly than zips here.
+#![allow(clippy::needless_range_loop, clippy::too_many_arguments)]
 
 use dyad_assessment::spectrum::combine;
 use dyad_assessment::{Input, Method, Params, Score, Spectrum};
@@ -16,6 +18,8 @@ pub const FREQS: [f64; 4] = [0.5, 1.0, 1.5, 2.5];
 /// Window of the validation study (thesis ch. 2: +-0.2 Hz) and the stroke study (+-0.3 Hz).
 pub const W_VALIDATION: f64 = 0.4;
 pub const W_STROKE: f64 = 0.6;
+/// Ball-in-bowl attempts per stroke condition (arm x loading x frequency).
+pub const STROKE_ATTEMPTS: usize = 2;
 
 fn spec(
     m: &Member,
@@ -78,7 +82,11 @@ pub fn median(v: &[f64]) -> f64 {
     if n == 0 {
         return f64::NAN;
     }
-    if n % 2 == 1 { s[n / 2] } else { 0.5 * (s[n / 2 - 1] + s[n / 2]) }
+    if n % 2 == 1 {
+        s[n / 2]
+    } else {
+        0.5 * (s[n / 2 - 1] + s[n / 2])
+    }
 }
 
 pub fn mean(v: &[f64]) -> f64 {
@@ -139,7 +147,9 @@ pub struct CohortReport {
 
 /// Runs `jobs` on two threads (the machine has 2 cores), keeping order.
 fn par_map<T: Send, R: Send>(jobs: Vec<T>, f: impl Fn(T) -> R + Sync) -> Vec<R> {
-    let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).min(4);
+    let threads = std::thread::available_parallelism()
+        .map_or(1, |n| n.get())
+        .min(4);
     let mut slots: Vec<Option<R>> = (0..jobs.len()).map(|_| None).collect();
     let chunks: Vec<Vec<(usize, T)>> = {
         let mut c: Vec<Vec<(usize, T)>> = (0..threads).map(|_| Vec::new()).collect();
@@ -151,37 +161,84 @@ fn par_map<T: Send, R: Send>(jobs: Vec<T>, f: impl Fn(T) -> R + Sync) -> Vec<R> 
     let results: Vec<Vec<(usize, R)>> = std::thread::scope(|s| {
         let handles: Vec<_> = chunks
             .into_iter()
-            .map(|chunk| s.spawn(|| chunk.into_iter().map(|(i, j)| (i, f(j))).collect::<Vec<_>>()))
+            .map(|chunk| {
+                s.spawn(|| {
+                    chunk
+                        .into_iter()
+                        .map(|(i, j)| (i, f(j)))
+                        .collect::<Vec<_>>()
+                })
+            })
             .collect();
-        handles.into_iter().map(|h| h.join().expect("worker")).collect()
+        handles
+            .into_iter()
+            .map(|h| h.join().expect("worker"))
+            .collect()
     });
     for r in results.into_iter().flatten() {
         slots[r.0] = Some(r.1);
     }
-    slots.into_iter().map(|s| s.expect("every job ran")).collect()
+    slots
+        .into_iter()
+        .map(|s| s.expect("every job ran"))
+        .collect()
 }
 
 #[derive(Clone, Copy)]
 enum Job {
-    Able { who: usize, f: usize, haptics: bool, ball: BallMotion },
-    Stroke { who: usize, f: usize, role: ArmRole, loading: usize },
-    Nail { who: usize, role: ArmRole, loading: usize },
-    OpenLoop { who: usize },
+    Able {
+        who: usize,
+        f: usize,
+        haptics: bool,
+        ball: BallMotion,
+    },
+    Stroke {
+        who: usize,
+        f: usize,
+        role: ArmRole,
+        loading: usize,
+    },
+    Nail {
+        who: usize,
+        role: ArmRole,
+        loading: usize,
+    },
+    OpenLoop {
+        who: usize,
+    },
 }
 
 pub fn run_cohort(seed: u64) -> CohortReport {
     let cohort = thesis_cohort(seed);
-    let able: Vec<Member> = cohort.iter().filter(|m| m.group == Group::AbleBodied).cloned().collect();
-    let stroke: Vec<Member> = cohort.iter().filter(|m| m.group == Group::Stroke).cloned().collect();
+    let able: Vec<Member> = cohort
+        .iter()
+        .filter(|m| m.group == Group::AbleBodied)
+        .cloned()
+        .collect();
+    let stroke: Vec<Member> = cohort
+        .iter()
+        .filter(|m| m.group == Group::Stroke)
+        .cloned()
+        .collect();
     let loadings = [0.0, 0.35];
     let stroke_freqs = [1.0, 1.5, 2.5];
     let mut jobs = Vec::new();
     for who in 0..able.len() {
         for f in 0..4 {
             for haptics in [false, true] {
-                jobs.push(Job::Able { who, f, haptics, ball: BallMotion::Moving });
+                jobs.push(Job::Able {
+                    who,
+                    f,
+                    haptics,
+                    ball: BallMotion::Moving,
+                });
             }
-            jobs.push(Job::Able { who, f, haptics: true, ball: BallMotion::Still });
+            jobs.push(Job::Able {
+                who,
+                f,
+                haptics: true,
+                ball: BallMotion::Still,
+            });
         }
         jobs.push(Job::OpenLoop { who });
     }
@@ -189,45 +246,114 @@ pub fn run_cohort(seed: u64) -> CohortReport {
         for role in [ArmRole::Paretic, ArmRole::Nonparetic] {
             for loading in 0..2 {
                 for f in 0..3 {
-                    jobs.push(Job::Stroke { who, f, role, loading });
+                    // Two attempts per condition (the study had nine), pooled with the
+                    // loading levels into each arm's spectrum.
+                    for _ in 0..STROKE_ATTEMPTS {
+                        jobs.push(Job::Stroke {
+                            who,
+                            f,
+                            role,
+                            loading,
+                        });
+                    }
                 }
                 jobs.push(Job::Nail { who, role, loading });
             }
         }
     }
     let trial_seed = |i: u64| dyad_kit::rng::derive_seed(seed ^ 0x5EED, i);
-    let indexed: Vec<(u64, Job)> = jobs.into_iter().enumerate().map(|(i, j)| (trial_seed(i as u64), j)).collect();
+    let indexed: Vec<(u64, Job)> = jobs
+        .into_iter()
+        .enumerate()
+        .map(|(i, j)| (trial_seed(i as u64), j))
+        .collect();
     let n = indexed.len();
     let results = par_map(indexed, |(s, job)| match job {
-        Job::Able { who, f, haptics, ball } => {
-            let rec = run_trial(&spec(&able[who], TaskKind::BallInBowl, FREQS[f], haptics, ball, ArmRole::Unaffected, 0.0, s)).expect("trial");
+        Job::Able {
+            who,
+            f,
+            haptics,
+            ball,
+        } => {
+            let rec = run_trial(&spec(
+                &able[who],
+                TaskKind::BallInBowl,
+                FREQS[f],
+                haptics,
+                ball,
+                ArmRole::Unaffected,
+                0.0,
+                s,
+            ))
+            .expect("trial");
             (job, Some(score(&rec, FREQS[f], W_VALIDATION)), 0.0)
         }
-        Job::Stroke { who, f, role, loading } => {
-            let rec = run_trial(&spec(&stroke[who], TaskKind::BallInBowl, stroke_freqs[f], true, BallMotion::Moving, role, loadings[loading], s)).expect("trial");
+        Job::Stroke {
+            who,
+            f,
+            role,
+            loading,
+        } => {
+            let rec = run_trial(&spec(
+                &stroke[who],
+                TaskKind::BallInBowl,
+                stroke_freqs[f],
+                true,
+                BallMotion::Moving,
+                role,
+                loadings[loading],
+                s,
+            ))
+            .expect("trial");
             (job, Some(score(&rec, stroke_freqs[f], W_STROKE)), 0.0)
         }
         Job::Nail { who, role, loading } => {
-            let rec = run_trial(&spec(&stroke[who], TaskKind::NailAndHammer, 0.0, true, BallMotion::Moving, role, loadings[loading], s)).expect("trial");
+            let rec = run_trial(&spec(
+                &stroke[who],
+                TaskKind::NailAndHammer,
+                0.0,
+                true,
+                BallMotion::Moving,
+                role,
+                loadings[loading],
+                s,
+            ))
+            .expect("trial");
             let sc = score(&rec, 2.0, W_STROKE);
             let m = sc.median_frequency_hz;
             (job, None, m)
         }
         Job::OpenLoop { who } => {
-            let rec = run_trial(&spec(&able[who], TaskKind::OpenLoop, 0.0, false, BallMotion::Moving, ArmRole::Unaffected, 0.0, s)).expect("trial");
+            let rec = run_trial(&spec(
+                &able[who],
+                TaskKind::OpenLoop,
+                0.0,
+                false,
+                BallMotion::Moving,
+                ArmRole::Unaffected,
+                0.0,
+                s,
+            ))
+            .expect("trial");
             (job, None, peak_frequency(&rec))
         }
     });
-    let mut r = CohortReport { trials: n, ..Default::default() };
+    let mut r = CohortReport {
+        trials: n,
+        ..Default::default()
+    };
     let mut ef: Vec<Vec<Vec<[f64; 4]>>> = vec![vec![Vec::new(); 4]; 2];
     let mut er: Vec<Vec<Vec<f64>>> = vec![vec![Vec::new(); 4]; 2];
     let mut still: Vec<Vec<f64>> = vec![Vec::new(); 4];
     // stroke spectra: [who][role 0 paretic 1 nonparetic][f] -> spectra of both loadings
-    let mut spectra: Vec<Vec<Vec<Vec<Spectrum>>>> = vec![vec![vec![Vec::new(); 3]; 2]; stroke.len()];
+    let mut spectra: Vec<Vec<Vec<Vec<Spectrum>>>> =
+        vec![vec![vec![Vec::new(); 3]; 2]; stroke.len()];
     let (mut nail_np, mut nail_ms, mut nail_mild) = (Vec::new(), Vec::new(), Vec::new());
     for (job, sc, value) in results {
         match job {
-            Job::Able { f, haptics, ball, .. } => {
+            Job::Able {
+                f, haptics, ball, ..
+            } => {
                 let sc = sc.expect("score");
                 match ball {
                     BallMotion::Moving => {
@@ -265,9 +391,7 @@ pub fn run_cohort(seed: u64) -> CohortReport {
     for (who, m) in stroke.iter().enumerate() {
         let mut loss = [0.0; 3];
         for (f, f0) in stroke_freqs.iter().enumerate() {
-            let e = |ri: usize| {
-                pooled(&spectra[who][ri][f]).energy_within(*f0, W_STROKE)
-            };
+            let e = |ri: usize| pooled(&spectra[who][ri][f]).energy_within(*f0, W_STROKE);
             let (p, np) = (e(0), e(1));
             loss[f] = (np - p) / np * 100.0;
         }
@@ -278,7 +402,12 @@ pub fn run_cohort(seed: u64) -> CohortReport {
         }
     }
     for f in 0..3 {
-        r.loss_moderate_severe[f] = median(&r.losses_moderate_severe.iter().map(|l| l[f]).collect::<Vec<_>>());
+        r.loss_moderate_severe[f] = median(
+            &r.losses_moderate_severe
+                .iter()
+                .map(|l| l[f])
+                .collect::<Vec<_>>(),
+        );
         r.loss_mild[f] = median(&r.losses_mild.iter().map(|l| l[f]).collect::<Vec<_>>());
     }
     r.nail_nonparetic_hz = median(&nail_np);
@@ -295,33 +424,53 @@ pub fn check(r: &CohortReport) -> Vec<String> {
             let e = r.energy_at_frequency[h][f];
             for k in 0..4 {
                 if k != f && e[f] <= e[k] {
-                    bad.push(format!("haptics {h} task {} Hz: E@F {e:?} not peaked at resonance", FREQS[f]));
+                    bad.push(format!(
+                        "haptics {h} task {} Hz: E@F {e:?} not peaked at resonance",
+                        FREQS[f]
+                    ));
                 }
             }
         }
     }
     for f in 0..3 {
         if r.able_e_at_r[1][f] <= r.able_e_at_r[0][f] {
-            bad.push(format!("{} Hz: haptics do not raise E@R ({:.3} vs {:.3})", FREQS[f], r.able_e_at_r[1][f], r.able_e_at_r[0][f]));
+            bad.push(format!(
+                "{} Hz: haptics do not raise E@R ({:.3} vs {:.3})",
+                FREQS[f], r.able_e_at_r[1][f], r.able_e_at_r[0][f]
+            ));
         }
     }
     for f in 0..4 {
         if r.able_still_e_at_r[f] >= r.able_e_at_r[1][f] {
-            bad.push(format!("{} Hz: still ball E@R {:.3} >= moving {:.3}", FREQS[f], r.able_still_e_at_r[f], r.able_e_at_r[1][f]));
+            bad.push(format!(
+                "{} Hz: still ball E@R {:.3} >= moving {:.3}",
+                FREQS[f], r.able_still_e_at_r[f], r.able_e_at_r[1][f]
+            ));
         }
     }
     let ms = r.loss_moderate_severe;
     let ranges = [(-10.0, 10.0), (0.0, 25.0), (25.0, 60.0)];
     for (i, (lo, hi)) in ranges.iter().enumerate() {
         if !(ms[i] >= *lo && ms[i] <= *hi) {
-            bad.push(format!("moderate-severe median loss at {} Hz = {:.1} % not in [{lo}, {hi}]", [1.0, 1.5, 2.5][i], ms[i]));
+            bad.push(format!(
+                "moderate-severe median loss at {} Hz = {:.1} % not in [{lo}, {hi}]",
+                [1.0, 1.5, 2.5][i],
+                ms[i]
+            ));
         }
-        if !(r.loss_mild[i].abs() <= 15.0) {
-            bad.push(format!("mild median loss at {} Hz = {:.1} %", [1.0, 1.5, 2.5][i], r.loss_mild[i]));
+        if r.loss_mild[i].is_nan() || r.loss_mild[i].abs() > 15.0 {
+            bad.push(format!(
+                "mild median loss at {} Hz = {:.1} %",
+                [1.0, 1.5, 2.5][i],
+                r.loss_mild[i]
+            ));
         }
     }
     if !(1.8..=2.3).contains(&r.nail_nonparetic_hz) {
-        bad.push(format!("nail nonparetic median frequency {:.2} Hz", r.nail_nonparetic_hz));
+        bad.push(format!(
+            "nail nonparetic median frequency {:.2} Hz",
+            r.nail_nonparetic_hz
+        ));
     }
     if r.nail_moderate_severe_paretic_hz > r.nail_nonparetic_hz - 0.2 {
         bad.push(format!(
