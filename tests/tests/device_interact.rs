@@ -218,7 +218,7 @@ async fn interact_in_real_time_keeps_the_task_rate() {
     assert_eq!(frames, 200);
     // The pace holds on average even when the machine is busy (an overdue period runs as
     // soon as it can; the clock does not drift). The 2 ms p99 jitter claim is measured by the
-    // release benchmark on a quiet machine (docs/benchmarks-device.md): a debug test sharing
+    // release benchmark on a quiet machine (docs/benchmarks.md): a debug test sharing
     // 2 cores with other builds cannot promise it.
     assert!(
         (1.8..3.0).contains(&elapsed),

@@ -2,7 +2,7 @@
 //! simulator", Done when: the calibration test), through the assessment library's standard
 //! method: per seed, 7 able-bodied and 13 stroke participants (thesis Table 3.1 UE-FMA),
 //! about 300 trials. See `tests/support/cohort_eval.rs` for what is run and checked, and
-//! docs/benchmarks-device.md for the wider seed sweep.
+//! docs/benchmarks.md for the wider seed sweep.
 
 mod support;
 
@@ -22,7 +22,7 @@ fn the_simulated_cohort_shows_the_thesis_trends_for_several_seeds() {
 
 /// The wider sweep (`cargo test -p dyad-device-sim --release --test calibration -- --ignored
 /// --nocapture`): prints every trend that misses, per seed. The last run (docs/
-/// benchmarks-device.md) held every trend for 29 of seeds 1-30 (seed 29 missed two bands by
+/// docs/benchmarks.md) held every trend for 29 of seeds 1-30 (seed 29 missed two bands by
 /// under 2 points), so this asserts at most one miss.
 #[test]
 #[ignore = "thirty whole cohorts: run in release"]
