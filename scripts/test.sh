@@ -8,6 +8,9 @@ cd "$(dirname "$0")/.."
 echo "== installing the Python packages of the outside-client tests"
 python3 -m pip install --quiet --disable-pip-version-check -r tests/python/requirements.txt
 
+echo "== cargo fmt --check"
+cargo fmt --all -- --check
+
 echo "== cargo test"
 cargo build --locked --bin dyad
 cargo test --workspace --locked

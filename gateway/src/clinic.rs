@@ -394,7 +394,7 @@ impl Clinic {
                     trial_id: id.clone(),
                     session_id: block.session_id.clone(),
                     ordinal: t.ordinal,
-                    conditions: rec.header.conditions.clone(),
+                    conditions: rec.header.conditions,
                     status: "completed".into(),
                     excluded: score.excluded,
                     exclusion_reason: score.exclusion_reason.clone(),
@@ -494,7 +494,7 @@ impl Clinic {
             .iter()
             .filter_map(|t| {
                 let s = scored.get(t.trial_id.as_str())?;
-                let c = t.conditions.clone().unwrap_or_default();
+                let c = t.conditions.unwrap_or_default();
                 Some((
                     t.ordinal,
                     pb::TrialRow {

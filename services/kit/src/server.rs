@@ -66,9 +66,13 @@ pub async fn serve_many(
     let addr = listener.local_addr()?;
     let (reporter, health) = tonic_health::server::health_reporter();
     for name in service_names {
-        reporter.set_service_status(*name, ServingStatus::Serving).await;
+        reporter
+            .set_service_status(*name, ServingStatus::Serving)
+            .await;
     }
-    reporter.set_service_status("", ServingStatus::Serving).await;
+    reporter
+        .set_service_status("", ServingStatus::Serving)
+        .await;
     let service_name = service_names.join(",");
 
     let reflection_v1 = tonic_reflection::server::Builder::configure()
