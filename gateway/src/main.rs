@@ -1,5 +1,15 @@
 //! The `dyad` command: see `dyad --help`.
 
-fn main() -> anyhow::Result<()> {
-    dyad_gateway::cli::main()
+use std::process::ExitCode;
+
+fn main() -> ExitCode {
+    match dyad_gateway::cli::main() {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            // The chain of causes, one line, without a backtrace: these are users' errors
+            // (a bad flag value, a missing file, a refused request), not crashes.
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
 }

@@ -361,6 +361,47 @@ fn simulate_then_score_through_the_binary() {
         let e = v["energy_at_resonance"].as_f64().unwrap();
         assert!((0.0..=1.0 + 1e-9).contains(&e), "{method}: {e}");
     }
+
+    // The spectrum as a picture, PNG or SVG by extension; any other extension is refused.
+    let png = dir.path().join("spectrum.png");
+    let svg = dir.path().join("spectrum.svg");
+    for plot in [&png, &svg] {
+        json_of(&[
+            "score",
+            "--input",
+            csv_s,
+            "--rate",
+            "20",
+            "--task-frequency",
+            "1",
+            "--plot",
+            plot.to_str().unwrap(),
+        ]);
+    }
+    assert!(
+        std::fs::read(&png)
+            .unwrap()
+            .starts_with(b"\x89PNG\r\n\x1a\n")
+    );
+    assert!(std::fs::read_to_string(&svg).unwrap().contains("<svg"));
+    let bad = Command::new(DYAD)
+        .args([
+            "score",
+            "--input",
+            csv_s,
+            "--rate",
+            "20",
+            "--plot",
+            "spectrum.jpg",
+        ])
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(
+        err.contains("--plot") && err.contains(".svg or .png"),
+        "{err}"
+    );
 }
 
 #[test]

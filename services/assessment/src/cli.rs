@@ -35,6 +35,10 @@ pub struct ScoreArgs {
     /// Scoring method.
     #[arg(long, value_enum, default_value_t = Method::Standard)]
     pub method: Method,
+    /// Also draw the spectrum, with the resonance window shaded, to this file: `.svg` or
+    /// `.png` by its extension.
+    #[arg(long, value_name = "FILE.svg|FILE.png")]
+    pub plot: Option<PathBuf>,
 }
 
 /// A trial read from CSV.
@@ -169,6 +173,9 @@ pub fn score_file(args: &ScoreArgs) -> anyhow::Result<Value> {
             .replace("window_hz", "--window");
         anyhow::anyhow!("{}: {msg}", args.input.display())
     })?;
+    if let Some(path) = &args.plot {
+        write_plot(path, &args.input, &s)?;
+    }
     let mut v = s.to_json();
     if let Some(o) = v.as_object_mut() {
         o.insert(
@@ -177,6 +184,51 @@ pub fn score_file(args: &ScoreArgs) -> anyhow::Result<Value> {
         );
     }
     Ok(v)
+}
+
+/// Draws a score's spectrum to `path` as SVG or PNG (by extension).
+fn write_plot(path: &Path, input: &Path, s: &crate::Score) -> anyhow::Result<()> {
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase);
+    if !matches!(ext.as_deref(), Some("svg" | "png")) {
+        bail!(
+            "--plot = {}: the file must end in .svg or .png",
+            path.display()
+        );
+    }
+    if s.spectrum.frequencies.is_empty() {
+        bail!(
+            "--plot: the trial is excluded ({}), so it has no spectrum to draw",
+            s.excluded.as_deref().unwrap_or("no spectrum")
+        );
+    }
+    let label = input
+        .file_stem()
+        .and_then(|f| f.to_str())
+        .unwrap_or("trial");
+    let series = [crate::plot::Series {
+        label,
+        frequencies: &s.spectrum.frequencies,
+        amplitude: &s.spectrum.amplitude,
+    }];
+    let opts = crate::plot::PlotOptions {
+        title: format!("{label}: {} method", s.method.as_str()),
+        resonance: s
+            .params
+            .task_frequency_hz
+            .map(|f0| (f0, s.params.window_hz)),
+        ..Default::default()
+    };
+    let plot =
+        crate::plot::Plot::new(&series, &opts).map_err(|e| anyhow::anyhow!("--plot: {e}"))?;
+    let bytes = if ext.as_deref() == Some("svg") {
+        plot.svg().into_bytes()
+    } else {
+        plot.png().map_err(|e| anyhow::anyhow!("--plot: {e}"))?
+    };
+    std::fs::write(path, bytes).with_context(|| format!("cannot write {}", path.display()))
 }
 
 #[cfg(test)]
@@ -197,6 +249,7 @@ mod tests {
             task_frequency: Some(1.0),
             window: 0.4,
             method,
+            plot: None,
         }
     }
 
