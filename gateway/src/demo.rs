@@ -71,6 +71,40 @@ pub fn write_table(out: &mut impl Write, s: &pb::SessionSummary) -> std::io::Res
             t.trial_id, arm, t.resonance_hz, t.energy_at_resonance, t.score
         )?;
     }
+    write_condition_means(out, s)
+}
+
+/// Writes the mean energy@resonance of the scored trials per resonance and arm: the
+/// comparison a researcher looks for first (peaks at resonance, paretic vs nonparetic).
+pub fn write_condition_means(out: &mut impl Write, s: &pb::SessionSummary) -> std::io::Result<()> {
+    let mut resonances: Vec<f64> = s.trials.iter().map(|t| t.resonance_hz).collect();
+    resonances.sort_by(f64::total_cmp);
+    resonances.dedup();
+    let arms = [Side::Left, Side::Right];
+    writeln!(out, "\nmean energy@resonance (scored trials)")?;
+    write!(out, "{:>12}", "resonance_hz")?;
+    for side in arms {
+        write!(out, " {:>16}", side_name(side as i32))?;
+    }
+    writeln!(out)?;
+    for f in resonances {
+        write!(out, "{f:>12.2}")?;
+        for side in arms {
+            let e: Vec<f64> = s
+                .trials
+                .iter()
+                .filter(|t| t.resonance_hz == f && t.side == side as i32 && !t.excluded)
+                .map(|t| t.energy_at_resonance)
+                .collect();
+            if e.is_empty() {
+                write!(out, " {:>16}", "-")?;
+            } else {
+                let mean = e.iter().sum::<f64>() / e.len() as f64;
+                write!(out, " {:>11.4} (n={})", mean, e.len())?;
+            }
+        }
+        writeln!(out)?;
+    }
     Ok(())
 }
 
@@ -165,4 +199,50 @@ async fn drive(p: &platform::Platform, opts: &DemoOptions) -> anyhow::Result<pb:
         }
     }
     anyhow::bail!("the gateway ended the session stream without a summary")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(id: &str, side: Side, f: f64, e: f64, excluded: bool) -> pb::TrialRow {
+        pb::TrialRow {
+            trial_id: id.into(),
+            side: side as i32,
+            arm_role: ArmRole::Unaffected as i32,
+            resonance_hz: f,
+            energy_at_resonance: e,
+            excluded,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn table_and_condition_means() {
+        let s = pb::SessionSummary {
+            session_id: "S".into(),
+            trials: vec![
+                row("S-t000", Side::Left, 1.0, 0.2, false),
+                row("S-t001", Side::Left, 1.0, 0.4, false),
+                row("S-t002", Side::Right, 1.0, 0.9, true),
+                row("S-t003", Side::Right, 2.5, 0.1, false),
+            ],
+            ..Default::default()
+        };
+        let mut out = Vec::new();
+        write_table(&mut out, &s).unwrap();
+        let text = String::from_utf8(out).unwrap();
+        assert!(text.contains("excluded: "), "{text}");
+        let means: Vec<&str> = text
+            .lines()
+            .skip_while(|l| !l.starts_with("mean"))
+            .collect();
+        // Excluded trials do not count; a condition with none scored shows "-".
+        assert!(
+            means[2].contains("0.3000 (n=2)") && means[2].trim_end().ends_with('-'),
+            "{}",
+            means[2]
+        );
+        assert!(means[3].contains("0.1000 (n=1)"), "{}", means[3]);
+    }
 }
