@@ -65,6 +65,9 @@ def test_reflection_lists_the_service_and_health_says_serving(addrs, service):
         names = list_services(ch, method)
         assert EXPECTED[service] in names, (method, names)
         assert "grpc.health.v1.Health" in names
+        if service == "assessment":
+            # The study statistics are served beside QADR scoring.
+            assert "dyad.assessment.v1.Statistics" in names, names
     health = health_pb2_grpc.HealthStub(ch)
     for name in ("", EXPECTED[service]):
         resp = health.Check(health_pb2.HealthCheckRequest(service=name), timeout=10)
