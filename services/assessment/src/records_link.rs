@@ -41,7 +41,7 @@ impl RecordsLink {
     fn client(&self) -> Result<RecordsClient<Channel>, Error> {
         self.client.clone().ok_or_else(|| {
             Error::FailedPrecondition(
-                "this assessment service has no records address (--records-addr); send the samples inline".into(),
+                "this assessment service has no records address (--records-addr); send the samples or the table inline".into(),
             )
         })
     }
@@ -65,6 +65,26 @@ impl RecordsLink {
                 deadline,
                 rpb::GetTrialRequest {
                     trial_id: trial_id.into(),
+                },
+            ))
+            .await
+            .map(|r| r.into_inner())
+            .map_err(|s| Error::from_status("records", &s))
+    }
+
+    /// A stored session (its participant, protocol and status).
+    pub async fn get_session(
+        &self,
+        caller: &Caller,
+        deadline: Option<Instant>,
+        session_id: &str,
+    ) -> Result<rpb::Session, Error> {
+        self.client()?
+            .get_session(Self::request(
+                caller,
+                deadline,
+                rpb::GetSessionRequest {
+                    session_id: session_id.into(),
                 },
             ))
             .await

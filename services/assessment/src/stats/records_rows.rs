@@ -7,14 +7,12 @@
 //! `session_scores`), built the same way, so `records_link.rs` stays as it is.
 
 use std::net::SocketAddr;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use dyad_kit::Error;
 use dyad_kit::auth::Caller;
 use dyad_proto::common::v1 as cpb;
 use dyad_proto::records::v1 as rpb;
-use rpb::records_client::RecordsClient;
-use tonic::transport::{Channel, Endpoint};
 
 use super::table::{LongTable, Row};
 use crate::records_link::RecordsLink;
@@ -242,53 +240,15 @@ pub fn check_query(q: &StoredQuery) -> Result<(), Error> {
 #[derive(Debug, Clone, Default)]
 pub struct StatsRecords {
     link: RecordsLink,
-    client: Option<RecordsClient<Channel>>,
 }
 
 impl StatsRecords {
     /// Connects lazily to records at `addr`; `None` makes stored-score requests
     /// FAILED_PRECONDITION (inline tables still work).
     pub fn new(addr: Option<SocketAddr>) -> Result<Self, Error> {
-        let link = RecordsLink::new(addr)?;
-        let client = match addr {
-            None => None,
-            Some(a) => {
-                let ch = Endpoint::from_shared(format!("http://{a}"))
-                    .map_err(Error::internal)?
-                    .connect_timeout(Duration::from_secs(5))
-                    .timeout(Duration::from_secs(120))
-                    .connect_lazy();
-                Some(
-                    RecordsClient::new(ch)
-                        .max_decoding_message_size(dyad_kit::server::MAX_MESSAGE_BYTES)
-                        .max_encoding_message_size(dyad_kit::server::MAX_MESSAGE_BYTES),
-                )
-            }
-        };
-        Ok(StatsRecords { link, client })
-    }
-
-    async fn participant(
-        &self,
-        caller: &Caller,
-        deadline: Option<Instant>,
-        session_id: &str,
-    ) -> Result<String, Error> {
-        let mut c = self.client.clone().ok_or_else(|| {
-            Error::FailedPrecondition(
-                "this assessment service has no records address (--records-addr); send the table inline".into(),
-            )
-        })?;
-        let mut req = caller.request(rpb::GetSessionRequest {
-            session_id: session_id.into(),
-        });
-        dyad_kit::deadline::apply(&mut req, deadline);
-        let s = c
-            .get_session(req)
-            .await
-            .map_err(|s| Error::from_status("records", &s))?
-            .into_inner();
-        Ok(s.participant_id)
+        Ok(StatsRecords {
+            link: RecordsLink::new(addr)?,
+        })
     }
 
     /// The table of a query, with what was skipped.
@@ -304,7 +264,11 @@ impl StatsRecords {
         // Sessions are read one after another: a study has tens of them, and this keeps the
         // load on records bounded.
         for sid in &q.session_ids {
-            let participant = self.participant(caller, deadline, sid).await?;
+            let participant = self
+                .link
+                .get_session(caller, deadline, sid)
+                .await?
+                .participant_id;
             let trials = self.link.session_scores(caller, deadline, sid).await?;
             rows.extend(rows_from_session(&participant, &trials, q, &mut summary)?);
             if rows.len() > super::table::MAX_ROWS {
