@@ -23,7 +23,7 @@ use dyad_proto::records::v1 as rpb;
 use futures_util::Stream;
 use tokio::net::TcpListener;
 use tokio::sync::mpsc;
-use tonic::transport::{Channel, Endpoint};
+use tonic::transport::Channel;
 use tonic::{Request, Response, Status};
 
 type DeviceClient = dpb::device_simulator_client::DeviceSimulatorClient<Channel>;
@@ -48,12 +48,8 @@ pub struct Downstream {
 }
 
 fn channel(addr: SocketAddr) -> Channel {
-    // Lazy: the gateway may start before the services it calls. Every call is bounded.
-    Endpoint::from_shared(format!("http://{addr}"))
-        .expect("a socket address is a valid URI")
-        .connect_timeout(Duration::from_secs(5))
-        .timeout(Duration::from_secs(300))
-        .connect_lazy()
+    // A trial's simulation, storage or scoring: bounded well above the slowest of them.
+    dyad_kit::client::lazy_channel(addr, Duration::from_secs(300))
 }
 
 /// The clinic service.

@@ -9,7 +9,7 @@ use dyad_kit::Error;
 use dyad_kit::auth::Caller;
 use dyad_proto::records::v1 as rpb;
 use rpb::records_client::RecordsClient;
-use tonic::transport::{Channel, Endpoint};
+use tonic::transport::Channel;
 
 /// A client of records, or none when the assessment service runs stand-alone.
 #[derive(Debug, Clone, Default)]
@@ -23,11 +23,7 @@ impl RecordsLink {
         let client = match addr {
             None => None,
             Some(a) => {
-                let ch = Endpoint::from_shared(format!("http://{a}"))
-                    .map_err(Error::internal)?
-                    .connect_timeout(Duration::from_secs(5))
-                    .timeout(Duration::from_secs(120))
-                    .connect_lazy();
+                let ch = dyad_kit::client::lazy_channel(a, Duration::from_secs(120));
                 Some(
                     RecordsClient::new(ch)
                         .max_decoding_message_size(dyad_kit::server::MAX_MESSAGE_BYTES)

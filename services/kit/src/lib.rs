@@ -5,9 +5,11 @@
 //! - [`server`]: bootstrap of a gRPC server with health, reflection and bounded limits;
 //! - [`telemetry`]: structured logging setup;
 //! - [`deadline`]: passing a request's remaining deadline downstream;
+//! - [`client`]: lazily connected, bounded channels between services;
 //! - [`rng`], [`time`]: seeded choices and timestamps without extra crates.
 
 pub mod auth;
+pub mod client;
 pub mod deadline;
 pub mod error;
 pub mod rng;
