@@ -294,6 +294,12 @@ fn pairwise_pb(r: &Pairwise, data: Option<pb::DataSummary>) -> pb::PairwiseTTest
     }
 }
 
+/// The study data of a request that cannot do without it.
+fn required_data(data: &Option<pb::StudyData>) -> Result<pb::StudyData, Error> {
+    data.clone()
+        .ok_or_else(|| Error::invalid("data", "unset", "give the study data"))
+}
+
 fn conf_level(v: f64) -> Result<f64, Error> {
     let l = level_or_default(v);
     check_level(l)?;
@@ -402,11 +408,7 @@ impl Statistics for StatsService {
         &self,
         req: Request<pb::RepeatedMeasuresAnovaRequest>,
     ) -> Result<Response<pb::RepeatedMeasuresAnovaResponse>, Status> {
-        let data = req
-            .get_ref()
-            .data
-            .clone()
-            .ok_or_else(|| Error::invalid("data", "unset", "give the study data"))?;
+        let data = required_data(&req.get_ref().data)?;
         let (table, dups, summary) = self.table(&req, &data).await?;
         let within = req.into_inner().within;
         let out = blocking(move || {
@@ -427,11 +429,7 @@ impl Statistics for StatsService {
         &self,
         req: Request<pb::PairwiseTTestRequest>,
     ) -> Result<Response<pb::PairwiseTTestResponse>, Status> {
-        let data = req
-            .get_ref()
-            .data
-            .clone()
-            .ok_or_else(|| Error::invalid("data", "unset", "give the study data"))?;
+        let data = required_data(&req.get_ref().data)?;
         let adjust = match pb::PAdjustMethod::try_from(req.get_ref().adjust) {
             Ok(pb::PAdjustMethod::Unspecified | pb::PAdjustMethod::Bonferroni) => {
                 Adjust::Bonferroni
