@@ -191,21 +191,16 @@ impl Store {
         let id = p.participant_id.as_str();
         let mut tx = self.begin_write().await?;
 
-        let existing = sqlx::query("SELECT digest FROM participants WHERE participant_id = ?")
-            .bind(id)
-            .fetch_optional(tx.conn())
-            .await
-            .map_err(db)?;
-        if let Some(row) = existing {
-            return if get::<String>(&row, "digest")? == digest {
-                drop(tx);
-                Ok(Stored {
-                    record: self.get_participant(id).await?,
-                    created: false,
-                })
-            } else {
-                Err(conflict("participant", id))
-            };
+        let select = "SELECT digest FROM participants WHERE participant_id = ?";
+        if repeat_of(tx.conn(), select, id, &digest, "participant", |_| Ok(()))
+            .await?
+            .is_some()
+        {
+            drop(tx);
+            return Ok(Stored {
+                record: self.get_participant(id).await?,
+                created: false,
+            });
         }
         let code_taken = sqlx::query("SELECT 1 FROM participants WHERE code = ?")
             .bind(&p.code)
@@ -531,22 +526,17 @@ impl Store {
         let samples = u64::try_from(n_samples).map_err(Error::internal)?;
         let mut tx = self.begin_write().await?;
 
-        let existing = sqlx::query("SELECT digest FROM trials WHERE trial_id = ?")
-            .bind(id)
-            .fetch_optional(tx.conn())
-            .await
-            .map_err(db)?;
-        if let Some(row) = existing {
+        let select = "SELECT digest FROM trials WHERE trial_id = ?";
+        if repeat_of(tx.conn(), select, id, &digest, "trial", |_| Ok(()))
+            .await?
+            .is_some()
+        {
             // Equal digests mean an identical series, hence the same sample count.
-            return if get::<String>(&row, "digest")? == digest {
-                Ok(pb::TrialRef {
-                    trial_id: id.to_string(),
-                    samples,
-                    created: false,
-                })
-            } else {
-                Err(conflict("trial", id))
-            };
+            return Ok(pb::TrialRef {
+                trial_id: id.to_string(),
+                samples,
+                created: false,
+            });
         }
         if !exists(
             tx.conn(),
@@ -912,9 +902,9 @@ where
     Ok(row.is_some())
 }
 
-/// The idempotency check of a create: `select` (which must return the record's columns and
-/// its `digest`) finds the stored record with this id. Same digest: the stored record (an
-/// idempotent repeat); other digest: ALREADY_EXISTS; no row: `None`, the record is new.
+/// The idempotency check of a create: `select` (which must return its `digest` and the
+/// columns `from_row` reads) finds the stored record with this id. Same digest: the stored
+/// record (an idempotent repeat); other digest: ALREADY_EXISTS; no row: `None`, it is new.
 async fn repeat_of<T>(
     conn: &mut SqliteConnection,
     select: &str,
