@@ -13,7 +13,8 @@ cargo fmt --all -- --check
 
 echo "== cargo test"
 cargo build --locked --bin dyad
-cargo test --workspace --locked
+# A hung test fails the run (with the names of the tests still running) instead of holding CI.
+timeout --kill-after=30s 40m cargo test --workspace --locked
 
 echo "== outside-client tests (Python grpcio against dyad up)"
 work=$(mktemp -d)

@@ -208,6 +208,13 @@ async fn interact_in_real_time_keeps_the_task_rate() {
         let _ = tx.send(force(Some(frames), fx, 0.0, 0.0)).await;
     }
     let elapsed = started.elapsed().as_secs_f64();
+    // After the summary the server ends the call even though this client still holds its
+    // side of the stream open (`tx` is alive here).
+    let end = tokio::time::timeout(std::time::Duration::from_secs(10), stream.message()).await;
+    assert!(
+        matches!(end, Ok(Ok(None))),
+        "the call did not end after the summary: {end:?}"
+    );
     let summary = summary.unwrap();
     assert_eq!(
         summary.status,
@@ -238,7 +245,14 @@ async fn interact_in_real_time_keeps_the_task_rate() {
     assert!((median - 0.010).abs() < 0.003, "median period {median}");
     // The first period had no input yet: it ran on the held (zero) force and was counted.
     assert!(summary.missed_inputs >= 1, "{summary:?}");
-    h.stop().await.unwrap();
+    // The server lets go of the call once the trial is over, so it stops promptly (well
+    // inside its drain timeout) while this client still holds its input stream open.
+    let stopped = tokio::time::timeout(std::time::Duration::from_secs(5), h.stop()).await;
+    assert!(
+        matches!(stopped, Ok(Ok(()))),
+        "stop with an open input stream: {stopped:?}"
+    );
+    drop(tx);
 }
 
 #[tokio::test]

@@ -300,7 +300,13 @@ fn realtime(run: TrialRun, mut inputs: Streaming<pb::InteractInput>, tx: Tx) {
     tokio::spawn(async move {
         let mut last_index: Option<u64> = None;
         loop {
-            let ev = match inputs.message().await {
+            // When the clock thread is done (trial complete or aborted) the request stream is
+            // dropped too, so a client that keeps its side open does not hold the call.
+            let next = tokio::select! {
+                m = inputs.message() => m,
+                _ = ev_tx.closed() => return,
+            };
+            let ev = match next {
                 Ok(Some(m)) => match frame_from_input(&m) {
                     Ok(f) => match (f.index, last_index) {
                         (Some(i), Some(last)) if i <= last => Event::Invalid(Error::invalid(

@@ -24,6 +24,10 @@ pub struct Limits {
     /// Requests in flight per connection before further ones wait.
     #[arg(long, env = "DYAD_CONCURRENCY_PER_CONNECTION", default_value_t = 64)]
     pub concurrency_per_connection: usize,
+    /// After a shutdown is asked for, how long open calls (streams a client never closed, say)
+    /// may take to finish before the server closes their connections (milliseconds).
+    #[arg(long, env = "DYAD_DRAIN_TIMEOUT_MS", default_value_t = 10_000)]
+    pub drain_timeout_ms: u64,
 }
 
 impl Default for Limits {
@@ -31,6 +35,7 @@ impl Default for Limits {
         Limits {
             request_timeout_ms: 600_000,
             concurrency_per_connection: 64,
+            drain_timeout_ms: 10_000,
         }
     }
 }
@@ -89,14 +94,35 @@ pub async fn serve_many(
         .add_service(reflection_v1)
         .add_service(reflection_v1alpha);
 
+    // Graceful shutdown waits for every open call; a client that never closes its stream
+    // would hold the server forever, so the drain is bounded.
+    let (asked_tx, asked_rx) = tokio::sync::oneshot::channel::<()>();
+    let shutdown = async move {
+        shutdown.await;
+        let _ = asked_tx.send(());
+    };
     tracing::info!(service = %service_name, %addr, "serving");
-    tonic::transport::Server::builder()
+    let server = tonic::transport::Server::builder()
         .timeout(Duration::from_millis(limits.request_timeout_ms))
         .concurrency_limit_per_connection(limits.concurrency_per_connection)
         .load_shed(true)
         .add_routes(routes)
-        .serve_with_incoming_shutdown(TcpListenerStream::new(listener), shutdown)
-        .await?;
+        .serve_with_incoming_shutdown(TcpListenerStream::new(listener), shutdown);
+    let drain = Duration::from_millis(limits.drain_timeout_ms);
+    let drained = async move {
+        if asked_rx.await.is_ok() {
+            tokio::time::sleep(drain).await;
+        } else {
+            std::future::pending::<()>().await;
+        }
+    };
+    tokio::select! {
+        r = server => r?,
+        _ = drained => {
+            tracing::warn!(service = %service_name, %addr, drain_ms = limits.drain_timeout_ms,
+                "calls still open after the drain timeout; closing their connections");
+        }
+    }
     tracing::info!(service = %service_name, %addr, "stopped");
     Ok(())
 }
@@ -120,5 +146,57 @@ pub async fn shutdown_signal() {
     tokio::select! {
         _ = ctrl_c => {},
         _ = term => {},
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tonic_health::pb::HealthCheckRequest;
+    use tonic_health::pb::health_client::HealthClient;
+
+    /// A health `Watch` never ends on its own: shutdown still returns, after the drain.
+    #[tokio::test]
+    async fn an_open_stream_does_not_hold_shutdown_past_the_drain() {
+        let listener = bind("127.0.0.1:0".parse().unwrap()).await.unwrap();
+        let addr = listener.local_addr().unwrap();
+        let limits = Limits {
+            drain_timeout_ms: 300,
+            ..Limits::default()
+        };
+        let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+        let server = tokio::spawn(async move {
+            serve(
+                listener,
+                "dyad.test.v1.Nothing",
+                Routes::default(),
+                &limits,
+                async {
+                    let _ = stop_rx.await;
+                },
+            )
+            .await
+        });
+        let mut client =
+            HealthClient::new(crate::client::lazy_channel(addr, Duration::from_secs(30)));
+        let mut watch = client
+            .watch(HealthCheckRequest {
+                service: String::new(),
+            })
+            .await
+            .unwrap()
+            .into_inner();
+        let first = watch.message().await.unwrap().unwrap();
+        assert_eq!(first.status, ServingStatus::Serving as i32);
+        let asked = std::time::Instant::now();
+        stop_tx.send(()).unwrap();
+        let r = tokio::time::timeout(Duration::from_secs(5), server).await;
+        assert!(matches!(r, Ok(Ok(Ok(())))), "{r:?}");
+        let took = asked.elapsed();
+        assert!(
+            took >= Duration::from_millis(300),
+            "stopped before the drain: {took:?}"
+        );
+        drop(watch);
     }
 }
