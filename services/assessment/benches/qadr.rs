@@ -289,6 +289,15 @@ async fn stream(
 fn main() -> anyhow::Result<()> {
     // `cargo bench` passes `--bench`; nothing else is expected.
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let env_count = |name: &str, default: usize| -> usize {
+        std::env::var(name)
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .filter(|n| *n > 0)
+            .unwrap_or(default)
+    };
+    let reps = env_count("QADR_BENCH_REPS", 15);
+    let np_reps = env_count("QADR_BENCH_NUMPY_REPS", 5);
     eprintln!("building the study...");
     let groups = study();
     let mut out = String::new();
@@ -296,9 +305,11 @@ fn main() -> anyhow::Result<()> {
 
     out += "### Scoring a study: Rust vs the numpy reference (one run)\n\n";
     out += &format!(
-        "Best of 5 runs (Rust) and of 3 runs (numpy). *Wall* is elapsed time, Rust on all {cores} cores \
-         (trials split between threads); *CPU* is the scoring thread's own CPU time on one thread, \
-         which other processes on a shared machine do not inflate. numpy's FFT is single-threaded.\n\n"
+        "*Wall*: best of {reps} runs (Rust, on all {cores} cores, trials split between threads) and of \
+         {np_reps} runs (numpy, one thread: its FFT is single-threaded); the best run is the one \
+         least disturbed by the rest of a shared machine. *CPU*: the scoring thread's own CPU time \
+         on one thread, which other processes do not inflate (Rust: the mean over {reps} runs, \
+         since this kernel counts thread time in 4 ms ticks; numpy: the best run).\n\n"
     );
     out += "| trials | method | Rust wall, all cores (ms) | Rust CPU, 1 thread (ms) | numpy wall (ms) | numpy CPU (ms) | speed-up, wall | speed-up, CPU |\n|---|---|---:|---:|---:|---:|---:|---:|\n";
 
@@ -314,12 +325,13 @@ fn main() -> anyhow::Result<()> {
         let mut rust = Vec::new();
         for g in &groups {
             for m in [Method::Standard, Method::DynamicTasks] {
-                let all = best(5, || pool.score(g, m));
-                let one = (0..5)
-                    .map(|_| score_group_here(g, m))
-                    .fold((f64::MAX, f64::MAX, 0.0), |a, b| {
-                        (a.0.min(b.0), a.1.min(b.1), b.2)
-                    });
+                let all = best(reps, || pool.score(g, m));
+                let runs: Vec<CpuRun> = (0..reps).map(|_| score_group_here(g, m)).collect();
+                let one = (
+                    runs.iter().map(|r| r.0).fold(f64::MAX, f64::min),
+                    runs.iter().map(|r| r.1).sum::<f64>() / reps as f64,
+                    runs[0].2,
+                );
                 rust.push((all, one));
             }
         }
@@ -336,6 +348,8 @@ fn main() -> anyhow::Result<()> {
             .arg(format!("{root}/scripts/reference/qadr_numpy.py"))
             .arg("--bench")
             .arg(&dir)
+            .arg("--repeat")
+            .arg(np_reps.to_string())
             .output()?;
         let _ = std::fs::remove_dir_all(&dir);
         if !o.status.success() {
@@ -406,7 +420,11 @@ fn main() -> anyhow::Result<()> {
             nc / rc
         );
     }
-    out += "\nThe checksums (sum of energy@resonance over each group) of Rust and numpy agree to 1e-9.\n\n";
+    out += if numpy.is_some() {
+        "\nThe checksums (sum of energy@resonance over each group) of Rust and numpy agree to 1e-9.\n\n"
+    } else {
+        "\nnumpy skipped (QADR_BENCH_SKIP_NUMPY).\n\n"
+    };
 
     // Streaming over loopback gRPC.
     let total: usize = std::env::var("QADR_BENCH_STREAM_TRIALS")

@@ -19,7 +19,7 @@ use dyad_kit::Error;
 use crate::Method;
 use crate::input::{Input, NO_BAND_ENERGY_RATIO, check_finite, no_motion, with_valid};
 use crate::spectrum::Spectrum;
-use crate::standard::{Analysis, magnitude, with_rfft};
+use crate::standard::{Analysis, magnitude, with_low_bins};
 
 /// Number of bins, including bin 0 at 0 Hz (SPEC §3).
 pub const BINS: usize = 25;
@@ -59,10 +59,17 @@ fn axis_binned(
     let half = dw / 2.0;
     let lo: [f64; BINS] = std::array::from_fn(|j| w[j] - half);
     let hi: [f64; BINS] = std::array::from_fn(|j| w[j] + half);
+    // Only the bins below the last bin's upper edge (plus a margin) are read.
+    let end = hi[BINS - 1] + dw;
+    let k = (0..n / 2)
+        .take_while(|k| (*k as f64 * val) < end)
+        .count()
+        .max(1);
     let mut total = 0.0;
     let mut finite = true;
-    let binned = with_rfft(
+    let binned = with_low_bins(
         n,
+        k,
         |buf| {
             // Drop the masked rows and concatenate the rest (checking every value, masked or
             // not, is finite).

@@ -3,6 +3,8 @@
 //! from a single running sum only in the last bits, far inside the 1e-9 parity with numpy
 //! (whose own sums are pairwise).
 
+use realfft::num_complex::Complex;
+
 const LANES: usize = 4;
 
 /// `max(a, b)` for finite values as one `maxsd` (`f64::max` carries NaN handling the
@@ -121,6 +123,41 @@ pub fn deviations(values: &[f64], mean: f64) -> (f64, f64) {
     ((d[0] + d[1]) + (d[2] + d[3]), (q[0] + q[1]) + (q[2] + q[3]))
 }
 
+/// Writes `values` into a low-band plan's input layout (`l` components of length `m`, two
+/// per complex row: see [`crate::lowband::LowBand::input`]) and returns `(sum, max |v|)`, in
+/// one pass.
+pub fn load_pairs_sum_peak(
+    values: &[f64],
+    l: usize,
+    m: usize,
+    z: &mut [Complex<f64>],
+) -> (f64, f64) {
+    let mut s = [0.0f64; 2];
+    let mut p = [0.0f64; 2];
+    for (t, row) in values.chunks_exact(l).enumerate() {
+        for (j, v) in row.chunks_exact(2).enumerate() {
+            z[j * m + t] = Complex::new(v[0], v[1]);
+            s[0] += v[0];
+            s[1] += v[1];
+            p[0] = fmax(p[0], v[0].abs());
+            p[1] = fmax(p[1], v[1].abs());
+        }
+    }
+    (s[0] + s[1], fmax(p[0], p[1]))
+}
+
+/// Subtracts `mean` from both parts of every element and returns the sum of squares after.
+pub fn subtract_mean_pairs(z: &mut [Complex<f64>], mean: f64) -> f64 {
+    let mut ss = [0.0f64; 2];
+    for c in z.iter_mut() {
+        c.re -= mean;
+        c.im -= mean;
+        ss[0] += c.re * c.re;
+        ss[1] += c.im * c.im;
+    }
+    ss[0] + ss[1]
+}
+
 /// Whether every value is finite, without an early exit so the loop vectorizes; the caller
 /// looks for the first bad index only when this fails.
 pub fn all_finite(values: &[f64]) -> bool {
@@ -165,5 +202,23 @@ mod tests {
         assert!((q - v.iter().map(|a| a * a).sum::<f64>()).abs() < 1e-8);
         assert!(all_finite(&v) && !all_finite(&[1.0, f64::NAN]));
         assert!(all_binary(&w) && !all_binary(&[0.0, 0.5]));
+    }
+
+    #[test]
+    fn pair_layout_kernels_agree_with_plain_loops() {
+        let (l, m) = (6, 5);
+        let v: Vec<f64> = (0..l * m).map(|i| ((i * 37) % 11) as f64 - 4.5).collect();
+        let mut z = vec![Complex::default(); l / 2 * m];
+        let (s, p) = load_pairs_sum_peak(&v, l, m, &mut z);
+        assert_eq!(s, v.iter().sum::<f64>());
+        assert_eq!(p, 5.5);
+        for (i, x) in v.iter().enumerate() {
+            let c = z[(i / 2) % (l / 2) * m + i / l];
+            assert_eq!(if i % 2 == 0 { c.re } else { c.im }, *x, "sample {i}");
+        }
+        let mean = s / v.len() as f64;
+        let ss = subtract_mean_pairs(&mut z, mean);
+        let want: f64 = v.iter().map(|x| (x - mean).powi(2)).sum();
+        assert!((ss - want).abs() < 1e-12 * want);
     }
 }

@@ -15,6 +15,7 @@ pub mod cli;
 pub mod dynamictasks;
 pub mod input;
 pub mod kernels;
+pub mod lowband;
 pub mod plot;
 pub mod records_link;
 pub mod score;

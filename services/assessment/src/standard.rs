@@ -12,6 +12,7 @@
 //! loss, aggregate plots), and the timing of the valid samples is not distorted by splicing.
 
 use std::cell::RefCell;
+use std::collections::HashMap;
 use std::sync::{Arc, Mutex, OnceLock};
 
 use dyad_kit::Error;
@@ -19,6 +20,7 @@ use realfft::num_complex::Complex;
 use realfft::{RealFftPlanner, RealToComplex};
 
 use crate::input::{Input, NO_BAND_ENERGY_RATIO, check_finite, no_motion, with_valid};
+use crate::lowband::{self, LowBand};
 use crate::spectrum::Spectrum;
 use crate::{BAND_MAX_HZ, EDGE_TOLERANCE_HZ, MIN_VALID_SECONDS, Method};
 
@@ -35,26 +37,61 @@ fn plan(n: usize) -> Arc<dyn RealToComplex<f64>> {
     p.plan_fft_forward(n)
 }
 
-/// Per-thread FFT buffers and the last plan used (trials of a study share a length).
+/// Low-band plans by `(n, k)`, shared by every thread (`None`: the full FFT is better there).
+/// A study has a few lengths; the cache is cleared if it ever holds many.
+type LowBandCache = HashMap<(usize, usize), Option<Arc<LowBand>>>;
+static LOW_BAND_PLANS: OnceLock<Mutex<LowBandCache>> = OnceLock::new();
+const LOW_BAND_PLANS_KEPT: usize = 256;
+
+fn low_band_plan(n: usize, k: usize) -> Option<Arc<LowBand>> {
+    let cache = LOW_BAND_PLANS.get_or_init(|| Mutex::new(HashMap::new()));
+    let mut c = cache.lock().unwrap_or_else(|e| e.into_inner());
+    if let Some(p) = c.get(&(n, k)) {
+        return p.clone();
+    }
+    if c.len() >= LOW_BAND_PLANS_KEPT {
+        c.clear();
+    }
+    let p = LowBand::plan(n, k).map(Arc::new);
+    c.insert((n, k), p.clone());
+    p
+}
+
+/// The transform a thread used last (trials of a study share a length).
+enum Last {
+    Full(usize, usize, Arc<dyn RealToComplex<f64>>),
+    Low(usize, usize, Arc<LowBand>),
+}
+
+/// Per-thread FFT buffers and the last plan used.
 #[derive(Default)]
 struct Workspace {
-    last: Option<(usize, Arc<dyn RealToComplex<f64>>)>,
+    last: Option<Last>,
     input: Vec<f64>,
     output: Vec<Complex<f64>>,
     scratch: Vec<Complex<f64>>,
+    low: lowband::Buffers,
 }
 
 thread_local! {
     static WORKSPACE: RefCell<Workspace> = RefCell::new(Workspace::default());
 }
 
-/// The real FFT of a series of length `n` that `fill` writes; `fill` returns false to skip
-/// the transform (then `None`). `read` gets the `n/2 + 1` non-negative-frequency bins.
-pub(crate) fn with_rfft<R>(
+/// The first `k` bins (`k <= n/2 + 1`) of the real DFT of a series of length `n` that `fill`
+/// writes; `fill` returns false to skip the transform (then `None`). `read` gets exactly `k`
+/// bins. Long series with a narrow band take the low-band DFT ([`crate::lowband`]), the
+/// rest a full real FFT; the two agree to rounding.
+pub(crate) fn with_low_bins<R>(
     n: usize,
+    k: usize,
     fill: impl FnOnce(&mut Vec<f64>) -> bool,
     read: impl FnOnce(&[Complex<f64>]) -> R,
 ) -> Result<Option<R>, Error> {
+    if k > n / 2 + 1 {
+        return Err(Error::internal(format!(
+            "{k} bins asked of a {n}-point real DFT"
+        )));
+    }
     WORKSPACE.with(|w| {
         let mut w = w.borrow_mut();
         let w = &mut *w;
@@ -68,19 +105,29 @@ pub(crate) fn with_rfft<R>(
                 w.input.len()
             )));
         }
-        let plan = match &w.last {
-            Some((len, p)) if *len == n => p.clone(),
-            _ => {
-                let p = plan(n);
-                w.last = Some((n, p.clone()));
-                p
-            }
+        let reuse = match &w.last {
+            Some(Last::Full(len, bins, _) | Last::Low(len, bins, _)) => *len == n && *bins == k,
+            None => false,
         };
-        w.output.resize(n / 2 + 1, Complex::default());
-        w.scratch.resize(plan.get_scratch_len(), Complex::default());
-        plan.process_with_scratch(&mut w.input, &mut w.output, &mut w.scratch)
-            .map_err(Error::internal)?;
-        Ok(Some(read(&w.output)))
+        if !reuse {
+            w.last = Some(match low_band_plan(n, k) {
+                Some(p) => Last::Low(n, k, p),
+                None => Last::Full(n, k, plan(n)),
+            });
+        }
+        match &w.last {
+            Some(Last::Low(_, _, p)) => {
+                p.transform(&w.input, &mut w.low, &mut w.output);
+            }
+            Some(Last::Full(_, _, p)) => {
+                w.output.resize(n / 2 + 1, Complex::default());
+                w.scratch.resize(p.get_scratch_len(), Complex::default());
+                p.process_with_scratch(&mut w.input, &mut w.output, &mut w.scratch)
+                    .map_err(Error::internal)?;
+            }
+            None => return Err(Error::internal("no transform planned")),
+        }
+        Ok(Some(read(&w.output[..k])))
     })
 }
 
@@ -119,24 +166,91 @@ fn axis_amplitude(
     bins: usize,
     df: f64,
 ) -> Result<Option<Vec<f64>>, Error> {
+    if weights.is_none()
+        && let Some(plan) = low_band_plan(values.len(), bins + 1)
+    {
+        return axis_amplitude_unmasked(name, values, &plan, bins, df);
+    }
+    axis_amplitude_general(name, values, weights, n_valid, bins, df)
+}
+
+/// The error for forces whose sum overflows (after looking for a NaN or infinity to name).
+fn overflow(name: &str, values: &[f64]) -> Error {
+    if let Err(e) = check_finite(name, values) {
+        return e;
+    }
+    Error::invalid(
+        &format!("series.channels[{name}].values"),
+        "overflow",
+        "forces are too large to sum",
+    )
+}
+
+/// Scales the band's magnitudes to unit energy, or `None` when the band holds only rounding
+/// noise of the axis's energy (`n ss` by Parseval, `ss` its sum of squared deviations).
+fn unit_band(mut amp: Vec<f64>, band_energy: f64, n: usize, ss: f64, df: f64) -> Option<Vec<f64>> {
+    if band_energy <= NO_BAND_ENERGY_RATIO * n as f64 * ss || band_energy.is_nan() {
+        return None;
+    }
+    let scale = (band_energy * df).sqrt().recip();
+    for a in &mut amp {
+        *a *= scale;
+    }
+    Some(amp)
+}
+
+/// [`axis_amplitude`] for an axis with every sample valid and a low-band plan: one pass from
+/// memory writes the plan's input (and sums), the mean is then removed in place, in cache.
+fn axis_amplitude_unmasked(
+    name: &str,
+    values: &[f64],
+    plan: &LowBand,
+    bins: usize,
+    df: f64,
+) -> Result<Option<Vec<f64>>, Error> {
+    let n = values.len();
+    WORKSPACE.with(|w| {
+        let mut w = w.borrow_mut();
+        let w = &mut *w;
+        let (l, m) = plan.split();
+        let z = plan.input(&mut w.low);
+        let (sum, peak) = crate::kernels::load_pairs_sum_peak(values, l, m, z);
+        if !sum.is_finite() {
+            return Err(overflow(name, values));
+        }
+        let ss = crate::kernels::subtract_mean_pairs(z, sum / n as f64);
+        if no_motion(n, ss, peak) {
+            return Ok(None);
+        }
+        plan.transform_loaded(&mut w.low, &mut w.output);
+        let amp: Vec<f64> = w.output[1..=bins].iter().map(magnitude).collect();
+        let band_energy = amp.iter().map(|a| a * a).sum::<f64>();
+        Ok(unit_band(amp, band_energy, n, ss, df))
+    })
+}
+
+fn axis_amplitude_general(
+    name: &str,
+    values: &[f64],
+    weights: Option<&[f64]>,
+    n_valid: usize,
+    bins: usize,
+    df: f64,
+) -> Result<Option<Vec<f64>>, Error> {
     // Pass 1: mean and largest magnitude of the valid samples.
     let (sum, peak) = crate::kernels::sum_peak(values, weights);
     if !sum.is_finite() {
         // A NaN or an infinity anywhere (masked or not) makes the sum non-finite.
-        check_finite(name, values)?;
-        return Err(Error::invalid(
-            &format!("series.channels[{name}].values"),
-            "overflow",
-            "forces are too large to sum",
-        ));
+        return Err(overflow(name, values));
     }
     let mean = sum / n_valid as f64;
     let n = values.len();
     // Pass 2 (the FFT input): mean removed, masked samples 0; its energy is the sum of squared
     // deviations of the valid samples.
     let mut ss = 0.0;
-    let spectrum = with_rfft(
+    let spectrum = with_low_bins(
         n,
+        bins + 1,
         |buf| {
             buf.resize(n, 0.0);
             ss = crate::kernels::center(values, weights, mean, buf);
@@ -147,19 +261,10 @@ fn axis_amplitude(
             (amp.iter().map(|a| a * a).sum::<f64>(), amp)
         },
     )?;
-    let Some((band_energy, mut amp)) = spectrum else {
+    let Some((band_energy, amp)) = spectrum else {
         return Ok(None);
     };
-    // Parseval: the full DFT carries N * sum x^2; an axis whose band holds only rounding noise
-    // of that is treated as carrying no motion in the band.
-    if band_energy <= NO_BAND_ENERGY_RATIO * n as f64 * ss || band_energy.is_nan() {
-        return Ok(None);
-    }
-    let scale = (band_energy * df).sqrt().recip();
-    for a in &mut amp {
-        *a *= scale;
-    }
-    Ok(Some(amp))
+    Ok(unit_band(amp, band_energy, n, ss, df))
 }
 
 /// The standard method's spectrum of a trial of checked shape (values are checked here).
