@@ -124,26 +124,71 @@ pub fn deviations(values: &[f64], mean: f64) -> (f64, f64) {
 }
 
 /// Writes `values` into a low-band plan's input layout (`l` components of length `m`, two
-/// per complex row: see [`crate::lowband::LowBand::input`]) and returns `(sum, max |v|)`, in
-/// one pass.
-pub fn load_pairs_sum_peak(
+/// per complex row: see [`crate::lowband::LowBand::input`]) and returns
+/// `(sum, sum of squares, max |v|)`, in one pass.
+pub fn load_pairs_sums(
     values: &[f64],
     l: usize,
     m: usize,
     z: &mut [Complex<f64>],
-) -> (f64, f64) {
+) -> (f64, f64, f64) {
     let mut s = [0.0f64; 2];
+    let mut q = [0.0f64; 2];
     let mut p = [0.0f64; 2];
     for (t, row) in values.chunks_exact(l).enumerate() {
         for (j, v) in row.chunks_exact(2).enumerate() {
             z[j * m + t] = Complex::new(v[0], v[1]);
             s[0] += v[0];
             s[1] += v[1];
+            q[0] += v[0] * v[0];
+            q[1] += v[1] * v[1];
             p[0] = fmax(p[0], v[0].abs());
             p[1] = fmax(p[1], v[1].abs());
         }
     }
-    (s[0] + s[1], fmax(p[0], p[1]))
+    (s[0] + s[1], q[0] + q[1], fmax(p[0], p[1]))
+}
+
+/// [`load_pairs_sums`] that also reads the masks (`lifted` 1 and `green` 0 is valid), and
+/// says whether every sample is valid. When it is not, what was loaded is to be discarded.
+pub fn load_pairs_sums_if_valid(
+    values: &[f64],
+    lifted: Option<&[f64]>,
+    green: Option<&[f64]>,
+    l: usize,
+    m: usize,
+    z: &mut [Complex<f64>],
+) -> ((f64, f64, f64), bool) {
+    let n = values.len();
+    if lifted.is_some_and(|v| v.len() != n) || green.is_some_and(|v| v.len() != n) {
+        return ((0.0, 0.0, 0.0), false);
+    }
+    let mut s = [0.0f64; 2];
+    let mut q = [0.0f64; 2];
+    let mut p = [0.0f64; 2];
+    let mut valid = true;
+    let rows = values.chunks_exact(l);
+    let lifted_rows = lifted.map(|v| v.chunks_exact(l));
+    let green_rows = green.map(|v| v.chunks_exact(l));
+    let (mut lr, mut gr) = (lifted_rows, green_rows);
+    for (t, row) in rows.enumerate() {
+        if let Some(r) = lr.as_mut().and_then(|it| it.next()) {
+            valid &= r.iter().fold(true, |ok, v| ok & (*v == 1.0));
+        }
+        if let Some(r) = gr.as_mut().and_then(|it| it.next()) {
+            valid &= r.iter().fold(true, |ok, v| ok & (*v == 0.0));
+        }
+        for (j, v) in row.chunks_exact(2).enumerate() {
+            z[j * m + t] = Complex::new(v[0], v[1]);
+            s[0] += v[0];
+            s[1] += v[1];
+            q[0] += v[0] * v[0];
+            q[1] += v[1] * v[1];
+            p[0] = fmax(p[0], v[0].abs());
+            p[1] = fmax(p[1], v[1].abs());
+        }
+    }
+    ((s[0] + s[1], q[0] + q[1], fmax(p[0], p[1])), valid)
 }
 
 /// Subtracts `mean` from both parts of every element and returns the sum of squares after.
@@ -209,13 +254,25 @@ mod tests {
         let (l, m) = (6, 5);
         let v: Vec<f64> = (0..l * m).map(|i| ((i * 37) % 11) as f64 - 4.5).collect();
         let mut z = vec![Complex::default(); l / 2 * m];
-        let (s, p) = load_pairs_sum_peak(&v, l, m, &mut z);
+        let (s, q, p) = load_pairs_sums(&v, l, m, &mut z);
         assert_eq!(s, v.iter().sum::<f64>());
+        assert_eq!(q, v.iter().map(|x| x * x).sum::<f64>());
         assert_eq!(p, 5.5);
         for (i, x) in v.iter().enumerate() {
             let c = z[(i / 2) % (l / 2) * m + i / l];
             assert_eq!(if i % 2 == 0 { c.re } else { c.im }, *x, "sample {i}");
         }
+        let mut z2 = vec![Complex::default(); z.len()];
+        let ones = vec![1.0; v.len()];
+        let zeros = vec![0.0; v.len()];
+        let (sums, valid) = load_pairs_sums_if_valid(&v, Some(&ones), Some(&zeros), l, m, &mut z2);
+        assert!(valid && sums == (s, q, p) && z2 == z);
+        let mut some_green = zeros.clone();
+        some_green[17] = 1.0;
+        assert!(!load_pairs_sums_if_valid(&v, Some(&ones), Some(&some_green), l, m, &mut z2).1);
+        let mut half = ones.clone();
+        half[3] = 0.5;
+        assert!(!load_pairs_sums_if_valid(&v, Some(&half), None, l, m, &mut z2).1);
         let mean = s / v.len() as f64;
         let ss = subtract_mean_pairs(&mut z, mean);
         let want: f64 = v.iter().map(|x| (x - mean).powi(2)).sum();

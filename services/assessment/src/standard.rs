@@ -199,8 +199,12 @@ fn unit_band(mut amp: Vec<f64>, band_energy: f64, n: usize, ss: f64, df: f64) ->
     Some(amp)
 }
 
+/// Largest `mean^2 / variance` for which the unmasked path leaves the mean in (see
+/// [`axis_amplitude_unmasked`]).
+const MAX_OFFSET_TO_SPREAD: f64 = 1e6;
+
 /// [`axis_amplitude`] for an axis with every sample valid and a low-band plan: one pass from
-/// memory writes the plan's input (and sums), the mean is then removed in place, in cache.
+/// memory writes the plan's input and its sums; a large mean is then removed in place.
 fn axis_amplitude_unmasked(
     name: &str,
     values: &[f64],
@@ -208,25 +212,84 @@ fn axis_amplitude_unmasked(
     bins: usize,
     df: f64,
 ) -> Result<Option<Vec<f64>>, Error> {
-    let n = values.len();
     WORKSPACE.with(|w| {
         let mut w = w.borrow_mut();
-        let w = &mut *w;
+        let (l, m) = plan.split();
+        let sums = crate::kernels::load_pairs_sums(values, l, m, plan.input(&mut w.low));
+        finish_unmasked(&mut w, name, values, plan, sums, bins, df)
+    })
+}
+
+/// The rest of [`axis_amplitude_unmasked`], once the plan's input holds `values` and
+/// `(sum, sum_sq, peak)` are their sums.
+fn finish_unmasked(
+    w: &mut Workspace,
+    name: &str,
+    values: &[f64],
+    plan: &LowBand,
+    (sum, sum_sq, peak): (f64, f64, f64),
+    bins: usize,
+    df: f64,
+) -> Result<Option<Vec<f64>>, Error> {
+    let n = values.len();
+    if !(sum.is_finite() && sum_sq.is_finite()) {
+        return Err(overflow(name, values));
+    }
+    let mean = sum / n as f64;
+    // Removing the mean changes only bin 0 of the DFT, which the band leaves out, so it is
+    // skipped when the mean is small next to the spread: then the rounding the offset leaves
+    // in the band (about eps sqrt(n) |mean| / sd of the band's amplitudes) is far below 1e-9,
+    // and so is the cancellation in `sum_sq - n mean^2`. A large offset is removed in place
+    // first, exactly as the general path does.
+    let ss_one_pass = sum_sq - n as f64 * mean * mean;
+    let ss = if ss_one_pass > 0.0 && mean * mean <= MAX_OFFSET_TO_SPREAD * ss_one_pass / n as f64 {
+        ss_one_pass
+    } else {
+        crate::kernels::subtract_mean_pairs(plan.input(&mut w.low), mean)
+    };
+    if no_motion(n, ss, peak) {
+        return Ok(None);
+    }
+    plan.transform_loaded(&mut w.low, &mut w.output);
+    let amp: Vec<f64> = w.output[1..=bins].iter().map(magnitude).collect();
+    let band_energy = amp.iter().map(|a| a * a).sum::<f64>();
+    Ok(unit_band(amp, band_energy, n, ss, df))
+}
+
+/// A long trial whose masks are all valid (recorded, arm up and ball never green
+/// throughout: common for long recordings): the masks are checked in the same pass from
+/// memory that loads fx. `None` when that does not apply (no plan, no masks, or some sample
+/// is masked or a mask is not 0/1); the general route then handles the trial from scratch.
+fn analyse_long_all_valid(x: &Input<'_>) -> Result<Option<Analysis>, Error> {
+    let (n, fs) = (x.fx.len(), x.sample_rate_hz);
+    if x.lifted.is_none() && x.green.is_none() {
+        return Ok(None);
+    }
+    let bins = band_bins(n, fs);
+    let valid_seconds = n as f64 / fs;
+    if bins == 0 || valid_seconds < MIN_VALID_SECONDS {
+        return Ok(None);
+    }
+    let Some(plan) = low_band_plan(n, bins + 1) else {
+        return Ok(None);
+    };
+    let df = fs / n as f64;
+    let ax = WORKSPACE.with(|w| {
+        let mut w = w.borrow_mut();
         let (l, m) = plan.split();
         let z = plan.input(&mut w.low);
-        let (sum, peak) = crate::kernels::load_pairs_sum_peak(values, l, m, z);
-        if !sum.is_finite() {
-            return Err(overflow(name, values));
-        }
-        let ss = crate::kernels::subtract_mean_pairs(z, sum / n as f64);
-        if no_motion(n, ss, peak) {
+        let (sums, all_valid) =
+            crate::kernels::load_pairs_sums_if_valid(x.fx, x.lifted, x.green, l, m, z);
+        if !all_valid {
             return Ok(None);
         }
-        plan.transform_loaded(&mut w.low, &mut w.output);
-        let amp: Vec<f64> = w.output[1..=bins].iter().map(magnitude).collect();
-        let band_energy = amp.iter().map(|a| a * a).sum::<f64>();
-        Ok(unit_band(amp, band_energy, n, ss, df))
-    })
+        finish_unmasked(&mut w, "fx", x.fx, &plan, sums, bins, df).map(Some)
+    })?;
+    let Some(ax) = ax else {
+        return Ok(None);
+    };
+    let ay = axis_amplitude_unmasked("fy", x.fy, &plan, bins, df)?;
+    combine_axes(ax, ay, bins, df, n, valid_seconds).map(Some)
 }
 
 fn axis_amplitude_general(
@@ -269,6 +332,9 @@ fn axis_amplitude_general(
 
 /// The standard method's spectrum of a trial of checked shape (values are checked here).
 pub fn analyse(x: &Input<'_>) -> Result<Analysis, Error> {
+    if let Some(a) = analyse_long_all_valid(x)? {
+        return Ok(a);
+    }
     with_valid(x, |weights, valid_samples| {
         analyse_weighted(x, weights, valid_samples)
     })?
@@ -305,6 +371,25 @@ fn analyse_weighted(
     let df = fs / n as f64;
     let ax = axis_amplitude("fx", x.fx, weights, valid_samples, bins, df)?;
     let ay = axis_amplitude("fy", x.fy, weights, valid_samples, bins, df)?;
+    combine_axes(ax, ay, bins, df, valid_samples, valid_seconds)
+}
+
+/// The trial's spectrum from its axes' unit-energy band amplitudes (`None`: no motion).
+fn combine_axes(
+    ax: Option<Vec<f64>>,
+    ay: Option<Vec<f64>>,
+    bins: usize,
+    df: f64,
+    valid_samples: usize,
+    valid_seconds: f64,
+) -> Result<Analysis, Error> {
+    let done = |spectrum| {
+        Ok(Analysis {
+            valid_samples,
+            valid_seconds,
+            spectrum,
+        })
+    };
     let amplitude: Vec<f64> = match (ax, ay) {
         (None, None) => {
             return done(Err(
@@ -328,4 +413,110 @@ fn analyse_weighted(
         return Err(Error::internal("standard spectrum lost its energy"));
     }
     done(Ok(spectrum))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn long_axis(offset: f64) -> Vec<f64> {
+        (0..24_000)
+            .map(|i| {
+                let t = i as f64 / 200.0;
+                offset
+                    + 2.0 * (std::f64::consts::TAU * 1.5 * t).sin()
+                    + 0.5 * (std::f64::consts::TAU * 0.7 * t + 0.3).cos()
+                    + ((i * 7919 % 1009) as f64 / 1009.0 - 0.5)
+            })
+            .collect()
+    }
+
+    fn spectrum_of(fx: &[f64], fy: &[f64], masks: bool) -> Spectrum {
+        let ones = vec![1.0; fx.len()];
+        let x = Input {
+            sample_rate_hz: 200.0,
+            fx,
+            fy,
+            lifted: masks.then_some(&ones[..]),
+            green: None,
+        };
+        analyse(&x).unwrap().spectrum.unwrap()
+    }
+
+    /// The general path's spectrum (full real FFT, mean removed first) of the same samples.
+    fn general(fx: &[f64], fy: &[f64]) -> Spectrum {
+        let df = 200.0 / 24_000.0;
+        let axis = |name, v: &[f64]| {
+            axis_amplitude_general(name, v, None, v.len(), 480, df)
+                .unwrap()
+                .unwrap()
+        };
+        let (ax, ay) = (axis("fx", fx), axis("fy", fy));
+        let mut s = Spectrum {
+            method: Method::Standard,
+            frequencies: (1..=480).map(|k| k as f64 * df).collect(),
+            amplitude: ax
+                .iter()
+                .zip(&ay)
+                .map(|(a, b)| (a * a + b * b).sqrt())
+                .collect(),
+            bin_width_hz: df,
+        };
+        assert!(s.normalize());
+        s
+    }
+
+    /// The unmasked long-trial path (low-band DFT; the mean left in, or removed in place when
+    /// it is large) gives the general path's spectrum, with or without all-valid masks.
+    #[test]
+    fn long_unmasked_trials_match_the_general_path_at_any_offset() {
+        assert!(low_band_plan(24_000, band_bins(24_000, 200.0) + 1).is_some());
+        for offset in [0.0, 3.0, -250.0, 1e5] {
+            let (fx, fy) = (long_axis(offset), long_axis(-offset / 2.0));
+            let want = general(&fx, &fy);
+            let top = want.amplitude.iter().copied().fold(0.0, f64::max);
+            for masks in [false, true] {
+                let got = spectrum_of(&fx, &fy, masks);
+                assert_eq!(got.frequencies, want.frequencies);
+                for (k, (a, b)) in got.amplitude.iter().zip(&want.amplitude).enumerate() {
+                    assert!(
+                        (a - b).abs() <= 1e-9 * b.abs().max(1e-3 * top),
+                        "offset {offset} bin {k}: {a} vs {b}"
+                    );
+                }
+            }
+        }
+    }
+
+    /// Bad values in a long trial with masks are refused by the fast path as by the general
+    /// one, naming the field.
+    #[test]
+    fn long_trials_with_masks_refuse_bad_values_by_name() {
+        let (mut fx, fy) = (long_axis(0.0), long_axis(1.0));
+        let ones = vec![1.0; fx.len()];
+        let zeros = vec![0.0; fx.len()];
+        let run = |fx: &[f64], lifted: &[f64], green: &[f64]| {
+            analyse(&Input {
+                sample_rate_hz: 200.0,
+                fx,
+                fy: &fy,
+                lifted: Some(lifted),
+                green: Some(green),
+            })
+        };
+        fx[100] = f64::NAN;
+        let e = run(&fx, &ones, &zeros).unwrap_err();
+        assert!(e.to_string().contains("fx"), "{e}");
+        fx[100] = 0.0;
+        let mut lifted = ones.clone();
+        lifted[5] = 0.5;
+        let e = run(&fx, &lifted, &zeros).unwrap_err();
+        assert!(e.to_string().contains("lifted"), "{e}");
+        // A masked stretch takes the general route: fewer valid samples, still a spectrum.
+        let mut green = zeros.clone();
+        green[1000..3000].fill(1.0);
+        let a = run(&fx, &ones, &green).unwrap();
+        assert_eq!(a.valid_samples, 22_000);
+        assert!(a.spectrum.is_ok());
+    }
 }
