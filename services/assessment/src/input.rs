@@ -213,46 +213,41 @@ pub fn with_valid<R>(
             })
         }
         (lifted, green) => {
-            // Pass 1 reads the masks only: checks them and counts the valid samples. Masks
-            // that leave every sample valid (common: masks recorded, arm up throughout) need
-            // no weights at all, and a long trial's weights are not written for nothing.
-            let weight = |i: usize| -> f64 {
-                let l = lifted.map_or(1.0, |l| l[i]);
-                let g = green.map_or(0.0, |g| g[i]);
-                l * (1.0 - g)
-            };
-            let (mut ok, mut count) = (true, 0usize);
-            match (lifted, green) {
-                (None, Some(g)) => {
-                    for g in g {
-                        ok &= binary(*g);
-                        count += usize::from(*g == 0.0);
-                    }
-                }
-                (Some(l), Some(g)) => {
-                    for (l, g) in l.iter().zip(g) {
-                        ok &= binary(*l) & binary(*g);
-                        count += usize::from(*l * (1.0 - *g) != 0.0);
-                    }
-                }
-                _ => {}
-            }
-            if !ok {
-                if let Some(l) = lifted {
-                    check_binary("lifted", l)?;
-                }
-                if let Some(g) = green {
-                    check_binary("green", g)?;
-                }
-            }
-            if count == n {
-                return Ok(f(None, n));
-            }
+            // One pass reads the masks: checks them, counts the valid samples and writes the
+            // weights. Masks that leave every sample valid (common: masks recorded, arm up
+            // throughout) then need no weights at all.
             WEIGHTS.with(|buf| {
                 let mut w = buf.borrow_mut();
                 w.clear();
-                w.extend((0..n).map(weight));
-                Ok(f(Some(&w), count))
+                let (mut ok, mut count) = (true, 0usize);
+                match (lifted, green) {
+                    (None, Some(g)) => w.extend(g.iter().map(|g| {
+                        ok &= binary(*g);
+                        let v = 1.0 - *g;
+                        count += usize::from(v != 0.0);
+                        v
+                    })),
+                    (Some(l), Some(g)) => w.extend(l.iter().zip(g).map(|(l, g)| {
+                        ok &= binary(*l) & binary(*g);
+                        let v = *l * (1.0 - *g);
+                        count += usize::from(v != 0.0);
+                        v
+                    })),
+                    _ => {}
+                }
+                if !ok {
+                    if let Some(l) = lifted {
+                        check_binary("lifted", l)?;
+                    }
+                    if let Some(g) = green {
+                        check_binary("green", g)?;
+                    }
+                }
+                Ok(if count == n {
+                    f(None, n)
+                } else {
+                    f(Some(&w), count)
+                })
             })
         }
     }

@@ -123,72 +123,115 @@ pub fn deviations(values: &[f64], mean: f64) -> (f64, f64) {
     ((d[0] + d[1]) + (d[2] + d[3]), (q[0] + q[1]) + (q[2] + q[3]))
 }
 
+/// `(sum, sum of squares, max |v|)` of `values`.
+pub fn sums(values: &[f64]) -> (f64, f64, f64) {
+    let mut s = [0.0f64; LANES];
+    let mut q = [0.0f64; LANES];
+    let mut p = [0.0f64; LANES];
+    let mut it = values.chunks_exact(LANES);
+    for c in it.by_ref() {
+        for l in 0..LANES {
+            s[l] += c[l];
+            q[l] += c[l] * c[l];
+            p[l] = fmax(p[l], c[l].abs());
+        }
+    }
+    for (l, v) in it.remainder().iter().enumerate() {
+        s[l] += v;
+        q[l] += v * v;
+        p[l] = fmax(p[l], v.abs());
+    }
+    (
+        (s[0] + s[1]) + (s[2] + s[3]),
+        (q[0] + q[1]) + (q[2] + q[3]),
+        fmax(fmax(p[0], p[1]), fmax(p[2], p[3])),
+    )
+}
+
+/// Rows of the low-band layout handled per block: a block (`l` values per row) stays in L1
+/// between the transposing store and the sums.
+const LOAD_BLOCK_ROWS: usize = 64;
+
 /// Writes `values` into a low-band plan's input layout (`l` components of length `m`, two
 /// per complex row: see [`crate::lowband::LowBand::input`]) and returns
-/// `(sum, sum of squares, max |v|)`, in one pass.
+/// `(sum, sum of squares, max |v|)`, in one pass from memory.
 pub fn load_pairs_sums(
     values: &[f64],
     l: usize,
     m: usize,
     z: &mut [Complex<f64>],
 ) -> (f64, f64, f64) {
-    let mut s = [0.0f64; 2];
-    let mut q = [0.0f64; 2];
-    let mut p = [0.0f64; 2];
-    for (t, row) in values.chunks_exact(l).enumerate() {
-        for (j, v) in row.chunks_exact(2).enumerate() {
-            z[j * m + t] = Complex::new(v[0], v[1]);
-            s[0] += v[0];
-            s[1] += v[1];
-            q[0] += v[0] * v[0];
-            q[1] += v[1] * v[1];
-            p[0] = fmax(p[0], v[0].abs());
-            p[1] = fmax(p[1], v[1].abs());
-        }
-    }
-    (s[0] + s[1], q[0] + q[1], fmax(p[0], p[1]))
+    load_one(values, l, m, z)
 }
 
-/// [`load_pairs_sums`] that also reads the masks (`lifted` 1 and `green` 0 is valid), and
-/// says whether every sample is valid. When it is not, what was loaded is to be discarded.
-pub fn load_pairs_sums_if_valid(
-    values: &[f64],
+/// Sums of one block, for [`load_two_pairs_sums_if_valid`].
+type Sums = (f64, f64, f64);
+
+fn add_sums(a: Sums, b: Sums) -> Sums {
+    (a.0 + b.0, a.1 + b.1, fmax(a.2, b.2))
+}
+
+/// Moves a block of whole rows of the low-band layout (`l` values per row, starting at row
+/// `t0`) into `z`: row t of the (m x l/2) complex matrix to column t of its transpose.
+#[inline]
+fn move_rows(chunk: &[f64], t0: usize, l: usize, m: usize, z: &mut [Complex<f64>]) {
+    for (dt, row) in chunk.chunks_exact(l).enumerate() {
+        for (j, v) in row.chunks_exact(2).enumerate() {
+            z[j * m + t0 + dt] = Complex::new(v[0], v[1]);
+        }
+    }
+}
+
+/// [`load_pairs_sums`] for the two axes of a trial at once, reading the masks too (`lifted`
+/// 1 and `green` 0 is valid): the sums of each axis, and whether every sample is valid.
+/// When it is not, what was loaded is to be discarded.
+pub fn load_two_pairs_sums_if_valid(
+    axes: [&[f64]; 2],
     lifted: Option<&[f64]>,
     green: Option<&[f64]>,
     l: usize,
     m: usize,
-    z: &mut [Complex<f64>],
-) -> ((f64, f64, f64), bool) {
-    let n = values.len();
-    if lifted.is_some_and(|v| v.len() != n) || green.is_some_and(|v| v.len() != n) {
-        return ((0.0, 0.0, 0.0), false);
+    zx: &mut [Complex<f64>],
+    zy: &mut [Complex<f64>],
+) -> (Sums, Sums, bool) {
+    let n = axes[0].len();
+    let none = (0.0, 0.0, 0.0);
+    if axes[1].len() != n
+        || lifted.is_some_and(|v| v.len() != n)
+        || green.is_some_and(|v| v.len() != n)
+    {
+        return (none, none, false);
     }
-    let mut s = [0.0f64; 2];
-    let mut q = [0.0f64; 2];
-    let mut p = [0.0f64; 2];
+    let (mut sx, mut sy) = (none, none);
     let mut valid = true;
-    let rows = values.chunks_exact(l);
-    let lifted_rows = lifted.map(|v| v.chunks_exact(l));
-    let green_rows = green.map(|v| v.chunks_exact(l));
-    let (mut lr, mut gr) = (lifted_rows, green_rows);
-    for (t, row) in rows.enumerate() {
-        if let Some(r) = lr.as_mut().and_then(|it| it.next()) {
-            valid &= r.iter().fold(true, |ok, v| ok & (*v == 1.0));
+    let block = l * LOAD_BLOCK_ROWS;
+    for (b, (cx, cy)) in axes[0].chunks(block).zip(axes[1].chunks(block)).enumerate() {
+        let t0 = b * LOAD_BLOCK_ROWS;
+        move_rows(cx, t0, l, m, zx);
+        move_rows(cy, t0, l, m, zy);
+        sx = add_sums(sx, sums(cx));
+        sy = add_sums(sy, sums(cy));
+        let range = b * block..b * block + cx.len();
+        if let Some(lv) = lifted {
+            valid &= lv[range.clone()]
+                .iter()
+                .fold(true, |ok, v| ok & (*v == 1.0));
         }
-        if let Some(r) = gr.as_mut().and_then(|it| it.next()) {
-            valid &= r.iter().fold(true, |ok, v| ok & (*v == 0.0));
-        }
-        for (j, v) in row.chunks_exact(2).enumerate() {
-            z[j * m + t] = Complex::new(v[0], v[1]);
-            s[0] += v[0];
-            s[1] += v[1];
-            q[0] += v[0] * v[0];
-            q[1] += v[1] * v[1];
-            p[0] = fmax(p[0], v[0].abs());
-            p[1] = fmax(p[1], v[1].abs());
+        if let Some(gv) = green {
+            valid &= gv[range].iter().fold(true, |ok, v| ok & (*v == 0.0));
         }
     }
-    ((s[0] + s[1], q[0] + q[1], fmax(p[0], p[1])), valid)
+    (sx, sy, valid)
+}
+
+/// [`load_pairs_sums`] for one axis: the block loop of [`load_two_pairs_sums_if_valid`].
+fn load_one(values: &[f64], l: usize, m: usize, z: &mut [Complex<f64>]) -> Sums {
+    let mut s = (0.0, 0.0, 0.0);
+    for (b, chunk) in values.chunks(l * LOAD_BLOCK_ROWS).enumerate() {
+        move_rows(chunk, b * LOAD_BLOCK_ROWS, l, m, z);
+        s = add_sums(s, sums(chunk));
+    }
+    s
 }
 
 /// Subtracts `mean` from both parts of every element and returns the sum of squares after.
@@ -265,14 +308,30 @@ mod tests {
         let mut z2 = vec![Complex::default(); z.len()];
         let ones = vec![1.0; v.len()];
         let zeros = vec![0.0; v.len()];
-        let (sums, valid) = load_pairs_sums_if_valid(&v, Some(&ones), Some(&zeros), l, m, &mut z2);
-        assert!(valid && sums == (s, q, p) && z2 == z);
+        let mut z3 = vec![Complex::default(); z.len()];
+        let w: Vec<f64> = v.iter().map(|x| -2.0 * x).collect();
+        let (a, b, valid) = load_two_pairs_sums_if_valid(
+            [&v, &w],
+            Some(&ones),
+            Some(&zeros),
+            l,
+            m,
+            &mut z2,
+            &mut z3,
+        );
+        assert!(valid && a == (s, q, p) && z2 == z);
+        assert_eq!(b, (-2.0 * s, 4.0 * q, 2.0 * p));
+        assert!(z3.iter().zip(&z).all(|(u, x)| *u == x * -2.0));
         let mut some_green = zeros.clone();
         some_green[17] = 1.0;
-        assert!(!load_pairs_sums_if_valid(&v, Some(&ones), Some(&some_green), l, m, &mut z2).1);
+        let two = |lifted, green, z2: &mut [Complex<f64>], z3: &mut [Complex<f64>]| {
+            load_two_pairs_sums_if_valid([&v, &w], lifted, green, l, m, z2, z3).2
+        };
+        assert!(!two(Some(&ones), Some(&some_green), &mut z2, &mut z3));
         let mut half = ones.clone();
         half[3] = 0.5;
-        assert!(!load_pairs_sums_if_valid(&v, Some(&half), None, l, m, &mut z2).1);
+        assert!(!two(Some(&half), None, &mut z2, &mut z3));
+        assert!(two(None, None, &mut z2, &mut z3));
         let mean = s / v.len() as f64;
         let ss = subtract_mean_pairs(&mut z, mean);
         let want: f64 = v.iter().map(|x| (x - mean).powi(2)).sum();

@@ -52,11 +52,18 @@ impl Spectrum {
     pub fn energy_within(&self, center_hz: f64, width_hz: f64) -> f64 {
         let df = self.bin_width_hz;
         let r = self.candidates(center_hz, width_hz);
+        // Bins outside the window add an exact 0 (a select rather than a branch, so the loop
+        // vectorizes; the sum is the same bit for bit).
         self.frequencies[r.clone()]
             .iter()
             .zip(&self.amplitude[r])
-            .filter(|(f, _)| self.in_window(**f, center_hz, width_hz))
-            .map(|(_, a)| a * a * df)
+            .map(|(f, a)| {
+                if self.in_window(*f, center_hz, width_hz) {
+                    a * a * df
+                } else {
+                    0.0
+                }
+            })
             .sum()
     }
 

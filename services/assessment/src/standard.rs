@@ -71,6 +71,8 @@ struct Workspace {
     output: Vec<Complex<f64>>,
     scratch: Vec<Complex<f64>>,
     low: lowband::Buffers,
+    /// The second axis's low-band input, when both axes are loaded in one pass.
+    low_y: lowband::Buffers,
 }
 
 thread_local! {
@@ -216,14 +218,26 @@ fn axis_amplitude_unmasked(
         let mut w = w.borrow_mut();
         let (l, m) = plan.split();
         let sums = crate::kernels::load_pairs_sums(values, l, m, plan.input(&mut w.low));
-        finish_unmasked(&mut w, name, values, plan, sums, bins, df)
+        let w = &mut *w;
+        finish_unmasked(
+            &mut w.low,
+            &mut w.output,
+            name,
+            values,
+            plan,
+            sums,
+            bins,
+            df,
+        )
     })
 }
 
 /// The rest of [`axis_amplitude_unmasked`], once the plan's input holds `values` and
 /// `(sum, sum_sq, peak)` are their sums.
+#[allow(clippy::too_many_arguments)]
 fn finish_unmasked(
-    w: &mut Workspace,
+    low: &mut lowband::Buffers,
+    output: &mut Vec<Complex<f64>>,
     name: &str,
     values: &[f64],
     plan: &LowBand,
@@ -245,50 +259,58 @@ fn finish_unmasked(
     let ss = if ss_one_pass > 0.0 && mean * mean <= MAX_OFFSET_TO_SPREAD * ss_one_pass / n as f64 {
         ss_one_pass
     } else {
-        crate::kernels::subtract_mean_pairs(plan.input(&mut w.low), mean)
+        crate::kernels::subtract_mean_pairs(plan.input(low), mean)
     };
     if no_motion(n, ss, peak) {
         return Ok(None);
     }
-    plan.transform_loaded(&mut w.low, &mut w.output);
-    let amp: Vec<f64> = w.output[1..=bins].iter().map(magnitude).collect();
+    plan.transform_loaded(low, output);
+    let amp: Vec<f64> = output[1..=bins].iter().map(magnitude).collect();
     let band_energy = amp.iter().map(|a| a * a).sum::<f64>();
     Ok(unit_band(amp, band_energy, n, ss, df))
 }
 
-/// A long trial whose masks are all valid (recorded, arm up and ball never green
-/// throughout: common for long recordings): the masks are checked in the same pass from
-/// memory that loads fx. `None` when that does not apply (no plan, no masks, or some sample
-/// is masked or a mask is not 0/1); the general route then handles the trial from scratch.
+/// A long trial with no masks or masks that are all valid (recorded, arm up and ball never
+/// green throughout: common for long recordings): one pass from memory reads the masks and
+/// both axes together (several streams at once use the memory far better than one after
+/// the other) and loads both low-band inputs. `None` when that does not apply (no low-band
+/// plan, too short, or some sample masked or a mask value not 0/1); the general route then
+/// handles the trial from the start, with its own checks and messages.
 fn analyse_long_all_valid(x: &Input<'_>) -> Result<Option<Analysis>, Error> {
     let (n, fs) = (x.fx.len(), x.sample_rate_hz);
-    if x.lifted.is_none() && x.green.is_none() {
-        return Ok(None);
-    }
     let bins = band_bins(n, fs);
     let valid_seconds = n as f64 / fs;
-    if bins == 0 || valid_seconds < MIN_VALID_SECONDS {
+    if bins == 0 || valid_seconds < MIN_VALID_SECONDS || x.fy.len() != n {
         return Ok(None);
     }
     let Some(plan) = low_band_plan(n, bins + 1) else {
         return Ok(None);
     };
     let df = fs / n as f64;
-    let ax = WORKSPACE.with(|w| {
+    let axes = WORKSPACE.with(|w| {
         let mut w = w.borrow_mut();
+        let w = &mut *w;
         let (l, m) = plan.split();
-        let z = plan.input(&mut w.low);
-        let (sums, all_valid) =
-            crate::kernels::load_pairs_sums_if_valid(x.fx, x.lifted, x.green, l, m, z);
+        let zx = plan.input(&mut w.low);
+        let (sx, sy, all_valid) = crate::kernels::load_two_pairs_sums_if_valid(
+            [x.fx, x.fy],
+            x.lifted,
+            x.green,
+            l,
+            m,
+            zx,
+            plan.input(&mut w.low_y),
+        );
         if !all_valid {
             return Ok(None);
         }
-        finish_unmasked(&mut w, "fx", x.fx, &plan, sums, bins, df).map(Some)
+        let ax = finish_unmasked(&mut w.low, &mut w.output, "fx", x.fx, &plan, sx, bins, df)?;
+        let ay = finish_unmasked(&mut w.low_y, &mut w.output, "fy", x.fy, &plan, sy, bins, df)?;
+        Ok(Some((ax, ay)))
     })?;
-    let Some(ax) = ax else {
+    let Some((ax, ay)) = axes else {
         return Ok(None);
     };
-    let ay = axis_amplitude_unmasked("fy", x.fy, &plan, bins, df)?;
     combine_axes(ax, ay, bins, df, n, valid_seconds).map(Some)
 }
 
