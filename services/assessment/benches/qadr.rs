@@ -6,8 +6,10 @@
 //! every core, writes the same data to a temporary directory and times
 //! `python3 scripts/reference/qadr_numpy.py --bench DIR` on it (the checksums of
 //! energy@resonance must agree), then streams trials through ScoreTrials over loopback gRPC.
-//! Prints a Markdown report. Environment: `QADR_BENCH_STREAM_TRIALS` (default 30000),
-//! `QADR_BENCH_SKIP_NUMPY=1`.
+//! Rust and numpy take turns (rounds), so both sample the same states of a shared machine.
+//! Prints a Markdown report. Environment: `QADR_BENCH_ROUNDS` (default 3), `QADR_BENCH_REPS`
+//! (Rust runs per round and mode, default 5), `QADR_BENCH_NUMPY_REPS` (numpy runs per round,
+//! default 2), `QADR_BENCH_STREAM_TRIALS` (default 30000), `QADR_BENCH_SKIP_NUMPY=1`.
 
 use std::io::Write as _;
 use std::time::Instant;
@@ -117,11 +119,6 @@ fn study() -> Vec<Group> {
     ]
 }
 
-/// (wall seconds, checksum) of a run on the pool.
-type WallSum = (f64, f64);
-/// (wall seconds, CPU seconds, checksum) of a run on one thread.
-type CpuRun = (f64, f64, f64);
-
 /// Sums energy@resonance over the included trials of `trials`.
 fn score_trials(g: &Group, trials: &[Trial], m: Method) -> f64 {
     let p = Params::resonant(g.f0, g.window);
@@ -191,27 +188,6 @@ fn best(reps: usize, f: impl Fn() -> (f64, f64)) -> (f64, f64) {
     (0..reps)
         .map(|_| f())
         .fold((f64::MAX, 0.0), |a, b| if b.0 < a.0 { b } else { a })
-}
-
-/// CPU time this thread has run, in seconds (Linux `/proc/thread-self/schedstat`, in ns): not
-/// inflated by other processes sharing the cores, unlike wall time. `None` elsewhere.
-fn thread_cpu() -> Option<f64> {
-    let s = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
-    let ns: f64 = s.split_whitespace().next()?.parse().ok()?;
-    Some(ns * 1e-9)
-}
-
-/// Scores a group on this thread: (wall seconds, CPU seconds, checksum).
-fn score_group_here(g: &Group, m: Method) -> (f64, f64, f64) {
-    let c0 = thread_cpu();
-    let t0 = Instant::now();
-    let sum = score_trials(g, &g.trials, m);
-    let wall = t0.elapsed().as_secs_f64();
-    let cpu = match (c0, thread_cpu()) {
-        (Some(a), Some(b)) => b - a,
-        _ => wall,
-    };
-    (wall, cpu, sum)
 }
 
 fn write_study(dir: &std::path::Path, groups: &[Group]) -> std::io::Result<()> {
@@ -296,112 +272,141 @@ fn main() -> anyhow::Result<()> {
             .filter(|n| *n > 0)
             .unwrap_or(default)
     };
-    let reps = env_count("QADR_BENCH_REPS", 15);
-    let np_reps = env_count("QADR_BENCH_NUMPY_REPS", 5);
+    let rounds = env_count("QADR_BENCH_ROUNDS", 3);
+    let reps = env_count("QADR_BENCH_REPS", 5);
+    let np_reps = env_count("QADR_BENCH_NUMPY_REPS", 2);
+    let skip_numpy = std::env::var("QADR_BENCH_SKIP_NUMPY").is_ok();
     eprintln!("building the study...");
     let groups = study();
     let mut out = String::new();
     let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../..");
+    let dir = if skip_numpy {
+        None
+    } else {
+        let dir = tempfile_dir()?;
+        write_study(&dir, &groups)?;
+        Some(dir)
+    };
 
-    out += "### Scoring a study: Rust vs the numpy reference (one run)\n\n";
-    out += &format!(
-        "*Wall*: best of {reps} runs (Rust, on all {cores} cores, trials split between threads) and of \
-         {np_reps} runs (numpy, one thread: its FFT is single-threaded); the best run is the one \
-         least disturbed by the rest of a shared machine. *CPU*: the scoring thread's own CPU time \
-         on one thread, which other processes do not inflate (Rust: the mean over {reps} runs, \
-         since this kernel counts thread time in 4 ms ticks; numpy: the best run).\n\n"
-    );
-    out += "| trials | method | Rust wall, all cores (ms) | Rust CPU, 1 thread (ms) | numpy wall (ms) | numpy CPU (ms) | speed-up, wall | speed-up, CPU |\n|---|---|---:|---:|---:|---:|---:|---:|\n";
-
-    let rust: Vec<(WallSum, CpuRun)> = std::thread::scope(|s| {
+    // Rust and numpy take turns, `rounds` times, so both sample the same states of a shared
+    // machine; each keeps its best (least disturbed) run over all rounds.
+    let runs = groups.len() * 2;
+    let mut rust_all = vec![(f64::MAX, 0.0); runs];
+    let mut rust_one = vec![(f64::MAX, 0.0); runs];
+    let mut numpy: Vec<Option<(f64, f64)>> = vec![None; runs];
+    let mut numpy_version = String::new();
+    std::thread::scope(|s| -> anyhow::Result<()> {
         let pool = Pool::new(s, cores);
         // Warm the FFT plans and buffers once, as a long-running service would be.
         for g in &groups {
             for m in [Method::Standard, Method::DynamicTasks] {
                 pool.score(g, m);
-                score_group_here(g, m);
+                score_trials(g, &g.trials, m);
             }
         }
-        let mut rust = Vec::new();
-        for g in &groups {
-            for m in [Method::Standard, Method::DynamicTasks] {
-                let all = best(reps, || pool.score(g, m));
-                let runs: Vec<CpuRun> = (0..reps).map(|_| score_group_here(g, m)).collect();
-                let one = (
-                    runs.iter().map(|r| r.0).fold(f64::MAX, f64::min),
-                    runs.iter().map(|r| r.1).sum::<f64>() / reps as f64,
-                    runs[0].2,
+        for round in 0..rounds {
+            eprintln!("round {} of {rounds}: Rust", round + 1);
+            for (gi, g) in groups.iter().enumerate() {
+                for (mi, m) in [Method::Standard, Method::DynamicTasks]
+                    .into_iter()
+                    .enumerate()
+                {
+                    let i = gi * 2 + mi;
+                    let all = best(reps, || pool.score(g, m));
+                    let one = best(reps, || {
+                        let t0 = Instant::now();
+                        let sum = score_trials(g, &g.trials, m);
+                        (t0.elapsed().as_secs_f64(), sum)
+                    });
+                    if all.0 < rust_all[i].0 {
+                        rust_all[i] = all;
+                    }
+                    if one.0 < rust_one[i].0 {
+                        rust_one[i] = one;
+                    }
+                }
+            }
+            let Some(dir) = &dir else { continue };
+            eprintln!("round {} of {rounds}: numpy", round + 1);
+            let o = std::process::Command::new("python3")
+                .arg(format!("{root}/scripts/reference/qadr_numpy.py"))
+                .arg("--bench")
+                .arg(dir)
+                .arg("--repeat")
+                .arg(np_reps.to_string())
+                .output()?;
+            if !o.status.success() {
+                anyhow::bail!(
+                    "numpy reference failed: {}",
+                    String::from_utf8_lossy(&o.stderr)
                 );
-                rust.push((all, one));
+            }
+            let v: serde_json::Value = serde_json::from_slice(&o.stdout)?;
+            numpy_version = v["numpy"].as_str().unwrap_or("?").to_string();
+            for gi in 0..groups.len() {
+                for (mi, m) in [Method::Standard, Method::DynamicTasks]
+                    .into_iter()
+                    .enumerate()
+                {
+                    let r = &v["groups"][gi][m.as_str()];
+                    let (Some(sec), Some(sum)) = (r["seconds"].as_f64(), r["checksum"].as_f64())
+                    else {
+                        anyhow::bail!("numpy reference printed no result for group {gi} {m}");
+                    };
+                    let i = gi * 2 + mi;
+                    if numpy[i].is_none_or(|(best, _)| sec < best) {
+                        numpy[i] = Some((sec, sum));
+                    }
+                }
             }
         }
-        rust
-    });
+        Ok(())
+    })?;
+    if let Some(dir) = &dir {
+        let _ = std::fs::remove_dir_all(dir);
+    }
 
-    let numpy: Option<serde_json::Value> = if std::env::var("QADR_BENCH_SKIP_NUMPY").is_ok() {
-        None
-    } else {
-        let dir = tempfile_dir()?;
-        write_study(&dir, &groups)?;
-        eprintln!("running the numpy reference...");
-        let o = std::process::Command::new("python3")
-            .arg(format!("{root}/scripts/reference/qadr_numpy.py"))
-            .arg("--bench")
-            .arg(&dir)
-            .arg("--repeat")
-            .arg(np_reps.to_string())
-            .output()?;
-        let _ = std::fs::remove_dir_all(&dir);
-        if !o.status.success() {
-            anyhow::bail!(
-                "numpy reference failed: {}",
-                String::from_utf8_lossy(&o.stderr)
-            );
-        }
-        Some(serde_json::from_slice(&o.stdout)?)
-    };
-
-    // (Rust wall, Rust CPU, numpy wall, numpy CPU) per method.
-    let mut totals = [(0.0, 0.0, 0.0, 0.0); 2];
+    out += "### Scoring a study: Rust vs the numpy reference (one run)\n\n";
+    out += &format!(
+        "{rounds} rounds; in each, Rust scores every group {reps} times on all {cores} cores \
+         (trials split between threads) and {reps} times on one thread, then the numpy reference \
+         (numpy {numpy_version}, one thread: its FFT is single-threaded) scores the same data \
+         {np_reps} times. Each column is the best run over all rounds: taking turns, both sample \
+         the same states of a shared machine, and the best run is the least disturbed.\n\n"
+    );
+    out += "| trials | method | Rust, all cores (ms) | Rust, 1 thread (ms) | numpy, 1 thread (ms) | speed-up, all cores | speed-up, 1 thread |\n|---|---|---:|---:|---:|---:|---:|\n";
+    // (Rust all cores, Rust one thread, numpy) per method.
+    let mut totals = [(0.0, 0.0, 0.0); 2];
     let ms = |x: f64| format!("{:.1}", x * 1e3);
     for (gi, g) in groups.iter().enumerate() {
         for (mi, m) in [Method::Standard, Method::DynamicTasks]
             .into_iter()
             .enumerate()
         {
-            let (all, one) = rust[gi * 2 + mi];
-            let np = numpy
-                .as_ref()
-                .map(|v| &v["groups"][gi][m.as_str()])
-                .and_then(|v| {
-                    Some((
-                        v["seconds"].as_f64()?,
-                        v["cpu_seconds"].as_f64()?,
-                        v["checksum"].as_f64()?,
-                    ))
-                });
-            if let Some((_, _, sum)) = np {
-                let rel = (sum - all.1).abs() / sum.abs().max(1e-300);
-                if rel > 1e-9 {
-                    anyhow::bail!("{} {m}: checksum {} vs numpy {sum}", g.name, all.1);
+            let i = gi * 2 + mi;
+            let (all, one) = (rust_all[i], rust_one[i]);
+            if let Some((_, sum)) = numpy[i] {
+                for rust_sum in [all.1, one.1] {
+                    let rel = (sum - rust_sum).abs() / sum.abs().max(1e-300);
+                    if rel > 1e-9 {
+                        anyhow::bail!("{} {m}: checksum {rust_sum} vs numpy {sum}", g.name);
+                    }
                 }
             }
-            let (nw, nc) = np.map_or((f64::NAN, f64::NAN), |x| (x.0, x.1));
+            let nw = numpy[i].map_or(f64::NAN, |x| x.0);
             let t = &mut totals[mi];
             t.0 += all.0;
-            t.1 += one.1;
+            t.1 += one.0;
             t.2 += nw;
-            t.3 += nc;
             out += &format!(
-                "| {} x {} | {m} | {} | {} | {} | {} | {:.1}x | {:.1}x |\n",
+                "| {} x {} | {m} | {} | {} | {} | {:.1}x | {:.1}x |\n",
                 g.trials.len(),
                 g.name,
                 ms(all.0),
-                ms(one.1),
+                ms(one.0),
                 ms(nw),
-                ms(nc),
                 nw / all.0,
-                nc / one.1,
+                nw / one.0,
             );
         }
     }
@@ -409,21 +414,20 @@ fn main() -> anyhow::Result<()> {
         .into_iter()
         .enumerate()
     {
-        let (rw, rc, nw, nc) = totals[mi];
+        let (ra, ro, nw) = totals[mi];
         out += &format!(
-            "| **whole study (1700 trials)** | {m} | **{}** | **{}** | {} | {} | **{:.1}x** | **{:.1}x** |\n",
-            ms(rw),
-            ms(rc),
+            "| **whole study (1700 trials)** | {m} | **{}** | **{}** | {} | **{:.1}x** | **{:.1}x** |\n",
+            ms(ra),
+            ms(ro),
             ms(nw),
-            ms(nc),
-            nw / rw,
-            nc / rc
+            nw / ra,
+            nw / ro
         );
     }
-    out += if numpy.is_some() {
-        "\nThe checksums (sum of energy@resonance over each group) of Rust and numpy agree to 1e-9.\n\n"
-    } else {
+    out += if skip_numpy {
         "\nnumpy skipped (QADR_BENCH_SKIP_NUMPY).\n\n"
+    } else {
+        "\nThe checksums (sum of energy@resonance over each group) of Rust and numpy agree to 1e-9.\n\n"
     };
 
     // Streaming over loopback gRPC.

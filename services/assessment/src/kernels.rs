@@ -54,6 +54,28 @@ pub fn sum_peak(values: &[f64], weights: Option<&[f64]>) -> (f64, f64) {
     )
 }
 
+/// [`sum_peak`] of two series of one length with the same weights, in one pass (two
+/// streams from memory at once instead of one after the other).
+pub fn sum_peak_two(values: [&[f64]; 2], weights: Option<&[f64]>) -> [(f64, f64); 2] {
+    let n = values[0].len().min(values[1].len());
+    if weights.is_some_and(|w| w.len() < n) || values[0].len() != values[1].len() {
+        return values.map(|v| sum_peak(v, weights));
+    }
+    // Blocks that stay in L1 between the two series' sums.
+    const BLOCK: usize = 512;
+    let mut out = [(0.0, 0.0); 2];
+    for start in (0..n).step_by(BLOCK) {
+        let end = (start + BLOCK).min(n);
+        let w = weights.map(|w| &w[start..end]);
+        for (o, v) in out.iter_mut().zip(values) {
+            let (s, p) = sum_peak(&v[start..end], w);
+            o.0 += s;
+            o.1 = fmax(o.1, p);
+        }
+    }
+    out
+}
+
 /// Writes `(v - mean) * w` into `out` (masked samples become 0) and returns its sum of
 /// squares, the valid samples' sum of squared deviations.
 pub fn center(values: &[f64], weights: Option<&[f64]>, mean: f64, out: &mut [f64]) -> f64 {
@@ -285,6 +307,11 @@ mod tests {
         let ss0: f64 = v.iter().zip(&w).map(|(a, b)| ((a - 1.5) * b).powi(2)).sum();
         assert!((ss - ss0).abs() < 1e-9 * ss0);
         assert_eq!(out[0], 0.0);
+        let u: Vec<f64> = v.iter().map(|x| 3.0 - x).collect();
+        let [a, b] = sum_peak_two([&v, &u], Some(&w));
+        assert!((a.0 - s0).abs() < 1e-9 && a.1 == p0);
+        let (us, up) = sum_peak(&u, Some(&w));
+        assert!((b.0 - us).abs() < 1e-9 && b.1 == up);
         let (d, q) = deviations(&v, 2.0);
         assert!((d - v.iter().map(|a| (a - 2.0).powi(2)).sum::<f64>()).abs() < 1e-8);
         assert!((q - v.iter().map(|a| a * a).sum::<f64>()).abs() < 1e-8);

@@ -38,13 +38,35 @@ impl Spectrum {
     /// little wider than either method's window, so only its ends need the exact rule.
     fn candidates(&self, center_hz: f64, width_hz: f64) -> std::ops::Range<usize> {
         let reach = width_hz / 2.0 + 1e-6;
-        let start = self.frequencies.partition_point(|f| *f < center_hz - reach);
-        let end = self
-            .frequencies
-            .partition_point(|f| *f <= center_hz + reach);
+        let (lo, hi) = (center_hz - reach, center_hz + reach);
+        let start = self.partition_near(lo, |f| f < lo);
+        let end = self.partition_near(hi, |f| f <= hi);
         // A malformed spectrum (fewer amplitudes than frequencies) is read as far as it goes.
         let end = end.min(self.amplitude.len());
         start.min(end)..end
+    }
+
+    /// `frequencies.partition_point(pred)` for a predicate that turns false near `x`: the
+    /// bins are (close to) evenly spaced by the bin width, so the search starts at the bin
+    /// that spacing puts at `x` and steps to the exact boundary (the same index as a binary
+    /// search, a few steps instead of a dozen unpredictable branches).
+    fn partition_near(&self, x: f64, pred: impl Fn(f64) -> bool) -> usize {
+        let f = &self.frequencies;
+        let (Some(first), df) = (f.first(), self.bin_width_hz) else {
+            return 0;
+        };
+        let guess = (x - first) / df;
+        if !(df > 0.0 && guess.is_finite()) {
+            return f.partition_point(|v| pred(*v));
+        }
+        let mut i = (guess.max(0.0).ceil() as usize).min(f.len());
+        while i > 0 && !pred(f[i - 1]) {
+            i -= 1;
+        }
+        while i < f.len() && pred(f[i]) {
+            i += 1;
+        }
+        i
     }
 
     /// Energy `sum A_k^2 df` over the bins in the window of width `width_hz` around
@@ -262,6 +284,43 @@ mod tests {
         };
         s.normalize();
         s
+    }
+
+    /// The stepped search finds the binary search's index for every window edge, on even
+    /// grids, an accumulated (uneven in the last bits) one, and a grid whose spacing is not
+    /// its bin width.
+    #[test]
+    fn stepped_search_equals_binary_search() {
+        let mut grids = vec![
+            flat(Method::Standard, 481, 200.0 / 24_000.0),
+            flat(Method::Standard, 121, 1.0 / 30.0),
+        ];
+        let mut acc = vec![0.15f64];
+        for _ in 1..24 {
+            acc.push(acc.last().unwrap() + 0.15);
+        }
+        grids.push(Spectrum {
+            method: Method::DynamicTasks,
+            amplitude: vec![1.0; acc.len()],
+            frequencies: acc,
+            bin_width_hz: 0.15,
+        });
+        let mut odd = flat(Method::Standard, 50, 0.1);
+        odd.bin_width_hz = 0.37;
+        grids.push(odd);
+        for g in &grids {
+            for i in -40..500 {
+                let x = i as f64 * 0.0101 - 0.2;
+                assert_eq!(
+                    g.partition_near(x, |f| f < x),
+                    g.frequencies.partition_point(|f| *f < x)
+                );
+                assert_eq!(
+                    g.partition_near(x, |f| f <= x),
+                    g.frequencies.partition_point(|f| *f <= x)
+                );
+            }
+        }
     }
 
     #[test]

@@ -157,25 +157,6 @@ pub fn band_bins(n: usize, fs: f64) -> usize {
         .count()
 }
 
-/// The normalized amplitude spectrum of one axis over the band, with the masking rule
-/// applied (`weights` 0/1, `None` = all valid); `None` when the axis carries no motion (see
-/// `docs/qadr.md`). Two passes over the samples, then the FFT.
-fn axis_amplitude(
-    name: &str,
-    values: &[f64],
-    weights: Option<&[f64]>,
-    n_valid: usize,
-    bins: usize,
-    df: f64,
-) -> Result<Option<Vec<f64>>, Error> {
-    if weights.is_none()
-        && let Some(plan) = low_band_plan(values.len(), bins + 1)
-    {
-        return axis_amplitude_unmasked(name, values, &plan, bins, df);
-    }
-    axis_amplitude_general(name, values, weights, n_valid, bins, df)
-}
-
 /// The error for forces whose sum overflows (after looking for a NaN or infinity to name).
 fn overflow(name: &str, values: &[f64]) -> Error {
     if let Err(e) = check_finite(name, values) {
@@ -314,6 +295,12 @@ fn analyse_long_all_valid(x: &Input<'_>) -> Result<Option<Analysis>, Error> {
     combine_axes(ax, ay, bins, df, n, valid_seconds).map(Some)
 }
 
+/// The normalized amplitude spectrum of one axis over the band, with the masking rule
+/// applied (`weights` 0/1, `None` = all valid); `None` when the axis carries no motion (see
+/// `docs/qadr.md`). `(sum, peak)` are [`crate::kernels::sum_peak`] of the axis: the mean and
+/// largest magnitude of its valid samples come from them. Then one pass writes the FFT input,
+/// and the FFT (or the low-band DFT) runs.
+#[allow(clippy::too_many_arguments)]
 fn axis_amplitude_general(
     name: &str,
     values: &[f64],
@@ -321,9 +308,8 @@ fn axis_amplitude_general(
     n_valid: usize,
     bins: usize,
     df: f64,
+    (sum, peak): (f64, f64),
 ) -> Result<Option<Vec<f64>>, Error> {
-    // Pass 1: mean and largest magnitude of the valid samples.
-    let (sum, peak) = crate::kernels::sum_peak(values, weights);
     if !sum.is_finite() {
         // A NaN or an infinity anywhere (masked or not) makes the sum non-finite.
         return Err(overflow(name, values));
@@ -391,8 +377,21 @@ fn analyse_weighted(
         }));
     }
     let df = fs / n as f64;
-    let ax = axis_amplitude("fx", x.fx, weights, valid_samples, bins, df)?;
-    let ay = axis_amplitude("fy", x.fy, weights, valid_samples, bins, df)?;
+    let (ax, ay) = if weights.is_none()
+        && let Some(plan) = low_band_plan(n, bins + 1)
+    {
+        (
+            axis_amplitude_unmasked("fx", x.fx, &plan, bins, df)?,
+            axis_amplitude_unmasked("fy", x.fy, &plan, bins, df)?,
+        )
+    } else {
+        // Both axes' sums in one pass: two streams from memory at once.
+        let [sx, sy] = crate::kernels::sum_peak_two([x.fx, x.fy], weights);
+        (
+            axis_amplitude_general("fx", x.fx, weights, valid_samples, bins, df, sx)?,
+            axis_amplitude_general("fy", x.fy, weights, valid_samples, bins, df, sy)?,
+        )
+    };
     combine_axes(ax, ay, bins, df, valid_samples, valid_seconds)
 }
 
@@ -469,7 +468,8 @@ mod tests {
     fn general(fx: &[f64], fy: &[f64]) -> Spectrum {
         let df = 200.0 / 24_000.0;
         let axis = |name, v: &[f64]| {
-            axis_amplitude_general(name, v, None, v.len(), 480, df)
+            let sums = crate::kernels::sum_peak(v, None);
+            axis_amplitude_general(name, v, None, v.len(), 480, df, sums)
                 .unwrap()
                 .unwrap()
         };
