@@ -34,7 +34,7 @@ use realfft::num_complex::Complex;
 use rustfft::{Fft, FftPlanner};
 
 /// Below this length the full FFT is cheap enough.
-const MIN_LEN: usize = 2048;
+pub const MIN_LEN: usize = 2048;
 /// The cost of one combination step (a complex multiply-add per component and bin) in units
 /// of one FFT butterfly point-stage; measured on this crate's benchmark machine (AVX2).
 const COMBINE_COST: f64 = 1.5;

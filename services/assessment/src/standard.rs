@@ -43,7 +43,31 @@ type LowBandCache = HashMap<(usize, usize), Option<Arc<LowBand>>>;
 static LOW_BAND_PLANS: OnceLock<Mutex<LowBandCache>> = OnceLock::new();
 const LOW_BAND_PLANS_KEPT: usize = 256;
 
+thread_local! {
+    /// The last plan this thread asked for: trials of a study share a length, so most
+    /// lookups never reach the shared cache and its lock.
+    static LAST_LOW_BAND: RefCell<Option<((usize, usize), Option<Arc<LowBand>>)>> =
+        const { RefCell::new(None) };
+}
+
 fn low_band_plan(n: usize, k: usize) -> Option<Arc<LowBand>> {
+    if n < lowband::MIN_LEN {
+        return None;
+    }
+    LAST_LOW_BAND.with(|last| {
+        let mut last = last.borrow_mut();
+        if let Some((key, p)) = &*last
+            && *key == (n, k)
+        {
+            return p.clone();
+        }
+        let p = shared_low_band_plan(n, k);
+        *last = Some(((n, k), p.clone()));
+        p
+    })
+}
+
+fn shared_low_band_plan(n: usize, k: usize) -> Option<Arc<LowBand>> {
     let cache = LOW_BAND_PLANS.get_or_init(|| Mutex::new(HashMap::new()));
     let mut c = cache.lock().unwrap_or_else(|e| e.into_inner());
     if let Some(p) = c.get(&(n, k)) {
