@@ -43,11 +43,13 @@ type LowBandCache = HashMap<(usize, usize), Option<Arc<LowBand>>>;
 static LOW_BAND_PLANS: OnceLock<Mutex<LowBandCache>> = OnceLock::new();
 const LOW_BAND_PLANS_KEPT: usize = 256;
 
+/// A lookup of the low-band plan for `(n, k)` and its answer.
+type LowBandLookup = ((usize, usize), Option<Arc<LowBand>>);
+
 thread_local! {
     /// The last plan this thread asked for: trials of a study share a length, so most
     /// lookups never reach the shared cache and its lock.
-    static LAST_LOW_BAND: RefCell<Option<((usize, usize), Option<Arc<LowBand>>)>> =
-        const { RefCell::new(None) };
+    static LAST_LOW_BAND: RefCell<Option<LowBandLookup>> = const { RefCell::new(None) };
 }
 
 fn low_band_plan(n: usize, k: usize) -> Option<Arc<LowBand>> {
