@@ -253,6 +253,62 @@ pub fn with_valid<R>(
     }
 }
 
+/// `(sum, peak)` of the valid samples of each axis, as [`crate::kernels::sum_peak`] gives
+/// them.
+pub type AxisSums = [(f64, f64); 2];
+
+/// [`with_valid`] that, when the trial has both masks, also sums both axes over the valid
+/// samples in the same pass (the masks and the axes read from memory together, a block at a
+/// time); `f` gets those sums, or `None` when it must compute them itself.
+pub fn with_valid_sums<R>(
+    x: &Input<'_>,
+    f: impl FnOnce(Option<&[f64]>, usize, Option<AxisSums>) -> R,
+) -> Result<R, Error> {
+    let (Some(lifted), Some(green)) = (x.lifted, x.green) else {
+        return with_valid(x, |w, n| f(w, n, None));
+    };
+    let n = x.fx.len();
+    if lifted.len() != n || green.len() != n || x.fy.len() != n {
+        return with_valid(x, |w, n| f(w, n, None));
+    }
+    let binary = |v: f64| (v == 0.0) | (v == 1.0);
+    const BLOCK: usize = 512;
+    WEIGHTS.with(|buf| {
+        let mut w = buf.borrow_mut();
+        w.clear();
+        let (mut ok, mut count) = (true, 0usize);
+        let mut sums = [(0.0f64, 0.0f64); 2];
+        for start in (0..n).step_by(BLOCK) {
+            let end = (start + BLOCK).min(n);
+            w.extend(
+                lifted[start..end]
+                    .iter()
+                    .zip(&green[start..end])
+                    .map(|(l, g)| {
+                        ok &= binary(*l) & binary(*g);
+                        let v = *l * (1.0 - *g);
+                        count += usize::from(v != 0.0);
+                        v
+                    }),
+            );
+            for (s, axis) in sums.iter_mut().zip([x.fx, x.fy]) {
+                let (sum, peak) = crate::kernels::sum_peak(&axis[start..end], Some(&w[start..end]));
+                s.0 += sum;
+                s.1 = if peak > s.1 { peak } else { s.1 };
+            }
+        }
+        if !ok {
+            check_binary("lifted", lifted)?;
+            check_binary("green", green)?;
+        }
+        Ok(if count == n {
+            f(None, n, Some(sums))
+        } else {
+            f(Some(&w), count, Some(sums))
+        })
+    })
+}
+
 /// The no-motion rule from an axis's sums over its `n` analysed samples: the RMS about the mean
 /// (`sqrt(ss / n)`, `ss` the sum of squared deviations) at most [`NO_MOTION_RMS_RATIO`] of the
 /// largest magnitude `peak` (always true for no samples or all zeros).

@@ -19,7 +19,9 @@ use dyad_kit::Error;
 use realfft::num_complex::Complex;
 use realfft::{RealFftPlanner, RealToComplex};
 
-use crate::input::{Input, NO_BAND_ENERGY_RATIO, check_finite, no_motion, with_valid};
+use crate::input::{
+    AxisSums, Input, NO_BAND_ENERGY_RATIO, check_finite, no_motion, with_valid_sums,
+};
 use crate::lowband::{self, LowBand};
 use crate::spectrum::Spectrum;
 use crate::{BAND_MAX_HZ, EDGE_TOLERANCE_HZ, MIN_VALID_SECONDS, Method};
@@ -369,8 +371,8 @@ pub fn analyse(x: &Input<'_>) -> Result<Analysis, Error> {
     if let Some(a) = analyse_long_all_valid(x)? {
         return Ok(a);
     }
-    with_valid(x, |weights, valid_samples| {
-        analyse_weighted(x, weights, valid_samples)
+    with_valid_sums(x, |weights, valid_samples, sums| {
+        analyse_weighted(x, weights, valid_samples, sums)
     })?
 }
 
@@ -378,6 +380,7 @@ fn analyse_weighted(
     x: &Input<'_>,
     weights: Option<&[f64]>,
     valid_samples: usize,
+    sums: Option<AxisSums>,
 ) -> Result<Analysis, Error> {
     let fs = x.sample_rate_hz;
     let n = x.fx.len();
@@ -411,8 +414,9 @@ fn analyse_weighted(
             axis_amplitude_unmasked("fy", x.fy, &plan, bins, df)?,
         )
     } else {
-        // Both axes' sums in one pass: two streams from memory at once.
-        let [sx, sy] = crate::kernels::sum_peak_two([x.fx, x.fy], weights);
+        // Both axes' sums in one pass (two streams from memory at once), unless the masks'
+        // pass already made them.
+        let [sx, sy] = sums.unwrap_or_else(|| crate::kernels::sum_peak_two([x.fx, x.fy], weights));
         (
             axis_amplitude_general("fx", x.fx, weights, valid_samples, bins, df, sx)?,
             axis_amplitude_general("fy", x.fy, weights, valid_samples, bins, df, sy)?,
