@@ -7,7 +7,7 @@
 //! `python3 scripts/reference/qadr_numpy.py --bench DIR` on it (the checksums of
 //! energy@resonance must agree), then streams trials through ScoreTrials over loopback gRPC.
 //! Rust and numpy take turns (rounds), so both sample the same states of a shared machine.
-//! Prints a Markdown report. Environment: `QADR_BENCH_ROUNDS` (default 3), `QADR_BENCH_REPS`
+//! Prints a Markdown report. Environment: `QADR_BENCH_ROUNDS` (default 5), `QADR_BENCH_REPS`
 //! (Rust runs per round and mode, default 5), `QADR_BENCH_NUMPY_REPS` (numpy runs per round,
 //! default 2), `QADR_BENCH_STREAM_TRIALS` (default 30000), `QADR_BENCH_SKIP_NUMPY=1`.
 
@@ -272,7 +272,7 @@ fn main() -> anyhow::Result<()> {
             .filter(|n| *n > 0)
             .unwrap_or(default)
     };
-    let rounds = env_count("QADR_BENCH_ROUNDS", 3);
+    let rounds = env_count("QADR_BENCH_ROUNDS", 5);
     let reps = env_count("QADR_BENCH_REPS", 5);
     let np_reps = env_count("QADR_BENCH_NUMPY_REPS", 2);
     let skip_numpy = std::env::var("QADR_BENCH_SKIP_NUMPY").is_ok();
