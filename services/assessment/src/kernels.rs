@@ -145,29 +145,27 @@ pub fn deviations(values: &[f64], mean: f64) -> (f64, f64) {
     ((d[0] + d[1]) + (d[2] + d[3]), (q[0] + q[1]) + (q[2] + q[3]))
 }
 
-/// `(sum, sum of squares, max |v|)` of `values`.
-pub fn sums(values: &[f64]) -> (f64, f64, f64) {
+/// `(sum, sum of squares)` of `values`.
+pub fn sums(values: &[f64]) -> (f64, f64) {
     let mut s = [0.0f64; LANES];
     let mut q = [0.0f64; LANES];
-    let mut p = [0.0f64; LANES];
     let mut it = values.chunks_exact(LANES);
     for c in it.by_ref() {
         for l in 0..LANES {
             s[l] += c[l];
             q[l] += c[l] * c[l];
-            p[l] = fmax(p[l], c[l].abs());
         }
     }
     for (l, v) in it.remainder().iter().enumerate() {
         s[l] += v;
         q[l] += v * v;
-        p[l] = fmax(p[l], v.abs());
     }
-    (
-        (s[0] + s[1]) + (s[2] + s[3]),
-        (q[0] + q[1]) + (q[2] + q[3]),
-        fmax(fmax(p[0], p[1]), fmax(p[2], p[3])),
-    )
+    ((s[0] + s[1]) + (s[2] + s[3]), (q[0] + q[1]) + (q[2] + q[3]))
+}
+
+/// `max |v|` of finite values.
+pub fn peak(values: &[f64]) -> f64 {
+    sum_peak(values, None).1
 }
 
 /// Rows of the low-band layout handled per block: a block (`l` values per row) stays in L1
@@ -176,21 +174,16 @@ const LOAD_BLOCK_ROWS: usize = 64;
 
 /// Writes `values` into a low-band plan's input layout (`l` components of length `m`, two
 /// per complex row: see [`crate::lowband::LowBand::input`]) and returns
-/// `(sum, sum of squares, max |v|)`, in one pass from memory.
-pub fn load_pairs_sums(
-    values: &[f64],
-    l: usize,
-    m: usize,
-    z: &mut [Complex<f64>],
-) -> (f64, f64, f64) {
+/// `(sum, sum of squares)`, in one pass from memory.
+pub fn load_pairs_sums(values: &[f64], l: usize, m: usize, z: &mut [Complex<f64>]) -> (f64, f64) {
     load_one(values, l, m, z)
 }
 
-/// Sums of one block, for [`load_two_pairs_sums_if_valid`].
-type Sums = (f64, f64, f64);
+/// `(sum, sum of squares)` of an axis, for [`load_two_pairs_sums_if_valid`].
+type Sums = (f64, f64);
 
 fn add_sums(a: Sums, b: Sums) -> Sums {
-    (a.0 + b.0, a.1 + b.1, fmax(a.2, b.2))
+    (a.0 + b.0, a.1 + b.1)
 }
 
 /// Moves a block of whole rows of the low-band layout (`l` values per row, starting at row
@@ -217,7 +210,7 @@ pub fn load_two_pairs_sums_if_valid(
     zy: &mut [Complex<f64>],
 ) -> (Sums, Sums, bool) {
     let n = axes[0].len();
-    let none = (0.0, 0.0, 0.0);
+    let none = (0.0, 0.0);
     if axes[1].len() != n
         || lifted.is_some_and(|v| v.len() != n)
         || green.is_some_and(|v| v.len() != n)
@@ -248,7 +241,7 @@ pub fn load_two_pairs_sums_if_valid(
 
 /// [`load_pairs_sums`] for one axis: the block loop of [`load_two_pairs_sums_if_valid`].
 fn load_one(values: &[f64], l: usize, m: usize, z: &mut [Complex<f64>]) -> Sums {
-    let mut s = (0.0, 0.0, 0.0);
+    let mut s = (0.0, 0.0);
     for (b, chunk) in values.chunks(l * LOAD_BLOCK_ROWS).enumerate() {
         move_rows(chunk, b * LOAD_BLOCK_ROWS, l, m, z);
         s = add_sums(s, sums(chunk));
@@ -324,10 +317,10 @@ mod tests {
         let (l, m) = (6, 5);
         let v: Vec<f64> = (0..l * m).map(|i| ((i * 37) % 11) as f64 - 4.5).collect();
         let mut z = vec![Complex::default(); l / 2 * m];
-        let (s, q, p) = load_pairs_sums(&v, l, m, &mut z);
+        let (s, q) = load_pairs_sums(&v, l, m, &mut z);
         assert_eq!(s, v.iter().sum::<f64>());
         assert_eq!(q, v.iter().map(|x| x * x).sum::<f64>());
-        assert_eq!(p, 5.5);
+        assert_eq!(peak(&v), 5.5);
         for (i, x) in v.iter().enumerate() {
             let c = z[(i / 2) % (l / 2) * m + i / l];
             assert_eq!(if i % 2 == 0 { c.re } else { c.im }, *x, "sample {i}");
@@ -346,8 +339,8 @@ mod tests {
             &mut z2,
             &mut z3,
         );
-        assert!(valid && a == (s, q, p) && z2 == z);
-        assert_eq!(b, (-2.0 * s, 4.0 * q, 2.0 * p));
+        assert!(valid && a == (s, q) && z2 == z);
+        assert_eq!(b, (-2.0 * s, 4.0 * q));
         assert!(z3.iter().zip(&z).all(|(u, x)| *u == x * -2.0));
         let mut some_green = zeros.clone();
         some_green[17] = 1.0;

@@ -20,7 +20,8 @@ use realfft::num_complex::Complex;
 use realfft::{RealFftPlanner, RealToComplex};
 
 use crate::input::{
-    AxisSums, Input, NO_BAND_ENERGY_RATIO, check_finite, no_motion, with_valid_sums,
+    AxisSums, Input, NO_BAND_ENERGY_RATIO, NO_MOTION_RMS_RATIO, check_finite, no_motion,
+    with_valid_sums,
 };
 use crate::lowband::{self, LowBand};
 use crate::spectrum::Spectrum;
@@ -250,7 +251,7 @@ fn finish_unmasked(
     name: &str,
     values: &[f64],
     plan: &LowBand,
-    (sum, sum_sq, peak): (f64, f64, f64),
+    (sum, sum_sq): (f64, f64),
     bins: usize,
     df: f64,
 ) -> Result<Option<Vec<f64>>, Error> {
@@ -270,7 +271,10 @@ fn finish_unmasked(
     } else {
         crate::kernels::subtract_mean_pairs(plan.input(low), mean)
     };
-    if no_motion(n, ss, peak) {
+    // The no-motion rule needs the largest magnitude only near its threshold: since
+    // peak^2 <= sum_sq, an RMS deviation above the ratio times sqrt(sum_sq) is motion.
+    let clearly_moving = ss / n as f64 > 1.0001 * NO_MOTION_RMS_RATIO.powi(2) * sum_sq;
+    if !clearly_moving && no_motion(n, ss, crate::kernels::peak(values)) {
         return Ok(None);
     }
     plan.transform_loaded(low, output);
@@ -570,5 +574,34 @@ mod tests {
         let a = run(&fx, &ones, &green).unwrap();
         assert_eq!(a.valid_samples, 22_000);
         assert!(a.spectrum.is_ok());
+    }
+
+    /// A constant axis of a long trial carries no motion on the fast route too; both
+    /// constant, the trial is excluded with the reason.
+    #[test]
+    fn long_constant_axes_are_no_motion() {
+        let moving = long_axis(0.0);
+        let flat = vec![2.5; moving.len()];
+        let ones = vec![1.0; moving.len()];
+        for masks in [false, true] {
+            let run = |fx: &[f64], fy: &[f64]| {
+                analyse(&Input {
+                    sample_rate_hz: 200.0,
+                    fx,
+                    fy,
+                    lifted: masks.then_some(&ones[..]),
+                    green: None,
+                })
+                .unwrap()
+            };
+            let one = run(&flat, &moving).spectrum.unwrap();
+            let want = general(&moving, &moving);
+            // The moving axis alone is the spectrum (compared in shape with both axes equal).
+            for (a, b) in one.amplitude.iter().zip(&want.amplitude) {
+                assert!((a - b).abs() <= 1e-9 * b.abs().max(1e-6), "{a} vs {b}");
+            }
+            let both = run(&flat, &flat).spectrum.unwrap_err();
+            assert!(both.starts_with("no motion energy"), "{both}");
+        }
     }
 }
