@@ -250,7 +250,10 @@ async fn run(cmd: Command) -> anyhow::Result<()> {
             .map(|_| ())
         }
         Command::Simulate(args) => dyad_device_sim::cli::simulate(&args),
-        Command::Score(args) => print_json(&dyad_assessment::cli::score_file(&args)?),
+        Command::Score(args) => {
+            print!("{}", dyad_assessment::cli::run_score(&args)?);
+            Ok(())
+        }
         Command::Stats { command } => print_json(&dyad_assessment::stats::cli::run(&command)?),
         Command::Healthcheck {
             addr,

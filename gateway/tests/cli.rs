@@ -402,6 +402,46 @@ fn simulate_then_score_through_the_binary() {
         err.contains("--plot") && err.contains(".svg or .png"),
         "{err}"
     );
+
+    // A study's files at once: a JSON array in order, or a CSV summary for R.
+    let many = json_of(&[
+        "score",
+        "--input",
+        csv_s,
+        csv_s,
+        "--rate",
+        "20",
+        "--task-frequency",
+        "1",
+    ]);
+    let list = many.as_array().unwrap();
+    assert_eq!(list.len(), 2);
+    assert_eq!(
+        list[0]["energy_at_resonance"],
+        list[1]["energy_at_resonance"]
+    );
+    let table = Command::new(DYAD)
+        .args([
+            "score",
+            "--input",
+            csv_s,
+            "--input",
+            csv_s,
+            "--rate",
+            "20",
+            "--task-frequency",
+            "1",
+            "--format",
+            "csv",
+        ])
+        .output()
+        .unwrap();
+    assert!(table.status.success());
+    let table = String::from_utf8(table.stdout).unwrap();
+    let rows: Vec<&str> = table.lines().collect();
+    assert_eq!(rows.len(), 3, "{table}");
+    assert!(rows[0].starts_with("file,rows,valid_seconds,excluded,energy_at_resonance"));
+    assert!(rows[1].starts_with(&format!("{csv_s},600,")), "{}", rows[1]);
 }
 
 #[test]

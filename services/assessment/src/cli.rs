@@ -1,5 +1,5 @@
-//! `dyad score`: QADR metrics of a researcher's own CSV file, printed as JSON, with the same
-//! library code as the service.
+//! `dyad score`: QADR metrics of a researcher's own CSV files, printed as JSON (or as one CSV
+//! row per file), with the same library code as the service.
 //!
 //! The CSV has a header row; columns `fx` and `fy` are required, `lifted` and `green` (0/1)
 //! are optional masks, any other column is ignored. Bad numbers are refused with the line and
@@ -19,9 +19,10 @@ pub const MAX_CSV_BYTES: u64 = 2 * 1024 * 1024 * 1024;
 #[derive(Debug, Clone, clap::Args)]
 pub struct ScoreArgs {
     /// CSV file with a header row: columns fx, fy (N) required; lifted, green (0/1) optional;
-    /// other columns ignored.
-    #[arg(long, value_name = "FILE.csv")]
-    pub input: PathBuf,
+    /// other columns ignored. Several files (`--input a.csv b.csv ...`, or the flag repeated)
+    /// are scored with the same settings, in parallel: JSON prints an array in their order.
+    #[arg(long, value_name = "FILE.csv", num_args = 1.., required = true)]
+    pub input: Vec<PathBuf>,
     /// Sample rate of the file in Hz.
     #[arg(long, value_name = "HZ")]
     pub rate: f64,
@@ -39,6 +40,20 @@ pub struct ScoreArgs {
     /// `.png` by its extension.
     #[arg(long, value_name = "FILE.svg|FILE.png")]
     pub plot: Option<PathBuf>,
+    /// Output: `json` (every metric and the spectrum) or `csv` (one row per file with the
+    /// summary metrics, for R or a spreadsheet).
+    #[arg(long, value_enum, default_value_t = ScoreFormat::Json)]
+    pub format: ScoreFormat,
+}
+
+/// What `dyad score` prints.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ScoreFormat {
+    /// Pretty JSON: one object for one file, an array for several.
+    Json,
+    /// A header and one row per file: file, rows, valid_seconds, excluded,
+    /// energy_at_resonance, energy_at_0.5/1/1.5/2.5, median_frequency, method.
+    Csv,
 }
 
 /// A trial read from CSV.
@@ -149,10 +164,10 @@ pub fn read_csv(path: &Path) -> anyhow::Result<CsvTrial> {
     parse_csv(&name, &text)
 }
 
-/// Scores a CSV file: the JSON `dyad score` prints (every metric, the spectrum, the method,
-/// its parameters and the code version; see [`crate::Score::to_json`]).
-pub fn score_file(args: &ScoreArgs) -> anyhow::Result<Value> {
-    let t = read_csv(&args.input)?;
+/// Scores one CSV file: the JSON `dyad score` prints for it (every metric, the spectrum, the
+/// method, its parameters and the code version; see [`crate::Score::to_json`]).
+pub fn score_file(args: &ScoreArgs, path: &Path) -> anyhow::Result<Value> {
+    let t = read_csv(path)?;
     let input = Input {
         sample_rate_hz: args.rate,
         fx: &t.fx,
@@ -171,19 +186,118 @@ pub fn score_file(args: &ScoreArgs) -> anyhow::Result<Value> {
             .replace("series.sample_rate_hz", "--rate")
             .replace("task_frequency_hz", "--task-frequency")
             .replace("window_hz", "--window");
-        anyhow::anyhow!("{}: {msg}", args.input.display())
+        anyhow::anyhow!("{}: {msg}", path.display())
     })?;
-    if let Some(path) = &args.plot {
-        write_plot(path, &args.input, &s)?;
+    if let Some(plot) = &args.plot {
+        write_plot(plot, path, &s)?;
     }
     let mut v = s.to_json();
     if let Some(o) = v.as_object_mut() {
         o.insert(
             "input".into(),
-            json!({"path": args.input.display().to_string(), "rows": t.fx.len()}),
+            json!({"path": path.display().to_string(), "rows": t.fx.len()}),
         );
     }
     Ok(v)
+}
+
+/// Scores every `--input` (in parallel, results in their order) and returns what `dyad score`
+/// prints. The first file that cannot be scored fails the whole command, naming the file.
+pub fn run_score(args: &ScoreArgs) -> anyhow::Result<String> {
+    if args.input.is_empty() {
+        bail!("--input: give at least one CSV file");
+    }
+    if args.plot.is_some() && args.input.len() > 1 {
+        bail!(
+            "--plot draws one trial: give one --input (got {})",
+            args.input.len()
+        );
+    }
+    let threads = std::thread::available_parallelism()
+        .map_or(1, |n| n.get())
+        .min(args.input.len());
+    let chunk = args.input.len().div_ceil(threads);
+    let results: Vec<anyhow::Result<Value>> = std::thread::scope(|s| {
+        let handles: Vec<_> = args
+            .input
+            .chunks(chunk)
+            .map(|paths| {
+                s.spawn(move || {
+                    paths
+                        .iter()
+                        .map(|p| score_file(args, p))
+                        .collect::<Vec<_>>()
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .flat_map(|h| match h.join() {
+                Ok(r) => r,
+                Err(_) => vec![Err(anyhow::anyhow!("a scoring thread panicked"))],
+            })
+            .collect()
+    });
+    let values = results
+        .into_iter()
+        .collect::<anyhow::Result<Vec<Value>>>()?;
+    Ok(match args.format {
+        ScoreFormat::Json if values.len() == 1 => serde_json::to_string_pretty(&values[0])? + "\n",
+        ScoreFormat::Json => serde_json::to_string_pretty(&values)? + "\n",
+        ScoreFormat::Csv => summary_csv(&values),
+    })
+}
+
+/// Columns of `--format csv`.
+pub const SUMMARY_COLUMNS: [&str; 11] = [
+    "file",
+    "rows",
+    "valid_seconds",
+    "excluded",
+    "energy_at_resonance",
+    "energy_at_0.5",
+    "energy_at_1",
+    "energy_at_1.5",
+    "energy_at_2.5",
+    "median_frequency",
+    "method",
+];
+
+/// One field of CSV: quoted (with doubled quotes) when it holds a comma, a quote or a newline.
+fn csv_field(v: &str) -> String {
+    if v.contains([',', '"', '\n', '\r']) {
+        format!("\"{}\"", v.replace('"', "\"\""))
+    } else {
+        v.to_string()
+    }
+}
+
+/// The summary table of scored files (the JSON of [`score_file`]); empty fields for nulls.
+fn summary_csv(values: &[Value]) -> String {
+    let text = |v: &Value| match v {
+        Value::Null => String::new(),
+        Value::String(s) => s.clone(),
+        other => other.to_string(),
+    };
+    let mut out = SUMMARY_COLUMNS.join(",") + "\n";
+    for v in values {
+        let row = [
+            &v["input"]["path"],
+            &v["input"]["rows"],
+            &v["valid_seconds"],
+            &v["excluded"],
+            &v["energy_at_resonance"],
+            &v["energy_at_frequency"]["0.5"],
+            &v["energy_at_frequency"]["1"],
+            &v["energy_at_frequency"]["1.5"],
+            &v["energy_at_frequency"]["2.5"],
+            &v["median_frequency"],
+            &v["method"],
+        ];
+        out += &row.map(|f| csv_field(&text(f))).join(",");
+        out += "\n";
+    }
+    out
 }
 
 /// Draws a score's spectrum to `path` as SVG or PNG (by extension).
@@ -244,12 +358,13 @@ mod tests {
 
     fn args(f: &tempfile::NamedTempFile, method: Method) -> ScoreArgs {
         ScoreArgs {
-            input: f.path().to_path_buf(),
+            input: vec![f.path().to_path_buf()],
             rate: 20.0,
             task_frequency: Some(1.0),
             window: 0.4,
             method,
             plot: None,
+            format: ScoreFormat::Json,
         }
     }
 
@@ -278,7 +393,7 @@ mod tests {
         for extra in [false, true] {
             let f = write(&sine_csv(extra));
             for m in [Method::Standard, Method::DynamicTasks] {
-                let j = score_file(&args(&f, m)).unwrap();
+                let j = score_file(&args(&f, m), f.path()).unwrap();
                 assert_eq!(j["method"], m.as_str());
                 assert!(j["excluded"].is_null());
                 let e = j["energy_at_resonance"].as_f64().unwrap();
@@ -328,7 +443,7 @@ mod tests {
         ];
         for (text, needle) in cases {
             let f = write(text);
-            let e = score_file(&args(&f, Method::Standard))
+            let e = score_file(&args(&f, Method::Standard), f.path())
                 .unwrap_err()
                 .to_string();
             assert!(e.contains(needle), "{e} lacks {needle}");
@@ -336,19 +451,68 @@ mod tests {
         let f = write(&sine_csv(false));
         let mut a = args(&f, Method::Standard);
         a.window = 5.0;
-        let e = score_file(&a).unwrap_err().to_string();
+        let e = score_file(&a, f.path()).unwrap_err().to_string();
         assert!(e.contains("--window = 5"), "{e}");
         a.window = 0.4;
         a.rate = 0.0;
-        let e = score_file(&a).unwrap_err().to_string();
+        let e = score_file(&a, f.path()).unwrap_err().to_string();
         assert!(e.contains("--rate = 0"), "{e}");
-        a.input = PathBuf::from("/nonexistent/x.csv");
+        a.rate = 20.0;
+        a.input = vec![f.path().to_path_buf(), PathBuf::from("/nonexistent/x.csv")];
+        let e = run_score(&a).unwrap_err().to_string();
         assert!(
-            score_file(&a)
-                .unwrap_err()
-                .to_string()
-                .contains("cannot read")
+            e.contains("cannot read") && e.contains("/nonexistent/x.csv"),
+            "{e}"
         );
+        a.plot = Some(PathBuf::from("x.svg"));
+        let e = run_score(&a).unwrap_err().to_string();
+        assert!(e.contains("--plot draws one trial"), "{e}");
+    }
+
+    /// Several files: a JSON array in their order, or one CSV row each (an excluded trial's
+    /// reason quoted when it holds a comma).
+    #[test]
+    fn scores_several_files_as_json_or_csv() {
+        let good = write(&sine_csv(true));
+        let mut short = String::from("fx,fy\n");
+        for i in 0..20 {
+            short += &format!("{},{}\n", (i as f64).sin(), (i as f64).cos());
+        }
+        let short = write(&short);
+        let mut a = args(&good, Method::Standard);
+        a.input = vec![
+            good.path().to_path_buf(),
+            short.path().to_path_buf(),
+            good.path().to_path_buf(),
+        ];
+        let j: Value = serde_json::from_str(&run_score(&a).unwrap()).unwrap();
+        let list = j.as_array().unwrap();
+        assert_eq!(list.len(), 3);
+        assert_eq!(list[0], list[2]);
+        assert_eq!(list[1]["input"]["path"], short.path().display().to_string());
+        assert!(list[1]["excluded"].is_string());
+        a.format = ScoreFormat::Csv;
+        let csv = run_score(&a).unwrap();
+        let lines: Vec<&str> = csv.lines().collect();
+        assert_eq!(lines.len(), 4);
+        assert_eq!(lines[0], SUMMARY_COLUMNS.join(","));
+        let first: Vec<&str> = lines[1].split(',').collect();
+        assert_eq!(first[0], good.path().display().to_string());
+        assert_eq!(first[1], "600");
+        assert_eq!(first[2], "27.5");
+        assert_eq!(first[3], "", "not excluded");
+        assert_eq!(
+            first[4].parse::<f64>().unwrap(),
+            list[0]["energy_at_resonance"].as_f64().unwrap()
+        );
+        assert_eq!(first[10], "standard");
+        let excluded = list[1]["excluded"].as_str().unwrap();
+        assert!(lines[2].contains(&csv_field(excluded)), "{}", lines[2]);
+        // One file prints one object, as before.
+        a.input.truncate(1);
+        a.format = ScoreFormat::Json;
+        let one: Value = serde_json::from_str(&run_score(&a).unwrap()).unwrap();
+        assert!(one.is_object() && one["energy_at_resonance"].is_number());
     }
 
     #[test]
@@ -377,6 +541,15 @@ mod tests {
         assert_eq!(c.a.task_frequency, Some(1.5));
         let c = Cli::try_parse_from(["dyad", "--input", "x.csv", "--rate", "20"]).unwrap();
         assert_eq!(c.a.method, Method::Standard);
+        assert_eq!(c.a.format, ScoreFormat::Json);
+        let c = Cli::try_parse_from([
+            "dyad", "--input", "a.csv", "b.csv", "--input", "c.csv", "--rate", "20", "--format",
+            "csv",
+        ])
+        .unwrap();
+        assert_eq!(c.a.input.len(), 3);
+        assert_eq!(c.a.format, ScoreFormat::Csv);
+        assert!(Cli::try_parse_from(["dyad", "--rate", "20"]).is_err());
         assert_eq!(c.a.window, 0.4);
         assert!(
             Cli::try_parse_from(["dyad", "--input", "x", "--rate", "20", "--method", "fft"])
