@@ -278,14 +278,19 @@ fn every_service_serves_alone_and_answers_healthcheck() {
     );
 }
 
-fn json_of(args: &[&str]) -> serde_json::Value {
+/// What `dyad args...` prints, asserting it succeeds.
+fn stdout_of(args: &[&str]) -> String {
     let out = Command::new(DYAD).args(args).output().unwrap();
     assert!(
         out.status.success(),
         "dyad {args:?}: {}",
         String::from_utf8_lossy(&out.stderr)
     );
-    serde_json::from_slice(&out.stdout).expect("stdout is JSON")
+    String::from_utf8(out.stdout).expect("stdout is UTF-8")
+}
+
+fn json_of(args: &[&str]) -> serde_json::Value {
+    serde_json::from_str(&stdout_of(args)).expect("stdout is JSON")
 }
 
 #[test]
@@ -420,24 +425,9 @@ fn simulate_then_score_through_the_binary() {
         list[0]["energy_at_resonance"],
         list[1]["energy_at_resonance"]
     );
-    let table = Command::new(DYAD)
-        .args([
-            "score",
-            "--input",
-            csv_s,
-            "--input",
-            csv_s,
-            "--rate",
-            "20",
-            "--task-frequency",
-            "1",
-            "--format",
-            "csv",
-        ])
-        .output()
-        .unwrap();
-    assert!(table.status.success());
-    let table = String::from_utf8(table.stdout).unwrap();
+    let table = stdout_of(&[
+        "score", "--input", csv_s, "--input", csv_s, "--rate", "20", "--format", "csv",
+    ]);
     let rows: Vec<&str> = table.lines().collect();
     assert_eq!(rows.len(), 3, "{table}");
     assert!(rows[0].starts_with("file,rows,valid_seconds,excluded,energy_at_resonance"));
