@@ -321,6 +321,41 @@ mod tests {
         }
     }
 
+    /// Every split the plan allows, on lengths of studies' trials (30 s to 5 min at 50 to
+    /// 500 Hz) and bands from one bin to the widest allowed: the same bins as the full FFT.
+    #[test]
+    fn every_allowed_split_matches_the_full_fft() {
+        let mut checked = 0;
+        for n in [2048, 3000, 6000, 9000, 12_000, 24_000, 30_000, 48_000, 150_000] {
+            let x = signal(n, n as u64);
+            let want = full(&x);
+            let scale = want.iter().map(|c| c.norm()).fold(0.0, f64::max);
+            for l in [2, 4, 6, 8, 10, 16, 30, 40, 50, 64, 100] {
+                for k in [1, 2, 17, 121, 481, 1201] {
+                    let Some(plan) = LowBand::with_split(n, k, l) else {
+                        continue;
+                    };
+                    let mut got = Vec::new();
+                    plan.transform(&x, &mut Buffers::default(), &mut got);
+                    assert_eq!(got.len(), k);
+                    for (bin, (g, w)) in got.iter().zip(&want).enumerate() {
+                        assert!(
+                            (g - w).norm() <= 1e-12 * scale,
+                            "n {n} l {l} k {k} bin {bin}: {g} vs {w}"
+                        );
+                    }
+                    checked += 1;
+                }
+            }
+        }
+        assert!(checked > 150, "{checked} splits checked");
+        // What the plan refuses: odd l, l not dividing n, more bins than a component's length.
+        assert!(LowBand::with_split(24_000, 481, 3).is_none());
+        assert!(LowBand::with_split(24_000, 481, 7).is_none());
+        assert!(LowBand::with_split(24_000, 481, 100).is_none());
+        assert!(LowBand::with_split(24_000, 0, 30).is_none());
+    }
+
     #[test]
     fn declines_where_the_full_fft_is_as_good() {
         assert!(choose(600, 121).is_none(), "short");
