@@ -23,10 +23,10 @@
 //! FFTs plus `l k` complex multiply-adds, against `(n / 2) log2(n / 2)` plus a
 //! post-processing pass for the full real FFT; [`LowBand::plan`] picks `l` from a cost model
 //! and declines (the caller then uses the full FFT) when the gain is small: short series,
-//! odd lengths, a wide band (`k` must stay below `m`), or no `m` made of 2, 3 and 5.
+//! odd lengths, a wide band (`k` may not exceed `m`), or no `m` made of 2, 3 and 5.
 //!
-//! The result is the same DFT up to rounding (relative 1e-13 on the tests' signals; the
-//! parity with numpy is 1e-9).
+//! The result is the same DFT up to rounding (the tests require 1e-12 of the largest bin;
+//! the parity with numpy is 1e-9).
 
 use std::sync::{Arc, Mutex, OnceLock};
 
@@ -36,7 +36,8 @@ use rustfft::{Fft, FftPlanner};
 /// Below this length the full FFT is cheap enough.
 pub const MIN_LEN: usize = 2048;
 /// The cost of one combination step (a complex multiply-add per component and bin) in units
-/// of one FFT butterfly point-stage; measured on this crate's benchmark machine (AVX2).
+/// of one FFT butterfly point-stage, fitted to timings of rustfft and this module on the
+/// benchmark machine (docs/benchmarks.md).
 const COMBINE_COST: f64 = 1.5;
 /// Plan only when the model promises at least this saving over the full real FFT.
 const MIN_SAVING: f64 = 0.1;
@@ -326,7 +327,9 @@ mod tests {
     #[test]
     fn every_allowed_split_matches_the_full_fft() {
         let mut checked = 0;
-        for n in [2048, 3000, 6000, 9000, 12_000, 24_000, 30_000, 48_000, 150_000] {
+        for n in [
+            2048, 3000, 6000, 9000, 12_000, 24_000, 30_000, 48_000, 150_000,
+        ] {
             let x = signal(n, n as u64);
             let want = full(&x);
             let scale = want.iter().map(|c| c.norm()).fold(0.0, f64::max);
