@@ -172,13 +172,6 @@ pub fn peak(values: &[f64]) -> f64 {
 /// between the transposing store and the sums.
 const LOAD_BLOCK_ROWS: usize = 64;
 
-/// Writes `values` into a low-band plan's input layout (`l` components of length `m`, two
-/// per complex row: see [`crate::lowband::LowBand::input`]) and returns
-/// `(sum, sum of squares)`, in one pass from memory.
-pub fn load_pairs_sums(values: &[f64], l: usize, m: usize, z: &mut [Complex<f64>]) -> (f64, f64) {
-    load_one(values, l, m, z)
-}
-
 /// `(sum, sum of squares)` of an axis, for [`load_two_pairs_sums_if_valid`].
 type Sums = (f64, f64);
 
@@ -197,9 +190,11 @@ fn move_rows(chunk: &[f64], t0: usize, l: usize, m: usize, z: &mut [Complex<f64>
     }
 }
 
-/// [`load_pairs_sums`] for the two axes of a trial at once, reading the masks too (`lifted`
-/// 1 and `green` 0 is valid): the sums of each axis, and whether every sample is valid.
-/// When it is not, what was loaded is to be discarded.
+/// Writes the two axes of a trial into low-band plans' input layout (`l` components of length
+/// `m`, two per complex row: see [`crate::lowband::LowBand::input`]) in one pass from memory,
+/// reading the masks too (`lifted` 1 and `green` 0 is valid): each axis's
+/// `(sum, sum of squares)`, and whether every sample is valid. When it is not, what was
+/// loaded is to be discarded.
 pub fn load_two_pairs_sums_if_valid(
     axes: [&[f64]; 2],
     lifted: Option<&[f64]>,
@@ -237,16 +232,6 @@ pub fn load_two_pairs_sums_if_valid(
         }
     }
     (sx, sy, valid)
-}
-
-/// [`load_pairs_sums`] for one axis: the block loop of [`load_two_pairs_sums_if_valid`].
-fn load_one(values: &[f64], l: usize, m: usize, z: &mut [Complex<f64>]) -> Sums {
-    let mut s = (0.0, 0.0);
-    for (b, chunk) in values.chunks(l * LOAD_BLOCK_ROWS).enumerate() {
-        move_rows(chunk, b * LOAD_BLOCK_ROWS, l, m, z);
-        s = add_sums(s, sums(chunk));
-    }
-    s
 }
 
 /// Subtracts `mean` from both parts of every element and returns the sum of squares after.
@@ -317,7 +302,14 @@ mod tests {
         let (l, m) = (6, 5);
         let v: Vec<f64> = (0..l * m).map(|i| ((i * 37) % 11) as f64 - 4.5).collect();
         let mut z = vec![Complex::default(); l / 2 * m];
-        let (s, q) = load_pairs_sums(&v, l, m, &mut z);
+        let mut z2 = vec![Complex::default(); z.len()];
+        let mut z3 = vec![Complex::default(); z.len()];
+        let ones = vec![1.0; v.len()];
+        let zeros = vec![0.0; v.len()];
+        let w: Vec<f64> = v.iter().map(|x| -2.0 * x).collect();
+        let ((s, q), _, valid) =
+            load_two_pairs_sums_if_valid([&v, &w], None, None, l, m, &mut z, &mut z3);
+        assert!(valid);
         assert_eq!(s, v.iter().sum::<f64>());
         assert_eq!(q, v.iter().map(|x| x * x).sum::<f64>());
         assert_eq!(peak(&v), 5.5);
@@ -325,11 +317,6 @@ mod tests {
             let c = z[(i / 2) % (l / 2) * m + i / l];
             assert_eq!(if i % 2 == 0 { c.re } else { c.im }, *x, "sample {i}");
         }
-        let mut z2 = vec![Complex::default(); z.len()];
-        let ones = vec![1.0; v.len()];
-        let zeros = vec![0.0; v.len()];
-        let mut z3 = vec![Complex::default(); z.len()];
-        let w: Vec<f64> = v.iter().map(|x| -2.0 * x).collect();
         let (a, b, valid) = load_two_pairs_sums_if_valid(
             [&v, &w],
             Some(&ones),

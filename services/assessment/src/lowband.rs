@@ -167,21 +167,6 @@ impl LowBand {
         })
     }
 
-    /// Series length this plan takes.
-    pub fn len(&self) -> usize {
-        self.n
-    }
-
-    /// Whether the plan is for empty series (never: plans need `n >= 2048`).
-    pub fn is_empty(&self) -> bool {
-        self.n == 0
-    }
-
-    /// Bins it computes.
-    pub fn bins(&self) -> usize {
-        self.k
-    }
-
     /// The polyphase split `(l, m)`.
     pub fn split(&self) -> (usize, usize) {
         (self.l, self.m)

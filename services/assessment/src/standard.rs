@@ -211,39 +211,13 @@ fn unit_band(mut amp: Vec<f64>, band_energy: f64, n: usize, ss: f64, df: f64) ->
     Some(amp)
 }
 
-/// Largest `mean^2 / variance` for which the unmasked path leaves the mean in (see
-/// [`axis_amplitude_unmasked`]).
+/// Largest `mean^2 / variance` for which the all-valid route leaves the mean in (see
+/// [`finish_unmasked`]).
 const MAX_OFFSET_TO_SPREAD: f64 = 1e6;
 
-/// [`axis_amplitude`] for an axis with every sample valid and a low-band plan: one pass from
-/// memory writes the plan's input and its sums; a large mean is then removed in place.
-fn axis_amplitude_unmasked(
-    name: &str,
-    values: &[f64],
-    plan: &LowBand,
-    bins: usize,
-    df: f64,
-) -> Result<Option<Vec<f64>>, Error> {
-    WORKSPACE.with(|w| {
-        let mut w = w.borrow_mut();
-        let (l, m) = plan.split();
-        let sums = crate::kernels::load_pairs_sums(values, l, m, plan.input(&mut w.low));
-        let w = &mut *w;
-        finish_unmasked(
-            &mut w.low,
-            &mut w.output,
-            name,
-            values,
-            plan,
-            sums,
-            bins,
-            df,
-        )
-    })
-}
-
-/// The rest of [`axis_amplitude_unmasked`], once the plan's input holds `values` and
-/// `(sum, sum_sq, peak)` are their sums.
+/// One axis of [`analyse_long_all_valid`]'s trial, once the plan's input holds `values` and
+/// `(sum, sum_sq)` are their sums: the mean removed if it is large, the no-motion rule, the
+/// low-band DFT and the unit-energy band.
 #[allow(clippy::too_many_arguments)]
 fn finish_unmasked(
     low: &mut lowband::Buffers,
@@ -410,22 +384,12 @@ fn analyse_weighted(
         }));
     }
     let df = fs / n as f64;
-    let (ax, ay) = if weights.is_none()
-        && let Some(plan) = low_band_plan(n, bins + 1)
-    {
-        (
-            axis_amplitude_unmasked("fx", x.fx, &plan, bins, df)?,
-            axis_amplitude_unmasked("fy", x.fy, &plan, bins, df)?,
-        )
-    } else {
-        // Both axes' sums in one pass (two streams from memory at once), unless the masks'
-        // pass already made them.
-        let [sx, sy] = sums.unwrap_or_else(|| crate::kernels::sum_peak_two([x.fx, x.fy], weights));
-        (
-            axis_amplitude_general("fx", x.fx, weights, valid_samples, bins, df, sx)?,
-            axis_amplitude_general("fy", x.fy, weights, valid_samples, bins, df, sy)?,
-        )
-    };
+    // Both axes' sums in one pass (two streams from memory at once), unless the masks' pass
+    // already made them. (Trials with every sample valid and a low-band plan took
+    // `analyse_long_all_valid` before getting here.)
+    let [sx, sy] = sums.unwrap_or_else(|| crate::kernels::sum_peak_two([x.fx, x.fy], weights));
+    let ax = axis_amplitude_general("fx", x.fx, weights, valid_samples, bins, df, sx)?;
+    let ay = axis_amplitude_general("fy", x.fy, weights, valid_samples, bins, df, sy)?;
     combine_axes(ax, ay, bins, df, valid_samples, valid_seconds)
 }
 
