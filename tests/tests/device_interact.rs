@@ -71,6 +71,23 @@ async fn interact(
     }
 }
 
+/// Opens a real-time Interact call configured for `c`: the sender for further inputs and the
+/// output stream.
+async fn open_realtime(
+    dev: &mut Device,
+    c: cpb::TrialConditions,
+) -> (
+    tokio::sync::mpsc::Sender<dpb::InteractInput>,
+    tonic::Streaming<dpb::InteractOutput>,
+) {
+    let (tx, rx) = tokio::sync::mpsc::channel::<dpb::InteractInput>(16);
+    tx.send(config(c, dpb::Clock::Realtime, 1)).await.unwrap();
+    let inputs =
+        futures_util::stream::unfold(rx, |mut rx| async move { rx.recv().await.map(|m| (m, rx)) });
+    let stream = dev.interact(inputs).await.unwrap().into_inner();
+    (tx, stream)
+}
+
 async fn collect_chunks(
     mut s: tonic::Streaming<dpb::TrialChunk>,
 ) -> (dpb::TrialHeader, Vec<cpb::Channel>, dpb::TrialSummary) {
@@ -179,17 +196,7 @@ async fn interact_in_real_time_keeps_the_task_rate() {
     let h = Harness::start().await.unwrap();
     let mut dev = h.device().await.unwrap();
     // Open loop records at 100 Hz: 2 s is 200 periods.
-    let (tx, rx) = tokio::sync::mpsc::channel::<dpb::InteractInput>(16);
-    tx.send(config(
-        conditions(Task::OpenLoop, 0.0, 2.0),
-        dpb::Clock::Realtime,
-        1,
-    ))
-    .await
-    .unwrap();
-    let inputs =
-        futures_util::stream::unfold(rx, |mut rx| async move { rx.recv().await.map(|m| (m, rx)) });
-    let mut stream = dev.interact(inputs).await.unwrap().into_inner();
+    let (tx, mut stream) = open_realtime(&mut dev, conditions(Task::OpenLoop, 0.0, 2.0)).await;
     let header = stream.message().await.unwrap().unwrap();
     assert_eq!(header.header.unwrap().sample_rate_hz, 100.0);
     let started = Instant::now();
@@ -453,17 +460,7 @@ async fn a_client_that_leaves_mid_stream_never_gets_a_complete_trial() {
     );
 
     // Real time: the client half-closes after a few frames.
-    let (tx, rx) = tokio::sync::mpsc::channel::<dpb::InteractInput>(16);
-    tx.send(config(
-        conditions(Task::NailAndHammer, 0.0, 0.0),
-        dpb::Clock::Realtime,
-        1,
-    ))
-    .await
-    .unwrap();
-    let inputs =
-        futures_util::stream::unfold(rx, |mut rx| async move { rx.recv().await.map(|m| (m, rx)) });
-    let mut stream = dev.interact(inputs).await.unwrap().into_inner();
+    let (tx, mut stream) = open_realtime(&mut dev, conditions(Task::NailAndHammer, 0.0, 0.0)).await;
     let mut tx = Some(tx);
     let mut frames = 0;
     let summary = loop {
@@ -490,20 +487,7 @@ async fn a_client_that_leaves_mid_stream_never_gets_a_complete_trial() {
 
     // A client that vanishes outright (the call dropped mid-trial) does not take the server
     // down: the next trial runs.
-    let (tx2, rx2) = tokio::sync::mpsc::channel::<dpb::InteractInput>(16);
-    tx2.send(config(
-        conditions(Task::BallInBowl, 1.0, 0.0),
-        dpb::Clock::Realtime,
-        1,
-    ))
-    .await
-    .unwrap();
-    let inputs =
-        futures_util::stream::unfold(
-            rx2,
-            |mut rx| async move { rx.recv().await.map(|m| (m, rx)) },
-        );
-    let mut stream = dev.interact(inputs).await.unwrap().into_inner();
+    let (tx2, mut stream) = open_realtime(&mut dev, conditions(Task::BallInBowl, 1.0, 0.0)).await;
     let _ = stream.message().await.unwrap();
     drop(stream);
     drop(tx2);
