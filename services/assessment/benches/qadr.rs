@@ -12,6 +12,8 @@
 //! default 2), `QADR_BENCH_STREAM_TRIALS` (default 30000), `QADR_BENCH_SKIP_NUMPY=1`.
 
 use std::io::Write as _;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 use dyad_assessment::{Input, Method, Params};
@@ -140,22 +142,40 @@ fn score_trials(g: &Group, trials: &[Trial], m: Method) -> f64 {
 }
 
 /// Worker threads that live through the whole benchmark, as a service's blocking pool does
-/// (threads spawned per run would pay for fresh FFT buffers every time).
+/// (threads spawned per run would pay for fresh FFT buffers every time). Trials are handed
+/// out a few at a time from a shared cursor, so a worker whose vCPU the host slows down
+/// takes fewer of them instead of holding up the run (a fixed split waits for the slowest).
 struct Pool<'a> {
-    jobs: Vec<std::sync::mpsc::Sender<(&'a Group, Method, usize, usize)>>,
+    jobs: Vec<std::sync::mpsc::Sender<Job<'a>>>,
     done: std::sync::mpsc::Receiver<f64>,
 }
+
+/// A group to score with a method, and the cursor the workers share.
+type Job<'a> = (&'a Group, Method, Arc<AtomicUsize>);
+
+/// Trials a worker takes from the cursor at a time: enough to keep the cursor's cache line
+/// quiet, few enough to even out the end of a run.
+const POOL_CHUNK: usize = 4;
 
 impl<'a> Pool<'a> {
     fn new(s: &'a std::thread::Scope<'a, '_>, threads: usize) -> Pool<'a> {
         let (done_tx, done) = std::sync::mpsc::channel();
         let jobs = (0..threads)
             .map(|_| {
-                let (tx, rx) = std::sync::mpsc::channel::<(&'a Group, Method, usize, usize)>();
+                let (tx, rx) = std::sync::mpsc::channel::<Job<'a>>();
                 let done_tx = done_tx.clone();
                 s.spawn(move || {
-                    while let Ok((g, m, a, b)) = rx.recv() {
-                        let _ = done_tx.send(score_trials(g, &g.trials[a..b], m));
+                    while let Ok((g, m, cursor)) = rx.recv() {
+                        let mut sum = 0.0;
+                        loop {
+                            let a = cursor.fetch_add(POOL_CHUNK, Ordering::Relaxed);
+                            if a >= g.trials.len() {
+                                break;
+                            }
+                            let b = (a + POOL_CHUNK).min(g.trials.len());
+                            sum += score_trials(g, &g.trials[a..b], m);
+                        }
+                        let _ = done_tx.send(sum);
                     }
                 });
                 tx
@@ -164,20 +184,15 @@ impl<'a> Pool<'a> {
         Pool { jobs, done }
     }
 
-    /// Scores a group split across the workers; returns (seconds, checksum).
+    /// Scores a group on all the workers; returns (seconds, checksum).
     fn score(&self, g: &'a Group, m: Method) -> (f64, f64) {
         let t0 = Instant::now();
-        let chunk = g.trials.len().div_ceil(self.jobs.len());
-        let mut sent = 0;
-        for (i, tx) in self.jobs.iter().enumerate() {
-            let (a, b) = (
-                (i * chunk).min(g.trials.len()),
-                ((i + 1) * chunk).min(g.trials.len()),
-            );
-            if a < b && tx.send((g, m, a, b)).is_ok() {
-                sent += 1;
-            }
-        }
+        let cursor = Arc::new(AtomicUsize::new(0));
+        let sent = self
+            .jobs
+            .iter()
+            .filter(|tx| tx.send((g, m, cursor.clone())).is_ok())
+            .count();
         let sum: f64 = (0..sent).filter_map(|_| self.done.recv().ok()).sum();
         (t0.elapsed().as_secs_f64(), sum)
     }
@@ -369,7 +384,7 @@ fn main() -> anyhow::Result<()> {
     out += "### Scoring a study: Rust vs the numpy reference (one run)\n\n";
     out += &format!(
         "{rounds} rounds; in each, Rust scores every group {reps} times on all {cores} cores \
-         (trials split between threads) and {reps} times on one thread, then the numpy reference \
+         (workers take trials from a shared queue, four at a time) and {reps} times on one thread, then the numpy reference \
          (numpy {numpy_version}, one thread: its FFT is single-threaded) scores the same data \
          {np_reps} times. Each column is the best run over all rounds: taking turns, both sample \
          the same states of a shared machine, and the best run is the least disturbed.\n\n"

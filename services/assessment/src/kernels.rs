@@ -145,22 +145,31 @@ pub fn deviations(values: &[f64], mean: f64) -> (f64, f64) {
     ((d[0] + d[1]) + (d[2] + d[3]), (q[0] + q[1]) + (q[2] + q[3]))
 }
 
-/// `(sum, sum of squares)` of `values`.
+/// `(sum, sum of squares)` of `values`, a block that is already in L1: two passes of eight
+/// independent accumulators each (one pass updating both sums pairs them in registers and
+/// runs a third slower).
 pub fn sums(values: &[f64]) -> (f64, f64) {
-    let mut s = [0.0f64; LANES];
-    let mut q = [0.0f64; LANES];
-    let mut it = values.chunks_exact(LANES);
-    for c in it.by_ref() {
-        for l in 0..LANES {
+    const WIDE: usize = 8;
+    let reduce = |a: [f64; WIDE]| ((a[0] + a[4]) + (a[2] + a[6])) + ((a[1] + a[5]) + (a[3] + a[7]));
+    let mut s = [0.0f64; WIDE];
+    let mut q = [0.0f64; WIDE];
+    let chunks = values.chunks_exact(WIDE);
+    let rest = chunks.remainder();
+    for c in chunks.clone() {
+        for l in 0..WIDE {
             s[l] += c[l];
+        }
+    }
+    for c in chunks {
+        for l in 0..WIDE {
             q[l] += c[l] * c[l];
         }
     }
-    for (l, v) in it.remainder().iter().enumerate() {
+    for (l, v) in rest.iter().enumerate() {
         s[l] += v;
         q[l] += v * v;
     }
-    ((s[0] + s[1]) + (s[2] + s[3]), (q[0] + q[1]) + (q[2] + q[3]))
+    (reduce(s), reduce(q))
 }
 
 /// `max |v|` of finite values.
