@@ -413,6 +413,19 @@ def build_fixture(seed):
 # Benchmark
 
 
+def huge_page_mib():
+    """This process's anonymous memory on transparent huge pages, in MiB (Linux; 0 elsewhere).
+    numpy asks for them for large arrays by default, so the study's arrays are on them."""
+    try:
+        with open("/proc/self/smaps_rollup") as fh:
+            for line in fh:
+                if line.startswith("AnonHugePages:"):
+                    return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return 0.0
+
+
 def bench(directory, repeat):
     """Best of `repeat` runs per group and method: wall time and this thread's CPU time (the
     latter is not inflated by other processes on a shared machine)."""
@@ -436,6 +449,7 @@ def bench(directory, repeat):
                 best_cpu = min(best_cpu, time.thread_time() - c0)
             res[method] = {"seconds": best_wall, "cpu_seconds": best_cpu, "checksum": checksum}
         out["groups"].append(res)
+    out["huge_page_mib"] = huge_page_mib()
     json.dump(out, sys.stdout)
     print()
 

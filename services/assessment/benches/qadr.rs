@@ -33,16 +33,17 @@ fn uniform(seed: u64, n: usize) -> Vec<f64> {
         .collect()
 }
 
-/// One synthetic trial: a tone at the task frequency, a target-reaching rhythm near 1 Hz, a
-/// random walk and noise; masks as runs.
-struct Trial {
-    fx: Vec<f64>,
-    fy: Vec<f64>,
-    lifted: Vec<f64>,
-    green: Vec<f64>,
+/// One trial's channels, borrowed from its group's buffer.
+struct Trial<'a> {
+    fx: &'a [f64],
+    fy: &'a [f64],
+    lifted: &'a [f64],
+    green: &'a [f64],
 }
 
-fn trial(seed: u64, n: usize, fs: f64, f0: f64, masks: bool) -> Trial {
+/// One synthetic trial, `[fx, fy, lifted, green]`: a tone at the task frequency, a
+/// target-reaching rhythm near 1 Hz, a random walk and noise; masks as runs.
+fn trial(seed: u64, n: usize, fs: f64, f0: f64, masks: bool) -> [Vec<f64>; 4] {
     let ch = |s: u64, phase: f64| -> Vec<f64> {
         let noise = uniform(s, n);
         let steps = uniform(s ^ 0x5555, n);
@@ -76,12 +77,72 @@ fn trial(seed: u64, n: usize, fs: f64, f0: f64, masks: bool) -> Trial {
             i += len + (2.0 * fs) as usize;
         }
     }
-    Trial {
-        fx: ch(seed, 0.0),
-        fy: ch(seed.wrapping_mul(31).wrapping_add(7), 1.1),
+    [
+        ch(seed, 0.0),
+        ch(seed.wrapping_mul(31).wrapping_add(7), 1.1),
         lifted,
         green,
+    ]
+}
+
+/// A group's trials in one buffer, `trials x [fx, fy, lifted, green] x samples` float64: the
+/// layout of the study file the numpy reference loads into one array. The buffer asks the
+/// kernel for transparent huge pages, which numpy does for its large arrays by default
+/// (`numpy._core.multiarray._get_madvise_hugepage()`); with 4 KiB pages the page walks of a
+/// 150 MB group, dear in a VM, would be charged to the Rust side only.
+struct Study {
+    map: memmap2::MmapMut,
+    samples: usize,
+    count: usize,
+}
+
+impl Study {
+    fn new(trials: impl ExactSizeIterator<Item = [Vec<f64>; 4]>, samples: usize) -> Study {
+        let count = trials.len();
+        let mut map =
+            memmap2::MmapMut::map_anon((count * 4 * samples).max(1) * 8).expect("study buffer");
+        // Only a hint: without huge pages the benchmark still runs (the report says which).
+        let _ = map.advise(memmap2::Advice::HugePage);
+        let values: &mut [f64] = bytemuck::cast_slice_mut(&mut map[..]);
+        for (t, channels) in trials.enumerate() {
+            for (c, v) in channels.iter().enumerate() {
+                let at = (t * 4 + c) * samples;
+                values[at..at + samples].copy_from_slice(v);
+            }
+        }
+        Study {
+            map,
+            samples,
+            count,
+        }
     }
+
+    fn values(&self) -> &[f64] {
+        bytemuck::cast_slice(&self.map[..])
+    }
+
+    fn trial(&self, i: usize) -> Trial<'_> {
+        let n = self.samples;
+        let v = &self.values()[i * 4 * n..(i + 1) * 4 * n];
+        Trial {
+            fx: &v[..n],
+            fy: &v[n..2 * n],
+            lifted: &v[2 * n..3 * n],
+            green: &v[3 * n..],
+        }
+    }
+}
+
+/// This process's anonymous memory on transparent huge pages, in MiB (Linux; 0 elsewhere).
+fn huge_page_mib() -> f64 {
+    std::fs::read_to_string("/proc/self/smaps_rollup")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("AnonHugePages:"))
+                .and_then(|l| l.split_whitespace().nth(1)?.parse::<f64>().ok())
+        })
+        .map_or(0.0, |kb| kb / 1024.0)
 }
 
 struct Group {
@@ -90,17 +151,19 @@ struct Group {
     samples: usize,
     f0: f64,
     window: f64,
-    trials: Vec<Trial>,
+    trials: Study,
 }
 
 fn study() -> Vec<Group> {
     let freqs = dyad_assessment::TASK_FREQUENCIES_HZ;
-    let short = (0..1500)
-        .map(|i| trial(1000 + i as u64, 600, 20.0, freqs[i % 4], true))
-        .collect();
-    let long = (0..200)
-        .map(|i| trial(9000 + i as u64, 24_000, 200.0, 1.5, false))
-        .collect();
+    let short = Study::new(
+        (0..1500).map(|i| trial(1000 + i as u64, 600, 20.0, freqs[i % 4], true)),
+        600,
+    );
+    let long = Study::new(
+        (0..200).map(|i| trial(9000 + i as u64, 24_000, 200.0, 1.5, false)),
+        24_000,
+    );
     vec![
         Group {
             name: "ball-in-bowl 30 s @ 20 Hz",
@@ -121,17 +184,18 @@ fn study() -> Vec<Group> {
     ]
 }
 
-/// Sums energy@resonance over the included trials of `trials`.
-fn score_trials(g: &Group, trials: &[Trial], m: Method) -> f64 {
+/// Sums energy@resonance over the included trials `trials` of the group.
+fn score_trials(g: &Group, trials: std::ops::Range<usize>, m: Method) -> f64 {
     let p = Params::resonant(g.f0, g.window);
     let mut sum = 0.0;
-    for t in trials {
+    for i in trials {
+        let t = g.trials.trial(i);
         let x = Input {
             sample_rate_hz: g.rate,
-            fx: &t.fx,
-            fy: &t.fy,
-            lifted: Some(&t.lifted),
-            green: Some(&t.green),
+            fx: t.fx,
+            fy: t.fy,
+            lifted: Some(t.lifted),
+            green: Some(t.green),
         };
         let sc = dyad_assessment::score(&x, &p, m).expect("valid trial");
         if !sc.is_excluded() {
@@ -169,11 +233,11 @@ impl<'a> Pool<'a> {
                         let mut sum = 0.0;
                         loop {
                             let a = cursor.fetch_add(POOL_CHUNK, Ordering::Relaxed);
-                            if a >= g.trials.len() {
+                            if a >= g.trials.count {
                                 break;
                             }
-                            let b = (a + POOL_CHUNK).min(g.trials.len());
-                            sum += score_trials(g, &g.trials[a..b], m);
+                            let b = (a + POOL_CHUNK).min(g.trials.count);
+                            sum += score_trials(g, a..b, m);
                         }
                         let _ = done_tx.send(sum);
                     }
@@ -210,16 +274,12 @@ fn write_study(dir: &std::path::Path, groups: &[Group]) -> std::io::Result<()> {
     for (gi, g) in groups.iter().enumerate() {
         let file = format!("group{gi}.f64");
         let mut w = std::io::BufWriter::new(std::fs::File::create(dir.join(&file))?);
-        for t in &g.trials {
-            for ch in [&t.fx, &t.fy, &t.lifted, &t.green] {
-                for v in ch.iter() {
-                    w.write_all(&v.to_le_bytes())?;
-                }
-            }
+        for v in g.trials.values() {
+            w.write_all(&v.to_le_bytes())?;
         }
         w.flush()?;
         manifest.push(serde_json::json!({
-            "name": g.name, "file": file, "trials": g.trials.len(), "samples": g.samples,
+            "name": g.name, "file": file, "trials": g.trials.count, "samples": g.samples,
             "rate_hz": g.rate, "task_frequency_hz": g.f0, "window_hz": g.window,
         }));
     }
@@ -229,7 +289,7 @@ fn write_study(dir: &std::path::Path, groups: &[Group]) -> std::io::Result<()> {
     )
 }
 
-fn series(t: &Trial, rate: f64) -> TimeSeries {
+fn series(t: &Trial<'_>, rate: f64) -> TimeSeries {
     let c = |name: &str, unit: &str, v: &[f64]| Channel {
         name: name.into(),
         unit: unit.into(),
@@ -239,10 +299,10 @@ fn series(t: &Trial, rate: f64) -> TimeSeries {
         sample_rate_hz: rate,
         start_time_s: 0.0,
         channels: vec![
-            c("fx", "N", &t.fx),
-            c("fy", "N", &t.fy),
-            c("lifted", "1", &t.lifted),
-            c("green", "1", &t.green),
+            c("fx", "N", t.fx),
+            c("fy", "N", t.fy),
+            c("lifted", "1", t.lifted),
+            c("green", "1", t.green),
         ],
     }
 }
@@ -293,6 +353,7 @@ fn main() -> anyhow::Result<()> {
     let skip_numpy = std::env::var("QADR_BENCH_SKIP_NUMPY").is_ok();
     eprintln!("building the study...");
     let groups = study();
+    let rust_huge_mib = huge_page_mib();
     let mut out = String::new();
     let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../..");
     let dir = if skip_numpy {
@@ -310,13 +371,14 @@ fn main() -> anyhow::Result<()> {
     let mut rust_one = vec![(f64::MAX, 0.0); runs];
     let mut numpy: Vec<Option<(f64, f64)>> = vec![None; runs];
     let mut numpy_version = String::new();
+    let mut numpy_huge_mib = 0.0;
     std::thread::scope(|s| -> anyhow::Result<()> {
         let pool = Pool::new(s, cores);
         // Warm the FFT plans and buffers once, as a long-running service would be.
         for g in &groups {
             for m in [Method::Standard, Method::DynamicTasks] {
                 pool.score(g, m);
-                score_trials(g, &g.trials, m);
+                score_trials(g, 0..g.trials.count, m);
             }
         }
         for round in 0..rounds {
@@ -330,7 +392,7 @@ fn main() -> anyhow::Result<()> {
                     let all = best(reps, || pool.score(g, m));
                     let one = best(reps, || {
                         let t0 = Instant::now();
-                        let sum = score_trials(g, &g.trials, m);
+                        let sum = score_trials(g, 0..g.trials.count, m);
                         (t0.elapsed().as_secs_f64(), sum)
                     });
                     if all.0 < rust_all[i].0 {
@@ -358,6 +420,7 @@ fn main() -> anyhow::Result<()> {
             }
             let v: serde_json::Value = serde_json::from_slice(&o.stdout)?;
             numpy_version = v["numpy"].as_str().unwrap_or("?").to_string();
+            numpy_huge_mib = v["huge_page_mib"].as_f64().unwrap_or(0.0);
             for gi in 0..groups.len() {
                 for (mi, m) in [Method::Standard, Method::DynamicTasks]
                     .into_iter()
@@ -387,7 +450,11 @@ fn main() -> anyhow::Result<()> {
          (workers take trials from a shared queue, four at a time) and {reps} times on one thread, then the numpy reference \
          (numpy {numpy_version}, one thread: its FFT is single-threaded) scores the same data \
          {np_reps} times. Each column is the best run over all rounds: taking turns, both sample \
-         the same states of a shared machine, and the best run is the least disturbed.\n\n"
+         the same states of a shared machine, and the best run is the least disturbed. Both \
+         hold each group in one float64 buffer (trials x [fx, fy, lifted, green] x samples) on \
+         transparent huge pages, as numpy does for large arrays by default: {:.0} MiB of the \
+         Rust process's study and {:.0} MiB of numpy's were on huge pages.\n\n",
+        rust_huge_mib, numpy_huge_mib
     );
     out += "| trials | method | Rust, all cores (ms) | Rust, 1 thread (ms) | numpy, 1 thread (ms) | speed-up, all cores | speed-up, 1 thread |\n|---|---|---:|---:|---:|---:|---:|\n";
     // (Rust all cores, Rust one thread, numpy) per method.
@@ -415,7 +482,7 @@ fn main() -> anyhow::Result<()> {
             t.2 += nw;
             out += &format!(
                 "| {} x {} | {m} | {} | {} | {} | {:.1}x | {:.1}x |\n",
-                g.trials.len(),
+                g.trials.count,
                 g.name,
                 ms(all.0),
                 ms(one.0),
@@ -455,12 +522,11 @@ fn main() -> anyhow::Result<()> {
         .build()?;
     let short = &groups[0];
     let reqs = |omit: bool, m: pb::Method| -> Vec<pb::ScoreTrialRequest> {
-        short.trials[..64]
-            .iter()
-            .enumerate()
-            .map(|(i, t)| pb::ScoreTrialRequest {
+        (0..64)
+            .map(|i| pb::ScoreTrialRequest {
                 source: Some(pb::score_trial_request::Source::Series(series(
-                    t, short.rate,
+                    &short.trials.trial(i),
+                    short.rate,
                 ))),
                 task_frequency_hz: dyad_assessment::TASK_FREQUENCIES_HZ[i % 4],
                 window_hz: 0.6,
