@@ -59,7 +59,13 @@ impl Spectrum {
         if !(df > 0.0 && guess.is_finite()) {
             return f.partition_point(|v| pred(*v));
         }
-        let mut i = (guess.max(0.0).ceil() as usize).min(f.len());
+        // ceil(guess) without a libm call (no rounding instruction in baseline x86-64).
+        let g = guess.max(0.0);
+        let mut i = g as usize;
+        if (i as f64) < g {
+            i += 1;
+        }
+        let mut i = i.min(f.len());
         while i > 0 && !pred(f[i - 1]) {
             i -= 1;
         }
