@@ -216,17 +216,20 @@ pub fn run_score(args: &ScoreArgs) -> anyhow::Result<String> {
     let threads = std::thread::available_parallelism()
         .map_or(1, |n| n.get())
         .min(args.input.len());
-    let chunk = args.input.len().div_ceil(threads);
-    let results: Vec<anyhow::Result<Value>> = std::thread::scope(|s| {
-        let handles: Vec<_> = args
-            .input
-            .chunks(chunk)
-            .map(|paths| {
-                s.spawn(move || {
-                    paths
-                        .iter()
-                        .map(|p| score_file(args, p))
-                        .collect::<Vec<_>>()
+    // Each thread takes the next file from a shared cursor, so a few long recordings among
+    // short ones do not leave one thread with all of them.
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let mut indexed: Vec<(usize, anyhow::Result<Value>)> = std::thread::scope(|s| {
+        let handles: Vec<_> = (0..threads)
+            .map(|_| {
+                s.spawn(|| {
+                    let mut done = Vec::new();
+                    loop {
+                        let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                        let Some(p) = args.input.get(i) else { break };
+                        done.push((i, score_file(args, p)));
+                    }
+                    done
                 })
             })
             .collect();
@@ -234,10 +237,13 @@ pub fn run_score(args: &ScoreArgs) -> anyhow::Result<String> {
             .into_iter()
             .flat_map(|h| match h.join() {
                 Ok(r) => r,
-                Err(_) => vec![Err(anyhow::anyhow!("a scoring thread panicked"))],
+                Err(_) => vec![(0, Err(anyhow::anyhow!("a scoring thread panicked")))],
             })
             .collect()
     });
+    // In the order given; the first failure (in that order) is the one reported.
+    indexed.sort_by_key(|(i, _)| *i);
+    let results = indexed.into_iter().map(|(_, r)| r);
     let values = results
         .into_iter()
         .collect::<anyhow::Result<Vec<Value>>>()?;
