@@ -522,6 +522,41 @@ mod tests {
     }
 
     #[test]
+    fn many_files_keep_their_order_and_the_first_bad_one_is_named() {
+        // Recordings of different lengths, so threads finish them out of order.
+        let files: Vec<tempfile::NamedTempFile> = (0..9)
+            .map(|j| {
+                let mut s = String::from("fx,fy\n");
+                for i in 0..(200 + 300 * j) {
+                    let t = i as f64 / 20.0;
+                    s += &format!("{},{}\n", (6.0 * t).sin(), (4.0 * t).cos());
+                }
+                write(&s)
+            })
+            .collect();
+        let mut a = args(&files[0], Method::Standard);
+        a.input = files.iter().rev().map(|f| f.path().to_path_buf()).collect();
+        let j: Value = serde_json::from_str(&run_score(&a).unwrap()).unwrap();
+        let list = j.as_array().unwrap();
+        assert_eq!(list.len(), 9);
+        for (v, f) in list.iter().zip(files.iter().rev()) {
+            assert_eq!(v["input"]["path"], f.path().display().to_string());
+        }
+        let seconds: Vec<f64> = list
+            .iter()
+            .map(|v| v["valid_seconds"].as_f64().unwrap())
+            .collect();
+        assert!(seconds.windows(2).all(|w| w[0] > w[1]), "{seconds:?}");
+        // Two unreadable files: the error names the first in the order given.
+        let bad = write("fx,fy\n1,oops\n");
+        let worse = write("fx\n1\n");
+        a.input.insert(6, bad.path().to_path_buf());
+        a.input.insert(2, worse.path().to_path_buf());
+        let e = format!("{:#}", run_score(&a).unwrap_err());
+        assert!(e.contains(&worse.path().display().to_string()), "{e}");
+    }
+
+    #[test]
     fn parses_flags() {
         use clap::Parser;
         #[derive(clap::Parser)]
