@@ -272,7 +272,9 @@ pub fn with_valid_sums<R>(
         return with_valid(x, |w, n| f(w, n, None));
     }
     let binary = |v: f64| (v == 0.0) | (v == 1.0);
-    const BLOCK: usize = 512;
+    // The four streams advance together a few cache lines at a time (on the benchmark
+    // machine a few per cent faster than 512-sample blocks; see kernels::LOAD_BLOCK_SAMPLES).
+    const BLOCK: usize = 64;
     WEIGHTS.with(|buf| {
         let mut w = buf.borrow_mut();
         w.clear();

@@ -177,9 +177,12 @@ pub fn peak(values: &[f64]) -> f64 {
     sum_peak(values, None).1
 }
 
-/// Rows of the low-band layout handled per block: a block (`l` values per row) stays in L1
-/// between the transposing store and the sums.
-const LOAD_BLOCK_ROWS: usize = 64;
+/// Samples per stream handled per block of [`load_two_pairs_sums_if_valid`] (rounded to whole
+/// rows of the low-band layout, at least one): the four streams (both axes, both masks)
+/// advance together a few cache lines at a time. On the benchmark machine this reads the
+/// two-minute trials about 15 % faster than blocks of 64 rows (about 2000 samples), which
+/// read each stream a page at a time (docs/benchmarks.md).
+const LOAD_BLOCK_SAMPLES: usize = 64;
 
 /// `(sum, sum of squares)` of an axis, for [`load_two_pairs_sums_if_valid`].
 type Sums = (f64, f64);
@@ -223,9 +226,10 @@ pub fn load_two_pairs_sums_if_valid(
     }
     let (mut sx, mut sy) = (none, none);
     let mut valid = true;
-    let block = l * LOAD_BLOCK_ROWS;
+    let rows = (LOAD_BLOCK_SAMPLES / l.max(1)).max(1);
+    let block = l * rows;
     for (b, (cx, cy)) in axes[0].chunks(block).zip(axes[1].chunks(block)).enumerate() {
-        let t0 = b * LOAD_BLOCK_ROWS;
+        let t0 = b * rows;
         move_rows(cx, t0, l, m, zx);
         move_rows(cy, t0, l, m, zy);
         sx = add_sums(sx, sums(cx));
