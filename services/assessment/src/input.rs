@@ -257,6 +257,11 @@ pub fn with_valid<R>(
 /// them.
 pub type AxisSums = [(f64, f64); 2];
 
+/// Samples per block of [`with_valid_sums`]: the four streams (masks and axes) advance
+/// together a few cache lines at a time, a few per cent faster on the benchmark machine than
+/// 512-sample blocks (see `kernels::LOAD_BLOCK_SAMPLES`).
+pub const VALID_SUMS_BLOCK: usize = 64;
+
 /// [`with_valid`] that, when the trial has both masks, also sums both axes over the valid
 /// samples in the same pass (the masks and the axes read from memory together, a block at a
 /// time); `f` gets those sums, or `None` when it must compute them itself.
@@ -272,9 +277,7 @@ pub fn with_valid_sums<R>(
         return with_valid(x, |w, n| f(w, n, None));
     }
     let binary = |v: f64| (v == 0.0) | (v == 1.0);
-    // The four streams advance together a few cache lines at a time (on the benchmark
-    // machine a few per cent faster than 512-sample blocks; see kernels::LOAD_BLOCK_SAMPLES).
-    const BLOCK: usize = 64;
+    const BLOCK: usize = VALID_SUMS_BLOCK;
     WEIGHTS.with(|buf| {
         let mut w = buf.borrow_mut();
         w.clear();

@@ -61,8 +61,10 @@ pub fn sum_peak_two(values: [&[f64]; 2], weights: Option<&[f64]>) -> [(f64, f64)
     if weights.is_some_and(|w| w.len() < n) || values[0].len() != values[1].len() {
         return values.map(|v| sum_peak(v, weights));
     }
-    // Blocks that stay in L1 between the two series' sums.
-    const BLOCK: usize = 512;
+    // Both series advance together a few cache lines at a time, in the blocks of
+    // `input::with_valid_sums` (so a trial with all-valid masks sums in the same order as one
+    // without masks, to the last bit).
+    const BLOCK: usize = crate::input::VALID_SUMS_BLOCK;
     let mut out = [(0.0, 0.0); 2];
     for start in (0..n).step_by(BLOCK) {
         let end = (start + BLOCK).min(n);
