@@ -60,12 +60,15 @@ impl Spectrum {
             return f.partition_point(|v| pred(*v));
         }
         // ceil(guess) without a libm call (no rounding instruction in baseline x86-64).
+        // (`as` saturates, so a guess far past the last bin lands on it.)
         let g = guess.max(0.0);
-        let mut i = g as usize;
-        if (i as f64) < g {
-            i += 1;
-        }
-        let mut i = i.min(f.len());
+        let floor = g as usize;
+        let ceil = if (floor as f64) < g {
+            floor.saturating_add(1)
+        } else {
+            floor
+        };
+        let mut i = ceil.min(f.len());
         while i > 0 && !pred(f[i - 1]) {
             i -= 1;
         }
@@ -314,9 +317,11 @@ mod tests {
         let mut odd = flat(Method::Standard, 50, 0.1);
         odd.bin_width_hz = 0.37;
         grids.push(odd);
+        // Exact bin frequencies, and points far past either end (the guess saturates).
+        let far = [0.0, 0.15, 3.0, 1e6, 1e300, f64::MAX, -1e300];
         for g in &grids {
-            for i in -40..500 {
-                let x = i as f64 * 0.0101 - 0.2;
+            let grid = (-40..500).map(|i| i as f64 * 0.0101 - 0.2);
+            for x in grid.chain(far).chain(g.frequencies.clone()) {
                 assert_eq!(
                     g.partition_near(x, |f| f < x),
                     g.frequencies.partition_point(|f| *f < x)
