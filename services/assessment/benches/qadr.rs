@@ -148,7 +148,6 @@ fn huge_page_mib() -> f64 {
 struct Group {
     name: &'static str,
     rate: f64,
-    samples: usize,
     f0: f64,
     window: f64,
     trials: Study,
@@ -168,7 +167,6 @@ fn study() -> Vec<Group> {
         Group {
             name: "ball-in-bowl 30 s @ 20 Hz",
             rate: 20.0,
-            samples: 600,
             f0: 1.5,
             window: 0.6,
             trials: short,
@@ -176,7 +174,6 @@ fn study() -> Vec<Group> {
         Group {
             name: "object hit 2 min @ 200 Hz",
             rate: 200.0,
-            samples: 24_000,
             f0: 1.5,
             window: 0.6,
             trials: long,
@@ -279,7 +276,7 @@ fn write_study(dir: &std::path::Path, groups: &[Group]) -> std::io::Result<()> {
         }
         w.flush()?;
         manifest.push(serde_json::json!({
-            "name": g.name, "file": file, "trials": g.trials.count, "samples": g.samples,
+            "name": g.name, "file": file, "trials": g.trials.count, "samples": g.trials.samples,
             "rate_hz": g.rate, "task_frequency_hz": g.f0, "window_hz": g.window,
         }));
     }

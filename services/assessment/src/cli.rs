@@ -243,9 +243,9 @@ pub fn run_score(args: &ScoreArgs) -> anyhow::Result<String> {
     });
     // In the order given; the first failure (in that order) is the one reported.
     indexed.sort_by_key(|(i, _)| *i);
-    let results = indexed.into_iter().map(|(_, r)| r);
-    let values = results
+    let values = indexed
         .into_iter()
+        .map(|(_, r)| r)
         .collect::<anyhow::Result<Vec<Value>>>()?;
     Ok(match args.format {
         ScoreFormat::Json if values.len() == 1 => serde_json::to_string_pretty(&values[0])? + "\n",

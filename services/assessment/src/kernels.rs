@@ -196,7 +196,7 @@ fn add_sums(a: Sums, b: Sums) -> Sums {
 /// Moves a block of whole rows of the low-band layout (`l` values per row, starting at row
 /// `t0`) into `z`: row t of the (m x l/2) complex matrix to column t of its transpose.
 #[inline]
-fn move_rows(chunk: &[f64], t0: usize, l: usize, m: usize, z: &mut [Complex<f64>]) {
+pub(crate) fn move_rows(chunk: &[f64], t0: usize, l: usize, m: usize, z: &mut [Complex<f64>]) {
     for (dt, row) in chunk.chunks_exact(l).enumerate() {
         for (j, v) in row.chunks_exact(2).enumerate() {
             z[j * m + t0 + dt] = Complex::new(v[0], v[1]);

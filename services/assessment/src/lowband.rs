@@ -185,15 +185,10 @@ impl LowBand {
     pub fn load(&self, x: &[f64], b: &mut Buffers) {
         assert_eq!(x.len(), self.n, "low-band DFT input length");
         let (l, m) = (self.l, self.m);
-        let z = self.input(b);
         // Consecutive values of x are one complex number, so row t of the (m x l/2) matrix
         // z_p[t] = x[t l + 2p] + i x[t l + 2p + 1] is x[t l .. (t + 1) l]; it is stored
         // transposed, one FFT per row of the result.
-        for (t, row) in x.chunks_exact(l).enumerate() {
-            for (p, v) in row.chunks_exact(2).enumerate() {
-                z[p * m + t] = Complex::new(v[0], v[1]);
-            }
-        }
+        crate::kernels::move_rows(x, 0, l, m, self.input(b));
     }
 
     /// Writes `X[0..k]` of the real series `x` (length `n`) into `out`.

@@ -92,6 +92,14 @@ enum Last {
     Low(usize, usize, Arc<LowBand>),
 }
 
+impl Last {
+    /// Whether this is the transform for `k` bins of length-`n` series.
+    fn fits(&self, n: usize, k: usize) -> bool {
+        let (Last::Full(len, bins, _) | Last::Low(len, bins, _)) = self;
+        *len == n && *bins == k
+    }
+}
+
 /// Per-thread FFT buffers and the last plan used.
 #[derive(Default)]
 struct Workspace {
@@ -136,27 +144,21 @@ pub(crate) fn with_low_bins<R>(
                 w.input.len()
             )));
         }
-        let reuse = match &w.last {
-            Some(Last::Full(len, bins, _) | Last::Low(len, bins, _)) => *len == n && *bins == k,
-            None => false,
-        };
-        if !reuse {
-            w.last = Some(match low_band_plan(n, k) {
+        let last = match &mut w.last {
+            Some(l) if l.fits(n, k) => l,
+            slot => slot.insert(match low_band_plan(n, k) {
                 Some(p) => Last::Low(n, k, p),
                 None => Last::Full(n, k, plan(n)),
-            });
-        }
-        match &w.last {
-            Some(Last::Low(_, _, p)) => {
-                p.transform(&w.input, &mut w.low, &mut w.output);
-            }
-            Some(Last::Full(_, _, p)) => {
+            }),
+        };
+        match last {
+            Last::Low(_, _, p) => p.transform(&w.input, &mut w.low, &mut w.output),
+            Last::Full(_, _, p) => {
                 w.output.resize(n / 2 + 1, Complex::default());
                 w.scratch.resize(p.get_scratch_len(), Complex::default());
                 p.process_with_scratch(&mut w.input, &mut w.output, &mut w.scratch)
                     .map_err(Error::internal)?;
             }
-            None => return Err(Error::internal("no transform planned")),
         }
         Ok(Some(read(&w.output[..k])))
     })
@@ -196,6 +198,12 @@ fn overflow(name: &str, values: &[f64]) -> Error {
         "overflow",
         "forces are too large to sum",
     )
+}
+
+/// The magnitudes of bins `1..=bins` of a DFT and their energy `sum |X_k|^2`.
+fn band_amplitude(spec: &[Complex<f64>], bins: usize) -> (f64, Vec<f64>) {
+    let amp: Vec<f64> = spec[1..=bins].iter().map(magnitude).collect();
+    (amp.iter().map(|a| a * a).sum::<f64>(), amp)
 }
 
 /// Scales the band's magnitudes to unit energy, or `None` when the band holds only rounding
@@ -252,8 +260,7 @@ fn finish_unmasked(
         return Ok(None);
     }
     plan.transform_loaded(low, output);
-    let amp: Vec<f64> = output[1..=bins].iter().map(magnitude).collect();
-    let band_energy = amp.iter().map(|a| a * a).sum::<f64>();
+    let (band_energy, amp) = band_amplitude(output, bins);
     Ok(unit_band(amp, band_energy, n, ss, df))
 }
 
@@ -333,10 +340,7 @@ fn axis_amplitude_general(
             ss = crate::kernels::center(values, weights, mean, buf);
             !no_motion(n_valid, ss, peak)
         },
-        |spec| {
-            let amp: Vec<f64> = spec[1..=bins].iter().map(magnitude).collect();
-            (amp.iter().map(|a| a * a).sum::<f64>(), amp)
-        },
+        |spec| band_amplitude(spec, bins),
     )?;
     let Some((band_energy, amp)) = spectrum else {
         return Ok(None);
