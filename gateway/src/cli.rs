@@ -177,8 +177,14 @@ async fn run(cmd: Command) -> anyhow::Result<()> {
                     dyad_assessment::serve(listener, &cfg, &limits, sd).await
                 }
                 Service::CommsTrainer => dyad_comms_trainer::serve(listener, &limits, sd).await,
-                Service::TaskLibrary => dyad_task_library::serve(listener, &limits, sd).await,
-                Service::Gait => dyad_gait::serve(listener, &limits, sd).await,
+                Service::TaskLibrary => {
+                    std::fs::create_dir_all(&data_dir)?;
+                    dyad_task_library::serve(listener, &data_dir, &limits, sd).await
+                }
+                Service::Gait => {
+                    std::fs::create_dir_all(&data_dir)?;
+                    dyad_gait::serve(listener, &data_dir, &limits, sd).await
+                }
                 Service::Gateway => {
                     let down = clinic::Downstream {
                         device: device_addr,

@@ -398,7 +398,7 @@ impl Clinic {
                     config_json: rec.header.config_json.clone(),
                     seed,
                     created_at: String::new(),
-                    task_score: rec.summary.score,
+                    task_score: rec.summary.task_score,
                 },
             ))
             .await
@@ -406,7 +406,7 @@ impl Clinic {
 
         let metrics = serde_json::json!({
             "spectrum_bin_width_hz": score.spectrum.as_ref().map(|s| s.bin_width_hz),
-            "targets_collected": rec.summary.score,
+            "targets_collected": rec.summary.task_score,
             "lifted_s": rec.summary.lifted_s,
             "green_s": rec.summary.green_s,
         });
@@ -439,7 +439,7 @@ impl Clinic {
             arm_role: t.role as i32,
             resonance_hz: t.resonance_hz,
             energy_at_resonance: score.energy_at_resonance,
-            score: rec.summary.score,
+            targets_collected: rec.summary.task_score,
             excluded: score.excluded,
             exclusion_reason: score.exclusion_reason,
         })
@@ -500,7 +500,7 @@ impl Clinic {
                         arm_role: c.arm_role,
                         resonance_hz: c.resonance_hz,
                         energy_at_resonance: s.energy_at_resonance,
-                        score: t.task_score,
+                        targets_collected: t.task_score,
                         excluded: s.excluded,
                         exclusion_reason: s.exclusion_reason.clone(),
                     },

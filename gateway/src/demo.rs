@@ -68,7 +68,7 @@ pub fn write_table(out: &mut impl Write, s: &pb::SessionSummary) -> std::io::Res
         writeln!(
             out,
             "{:<22} {:<16} {:>12.2} {:>17.4} {:>6}  {note}",
-            t.trial_id, arm, t.resonance_hz, t.energy_at_resonance, t.score
+            t.trial_id, arm, t.resonance_hz, t.energy_at_resonance, t.targets_collected
         )?;
     }
     write_condition_means(out, s)

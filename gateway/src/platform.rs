@@ -148,6 +148,7 @@ pub async fn start(cfg: Config) -> anyhow::Result<Platform> {
         let limits = cfg.limits.clone();
         let sd = shutdown();
         let db = records_db.clone();
+        let data_dir = cfg.data_dir.clone();
         let task = match name {
             "device-sim" => {
                 tokio::spawn(async move { dyad_device_sim::serve(listener, &limits, sd).await })
@@ -166,10 +167,14 @@ pub async fn start(cfg: Config) -> anyhow::Result<Platform> {
             "comms-trainer" => {
                 tokio::spawn(async move { dyad_comms_trainer::serve(listener, &limits, sd).await })
             }
-            "task-library" => {
-                tokio::spawn(async move { dyad_task_library::serve(listener, &limits, sd).await })
+            "task-library" => tokio::spawn(async move {
+                dyad_task_library::serve(listener, &data_dir, &limits, sd).await
+            }),
+            "gait" => {
+                tokio::spawn(
+                    async move { dyad_gait::serve(listener, &data_dir, &limits, sd).await },
+                )
             }
-            "gait" => tokio::spawn(async move { dyad_gait::serve(listener, &limits, sd).await }),
             "gateway" => {
                 tokio::spawn(async move { crate::clinic::serve(listener, down, &limits, sd).await })
             }

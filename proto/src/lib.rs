@@ -7,6 +7,9 @@
 pub const FILE_DESCRIPTOR_SET: &[u8] =
     include_bytes!(concat!(env!("OUT_DIR"), "/dyad_descriptor.bin"));
 
+pub mod names;
+pub mod study;
+
 /// Fully qualified gRPC service names, as health and reflection report them.
 pub mod service_names {
     pub const DEVICE: &str = "dyad.device.v1.DeviceSimulator";

@@ -175,7 +175,7 @@ async fn interact_lockstep_with_30_s_of_recorded_forces_equals_run_replay() {
     assert_eq!(out[0].header.as_ref().unwrap().total_samples, 600);
     let summary = out[601].summary.clone().unwrap();
     assert_eq!(summary.status, dpb::TrialStatus::Complete as i32);
-    assert_eq!(summary.score, replay_summary.score);
+    assert_eq!(summary.task_score, replay_summary.task_score);
     assert_eq!(summary.samples, 600);
     let mut worst: f64 = 0.0;
     for (i, name) in names.iter().enumerate() {

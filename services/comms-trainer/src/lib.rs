@@ -8,7 +8,8 @@ use std::future::Future;
 use tokio::net::TcpListener;
 use tonic::{Request, Response, Status};
 
-const NOT_BUILT: &str = "the communication-agent trainer is not built yet; see the the communication-agent trainer issue";
+const NOT_BUILT: &str =
+    "the communication-agent trainer is not built yet; see the communication-agent trainer issue";
 
 /// The gRPC service; holds no state yet.
 #[derive(Debug, Default)]
@@ -30,16 +31,14 @@ impl pb::comms_trainer_server::CommsTrainer for Service {
 /// Serves the Communication-agent trainer (thesis chapter 4) service on `listener` until `shutdown` resolves.
 pub async fn serve(
     listener: TcpListener,
+
     limits: &Limits,
     shutdown: impl Future<Output = ()> + Send,
 ) -> anyhow::Result<()> {
-    let svc = pb::comms_trainer_server::CommsTrainerServer::new(Service)
-        .max_decoding_message_size(dyad_kit::server::MAX_MESSAGE_BYTES)
-        .max_encoding_message_size(dyad_kit::server::MAX_MESSAGE_BYTES);
-    dyad_kit::server::serve(
+    dyad_kit::serve_service!(
         listener,
         dyad_proto::service_names::COMMS,
-        tonic::service::Routes::new(svc),
+        pb::comms_trainer_server::CommsTrainerServer::new(Service),
         limits,
         shutdown,
     )

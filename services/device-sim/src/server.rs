@@ -279,7 +279,7 @@ fn task_to_proto(t: TaskKind) -> common::Task {
 /// A summary as protobuf.
 pub fn summary_to_proto(s: &Summary) -> pb::TrialSummary {
     pb::TrialSummary {
-        score: s.score,
+        task_score: s.score,
         lifted_s: s.lifted_s,
         green_s: s.green_s,
         status: match s.status {
@@ -601,7 +601,7 @@ mod tests {
         let spec = trial_spec_from_request(&request(1.5, 250)).unwrap();
         let rec = crate::run_trial(&spec).unwrap();
         assert_eq!(fx, rec.channel("fx").unwrap());
-        assert_eq!(summary.score, rec.summary.score);
+        assert_eq!(summary.task_score, rec.summary.score);
         assert_eq!(summary.lifted_s, rec.summary.lifted_s);
         assert_eq!(summary.green_s, rec.summary.green_s);
         assert_eq!(header.config_json, rec.config_json);

@@ -27,16 +27,16 @@ impl pb::gait_server::Gait for Service {
 /// Serves the Gait segmentation (thesis chapter 6) service on `listener` until `shutdown` resolves.
 pub async fn serve(
     listener: TcpListener,
+    data_dir: &std::path::Path,
     limits: &Limits,
     shutdown: impl Future<Output = ()> + Send,
 ) -> anyhow::Result<()> {
-    let svc = pb::gait_server::GaitServer::new(Service)
-        .max_decoding_message_size(dyad_kit::server::MAX_MESSAGE_BYTES)
-        .max_encoding_message_size(dyad_kit::server::MAX_MESSAGE_BYTES);
-    dyad_kit::server::serve(
+    // The store arrives with the service's issue; the data dir is where it will live.
+    let _ = data_dir;
+    dyad_kit::serve_service!(
         listener,
         dyad_proto::service_names::GAIT,
-        tonic::service::Routes::new(svc),
+        pb::gait_server::GaitServer::new(Service),
         limits,
         shutdown,
     )

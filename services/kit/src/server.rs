@@ -40,6 +40,36 @@ impl Default for Limits {
     }
 }
 
+/// Serves one generated tonic server (`FooServer::new(svc)`) as the Dyad service
+/// `service_name`, with the platform's message-size limits, health and reflection: the tail
+/// every service's `serve` shares. Expands to the future of [`serve`]; `.await` it.
+///
+/// ```ignore
+/// dyad_kit::serve_service!(listener, NAME, pb::gait_server::GaitServer::new(svc), limits, shutdown).await
+/// ```
+#[macro_export]
+macro_rules! serve_service {
+    ($listener:expr, $service_name:expr, $server:expr, $limits:expr, $shutdown:expr $(,)?) => {
+        $crate::server::serve(
+            $listener,
+            $service_name,
+            ::tonic::service::Routes::new($crate::with_message_limits!($server)),
+            $limits,
+            $shutdown,
+        )
+    };
+}
+
+/// A generated tonic server or client with the platform's message-size limits
+/// ([`MAX_MESSAGE_BYTES`]) for decoding and encoding.
+#[macro_export]
+macro_rules! with_message_limits {
+    ($svc:expr) => {
+        $svc.max_decoding_message_size($crate::server::MAX_MESSAGE_BYTES)
+            .max_encoding_message_size($crate::server::MAX_MESSAGE_BYTES)
+    };
+}
+
 /// Binds a TCP listener, with a message that names the address when it fails.
 pub async fn bind(addr: SocketAddr) -> anyhow::Result<TcpListener> {
     TcpListener::bind(addr)

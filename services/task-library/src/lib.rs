@@ -8,7 +8,7 @@ use std::future::Future;
 use tokio::net::TcpListener;
 use tonic::{Request, Response, Status};
 
-const NOT_BUILT: &str = "the task library is not built yet; see the the task library issue";
+const NOT_BUILT: &str = "the task library is not built yet; see the task library issue";
 
 /// The gRPC service; holds no state yet.
 #[derive(Debug, Default)]
@@ -27,16 +27,16 @@ impl pb::task_library_server::TaskLibrary for Service {
 /// Serves the LfD task library (thesis chapter 5) service on `listener` until `shutdown` resolves.
 pub async fn serve(
     listener: TcpListener,
+    data_dir: &std::path::Path,
     limits: &Limits,
     shutdown: impl Future<Output = ()> + Send,
 ) -> anyhow::Result<()> {
-    let svc = pb::task_library_server::TaskLibraryServer::new(Service)
-        .max_decoding_message_size(dyad_kit::server::MAX_MESSAGE_BYTES)
-        .max_encoding_message_size(dyad_kit::server::MAX_MESSAGE_BYTES);
-    dyad_kit::server::serve(
+    // The store arrives with the service's issue; the data dir is where it will live.
+    let _ = data_dir;
+    dyad_kit::serve_service!(
         listener,
         dyad_proto::service_names::TASKS,
-        tonic::service::Routes::new(svc),
+        pb::task_library_server::TaskLibraryServer::new(Service),
         limits,
         shutdown,
     )
