@@ -8,16 +8,18 @@
 use std::time::Instant;
 
 use dyad_kit::auth::{Caller, Role};
-use dyad_proto::common::v1 as common;
-use dyad_proto::records::v1 as pb;
 use dyad_records::Store;
+use dyad_records::model::{
+    ArmRole, Channel, Conditions, Group, Participant, Series, Session, Side, Task, Trial,
+    TrialHeader,
+};
 
-fn series(rate: f64, samples: usize, channels: usize) -> common::TimeSeries {
-    common::TimeSeries {
+fn series(rate: f64, samples: usize, channels: usize) -> Series {
+    Series {
         sample_rate_hz: rate,
         start_time_s: 0.0,
         channels: (0..channels)
-            .map(|c| common::Channel {
+            .map(|c| Channel {
                 name: format!("ch{c:02}"),
                 unit: "N".into(),
                 values: (0..samples)
@@ -49,10 +51,10 @@ async fn main() -> anyhow::Result<()> {
     store
         .create_participant(
             &who,
-            &pb::Participant {
+            &Participant {
                 participant_id: "P1".into(),
                 code: "B1".into(),
-                group: common::Group::AbleBodied as i32,
+                group: Group::AbleBodied,
                 ..Default::default()
             },
         )
@@ -60,7 +62,7 @@ async fn main() -> anyhow::Result<()> {
     store
         .create_session(
             &who,
-            &pb::Session {
+            &Session {
                 session_id: "S1".into(),
                 participant_id: "P1".into(),
                 protocol: "bench".into(),
@@ -72,13 +74,13 @@ async fn main() -> anyhow::Result<()> {
         (
             "ball-in-bowl 30 s @ 20 Hz x 19 ch",
             series(20.0, 600, 19),
-            common::Task::BallInBowl,
+            Task::BallInBowl,
             1.0,
         ),
         (
             "object hit 2 min @ 200 Hz x 20 ch",
             series(200.0, 24_000, 20),
-            common::Task::ObjectHit,
+            Task::ObjectHit,
             0.0,
         ),
     ];
@@ -87,20 +89,22 @@ async fn main() -> anyhow::Result<()> {
         let (mut put, mut get) = (Vec::new(), Vec::new());
         for _ in 0..n {
             let id = format!("T{ordinal}");
-            let t = pb::Trial {
-                trial_id: id.clone(),
-                session_id: "S1".into(),
-                ordinal,
-                conditions: Some(common::TrialConditions {
-                    task: task as i32,
-                    resonance_hz: f0,
-                    side: common::Side::Left as i32,
-                    arm_role: common::ArmRole::Unaffected as i32,
+            let t = Trial {
+                header: TrialHeader {
+                    trial_id: id.clone(),
+                    session_id: "S1".into(),
+                    ordinal,
+                    conditions: Conditions {
+                        task,
+                        resonance_hz: f0,
+                        side: Side::Left,
+                        arm_role: ArmRole::Unaffected,
+                        ..Default::default()
+                    },
+                    status: "completed".into(),
                     ..Default::default()
-                }),
-                status: "completed".into(),
-                series: Some(s.clone()),
-                ..Default::default()
+                },
+                series: s.clone(),
             };
             ordinal += 1;
             let t0 = Instant::now();
@@ -109,10 +113,7 @@ async fn main() -> anyhow::Result<()> {
             let t0 = Instant::now();
             let back = store.get_trial(&id).await?;
             get.push(t0.elapsed().as_secs_f64() * 1e3);
-            assert_eq!(
-                back.series.map(|s| s.channels.len()),
-                Some(s.channels.len())
-            );
+            assert_eq!(back.series.channels.len(), s.channels.len());
         }
         let (pm, px) = median_max(put);
         let (gm, gx) = median_max(get);

@@ -11,6 +11,8 @@
 use dyad_proto::records::v1 as pb;
 use prost::Message;
 
+use crate::model;
+
 const FNV_OFFSET: u64 = 0xcbf2_9ce4_8422_2325;
 const FNV_PRIME: u64 = 0x0000_0100_0000_01b3;
 
@@ -21,49 +23,46 @@ pub fn fnv1a64(bytes: &[u8]) -> u64 {
     })
 }
 
-fn of_message(m: &impl Message) -> String {
-    format!("{:016x}", fnv1a64(&m.encode_to_vec()))
+/// The digest of a record: the FNV-1a 64 of its proto message's encoding, in 16 hex digits.
+/// Digests stored before the domain types existed were computed from the request message
+/// itself; the conversion loses no field, so they are the same.
+fn of<M: Message + From<R>, R>(record: R) -> String {
+    format!("{:016x}", fnv1a64(&M::from(record).encode_to_vec()))
 }
 
 /// Digest of an enrolment, ignoring `created_at`.
-pub fn participant(p: &pb::Participant) -> String {
-    of_message(&pb::Participant {
+pub fn participant(p: &model::Participant) -> String {
+    of::<pb::Participant, _>(model::Participant {
         created_at: String::new(),
         ..p.clone()
     })
 }
 
 /// Digest of a clinical assessment (it has no output-only fields).
-pub fn assessment(a: &pb::ClinicalAssessment) -> String {
-    of_message(a)
+pub fn assessment(a: &model::Assessment) -> String {
+    of::<pb::ClinicalAssessment, _>(a.clone())
 }
 
 /// Digest of a session opening, ignoring `status` (always "open" at creation) and `created_at`.
-pub fn session(s: &pb::Session) -> String {
-    of_message(&pb::Session {
+pub fn session(s: &model::Session) -> String {
+    of::<pb::Session, _>(model::Session {
         status: String::new(),
         created_at: String::new(),
         ..s.clone()
     })
 }
 
-/// Digest of a trial, series included, ignoring `created_at`.
-pub fn trial(t: &pb::Trial) -> String {
-    // Hashing the borrowed message avoids copying the series when created_at is already empty
-    // (the usual case: it is output only).
-    if t.created_at.is_empty() {
-        of_message(t)
-    } else {
-        of_message(&pb::Trial {
-            created_at: String::new(),
-            ..t.clone()
-        })
-    }
+/// Digest of a trial, series included, ignoring `created_at`. The series is copied once into
+/// the message (a two-minute 200 Hz trial is about 4 MB; the encoding is a copy too).
+pub fn trial(t: &model::Trial) -> String {
+    let mut t = t.clone();
+    t.header.created_at.clear();
+    of::<pb::Trial, _>(t)
 }
 
 /// Digest of a score, ignoring `created_at`.
-pub fn score(s: &pb::Score) -> String {
-    of_message(&pb::Score {
+pub fn score(s: &model::Score) -> String {
+    of::<pb::Score, _>(model::Score {
         created_at: String::new(),
         ..s.clone()
     })
@@ -83,17 +82,17 @@ mod tests {
 
     #[test]
     fn output_only_fields_do_not_change_the_digest() {
-        let s = pb::Score {
+        let s = model::Score {
             score_id: "s1".into(),
             trial_id: "t1".into(),
             ..Default::default()
         };
-        let stamped = pb::Score {
+        let stamped = model::Score {
             created_at: "2025-01-01T00:00:00.000Z".into(),
             ..s.clone()
         };
         assert_eq!(score(&s), score(&stamped));
-        let changed = pb::Score {
+        let changed = model::Score {
             energy_at_resonance: 0.5,
             ..s.clone()
         };
@@ -102,26 +101,25 @@ mod tests {
 
     #[test]
     fn trial_digest_sees_every_sample_bit() {
-        use dyad_proto::common::v1 as common;
-        let t = |v: f64| pb::Trial {
-            trial_id: "t".into(),
-            series: Some(common::TimeSeries {
+        let t = |v: f64| model::Trial {
+            header: model::TrialHeader {
+                trial_id: "t".into(),
+                ..Default::default()
+            },
+            series: model::Series {
                 sample_rate_hz: 20.0,
                 start_time_s: 0.0,
-                channels: vec![common::Channel {
+                channels: vec![model::Channel {
                     name: "fx".into(),
                     unit: "N".into(),
                     values: vec![1.0, v],
                 }],
-            }),
-            ..Default::default()
+            },
         };
         assert_eq!(trial(&t(0.0)), trial(&t(0.0)));
         assert_ne!(trial(&t(0.0)), trial(&t(-0.0)));
-        let stamped = pb::Trial {
-            created_at: "x".into(),
-            ..t(2.0)
-        };
+        let mut stamped = t(2.0);
+        stamped.header.created_at = "x".into();
         assert_eq!(trial(&stamped), trial(&t(2.0)));
     }
 }

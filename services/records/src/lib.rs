@@ -1,15 +1,19 @@
 //! `dyad-records`: participants, clinical assessments, sessions, trials with their raw time
 //! series, scores and an audit log, in SQLite (SPEC.md section 2).
 //!
+//! - [`model`]: the records' own types, which the store reads and writes;
 //! - [`store`]: the [`Store`]: transactional, idempotent writes (client-chosen ids), each with
-//!   its audit row; durable on power loss (WAL + `synchronous=FULL`);
-//! - [`validate`]: request checks, run before anything is written;
-//! - [`server`]: the gRPC service (role checks, mapping) and [`serve`].
+//!   its audit row; durable on power loss (WAL + `synchronous=FULL`); one module per entity;
+//! - [`validate`]: record checks, run before anything is written;
+//! - [`server`]: the gRPC service (role checks, proto <-> domain through `convert`) and
+//!   [`serve`].
 //!
 //! Participant data is health data: participants are known by pseudonymous codes only, and
 //! logs and the audit log carry ids, never codes or details.
 
+mod convert;
 mod digest;
+pub mod model;
 pub mod server;
 pub mod store;
 pub mod validate;

@@ -1,16 +1,18 @@
-//! The gRPC face of the store: role checks, request mapping, and the server entry point.
+//! The gRPC face of the store: role checks, decoding requests into the domain types and
+//! encoding replies from them ([`crate::convert`]), and the server entry point.
 
 use std::future::Future;
 use std::path::Path;
 
 use dyad_kit::auth::{Caller, Role};
-use dyad_kit::server::{Limits, MAX_MESSAGE_BYTES};
+use dyad_kit::server::Limits;
 use dyad_kit::{Error, Result};
 use dyad_proto::records::v1 as pb;
 use dyad_proto::records::v1::records_server::{Records, RecordsServer};
 use tokio::net::TcpListener;
 use tonic::{Request, Response, Status};
 
+use crate::model;
 use crate::store::{ScoreScope, Store};
 
 /// Enrolment and clinical scores are clinical acts (records.proto).
@@ -51,6 +53,11 @@ fn reply<T>(r: Result<T>) -> std::result::Result<Response<T>, Status> {
     r.map(Response::new).map_err(Status::from)
 }
 
+/// Encodes a list of domain records as their proto messages.
+fn encode_all<D, P: From<D>>(records: Vec<D>) -> Vec<P> {
+    records.into_iter().map(P::from).collect()
+}
+
 #[tonic::async_trait]
 impl Records for RecordsService {
     async fn create_participant(
@@ -58,12 +65,9 @@ impl Records for RecordsService {
         req: Request<pb::Participant>,
     ) -> std::result::Result<Response<pb::Participant>, Status> {
         let caller = authorize(&req, Some(CLINICAL), "enrol participants")?;
-        reply(
-            self.store
-                .create_participant(&caller, req.get_ref())
-                .await
-                .map(|s| s.record),
-        )
+        let p = model::Participant::try_from(req.into_inner())?;
+        let stored = self.store.create_participant(&caller, &p).await;
+        reply(stored.map(|s| s.record.into()))
     }
 
     async fn get_participant(
@@ -71,11 +75,11 @@ impl Records for RecordsService {
         req: Request<pb::GetParticipantRequest>,
     ) -> std::result::Result<Response<pb::Participant>, Status> {
         authorize(&req, None, "read participants")?;
-        reply(
-            self.store
-                .get_participant(&req.get_ref().participant_id)
-                .await,
-        )
+        let p = self
+            .store
+            .get_participant(&req.get_ref().participant_id)
+            .await;
+        reply(p.map(Into::into))
     }
 
     async fn record_assessment(
@@ -83,12 +87,9 @@ impl Records for RecordsService {
         req: Request<pb::ClinicalAssessment>,
     ) -> std::result::Result<Response<pb::ClinicalAssessment>, Status> {
         let caller = authorize(&req, Some(CLINICAL), "record clinical assessments")?;
-        reply(
-            self.store
-                .record_assessment(&caller, req.get_ref())
-                .await
-                .map(|s| s.record),
-        )
+        let a = model::Assessment::from(req.into_inner());
+        let stored = self.store.record_assessment(&caller, &a).await;
+        reply(stored.map(|s| s.record.into()))
     }
 
     async fn list_assessments(
@@ -100,7 +101,9 @@ impl Records for RecordsService {
             .store
             .list_assessments(&req.get_ref().participant_id)
             .await;
-        reply(assessments.map(|assessments| pb::ListAssessmentsResponse { assessments }))
+        reply(assessments.map(|a| pb::ListAssessmentsResponse {
+            assessments: encode_all(a),
+        }))
     }
 
     async fn create_session(
@@ -108,12 +111,9 @@ impl Records for RecordsService {
         req: Request<pb::Session>,
     ) -> std::result::Result<Response<pb::Session>, Status> {
         let caller = authorize(&req, Some(SESSION_WORK), "open sessions")?;
-        reply(
-            self.store
-                .create_session(&caller, req.get_ref())
-                .await
-                .map(|s| s.record),
-        )
+        let s = model::Session::from(req.into_inner());
+        let stored = self.store.create_session(&caller, &s).await;
+        reply(stored.map(|s| s.record.into()))
     }
 
     async fn get_session(
@@ -121,7 +121,8 @@ impl Records for RecordsService {
         req: Request<pb::GetSessionRequest>,
     ) -> std::result::Result<Response<pb::Session>, Status> {
         authorize(&req, None, "read sessions")?;
-        reply(self.store.get_session(&req.get_ref().session_id).await)
+        let s = self.store.get_session(&req.get_ref().session_id).await;
+        reply(s.map(Into::into))
     }
 
     async fn list_sessions(
@@ -134,7 +135,9 @@ impl Records for RecordsService {
             .store
             .list_sessions((!pid.is_empty()).then_some(pid))
             .await;
-        reply(sessions.map(|sessions| pb::ListSessionsResponse { sessions }))
+        reply(sessions.map(|s| pb::ListSessionsResponse {
+            sessions: encode_all(s),
+        }))
     }
 
     async fn update_session_status(
@@ -142,11 +145,12 @@ impl Records for RecordsService {
         req: Request<pb::UpdateSessionStatusRequest>,
     ) -> std::result::Result<Response<pb::Session>, Status> {
         let caller = authorize(&req, Some(SESSION_WORK), "change session status")?;
-        reply(
-            self.store
-                .update_session_status(&caller, req.get_ref())
-                .await,
-        )
+        let r = req.get_ref();
+        let s = self
+            .store
+            .update_session_status(&caller, &r.session_id, &r.status)
+            .await;
+        reply(s.map(Into::into))
     }
 
     async fn store_trial(
@@ -154,7 +158,9 @@ impl Records for RecordsService {
         req: Request<pb::Trial>,
     ) -> std::result::Result<Response<pb::TrialRef>, Status> {
         let caller = authorize(&req, Some(SESSION_WORK), "store trials")?;
-        reply(self.store.store_trial(&caller, req.get_ref()).await)
+        // Moves the series: the samples are not copied on the way in.
+        let t = model::Trial::try_from(req.into_inner())?;
+        reply(self.store.store_trial(&caller, &t).await.map(Into::into))
     }
 
     async fn get_trial(
@@ -162,7 +168,12 @@ impl Records for RecordsService {
         req: Request<pb::GetTrialRequest>,
     ) -> std::result::Result<Response<pb::Trial>, Status> {
         authorize(&req, None, "read trials")?;
-        reply(self.store.get_trial(&req.get_ref().trial_id).await)
+        reply(
+            self.store
+                .get_trial(&req.get_ref().trial_id)
+                .await
+                .map(Into::into),
+        )
     }
 
     async fn list_trials(
@@ -171,7 +182,9 @@ impl Records for RecordsService {
     ) -> std::result::Result<Response<pb::ListTrialsResponse>, Status> {
         authorize(&req, None, "read trials")?;
         let trials = self.store.list_trials(&req.get_ref().session_id).await;
-        reply(trials.map(|trials| pb::ListTrialsResponse { trials }))
+        reply(trials.map(|t| pb::ListTrialsResponse {
+            trials: encode_all(t),
+        }))
     }
 
     async fn store_score(
@@ -179,12 +192,9 @@ impl Records for RecordsService {
         req: Request<pb::Score>,
     ) -> std::result::Result<Response<pb::Score>, Status> {
         let caller = authorize(&req, Some(SESSION_WORK), "store scores")?;
-        reply(
-            self.store
-                .store_score(&caller, req.get_ref())
-                .await
-                .map(|s| s.record),
-        )
+        let s = model::Score::from(req.into_inner());
+        let stored = self.store.store_score(&caller, &s).await;
+        reply(stored.map(|s| s.record.into()))
     }
 
     async fn list_scores(
@@ -206,7 +216,9 @@ impl Records for RecordsService {
             }
         };
         let scores = self.store.list_scores(scope).await;
-        reply(scores.map(|scores| pb::ListScoresResponse { scores }))
+        reply(scores.map(|s| pb::ListScoresResponse {
+            scores: encode_all(s),
+        }))
     }
 
     async fn list_audit(
@@ -215,7 +227,9 @@ impl Records for RecordsService {
     ) -> std::result::Result<Response<pb::ListAuditResponse>, Status> {
         authorize(&req, Some(AUDIT_READERS), "read the audit log")?;
         let entries = self.store.list_audit(req.get_ref().limit).await;
-        reply(entries.map(|entries| pb::ListAuditResponse { entries }))
+        reply(entries.map(|e| pb::ListAuditResponse {
+            entries: encode_all(e),
+        }))
     }
 }
 
@@ -228,15 +242,12 @@ pub async fn serve(
     shutdown: impl Future<Output = ()> + Send,
 ) -> anyhow::Result<()> {
     let store = Store::open(db_path).await?;
-    let svc = RecordsServer::new(RecordsService::new(store.clone()))
-        .max_decoding_message_size(MAX_MESSAGE_BYTES)
-        .max_encoding_message_size(MAX_MESSAGE_BYTES);
-    let served = dyad_kit::server::serve(
+    let served = dyad_kit::serve_service!(
         listener,
         dyad_proto::service_names::RECORDS,
-        tonic::service::Routes::new(svc),
+        RecordsServer::new(RecordsService::new(store.clone())),
         limits,
-        shutdown,
+        shutdown
     )
     .await;
     // Checkpoints the WAL and closes the file cleanly once the last request is done.

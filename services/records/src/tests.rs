@@ -11,16 +11,7 @@ use tonic::{Code, Request};
 
 use crate::{RecordsService, Store};
 
-const TABLES: [&str; 8] = [
-    "participants",
-    "clinical_assessments",
-    "sessions",
-    "calibrations",
-    "trials",
-    "trial_channels",
-    "scores",
-    "audit_log",
-];
+use crate::store::TABLES;
 
 struct Fixture {
     // Kept alive for the test's duration: dropping it deletes the database.

@@ -1,20 +1,20 @@
 //! Request validation: every create and update is checked here, before anything is written.
 //!
 //! Each refusal is INVALID_ARGUMENT naming the field (with its path, e.g.
-//! `series.channels[fx].values[3]`) and the bad value.
+//! `series.channels[fx].values[3]`) and the bad value. The checks run on the domain types
+//! ([`crate::model`]); an enum number that is no variant never gets this far (the gRPC face
+//! refuses it while decoding, [`crate::convert`]).
 
 use dyad_kit::validate::{all_finite, client_id, finite};
 use dyad_kit::{Error, Result};
-use dyad_proto::common::v1 as common;
-use dyad_proto::records::v1 as pb;
+// UE-FMA total and arm maxima (SPEC.md section 2); ball-in-bowl resonances are in (0, 4] Hz
+// because the spectra the scorer reads stop at 4 Hz.
+use dyad_proto::study::{MAX_RESONANCE_HZ, MAX_UE_FMA, MAX_UE_FMA_ARM};
+
+use crate::model::{self, Group, Task};
 
 /// Highest age in years a participant can be recorded with.
 pub const MAX_AGE: u32 = 120;
-/// Upper-extremity Fugl-Meyer: total motor score and its arm-only part (SPEC.md section 2).
-pub const MAX_UE_FMA_TOTAL: u32 = 66;
-pub const MAX_UE_FMA_ARM: u32 = 42;
-/// Ball-in-bowl resonances are in (0, 4] Hz: the spectra the scorer reads stop at 4 Hz.
-pub const MAX_RESONANCE_HZ: f64 = 4.0;
 /// Highest sample rate accepted; the device records at 20-1000 Hz.
 pub const MAX_SAMPLE_RATE_HZ: f64 = 100_000.0;
 /// Most values (samples times channels) one trial may carry: 80 MB of f64, above the
@@ -52,7 +52,7 @@ pub fn code(field: &str, value: &str) -> Result<()> {
 }
 
 /// An enrolment.
-pub fn participant(p: &pb::Participant) -> Result<()> {
+pub fn participant(p: &model::Participant) -> Result<()> {
     client_id("participant_id", &p.participant_id)?;
     code("code", &p.code)?;
     if p.age > MAX_AGE {
@@ -69,34 +69,35 @@ pub fn participant(p: &pb::Participant) -> Result<()> {
             "must be \"female\", \"male\", \"other\" or \"\" (not recorded)",
         ));
     }
-    side("dominant_hand", p.dominant_hand)?;
-    side("affected_side", p.affected_side)?;
     non_negative("years_since_stroke", p.years_since_stroke)?;
-    match common::Group::try_from(p.group) {
-        Ok(common::Group::Unspecified) => Err(Error::invalid(
+    if p.group == Group::Unspecified {
+        return Err(Error::invalid(
             "group",
             "GROUP_UNSPECIFIED",
             "a group is required",
-        )),
-        Ok(_) => Ok(()),
-        Err(_) => Err(Error::invalid("group", p.group, "is not a known group")),
+        ));
     }
+    Ok(())
 }
 
 /// A clinical assessment.
-pub fn assessment(a: &pb::ClinicalAssessment) -> Result<()> {
+pub fn assessment(a: &model::Assessment) -> Result<()> {
     client_id("assessment_id", &a.assessment_id)?;
     client_id("participant_id", &a.participant_id)?;
     date("assessed_on", &a.assessed_on)?;
-    if a.ue_fma_total > MAX_UE_FMA_TOTAL {
+    if a.ue_fma_total > MAX_UE_FMA {
         return Err(Error::invalid(
             "ue_fma_total",
             a.ue_fma_total,
-            "must be 0-66",
+            &format!("must be 0-{MAX_UE_FMA}"),
         ));
     }
     if a.ue_fma_arm > MAX_UE_FMA_ARM {
-        return Err(Error::invalid("ue_fma_arm", a.ue_fma_arm, "must be 0-42"));
+        return Err(Error::invalid(
+            "ue_fma_arm",
+            a.ue_fma_arm,
+            &format!("must be 0-{MAX_UE_FMA_ARM}"),
+        ));
     }
     non_negative("knee_to_nose_left_s", a.knee_to_nose_left_s)?;
     non_negative("knee_to_nose_right_s", a.knee_to_nose_right_s)?;
@@ -104,7 +105,7 @@ pub fn assessment(a: &pb::ClinicalAssessment) -> Result<()> {
 }
 
 /// A session opening. Its status is output only: empty or "open".
-pub fn session(s: &pb::Session) -> Result<()> {
+pub fn session(s: &model::Session) -> Result<()> {
     client_id("session_id", &s.session_id)?;
     client_id("participant_id", &s.participant_id)?;
     // Protocol names are identifiers such as "demo-block" or "stroke".
@@ -120,12 +121,12 @@ pub fn session(s: &pb::Session) -> Result<()> {
 }
 
 /// A session status change.
-pub fn session_status(r: &pb::UpdateSessionStatusRequest) -> Result<()> {
-    client_id("session_id", &r.session_id)?;
-    if !SESSION_STATUSES.contains(&r.status.as_str()) {
+pub fn session_status(session_id: &str, status: &str) -> Result<()> {
+    client_id("session_id", session_id)?;
+    if !SESSION_STATUSES.contains(&status) {
         return Err(Error::invalid(
             "status",
-            format!("{:?}", r.status),
+            format!("{status:?}"),
             "must be \"open\", \"completed\" or \"aborted\"",
         ));
     }
@@ -133,14 +134,11 @@ pub fn session_status(r: &pb::UpdateSessionStatusRequest) -> Result<()> {
 }
 
 /// A trial with its series. Returns the number of samples per channel.
-pub fn trial(t: &pb::Trial) -> Result<usize> {
+pub fn trial(trial: &model::Trial) -> Result<usize> {
+    let t = &trial.header;
     client_id("trial_id", &t.trial_id)?;
     client_id("session_id", &t.session_id)?;
-    let c = t
-        .conditions
-        .as_ref()
-        .ok_or_else(|| Error::invalid("conditions", "unset", "every trial needs its conditions"))?;
-    conditions(c)?;
+    conditions(&t.conditions)?;
     if !TRIAL_STATUSES.contains(&t.status.as_str()) {
         return Err(Error::invalid(
             "status",
@@ -150,54 +148,23 @@ pub fn trial(t: &pb::Trial) -> Result<usize> {
     }
     text("exclusion_reason", &t.exclusion_reason, MAX_TEXT)?;
     json("config_json", &t.config_json)?;
-    let s = t
-        .series
-        .as_ref()
-        .ok_or_else(|| Error::invalid("series", "unset", "every trial needs its recording"))?;
-    series(s)
+    series(&trial.series)
 }
 
-fn conditions(c: &common::TrialConditions) -> Result<()> {
-    let task = match common::Task::try_from(c.task) {
-        Ok(common::Task::Unspecified) => {
-            return Err(Error::invalid(
-                "conditions.task",
-                "TASK_UNSPECIFIED",
-                "the task is required",
-            ));
-        }
-        Ok(task) => task,
-        Err(_) => {
-            return Err(Error::invalid(
-                "conditions.task",
-                c.task,
-                "is not a known task",
-            ));
-        }
-    };
+fn conditions(c: &model::Conditions) -> Result<()> {
+    if c.task == Task::Unspecified {
+        return Err(Error::invalid(
+            "conditions.task",
+            "TASK_UNSPECIFIED",
+            "the task is required",
+        ));
+    }
     finite("conditions.resonance_hz", c.resonance_hz)?;
-    if task == common::Task::BallInBowl
-        && !(c.resonance_hz > 0.0 && c.resonance_hz <= MAX_RESONANCE_HZ)
-    {
+    if c.task == Task::BallInBowl && !(c.resonance_hz > 0.0 && c.resonance_hz <= MAX_RESONANCE_HZ) {
         return Err(Error::invalid(
             "conditions.resonance_hz",
             c.resonance_hz,
-            "ball-in-bowl resonance must be in (0, 4] Hz",
-        ));
-    }
-    if common::BallMotion::try_from(c.ball).is_err() {
-        return Err(Error::invalid(
-            "conditions.ball",
-            c.ball,
-            "is not a known ball motion",
-        ));
-    }
-    side("conditions.side", c.side)?;
-    if common::ArmRole::try_from(c.arm_role).is_err() {
-        return Err(Error::invalid(
-            "conditions.arm_role",
-            c.arm_role,
-            "is not a known arm role",
+            &format!("ball-in-bowl resonance must be in (0, {MAX_RESONANCE_HZ}] Hz"),
         ));
     }
     let loading = finite("conditions.loading_fraction", c.loading_fraction)?;
@@ -212,7 +179,7 @@ fn conditions(c: &common::TrialConditions) -> Result<()> {
     Ok(())
 }
 
-fn series(s: &common::TimeSeries) -> Result<usize> {
+fn series(s: &model::Series) -> Result<usize> {
     let rate = finite("series.sample_rate_hz", s.sample_rate_hz)?;
     if !(rate > 0.0 && rate <= MAX_SAMPLE_RATE_HZ) {
         return Err(Error::invalid(
@@ -284,7 +251,7 @@ fn series(s: &common::TimeSeries) -> Result<usize> {
 }
 
 /// A score of a trial.
-pub fn score(s: &pb::Score) -> Result<()> {
+pub fn score(s: &model::Score) -> Result<()> {
     client_id("score_id", &s.score_id)?;
     client_id("trial_id", &s.trial_id)?;
     if s.method.is_empty() {
@@ -335,12 +302,6 @@ pub fn date(field: &str, value: &str) -> Result<()> {
     Ok(())
 }
 
-fn side(field: &str, value: i32) -> Result<()> {
-    common::Side::try_from(value)
-        .map(|_| ())
-        .map_err(|_| Error::invalid(field, value, "is not a known side"))
-}
-
 fn non_negative(field: &str, value: f64) -> Result<()> {
     if finite(field, value)? < 0.0 {
         return Err(Error::invalid(field, value, "must be >= 0"));
@@ -378,7 +339,21 @@ fn json(field: &str, value: &str) -> Result<()> {
 
 #[cfg(test)]
 mod tests {
+    use dyad_proto::common::v1 as common;
+    use dyad_proto::records::v1 as pb;
+
     use super::*;
+
+    /// A trial request as the gRPC face checks it: decoded into the domain type, then
+    /// validated.
+    fn trial(t: &pb::Trial) -> Result<usize> {
+        model::Trial::try_from(t.clone()).and_then(|t| super::trial(&t))
+    }
+
+    /// A score request as the gRPC face checks it.
+    fn score(s: &pb::Score) -> Result<()> {
+        super::score(&model::Score::from(s.clone()))
+    }
 
     fn channel(name: &str, values: Vec<f64>) -> common::Channel {
         common::Channel {

@@ -1,0 +1,133 @@
+//! Clinical assessments (UE-FMA, knee-to-nose) of enrolled participants.
+
+use dyad_kit::Result;
+use dyad_kit::auth::Caller;
+use sqlx::sqlite::{SqliteConnection, SqliteRow};
+use tracing::info;
+
+use super::Store;
+use super::create::{Create, Parent};
+use super::participants::PARTICIPANT_EXISTS;
+use super::rows::{db, get, get_u32, require_by_key, require_exists};
+use crate::model::{Assessment, Stored};
+use crate::{digest, validate};
+
+macro_rules! assessment_columns {
+    () => {
+        "assessment_id, participant_id, assessed_on, ue_fma_total, ue_fma_arm, \
+         knee_to_nose_left_s, knee_to_nose_right_s"
+    };
+}
+
+fn assessment_from_row(row: &SqliteRow) -> Result<Assessment> {
+    Ok(Assessment {
+        assessment_id: get(row, "assessment_id")?,
+        participant_id: get(row, "participant_id")?,
+        assessed_on: get(row, "assessed_on")?,
+        ue_fma_total: get_u32(row, "ue_fma_total")?,
+        ue_fma_arm: get_u32(row, "ue_fma_arm")?,
+        knee_to_nose_left_s: get(row, "knee_to_nose_left_s")?,
+        knee_to_nose_right_s: get(row, "knee_to_nose_right_s")?,
+    })
+}
+
+impl Create for Assessment {
+    type Record = Assessment;
+    const KIND: &'static str = "assessment";
+    const ACTION: &'static str = "record_assessment";
+    const ENTITY: &'static str = "clinical_assessment";
+    const DIGEST_SQL: &'static str =
+        "SELECT digest FROM clinical_assessments WHERE assessment_id = ?";
+
+    fn validate(&self) -> Result<()> {
+        validate::assessment(self)
+    }
+    fn digest(&self) -> String {
+        digest::assessment(self)
+    }
+    fn id(&self) -> &str {
+        &self.assessment_id
+    }
+    fn parent(&self) -> Option<Parent<'_>> {
+        Some(Parent {
+            kind: "participant",
+            exists_sql: PARTICIPANT_EXISTS,
+            id: &self.participant_id,
+        })
+    }
+
+    async fn repeat(&self, conn: &mut SqliteConnection) -> Result<Assessment> {
+        require_by_key(
+            conn,
+            concat!(
+                "SELECT ",
+                assessment_columns!(),
+                " FROM clinical_assessments WHERE assessment_id = ?"
+            ),
+            "assessment",
+            &self.assessment_id,
+            assessment_from_row,
+        )
+        .await
+    }
+
+    async fn insert(&self, conn: &mut SqliteConnection, digest: &str) -> Result<Assessment> {
+        sqlx::query(concat!(
+            "INSERT INTO clinical_assessments (",
+            assessment_columns!(),
+            ", digest) VALUES (?, ?, ?, ?, ?, ?, ?, ?)"
+        ))
+        .bind(&self.assessment_id)
+        .bind(&self.participant_id)
+        .bind(&self.assessed_on)
+        .bind(i64::from(self.ue_fma_total))
+        .bind(i64::from(self.ue_fma_arm))
+        .bind(self.knee_to_nose_left_s)
+        .bind(self.knee_to_nose_right_s)
+        .bind(digest)
+        .execute(conn)
+        .await
+        .map_err(db)?;
+        // The message has no output-only fields: stored as given.
+        Ok(self.clone())
+    }
+
+    fn log_created(&self, caller: &Caller) {
+        info!(assessment_id = %self.assessment_id, participant_id = %self.participant_id,
+            actor = %caller.actor, "clinical assessment recorded");
+    }
+}
+
+impl Store {
+    /// Records a clinical assessment of an enrolled participant.
+    pub async fn record_assessment(
+        &self,
+        caller: &Caller,
+        a: &Assessment,
+    ) -> Result<Stored<Assessment>> {
+        self.create(caller, a).await
+    }
+
+    /// A participant's assessments, oldest first (by date assessed, then by recording order).
+    pub async fn list_assessments(&self, participant_id: &str) -> Result<Vec<Assessment>> {
+        require_exists(
+            &self.pool,
+            "participant_id",
+            "participant",
+            PARTICIPANT_EXISTS,
+            participant_id,
+        )
+        .await?;
+        let rows = sqlx::query(concat!(
+            "SELECT ",
+            assessment_columns!(),
+            " FROM clinical_assessments WHERE participant_id = ?
+             ORDER BY assessed_on, created_at, rowid"
+        ))
+        .bind(participant_id)
+        .fetch_all(&self.pool)
+        .await
+        .map_err(db)?;
+        rows.iter().map(assessment_from_row).collect()
+    }
+}

@@ -1,0 +1,134 @@
+//! Participants: enrolment (idempotent on the participant id; the code is unique too) and
+//! reading one back.
+
+use dyad_kit::auth::Caller;
+use dyad_kit::{Error, Result};
+use sqlx::sqlite::{SqliteConnection, SqliteRow};
+use tracing::info;
+
+use super::Store;
+use super::create::{Create, Parent};
+use super::rows::{db, exists, get, get_u32, require_by_key, stored_enum};
+use crate::model::{Group, Participant, Side, Stored};
+use crate::{digest, validate};
+
+/// The parent check of everything a participant owns.
+pub(super) const PARTICIPANT_EXISTS: &str = "SELECT 1 FROM participants WHERE participant_id = ?";
+
+const SELECT_PARTICIPANT: &str = "SELECT participant_id, code, age, sex, dominant_hand, \
+     affected_side, years_since_stroke, grp, created_at FROM participants WHERE participant_id = ?";
+
+fn participant_from_row(row: &SqliteRow) -> Result<Participant> {
+    Ok(Participant {
+        participant_id: get(row, "participant_id")?,
+        code: get(row, "code")?,
+        age: get_u32(row, "age")?,
+        sex: get(row, "sex")?,
+        dominant_hand: stored_enum(row, "dominant_hand", Side::from_str_name)?,
+        affected_side: stored_enum(row, "affected_side", Side::from_str_name)?,
+        years_since_stroke: get(row, "years_since_stroke")?,
+        group: stored_enum(row, "grp", Group::from_str_name)?,
+        created_at: get(row, "created_at")?,
+    })
+}
+
+impl Create for Participant {
+    type Record = Participant;
+    const KIND: &'static str = "participant";
+    const ACTION: &'static str = "create_participant";
+    const ENTITY: &'static str = "participant";
+    const DIGEST_SQL: &'static str = "SELECT digest FROM participants WHERE participant_id = ?";
+
+    fn validate(&self) -> Result<()> {
+        validate::participant(self)
+    }
+    fn digest(&self) -> String {
+        digest::participant(self)
+    }
+    fn id(&self) -> &str {
+        &self.participant_id
+    }
+    fn parent(&self) -> Option<Parent<'_>> {
+        None
+    }
+
+    async fn check_unique(&self, conn: &mut SqliteConnection) -> Result<()> {
+        if exists(
+            conn,
+            "SELECT 1 FROM participants WHERE code = ?",
+            &self.code,
+        )
+        .await?
+        {
+            return Err(Error::AlreadyExists(format!(
+                "code {:?} is already enrolled under another participant id",
+                self.code
+            )));
+        }
+        Ok(())
+    }
+
+    async fn repeat(&self, conn: &mut SqliteConnection) -> Result<Participant> {
+        require_by_key(
+            conn,
+            SELECT_PARTICIPANT,
+            "participant",
+            &self.participant_id,
+            participant_from_row,
+        )
+        .await
+    }
+
+    async fn insert(&self, conn: &mut SqliteConnection, digest: &str) -> Result<Participant> {
+        let created_at: String = sqlx::query_scalar(
+            "INSERT INTO participants (participant_id, code, age, sex, dominant_hand,
+                 affected_side, years_since_stroke, grp, digest)
+             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?) RETURNING created_at",
+        )
+        .bind(&self.participant_id)
+        .bind(&self.code)
+        .bind(i64::from(self.age))
+        .bind(&self.sex)
+        .bind(self.dominant_hand.as_str_name())
+        .bind(self.affected_side.as_str_name())
+        .bind(self.years_since_stroke)
+        .bind(self.group.as_str_name())
+        .bind(digest)
+        .fetch_one(conn)
+        .await
+        .map_err(db)?;
+        Ok(Participant {
+            created_at,
+            ..self.clone()
+        })
+    }
+
+    fn log_created(&self, caller: &Caller) {
+        info!(participant_id = %self.participant_id, actor = %caller.actor,
+            "participant enrolled");
+    }
+}
+
+impl Store {
+    /// Enrols a participant.
+    pub async fn create_participant(
+        &self,
+        caller: &Caller,
+        p: &Participant,
+    ) -> Result<Stored<Participant>> {
+        self.create(caller, p).await
+    }
+
+    /// Reads one participant.
+    pub async fn get_participant(&self, id: &str) -> Result<Participant> {
+        dyad_kit::validate::client_id("participant_id", id)?;
+        require_by_key(
+            &self.pool,
+            SELECT_PARTICIPANT,
+            "participant",
+            id,
+            participant_from_row,
+        )
+        .await
+    }
+}

@@ -1,0 +1,118 @@
+//! What every entity's queries share: reading typed columns, existence and key look-ups, and
+//! the mapping of database failures onto the closed error enum.
+
+use dyad_kit::{Error, Result};
+use sqlx::sqlite::{SqlitePool, SqliteRow};
+use sqlx::{Row, Sqlite};
+
+/// Maps a database failure onto the closed error enum. Lock contention that outlasted the
+/// busy timeout is retryable; anything else is a bug or a broken disk, logged in full by
+/// the conversion into a status and sent only as "internal error".
+pub(super) fn db(e: sqlx::Error) -> Error {
+    let busy = match &e {
+        // SQLITE_BUSY is 5; its extended codes keep 5 in the low byte.
+        sqlx::Error::Database(d) => d
+            .code()
+            .and_then(|c| c.parse::<i32>().ok())
+            .is_some_and(|c| c & 0xff == 5),
+        sqlx::Error::PoolTimedOut => true,
+        _ => false,
+    };
+    if busy {
+        tracing::warn!(error = %e, "records database busy");
+        Error::Unavailable("the records database is busy; retry".into())
+    } else {
+        Error::internal(format!("records database: {e}"))
+    }
+}
+
+/// A column of `row`.
+pub(super) fn get<'r, T>(row: &'r SqliteRow, column: &str) -> Result<T>
+where
+    T: sqlx::Decode<'r, Sqlite> + sqlx::Type<Sqlite>,
+{
+    row.try_get(column).map_err(db)
+}
+
+/// An INTEGER column that holds a `u32` (the schema's CHECKs keep it in range).
+pub(super) fn get_u32(row: &SqliteRow, column: &str) -> Result<u32> {
+    let v: i64 = get(row, column)?;
+    u32::try_from(v).map_err(|_| Error::internal(format!("stored {column} = {v} is out of range")))
+}
+
+/// An enum column, stored by its proto name (`SIDE_LEFT`, see the migration's conventions);
+/// `parse` is the enum's `from_str_name`. Writing is the enum's own `as_str_name`.
+pub(super) fn stored_enum<E>(
+    row: &SqliteRow,
+    column: &str,
+    parse: fn(&str) -> Option<E>,
+) -> Result<E> {
+    let name: String = get(row, column)?;
+    parse(&name).ok_or_else(|| Error::internal(format!("stored {column} = {name:?} is not known")))
+}
+
+/// Whether `sql` (a `SELECT 1 ... WHERE key = ?`) finds a row.
+pub(super) async fn exists<'e, E>(executor: E, sql: &str, key: &str) -> Result<bool>
+where
+    E: sqlx::Executor<'e, Database = Sqlite>,
+{
+    let row = sqlx::query(sql)
+        .bind(key)
+        .fetch_optional(executor)
+        .await
+        .map_err(db)?;
+    Ok(row.is_some())
+}
+
+/// The record that `sql` (a `SELECT ... WHERE key = ?`) finds, read by `from_row`.
+pub(super) async fn fetch_by_key<'e, E, T>(
+    executor: E,
+    sql: &str,
+    key: &str,
+    from_row: fn(&SqliteRow) -> Result<T>,
+) -> Result<Option<T>>
+where
+    E: sqlx::Executor<'e, Database = Sqlite>,
+{
+    sqlx::query(sql)
+        .bind(key)
+        .fetch_optional(executor)
+        .await
+        .map_err(db)?
+        .as_ref()
+        .map(from_row)
+        .transpose()
+}
+
+/// [`fetch_by_key`], NOT_FOUND naming `kind` and the key when there is no such record.
+pub(super) async fn require_by_key<'e, E, T>(
+    executor: E,
+    sql: &str,
+    kind: &str,
+    key: &str,
+    from_row: fn(&SqliteRow) -> Result<T>,
+) -> Result<T>
+where
+    E: sqlx::Executor<'e, Database = Sqlite>,
+{
+    fetch_by_key(executor, sql, key, from_row)
+        .await?
+        .ok_or_else(|| Error::not_found(kind, key))
+}
+
+/// NOT_FOUND unless `exists_sql` finds `id`, a `kind` (the check before listing what it
+/// holds); `id` is first checked as a client id named `field`.
+pub(super) async fn require_exists(
+    pool: &SqlitePool,
+    field: &str,
+    kind: &str,
+    exists_sql: &str,
+    id: &str,
+) -> Result<()> {
+    dyad_kit::validate::client_id(field, id)?;
+    if exists(pool, exists_sql, id).await? {
+        Ok(())
+    } else {
+        Err(Error::not_found(kind, id))
+    }
+}

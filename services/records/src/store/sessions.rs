@@ -1,0 +1,189 @@
+//! Sessions: opening one for an enrolled participant, reading and listing them, and the
+//! status changes (open -> completed / aborted).
+
+use dyad_kit::Result;
+use dyad_kit::auth::Caller;
+use sqlx::sqlite::{SqliteConnection, SqliteRow};
+use tracing::info;
+
+use super::create::{Create, Parent};
+use super::participants::PARTICIPANT_EXISTS;
+use super::rows::{db, get, require_by_key, require_exists};
+use super::{Store, audit};
+use crate::model::{Session, Stored};
+use crate::{digest, validate};
+
+/// The parent check of a session's trials.
+pub(super) const SESSION_EXISTS: &str = "SELECT 1 FROM sessions WHERE session_id = ?";
+
+macro_rules! session_columns {
+    () => {
+        "session_id, participant_id, protocol, status, created_at"
+    };
+}
+const SELECT_SESSION: &str = concat!(
+    "SELECT ",
+    session_columns!(),
+    " FROM sessions WHERE session_id = ?"
+);
+
+fn session_from_row(row: &SqliteRow) -> Result<Session> {
+    Ok(Session {
+        session_id: get(row, "session_id")?,
+        participant_id: get(row, "participant_id")?,
+        protocol: get(row, "protocol")?,
+        status: get(row, "status")?,
+        created_at: get(row, "created_at")?,
+    })
+}
+
+impl Create for Session {
+    type Record = Session;
+    const KIND: &'static str = "session";
+    const ACTION: &'static str = "create_session";
+    const ENTITY: &'static str = "session";
+    const DIGEST_SQL: &'static str = "SELECT digest FROM sessions WHERE session_id = ?";
+
+    fn validate(&self) -> Result<()> {
+        validate::session(self)
+    }
+    fn digest(&self) -> String {
+        digest::session(self)
+    }
+    fn id(&self) -> &str {
+        &self.session_id
+    }
+    fn parent(&self) -> Option<Parent<'_>> {
+        Some(Parent {
+            kind: "participant",
+            exists_sql: PARTICIPANT_EXISTS,
+            id: &self.participant_id,
+        })
+    }
+
+    /// The stored status may have moved on since; the repeat returns it as it is.
+    async fn repeat(&self, conn: &mut SqliteConnection) -> Result<Session> {
+        require_by_key(
+            conn,
+            SELECT_SESSION,
+            "session",
+            &self.session_id,
+            session_from_row,
+        )
+        .await
+    }
+
+    async fn insert(&self, conn: &mut SqliteConnection, digest: &str) -> Result<Session> {
+        let created_at: String = sqlx::query_scalar(
+            "INSERT INTO sessions (session_id, participant_id, protocol, status, digest)
+             VALUES (?, ?, ?, 'open', ?) RETURNING created_at",
+        )
+        .bind(&self.session_id)
+        .bind(&self.participant_id)
+        .bind(&self.protocol)
+        .bind(digest)
+        .fetch_one(conn)
+        .await
+        .map_err(db)?;
+        Ok(Session {
+            status: "open".into(),
+            created_at,
+            ..self.clone()
+        })
+    }
+
+    fn log_created(&self, caller: &Caller) {
+        info!(session_id = %self.session_id, participant_id = %self.participant_id,
+            protocol = %self.protocol, actor = %caller.actor, "session opened");
+    }
+}
+
+impl Store {
+    /// Opens a session for an enrolled participant (status "open").
+    pub async fn create_session(&self, caller: &Caller, s: &Session) -> Result<Stored<Session>> {
+        self.create(caller, s).await
+    }
+
+    /// Reads one session.
+    pub async fn get_session(&self, id: &str) -> Result<Session> {
+        dyad_kit::validate::client_id("session_id", id)?;
+        require_by_key(&self.pool, SELECT_SESSION, "session", id, session_from_row).await
+    }
+
+    /// Every session, or those of one participant, oldest first.
+    pub async fn list_sessions(&self, participant_id: Option<&str>) -> Result<Vec<Session>> {
+        let rows = match participant_id {
+            Some(pid) => {
+                require_exists(
+                    &self.pool,
+                    "participant_id",
+                    "participant",
+                    PARTICIPANT_EXISTS,
+                    pid,
+                )
+                .await?;
+                sqlx::query(concat!(
+                    "SELECT ",
+                    session_columns!(),
+                    " FROM sessions WHERE participant_id = ? ORDER BY created_at, rowid"
+                ))
+                .bind(pid)
+                .fetch_all(&self.pool)
+                .await
+            }
+            None => {
+                sqlx::query(concat!(
+                    "SELECT ",
+                    session_columns!(),
+                    " FROM sessions ORDER BY created_at, rowid"
+                ))
+                .fetch_all(&self.pool)
+                .await
+            }
+        }
+        .map_err(db)?;
+        rows.iter().map(session_from_row).collect()
+    }
+
+    /// Sets a session's status. Setting the status it already has writes nothing.
+    pub async fn update_session_status(
+        &self,
+        caller: &Caller,
+        session_id: &str,
+        status: &str,
+    ) -> Result<Session> {
+        validate::session_status(session_id, status)?;
+        let mut tx = self.begin_write().await?;
+        let mut session = require_by_key(
+            tx.conn(),
+            SELECT_SESSION,
+            "session",
+            session_id,
+            session_from_row,
+        )
+        .await?;
+        if session.status == status {
+            return Ok(session);
+        }
+        sqlx::query("UPDATE sessions SET status = ? WHERE session_id = ?")
+            .bind(status)
+            .bind(session_id)
+            .execute(tx.conn())
+            .await
+            .map_err(db)?;
+        audit::write(
+            tx.conn(),
+            caller,
+            "update_session_status",
+            "session",
+            session_id,
+        )
+        .await?;
+        tx.commit().await?;
+
+        info!(session_id = %session_id, from = %session.status, to = %status,
+            actor = %caller.actor, "session status changed");
+        status.clone_into(&mut session.status);
+        Ok(session)
+    }
+}
