@@ -1,6 +1,21 @@
-//! LfD task library (thesis chapter 5) service. Its science arrives with its own issue; until then every RPC answers
-//! UNIMPLEMENTED with a message that says so, and the server still answers health and
-//! reflection so deployments and clients can be wired up now.
+//! The LfD task library (thesis chapter 5, SPEC section 5): tasks with a state space,
+//! demonstrations labelled positive or negative, ergodic task definitions combined from them,
+//! and a receding-horizon ergodic MPC planner that executes a definition on a robot model.
+//!
+//! Domain code (pure, deterministic given a seed) is in one module per concept:
+//! [`basis`] -> [`coefficients`] -> [`definition`], [`metric`], [`density`]; [`models`] ->
+//! [`planner`]; [`demonstrators`] simulate the people who give demonstrations.
+
+pub mod basis;
+pub mod coefficients;
+pub mod definition;
+pub mod density;
+pub mod metric;
+
+pub use basis::{Basis, Domain};
+pub use coefficients::{RunningSum, Trajectory, trajectory_coefficients};
+pub use definition::{DEFAULT_BETA, Kind, Label, Summary, combine};
+pub use metric::ergodic_metric;
 
 use dyad_kit::server::Limits;
 use dyad_proto::tasks::v1 as pb;
@@ -8,7 +23,7 @@ use std::future::Future;
 use tokio::net::TcpListener;
 use tonic::{Request, Response, Status};
 
-const NOT_BUILT: &str = "the task library is not built yet; see the task library issue";
+const NOT_BUILT: &str = "the task library's gRPC service is not built yet";
 
 /// The gRPC service; holds no state yet.
 #[derive(Debug, Default)]
@@ -24,14 +39,13 @@ impl pb::task_library_server::TaskLibrary for Service {
     }
 }
 
-/// Serves the LfD task library (thesis chapter 5) service on `listener` until `shutdown` resolves.
+/// Serves the task library on `listener` until `shutdown` resolves.
 pub async fn serve(
     listener: TcpListener,
     data_dir: &std::path::Path,
     limits: &Limits,
     shutdown: impl Future<Output = ()> + Send,
 ) -> anyhow::Result<()> {
-    // The store arrives with the service's issue; the data dir is where it will live.
     let _ = data_dir;
     dyad_kit::serve_service!(
         listener,
@@ -41,20 +55,4 @@ pub async fn serve(
         shutdown,
     )
     .await
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use pb::task_library_server::TaskLibrary as _;
-
-    #[tokio::test]
-    async fn rpcs_say_unimplemented() {
-        let e = Service
-            .create_task(Request::new(pb::CreateTaskRequest::default()))
-            .await
-            .unwrap_err();
-        assert_eq!(e.code(), tonic::Code::Unimplemented);
-        assert!(e.message().contains("not built yet"));
-    }
 }
