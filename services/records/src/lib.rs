@@ -19,6 +19,8 @@ pub mod store;
 pub mod validate;
 
 #[cfg(test)]
+mod proptests;
+#[cfg(test)]
 mod tests;
 
 pub use server::{RecordsService, serve};
