@@ -14,7 +14,8 @@ use std::time::{Duration, Instant};
 
 use dyad_kit::Error;
 use dyad_kit::auth::{Caller, Role};
-use dyad_kit::server::{Limits, MAX_MESSAGE_BYTES};
+use dyad_kit::records::Records;
+use dyad_kit::server::Limits;
 use dyad_proto::assessment::v1 as apb;
 use dyad_proto::clinic::v1 as pb;
 use dyad_proto::common::v1::{self as cpb, ArmRole, BallMotion, Group, Side, Task, TimeSeries};
@@ -27,11 +28,9 @@ use tonic::transport::Channel;
 use tonic::{Request, Response, Status};
 
 type DeviceClient = dpb::device_simulator_client::DeviceSimulatorClient<Channel>;
-type RecordsClient = rpb::records_client::RecordsClient<Channel>;
 type AssessmentClient = apb::assessment_client::AssessmentClient<Channel>;
 
-/// Default resonances of a block (SPEC §1: h = 0.995, 0.249, 0.111, 0.04 m).
-pub const DEFAULT_RESONANCES_HZ: [f64; 4] = [0.5, 1.0, 1.5, 2.5];
+use dyad_proto::study::{DEFAULT_WINDOW_HZ, MAX_RESONANCE_HZ, MAX_UE_FMA, RESONANCES_HZ};
 /// Default repetitions of each (resonance, arm) condition.
 pub const DEFAULT_REPETITIONS: u32 = 2;
 /// Most repetitions a block may ask for.
@@ -56,35 +55,117 @@ fn channel(addr: SocketAddr) -> Channel {
 #[derive(Clone)]
 pub struct Clinic {
     device: DeviceClient,
-    records: RecordsClient,
+    records: Records,
     assessment: AssessmentClient,
 }
 
 impl Clinic {
     pub fn new(down: Downstream) -> Self {
         Clinic {
-            device: DeviceClient::new(channel(down.device))
-                .max_decoding_message_size(MAX_MESSAGE_BYTES)
-                .max_encoding_message_size(MAX_MESSAGE_BYTES),
-            records: RecordsClient::new(channel(down.records))
-                .max_decoding_message_size(MAX_MESSAGE_BYTES)
-                .max_encoding_message_size(MAX_MESSAGE_BYTES),
-            assessment: AssessmentClient::new(channel(down.assessment))
-                .max_decoding_message_size(MAX_MESSAGE_BYTES)
-                .max_encoding_message_size(MAX_MESSAGE_BYTES),
+            device: dyad_kit::with_message_limits!(DeviceClient::new(channel(down.device))),
+            records: Records::connect(down.records),
+            assessment: dyad_kit::with_message_limits!(AssessmentClient::new(channel(
+                down.assessment
+            ))),
         }
     }
 }
 
-/// A downstream request on behalf of `caller`, with what remains of the deadline.
-fn down<T>(caller: &Caller, deadline: Option<Instant>, msg: T) -> Request<T> {
-    let mut r = caller.request(msg);
-    dyad_kit::deadline::apply(&mut r, deadline);
-    r
-}
+use dyad_kit::client::request as down;
 
 fn from_status(service: &str) -> impl Fn(Status) -> Error + '_ {
     move |s| Error::from_status(service, &s)
+}
+
+/// Status records stores for a trial the device simulator completed.
+const COMPLETED: &str = "completed";
+
+/// The stored status of a recording, from the simulator's own summary.
+fn trial_status(summary: &dpb::TrialSummary) -> Result<&'static str, Error> {
+    match dpb::TrialStatus::try_from(summary.status) {
+        Ok(dpb::TrialStatus::Complete) => Ok(COMPLETED),
+        Ok(dpb::TrialStatus::Aborted) => Ok("aborted"),
+        _ => Err(Error::Unavailable(format!(
+            "device simulator sent a trial summary with status {}",
+            summary.status
+        ))),
+    }
+}
+
+/// The channels assessment scores: both forces and the two validity masks.
+fn scoring_series(series: &TimeSeries) -> TimeSeries {
+    let pick = ["fx", "fy", "lifted", "green"];
+    TimeSeries {
+        sample_rate_hz: series.sample_rate_hz,
+        start_time_s: 0.0,
+        channels: series
+            .channels
+            .iter()
+            .filter(|c| pick.contains(&c.name.as_str()))
+            .cloned()
+            .collect(),
+    }
+}
+
+/// The key under which the gateway adds what it knows of a trial to the stored metrics.
+pub const TRIAL_METRICS_KEY: &str = "trial";
+
+/// A score's `metrics_json` as stored: every metric assessment returned, unchanged, and
+/// beside them, under [`TRIAL_METRICS_KEY`], the task's own outcome from the simulator
+/// (targets collected, time lifted and green) and the spectrum's bin width.
+fn score_metrics(score: &apb::TrialScore, summary: &dpb::TrialSummary) -> Result<String, Error> {
+    let mut metrics = if score.metrics_json.is_empty() {
+        serde_json::Map::new()
+    } else {
+        match serde_json::from_str::<serde_json::Value>(&score.metrics_json) {
+            Ok(serde_json::Value::Object(m)) => m,
+            _ => {
+                return Err(Error::Internal(
+                    "assessment returned metrics_json that is not a JSON object".into(),
+                ));
+            }
+        }
+    };
+    if metrics.contains_key(TRIAL_METRICS_KEY) {
+        return Err(Error::Internal(format!(
+            "assessment's metrics already hold a {TRIAL_METRICS_KEY:?} key"
+        )));
+    }
+    metrics.insert(
+        TRIAL_METRICS_KEY.into(),
+        serde_json::json!({
+            "targets_collected": summary.task_score,
+            "lifted_s": summary.lifted_s,
+            "green_s": summary.green_s,
+            "spectrum_bin_width_hz": score.spectrum.as_ref().map(|s| s.bin_width_hz),
+        }),
+    );
+    Ok(serde_json::Value::Object(metrics).to_string())
+}
+
+/// The trial as records stores it, with its raw samples.
+fn stored_trial(
+    block: &Block,
+    t: &PlannedTrial,
+    id: &str,
+    seed: u64,
+    status: &str,
+    rec: Recorded,
+) -> rpb::Trial {
+    rpb::Trial {
+        trial_id: id.into(),
+        session_id: block.session_id.clone(),
+        ordinal: t.ordinal,
+        conditions: rec.header.conditions,
+        status: status.into(),
+        excluded: false,
+        exclusion_reason: String::new(),
+        series: Some(rec.series),
+        config_json: rec.header.config_json,
+        seed,
+        created_at: String::new(),
+        task_score: rec.summary.task_score,
+    }
 }
 
 /// One planned trial of a block.
@@ -109,11 +190,11 @@ struct Block {
 
 fn validate_enrol(r: &pb::EnrolParticipantRequest) -> Result<(), Error> {
     dyad_kit::validate::client_id("participant_id", &r.participant_id)?;
-    if r.ue_fma_total > 66 {
+    if r.ue_fma_total > MAX_UE_FMA {
         return Err(Error::invalid(
             "ue_fma_total",
             r.ue_fma_total,
-            "must be in 0-66",
+            &format!("must be in 0-{MAX_UE_FMA}"),
         ));
     }
     match Group::try_from(r.group) {
@@ -171,12 +252,12 @@ fn plan_block(r: &pb::RunSessionRequest, arms: [(Side, ArmRole); 2]) -> Result<B
         ));
     }
     let resonances = if r.resonances_hz.is_empty() {
-        DEFAULT_RESONANCES_HZ.to_vec()
+        RESONANCES_HZ.to_vec()
     } else {
         r.resonances_hz.clone()
     };
     for (i, f) in resonances.iter().enumerate() {
-        if !(f.is_finite() && *f > 0.0 && *f <= 4.0) {
+        if !(f.is_finite() && *f > 0.0 && *f <= MAX_RESONANCE_HZ) {
             return Err(Error::invalid(
                 &format!("resonances_hz[{i}]"),
                 f,
@@ -191,7 +272,11 @@ fn plan_block(r: &pb::RunSessionRequest, arms: [(Side, ArmRole); 2]) -> Result<B
             "at most 16 resonances",
         ));
     }
-    let window_hz = if r.window_hz == 0.0 { 0.4 } else { r.window_hz };
+    let window_hz = if r.window_hz == 0.0 {
+        DEFAULT_WINDOW_HZ
+    } else {
+        r.window_hz
+    };
     if !(window_hz.is_finite() && window_hz > 0.0 && window_hz <= 8.0) {
         return Err(Error::invalid(
             "window_hz",
@@ -350,19 +435,21 @@ impl Clinic {
             .run_on_device(caller, deadline, block, t, who, seed)
             .await?;
 
-        // Score first so the stored trial carries the exclusion decision.
-        let pick = ["fx", "fy", "lifted", "green"];
-        let scoring_series = TimeSeries {
-            sample_rate_hz: rec.series.sample_rate_hz,
-            start_time_s: 0.0,
-            channels: rec
-                .series
-                .channels
-                .iter()
-                .filter(|c| pick.contains(&c.name.as_str()))
-                .cloned()
-                .collect(),
-        };
+        let status = trial_status(&rec.summary)?;
+        if status != COMPLETED {
+            // An aborted recording is kept as what it is, and never scored as a trial.
+            let reason = rec.summary.abort_reason.clone();
+            self.records
+                .store_trial(
+                    caller,
+                    deadline,
+                    stored_trial(block, t, &id, seed, status, rec),
+                )
+                .await?;
+            return Err(Error::Unavailable(format!(
+                "trial {id} was aborted by the device simulator: {reason}"
+            )));
+        }
         let score = self
             .assessment
             .clone()
@@ -370,7 +457,9 @@ impl Clinic {
                 caller,
                 deadline,
                 apb::ScoreTrialRequest {
-                    source: Some(apb::score_trial_request::Source::Series(scoring_series)),
+                    source: Some(apb::score_trial_request::Source::Series(scoring_series(
+                        &rec.series,
+                    ))),
                     task_frequency_hz: t.resonance_hz,
                     window_hz: block.window_hz,
                     method: apb::Method::Standard as i32,
@@ -380,39 +469,19 @@ impl Clinic {
             .await
             .map_err(from_status("assessment"))?
             .into_inner();
-
+        let metrics_json = score_metrics(&score, &rec.summary)?;
+        let targets_collected = rec.summary.task_score;
         self.records
-            .clone()
-            .store_trial(down(
+            .store_trial(
                 caller,
                 deadline,
-                rpb::Trial {
-                    trial_id: id.clone(),
-                    session_id: block.session_id.clone(),
-                    ordinal: t.ordinal,
-                    conditions: rec.header.conditions,
-                    status: "completed".into(),
-                    excluded: score.excluded,
-                    exclusion_reason: score.exclusion_reason.clone(),
-                    series: Some(rec.series),
-                    config_json: rec.header.config_json.clone(),
-                    seed,
-                    created_at: String::new(),
-                    task_score: rec.summary.task_score,
-                },
-            ))
-            .await
-            .map_err(from_status("records"))?;
-
-        let metrics = serde_json::json!({
-            "spectrum_bin_width_hz": score.spectrum.as_ref().map(|s| s.bin_width_hz),
-            "targets_collected": rec.summary.task_score,
-            "lifted_s": rec.summary.lifted_s,
-            "green_s": rec.summary.green_s,
-        });
+                stored_trial(block, t, &id, seed, status, rec),
+            )
+            .await?;
+        // The exclusion is the scoring method's decision, so it lives on the score alone; a
+        // trial's own `excluded` is left for a person's decision about the recording.
         self.records
-            .clone()
-            .store_score(down(
+            .store_score(
                 caller,
                 deadline,
                 rpb::Score {
@@ -425,12 +494,11 @@ impl Clinic {
                     valid_seconds: score.valid_seconds,
                     excluded: score.excluded,
                     exclusion_reason: score.exclusion_reason.clone(),
-                    metrics_json: metrics.to_string(),
+                    metrics_json,
                     created_at: String::new(),
                 },
-            ))
-            .await
-            .map_err(from_status("records"))?;
+            )
+            .await?;
         tracing::info!(trial_id = %id, resonance_hz = t.resonance_hz, excluded = score.excluded, "trial stored and scored");
         Ok(pb::TrialRow {
             trial_id: id,
@@ -439,7 +507,7 @@ impl Clinic {
             arm_role: t.role as i32,
             resonance_hz: t.resonance_hz,
             energy_at_resonance: score.energy_at_resonance,
-            targets_collected: rec.summary.task_score,
+            targets_collected,
             excluded: score.excluded,
             exclusion_reason: score.exclusion_reason,
         })
@@ -454,32 +522,26 @@ impl Clinic {
     ) -> Result<HashMap<u32, pb::TrialRow>, Error> {
         let trials = self
             .records
-            .clone()
-            .list_trials(down(
+            .list_trials(
                 caller,
                 deadline,
                 rpb::ListTrialsRequest {
                     session_id: session_id.into(),
                 },
-            ))
-            .await
-            .map_err(from_status("records"))?
-            .into_inner()
+            )
+            .await?
             .trials;
         let scores = self
             .records
-            .clone()
-            .list_scores(down(
+            .list_scores(
                 caller,
                 deadline,
                 rpb::ListScoresRequest {
                     trial_id: String::new(),
                     session_id: session_id.into(),
                 },
-            ))
-            .await
-            .map_err(from_status("records"))?
-            .into_inner()
+            )
+            .await?
             .scores;
         let scored: HashMap<&str, &rpb::Score> = scores
             .iter()
@@ -517,34 +579,29 @@ impl Clinic {
     ) -> Result<(Who, Side), Error> {
         let p = self
             .records
-            .clone()
-            .get_participant(down(
+            .get_participant(
                 caller,
                 deadline,
                 rpb::GetParticipantRequest {
                     participant_id: participant_id.into(),
                 },
-            ))
-            .await
-            .map_err(from_status("records"))?
-            .into_inner();
+            )
+            .await?;
         let assessments = self
             .records
-            .clone()
-            .list_assessments(down(
+            .list_assessments(
                 caller,
                 deadline,
                 rpb::ListAssessmentsRequest {
                     participant_id: participant_id.into(),
                 },
-            ))
-            .await
-            .map_err(from_status("records"))?
-            .into_inner()
+            )
+            .await?
             .assessments;
         let group = Group::try_from(p.group).unwrap_or(Group::Unspecified);
-        // The latest assessment describes the participant today; able-bodied default to 66.
-        let ue_fma = assessments.last().map(|a| a.ue_fma_total).unwrap_or(66);
+        // The latest assessment describes the participant today; able-bodied default to the
+        // maximum.
+        let ue_fma = assessments.last().map_or(MAX_UE_FMA, |a| a.ue_fma_total);
         let affected = Side::try_from(p.affected_side).unwrap_or(Side::Unspecified);
         Ok((Who { group, ue_fma }, affected))
     }
@@ -559,8 +616,7 @@ impl Clinic {
         tx: mpsc::Sender<Result<pb::SessionEvent, Status>>,
     ) -> Result<(), Error> {
         self.records
-            .clone()
-            .create_session(down(
+            .create_session(
                 &caller,
                 deadline,
                 rpb::Session {
@@ -570,9 +626,8 @@ impl Clinic {
                     status: String::new(),
                     created_at: String::new(),
                 },
-            ))
-            .await
-            .map_err(from_status("records"))?;
+            )
+            .await?;
         let mut done_rows = self
             .stored_rows(&caller, deadline, &block.session_id)
             .await?;
@@ -601,18 +656,15 @@ impl Clinic {
         }
         let session = self
             .records
-            .clone()
-            .update_session_status(down(
+            .update_session_status(
                 &caller,
                 deadline,
                 rpb::UpdateSessionStatusRequest {
                     session_id: block.session_id.clone(),
                     status: "completed".into(),
                 },
-            ))
-            .await
-            .map_err(from_status("records"))?
-            .into_inner();
+            )
+            .await?;
         let summary = pb::SessionSummary {
             session_id: block.session_id,
             participant_id: block.participant_id,
@@ -651,23 +703,23 @@ impl pb::clinic_server::Clinic for Clinic {
         caller.require(&[Role::Clinician, Role::Admin], "enrol participants")?;
         let r = req.into_inner();
         validate_enrol(&r)?;
-        let mut records = self.records.clone();
+        let records = &self.records;
         let existed = match records
-            .get_participant(down(
+            .get_participant(
                 &caller,
                 deadline,
                 rpb::GetParticipantRequest {
                     participant_id: r.participant_id.clone(),
                 },
-            ))
+            )
             .await
         {
             Ok(_) => true,
-            Err(s) if s.code() == tonic::Code::NotFound => false,
-            Err(s) => return Err(Error::from_status("records", &s).into()),
+            Err(Error::NotFound(_)) => false,
+            Err(e) => return Err(e.into()),
         };
         records
-            .create_participant(down(
+            .create_participant(
                 &caller,
                 deadline,
                 rpb::Participant {
@@ -681,13 +733,12 @@ impl pb::clinic_server::Clinic for Clinic {
                     group: r.group,
                     created_at: String::new(),
                 },
-            ))
-            .await
-            .map_err(from_status("records"))?;
+            )
+            .await?;
         if r.ue_fma_total > 0 || r.group == Group::Stroke as i32 {
             // One enrolment assessment per participant: its id makes the repeat idempotent.
             records
-                .record_assessment(down(
+                .record_assessment(
                     &caller,
                     deadline,
                     rpb::ClinicalAssessment {
@@ -699,9 +750,8 @@ impl pb::clinic_server::Clinic for Clinic {
                         knee_to_nose_left_s: 0.0,
                         knee_to_nose_right_s: 0.0,
                     },
-                ))
-                .await
-                .map_err(from_status("records"))?;
+                )
+                .await?;
         }
         Ok(Response::new(pb::EnrolParticipantResponse {
             participant_id: r.participant_id,
@@ -748,17 +798,14 @@ impl pb::clinic_server::Clinic for Clinic {
         dyad_kit::validate::client_id("session_id", &r.session_id)?;
         let session = self
             .records
-            .clone()
-            .get_session(down(
+            .get_session(
                 &caller,
                 deadline,
                 rpb::GetSessionRequest {
                     session_id: r.session_id.clone(),
                 },
-            ))
-            .await
-            .map_err(from_status("records"))?
-            .into_inner();
+            )
+            .await?;
         let mut rows: Vec<_> = self
             .stored_rows(&caller, deadline, &r.session_id)
             .await?
@@ -781,13 +828,10 @@ pub async fn serve(
     limits: &Limits,
     shutdown: impl Future<Output = ()> + Send,
 ) -> anyhow::Result<()> {
-    let svc = pb::clinic_server::ClinicServer::new(Clinic::new(down))
-        .max_decoding_message_size(MAX_MESSAGE_BYTES)
-        .max_encoding_message_size(MAX_MESSAGE_BYTES);
-    dyad_kit::server::serve(
+    dyad_kit::serve_service!(
         listener,
         dyad_proto::service_names::CLINIC,
-        tonic::service::Routes::new(svc),
+        pb::clinic_server::ClinicServer::new(Clinic::new(down)),
         limits,
         shutdown,
     )
@@ -819,7 +863,7 @@ mod tests {
     fn default_block_is_4_resonances_by_2_arms_by_2() {
         let b = plan_block(&req(), AB).unwrap();
         assert_eq!(b.trials.len(), 16);
-        for f in DEFAULT_RESONANCES_HZ {
+        for f in RESONANCES_HZ {
             for side in [Side::Left, Side::Right] {
                 let n = b
                     .trials

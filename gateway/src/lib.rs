@@ -1,15 +1,10 @@
 //! The Dyad gateway: clinic sessions end to end over the platform's gRPC services.
 //!
-//! - [`clinic`]: the `dyad.clinic.v1.Clinic` service; the only orchestrator. It reaches the
-//!   device simulator, records and assessment through gRPC clients only.
-//! - [`platform`]: starts every service in one process on loopback (for `dyad up`,
-//!   `dyad demo` and the end-to-end tests), each on its own real gRPC port.
-//! - [`cli`]: the `dyad` command.
+//! [`clinic`] is the `dyad.clinic.v1.Clinic` service, the only orchestrator. It reaches the
+//! device simulator, records and assessment through gRPC clients only; this crate links no
+//! service (the `dyad` command in `cli/` does, to serve them all from one binary).
 
-pub mod cli;
 pub mod clinic;
-pub mod demo;
-pub mod platform;
 
 /// Version of the gateway, reported in session records.
 pub const VERSION: &str = env!("CARGO_PKG_VERSION");

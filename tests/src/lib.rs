@@ -2,12 +2,12 @@
 //! each on its own port and speaking real gRPC, over a real SQLite file in a temporary
 //! directory. Nothing of ours is mocked.
 
-use dyad_gateway::platform::{self, Platform};
+use dyad_cli::platform::{self, Platform};
 use dyad_kit::auth::{Caller, Role};
 use dyad_proto::{assessment, clinic, device, records};
 use tonic::transport::Channel;
 
-pub use dyad_gateway::platform::SERVICES;
+pub use dyad_cli::platform::SERVICES;
 
 /// A running platform and clients for it.
 pub struct Harness {

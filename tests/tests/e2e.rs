@@ -76,13 +76,13 @@ async fn every_service_answers_health() {
     let h = Harness::start().await.unwrap();
     for name in SERVICES {
         let addr = h.platform.addr(name);
-        dyad_gateway::cli::healthcheck(addr, "", std::time::Duration::from_secs(5))
+        dyad_cli::cli::healthcheck(addr, "", std::time::Duration::from_secs(5))
             .await
             .unwrap_or_else(|e| panic!("{name} at {addr}: {e}"));
     }
     // The named service is reported too, and an unknown one is not.
     let addr = h.platform.addr("records");
-    dyad_gateway::cli::healthcheck(
+    dyad_cli::cli::healthcheck(
         addr,
         dyad_proto::service_names::RECORDS,
         std::time::Duration::from_secs(5),
@@ -90,13 +90,9 @@ async fn every_service_answers_health() {
     .await
     .unwrap();
     assert!(
-        dyad_gateway::cli::healthcheck(
-            addr,
-            "dyad.nope.v1.Nope",
-            std::time::Duration::from_secs(5)
-        )
-        .await
-        .is_err()
+        dyad_cli::cli::healthcheck(addr, "dyad.nope.v1.Nope", std::time::Duration::from_secs(5))
+            .await
+            .is_err()
     );
     h.stop().await.unwrap();
 }
@@ -196,6 +192,120 @@ async fn demo_session_runs_end_to_end_through_the_gateway() {
         after - before <= 2,
         "resume wrote {} audit rows",
         after - before
+    );
+    h.stop().await.unwrap();
+}
+
+/// The statistic a researcher runs over what a gateway session stored: a paired t-test of
+/// energy@frequency at 1.5 Hz between the left and right arm of three participants, read by
+/// assessment from records, and the same t computed here from the stored metrics JSON.
+#[tokio::test]
+async fn statistics_over_energy_at_frequency_read_scores_stored_by_a_gateway_session() {
+    let h = Harness::start().await.unwrap();
+    let mut clinic = h.clinic().await.unwrap();
+    let mut rec = h.records().await.unwrap();
+    let mut sessions = Vec::new();
+    for (i, p) in ["Q01", "Q02", "Q03"].into_iter().enumerate() {
+        clinic
+            .enrol_participant(clinician().request(enrol(p, Group::AbleBodied)))
+            .await
+            .unwrap();
+        let session = format!("SQ{i}");
+        let mut req = block(&session, p, 1);
+        req.resonances_hz = vec![1.5];
+        req.seed = 40 + i as u64;
+        let (summary, _) = run(&h, req).await.unwrap();
+        assert_eq!(summary.trials.len(), 2, "one trial per arm");
+        sessions.push(session);
+    }
+
+    // What records holds: assessment's metrics unchanged, the gateway's beside them.
+    let mut per_arm: std::collections::BTreeMap<(String, i32), f64> = Default::default();
+    for (session, participant) in sessions.iter().zip(["Q01", "Q02", "Q03"]) {
+        let trials = rec
+            .list_trials(clinician().request(rpb::ListTrialsRequest {
+                session_id: session.clone(),
+            }))
+            .await
+            .unwrap()
+            .into_inner()
+            .trials;
+        let scores = rec
+            .list_scores(clinician().request(rpb::ListScoresRequest {
+                trial_id: String::new(),
+                session_id: session.clone(),
+            }))
+            .await
+            .unwrap()
+            .into_inner()
+            .scores;
+        assert_eq!((trials.len(), scores.len()), (2, 2));
+        for t in &trials {
+            assert_eq!(t.status, "completed", "from the simulator's summary");
+            assert!(!t.excluded, "exclusion is the score's, not the trial's");
+            let s = scores.iter().find(|s| s.trial_id == t.trial_id).unwrap();
+            let m: serde_json::Value = serde_json::from_str(&s.metrics_json).unwrap();
+            for key in [
+                "energy_at_frequency",
+                "median_frequency",
+                "average_amplitude",
+            ] {
+                assert!(m.get(key).is_some(), "stored metrics lack {key}: {m}");
+            }
+            assert_eq!(m["trial"]["targets_collected"], t.task_score);
+            assert!(m["trial"]["lifted_s"].as_f64().unwrap() > 0.0);
+            let e = m["energy_at_frequency"]["1.5"].as_f64().unwrap();
+            assert!((0.0..=1.0).contains(&e), "{e}");
+            let side = t.conditions.unwrap().side;
+            per_arm.insert((participant.to_string(), side), e);
+        }
+    }
+
+    let mut stats =
+        apb::statistics_client::StatisticsClient::new(h.channel("assessment").await.unwrap());
+    let t = stats
+        .t_test(clinician().request(apb::TTestRequest {
+            data: Some(apb::StudyData {
+                source: Some(apb::study_data::Source::Stored(apb::StoredScores {
+                    session_ids: sessions.clone(),
+                    value: "/energy_at_frequency/1.5".into(),
+                    factors: vec![apb::ConditionFactor::Side as i32],
+                    ..Default::default()
+                })),
+                duplicates: 0,
+            }),
+            factor: "side".into(),
+            levels: vec!["left".into(), "right".into()],
+            paired: true,
+            ..Default::default()
+        }))
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(t.method, "paired");
+    assert_eq!(t.data.unwrap().rows, 6);
+
+    // The same paired t from the stored JSON, computed here.
+    let d: Vec<f64> = ["Q01", "Q02", "Q03"]
+        .iter()
+        .map(|p| {
+            per_arm[&(p.to_string(), Side::Left as i32)]
+                - per_arm[&(p.to_string(), Side::Right as i32)]
+        })
+        .collect();
+    let n = d.len() as f64;
+    let mean = d.iter().sum::<f64>() / n;
+    let sd = (d.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
+    let t_here = mean / (sd / n.sqrt());
+    assert!(
+        (t.mean_difference - mean).abs() < 1e-12,
+        "{} vs {mean}",
+        t.mean_difference
+    );
+    assert!(
+        (t.t - t_here).abs() < 1e-9 * t_here.abs().max(1.0),
+        "{} vs {t_here}",
+        t.t
     );
     h.stop().await.unwrap();
 }

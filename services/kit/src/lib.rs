@@ -3,15 +3,19 @@
 //! - [`error`]: the closed error enum every domain error maps into, and its gRPC codes;
 //! - [`auth`]: the caller's pseudonymous actor id and role, read from request metadata;
 //! - [`server`]: bootstrap of a gRPC server with health, reflection and bounded limits;
-//! - [`telemetry`]: structured logging setup;
+//! - [`telemetry`]: structured logging setup (stderr, a log file, or off);
+//! - [`progress`]: a progress bar on stderr for long commands;
 //! - [`deadline`]: passing a request's remaining deadline downstream;
 //! - [`client`]: lazily connected, bounded channels between services;
+//! - [`records`]: the typed records client the gateway and assessment share;
 //! - [`rng`], [`time`]: seeded choices and timestamps without extra crates.
 
 pub mod auth;
 pub mod client;
 pub mod deadline;
 pub mod error;
+pub mod progress;
+pub mod records;
 pub mod rng;
 pub mod server;
 pub mod telemetry;

@@ -44,7 +44,7 @@ impl Default for Limits {
 /// `service_name`, with the platform's message-size limits, health and reflection: the tail
 /// every service's `serve` shares. Expands to the future of [`serve`]; `.await` it.
 ///
-/// ```ignore
+/// ```text
 /// dyad_kit::serve_service!(listener, NAME, pb::gait_server::GaitServer::new(svc), limits, shutdown).await
 /// ```
 #[macro_export]

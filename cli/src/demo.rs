@@ -6,8 +6,12 @@ use std::path::PathBuf;
 use dyad_kit::auth::{Caller, Role};
 use dyad_proto::clinic::v1 as pb;
 use dyad_proto::common::v1::{ArmRole, Group, Side};
+use dyad_proto::names::Named;
 
 use crate::platform;
+
+/// The demo's log file, in its data directory.
+pub const LOG_FILE: &str = "dyad.log";
 
 /// What the demo runs.
 #[derive(Debug, Clone)]
@@ -31,35 +35,24 @@ pub fn demo_caller() -> Caller {
     }
 }
 
-fn side_name(v: i32) -> &'static str {
-    match Side::try_from(v) {
-        Ok(Side::Left) => "left",
-        Ok(Side::Right) => "right",
-        _ => "?",
+/// An arm as the table shows it: its side, and its role when it has one ("left (paretic)").
+fn arm_label(side: i32, role: i32) -> String {
+    match ArmRole::try_from(role) {
+        Ok(ArmRole::Unaffected) => Side::name_of(side).to_string(),
+        _ => format!("{} ({})", Side::name_of(side), ArmRole::name_of(role)),
     }
 }
 
-fn role_name(v: i32) -> &'static str {
-    match ArmRole::try_from(v) {
-        Ok(ArmRole::Paretic) => "paretic",
-        Ok(ArmRole::Nonparetic) => "nonparetic",
-        Ok(ArmRole::Unaffected) => "",
-        _ => "?",
-    }
-}
-
-/// Writes the session table: trial, arm, resonance, energy@resonance, score.
+/// Writes the session table: trial, arm, resonance, energy@resonance (the QADR score) and
+/// the task's own score (targets collected).
 pub fn write_table(out: &mut impl Write, s: &pb::SessionSummary) -> std::io::Result<()> {
     writeln!(
         out,
         "{:<22} {:<16} {:>12} {:>17} {:>6}  note",
-        "trial", "arm", "resonance_hz", "energy@resonance", "score"
+        "trial", "arm", "resonance_hz", "energy@resonance", "task_score"
     )?;
     for t in &s.trials {
-        let arm = match role_name(t.arm_role) {
-            "" => side_name(t.side).to_string(),
-            r => format!("{} ({r})", side_name(t.side)),
-        };
+        let arm = arm_label(t.side, t.arm_role);
         let note = if t.excluded {
             format!("excluded: {}", t.exclusion_reason)
         } else {
@@ -84,7 +77,7 @@ pub fn write_condition_means(out: &mut impl Write, s: &pb::SessionSummary) -> st
     writeln!(out, "\nmean energy@resonance (scored trials)")?;
     write!(out, "{:>12}", "resonance_hz")?;
     for side in arms {
-        write!(out, " {:>16}", side_name(side as i32))?;
+        write!(out, " {:>16}", side.name())?;
     }
     writeln!(out)?;
     for f in resonances {
@@ -169,21 +162,32 @@ async fn drive(p: &platform::Platform, opts: &DemoOptions) -> anyhow::Result<pb:
         }))
         .await?
         .into_inner();
+    stdout.flush()?;
+    let mut bar: Option<dyad_kit::progress::Bar> = None;
     while let Some(ev) = events.message().await? {
         match ev.event {
             Some(pb::session_event::Event::TrialStored(t)) => {
-                writeln!(
-                    stdout,
-                    "[{:>2}/{}] stored trial {} ({} arm, {:.2} Hz)",
-                    ev.done,
-                    ev.total,
+                let bar = bar.get_or_insert_with(|| {
+                    dyad_kit::progress::Bar::new(u64::from(ev.total), "trials")
+                });
+                let note = format!(
+                    "{} ({} arm, {:.2} Hz)",
                     t.trial_id,
-                    side_name(t.side),
+                    Side::name_of(t.side),
                     t.resonance_hz
-                )?;
-                stdout.flush()?;
+                );
+                if bar.is_drawn() {
+                    bar.set(u64::from(ev.done), &note);
+                } else {
+                    // Off a terminal, one line per trial, for scripts that follow it.
+                    writeln!(stdout, "[{:>2}/{}] stored trial {note}", ev.done, ev.total)?;
+                    stdout.flush()?;
+                }
             }
             Some(pb::session_event::Event::Summary(s)) => {
+                if let Some(b) = bar.as_mut() {
+                    b.finish();
+                }
                 writeln!(
                     stdout,
                     "\nsession {} {}: {} trials",

@@ -8,7 +8,9 @@ use clap::{Parser, Subcommand, ValueEnum};
 use dyad_kit::server::Limits;
 use dyad_proto::common::v1::Group;
 
-use crate::{clinic, demo, platform};
+use crate::demo;
+use crate::platform::{self, Service};
+use dyad_gateway::clinic;
 
 #[derive(Debug, Parser)]
 #[command(
@@ -17,34 +19,12 @@ use crate::{clinic, demo, platform};
     about = "Dyad: robot-assisted rehabilitation research platform"
 )]
 pub struct Cli {
+    /// Log to the terminal (stderr). Servers always do; `demo` logs to DIR/dyad.log and the
+    /// other commands log nothing unless this, DYAD_LOG or RUST_LOG is set.
+    #[arg(long, short = 'v', global = true)]
+    pub verbose: bool,
     #[command(subcommand)]
     pub command: Command,
-}
-
-#[derive(Debug, Clone, Copy, ValueEnum)]
-pub enum Service {
-    DeviceSim,
-    Records,
-    Assessment,
-    CommsTrainer,
-    TaskLibrary,
-    Gait,
-    Gateway,
-}
-
-impl Service {
-    /// The name `dyad serve` takes, as in [`platform::SERVICES`].
-    pub fn name(self) -> &'static str {
-        match self {
-            Service::DeviceSim => "device-sim",
-            Service::Records => "records",
-            Service::Assessment => "assessment",
-            Service::CommsTrainer => "comms-trainer",
-            Service::TaskLibrary => "task-library",
-            Service::Gait => "gait",
-            Service::Gateway => "gateway",
-        }
-    }
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -95,7 +75,8 @@ pub enum Command {
         limits: Limits,
     },
     /// Start the platform, run a demo clinic session for a simulated participant, print the
-    /// session table and keep the records in DIR/records.db.
+    /// session table and keep the records in DIR/records.db (the services' logs go to
+    /// DIR/dyad.log; --verbose shows them instead).
     Demo {
         #[arg(long, default_value = "demo-data")]
         data_dir: PathBuf,
@@ -105,7 +86,8 @@ pub enum Command {
         #[arg(long, value_enum, default_value = "able-bodied")]
         group: GroupArg,
         /// UE-FMA total (0-66) of a simulated stroke survivor.
-        #[arg(long, default_value_t = 40, value_parser = clap::value_parser!(u32).range(0..=66))]
+        #[arg(long, default_value_t = 40,
+            value_parser = clap::value_parser!(u32).range(0..=i64::from(dyad_proto::study::MAX_UE_FMA)))]
         fma: u32,
         /// Repetitions of each (resonance, arm) condition.
         #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u32).range(1..=10))]
@@ -141,11 +123,31 @@ pub enum Command {
 /// Entry point of the `dyad` binary.
 pub fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
-    dyad_kit::telemetry::init();
+    init_logs(&cli)?;
     let rt = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()?;
     rt.block_on(run(cli.command))
+}
+
+/// Where each command's logs go (see [`dyad_kit::telemetry`]).
+fn init_logs(cli: &Cli) -> anyhow::Result<()> {
+    use dyad_kit::telemetry::{Sink, init_to, requested_filter};
+    let to_terminal = cli.verbose || requested_filter().is_some();
+    match &cli.command {
+        Command::Serve { .. } | Command::Up { .. } => init_to(Sink::Stderr)?,
+        _ if to_terminal => init_to(Sink::Stderr)?,
+        Command::Demo { data_dir, .. } => {
+            std::fs::create_dir_all(data_dir).map_err(|e| {
+                anyhow::anyhow!("cannot create data dir {}: {e}", data_dir.display())
+            })?;
+            let log = data_dir.join(demo::LOG_FILE);
+            init_to(Sink::File(&log))
+                .map_err(|e| anyhow::anyhow!("cannot open log file {}: {e}", log.display()))?;
+        }
+        _ => init_to(Sink::Off)?,
+    }
+    Ok(())
 }
 
 async fn run(cmd: Command) -> anyhow::Result<()> {
@@ -159,41 +161,20 @@ async fn run(cmd: Command) -> anyhow::Result<()> {
             assessment_addr,
             limits,
         } => {
-            let addr = addr.unwrap_or_else(|| {
-                SocketAddr::from(([127, 0, 0, 1], platform::default_port(service.name())))
-            });
+            let addr =
+                addr.unwrap_or_else(|| SocketAddr::from(([127, 0, 0, 1], service.default_port())));
             let listener = dyad_kit::server::bind(addr).await?;
-            let sd = dyad_kit::server::shutdown_signal();
-            match service {
-                Service::DeviceSim => dyad_device_sim::serve(listener, &limits, sd).await,
-                Service::Records => {
-                    std::fs::create_dir_all(&data_dir)?;
-                    dyad_records::serve(listener, &data_dir.join("records.db"), &limits, sd).await
-                }
-                Service::Assessment => {
-                    let cfg = dyad_assessment::Config {
-                        records_addr: Some(records_addr),
-                    };
-                    dyad_assessment::serve(listener, &cfg, &limits, sd).await
-                }
-                Service::CommsTrainer => dyad_comms_trainer::serve(listener, &limits, sd).await,
-                Service::TaskLibrary => {
-                    std::fs::create_dir_all(&data_dir)?;
-                    dyad_task_library::serve(listener, &data_dir, &limits, sd).await
-                }
-                Service::Gait => {
-                    std::fs::create_dir_all(&data_dir)?;
-                    dyad_gait::serve(listener, &data_dir, &limits, sd).await
-                }
-                Service::Gateway => {
-                    let down = clinic::Downstream {
-                        device: device_addr,
-                        records: records_addr,
-                        assessment: assessment_addr,
-                    };
-                    clinic::serve(listener, down, &limits, sd).await
-                }
-            }
+            let ctx = platform::Context {
+                data_dir,
+                down: clinic::Downstream {
+                    device: device_addr,
+                    records: records_addr,
+                    assessment: assessment_addr,
+                },
+            };
+            service
+                .serve(listener, &ctx, &limits, dyad_kit::server::shutdown_signal())
+                .await
         }
         Command::Up {
             data_dir,

@@ -3,7 +3,7 @@
 use std::process::ExitCode;
 
 fn main() -> ExitCode {
-    match dyad_gateway::cli::main() {
+    match dyad_cli::cli::main() {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             // The chain of causes, one line, without a backtrace: these are users' errors

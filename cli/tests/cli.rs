@@ -75,6 +75,26 @@ async fn demo_prints_the_table_and_a_second_run_keeps_the_first() {
         .collect();
     assert_eq!(rows.len(), 8, "{out}");
     assert!(dir.path().join("records.db").exists());
+    // The terminal gets the table, not the services' logs: those go to DIR/dyad.log.
+    let log_line = |l: &&str| {
+        [" INFO ", " WARN ", " ERROR ", " DEBUG "]
+            .iter()
+            .any(|lvl| l.contains(lvl))
+            || l.contains("dyad_")
+    };
+    let noisy: Vec<&str> = out.lines().filter(log_line).collect();
+    assert!(noisy.is_empty(), "log lines on stdout: {noisy:?}");
+    let log = std::fs::read_to_string(dir.path().join("dyad.log")).expect("DIR/dyad.log");
+    assert!(
+        log.lines()
+            .any(|l| l.contains(" INFO ") && l.contains("serving")),
+        "the services log to DIR/dyad.log: {log}"
+    );
+    let err = String::from_utf8_lossy(&first.stderr);
+    assert!(
+        !err.lines().any(|l| log_line(&l)),
+        "log lines on stderr: {err}"
+    );
 
     let second = demo(dir.path(), &["--repetitions", "1", "--seed", "2"]);
     assert!(
@@ -237,7 +257,7 @@ impl Drop for KillOnDrop {
 #[test]
 fn every_service_serves_alone_and_answers_healthcheck() {
     let dir = tempfile::tempdir().unwrap();
-    for service in dyad_gateway::platform::SERVICES {
+    for service in dyad_cli::platform::SERVICES {
         // A free port: bind, read it, release it for the server.
         let port = std::net::TcpListener::bind("127.0.0.1:0")
             .unwrap()

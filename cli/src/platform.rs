@@ -1,0 +1,267 @@
+//! The whole platform in one process: every service on its own loopback port, speaking real
+//! gRPC to each other. Used by `dyad up`, `dyad demo` and the end-to-end tests.
+
+use std::collections::BTreeMap;
+use std::net::{IpAddr, Ipv4Addr, SocketAddr};
+use std::path::PathBuf;
+
+use dyad_kit::server::Limits;
+use tokio::sync::watch;
+use tokio::task::JoinHandle;
+
+use dyad_gateway::clinic::Downstream;
+use std::future::Future;
+use tokio::net::TcpListener;
+
+/// The services of the platform, in port order: with a base port P (default 50051 for
+/// `dyad serve`), service i listens on P + i. This is the one dispatch table: `dyad serve`,
+/// `dyad up`, the demo and the end-to-end tests all start services through [`Service::serve`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Service {
+    Gateway,
+    DeviceSim,
+    Records,
+    Assessment,
+    CommsTrainer,
+    TaskLibrary,
+    Gait,
+}
+
+impl Service {
+    /// Every service, in port order.
+    pub const ALL: [Service; 7] = [
+        Service::Gateway,
+        Service::DeviceSim,
+        Service::Records,
+        Service::Assessment,
+        Service::CommsTrainer,
+        Service::TaskLibrary,
+        Service::Gait,
+    ];
+
+    /// The name `dyad serve` takes and `dyad up` prints.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Service::Gateway => "gateway",
+            Service::DeviceSim => "device-sim",
+            Service::Records => "records",
+            Service::Assessment => "assessment",
+            Service::CommsTrainer => "comms-trainer",
+            Service::TaskLibrary => "task-library",
+            Service::Gait => "gait",
+        }
+    }
+
+    /// The service called `name`.
+    pub fn from_name(name: &str) -> Option<Service> {
+        Service::ALL.into_iter().find(|s| s.name() == name)
+    }
+
+    /// The conventional port: 50051 + the service's place in [`Service::ALL`].
+    pub const fn default_port(self) -> u16 {
+        50051 + self as u16
+    }
+
+    /// Serves this service on `listener` until `shutdown` resolves. Services that keep data
+    /// keep it in `ctx.data_dir` (created if missing); the gateway and assessment reach the
+    /// services they call at `ctx.down`.
+    pub async fn serve(
+        self,
+        listener: TcpListener,
+        ctx: &Context,
+        limits: &Limits,
+        shutdown: impl Future<Output = ()> + Send,
+    ) -> anyhow::Result<()> {
+        let dir = ctx.data_dir.as_path();
+        if matches!(
+            self,
+            Service::Records | Service::TaskLibrary | Service::Gait
+        ) {
+            std::fs::create_dir_all(dir)
+                .map_err(|e| anyhow::anyhow!("cannot create data dir {}: {e}", dir.display()))?;
+        }
+        match self {
+            Service::DeviceSim => dyad_device_sim::serve(listener, limits, shutdown).await,
+            Service::Records => {
+                dyad_records::serve(listener, &dir.join(RECORDS_DB), limits, shutdown).await
+            }
+            Service::Assessment => {
+                let cfg = dyad_assessment::Config {
+                    records_addr: Some(ctx.down.records),
+                };
+                dyad_assessment::serve(listener, &cfg, limits, shutdown).await
+            }
+            Service::CommsTrainer => dyad_comms_trainer::serve(listener, limits, shutdown).await,
+            Service::TaskLibrary => dyad_task_library::serve(listener, dir, limits, shutdown).await,
+            Service::Gait => dyad_gait::serve(listener, dir, limits, shutdown).await,
+            Service::Gateway => {
+                dyad_gateway::clinic::serve(listener, ctx.down, limits, shutdown).await
+            }
+        }
+    }
+}
+
+impl clap::ValueEnum for Service {
+    fn value_variants<'a>() -> &'a [Self] {
+        &Service::ALL
+    }
+
+    fn to_possible_value(&self) -> Option<clap::builder::PossibleValue> {
+        Some(clap::builder::PossibleValue::new(self.name()))
+    }
+}
+
+/// The names of every service, in port order (as [`Service::ALL`]).
+pub const SERVICES: [&str; 7] = {
+    let mut names = [""; 7];
+    let mut i = 0;
+    while i < names.len() {
+        names[i] = Service::ALL[i].name();
+        i += 1;
+    }
+    names
+};
+
+/// The records database's file name inside the data directory.
+pub const RECORDS_DB: &str = "records.db";
+
+/// What a service needs beside its listener: where its data lives and where the services it
+/// calls listen.
+#[derive(Debug, Clone)]
+pub struct Context {
+    pub data_dir: PathBuf,
+    pub down: Downstream,
+}
+
+/// How to start the platform.
+#[derive(Debug, Clone)]
+pub struct Config {
+    /// Directory of the records database (`records.db`); created if missing.
+    pub data_dir: PathBuf,
+    /// Address to bind every service to; ports are chosen by the OS unless `base_port` is set.
+    pub host: IpAddr,
+    /// When non-zero, service i listens on `base_port + i` in the order of [`SERVICES`].
+    pub base_port: u16,
+    pub limits: Limits,
+}
+
+impl Config {
+    pub fn loopback(data_dir: impl Into<PathBuf>) -> Self {
+        Config {
+            data_dir: data_dir.into(),
+            host: IpAddr::V4(Ipv4Addr::LOCALHOST),
+            base_port: 0,
+            limits: Limits::default(),
+        }
+    }
+}
+
+/// A running platform. Dropping it without [`Platform::stop`] aborts the servers.
+pub struct Platform {
+    /// Address of each service, keyed by its [`SERVICES`] name.
+    pub addrs: BTreeMap<&'static str, SocketAddr>,
+    /// Path of the records database.
+    pub records_db: PathBuf,
+    stop: watch::Sender<bool>,
+    tasks: Vec<(&'static str, JoinHandle<anyhow::Result<()>>)>,
+}
+
+impl Platform {
+    pub fn addr(&self, service: &str) -> SocketAddr {
+        self.addrs[service]
+    }
+
+    /// `http://host:port` of a service, for clients.
+    pub fn url(&self, service: &str) -> String {
+        format!("http://{}", self.addr(service))
+    }
+
+    /// Stops every service gracefully and reports the first failure.
+    pub async fn stop(mut self) -> anyhow::Result<()> {
+        let _ = self.stop.send(true);
+        let mut first = Ok(());
+        for (name, t) in self.tasks.drain(..) {
+            let r = match t.await {
+                Ok(r) => r,
+                Err(e) => Err(anyhow::anyhow!("{name} panicked: {e}")),
+            };
+            if let (Err(e), true) = (r, first.is_ok()) {
+                first = Err(e.context(format!("service {name} failed")));
+            }
+        }
+        first
+    }
+
+    /// Resolves when any service stops on its own (a failure), with its error.
+    pub async fn wait_any(&mut self) -> anyhow::Result<()> {
+        let (i, r) = {
+            let futs = self.tasks.iter_mut().map(|(_, t)| t);
+            let (r, i, _) = futures_util::future::select_all(futs).await;
+            (i, r)
+        };
+        let (name, _) = self.tasks.remove(i);
+        match r {
+            Ok(Ok(())) => Err(anyhow::anyhow!("service {name} stopped")),
+            Ok(Err(e)) => Err(e.context(format!("service {name} failed"))),
+            Err(e) => Err(anyhow::anyhow!("service {name} panicked: {e}")),
+        }
+    }
+}
+
+impl Drop for Platform {
+    fn drop(&mut self) {
+        for (_, t) in &self.tasks {
+            t.abort();
+        }
+    }
+}
+
+/// Starts every service. Listeners are bound before any server runs, so clients may
+/// connect as soon as this returns.
+pub async fn start(cfg: Config) -> anyhow::Result<Platform> {
+    std::fs::create_dir_all(&cfg.data_dir)
+        .map_err(|e| anyhow::anyhow!("cannot create data dir {}: {e}", cfg.data_dir.display()))?;
+    let mut listeners = Vec::new();
+    let mut addrs = BTreeMap::new();
+    for service in Service::ALL {
+        let port = if cfg.base_port == 0 {
+            0
+        } else {
+            cfg.base_port + service as u16
+        };
+        let l = dyad_kit::server::bind(SocketAddr::new(cfg.host, port)).await?;
+        addrs.insert(service.name(), l.local_addr()?);
+        listeners.push((service, l));
+    }
+    let (stop, rx) = watch::channel(false);
+    let records_db = cfg.data_dir.join(RECORDS_DB);
+    // Open the database before serving so a bad data dir fails start-up, not the first call.
+    dyad_records::Store::open(&records_db).await?.close().await;
+    let ctx = Context {
+        data_dir: cfg.data_dir.clone(),
+        down: Downstream {
+            device: addrs[Service::DeviceSim.name()],
+            records: addrs[Service::Records.name()],
+            assessment: addrs[Service::Assessment.name()],
+        },
+    };
+    let mut tasks: Vec<(&'static str, JoinHandle<anyhow::Result<()>>)> = Vec::new();
+    for (service, listener) in listeners {
+        let limits = cfg.limits.clone();
+        let ctx = ctx.clone();
+        let mut rx = rx.clone();
+        let task = tokio::spawn(async move {
+            let shutdown = async move {
+                let _ = rx.wait_for(|s| *s).await;
+            };
+            service.serve(listener, &ctx, &limits, shutdown).await
+        });
+        tasks.push((service.name(), task));
+    }
+    Ok(Platform {
+        addrs,
+        records_db,
+        stop,
+        tasks,
+    })
+}
