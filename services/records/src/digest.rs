@@ -126,100 +126,39 @@ mod tests {
     /// The digests stored before the domain types existed hash the request message itself
     /// (output-only fields cleared); a record converted to the domain type and back must hash
     /// the same, field for field, or a repeat of an old record would become ALREADY_EXISTS.
+    /// The records are the service tests' own, with every field that is left at its default
+    /// there set here (a default is not encoded, so a lost field would go unseen).
     #[test]
     fn digests_are_those_of_the_request_messages() {
-        use dyad_proto::common::v1 as common;
+        use crate::tests as fixtures;
         fn request_digest(m: &impl Message) -> String {
             format!("{:016x}", fnv1a64(&m.encode_to_vec()))
         }
-        // Every field set to a value other than its default.
-        let p = pb::Participant {
-            participant_id: "P1".into(),
-            code: "S07".into(),
-            age: 61,
-            sex: "female".into(),
-            dominant_hand: common::Side::Right as i32,
-            affected_side: common::Side::Left as i32,
-            years_since_stroke: 4.5,
-            group: common::Group::Stroke as i32,
-            created_at: String::new(),
-        };
+        let p = fixtures::participant("P1", "S07");
         let decoded = model::Participant::try_from(p.clone()).expect("valid enums");
         assert_eq!(participant(&decoded), request_digest(&p));
 
         let a = pb::ClinicalAssessment {
-            assessment_id: "A1".into(),
-            participant_id: "P1".into(),
-            assessed_on: "2025-03-04".into(),
-            ue_fma_total: 38,
-            ue_fma_arm: 24,
-            knee_to_nose_left_s: 7.25,
             knee_to_nose_right_s: 0.5,
+            ..fixtures::assessment("A1", "P1", "2025-03-04")
         };
         assert_eq!(assessment(&a.clone().into()), request_digest(&a));
 
-        let s = pb::Session {
-            session_id: "S1".into(),
-            participant_id: "P1".into(),
-            protocol: "stroke".into(),
-            status: String::new(),
-            created_at: String::new(),
-        };
+        let s = fixtures::session("S1", "P1");
         assert_eq!(session(&s.clone().into()), request_digest(&s));
 
         let t = pb::Trial {
-            trial_id: "T1".into(),
-            session_id: "S1".into(),
-            ordinal: 3,
-            conditions: Some(common::TrialConditions {
-                task: common::Task::BallInBowl as i32,
-                resonance_hz: 1.5,
-                haptics: true,
-                ball: common::BallMotion::Moving as i32,
-                side: common::Side::Left as i32,
-                arm_role: common::ArmRole::Paretic as i32,
-                loading_fraction: 0.35,
-                duration_s: 30.0,
-            }),
-            status: "completed".into(),
             excluded: true,
             exclusion_reason: "lost grip".into(),
-            series: Some(common::TimeSeries {
-                sample_rate_hz: 20.0,
-                start_time_s: 0.05,
-                channels: vec![
-                    common::Channel {
-                        name: "fx".into(),
-                        unit: "N".into(),
-                        values: vec![-0.0, 5e-324, 1.0 / 3.0],
-                    },
-                    common::Channel {
-                        name: "lifted".into(),
-                        unit: "1".into(),
-                        values: vec![1.0, 0.0, 1.0],
-                    },
-                ],
-            }),
-            config_json: r#"{"h": 0.111}"#.into(),
-            seed: u64::MAX - 6,
-            created_at: String::new(),
-            task_score: 17,
+            ..fixtures::trial("T1", "S1", 3)
         };
         let decoded = model::Trial::try_from(t.clone()).expect("conditions and series set");
         assert_eq!(trial(&decoded), request_digest(&t));
 
         let sc = pb::Score {
-            score_id: "SC1".into(),
-            trial_id: "T1".into(),
-            method: "standard".into(),
-            parameters_json: r#"{"w_f": 0.6}"#.into(),
-            code_version: "0.1.0".into(),
-            energy_at_resonance: 0.4321,
-            valid_seconds: 22.5,
             excluded: true,
             exclusion_reason: "short".into(),
-            metrics_json: r#"{"median_frequency": 1.7}"#.into(),
-            created_at: String::new(),
+            ..fixtures::score("SC1", "T1")
         };
         assert_eq!(score(&sc.clone().into()), request_digest(&sc));
     }

@@ -51,7 +51,7 @@ fn admin() -> Caller {
     }
 }
 
-fn participant(id: &str, code: &str) -> pb::Participant {
+pub(crate) fn participant(id: &str, code: &str) -> pb::Participant {
     pb::Participant {
         participant_id: id.into(),
         code: code.into(),
@@ -65,7 +65,7 @@ fn participant(id: &str, code: &str) -> pb::Participant {
     }
 }
 
-fn assessment(id: &str, pid: &str, on: &str) -> pb::ClinicalAssessment {
+pub(crate) fn assessment(id: &str, pid: &str, on: &str) -> pb::ClinicalAssessment {
     pb::ClinicalAssessment {
         assessment_id: id.into(),
         participant_id: pid.into(),
@@ -77,7 +77,7 @@ fn assessment(id: &str, pid: &str, on: &str) -> pb::ClinicalAssessment {
     }
 }
 
-fn session(id: &str, pid: &str) -> pb::Session {
+pub(crate) fn session(id: &str, pid: &str) -> pb::Session {
     pb::Session {
         session_id: id.into(),
         participant_id: pid.into(),
@@ -124,7 +124,7 @@ fn series(n: usize) -> common::TimeSeries {
     }
 }
 
-fn trial(id: &str, sid: &str, ordinal: u32) -> pb::Trial {
+pub(crate) fn trial(id: &str, sid: &str, ordinal: u32) -> pb::Trial {
     pb::Trial {
         trial_id: id.into(),
         session_id: sid.into(),
@@ -151,7 +151,7 @@ fn trial(id: &str, sid: &str, ordinal: u32) -> pb::Trial {
     }
 }
 
-fn score(id: &str, tid: &str) -> pb::Score {
+pub(crate) fn score(id: &str, tid: &str) -> pb::Score {
     pb::Score {
         score_id: id.into(),
         trial_id: tid.into(),

@@ -6,9 +6,8 @@ use sqlx::sqlite::{SqliteConnection, SqliteRow};
 use tracing::info;
 
 use super::Store;
-use super::create::{Create, Parent};
-use super::participants::PARTICIPANT_EXISTS;
-use super::rows::{db, get, get_u32, require_by_key, require_exists};
+use super::create::{Create, Kind, Parent, stored};
+use super::rows::{PARTICIPANT, db, get, get_u32, require_exists};
 use crate::model::{Assessment, Stored};
 use crate::{digest, validate};
 
@@ -33,42 +32,29 @@ fn assessment_from_row(row: &SqliteRow) -> Result<Assessment> {
 
 impl Create for Assessment {
     type Record = Assessment;
-    const KIND: &'static str = "assessment";
-    const ACTION: &'static str = "record_assessment";
-    const ENTITY: &'static str = "clinical_assessment";
-    const DIGEST_SQL: &'static str =
-        "SELECT digest FROM clinical_assessments WHERE assessment_id = ?";
+    const KIND: Kind<Self> = Kind {
+        name: "assessment",
+        action: "record_assessment",
+        entity: "clinical_assessment",
+        digest_sql: "SELECT digest FROM clinical_assessments WHERE assessment_id = ?",
+        validate: validate::assessment,
+        digest: digest::assessment,
+    };
 
-    fn validate(&self) -> Result<()> {
-        validate::assessment(self)
-    }
-    fn digest(&self) -> String {
-        digest::assessment(self)
-    }
-    fn id(&self) -> &str {
-        &self.assessment_id
-    }
-    fn parent(&self) -> Option<Parent<'_>> {
-        Some(Parent {
-            kind: "participant",
-            exists_sql: PARTICIPANT_EXISTS,
-            id: &self.participant_id,
-        })
+    fn keys(&self) -> (&str, Option<Parent<'_>>) {
+        (
+            &self.assessment_id,
+            Some(PARTICIPANT.of(&self.participant_id)),
+        )
     }
 
     async fn repeat(&self, conn: &mut SqliteConnection) -> Result<Assessment> {
-        require_by_key(
-            conn,
-            concat!(
-                "SELECT ",
-                assessment_columns!(),
-                " FROM clinical_assessments WHERE assessment_id = ?"
-            ),
-            "assessment",
-            &self.assessment_id,
-            assessment_from_row,
-        )
-        .await
+        let select = concat!(
+            "SELECT ",
+            assessment_columns!(),
+            " FROM clinical_assessments WHERE assessment_id = ?"
+        );
+        stored(conn, self, select, assessment_from_row).await
     }
 
     async fn insert(&self, conn: &mut SqliteConnection, digest: &str) -> Result<Assessment> {
@@ -110,14 +96,7 @@ impl Store {
 
     /// A participant's assessments, oldest first (by date assessed, then by recording order).
     pub async fn list_assessments(&self, participant_id: &str) -> Result<Vec<Assessment>> {
-        require_exists(
-            &self.pool,
-            "participant_id",
-            "participant",
-            PARTICIPANT_EXISTS,
-            participant_id,
-        )
-        .await?;
+        require_exists(&self.pool, PARTICIPANT, participant_id).await?;
         let rows = sqlx::query(concat!(
             "SELECT ",
             assessment_columns!(),

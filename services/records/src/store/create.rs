@@ -15,42 +15,48 @@
 
 use dyad_kit::auth::Caller;
 use dyad_kit::{Error, Result};
-use sqlx::sqlite::SqliteConnection;
+use sqlx::sqlite::{SqliteConnection, SqliteRow};
 
-use super::rows::{db, exists};
+use super::rows::{ParentKind, db, exists, require_by_key};
 use super::{Store, audit};
 use crate::model::Stored;
 
+impl ParentKind {
+    /// The parent with this id.
+    pub fn of(self, id: &str) -> Parent<'_> {
+        Parent { kind: self, id }
+    }
+}
+
 /// A record that must exist before a child is created under it.
 pub(super) struct Parent<'a> {
-    /// Its kind, as NOT_FOUND names it ("participant").
-    pub kind: &'static str,
-    /// `SELECT 1 FROM <its table> WHERE <its id> = ?`.
-    pub exists_sql: &'static str,
-    pub id: &'a str,
+    kind: ParentKind,
+    id: &'a str,
+}
+
+/// The fixed facts of one kind of record.
+pub(super) struct Kind<T> {
+    /// As ALREADY_EXISTS names it ("assessment").
+    pub name: &'static str,
+    /// The audit row's action ("record_assessment") and entity ("clinical_assessment").
+    pub action: &'static str,
+    pub entity: &'static str,
+    /// `SELECT digest FROM <table> WHERE <id> = ?`.
+    pub digest_sql: &'static str,
+    /// The checks of [`crate::validate`] (INVALID_ARGUMENT naming the field).
+    pub validate: fn(&T) -> Result<()>,
+    /// The idempotency digest of [`crate::digest`].
+    pub digest: fn(&T) -> String,
 }
 
 /// What one kind of record brings to [`Store::create`].
-pub(super) trait Create: Sync {
+pub(super) trait Create: Sync + Sized {
     /// What the create returns (the stored record, or a reference to it).
     type Record: Send;
-    /// The kind, as ALREADY_EXISTS names it ("participant", "assessment").
-    const KIND: &'static str;
-    /// The audit row's action ("create_participant") and entity ("clinical_assessment").
-    const ACTION: &'static str;
-    const ENTITY: &'static str;
-    /// `SELECT digest FROM <table> WHERE <id> = ?`.
-    const DIGEST_SQL: &'static str;
+    const KIND: Kind<Self>;
 
-    /// The request checks; INVALID_ARGUMENT naming the field.
-    fn validate(&self) -> Result<()>;
-    /// The idempotency digest.
-    fn digest(&self) -> String;
-    /// The client-chosen id.
-    fn id(&self) -> &str;
-    /// The parent that must exist, if any.
-    fn parent(&self) -> Option<Parent<'_>>;
-
+    /// The client-chosen id, and the parent that must exist (if any).
+    fn keys(&self) -> (&str, Option<Parent<'_>>);
     /// Refuses a record whose other unique key (not the id) is already taken.
     async fn check_unique(&self, _conn: &mut SqliteConnection) -> Result<()> {
         Ok(())
@@ -63,6 +69,17 @@ pub(super) trait Create: Sync {
     fn log_created(&self, caller: &Caller);
 }
 
+/// The stored record `select` (a `SELECT ... WHERE <id> = ?`) finds under `new`'s id: what
+/// a repeat of `new` returns.
+pub(super) async fn stored<T: Create, R>(
+    conn: &mut SqliteConnection,
+    new: &T,
+    select: &str,
+    from_row: fn(&SqliteRow) -> Result<R>,
+) -> Result<R> {
+    require_by_key(conn, select, T::KIND.name, new.keys().0, from_row).await
+}
+
 impl Store {
     /// Creates `new`, or returns it as stored when this is an idempotent repeat.
     pub(super) async fn create<T: Create>(
@@ -70,12 +87,13 @@ impl Store {
         caller: &Caller,
         new: &T,
     ) -> Result<Stored<T::Record>> {
-        new.validate()?;
-        let digest = new.digest();
-        let id = new.id();
+        let kind = &T::KIND;
+        (kind.validate)(new)?;
+        let digest = (kind.digest)(new);
+        let (id, parent) = new.keys();
         let mut tx = self.begin_write().await?;
 
-        let stored: Option<String> = sqlx::query_scalar(T::DIGEST_SQL)
+        let stored: Option<String> = sqlx::query_scalar(kind.digest_sql)
             .bind(id)
             .fetch_optional(tx.conn())
             .await
@@ -90,20 +108,20 @@ impl Store {
             Some(_) => {
                 return Err(Error::AlreadyExists(format!(
                     "{} {id:?} already exists with different content",
-                    T::KIND
+                    kind.name
                 )));
             }
             None => {}
         }
-        if let Some(parent) = new.parent()
-            && !exists(tx.conn(), parent.exists_sql, parent.id).await?
+        if let Some(p) = parent
+            && !exists(tx.conn(), p.kind.exists_sql, p.id).await?
         {
-            return Err(Error::not_found(parent.kind, parent.id));
+            return Err(Error::not_found(p.kind.name, p.id));
         }
         new.check_unique(tx.conn()).await?;
 
         let record = new.insert(tx.conn(), &digest).await?;
-        audit::write(tx.conn(), caller, T::ACTION, T::ENTITY, id).await?;
+        audit::write(tx.conn(), caller, kind.action, kind.entity, id).await?;
         tx.commit().await?;
         new.log_created(caller);
         Ok(Stored {

@@ -7,13 +7,10 @@ use sqlx::sqlite::{SqliteConnection, SqliteRow};
 use tracing::info;
 
 use super::Store;
-use super::create::{Create, Parent};
+use super::create::{Create, Kind, Parent, stored};
 use super::rows::{db, exists, get, get_u32, require_by_key, stored_enum};
 use crate::model::{Group, Participant, Side, Stored};
 use crate::{digest, validate};
-
-/// The parent check of everything a participant owns.
-pub(super) const PARTICIPANT_EXISTS: &str = "SELECT 1 FROM participants WHERE participant_id = ?";
 
 const SELECT_PARTICIPANT: &str = "SELECT participant_id, code, age, sex, dominant_hand, \
      affected_side, years_since_stroke, grp, created_at FROM participants WHERE participant_id = ?";
@@ -34,22 +31,17 @@ fn participant_from_row(row: &SqliteRow) -> Result<Participant> {
 
 impl Create for Participant {
     type Record = Participant;
-    const KIND: &'static str = "participant";
-    const ACTION: &'static str = "create_participant";
-    const ENTITY: &'static str = "participant";
-    const DIGEST_SQL: &'static str = "SELECT digest FROM participants WHERE participant_id = ?";
+    const KIND: Kind<Self> = Kind {
+        name: "participant",
+        action: "create_participant",
+        entity: "participant",
+        digest_sql: "SELECT digest FROM participants WHERE participant_id = ?",
+        validate: validate::participant,
+        digest: digest::participant,
+    };
 
-    fn validate(&self) -> Result<()> {
-        validate::participant(self)
-    }
-    fn digest(&self) -> String {
-        digest::participant(self)
-    }
-    fn id(&self) -> &str {
-        &self.participant_id
-    }
-    fn parent(&self) -> Option<Parent<'_>> {
-        None
+    fn keys(&self) -> (&str, Option<Parent<'_>>) {
+        (&self.participant_id, None)
     }
 
     async fn check_unique(&self, conn: &mut SqliteConnection) -> Result<()> {
@@ -69,14 +61,7 @@ impl Create for Participant {
     }
 
     async fn repeat(&self, conn: &mut SqliteConnection) -> Result<Participant> {
-        require_by_key(
-            conn,
-            SELECT_PARTICIPANT,
-            "participant",
-            &self.participant_id,
-            participant_from_row,
-        )
-        .await
+        stored(conn, self, SELECT_PARTICIPANT, participant_from_row).await
     }
 
     async fn insert(&self, conn: &mut SqliteConnection, digest: &str) -> Result<Participant> {

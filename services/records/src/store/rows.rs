@@ -100,19 +100,43 @@ where
         .ok_or_else(|| Error::not_found(kind, key))
 }
 
-/// NOT_FOUND unless `exists_sql` finds `id`, a `kind` (the check before listing what it
-/// holds); `id` is first checked as a client id named `field`.
-pub(super) async fn require_exists(
-    pool: &SqlitePool,
-    field: &str,
-    kind: &str,
-    exists_sql: &str,
-    id: &str,
-) -> Result<()> {
-    dyad_kit::validate::client_id(field, id)?;
-    if exists(pool, exists_sql, id).await? {
+/// A kind of record that others are created and listed under.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct ParentKind {
+    /// As NOT_FOUND names it ("participant").
+    pub name: &'static str,
+    /// The request field that holds its id ("participant_id").
+    pub id_field: &'static str,
+    /// `SELECT 1 FROM <its table> WHERE <its id> = ?`.
+    pub exists_sql: &'static str,
+}
+
+/// The parent of assessments and sessions.
+pub(super) const PARTICIPANT: ParentKind = ParentKind {
+    name: "participant",
+    id_field: "participant_id",
+    exists_sql: "SELECT 1 FROM participants WHERE participant_id = ?",
+};
+/// The parent of trials.
+pub(super) const SESSION: ParentKind = ParentKind {
+    name: "session",
+    id_field: "session_id",
+    exists_sql: "SELECT 1 FROM sessions WHERE session_id = ?",
+};
+/// The parent of scores.
+pub(super) const TRIAL: ParentKind = ParentKind {
+    name: "trial",
+    id_field: "trial_id",
+    exists_sql: "SELECT 1 FROM trials WHERE trial_id = ?",
+};
+
+/// NOT_FOUND unless the `kind` with this id exists (the check before listing what it holds);
+/// the id is first checked as a client id.
+pub(super) async fn require_exists(pool: &SqlitePool, kind: ParentKind, id: &str) -> Result<()> {
+    dyad_kit::validate::client_id(kind.id_field, id)?;
+    if exists(pool, kind.exists_sql, id).await? {
         Ok(())
     } else {
-        Err(Error::not_found(kind, id))
+        Err(Error::not_found(kind.name, id))
     }
 }

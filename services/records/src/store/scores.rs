@@ -6,10 +6,8 @@ use sqlx::sqlite::{SqliteConnection, SqliteRow};
 use tracing::info;
 
 use super::Store;
-use super::create::{Create, Parent};
-use super::rows::{db, get, require_by_key, require_exists};
-use super::sessions::SESSION_EXISTS;
-use super::trials::TRIAL_EXISTS;
+use super::create::{Create, Kind, Parent, stored};
+use super::rows::{SESSION, TRIAL, db, get, require_exists};
 use crate::model::{Score, Stored};
 use crate::{digest, validate};
 
@@ -70,41 +68,26 @@ fn score_from_row(row: &SqliteRow) -> Result<Score> {
 
 impl Create for Score {
     type Record = Score;
-    const KIND: &'static str = "score";
-    const ACTION: &'static str = "store_score";
-    const ENTITY: &'static str = "score";
-    const DIGEST_SQL: &'static str = "SELECT digest FROM scores WHERE score_id = ?";
+    const KIND: Kind<Self> = Kind {
+        name: "score",
+        action: "store_score",
+        entity: "score",
+        digest_sql: "SELECT digest FROM scores WHERE score_id = ?",
+        validate: validate::score,
+        digest: digest::score,
+    };
 
-    fn validate(&self) -> Result<()> {
-        validate::score(self)
-    }
-    fn digest(&self) -> String {
-        digest::score(self)
-    }
-    fn id(&self) -> &str {
-        &self.score_id
-    }
-    fn parent(&self) -> Option<Parent<'_>> {
-        Some(Parent {
-            kind: "trial",
-            exists_sql: TRIAL_EXISTS,
-            id: &self.trial_id,
-        })
+    fn keys(&self) -> (&str, Option<Parent<'_>>) {
+        (&self.score_id, Some(TRIAL.of(&self.trial_id)))
     }
 
     async fn repeat(&self, conn: &mut SqliteConnection) -> Result<Score> {
-        require_by_key(
-            conn,
-            concat!(
-                "SELECT ",
-                score_columns!(""),
-                " FROM scores WHERE score_id = ?"
-            ),
-            "score",
-            &self.score_id,
-            score_from_row,
-        )
-        .await
+        let select = concat!(
+            "SELECT ",
+            score_columns!(""),
+            " FROM scores WHERE score_id = ?"
+        );
+        stored(conn, self, select, score_from_row).await
     }
 
     async fn insert(&self, conn: &mut SqliteConnection, digest: &str) -> Result<Score> {
@@ -151,7 +134,7 @@ impl Store {
     pub async fn list_scores(&self, scope: ScoreScope<'_>) -> Result<Vec<Score>> {
         let rows = match scope {
             ScoreScope::Trial(trial_id) => {
-                require_exists(&self.pool, "trial_id", "trial", TRIAL_EXISTS, trial_id).await?;
+                require_exists(&self.pool, TRIAL, trial_id).await?;
                 sqlx::query(concat!(
                     "SELECT ",
                     score_columns!(""),
@@ -162,14 +145,7 @@ impl Store {
                 .await
             }
             ScoreScope::Session(session_id) => {
-                require_exists(
-                    &self.pool,
-                    "session_id",
-                    "session",
-                    SESSION_EXISTS,
-                    session_id,
-                )
-                .await?;
+                require_exists(&self.pool, SESSION, session_id).await?;
                 sqlx::query(concat!(
                     "SELECT ",
                     score_columns!("s."),

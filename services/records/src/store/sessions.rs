@@ -6,15 +6,11 @@ use dyad_kit::auth::Caller;
 use sqlx::sqlite::{SqliteConnection, SqliteRow};
 use tracing::info;
 
-use super::create::{Create, Parent};
-use super::participants::PARTICIPANT_EXISTS;
-use super::rows::{db, get, require_by_key, require_exists};
+use super::create::{Create, Kind, Parent, stored};
+use super::rows::{PARTICIPANT, db, get, require_by_key, require_exists};
 use super::{Store, audit};
 use crate::model::{Session, Stored};
 use crate::{digest, validate};
-
-/// The parent check of a session's trials.
-pub(super) const SESSION_EXISTS: &str = "SELECT 1 FROM sessions WHERE session_id = ?";
 
 macro_rules! session_columns {
     () => {
@@ -39,38 +35,22 @@ fn session_from_row(row: &SqliteRow) -> Result<Session> {
 
 impl Create for Session {
     type Record = Session;
-    const KIND: &'static str = "session";
-    const ACTION: &'static str = "create_session";
-    const ENTITY: &'static str = "session";
-    const DIGEST_SQL: &'static str = "SELECT digest FROM sessions WHERE session_id = ?";
+    const KIND: Kind<Self> = Kind {
+        name: "session",
+        action: "create_session",
+        entity: "session",
+        digest_sql: "SELECT digest FROM sessions WHERE session_id = ?",
+        validate: validate::session,
+        digest: digest::session,
+    };
 
-    fn validate(&self) -> Result<()> {
-        validate::session(self)
-    }
-    fn digest(&self) -> String {
-        digest::session(self)
-    }
-    fn id(&self) -> &str {
-        &self.session_id
-    }
-    fn parent(&self) -> Option<Parent<'_>> {
-        Some(Parent {
-            kind: "participant",
-            exists_sql: PARTICIPANT_EXISTS,
-            id: &self.participant_id,
-        })
+    fn keys(&self) -> (&str, Option<Parent<'_>>) {
+        (&self.session_id, Some(PARTICIPANT.of(&self.participant_id)))
     }
 
     /// The stored status may have moved on since; the repeat returns it as it is.
     async fn repeat(&self, conn: &mut SqliteConnection) -> Result<Session> {
-        require_by_key(
-            conn,
-            SELECT_SESSION,
-            "session",
-            &self.session_id,
-            session_from_row,
-        )
-        .await
+        stored(conn, self, SELECT_SESSION, session_from_row).await
     }
 
     async fn insert(&self, conn: &mut SqliteConnection, digest: &str) -> Result<Session> {
@@ -114,14 +94,7 @@ impl Store {
     pub async fn list_sessions(&self, participant_id: Option<&str>) -> Result<Vec<Session>> {
         let rows = match participant_id {
             Some(pid) => {
-                require_exists(
-                    &self.pool,
-                    "participant_id",
-                    "participant",
-                    PARTICIPANT_EXISTS,
-                    pid,
-                )
-                .await?;
+                require_exists(&self.pool, PARTICIPANT, pid).await?;
                 sqlx::query(concat!(
                     "SELECT ",
                     session_columns!(),

@@ -7,17 +7,13 @@ use sqlx::sqlite::{SqliteConnection, SqliteRow};
 use tracing::info;
 
 use super::Store;
-use super::create::{Create, Parent};
-use super::rows::{db, get, get_u32, require_exists, stored_enum};
-use super::sessions::SESSION_EXISTS;
+use super::create::{Create, Kind, Parent};
+use super::rows::{SESSION, db, get, get_u32, require_exists, stored_enum};
 use crate::model::{
     ArmRole, BallMotion, Channel, Conditions, Series, Side, Stored, Task, Trial, TrialHeader,
     TrialRef,
 };
 use crate::{digest, validate};
-
-/// The parent check of a trial's scores.
-pub(super) const TRIAL_EXISTS: &str = "SELECT 1 FROM trials WHERE trial_id = ?";
 
 macro_rules! trial_columns {
     () => {
@@ -84,26 +80,18 @@ impl Trial {
 
 impl Create for Trial {
     type Record = TrialRef;
-    const KIND: &'static str = "trial";
-    const ACTION: &'static str = "store_trial";
-    const ENTITY: &'static str = "trial";
-    const DIGEST_SQL: &'static str = "SELECT digest FROM trials WHERE trial_id = ?";
+    const KIND: Kind<Self> = Kind {
+        name: "trial",
+        action: "store_trial",
+        entity: "trial",
+        digest_sql: "SELECT digest FROM trials WHERE trial_id = ?",
+        validate: |t| validate::trial(t).map(|_samples| ()),
+        digest: digest::trial,
+    };
 
-    fn validate(&self) -> Result<()> {
-        validate::trial(self).map(|_samples| ())
-    }
-    fn digest(&self) -> String {
-        digest::trial(self)
-    }
-    fn id(&self) -> &str {
-        &self.header.trial_id
-    }
-    fn parent(&self) -> Option<Parent<'_>> {
-        Some(Parent {
-            kind: "session",
-            exists_sql: SESSION_EXISTS,
-            id: &self.header.session_id,
-        })
+    fn keys(&self) -> (&str, Option<Parent<'_>>) {
+        let t = &self.header;
+        (&t.trial_id, Some(SESSION.of(&t.session_id)))
     }
 
     async fn check_unique(&self, conn: &mut SqliteConnection) -> Result<()> {
@@ -257,14 +245,7 @@ impl Store {
 
     /// A session's trials without their series, in ordinal order.
     pub async fn list_trials(&self, session_id: &str) -> Result<Vec<TrialHeader>> {
-        require_exists(
-            &self.pool,
-            "session_id",
-            "session",
-            SESSION_EXISTS,
-            session_id,
-        )
-        .await?;
+        require_exists(&self.pool, SESSION, session_id).await?;
         let rows = sqlx::query(concat!(
             "SELECT ",
             trial_columns!(),
