@@ -2,6 +2,8 @@
 //! participant runs on one core (simulated calibration included).
 //! `cargo run --release -p dyad-device-sim --example bench_trial -- [TRIALS]`
 
+use dyad_proto::study::{MAX_UE_FMA, RESONANCES_HZ};
+
 use dyad_device_sim::trial::{
     ArmRole, BallMotion, Conditions, Group, ParticipantSpec, Side, TaskKind, TrialSpec, run_trial,
 };
@@ -16,7 +18,7 @@ fn main() {
         let spec = TrialSpec::new(
             Conditions {
                 task: TaskKind::BallInBowl,
-                resonance_hz: [0.5, 1.0, 1.5, 2.5][(seed % 4) as usize],
+                resonance_hz: RESONANCES_HZ[(seed % 4) as usize],
                 haptics: seed % 2 == 0,
                 ball: BallMotion::Moving,
                 side: Side::Right,
@@ -26,7 +28,7 @@ fn main() {
             },
             ParticipantSpec {
                 group: Group::AbleBodied,
-                ue_fma: 66,
+                ue_fma: MAX_UE_FMA,
                 seed,
                 person_seed: Some(seed),
             },

@@ -16,9 +16,9 @@
 
 use serde::Serialize;
 
-use crate::calibration::Workspace;
 use crate::rng::{Rng, Stream};
 use crate::robot::{Robot, RobotParams, X, Y, Z};
+use crate::workspace::Workspace;
 
 /// Standard gravity used by the lab's task, m/s^2 (SPEC §1).
 pub const GRAVITY_M_PER_S2: f64 = 9.81;
@@ -445,9 +445,9 @@ pub fn nearest(targets: &[[f64; 2]], p: [f64; 2]) -> Option<(usize, [f64; 2])> {
 
 #[cfg(test)]
 mod tests {
-    use super::*;
+    use dyad_proto::study::RESONANCES_HZ;
 
-    const STUDY_RESONANCES_HZ: [f64; 4] = [0.5, 1.0, 1.5, 2.5];
+    use super::*;
 
     /// Frequency of free oscillation from the upward zero crossings of theta, interpolated
     /// within the step, and the largest relative energy drift, over `seconds`.
@@ -476,7 +476,7 @@ mod tests {
 
     #[test]
     fn free_pendulum_oscillates_at_resonance_and_conserves_energy() {
-        for f0 in STUDY_RESONANCES_HZ {
+        for f0 in RESONANCES_HZ {
             let p = BallParams::for_resonance(f0);
             let (f, drift) = free_oscillation(&p, 0.05, 30.0, 1e-3);
             assert!((f - f0).abs() / f0 < 0.01, "f0 {f0}: measured {f} Hz");
@@ -487,10 +487,7 @@ mod tests {
     #[test]
     fn study_lengths_give_study_resonances() {
         // Thesis ch. 2, methods: h = 0.995, 0.249, 0.111, 0.04 m for 0.5, 1, 1.5, 2.5 Hz.
-        for (h, f0) in [0.995, 0.249, 0.111, 0.04]
-            .into_iter()
-            .zip(STUDY_RESONANCES_HZ)
-        {
+        for (h, f0) in [0.995, 0.249, 0.111, 0.04].into_iter().zip(RESONANCES_HZ) {
             assert!((resonance_for_length(h) - f0).abs() / f0 < 0.01, "h {h}");
             let mut p = BallParams::for_resonance(f0);
             p.length_m = h;

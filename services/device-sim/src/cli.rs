@@ -16,18 +16,30 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 
-use crate::trial::{
-    ArmRole, BallMotion, Conditions, Group, ParticipantSpec, Recording, Side, TaskKind, TrialSpec,
-    run_trial,
-};
+use dyad_proto::study::MAX_UE_FMA;
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum TaskArg {
-    BallInBowl,
-    NailAndHammer,
-    ObjectHit,
-    OpenLoop,
+use crate::domain::{ArmRole, BallMotion, Group, Side, TaskKind};
+use crate::trial::{Conditions, ParticipantSpec, Recording, TrialSpec, run_trial};
+
+// The flags' values are the shared display names (`dyad_proto::names`), through the domain
+// enums: clap lists and parses exactly those spellings.
+macro_rules! value_enum_by_name {
+    ($t:ty) => {
+        impl clap::ValueEnum for $t {
+            fn value_variants<'a>() -> &'a [Self] {
+                &<$t>::ALL
+            }
+
+            fn to_possible_value(&self) -> Option<clap::builder::PossibleValue> {
+                Some(clap::builder::PossibleValue::new(self.name()))
+            }
+        }
+    };
 }
+
+value_enum_by_name!(TaskKind);
+value_enum_by_name!(BallMotion);
+value_enum_by_name!(Group);
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum OnOff {
@@ -35,24 +47,29 @@ pub enum OnOff {
     Off,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum BallArg {
-    Moving,
-    Still,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum GroupArg {
-    AbleBodied,
-    Stroke,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+/// `--arm`: a stroke survivor's arm by its role, or an able-bodied participant's by its side.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ArmArg {
-    Paretic,
-    Nonparetic,
-    Left,
-    Right,
+    Role(ArmRole),
+    Side(Side),
+}
+
+impl clap::ValueEnum for ArmArg {
+    fn value_variants<'a>() -> &'a [Self] {
+        &[
+            ArmArg::Role(ArmRole::Paretic),
+            ArmArg::Role(ArmRole::Nonparetic),
+            ArmArg::Side(Side::Left),
+            ArmArg::Side(Side::Right),
+        ]
+    }
+
+    fn to_possible_value(&self) -> Option<clap::builder::PossibleValue> {
+        Some(clap::builder::PossibleValue::new(match self {
+            ArmArg::Role(r) => r.name(),
+            ArmArg::Side(s) => s.name(),
+        }))
+    }
 }
 
 /// Simulate one trial and write it as CSV.
@@ -60,7 +77,7 @@ pub enum ArmArg {
 pub struct SimulateArgs {
     /// The task.
     #[arg(long, value_enum)]
-    pub task: TaskArg,
+    pub task: TaskKind,
     /// Ball-in-bowl resonance in Hz, in (0, 4].
     #[arg(long, default_value_t = 1.0)]
     pub resonance: f64,
@@ -68,11 +85,11 @@ pub struct SimulateArgs {
     #[arg(long, value_enum, default_value_t = OnOff::On)]
     pub haptics: OnOff,
     /// Ball moving (kicked) or still.
-    #[arg(long, value_enum, default_value_t = BallArg::Moving)]
-    pub ball: BallArg,
+    #[arg(long, value_enum, default_value_t = BallMotion::Moving)]
+    pub ball: BallMotion,
     /// Participant group.
     #[arg(long, value_enum)]
-    pub group: GroupArg,
+    pub group: Group,
     /// UE-FMA 0-66 (required for stroke).
     #[arg(long)]
     pub fma: Option<u32>,
@@ -92,15 +109,13 @@ pub struct SimulateArgs {
 
 /// The trial `args` describe, validated.
 pub fn spec_from_args(args: &SimulateArgs) -> anyhow::Result<TrialSpec> {
-    let group = match args.group {
-        GroupArg::AbleBodied => Group::AbleBodied,
-        GroupArg::Stroke => Group::Stroke,
-    };
+    let group = args.group;
+    // A stroke survivor is simulated with the paretic side on the left (the model is
+    // mirror-symmetric).
     let (arm_role, side) = match (group, args.arm) {
-        (Group::AbleBodied, ArmArg::Left) => (ArmRole::Unaffected, Side::Left),
-        (Group::AbleBodied, ArmArg::Right) => (ArmRole::Unaffected, Side::Right),
-        (Group::Stroke, ArmArg::Paretic) => (ArmRole::Paretic, Side::Left),
-        (Group::Stroke, ArmArg::Nonparetic) => (ArmRole::Nonparetic, Side::Right),
+        (Group::AbleBodied, ArmArg::Side(side)) => (ArmRole::Unaffected, side),
+        (Group::Stroke, ArmArg::Role(ArmRole::Paretic)) => (ArmRole::Paretic, Side::Left),
+        (Group::Stroke, ArmArg::Role(ArmRole::Nonparetic)) => (ArmRole::Nonparetic, Side::Right),
         (Group::AbleBodied, _) => {
             anyhow::bail!("--arm: an able-bodied participant's arm is left or right")
         }
@@ -109,16 +124,13 @@ pub fn spec_from_args(args: &SimulateArgs) -> anyhow::Result<TrialSpec> {
         }
     };
     let ue_fma = match (group, args.fma) {
-        (Group::Stroke, None) => anyhow::bail!("--fma: required for a stroke survivor (0-66)"),
+        (Group::Stroke, None) => {
+            anyhow::bail!("--fma: required for a stroke survivor (0-{MAX_UE_FMA})")
+        }
         (_, Some(f)) => f,
-        (Group::AbleBodied, None) => 66,
+        (Group::AbleBodied, None) => MAX_UE_FMA,
     };
-    let task = match args.task {
-        TaskArg::BallInBowl => TaskKind::BallInBowl,
-        TaskArg::NailAndHammer => TaskKind::NailAndHammer,
-        TaskArg::ObjectHit => TaskKind::ObjectHit,
-        TaskArg::OpenLoop => TaskKind::OpenLoop,
-    };
+    let task = args.task;
     let spec = TrialSpec::new(
         Conditions {
             task,
@@ -128,10 +140,7 @@ pub fn spec_from_args(args: &SimulateArgs) -> anyhow::Result<TrialSpec> {
                 0.0
             },
             haptics: args.haptics == OnOff::On,
-            ball: match args.ball {
-                BallArg::Moving => BallMotion::Moving,
-                BallArg::Still => BallMotion::Still,
-            },
+            ball: args.ball,
             side,
             arm_role,
             loading_fraction: args.loading,

@@ -4,7 +4,9 @@
 
 use serde::Serialize;
 
-use crate::trial::{Group, Side};
+use dyad_proto::study::MAX_UE_FMA;
+
+use crate::domain::{Group, Side};
 
 /// UE-FMA of the 13 stroke survivors of thesis Table 3.1, in the table's order.
 pub const TABLE_3_1_UE_FMA: [u32; 13] = [51, 49, 31, 30, 52, 58, 17, 13, 32, 26, 7, 9, 21];
@@ -62,7 +64,7 @@ pub fn thesis_cohort(seed: u64) -> Vec<Member> {
         out.push(Member {
             code: format!("AB{}", i + 1),
             group: Group::AbleBodied,
-            ue_fma: 66,
+            ue_fma: MAX_UE_FMA,
             paretic_side: None,
             person_seed: dyad_kit::rng::derive_seed(seed, i as u64),
         });

@@ -324,6 +324,34 @@ mod tests {
         }
     }
 
+    /// Forces that hold both hands at their homes: a PD (400 N/m, 80 N s/m) on x and y.
+    fn hold_at_home(t: &ObjectHit) -> ([f64; 3], [f64; 2]) {
+        let p = &t.cfg.task;
+        let home = |right: bool| {
+            let x = if right {
+                p.right_home_x_m
+            } else {
+                -p.right_home_x_m
+            };
+            [x, p.paddle_y_m]
+        };
+        let pd = |home: [f64; 2], pos: [f64; 2], vel: [f64; 2]| {
+            [
+                400.0 * (home[0] - pos[0]) - 80.0 * vel[0],
+                400.0 * (home[1] - pos[1]) - 80.0 * vel[1],
+            ]
+        };
+        let s = t.robot().state();
+        let primary = pd(
+            home(t.cfg.primary_is_right),
+            [s.position[X], s.position[Y]],
+            [s.velocity[X], s.velocity[Y]],
+        );
+        let (op, ov) = t.other_state();
+        let other = pd(home(!t.cfg.primary_is_right), op, ov);
+        ([primary[0], primary[1], 0.0], other)
+    }
+
     #[test]
     fn three_hundred_balls_from_ten_bins_in_about_two_minutes() {
         let t = ObjectHit::new(cfg(), 1);
@@ -346,13 +374,31 @@ mod tests {
     fn balls_fall_at_most_sixteen_at_a_time_and_a_paddle_hit_pulses_50_ms() {
         let mut t = ObjectHit::new(cfg(), 2);
         let mut max_on = 0;
-        let mut pulse_steps = 0;
-        // Hands held still at home: the balls in their bins are hit, the rest missed.
-        for _ in 0..130_000 {
-            t.step([0.0; 3], [0.0; 2]);
+        // Steps (the step count after the call) at which each hand hit a ball, and at which
+        // each hand's pulse was on.
+        let (mut hit_steps, mut other_hit_steps) = (Vec::new(), Vec::new());
+        let (mut pulse_on, mut other_pulse_on) = (Vec::new(), Vec::new());
+        // Hands held at home (a stiff hold, so a pulse's push does not carry them away): the
+        // balls in their bins are hit, the rest missed.
+        for step in 1..=130_000u64 {
+            let before = t.hits();
+            let (primary, other) = hold_at_home(&t);
+            t.step(primary, other);
             max_on = max_on.max(t.on_screen());
-            if t.haptic_forces().0 != [0.0; 2] {
-                pulse_steps += 1;
+            let after = t.hits();
+            if after.0 > before.0 {
+                hit_steps.push(step);
+            }
+            if after.1 > before.1 {
+                other_hit_steps.push(step);
+            }
+            let (hp, ho) = t.haptic_forces();
+            for (force, on) in [(hp, &mut pulse_on), (ho, &mut other_pulse_on)] {
+                if force != [0.0; 2] {
+                    // 2 N along the ball's motion, straight down the screen.
+                    assert_eq!(force, [0.0, -2.0], "step {step}");
+                    on.push(step);
+                }
             }
         }
         assert!((2..=16).contains(&max_on), "max on screen {max_on}");
@@ -360,9 +406,70 @@ mod tests {
         let (hp, ho) = t.hits();
         assert_eq!(hp + ho + t.misses() + t.on_screen() as u32, 300);
         assert!(hp > 0 && ho > 0);
+        assert_eq!(hit_steps.len(), hp as usize);
+        assert_eq!(other_hit_steps.len(), ho as usize);
+        // Every hit starts a pulse of exactly 50 steps (50 ms at 1 kHz), and the pulse is on
+        // at no other time: the on-steps are exactly the union of the hits' 50-step spans.
+        for (hits, on) in [(&hit_steps, &pulse_on), (&other_hit_steps, &other_pulse_on)] {
+            let mut expected: Vec<u64> = hits.iter().flat_map(|&s| s..s + 50).collect();
+            expected.sort_unstable();
+            expected.dedup();
+            assert_eq!(on, &expected);
+            // Many separate pulses, not one long one.
+            let pulses = on.windows(2).filter(|w| w[1] != w[0] + 1).count() + 1;
+            assert!(pulses >= 10, "{pulses} pulses");
+        }
+    }
+
+    #[test]
+    fn no_pulses_without_haptics() {
+        let mut c = cfg();
+        c.haptics = false;
+        let mut t = ObjectHit::new(c, 2);
+        for _ in 0..60_000 {
+            let (primary, other) = hold_at_home(&t);
+            t.step(primary, other);
+            assert_eq!(t.haptic_forces(), ([0.0; 2], [0.0; 2]));
+        }
+        assert!(t.hits().0 > 0 && t.hits().1 > 0, "balls were hit");
+    }
+
+    #[test]
+    fn a_release_waits_while_sixteen_balls_are_on_screen() {
+        // Slow balls (7 s to fall past the paddles) at the rising rate pile up: the screen
+        // fills to the maximum, releases that fall due meanwhile wait, and every ball still
+        // comes in the end.
+        let mut c = cfg();
+        c.task.speed_start_m_per_s = 0.05;
+        c.task.speed_end_m_per_s = 0.05;
+        let mut t = ObjectHit::new(c, 4);
+        let (mut max_on, mut deferred_steps) = (0, 0);
+        for _ in 0..200_000 {
+            let released = t.released();
+            let full = t.on_screen() == 16;
+            let (primary, other) = hold_at_home(&t);
+            t.step(primary, other);
+            max_on = max_on.max(t.on_screen());
+            let due = t
+                .schedule
+                .get(t.released())
+                .is_some_and(|s| s.0 <= t.time());
+            if full && t.on_screen() == 16 && due {
+                assert_eq!(
+                    t.released(),
+                    released,
+                    "nothing released onto a full screen"
+                );
+                deferred_steps += 1;
+            }
+        }
+        assert_eq!(max_on, 16, "the screen fills to its maximum and no further");
         assert!(
-            pulse_steps >= 50 && pulse_steps <= 50 * hp as usize,
-            "{pulse_steps}"
+            deferred_steps > 1000,
+            "releases waited for {deferred_steps} steps"
         );
+        assert_eq!(t.released(), 300);
+        let (hp, ho) = t.hits();
+        assert_eq!(hp + ho + t.misses(), 300, "every ball hit or missed");
     }
 }

@@ -27,10 +27,10 @@ use tokio::sync::mpsc;
 use tonic::{Response, Status, Streaming};
 
 use crate::participant::{HandForces, Observation, Participant};
-use crate::server::{
-    BoxStream, conditions_from_proto, external_spec, header_to_proto, setup_from_proto,
-    summary_to_proto,
+use crate::server::convert::{
+    conditions_from_proto, external_spec, header_to_proto, setup_from_proto, summary_to_proto,
 };
+use crate::server::stream::BoxStream;
 use crate::trial::TrialRun;
 
 /// Output frames buffered for a slow client; beyond this the trial is aborted rather than

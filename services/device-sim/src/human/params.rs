@@ -1,0 +1,300 @@
+//! The parameters of the simulated operator: a person's traits, drawn once per person, and
+//! the parameters of one arm derived from them, the stroke's severity and the loading.
+
+use dyad_proto::study::MAX_UE_FMA;
+use serde::Serialize;
+
+use crate::domain::{ArmRole, Group};
+use crate::rng::{Rng, Stream};
+
+/// Soft rate limit of the rhythm generator: `d / (1 + (d / cap)^4)^(1/4)` (rad/s or Hz alike).
+/// Close to `d` well below the cap, tends to `cap` as `d` grows; never above either.
+pub fn soft_cap(desired: f64, cap: f64) -> f64 {
+    if desired <= 0.0 || cap <= 0.0 {
+        return 0.0;
+    }
+    let r = desired / cap;
+    let r2 = r * r;
+    // Fourth root by two square roots: this runs twice per physics step.
+    desired / (1.0 + r2 * r2).sqrt().sqrt()
+}
+
+/// What differs from person to person, independent of stroke; drawn once per person.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct PersonTraits {
+    /// Open-loop ceiling of an unaffected arm, Hz (thesis Fig. 2.4: 3-5 Hz; drawn 3.3-4.5).
+    pub open_loop_ceiling_hz: f64,
+    /// Multiplier on the feedback delays (0.9-1.1).
+    pub delay_scale: f64,
+    /// Multiplier on the timing noise (0.8-1.2).
+    pub timing_noise_scale: f64,
+    /// Hammering stroke rhythm the person prefers when the arm allows it, Hz (thesis §3.5.1:
+    /// the median frequency is "around 2 Hz" for nonparetic arms; drawn 1.85-2.15).
+    pub hammer_rhythm_hz: f64,
+    /// Reach radius of an unaffected arm on the table, m (0.18-0.22).
+    pub reach_radius_m: f64,
+    /// Maximum shoulder abduction force of an unaffected arm, N (35-45).
+    pub max_abduction_force_n: f64,
+    /// Weight of the arm on the robot, N (20-30).
+    pub arm_weight_n: f64,
+}
+
+impl PersonTraits {
+    /// The population's typical person (the middle of every drawn range, except the open-loop
+    /// ceiling: 4 Hz, the middle of the thesis's 3-5 Hz): used when no person seed is given,
+    /// e.g. by `RunTrial`, whose participant message carries a trial seed only.
+    pub fn typical() -> Self {
+        PersonTraits {
+            open_loop_ceiling_hz: 4.0,
+            delay_scale: 1.0,
+            timing_noise_scale: 1.0,
+            hammer_rhythm_hz: 2.0,
+            reach_radius_m: 0.2,
+            max_abduction_force_n: 40.0,
+            arm_weight_n: 25.0,
+        }
+    }
+
+    /// A person drawn from the population with `person_seed`.
+    pub fn drawn(person_seed: u64) -> Self {
+        let mut rng = Rng::new(person_seed, Stream::Person);
+        PersonTraits {
+            open_loop_ceiling_hz: rng.range(3.3, 4.5),
+            delay_scale: rng.range(0.9, 1.1),
+            timing_noise_scale: rng.range(0.8, 1.2),
+            hammer_rhythm_hz: rng.range(1.85, 2.15),
+            reach_radius_m: rng.range(0.18, 0.22),
+            max_abduction_force_n: rng.range(35.0, 45.0),
+            arm_weight_n: rng.range(20.0, 30.0),
+        }
+    }
+}
+
+/// Who performs the trial with which arm, under which loading.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Profile {
+    pub group: Group,
+    /// UE-FMA total 0-66; used for the paretic arm only.
+    pub ue_fma: u32,
+    pub arm_role: ArmRole,
+    pub loading_fraction: f64,
+    pub traits: PersonTraits,
+}
+
+/// Parameters of one arm of the simulated operator, derived by [`ArmParams::derive`] and
+/// recorded in full in every recording's `config_json`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ArmParams {
+    /// The person's traits the parameters were derived from.
+    pub traits: PersonTraits,
+    /// 0 (none) to 1: `1 - UE-FMA / 66` for a paretic arm, 0 otherwise.
+    pub impairment: f64,
+    /// Rate limit of the rhythm generator, Hz (see the module docs): the open-loop ceiling,
+    /// lowered by `1 - 1.2 impairment^1.5` (mild stroke, impairment < 0.32, loses under
+    /// 22 %) and by `1 - loading (0.05 + 1.4 impairment)`, and never below 1.15 Hz.
+    pub rhythm_cap_hz: f64,
+    /// First-order low-pass of the motor output, Hz: 1.5 times the rhythm cap, so it shapes
+    /// but does not set the bandwidth.
+    pub motor_cutoff_hz: f64,
+    /// Visual delay, s (SPEC §1: about 0.2 s).
+    pub visual_delay_s: f64,
+    /// Haptic delay, s (SPEC §1: shorter than the visual one).
+    pub haptic_delay_s: f64,
+    /// Haptic timing cues are used only for ball rhythms up to this, Hz.
+    pub haptic_bandwidth_hz: f64,
+    /// Fraction of the feedback delay the internal model predicts away.
+    pub prediction_fraction: f64,
+    /// Phase diffusion of the rhythm generator with visual timing, rad^2/s per Hz of the
+    /// rhythm: timing variability grows with the pace (a constant phase error per cycle).
+    pub phase_diffusion_visual: f64,
+    /// Phase diffusion with haptic timing, rad^2/s per Hz of the rhythm.
+    pub phase_diffusion_haptic: f64,
+    /// Adler coupling of the oscillator to the predicted ball phase, rad/s per rad.
+    pub lock_gain_per_s: f64,
+    /// Fraction of the ball's energy removed per ball cycle when locked (the linear limit of
+    /// `u = k h theta_dot`, `k = this f0`).
+    pub ball_damping_per_cycle: f64,
+    /// How long, in ball periods, the ball must look green before the participant turns to
+    /// the targets (the lab's energy formula flickers near the threshold when both axes swing).
+    pub settle_dwell_cycles: f64,
+    /// The participant's estimate of the robot's inertia, kg.
+    pub inertia_estimate_kg: f64,
+    /// Arm viscosity while settling the ball, N s/m: keeps the bowl from drifting.
+    pub hold_damping_n_s_per_m: f64,
+    /// Natural frequency of target reaching, Hz (SPEC §1: a rhythm near 1 Hz).
+    pub reach_frequency_hz: f64,
+    /// Damping ratio of target reaching.
+    pub reach_damping_ratio: f64,
+    /// Height the arm is held at, m, with a PD of the next two fields.
+    pub lift_height_m: f64,
+    pub lift_stiffness_n_per_m: f64,
+    pub lift_damping_n_s_per_m: f64,
+    /// Largest planar force, N (thesis ch. 2: forces rarely exceed 10 N); `1 - 0.4 impairment`.
+    pub max_planar_force_n: f64,
+    /// Maximum shoulder abduction force, N (what calibration measures); `1 - 0.5 impairment`.
+    pub max_abduction_force_n: f64,
+    /// Weight of the arm on the robot, N.
+    pub arm_weight_n: f64,
+    /// Reach radius on the table, m (thesis Fig. 3.4: smaller for more severe impairment);
+    /// `1 - 0.5 impairment`.
+    pub reach_radius_m: f64,
+    /// Preferred hammering rhythm, Hz (before the soft cap).
+    pub hammer_rhythm_hz: f64,
+    /// Motor noise floor after the low-pass, N per axis.
+    pub noise_floor_n: f64,
+    /// Signal-dependent noise: standard deviation as a fraction of the command.
+    pub noise_signal_fraction: f64,
+}
+
+impl ArmParams {
+    /// How much of the rhythm cap stroke takes, times `impairment^1.5` (mild stroke is nearly
+    /// unaffected, thesis §3.5.2). Calibrated with `examples/calibrate.rs` so the
+    /// moderate-severe median percent loss is near the thesis's 0 / 10 / 40 % at 1 / 1.5 /
+    /// 2.5 Hz (§3.5.3).
+    const CAP_LOSS_AT_FULL_IMPAIRMENT: f64 = 1.2;
+    /// Loading's cost to the cap: `loading (LOAD_BASE + LOAD_IMPAIRED impairment)`. Large for
+    /// impaired arms: at 1.5 Hz the loaded paretic peak shows "a secondary peak below
+    /// resonance" (thesis Fig. 3.11), which is where most of the 1.5 Hz loss comes from.
+    const LOAD_BASE: f64 = 0.05;
+    const LOAD_IMPAIRED: f64 = 1.4;
+    /// No arm's cap falls below this: thesis §3.5.4, "at 1 Hz all stroke survivors are able
+    /// to complete the task".
+    const MIN_RHYTHM_CAP_HZ: f64 = 1.15;
+
+    /// The parameters of an arm with `profile`.
+    pub fn derive(profile: &Profile) -> Self {
+        let t = profile.traits;
+        let impairment = match (profile.group, profile.arm_role) {
+            (Group::Stroke, ArmRole::Paretic) => {
+                1.0 - f64::from(profile.ue_fma.min(MAX_UE_FMA)) / f64::from(MAX_UE_FMA)
+            }
+            _ => 0.0,
+        };
+        let loading = profile.loading_fraction.clamp(0.0, 1.0);
+        let rhythm_cap_hz = (t.open_loop_ceiling_hz
+            * (1.0 - Self::CAP_LOSS_AT_FULL_IMPAIRMENT * impairment.powf(1.5))
+            * (1.0 - loading * (Self::LOAD_BASE + Self::LOAD_IMPAIRED * impairment)))
+            .max(Self::MIN_RHYTHM_CAP_HZ);
+        ArmParams {
+            traits: t,
+            impairment,
+            rhythm_cap_hz,
+            motor_cutoff_hz: 1.5 * rhythm_cap_hz,
+            visual_delay_s: 0.2 * t.delay_scale,
+            haptic_delay_s: 0.1 * t.delay_scale,
+            haptic_bandwidth_hz: 2.0,
+            prediction_fraction: 0.8,
+            phase_diffusion_visual: 8.0 * t.timing_noise_scale,
+            phase_diffusion_haptic: 0.8 * t.timing_noise_scale,
+            lock_gain_per_s: std::f64::consts::TAU * 1.5,
+            ball_damping_per_cycle: 0.2,
+            settle_dwell_cycles: 0.6,
+            inertia_estimate_kg: 4.0,
+            hold_damping_n_s_per_m: 15.0,
+            reach_frequency_hz: 1.0 * (1.0 - 0.3 * impairment),
+            reach_damping_ratio: 1.0,
+            lift_height_m: 0.05,
+            lift_stiffness_n_per_m: 300.0,
+            lift_damping_n_s_per_m: 50.0,
+            max_planar_force_n: 10.0 * (1.0 - 0.4 * impairment),
+            max_abduction_force_n: t.max_abduction_force_n * (1.0 - 0.5 * impairment),
+            arm_weight_n: t.arm_weight_n,
+            reach_radius_m: t.reach_radius_m * (1.0 - 0.5 * impairment),
+            hammer_rhythm_hz: t.hammer_rhythm_hz,
+            noise_floor_n: 0.1,
+            noise_signal_fraction: 0.05 * (1.0 + impairment),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn profile(group: Group, ue_fma: u32, arm_role: ArmRole, loading: f64) -> Profile {
+        Profile {
+            group,
+            ue_fma,
+            arm_role,
+            loading_fraction: loading,
+            traits: PersonTraits::typical(),
+        }
+    }
+
+    #[test]
+    fn paretic_arm_is_slower_and_weaker_with_severity_and_loading() {
+        let able = ArmParams::derive(&profile(Group::AbleBodied, 0, ArmRole::Unaffected, 0.0));
+        let nonparetic = ArmParams::derive(&profile(Group::Stroke, 20, ArmRole::Nonparetic, 0.0));
+        let mild = ArmParams::derive(&profile(Group::Stroke, 60, ArmRole::Paretic, 0.0));
+        let severe = ArmParams::derive(&profile(Group::Stroke, 20, ArmRole::Paretic, 0.0));
+        let severe_loaded = ArmParams::derive(&profile(Group::Stroke, 20, ArmRole::Paretic, 0.35));
+        assert_eq!(able.rhythm_cap_hz, 4.0);
+        assert_eq!(
+            nonparetic, able,
+            "the nonparetic arm is modelled as unaffected"
+        );
+        assert!(mild.rhythm_cap_hz > 3.7, "mild stroke nearly unaffected");
+        assert!(severe.rhythm_cap_hz < mild.rhythm_cap_hz);
+        assert!(severe_loaded.rhythm_cap_hz < severe.rhythm_cap_hz);
+        assert!(severe.max_planar_force_n < able.max_planar_force_n);
+        let able_fma = ArmParams::derive(&profile(Group::AbleBodied, 10, ArmRole::Unaffected, 0.0));
+        assert_eq!(
+            able_fma, able,
+            "UE-FMA is ignored for able-bodied participants"
+        );
+    }
+
+    #[test]
+    fn soft_cap_follows_slow_rhythms_and_never_exceeds_the_cap() {
+        assert!((soft_cap(1.0, 4.0) - 1.0).abs() < 0.01);
+        assert!(soft_cap(4.0, 4.0) < 4.0 && soft_cap(4.0, 4.0) > 3.3);
+        assert!((soft_cap(1e6, 4.0) - 4.0).abs() < 1e-6);
+        assert_eq!(soft_cap(-1.0, 4.0), 0.0);
+    }
+
+    #[test]
+    fn person_traits_are_seeded_and_in_range() {
+        let a = PersonTraits::drawn(3);
+        assert_eq!(a, PersonTraits::drawn(3));
+        assert_ne!(a, PersonTraits::drawn(4));
+        // Each trait against the range `drawn` draws it from: every draw inside, and the
+        // draws reaching both ends (within 1 % of the width), so a test range wider or
+        // narrower than the code's would fail.
+        type Get = fn(&PersonTraits) -> f64;
+        let ranges: [(&str, Get, f64, f64); 7] = [
+            ("open_loop_ceiling_hz", |t| t.open_loop_ceiling_hz, 3.3, 4.5),
+            ("delay_scale", |t| t.delay_scale, 0.9, 1.1),
+            ("timing_noise_scale", |t| t.timing_noise_scale, 0.8, 1.2),
+            ("hammer_rhythm_hz", |t| t.hammer_rhythm_hz, 1.85, 2.15),
+            ("reach_radius_m", |t| t.reach_radius_m, 0.18, 0.22),
+            (
+                "max_abduction_force_n",
+                |t| t.max_abduction_force_n,
+                35.0,
+                45.0,
+            ),
+            ("arm_weight_n", |t| t.arm_weight_n, 20.0, 30.0),
+        ];
+        let people: Vec<PersonTraits> = (0..2000).map(PersonTraits::drawn).collect();
+        for (name, get, lo, hi) in ranges {
+            let v: Vec<f64> = people.iter().map(get).collect();
+            let (min, max) = v
+                .iter()
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
+                    (a.min(*x), b.max(*x))
+                });
+            assert!(
+                min >= lo && max < hi,
+                "{name}: drawn {min}..{max}, range {lo}..{hi}"
+            );
+            let slack = 0.01 * (hi - lo);
+            assert!(
+                min < lo + slack && max > hi - slack,
+                "{name}: drawn {min}..{max}"
+            );
+            // The typical person sits inside every range too.
+            let typical = get(&PersonTraits::typical());
+            assert!((lo..hi).contains(&typical), "{name}: typical {typical}");
+        }
+    }
+}
