@@ -35,12 +35,8 @@ pub const TRIAL_STATUSES: [&str; 3] = ["completed", "aborted", "failed"];
 
 /// A participant's pseudonymous study code: 1-32 characters of `[A-Za-z0-9._-]`.
 pub fn code(field: &str, value: &str) -> Result<()> {
-    let ok = !value.is_empty()
-        && value.len() <= 32
-        && value
-            .bytes()
-            .all(|b| b.is_ascii_alphanumeric() || matches!(b, b'.' | b'_' | b'-'));
-    if ok {
+    // The alphabet of client ids, and at most half their length.
+    if value.len() <= 32 && client_id(field, value).is_ok() {
         Ok(())
     } else {
         Err(Error::invalid(
