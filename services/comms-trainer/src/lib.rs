@@ -1,6 +1,16 @@
-//! Communication-agent trainer (thesis chapter 4) service. Its science arrives with its own issue; until then every RPC answers
-//! UNIMPLEMENTED with a message that says so, and the server still answers health and
-//! reflection so deployments and clients can be wired up now.
+//! Communication-agent trainer (thesis chapter 4): gridworlds, speaker and listener Q-networks
+//! on a small hand-written backend, the training regimes, and `dyad comms train`.
+//!
+//! The gRPC jobs (runs, sweeps, resume, PlayEpisode) are not built yet: those RPCs answer
+//! UNIMPLEMENTED with a message that says so, and the server answers health and reflection.
+
+pub mod agent;
+pub mod cli;
+pub mod env;
+pub mod nn;
+pub mod qlambda;
+pub mod rng;
+pub mod train;
 
 use dyad_kit::server::Limits;
 use dyad_proto::comms::v1 as pb;
@@ -8,8 +18,7 @@ use std::future::Future;
 use tokio::net::TcpListener;
 use tonic::{Request, Response, Status};
 
-const NOT_BUILT: &str =
-    "the communication-agent trainer is not built yet; see the communication-agent trainer issue";
+const NOT_BUILT: &str = "training jobs over gRPC are not built yet (train locally with `dyad comms train`); see the communication-agent trainer issue";
 
 /// The gRPC service; holds no state yet.
 #[derive(Debug, Default)]

@@ -1,0 +1,254 @@
+//! The agents' Q-networks behind a small trait, so the numeric backend can be swapped.
+//!
+//! Speaker (thesis section 4.5 and fig. C.1): a 2-layer CNN over its 9x9x3 view (3x3
+//! convolutions without padding, 8 channels each, ReLU: 9x9 -> 7x7 -> 5x5), a dense layer to
+//! the `features`-wide representation s (8 or 16), then a fully connected head. In the
+//! situated regime one extra input joins s before the head: whether the listener asked
+//! (stayed) on the previous step, i.e. whether this message will be delivered.
+//!
+//! Listener: its view is at most 3 pixels (9 numbers), too small for a 3x3 convolution, so
+//! its encoder is one dense layer over the view concatenated with the one-hot message(s),
+//! then the same fully connected head. Memory (the LSTM) is not built yet.
+
+use crate::nn::{Adam, Conv3x3, Dense, Layer, Relu, Sequential};
+use crate::rng::Rng;
+
+/// A Q-function over batches of observations: what the trainer needs from a backend.
+pub trait QNetwork: Send {
+    fn n_actions(&self) -> usize;
+    /// Q values (batch x n_actions) of `obs` (batch x obs size) with `extra` inputs
+    /// (batch x extra size) joined to the encoder's output.
+    fn q_values(&mut self, obs: &[f32], extra: &[f32], batch: usize) -> Vec<f32>;
+    /// One Adam step on the mean of 0.5 (Q(s, a) - target)^2 over the batch; returns that
+    /// loss before the step.
+    fn train_batch(
+        &mut self,
+        obs: &[f32],
+        extra: &[f32],
+        batch: usize,
+        actions: &[usize],
+        targets: &[f32],
+        lr: f32,
+    ) -> f32;
+    /// Every parameter and optimizer moment, for checkpoints.
+    fn save(&self) -> Vec<f32>;
+    fn load(&mut self, data: &[f32]) -> anyhow::Result<()>;
+}
+
+/// Optional encoder, then the head, on the hand-written backend.
+#[derive(Debug)]
+pub struct HandNet {
+    encoder: Sequential,
+    head: Sequential,
+    obs_size: usize,
+    extra_size: usize,
+    n_actions: usize,
+    adam: Adam,
+    grad_clip: f32,
+    joined: Vec<f32>,
+}
+
+impl HandNet {
+    /// The speaker's network: CNN encoder over 9x9x3, head to `n_actions`.
+    pub fn speaker(
+        features: usize,
+        hidden: usize,
+        extra: usize,
+        n_actions: usize,
+        rng: &mut Rng,
+    ) -> Self {
+        let c = 8;
+        let encoder = Sequential::new(vec![
+            Box::new(Conv3x3::new(9, 9, 3, c, rng)),
+            Box::new(Relu::new(7 * 7 * c)),
+            Box::new(Conv3x3::new(7, 7, c, c, rng)),
+            Box::new(Relu::new(5 * 5 * c)),
+            Box::new(Dense::new(5 * 5 * c, features, 1.0, rng)),
+            Box::new(Relu::new(features)),
+        ]);
+        Self::build(encoder, 9 * 9 * 3, features, hidden, extra, n_actions, rng)
+    }
+
+    /// The listener's network: dense encoder over its inputs, head to `n_actions`.
+    pub fn listener(
+        inputs: usize,
+        features: usize,
+        hidden: usize,
+        n_actions: usize,
+        rng: &mut Rng,
+    ) -> Self {
+        let encoder = Sequential::new(vec![
+            Box::new(Dense::new(inputs, features, 1.0, rng)),
+            Box::new(Relu::new(features)),
+        ]);
+        Self::build(encoder, inputs, features, hidden, 0, n_actions, rng)
+    }
+
+    fn build(
+        encoder: Sequential,
+        obs_size: usize,
+        features: usize,
+        hidden: usize,
+        extra: usize,
+        n_actions: usize,
+        rng: &mut Rng,
+    ) -> Self {
+        let head = Sequential::new(vec![
+            Box::new(Dense::new(features + extra, hidden, 1.0, rng)),
+            Box::new(Relu::new(hidden)),
+            // A small last layer: Q starts near 0 everywhere, below the reward of 1.
+            Box::new(Dense::new(hidden, n_actions, 0.1, rng)),
+        ]);
+        let n = encoder.n_params() + head.n_params();
+        HandNet {
+            encoder,
+            head,
+            obs_size,
+            extra_size: extra,
+            n_actions,
+            adam: Adam::new(n),
+            grad_clip: 10.0,
+            joined: Vec::new(),
+        }
+    }
+
+    fn forward(&mut self, obs: &[f32], extra: &[f32], batch: usize) -> Vec<f32> {
+        let f = self.encoder.out_size();
+        let e = self.extra_size;
+        let s = self.encoder.forward(&obs[..batch * self.obs_size], batch);
+        self.joined.clear();
+        for b in 0..batch {
+            self.joined.extend_from_slice(&s[b * f..(b + 1) * f]);
+            self.joined.extend_from_slice(&extra[b * e..(b + 1) * e]);
+        }
+        self.head.forward(&self.joined, batch).to_vec()
+    }
+
+    fn layers_mut(&mut self) -> impl Iterator<Item = &mut Box<dyn Layer>> {
+        self.encoder
+            .layers
+            .iter_mut()
+            .chain(self.head.layers.iter_mut())
+    }
+}
+
+impl QNetwork for HandNet {
+    fn n_actions(&self) -> usize {
+        self.n_actions
+    }
+
+    fn q_values(&mut self, obs: &[f32], extra: &[f32], batch: usize) -> Vec<f32> {
+        self.forward(obs, extra, batch)
+    }
+
+    fn train_batch(
+        &mut self,
+        obs: &[f32],
+        extra: &[f32],
+        batch: usize,
+        actions: &[usize],
+        targets: &[f32],
+        lr: f32,
+    ) -> f32 {
+        let q = self.forward(obs, extra, batch);
+        let a = self.n_actions;
+        let mut dq = vec![0.0; batch * a];
+        let mut loss = 0.0;
+        for b in 0..batch {
+            let err = q[b * a + actions[b]] - targets[b];
+            loss += 0.5 * err * err;
+            dq[b * a + actions[b]] = err / batch as f32;
+        }
+        self.encoder.zero_grads();
+        self.head.zero_grads();
+        let dj = self.head.backward(&dq, batch).to_vec();
+        let f = self.encoder.out_size();
+        let w = f + self.extra_size;
+        let mut ds = Vec::with_capacity(batch * f);
+        for b in 0..batch {
+            ds.extend_from_slice(&dj[b * w..b * w + f]);
+        }
+        self.encoder.backward(&ds, batch);
+        // Clip the global gradient norm (a guard against rare large TD errors).
+        let mut sq = 0.0f64;
+        for l in self.layers_mut() {
+            let (_, g) = l.params_and_grads();
+            sq += g.iter().map(|&x| x as f64 * x as f64).sum::<f64>();
+        }
+        let norm = sq.sqrt() as f32;
+        let scale = if norm > self.grad_clip {
+            self.grad_clip / norm
+        } else {
+            1.0
+        };
+        let mut adam = std::mem::replace(&mut self.adam, Adam::new(0));
+        adam.step(lr, scale, self.layers_mut().map(|l| l.params_and_grads()));
+        self.adam = adam;
+        loss / batch as f32
+    }
+
+    fn save(&self) -> Vec<f32> {
+        let mut out = Vec::new();
+        for l in self.encoder.layers.iter().chain(self.head.layers.iter()) {
+            out.extend_from_slice(l.params());
+        }
+        out.extend_from_slice(&self.adam.m);
+        out.extend_from_slice(&self.adam.v);
+        // t as two exact f32 halves of 24 bits each is enough for 2^48 updates.
+        out.push((self.adam.t & 0xFF_FFFF) as f32);
+        out.push((self.adam.t >> 24) as f32);
+        out
+    }
+
+    fn load(&mut self, data: &[f32]) -> anyhow::Result<()> {
+        let n = self.adam.m.len();
+        anyhow::ensure!(
+            data.len() == 3 * n + 2,
+            "checkpoint holds {} numbers, this network needs {}",
+            data.len(),
+            3 * n + 2
+        );
+        let mut off = 0;
+        for l in self.layers_mut() {
+            let (p, _) = l.params_and_grads();
+            p.copy_from_slice(&data[off..off + p.len()]);
+            off += p.len();
+        }
+        self.adam.m.copy_from_slice(&data[n..2 * n]);
+        self.adam.v.copy_from_slice(&data[2 * n..3 * n]);
+        self.adam.t = data[3 * n] as u64 | ((data[3 * n + 1] as u64) << 24);
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn speaker_gradients_reach_the_encoder_and_fit_targets() {
+        let mut rng = Rng::new(1);
+        let mut net = HandNet::speaker(8, 16, 1, 5, &mut rng);
+        let batch = 4;
+        let obs: Vec<f32> = (0..batch * 243)
+            .map(|i| ((i * 7) % 3 == 0) as u8 as f32)
+            .collect();
+        let extra = vec![1.0, 0.0, 1.0, 0.0];
+        let actions = [0, 1, 2, 3];
+        let targets = [1.0, -1.0, 0.5, 0.25];
+        let first = net.train_batch(&obs, &extra, batch, &actions, &targets, 1e-2);
+        let mut last = first;
+        for _ in 0..300 {
+            last = net.train_batch(&obs, &extra, batch, &actions, &targets, 1e-2);
+        }
+        assert!(last < 0.01 * first, "loss {first} -> {last}");
+        // Save and load restore the same Q values.
+        let saved = net.save();
+        let q = net.q_values(&obs, &extra, batch);
+        let mut other = HandNet::speaker(8, 16, 1, 5, &mut Rng::new(9));
+        assert_ne!(other.q_values(&obs, &extra, batch), q);
+        other.load(&saved).unwrap();
+        assert_eq!(other.q_values(&obs, &extra, batch), q);
+        assert!(other.load(&saved[1..]).is_err());
+    }
+}

@@ -1,0 +1,272 @@
+//! `dyad comms ...`: local training runs on the same library code as the service.
+
+use std::io::{IsTerminal, Write};
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use serde_json::json;
+
+use crate::env::{EnvKind, SIZE};
+use crate::train::{Config, Curriculum, Regime, RunResult, Trainer, Visibility};
+
+#[derive(Debug, clap::Subcommand)]
+pub enum Command {
+    /// Train one speaker-listener pair locally; prints the final metrics as one JSON line.
+    Train(TrainArgs),
+    /// Continue a run from the checkpoint.json in its output directory.
+    Resume(ResumeArgs),
+}
+
+/// Arguments of `dyad comms resume`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct ResumeArgs {
+    /// The run's --output directory.
+    #[arg(long, value_name = "DIR")]
+    pub output: PathBuf,
+    /// Steps between checkpoints (default: as the run was started).
+    #[arg(long, value_name = "N")]
+    pub checkpoint_every: Option<u64>,
+}
+
+/// Which of the thesis's two curriculum mappings.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum CurriculumPreset {
+    /// {0: 0, 1: 0.01, 2: 0.02, ...} to 0.1.
+    Gradual,
+    /// {0: 0, 1: 0.01, 2: 0.05, 3: 0.1, 4: 0.2, 5: 0.3}.
+    Steep,
+}
+
+/// Arguments of `dyad comms train`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct TrainArgs {
+    #[arg(long, value_enum)]
+    pub env: EnvKind,
+    #[arg(long, value_enum)]
+    pub regime: Regime,
+    /// Per non-null message penalty of the fixed-penalty regime.
+    #[arg(long, value_name = "X")]
+    pub penalty: Option<f32>,
+    /// What the listener sees: nothing, or the 3 pixels ahead.
+    #[arg(long, value_enum)]
+    pub visibility: Visibility,
+    /// Agents with memory (an LSTM); not built yet, refused.
+    #[arg(long)]
+    pub memory: bool,
+    #[arg(long)]
+    pub seed: u64,
+    /// Environment steps in total (default: enough to converge on the T-maze).
+    #[arg(long, value_name = "N")]
+    pub steps: Option<u64>,
+    /// Directory for config.json, metrics.json, curve.csv and protocol.csv.
+    #[arg(long, value_name = "DIR")]
+    pub output: Option<PathBuf>,
+    /// Adam learning rate of both agents.
+    #[arg(long)]
+    pub lr: Option<f32>,
+    /// Size of the representation s (8 or 16 in the thesis).
+    #[arg(long)]
+    pub features: Option<usize>,
+    /// Environments stepped together.
+    #[arg(long)]
+    pub envs: Option<usize>,
+    /// Tokens of the upfront message (1-3).
+    #[arg(long)]
+    pub upfront_tokens: Option<usize>,
+    /// Penalty mapping of the curriculum.
+    #[arg(long, value_enum, default_value_t = CurriculumPreset::Gradual)]
+    pub curriculum: CurriculumPreset,
+    /// Success rate that advances a curriculum stage (0.92, 0.95 or 0.97 in the thesis).
+    #[arg(long)]
+    pub threshold: Option<f32>,
+    /// With --output, write DIR/checkpoint.json every N steps (0: never).
+    #[arg(long, value_name = "N", default_value_t = 50_000)]
+    pub checkpoint_every: u64,
+}
+
+impl TrainArgs {
+    pub fn config(&self) -> Config {
+        let mut c = Config::new(self.env, self.regime, self.visibility, self.seed);
+        c.memory = self.memory;
+        if let Some(s) = self.steps {
+            c.steps = s;
+        }
+        if let Some(p) = self.penalty {
+            c.penalty = p;
+        }
+        if let Some(lr) = self.lr {
+            c.lr_speaker = lr;
+            c.lr_listener = lr;
+        }
+        if let Some(f) = self.features {
+            c.features = f;
+        }
+        if let Some(n) = self.envs {
+            c.n_envs = n;
+        }
+        if let Some(k) = self.upfront_tokens {
+            c.upfront_tokens = k;
+        }
+        c.curriculum.penalties = match self.curriculum {
+            CurriculumPreset::Gradual => Curriculum::gradual(),
+            CurriculumPreset::Steep => Curriculum::steep(),
+        };
+        if let Some(t) = self.threshold {
+            c.curriculum.threshold = t;
+        }
+        c
+    }
+}
+
+/// Runs a command; `train` prints its final metrics as one JSON line on stdout.
+pub fn run(cmd: &Command) -> anyhow::Result<()> {
+    match cmd {
+        Command::Train(args) => {
+            let summary = train(args)?;
+            writeln!(std::io::stdout().lock(), "{summary}")?;
+            Ok(())
+        }
+        Command::Resume(args) => {
+            let summary = resume(args)?;
+            writeln!(std::io::stdout().lock(), "{summary}")?;
+            Ok(())
+        }
+    }
+}
+
+/// Trains as `dyad comms train` does and returns the JSON summary it prints.
+pub fn train(args: &TrainArgs) -> anyhow::Result<serde_json::Value> {
+    let cfg = args.config();
+    let trainer = Trainer::new(cfg).map_err(|e| anyhow::anyhow!("{e}"))?;
+    if let Some(dir) = &args.output {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        std::fs::write(
+            dir.join("checkpoint_every"),
+            args.checkpoint_every.to_string(),
+        )?;
+    }
+    drive(trainer, args.output.as_deref(), args.checkpoint_every)
+}
+
+/// Continues a run from `DIR/checkpoint.json`, as `dyad comms resume` does.
+pub fn resume(args: &ResumeArgs) -> anyhow::Result<serde_json::Value> {
+    let path = args.output.join("checkpoint.json");
+    anyhow::ensure!(
+        path.exists(),
+        "no run to resume: {} does not exist",
+        path.display()
+    );
+    let trainer =
+        Trainer::load_checkpoint(&path).with_context(|| format!("reading {}", path.display()))?;
+    let every = match args.checkpoint_every {
+        Some(n) => n,
+        None => std::fs::read_to_string(args.output.join("checkpoint_every"))
+            .ok()
+            .and_then(|s| s.trim().parse().ok())
+            .unwrap_or(50_000),
+    };
+    drive(trainer, Some(&args.output), every)
+}
+
+fn drive(
+    mut trainer: Trainer,
+    output: Option<&Path>,
+    checkpoint_every: u64,
+) -> anyhow::Result<serde_json::Value> {
+    let bar = std::io::stderr().is_terminal();
+    let mut last_pct = u64::MAX;
+    let mut next_ck = match checkpoint_every {
+        0 => u64::MAX,
+        n => (trainer.steps_done / n + 1) * n,
+    };
+    let result = trainer.run(|t| {
+        let (done, total) = (t.steps_done, t.cfg.steps);
+        if let Some(dir) = output
+            && done >= next_ck
+            && done < total
+        {
+            t.save_checkpoint(&dir.join("checkpoint.json"))?;
+            next_ck = (done / checkpoint_every + 1) * checkpoint_every;
+        }
+        let pct = done * 100 / total.max(1);
+        if bar && pct != last_pct {
+            last_pct = pct;
+            let filled = (pct / 4).min(25) as usize;
+            eprint!(
+                "\r[{}{}] {pct:3}% {done}/{total} steps, return {:.2}",
+                "#".repeat(filled),
+                " ".repeat(25 - filled),
+                t.metrics().mean_return
+            );
+        }
+        Ok(true)
+    })?;
+    if bar {
+        eprintln!();
+    }
+    if let Some(dir) = output {
+        write_outputs(dir, &trainer.cfg, &result)?;
+        trainer.save_checkpoint(&dir.join("checkpoint.json"))?;
+    }
+    let m = &result.metrics;
+    Ok(json!({
+        "mean_return": m.mean_return,
+        "reward_per_step": m.reward_per_step,
+        "sparsity": m.sparsity,
+        "messages_per_episode": m.messages_per_episode,
+        "message_entropy": m.message_entropy,
+        "steps": result.steps,
+        "seconds": result.seconds,
+    }))
+}
+
+fn write_outputs(dir: &Path, cfg: &Config, r: &RunResult) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let write = |name: &str, text: String| -> anyhow::Result<()> {
+        let p = dir.join(name);
+        std::fs::write(&p, text).with_context(|| format!("writing {}", p.display()))
+    };
+    write("config.json", serde_json::to_string_pretty(cfg)?)?;
+    write(
+        "metrics.json",
+        serde_json::to_string_pretty(&json!({
+            "metrics": r.metrics, "steps": r.steps, "seconds": r.seconds, "stage": r.stage,
+        }))?,
+    )?;
+    let mut curve = String::from(
+        "steps,stage,penalty,mean_return,reward_per_step,sparsity,messages_per_episode,message_entropy,episodes\n",
+    );
+    for p in &r.curve {
+        let m = &p.metrics;
+        curve += &format!(
+            "{},{},{},{},{},{},{},{},{}\n",
+            p.steps,
+            p.stage,
+            p.penalty,
+            m.mean_return,
+            m.reward_per_step,
+            m.sparsity,
+            m.messages_per_episode,
+            m.message_entropy,
+            m.episodes
+        );
+    }
+    write("curve.csv", curve)?;
+    let mut proto = String::from("row,col,null,m1,m2,m3,m4\n");
+    for (cell, counts) in r.protocol.iter().enumerate() {
+        if counts.iter().any(|&c| c > 0) {
+            proto += &format!(
+                "{},{},{},{},{},{},{}\n",
+                cell / SIZE,
+                cell % SIZE,
+                counts[0],
+                counts[1],
+                counts[2],
+                counts[3],
+                counts[4]
+            );
+        }
+    }
+    write("protocol.csv", proto)?;
+    Ok(())
+}

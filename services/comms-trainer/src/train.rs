@@ -1,0 +1,1044 @@
+//! Training a speaker-listener pair: the regimes of thesis sections 4.4-4.5 and appendix C.2,
+//! Q(lambda) over rollouts of many environments stepped together, and the metrics of
+//! eqs. 4.1-4.3 over the last episodes of a run.
+//!
+//! Each update collects `rollout` steps from `n_envs` environments with both agents acting
+//! epsilon-greedily, computes lambda-returns from the Q values seen while acting
+//! ([`crate::qlambda::lambda_returns`]), and takes `epochs` passes of minibatch Adam steps
+//! on the squared TD error (a fitted-Q variant of Q(lambda) without replay).
+
+use std::collections::VecDeque;
+
+use serde::{Deserialize, Serialize};
+
+use crate::agent::{HandNet, QNetwork};
+use crate::env::{EnvKind, LISTENER_VIEW, N_ACTIONS, SIZE, SPEAKER_VIEW, STAY, VecEnv};
+use crate::qlambda::lambda_returns;
+use crate::rng::Rng;
+
+/// Symbols of the speaker's alphabet; 0 is the null message.
+pub const N_SYMBOLS: usize = 5;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Regime {
+    CheapTalk,
+    FixedPenalty,
+    Curriculum,
+    Situated,
+    Upfront,
+}
+
+impl Regime {
+    pub const ALL: [Regime; 5] = [
+        Regime::CheapTalk,
+        Regime::FixedPenalty,
+        Regime::Curriculum,
+        Regime::Situated,
+        Regime::Upfront,
+    ];
+    pub fn name(self) -> &'static str {
+        match self {
+            Regime::CheapTalk => "cheap-talk",
+            Regime::FixedPenalty => "fixed-penalty",
+            Regime::Curriculum => "curriculum",
+            Regime::Situated => "situated",
+            Regime::Upfront => "upfront",
+        }
+    }
+    pub fn from_name(s: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|r| r.name() == s)
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Visibility {
+    None,
+    Partial,
+}
+
+/// The penalty curriculum (section 4.5): a penalty per stage, and a stage advances once it
+/// has lasted `min_steps` and the success rate over the metric window reaches `threshold`,
+/// or once it has lasted `max_steps`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Curriculum {
+    pub penalties: Vec<f32>,
+    pub threshold: f32,
+    pub min_steps: u64,
+    pub max_steps: u64,
+}
+
+impl Curriculum {
+    /// The thesis's first mapping, m_p1 = {0: 0, 1: 0.01, 2: 0.02, ...}, continued to 0.1.
+    pub fn gradual() -> Vec<f32> {
+        (0..=10).map(|k| k as f32 * 0.01).collect()
+    }
+    /// The thesis's second mapping {0: 0, 1: 0.01, 2: 0.05, 3: 0.1, 4: 0.2, 5: 0.3}.
+    pub fn steep() -> Vec<f32> {
+        vec![0.0, 0.01, 0.05, 0.1, 0.2, 0.3]
+    }
+    /// The thesis's three progression thresholds.
+    pub const THRESHOLDS: [f32; 3] = [0.92, 0.95, 0.97];
+}
+
+/// Every setting of a run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Config {
+    pub env: EnvKind,
+    pub regime: Regime,
+    pub visibility: Visibility,
+    pub memory: bool,
+    pub seed: u64,
+    /// Environment steps in total (summed over the parallel environments).
+    pub steps: u64,
+    /// Per non-null message, charged to the speaker (fixed-penalty regime).
+    pub penalty: f32,
+    pub curriculum: Curriculum,
+    /// Tokens of the upfront message (1-3, appendix C.2).
+    pub upfront_tokens: usize,
+    pub gamma: f32,
+    pub lambda: f32,
+    /// Exploration decays linearly from `epsilon_start` to `epsilon` over
+    /// `epsilon_decay_steps`, then stays at `epsilon` (0.01 in the thesis).
+    pub epsilon: f32,
+    pub epsilon_start: f32,
+    pub epsilon_decay_steps: u64,
+    pub lr_speaker: f32,
+    pub lr_listener: f32,
+    /// Size of the representation s (8 or 16 in the thesis).
+    pub features: usize,
+    /// Width of the fully connected head's hidden layer.
+    pub hidden: usize,
+    pub n_envs: usize,
+    pub rollout: usize,
+    pub epochs: usize,
+    pub minibatches: usize,
+    /// Episodes the final metrics average over (1000 in the thesis).
+    pub window: usize,
+    /// Steps between learning-curve points.
+    pub log_every: u64,
+}
+
+impl Config {
+    /// Settings that converge on the T-maze; `--steps` and the rest override them.
+    pub fn new(env: EnvKind, regime: Regime, visibility: Visibility, seed: u64) -> Self {
+        Config {
+            env,
+            regime,
+            visibility,
+            memory: false,
+            seed,
+            steps: 400_000,
+            penalty: 0.05,
+            curriculum: Curriculum {
+                penalties: Curriculum::gradual(),
+                threshold: 0.95,
+                min_steps: 20_000,
+                max_steps: 100_000,
+            },
+            upfront_tokens: 1,
+            gamma: 0.99,
+            lambda: 0.9,
+            epsilon: 0.01,
+            epsilon_start: 0.5,
+            epsilon_decay_steps: 100_000,
+            lr_speaker: 1e-3,
+            lr_listener: 1e-3,
+            features: 16,
+            hidden: 32,
+            n_envs: 32,
+            rollout: 8,
+            epochs: 2,
+            minibatches: 4,
+            window: 1000,
+            log_every: 10_000,
+        }
+    }
+
+    /// Refuses settings outside their domain, naming the field and value.
+    pub fn validate(&self) -> Result<(), String> {
+        let unit = |name: &str, v: f32| {
+            if (0.0..=1.0).contains(&v) {
+                Ok(())
+            } else {
+                Err(format!("{name} must be in [0, 1], got {v}"))
+            }
+        };
+        unit("lambda", self.lambda)?;
+        unit("gamma", self.gamma)?;
+        unit("epsilon", self.epsilon)?;
+        unit("epsilon_start", self.epsilon_start)?;
+        unit("curriculum threshold", self.curriculum.threshold)?;
+        if self.memory {
+            return Err("memory (the LSTM listener and speaker) is not built yet".into());
+        }
+        if !(self.penalty.is_finite() && self.penalty >= 0.0) {
+            return Err(format!("penalty must be >= 0, got {}", self.penalty));
+        }
+        if self.curriculum.penalties.is_empty()
+            || self
+                .curriculum
+                .penalties
+                .iter()
+                .any(|p| !(p.is_finite() && *p >= 0.0))
+        {
+            return Err("curriculum penalties must be a non-empty list of values >= 0".into());
+        }
+        if self.curriculum.min_steps > self.curriculum.max_steps {
+            return Err(format!(
+                "curriculum min_steps {} exceeds max_steps {}",
+                self.curriculum.min_steps, self.curriculum.max_steps
+            ));
+        }
+        if !(1..=3).contains(&self.upfront_tokens) {
+            return Err(format!(
+                "upfront_tokens must be 1, 2 or 3, got {}",
+                self.upfront_tokens
+            ));
+        }
+        for (name, v) in [
+            ("lr_speaker", self.lr_speaker),
+            ("lr_listener", self.lr_listener),
+        ] {
+            if !(v.is_finite() && v > 0.0 && v <= 1.0) {
+                return Err(format!("{name} must be in (0, 1], got {v}"));
+            }
+        }
+        for (name, v, max) in [
+            ("features", self.features, 256),
+            ("hidden", self.hidden, 1024),
+            ("n_envs", self.n_envs, 4096),
+            ("rollout", self.rollout, 1000),
+            ("epochs", self.epochs, 100),
+            ("window", self.window, 1_000_000),
+        ] {
+            if v == 0 || v > max {
+                return Err(format!("{name} must be in 1..={max}, got {v}"));
+            }
+        }
+        if self.minibatches == 0 || self.minibatches > self.n_envs * self.rollout {
+            return Err(format!(
+                "minibatches must be in 1..={} (n_envs x rollout), got {}",
+                self.n_envs * self.rollout,
+                self.minibatches
+            ));
+        }
+        if self.steps == 0 || self.steps > 10_000_000_000 {
+            return Err(format!("steps must be in 1..=1e10, got {}", self.steps));
+        }
+        if self.log_every == 0 {
+            return Err("log_every must be > 0".into());
+        }
+        Ok(())
+    }
+
+    fn speaker_actions(&self) -> usize {
+        match self.regime {
+            Regime::Upfront => N_SYMBOLS.pow(self.upfront_tokens as u32),
+            _ => N_SYMBOLS,
+        }
+    }
+    fn message_width(&self) -> usize {
+        match self.regime {
+            Regime::Upfront => N_SYMBOLS * self.upfront_tokens,
+            _ => N_SYMBOLS,
+        }
+    }
+    fn view_width(&self) -> usize {
+        match self.visibility {
+            Visibility::None => 0,
+            Visibility::Partial => LISTENER_VIEW,
+        }
+    }
+    fn speaker_extra(&self) -> usize {
+        usize::from(self.regime == Regime::Situated)
+    }
+}
+
+/// One finished episode, as the metrics need it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+struct Episode {
+    reached: bool,
+    steps: u32,
+    optimal: u32,
+    /// Non-null messages the listener received.
+    messages: u32,
+    /// (board cell, symbol) of every message the listener received, null included.
+    received: Vec<(u8, u8)>,
+}
+
+/// Metrics over the last `window` episodes (eqs. 4.1-4.3).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Metrics {
+    /// Share of episodes that reached the goal before the timeout (eq. 4.1).
+    pub mean_return: f64,
+    /// Mean of s_opt / s_i, 0 for failed episodes (eq. 4.2, normalised per episode).
+    pub reward_per_step: f64,
+    /// Mean of -ln m_i, an episode without non-null messages counting as m_i = 1 (eq. 4.3).
+    pub sparsity: f64,
+    /// Mean number of non-null messages the listener received per episode.
+    pub messages_per_episode: f64,
+    /// Entropy (bits) of the symbols the listener received, null included.
+    pub message_entropy: f64,
+    pub episodes: usize,
+}
+
+fn metrics_of<'a>(eps: impl Iterator<Item = &'a Episode>) -> Metrics {
+    let mut m = Metrics::default();
+    let mut counts = [0u64; N_SYMBOLS];
+    for e in eps {
+        m.episodes += 1;
+        if e.reached {
+            m.mean_return += 1.0;
+            m.reward_per_step += e.optimal as f64 / e.steps as f64;
+        }
+        m.sparsity -= (e.messages.max(1) as f64).ln();
+        m.messages_per_episode += e.messages as f64;
+        for &(_, s) in &e.received {
+            counts[s as usize % N_SYMBOLS] += 1;
+        }
+    }
+    let n = m.episodes.max(1) as f64;
+    m.mean_return /= n;
+    m.reward_per_step /= n;
+    m.sparsity /= n;
+    m.messages_per_episode /= n;
+    let total: u64 = counts.iter().sum();
+    m.message_entropy = counts
+        .iter()
+        .filter(|&&c| c > 0)
+        .map(|&c| {
+            let p = c as f64 / total as f64;
+            -p * p.log2()
+        })
+        .sum();
+    m
+}
+
+/// A point of the learning curve.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CurvePoint {
+    pub steps: u64,
+    pub stage: usize,
+    pub penalty: f32,
+    #[serde(flatten)]
+    pub metrics: Metrics,
+}
+
+/// What a run returns.
+#[derive(Debug, Clone, Serialize)]
+pub struct RunResult {
+    pub metrics: Metrics,
+    pub steps: u64,
+    pub seconds: f64,
+    pub curve: Vec<CurvePoint>,
+    /// counts[cell][symbol]: messages the listener received at each board cell (row-major
+    /// 9x9) over the metric window, the learned protocol as a message-by-position table.
+    pub protocol: Vec<[u64; N_SYMBOLS]>,
+    pub stage: usize,
+}
+
+const CHECKPOINT_VERSION: u32 = 1;
+
+/// A run's whole state between two updates (f32 values as their bit patterns, so a
+/// round trip through JSON is exact).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Checkpoint {
+    version: u32,
+    pub cfg: Config,
+    speaker: Vec<u32>,
+    listener: Vec<u32>,
+    rng: u64,
+    envs: Vec<EnvState>,
+    slots: Vec<Slot>,
+    history: Vec<Episode>,
+    pub steps_done: u64,
+    stage: usize,
+    stage_steps: u64,
+    curve: Vec<CurvePoint>,
+    next_log: u64,
+    upfront: (Vec<u32>, Vec<usize>, Vec<u32>),
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+struct EnvState {
+    pos: (usize, usize),
+    heading: usize,
+    goal_index: usize,
+    steps: u32,
+    rng: u64,
+}
+
+/// Per-environment state the regimes need between steps.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+struct Slot {
+    /// Situated: the listener stayed on the previous step, so this step's message is delivered.
+    asked: bool,
+    messages: u32,
+    received: Vec<(u8, u8)>,
+    /// Upfront: the episode's message (a joint index over the tokens) and the speaker's
+    /// observation when it chose it.
+    upfront: Option<usize>,
+    upfront_obs: Vec<f32>,
+}
+
+fn argmax(q: &[f32]) -> usize {
+    (0..q.len()).fold(0, |b, a| if q[a] > q[b] { a } else { b })
+}
+
+fn epsilon_greedy(q: &[f32], eps: f32, rng: &mut Rng) -> usize {
+    if rng.uniform() < eps {
+        rng.below(q.len())
+    } else {
+        argmax(q)
+    }
+}
+
+/// Trains a pair and reports progress through `progress(steps_done, steps_total)`; returns
+/// early (with the metrics so far) when `cancel` returns true.
+pub struct Trainer {
+    pub cfg: Config,
+    venv: VecEnv,
+    speaker: HandNet,
+    listener: HandNet,
+    rng: Rng,
+    slots: Vec<Slot>,
+    history: VecDeque<Episode>,
+    pub steps_done: u64,
+    stage: usize,
+    stage_steps: u64,
+    curve: Vec<CurvePoint>,
+    next_log: u64,
+    upfront_buf: (Vec<f32>, Vec<usize>, Vec<f32>),
+    /// When set, every step's (env, step in episode, listener action, delivered message).
+    pub trace: Option<Vec<TraceStep>>,
+}
+
+/// One step as [`Trainer::trace`] records it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TraceStep {
+    pub env: usize,
+    /// 1 for an episode's first step.
+    pub step: u32,
+    pub action: usize,
+    pub delivered: Option<usize>,
+}
+
+impl Trainer {
+    pub fn new(cfg: Config) -> Result<Self, String> {
+        cfg.validate()?;
+        let mut init = Rng::new(dyad_kit::rng::derive_seed(cfg.seed, 1));
+        let speaker = HandNet::speaker(
+            cfg.features,
+            cfg.hidden,
+            cfg.speaker_extra(),
+            cfg.speaker_actions(),
+            &mut init,
+        );
+        let listener = HandNet::listener(
+            cfg.view_width() + cfg.message_width(),
+            cfg.features,
+            cfg.hidden,
+            N_ACTIONS,
+            &mut init,
+        );
+        let venv = VecEnv::new(cfg.env, cfg.n_envs, dyad_kit::rng::derive_seed(cfg.seed, 2));
+        Ok(Trainer {
+            slots: vec![Slot::default(); cfg.n_envs],
+            rng: Rng::new(dyad_kit::rng::derive_seed(cfg.seed, 3)),
+            next_log: cfg.log_every,
+            cfg,
+            venv,
+            speaker,
+            listener,
+            history: VecDeque::new(),
+            steps_done: 0,
+            stage: 0,
+            stage_steps: 0,
+            curve: Vec::new(),
+            upfront_buf: (Vec::new(), Vec::new(), Vec::new()),
+            trace: None,
+        })
+    }
+
+    fn epsilon(&self) -> f32 {
+        let c = &self.cfg;
+        if self.steps_done >= c.epsilon_decay_steps {
+            return c.epsilon;
+        }
+        let f = self.steps_done as f32 / c.epsilon_decay_steps.max(1) as f32;
+        c.epsilon_start + (c.epsilon - c.epsilon_start) * f
+    }
+
+    /// The per-message penalty in force now.
+    pub fn penalty(&self) -> f32 {
+        match self.cfg.regime {
+            Regime::FixedPenalty => self.cfg.penalty,
+            Regime::Curriculum => {
+                let p = &self.cfg.curriculum.penalties;
+                p[self.stage.min(p.len() - 1)]
+            }
+            _ => 0.0,
+        }
+    }
+
+    /// The metrics over the current window.
+    pub fn metrics(&self) -> Metrics {
+        metrics_of(self.history.iter())
+    }
+
+    fn speaker_obs(&self, out: &mut Vec<f32>, extra: &mut Vec<f32>) {
+        out.resize(self.venv.len() * SPEAKER_VIEW, 0.0);
+        extra.clear();
+        for (i, e) in self.venv.envs.iter().enumerate() {
+            e.speaker_view(&mut out[i * SPEAKER_VIEW..(i + 1) * SPEAKER_VIEW]);
+            if self.cfg.regime == Regime::Situated {
+                extra.push(if self.slots[i].asked { 1.0 } else { 0.0 });
+            }
+        }
+    }
+
+    /// The listener's input for env `i` given the symbol(s) it receives (joint index).
+    fn listener_obs(&self, i: usize, message: Option<usize>, out: &mut Vec<f32>) {
+        let vw = self.cfg.view_width();
+        let start = out.len();
+        out.resize(start + vw + self.cfg.message_width(), 0.0);
+        if vw > 0 {
+            self.venv.envs[i].listener_view(&mut out[start..start + vw]);
+        }
+        let tokens = if self.cfg.regime == Regime::Upfront {
+            self.cfg.upfront_tokens
+        } else {
+            1
+        };
+        let mut m = message.unwrap_or(0);
+        for k in 0..tokens {
+            out[start + vw + k * N_SYMBOLS + m % N_SYMBOLS] = 1.0;
+            m /= N_SYMBOLS;
+        }
+    }
+
+    /// Runs until `cfg.steps`, calling `hook` after each update; stops early when the hook
+    /// returns `Ok(false)` (cancel) or an error (returned).
+    pub fn run(
+        &mut self,
+        mut hook: impl FnMut(&Trainer) -> anyhow::Result<bool>,
+    ) -> anyhow::Result<RunResult> {
+        let started = std::time::Instant::now();
+        while self.steps_done < self.cfg.steps {
+            self.update();
+            if !hook(self)? {
+                break;
+            }
+        }
+        Ok(self.result(started.elapsed().as_secs_f64()))
+    }
+
+    /// The run's metrics, curve and protocol as they stand.
+    pub fn result(&self, seconds: f64) -> RunResult {
+        let mut protocol = vec![[0u64; N_SYMBOLS]; SIZE * SIZE];
+        for e in &self.history {
+            for &(cell, s) in &e.received {
+                protocol[cell as usize][s as usize % N_SYMBOLS] += 1;
+            }
+        }
+        RunResult {
+            metrics: self.metrics(),
+            steps: self.steps_done,
+            seconds,
+            curve: self.curve.clone(),
+            protocol,
+            stage: self.stage,
+        }
+    }
+
+    /// Everything needed to continue the run exactly: networks, optimizer moments, every
+    /// generator, the environments mid-episode, the curriculum stage, the metric window.
+    pub fn checkpoint(&self) -> Checkpoint {
+        let bits = |v: Vec<f32>| v.into_iter().map(f32::to_bits).collect();
+        Checkpoint {
+            version: CHECKPOINT_VERSION,
+            cfg: self.cfg.clone(),
+            speaker: bits(self.speaker.save()),
+            listener: bits(self.listener.save()),
+            rng: self.rng.state,
+            envs: self
+                .venv
+                .envs
+                .iter()
+                .map(|e| EnvState {
+                    pos: e.pos,
+                    heading: e.heading.index(),
+                    goal_index: e.goal_index,
+                    steps: e.steps,
+                    rng: e.rng.state,
+                })
+                .collect(),
+            slots: self.slots.clone(),
+            history: self.history.iter().cloned().collect(),
+            steps_done: self.steps_done,
+            stage: self.stage,
+            stage_steps: self.stage_steps,
+            curve: self.curve.clone(),
+            next_log: self.next_log,
+            upfront: (
+                self.upfront_buf.0.iter().map(|x| x.to_bits()).collect(),
+                self.upfront_buf.1.clone(),
+                self.upfront_buf.2.iter().map(|x| x.to_bits()).collect(),
+            ),
+        }
+    }
+
+    /// Rebuilds a trainer from a checkpoint; refuses one that does not fit its own config.
+    pub fn from_checkpoint(ck: Checkpoint) -> anyhow::Result<Self> {
+        anyhow::ensure!(
+            ck.version == CHECKPOINT_VERSION,
+            "checkpoint version {} is not {CHECKPOINT_VERSION}",
+            ck.version
+        );
+        let mut t = Trainer::new(ck.cfg).map_err(|e| anyhow::anyhow!("checkpoint config: {e}"))?;
+        let floats = |v: &[u32]| v.iter().map(|&b| f32::from_bits(b)).collect::<Vec<f32>>();
+        t.speaker.load(&floats(&ck.speaker))?;
+        t.listener.load(&floats(&ck.listener))?;
+        anyhow::ensure!(
+            ck.envs.len() == t.venv.len() && ck.slots.len() == t.venv.len(),
+            "checkpoint holds {} environments, its config {}",
+            ck.envs.len(),
+            t.venv.len()
+        );
+        for (e, s) in t.venv.envs.iter_mut().zip(&ck.envs) {
+            anyhow::ensure!(
+                s.goal_index < e.layout.goals.len()
+                    && s.pos.0 < SIZE
+                    && s.pos.1 < SIZE
+                    && s.heading < 4,
+                "checkpoint environment state out of range"
+            );
+            e.pos = s.pos;
+            e.heading = crate::env::Heading::from_index(s.heading);
+            e.goal_index = s.goal_index;
+            e.steps = s.steps;
+            e.rng.state = s.rng;
+        }
+        t.rng.state = ck.rng;
+        t.slots = ck.slots;
+        t.history = ck.history.into();
+        t.steps_done = ck.steps_done;
+        t.stage = ck.stage;
+        t.stage_steps = ck.stage_steps;
+        t.curve = ck.curve;
+        t.next_log = ck.next_log;
+        t.upfront_buf = (floats(&ck.upfront.0), ck.upfront.1, floats(&ck.upfront.2));
+        Ok(t)
+    }
+
+    /// Writes the checkpoint to `path` atomically (a temporary file, then a rename), so a
+    /// kill at any moment leaves either the old checkpoint or the new one.
+    pub fn save_checkpoint(&self, path: &std::path::Path) -> anyhow::Result<()> {
+        let tmp = path.with_extension("tmp");
+        std::fs::write(&tmp, serde_json::to_vec(&self.checkpoint())?)?;
+        std::fs::rename(&tmp, path)?;
+        Ok(())
+    }
+
+    pub fn load_checkpoint(path: &std::path::Path) -> anyhow::Result<Self> {
+        let bytes = std::fs::read(path)?;
+        let ck: Checkpoint = serde_json::from_slice(&bytes)?;
+        Self::from_checkpoint(ck)
+    }
+
+    /// One rollout of `rollout` steps in every environment, then the learning step.
+    fn update(&mut self) {
+        let n = self.venv.len();
+        let t_len = self.cfg.rollout;
+        let regime = self.cfg.regime;
+        let eps = self.epsilon();
+        let penalty = self.penalty();
+        let sa = self.speaker.n_actions();
+        let lw = self.cfg.view_width() + self.cfg.message_width();
+        let se = self.cfg.speaker_extra();
+
+        // Buffers over the rollout, step-major: [t][env].
+        let mut s_obs = Vec::with_capacity((t_len + 1) * n * SPEAKER_VIEW);
+        let mut s_extra = Vec::new();
+        let mut s_q = Vec::new();
+        let mut s_act = Vec::new();
+        let mut s_rew = Vec::new();
+        let mut l_obs = Vec::new();
+        let mut l_q = Vec::new();
+        let mut l_act = Vec::new();
+        let mut l_rew = Vec::new();
+        let mut dones = Vec::new();
+
+        let mut obs = Vec::new();
+        let mut extra = Vec::new();
+        for t in 0..=t_len {
+            // The speaker's turn (its Q values on the last pass only bootstrap).
+            self.speaker_obs(&mut obs, &mut extra);
+            let q = self.speaker.q_values(&obs, &extra, n);
+            let mut delivered = vec![None; n];
+            let mut chosen = vec![0usize; n];
+            for i in 0..n {
+                let a = epsilon_greedy(&q[i * sa..(i + 1) * sa], eps, &mut self.rng);
+                chosen[i] = a;
+                delivered[i] = match regime {
+                    Regime::Situated => self.slots[i].asked.then_some(a),
+                    Regime::Upfront => {
+                        let slot = &mut self.slots[i];
+                        if slot.upfront.is_none() && t < t_len {
+                            slot.upfront = Some(a);
+                            slot.upfront_obs =
+                                obs[i * SPEAKER_VIEW..(i + 1) * SPEAKER_VIEW].to_vec();
+                        }
+                        slot.upfront
+                    }
+                    _ => Some(a),
+                };
+            }
+            s_q.extend_from_slice(&q);
+            // The listener's turn.
+            let start = l_obs.len();
+            for (i, &d) in delivered.iter().enumerate() {
+                self.listener_obs(i, d, &mut l_obs);
+            }
+            let ql = self.listener.q_values(&l_obs[start..], &[], n);
+            l_q.extend_from_slice(&ql);
+            if t == t_len {
+                break;
+            }
+            s_obs.extend_from_slice(&obs);
+            s_extra.extend_from_slice(&extra);
+            for i in 0..n {
+                let a = epsilon_greedy(&ql[i * N_ACTIONS..(i + 1) * N_ACTIONS], eps, &mut self.rng);
+                let env = &mut self.venv.envs[i];
+                let cell = (env.pos.0 * SIZE + env.pos.1) as u8;
+                let out = env.step(a);
+                if let Some(tr) = &mut self.trace {
+                    tr.push(TraceStep {
+                        env: i,
+                        step: env.steps,
+                        action: a,
+                        delivered: delivered[i],
+                    });
+                }
+                let r = if out.reached { 1.0 } else { 0.0 };
+                let slot = &mut self.slots[i];
+                let mut rs = r;
+                if let Some(m) = delivered[i] {
+                    // Upfront: the episode's one message counts once, at its first step.
+                    let counts = regime != Regime::Upfront || env.steps == 1;
+                    if counts {
+                        let tokens = if regime == Regime::Upfront {
+                            self.cfg.upfront_tokens
+                        } else {
+                            1
+                        };
+                        let mut mm = m;
+                        for _ in 0..tokens {
+                            let s = mm % N_SYMBOLS;
+                            mm /= N_SYMBOLS;
+                            slot.received.push((cell, s as u8));
+                            if s != 0 {
+                                slot.messages += 1;
+                                rs -= penalty;
+                            }
+                        }
+                    }
+                }
+                s_act.push(chosen[i]);
+                s_rew.push(rs);
+                l_act.push(a);
+                l_rew.push(r);
+                dones.push(out.done);
+                slot.asked = a == STAY;
+                if out.done {
+                    let ep = Episode {
+                        reached: out.reached,
+                        steps: env.steps,
+                        optimal: env.optimal_steps(),
+                        messages: slot.messages,
+                        received: std::mem::take(&mut slot.received),
+                    };
+                    if regime == Regime::Upfront {
+                        // The upfront speaker makes one decision per episode; its target is
+                        // the episode's discounted return (no bootstrap after the end).
+                        if let Some(m) = slot.upfront.take() {
+                            let g = r * self.cfg.gamma.powi(env.steps as i32 - 1);
+                            self.upfront_buf.0.extend_from_slice(&slot.upfront_obs);
+                            self.upfront_buf.1.push(m);
+                            self.upfront_buf.2.push(g);
+                        }
+                    }
+                    *slot = Slot::default();
+                    env.reset();
+                    self.history.push_back(ep);
+                    if self.history.len() > self.cfg.window {
+                        self.history.pop_front();
+                    }
+                }
+            }
+        }
+        self.steps_done += (t_len * n) as u64;
+        self.stage_steps += (t_len * n) as u64;
+
+        // Lambda-returns per environment, then minibatch training.
+        let targets = |q: &[f32], acts: usize, rew: &[f32]| -> Vec<f32> {
+            let mut out = vec![0.0; t_len * n];
+            for i in 0..n {
+                let r: Vec<f32> = (0..t_len).map(|t| rew[t * n + i]).collect();
+                let d: Vec<bool> = (0..t_len).map(|t| dones[t * n + i]).collect();
+                let nm: Vec<f32> = (0..t_len)
+                    .map(|t| {
+                        let o = ((t + 1) * n + i) * acts;
+                        q[o..o + acts].iter().copied().fold(f32::MIN, f32::max)
+                    })
+                    .collect();
+                let g = lambda_returns(&r, &d, &nm, &vec![self.cfg.gamma; t_len], self.cfg.lambda);
+                for t in 0..t_len {
+                    out[t * n + i] = g[t];
+                }
+            }
+            out
+        };
+        let l_targets = targets(&l_q, N_ACTIONS, &l_rew);
+        let lr_l = self.cfg.lr_listener;
+        let lr_s = self.cfg.lr_speaker;
+        let samples = t_len * n;
+        let mut order: Vec<usize> = (0..samples).collect();
+        for _ in 0..self.cfg.epochs {
+            shuffle(&mut order, &mut self.rng);
+            train_minibatches(
+                &mut self.listener,
+                &order,
+                self.cfg.minibatches,
+                &l_obs,
+                lw,
+                &[],
+                0,
+                &l_act,
+                &l_targets,
+                lr_l,
+            );
+        }
+        if regime == Regime::Upfront {
+            // Train on the episodes that ended, once at least one minibatch's worth has come.
+            if self.upfront_buf.1.len() >= n {
+                let (o, a, g) = std::mem::take(&mut self.upfront_buf);
+                let m = a.len();
+                let mut order: Vec<usize> = (0..m).collect();
+                for _ in 0..self.cfg.epochs {
+                    shuffle(&mut order, &mut self.rng);
+                    train_minibatches(
+                        &mut self.speaker,
+                        &order,
+                        1,
+                        &o,
+                        SPEAKER_VIEW,
+                        &[],
+                        0,
+                        &a,
+                        &g,
+                        lr_s,
+                    );
+                }
+            }
+        } else {
+            let s_targets = targets(&s_q, sa, &s_rew);
+            for _ in 0..self.cfg.epochs {
+                shuffle(&mut order, &mut self.rng);
+                train_minibatches(
+                    &mut self.speaker,
+                    &order,
+                    self.cfg.minibatches,
+                    &s_obs,
+                    SPEAKER_VIEW,
+                    &s_extra,
+                    se,
+                    &s_act,
+                    &s_targets,
+                    lr_s,
+                );
+            }
+        }
+
+        // Curriculum progression.
+        if regime == Regime::Curriculum {
+            let c = &self.cfg.curriculum;
+            let ready = self.stage_steps >= c.min_steps
+                && self.history.len() >= self.cfg.window.min(100)
+                && self.metrics().mean_return >= c.threshold as f64;
+            if (ready || self.stage_steps >= c.max_steps) && self.stage + 1 < c.penalties.len() {
+                self.stage += 1;
+                self.stage_steps = 0;
+            }
+        }
+        while self.steps_done >= self.next_log {
+            self.curve.push(CurvePoint {
+                steps: self.next_log,
+                stage: self.stage,
+                penalty: self.penalty(),
+                metrics: self.metrics(),
+            });
+            self.next_log += self.cfg.log_every;
+        }
+    }
+}
+
+fn shuffle(v: &mut [usize], rng: &mut Rng) {
+    for i in (1..v.len()).rev() {
+        let j = rng.below(i + 1);
+        v.swap(i, j);
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn train_minibatches(
+    net: &mut HandNet,
+    order: &[usize],
+    minibatches: usize,
+    obs: &[f32],
+    obs_w: usize,
+    extra: &[f32],
+    extra_w: usize,
+    actions: &[usize],
+    targets: &[f32],
+    lr: f32,
+) {
+    let size = order.len().div_ceil(minibatches);
+    let mut o = Vec::with_capacity(size * obs_w);
+    let mut e = Vec::with_capacity(size * extra_w);
+    let mut a = Vec::with_capacity(size);
+    let mut g = Vec::with_capacity(size);
+    for chunk in order.chunks(size.max(1)) {
+        o.clear();
+        e.clear();
+        a.clear();
+        g.clear();
+        for &k in chunk {
+            o.extend_from_slice(&obs[k * obs_w..(k + 1) * obs_w]);
+            e.extend_from_slice(&extra[k * extra_w..(k + 1) * extra_w]);
+            a.push(actions[k]);
+            g.push(targets[k]);
+        }
+        net.train_batch(&o, &e, chunk.len(), &a, &g, lr);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn metrics_follow_the_thesis_definitions() {
+        let ep = |reached, steps, messages| Episode {
+            reached,
+            steps,
+            optimal: 9,
+            messages,
+            received: vec![(0, 1); messages as usize],
+        };
+        let eps = [ep(true, 9, 2), ep(true, 18, 0), ep(false, 100, 9)];
+        let m = metrics_of(eps.iter());
+        assert!((m.mean_return - 2.0 / 3.0).abs() < 1e-12);
+        assert!((m.reward_per_step - (1.0 + 0.5) / 3.0).abs() < 1e-12);
+        // -ln 2, -ln 1 (none counts as one), -ln 9.
+        assert!((m.sparsity - (-(2f64.ln()) - 9f64.ln()) / 3.0).abs() < 1e-12);
+        assert!((m.messages_per_episode - 11.0 / 3.0).abs() < 1e-12);
+        assert_eq!(m.message_entropy, 0.0); // one symbol only
+    }
+
+    #[test]
+    fn bad_settings_are_refused_by_name() {
+        let base = Config::new(EnvKind::TMaze, Regime::Situated, Visibility::Partial, 1);
+        let mut c = base.clone();
+        c.lambda = 1.5;
+        assert!(c.validate().unwrap_err().contains("lambda"));
+        let mut c = base.clone();
+        c.epsilon = -0.1;
+        assert!(c.validate().unwrap_err().contains("epsilon"));
+        let mut c = base.clone();
+        c.upfront_tokens = 4;
+        assert!(c.validate().unwrap_err().contains("upfront_tokens"));
+        let mut c = base.clone();
+        c.n_envs = 0;
+        assert!(c.validate().unwrap_err().contains("n_envs"));
+        assert!(base.validate().is_ok());
+    }
+
+    fn situated_pair_trainer(seed: u64) -> Trainer {
+        let mut c = Config::new(EnvKind::TMaze, Regime::Situated, Visibility::Partial, seed);
+        c.steps = 320;
+        c.n_envs = 4;
+        c.window = 50;
+        Trainer::new(c).unwrap()
+    }
+
+    #[test]
+    fn situated_messages_arrive_only_after_a_stay() {
+        let mut t = situated_pair_trainer(4);
+        t.trace = Some(Vec::new());
+        t.run(|_| Ok(true)).unwrap();
+        let trace = t.trace.take().unwrap();
+        let mut last_action: Vec<Option<usize>> = vec![None; 4];
+        let (mut asked, mut stays) = (0, 0);
+        for s in &trace {
+            let prev = if s.step == 1 {
+                None
+            } else {
+                last_action[s.env]
+            };
+            // Delivered exactly when the previous step of the same episode was a stay.
+            assert_eq!(
+                s.delivered.is_some(),
+                prev == Some(STAY),
+                "{s:?} after {prev:?}"
+            );
+            asked += usize::from(s.delivered.is_some());
+            stays += usize::from(s.action == STAY);
+            last_action[s.env] = Some(s.action);
+        }
+        assert!(asked > 0 && stays > 0, "the check saw no solicitation");
+        // Cheap talk delivers every step.
+        let mut c = Config::new(EnvKind::TMaze, Regime::CheapTalk, Visibility::Partial, 4);
+        c.steps = 64;
+        c.n_envs = 4;
+        let mut t = Trainer::new(c).unwrap();
+        t.trace = Some(Vec::new());
+        t.run(|_| Ok(true)).unwrap();
+        assert!(t.trace.unwrap().iter().all(|s| s.delivered.is_some()));
+    }
+
+    #[test]
+    fn runs_are_reproducible_by_seed() {
+        let a = situated_pair_trainer(7).run(|_| Ok(true)).unwrap();
+        let b = situated_pair_trainer(7).run(|_| Ok(true)).unwrap();
+        assert_eq!(a.metrics, b.metrics);
+        assert_eq!(a.curve, b.curve);
+    }
+
+    #[test]
+    fn a_resumed_run_matches_an_uninterrupted_one() {
+        let full = situated_pair_trainer(8).run(|_| Ok(true)).unwrap();
+        // Stop after the 3rd update, save, rebuild from the file, finish.
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("ck.json");
+        let mut t = situated_pair_trainer(8);
+        let mut updates = 0;
+        t.run(|tr| {
+            updates += 1;
+            if updates == 3 {
+                tr.save_checkpoint(&path)?;
+                return Ok(false);
+            }
+            Ok(true)
+        })
+        .unwrap();
+        let mut resumed = Trainer::load_checkpoint(&path).unwrap();
+        assert_eq!(resumed.steps_done, 3 * 8 * 4);
+        let rest = resumed.run(|_| Ok(true)).unwrap();
+        assert_eq!(rest.metrics, full.metrics);
+        assert_eq!(rest.curve, full.curve);
+        assert_eq!(rest.protocol, full.protocol);
+    }
+}
