@@ -1,60 +1,50 @@
-//! Gait segmentation (thesis chapter 6) service. Its science arrives with its own issue; until then every RPC answers
-//! UNIMPLEMENTED with a message that says so, and the server still answers health and
-//! reflection so deployments and clients can be wired up now.
+//! Gait segmentation with nonparametric clustering of dynamics (NCD, thesis chapter 6).
+//!
+//! Domain code, pure and deterministic given a seed: [`basis`] (lifting functions and input
+//! scaling), [`edmd`] (per-window Koopman operators, K = A G^+), [`windows`] (exact window
+//! bounds), [`cluster`] (operator features, Gram-matrix distances, HDBSCAN), [`svm`] (the
+//! multiclass linear indicator function), [`ncd`] (the pipeline, the model and the
+//! streaming classifier), [`walking`] (the walking-data generator) and [`events`] (heel
+//! strike and toe-off validation). [`store`] keeps models in SQLite, [`server`] is the gRPC
+//! face and [`cli`] the `dyad gait` subcommands.
+
+pub mod basis;
+pub mod cli;
+pub mod cluster;
+pub mod codec;
+pub mod edmd;
+pub mod events;
+pub mod ncd;
+pub mod plot;
+pub mod rng;
+pub mod server;
+pub mod store;
+pub mod svm;
+pub mod walking;
+pub mod windows;
+
+pub use basis::{Basis, Scaler};
+pub use ncd::{Classifier, Fit, Model, NcdConfig, Series, Transition, fit};
 
 use dyad_kit::server::Limits;
-use dyad_proto::gait::v1 as pb;
 use std::future::Future;
 use tokio::net::TcpListener;
-use tonic::{Request, Response, Status};
 
-const NOT_BUILT: &str = "gait segmentation is not built yet; see the gait segmentation issue";
-
-/// The gRPC service; holds no state yet.
-#[derive(Debug, Default)]
-pub struct Service;
-
-#[tonic::async_trait]
-impl pb::gait_server::Gait for Service {
-    async fn segment(
-        &self,
-        _req: Request<pb::SegmentRequest>,
-    ) -> Result<Response<pb::SegmentResponse>, Status> {
-        Err(Status::unimplemented(NOT_BUILT))
-    }
-}
-
-/// Serves the Gait segmentation (thesis chapter 6) service on `listener` until `shutdown` resolves.
+/// Serves the Gait service on `listener` until `shutdown` resolves; models live in
+/// `data_dir/gait.db` (created and migrated at startup).
 pub async fn serve(
     listener: TcpListener,
     data_dir: &std::path::Path,
     limits: &Limits,
     shutdown: impl Future<Output = ()> + Send,
 ) -> anyhow::Result<()> {
-    // The store arrives with the service's issue; the data dir is where it will live.
-    let _ = data_dir;
+    let store = store::Store::open(&data_dir.join("gait.db")).await?;
     dyad_kit::serve_service!(
         listener,
         dyad_proto::service_names::GAIT,
-        pb::gait_server::GaitServer::new(Service),
+        dyad_proto::gait::v1::gait_server::GaitServer::new(server::Service::new(store)),
         limits,
         shutdown,
     )
     .await
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use pb::gait_server::Gait as _;
-
-    #[tokio::test]
-    async fn rpcs_say_unimplemented() {
-        let e = Service
-            .segment(Request::new(pb::SegmentRequest::default()))
-            .await
-            .unwrap_err();
-        assert_eq!(e.code(), tonic::Code::Unimplemented);
-        assert!(e.message().contains("not built yet"));
-    }
 }

@@ -1,0 +1,672 @@
+//! Nonparametric clustering of dynamics (thesis Algorithm 2): windows → per-window EDMD
+//! operators → standardized operator features → HDBSCAN → sample labels → linear SVM on the
+//! lifted state → per-mode Koopman operators from pooled statistics. The fitted [`Model`]
+//! classifies one sample at a time with no allocation ([`Classifier`]).
+
+use dyad_kit::Error;
+use nalgebra::DMatrix;
+
+use crate::basis::{Basis, Scaler};
+use crate::cluster::{self, ClusterParams};
+use crate::edmd::{self, PairStats};
+use crate::svm::{LinearSvm, SvmParams};
+use crate::windows::Windows;
+
+/// Most samples a fit accepts (10 minutes at 500 Hz): the distance matrix grows with the
+/// square of the window count.
+pub const MAX_SAMPLES: usize = 300_000;
+/// Most windows a fit clusters (the distance matrix is windows² doubles: 8000² is 512 MB).
+pub const MAX_WINDOWS: usize = 8_000;
+/// Most channels a series may have.
+pub const MAX_CHANNELS: usize = 64;
+
+/// A uniformly sampled multichannel series, channels by samples.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Series {
+    /// Sampling rate in Hz.
+    pub rate_hz: f64,
+    /// Channel names (unique), one per channel.
+    pub names: Vec<String>,
+    /// One vector per channel, all of the same length.
+    pub channels: Vec<Vec<f64>>,
+}
+
+impl Series {
+    /// Number of samples (0 without channels).
+    pub fn len(&self) -> usize {
+        self.channels.first().map_or(0, Vec::len)
+    }
+
+    /// Whether there are no samples.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Refuses a series the pipeline cannot use, naming the field and value.
+    pub fn validate(&self) -> Result<(), Error> {
+        if !(self.rate_hz.is_finite() && self.rate_hz > 0.0) {
+            return Err(Error::invalid(
+                "sample_rate_hz",
+                self.rate_hz,
+                "must be finite and > 0",
+            ));
+        }
+        if self.channels.is_empty() {
+            return Err(Error::invalid(
+                "channels",
+                0,
+                "at least one channel is needed",
+            ));
+        }
+        if self.channels.len() > MAX_CHANNELS {
+            return Err(Error::invalid(
+                "channels",
+                self.channels.len(),
+                &format!("at most {MAX_CHANNELS} channels"),
+            ));
+        }
+        if self.names.len() != self.channels.len() {
+            return Err(Error::invalid(
+                "channels",
+                self.names.len(),
+                &format!(
+                    "{} names for {} channels",
+                    self.names.len(),
+                    self.channels.len()
+                ),
+            ));
+        }
+        let n = self.len();
+        for (name, c) in self.names.iter().zip(&self.channels) {
+            if c.len() != n {
+                return Err(Error::invalid(
+                    &format!("channels[{name}].values"),
+                    format!("{} samples", c.len()),
+                    &format!("every channel must have {n} samples, as the first one does"),
+                ));
+            }
+            if let Some(i) = c.iter().position(|v| !v.is_finite()) {
+                return Err(Error::invalid(
+                    &format!("channels[{name}].values[{i}]"),
+                    c[i],
+                    "every value must be finite (no NaN or infinity)",
+                ));
+            }
+        }
+        for (i, a) in self.names.iter().enumerate() {
+            if self.names[..i].contains(a) {
+                return Err(Error::invalid(
+                    "channels.name",
+                    format!("{a:?}"),
+                    "names must be unique",
+                ));
+            }
+        }
+        if n > MAX_SAMPLES {
+            return Err(Error::invalid(
+                "samples",
+                n,
+                &format!("at most {MAX_SAMPLES} samples per fit"),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// The settings of one NCD fit. `None` fields take defaults from the sample rate and the
+/// basis size ([`NcdConfig::resolve`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct NcdConfig {
+    /// Basis functions of the lifted state.
+    pub basis: Basis,
+    /// Samples per window; default: 0.1 s of data, but always more than 2N + 2 samples.
+    pub window: Option<usize>,
+    /// Fraction of a window shared with the next, in [0, 1).
+    pub overlap: f64,
+    /// Ridge λ on the normalized G of each window (thesis eq. 6.2).
+    pub regularization: f64,
+    /// HDBSCAN's smallest cluster, in windows; default from the window count.
+    pub min_cluster_size: Option<usize>,
+    /// HDBSCAN's min_samples; `None` means equal to min_cluster_size.
+    pub min_samples: Option<usize>,
+    /// Whether HDBSCAN may return a single cluster.
+    pub allow_single_cluster: bool,
+    /// Label filter: a mode must last this many samples to count (1 = no filter); default
+    /// 20 ms.
+    pub min_dwell: Option<usize>,
+    /// The SVM's penalty C.
+    pub svm_c: f64,
+}
+
+impl Default for NcdConfig {
+    fn default() -> Self {
+        NcdConfig {
+            basis: Basis::LINEAR,
+            window: None,
+            overlap: 0.9,
+            regularization: 1e-3,
+            min_cluster_size: None,
+            min_samples: None,
+            allow_single_cluster: false,
+            min_dwell: None,
+            svm_c: 1.0,
+        }
+    }
+}
+
+/// Settings with every default filled in, as used by a fit.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Resolved {
+    /// Window length and step.
+    pub windows: Windows,
+    /// HDBSCAN parameters.
+    pub cluster: ClusterParams,
+    /// Minimum dwell in samples (>= 1).
+    pub min_dwell: usize,
+}
+
+impl NcdConfig {
+    /// Fills the defaults for `n` samples of `channels` channels at `rate_hz`, and refuses
+    /// settings that cannot work (a window with fewer samples than basis functions, ...).
+    pub fn resolve(&self, n: usize, channels: usize, rate_hz: f64) -> Result<Resolved, Error> {
+        let nb = self.basis.len(channels);
+        let window = match self.window {
+            Some(w) => w,
+            None => ((0.1 * rate_hz).round() as usize).max(2 * nb + 2),
+        };
+        if window <= nb {
+            return Err(Error::invalid(
+                "window",
+                window,
+                &format!(
+                    "a window needs more samples than the {nb} basis functions of basis {} on {channels} channels",
+                    self.basis.name()
+                ),
+            ));
+        }
+        if window > n {
+            return Err(Error::invalid(
+                "window",
+                window,
+                &format!("longer than the series ({n} samples)"),
+            ));
+        }
+        if !(self.regularization.is_finite() && self.regularization >= 0.0) {
+            return Err(Error::invalid(
+                "regularization",
+                self.regularization,
+                "must be finite and >= 0",
+            ));
+        }
+        if !(self.svm_c.is_finite() && self.svm_c > 0.0) {
+            return Err(Error::invalid(
+                "svm_c",
+                self.svm_c,
+                "must be finite and > 0",
+            ));
+        }
+        let windows = Windows::new(window, self.overlap)?;
+        let count = windows.bounds(n).len();
+        if count > MAX_WINDOWS {
+            return Err(Error::invalid(
+                "overlap",
+                self.overlap,
+                &format!(
+                    "gives {count} windows; at most {MAX_WINDOWS} (lower the overlap or use a longer window)"
+                ),
+            ));
+        }
+        let min_cluster_size = match self.min_cluster_size {
+            Some(m) => m,
+            // A phase recurs once per stride: a cluster holds about (windows per stride) ×
+            // (phase fraction) × strides windows. 1 % of the windows, at least 5, keeps
+            // phases of a tenth of the cycle over ~10 strides and rejects one-off transients.
+            None => (count / 100).max(5),
+        };
+        let min_dwell = match self.min_dwell {
+            Some(0) => return Err(Error::invalid("min_dwell", 0, "must be at least 1 sample")),
+            Some(d) => d,
+            None => ((0.02 * rate_hz).round() as usize).max(1),
+        };
+        Ok(Resolved {
+            windows,
+            cluster: ClusterParams {
+                min_cluster_size,
+                min_samples: self.min_samples,
+                allow_single_cluster: self.allow_single_cluster,
+            },
+            min_dwell,
+        })
+    }
+}
+
+/// A fitted segmentation model: everything needed to classify new samples.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Model {
+    /// Channel names, in the order samples must come.
+    pub channel_names: Vec<String>,
+    /// Sampling rate of the training data (Hz).
+    pub rate_hz: f64,
+    /// Basis of the lifted state.
+    pub basis: Basis,
+    /// Input scaling.
+    pub scaler: Scaler,
+    /// Indicator function on Ψ(x) without its constant term.
+    pub svm: LinearSvm,
+    /// Label filter (samples).
+    pub min_dwell: usize,
+    /// One Koopman operator per mode (N x N), from the pooled pairs of that mode.
+    pub mode_operators: Vec<DMatrix<f64>>,
+}
+
+/// What a fit returns besides the model.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Fit {
+    /// The model.
+    pub model: Model,
+    /// The settings used.
+    pub resolved: Resolved,
+    /// Mode of each sample: the classifier's output with the dwell filter.
+    pub modes: Vec<usize>,
+    /// Cluster label of each window (-1 noise), in window order.
+    pub window_labels: Vec<i32>,
+    /// Bounds of each window.
+    pub window_bounds: Vec<(usize, usize)>,
+    /// Number of modes found.
+    pub mode_count: usize,
+}
+
+/// A change of mode at `index` (the first sample of the new mode).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub struct Transition {
+    /// Sample index where the new mode starts.
+    pub index: usize,
+    /// Mode before.
+    pub from: usize,
+    /// Mode after.
+    pub to: usize,
+}
+
+/// Every mode change in `modes`.
+pub fn transitions(modes: &[usize]) -> Vec<Transition> {
+    modes
+        .windows(2)
+        .enumerate()
+        .filter(|(_, w)| w[0] != w[1])
+        .map(|(i, w)| Transition {
+            index: i + 1,
+            from: w[0],
+            to: w[1],
+        })
+        .collect()
+}
+
+/// Offline dwell filter: a run shorter than `min_dwell` samples takes the mode of the run
+/// before it (the first run is kept), so transitions stay at the first sample of each
+/// lasting run.
+pub fn dwell_filter(modes: &mut [usize], min_dwell: usize) {
+    if min_dwell <= 1 || modes.is_empty() {
+        return;
+    }
+    let mut i = 0;
+    let mut current = modes[0];
+    while i < modes.len() {
+        let mut j = i;
+        while j < modes.len() && modes[j] == modes[i] {
+            j += 1;
+        }
+        if j - i >= min_dwell || i == 0 {
+            current = modes[i];
+        } else {
+            for m in &mut modes[i..j] {
+                *m = current;
+            }
+        }
+        i = j;
+    }
+}
+
+/// The lifted, scaled series: samples by basis functions.
+fn lifted(series: &Series, scaler: &Scaler, basis: Basis) -> DMatrix<f64> {
+    let c = series.channels.len();
+    let nb = basis.len(c);
+    let n = series.len();
+    let mut psi = DMatrix::zeros(n, nb);
+    let mut x = vec![0.0; c];
+    let mut row = vec![0.0; nb];
+    for i in 0..n {
+        for (xc, ch) in x.iter_mut().zip(&series.channels) {
+            *xc = ch[i];
+        }
+        scaler.apply(&mut x);
+        basis.lift_into(&x, &mut row);
+        for (j, v) in row.iter().enumerate() {
+            psi[(i, j)] = *v;
+        }
+    }
+    psi
+}
+
+/// Fits NCD to `series`.
+pub fn fit(series: &Series, config: &NcdConfig) -> Result<Fit, Error> {
+    series.validate()?;
+    let n = series.len();
+    let c = series.channels.len();
+    let resolved = config.resolve(n, c, series.rate_hz)?;
+    let scaler = Scaler::fit(&series.channels);
+    let psi = lifted(series, &scaler, config.basis);
+    let nb = psi.ncols();
+
+    // Steps 1-3: one operator per window, flattened into a feature row.
+    let bounds = resolved.windows.bounds(n);
+    let per = (nb - 1) * nb;
+    let mut features = DMatrix::zeros(bounds.len(), per);
+    let mut row = Vec::with_capacity(per);
+    for (w, &(start, end)) in bounds.iter().enumerate() {
+        let k = PairStats::of_run(&psi, start, end - start)
+            .operator(config.regularization)
+            .ok_or_else(|| {
+                Error::invalid(
+                    "regularization",
+                    config.regularization,
+                    &format!(
+                        "window {w} (samples {start}..{end}) has a singular G; use a ridge > 0"
+                    ),
+                )
+            })?;
+        row.clear();
+        edmd::operator_features(&k, &mut row);
+        for (j, v) in row.iter().enumerate() {
+            features[(w, j)] = *v;
+        }
+    }
+    // Step 4: cluster the operators.
+    cluster::standardize_columns(&mut features);
+    let d = cluster::distance_matrix(&features);
+    drop(features);
+    let raw = cluster::hdbscan_precomputed(&d, &resolved.cluster)?;
+    drop(d);
+    let (window_labels, mode_count) = cluster::relabel_by_first_appearance(&raw);
+    if mode_count == 0 {
+        return Err(Error::FailedPrecondition(format!(
+            "no recurring mode found among {} windows (all noise); lower min_cluster_size (now {}) or give more data",
+            bounds.len(),
+            resolved.cluster.min_cluster_size
+        )));
+    }
+    // Step 5: label samples by their nearest window; tail and noise are left to the SVM.
+    let nearest = resolved.windows.nearest_window(n);
+    let mut train_x = Vec::new();
+    let mut train_y = Vec::new();
+    for (i, w) in nearest.iter().enumerate() {
+        if let Some(w) = w {
+            let l = window_labels[*w];
+            if l >= 0 {
+                train_x.push(psi.row(i).iter().skip(1).copied().collect::<Vec<f64>>());
+                train_y.push(l as usize);
+            }
+        }
+    }
+    // Step 6: the indicator function.
+    let svm = LinearSvm::train(
+        &train_x,
+        &train_y,
+        mode_count,
+        &SvmParams {
+            c: config.svm_c,
+            ..SvmParams::default()
+        },
+    );
+    drop(train_x);
+    let mut modes: Vec<usize> = (0..n)
+        .map(|i| {
+            let r: Vec<f64> = psi.row(i).iter().skip(1).copied().collect();
+            svm.predict(&r)
+        })
+        .collect();
+    dwell_filter(&mut modes, resolved.min_dwell);
+    // Per-mode Koopman operators from the pooled pairs whose both samples are in the mode.
+    let mode_operators = pooled_operators(&psi, &modes, mode_count, config.regularization);
+    Ok(Fit {
+        model: Model {
+            channel_names: series.names.clone(),
+            rate_hz: series.rate_hz,
+            basis: config.basis,
+            scaler,
+            svm,
+            min_dwell: resolved.min_dwell,
+            mode_operators,
+        },
+        resolved,
+        modes,
+        window_labels,
+        window_bounds: bounds,
+        mode_count,
+    })
+}
+
+/// One operator per mode from every run of consecutive samples in that mode (a mode that
+/// never lasts two samples gets the zero operator).
+fn pooled_operators(
+    psi: &DMatrix<f64>,
+    modes: &[usize],
+    count: usize,
+    lambda: f64,
+) -> Vec<DMatrix<f64>> {
+    let nb = psi.ncols();
+    let mut stats: Vec<PairStats> = (0..count).map(|_| PairStats::zeros(nb)).collect();
+    let mut i = 0;
+    while i < modes.len() {
+        let mut j = i;
+        while j < modes.len() && modes[j] == modes[i] {
+            j += 1;
+        }
+        if let Some(s) = stats.get_mut(modes[i]) {
+            s.add(&PairStats::of_run(psi, i, j - i));
+        }
+        i = j;
+    }
+    stats
+        .iter()
+        .map(|s| {
+            s.operator(lambda.max(1e-12))
+                .unwrap_or_else(|| DMatrix::zeros(nb, nb))
+        })
+        .collect()
+}
+
+impl Model {
+    /// Number of modes.
+    pub fn modes(&self) -> usize {
+        self.svm.classes()
+    }
+
+    /// A streaming classifier with its own scratch space and dwell state.
+    pub fn classifier(&self) -> Classifier<'_> {
+        let c = self.channel_names.len();
+        Classifier {
+            model: self,
+            x: vec![0.0; c],
+            psi: vec![0.0; self.basis.len(c)],
+            current: None,
+            candidate: 0,
+            run: 0,
+            index: 0,
+        }
+    }
+
+    /// Modes of a whole series with the offline dwell filter (as a fit labels its data).
+    pub fn classify_series(&self, series: &Series) -> Result<Vec<usize>, Error> {
+        series.validate()?;
+        self.check_channels(series.channels.len())?;
+        let mut cl = self.classifier();
+        let mut modes: Vec<usize> = (0..series.len())
+            .map(|i| {
+                for (x, ch) in cl.x.iter_mut().zip(&series.channels) {
+                    *x = ch[i];
+                }
+                cl.raw_mode_of_buffer()
+            })
+            .collect();
+        dwell_filter(&mut modes, self.min_dwell);
+        Ok(modes)
+    }
+
+    /// Refuses a sample width other than the model's channel count.
+    pub fn check_channels(&self, got: usize) -> Result<(), Error> {
+        if got != self.channel_names.len() {
+            return Err(Error::invalid(
+                "channels",
+                got,
+                &format!(
+                    "the model was fitted on {} channels ({})",
+                    self.channel_names.len(),
+                    self.channel_names.join(", ")
+                ),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// What the streaming classifier says about one sample.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Step {
+    /// Index of this sample in the stream.
+    pub index: u64,
+    /// The mode in force after this sample (dwell-filtered).
+    pub mode: usize,
+    /// The classifier's raw answer for this sample alone.
+    pub raw_mode: usize,
+    /// A confirmed transition: the new mode started at `index - min_dwell + 1`.
+    pub transition: Option<Transition>,
+}
+
+/// Classifies one sample at a time (causal dwell filter: a new mode is confirmed after it has
+/// lasted `min_dwell` samples, and its transition is dated to its first sample).
+#[derive(Debug, Clone)]
+pub struct Classifier<'m> {
+    model: &'m Model,
+    x: Vec<f64>,
+    psi: Vec<f64>,
+    current: Option<usize>,
+    candidate: usize,
+    run: usize,
+    index: u64,
+}
+
+impl Classifier<'_> {
+    fn raw_mode_of_buffer(&mut self) -> usize {
+        self.model.scaler.apply(&mut self.x);
+        self.model.basis.lift_into(&self.x, &mut self.psi);
+        self.model.svm.predict(&self.psi[1..])
+    }
+
+    /// Classifies one sample (`x` in the model's channel order, raw units).
+    pub fn push(&mut self, x: &[f64]) -> Result<Step, Error> {
+        self.model.check_channels(x.len())?;
+        if let Some(i) = x.iter().position(|v| !v.is_finite()) {
+            return Err(Error::invalid(
+                &format!("values[{i}]"),
+                x[i],
+                "must be finite",
+            ));
+        }
+        self.x.copy_from_slice(x);
+        let raw = self.raw_mode_of_buffer();
+        let index = self.index;
+        self.index += 1;
+        let mut transition = None;
+        match self.current {
+            None => {
+                self.current = Some(raw);
+                self.candidate = raw;
+                self.run = 1;
+            }
+            Some(cur) => {
+                if raw == self.candidate {
+                    self.run += 1;
+                } else {
+                    self.candidate = raw;
+                    self.run = 1;
+                }
+                if self.candidate != cur && self.run >= self.model.min_dwell {
+                    let start = index + 1 - self.run as u64;
+                    transition = Some(Transition {
+                        index: start as usize,
+                        from: cur,
+                        to: self.candidate,
+                    });
+                    self.current = Some(self.candidate);
+                }
+            }
+        }
+        Ok(Step {
+            index,
+            mode: self.current.unwrap_or(raw),
+            raw_mode: raw,
+            transition,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn dwell_filter_merges_short_runs() {
+        let mut m = vec![0, 0, 0, 1, 0, 0, 2, 2, 2, 2, 1, 1, 1];
+        dwell_filter(&mut m, 3);
+        assert_eq!(m, vec![0, 0, 0, 0, 0, 0, 2, 2, 2, 2, 1, 1, 1]);
+        let t = transitions(&m);
+        assert_eq!(
+            t,
+            vec![
+                Transition {
+                    index: 6,
+                    from: 0,
+                    to: 2
+                },
+                Transition {
+                    index: 10,
+                    from: 2,
+                    to: 1
+                }
+            ]
+        );
+    }
+
+    fn series(channels: Vec<Vec<f64>>) -> Series {
+        Series {
+            rate_hz: 100.0,
+            names: (0..channels.len()).map(|i| format!("c{i}")).collect(),
+            channels,
+        }
+    }
+
+    #[test]
+    fn bad_series_are_refused() {
+        let e = series(vec![vec![1.0; 10], vec![1.0; 9]])
+            .validate()
+            .unwrap_err();
+        assert!(
+            e.to_string().contains("channels[c1].values = 9 samples"),
+            "{e}"
+        );
+        let e = series(vec![vec![1.0, f64::NAN]]).validate().unwrap_err();
+        assert!(
+            e.to_string().contains("channels[c0].values[1] = NaN"),
+            "{e}"
+        );
+        let cfg = NcdConfig {
+            basis: Basis::parse("quadratic").unwrap(),
+            window: Some(20),
+            ..NcdConfig::default()
+        };
+        // 12 channels, quadratic: 25 basis functions > 20 samples per window.
+        let e = cfg.resolve(1000, 12, 500.0).unwrap_err();
+        assert!(e.to_string().contains("window = 20"), "{e}");
+        assert!(e.to_string().contains("25 basis functions"), "{e}");
+    }
+}

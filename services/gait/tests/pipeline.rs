@@ -1,0 +1,417 @@
+//! NCD end to end on generated walking data, the store, the CLI and the gRPC service.
+
+use clap::Parser;
+use dyad_gait::events::{self, Kind};
+use dyad_gait::walking::{self, WalkingParams};
+use dyad_gait::{NcdConfig, codec, ncd};
+use dyad_proto::gait::v1 as pb;
+
+fn walking_100hz() -> walking::Walking {
+    walking::generate(&WalkingParams {
+        rate_hz: 100.0,
+        duration_s: 30.0,
+        ..WalkingParams::default()
+    })
+    .unwrap()
+}
+
+#[tokio::test]
+async fn stored_model_reloads_byte_for_byte_and_classifies_identically() {
+    let w = walking_100hz();
+    let fit = ncd::fit(&w.series, &NcdConfig::default()).unwrap();
+    assert!(fit.mode_count >= 2, "{} modes", fit.mode_count);
+    let dir = tempfile::tempdir().unwrap();
+    let store = dyad_gait::store::Store::open(&dir.path().join("gait.db"))
+        .await
+        .unwrap();
+    let v1 = store.put("walker", &fit.model).await.unwrap();
+    let v2 = store.put("walker", &fit.model).await.unwrap();
+    assert_eq!((v1, v2), (1, 2));
+    drop(store);
+    // A fresh connection to the same file.
+    let store = dyad_gait::store::Store::open(&dir.path().join("gait.db"))
+        .await
+        .unwrap();
+    let back = store.get("walker", Some(1)).await.unwrap();
+    assert_eq!(back.bytes, codec::encode(&fit.model));
+    assert_eq!(codec::encode(&back.model), back.bytes);
+    assert_eq!(back.model, fit.model);
+    assert_eq!(back.model.classify_series(&w.series).unwrap(), fit.modes);
+    // The streaming classifier gives the same raw labels sample by sample.
+    let mut a = fit.model.classifier();
+    let mut b = back.model.classifier();
+    for i in 0..w.series.len() {
+        let x: Vec<f64> = w.series.channels.iter().map(|c| c[i]).collect();
+        assert_eq!(a.push(&x).unwrap(), b.push(&x).unwrap());
+    }
+    assert_eq!(store.get("walker", None).await.unwrap().version, 2);
+    assert!(store.get("nobody", None).await.is_err());
+    // Corrupt bytes are refused, not decoded.
+    let mut bad = back.bytes.clone();
+    bad.truncate(bad.len() - 3);
+    assert!(codec::decode(&bad).is_err());
+}
+
+#[derive(Debug, Parser)]
+struct Cli {
+    #[command(subcommand)]
+    cmd: dyad_gait::cli::Command,
+}
+
+#[test]
+fn cli_segment_and_generate() {
+    let dir = tempfile::tempdir().unwrap();
+    let kin = dir.path().join("walk.csv");
+    let pressure = dir.path().join("pressure.csv");
+    let cli = Cli::parse_from([
+        "dyad-gait",
+        "generate",
+        "--output",
+        kin.to_str().unwrap(),
+        "--pressure",
+        pressure.to_str().unwrap(),
+        "--rate",
+        "100",
+        "--duration",
+        "20",
+    ]);
+    dyad_gait::cli::run(&cli.cmd).unwrap();
+    let text = std::fs::read_to_string(&kin).unwrap();
+    let series = dyad_gait::cli::read_csv(&text, 100.0).unwrap();
+    assert_eq!(series.channels.len(), 12, "t is ignored");
+    let plot = dir.path().join("phases.svg");
+    let cli = Cli::parse_from([
+        "dyad-gait",
+        "segment",
+        "--input",
+        kin.to_str().unwrap(),
+        "--rate",
+        "100",
+        "--plot",
+        plot.to_str().unwrap(),
+    ]);
+    dyad_gait::cli::run(&cli.cmd).unwrap();
+    let svg = std::fs::read_to_string(&plot).unwrap();
+    assert!(svg.contains("knee_angle_l") && svg.contains("fill-opacity"));
+    // Flags as the issue spells them.
+    let cli = Cli::parse_from([
+        "dyad-gait",
+        "segment",
+        "--input",
+        "x.csv",
+        "--rate",
+        "500",
+        "--basis",
+        "quadratic+trig",
+        "--window",
+        "80",
+        "--overlap",
+        "0.8",
+        "--min-cluster-size",
+        "12",
+    ]);
+    let dyad_gait::cli::Command::Segment(a) = cli.cmd else {
+        panic!()
+    };
+    assert_eq!(
+        (a.window, a.overlap, a.min_cluster_size),
+        (Some(80), 0.8, Some(12))
+    );
+}
+
+#[test]
+fn cli_refuses_bad_csv() {
+    let e = dyad_gait::cli::read_csv("t,label\n0,a\n1,b\n", 100.0).unwrap_err();
+    assert!(e.to_string().contains("no numeric column"), "{e}");
+    let e = dyad_gait::cli::read_csv("t,a,b\n0,1,2\n1,2\n", 100.0).unwrap_err();
+    assert!(e.to_string().contains("line 3 has 2 fields"), "{e}");
+    let e = dyad_gait::cli::read_csv("a\n1\nNaN\n", 100.0).unwrap_err();
+    assert!(e.to_string().contains("line 3"), "{e}");
+    let e = dyad_gait::cli::read_csv("a\n1\nx\n", 100.0).unwrap_err();
+    assert!(e.to_string().contains("\"x\" is not a number"), "{e}");
+}
+
+#[test]
+fn fit_refuses_bad_series() {
+    let w = walking_100hz();
+    let mut s = w.series.clone();
+    s.channels[3].pop();
+    let e = ncd::fit(&s, &NcdConfig::default()).unwrap_err();
+    assert_eq!(e.code(), tonic::Code::InvalidArgument);
+    assert!(e.to_string().contains("knee_velocity_r"), "{e}");
+    let mut s = w.series.clone();
+    s.channels[0][17] = f64::NAN;
+    let e = ncd::fit(&s, &NcdConfig::default()).unwrap_err();
+    assert!(
+        e.to_string().contains("knee_angle_l].values[17] = NaN"),
+        "{e}"
+    );
+    let cfg = NcdConfig {
+        basis: dyad_gait::Basis::parse("quadratic+trig").unwrap(),
+        window: Some(30),
+        ..NcdConfig::default()
+    };
+    let e = ncd::fit(&w.series, &cfg).unwrap_err();
+    assert!(
+        e.to_string().contains("window = 30") && e.to_string().contains("49 basis functions"),
+        "{e}"
+    );
+}
+
+#[test]
+fn default_segmentation_finds_heel_strikes_at_100hz() {
+    let w = walking_100hz();
+    let fit = ncd::fit(&w.series, &NcdConfig::default()).unwrap();
+    let ev = events::detect(&w.heel, &w.toe, 0.5);
+    let v = events::validate(
+        &ev,
+        &ncd::transitions(&fit.modes),
+        &[Kind::HeelStrike],
+        5,
+        100.0,
+    );
+    println!(
+        "{} modes; heel strikes {}/{} within 50 ms, {:.1} ± {:.1} ms",
+        fit.mode_count, v.matched, v.events, v.mean_abs_offset_ms, v.sd_abs_offset_ms
+    );
+    assert!(v.classification_rate >= 0.95, "{v:?}");
+}
+
+mod grpc {
+    use super::*;
+    use tokio::sync::oneshot;
+
+    async fn start() -> (
+        pb::gait_client::GaitClient<tonic::transport::Channel>,
+        oneshot::Sender<()>,
+        tempfile::TempDir,
+    ) {
+        let dir = tempfile::tempdir().unwrap();
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let addr = listener.local_addr().unwrap();
+        let (stop, stopped) = oneshot::channel::<()>();
+        let data = dir.path().to_path_buf();
+        tokio::spawn(async move {
+            dyad_gait::serve(
+                listener,
+                &data,
+                &dyad_kit::server::Limits::default(),
+                async {
+                    let _ = stopped.await;
+                },
+            )
+            .await
+        });
+        for _ in 0..500 {
+            if let Ok(ch) = tonic::transport::Channel::from_shared(format!("http://{addr}"))
+                .unwrap()
+                .connect()
+                .await
+            {
+                return (
+                    pb::gait_client::GaitClient::new(ch)
+                        .max_decoding_message_size(256 << 20)
+                        .max_encoding_message_size(256 << 20),
+                    stop,
+                    dir,
+                );
+            }
+            tokio::time::sleep(std::time::Duration::from_millis(10)).await;
+        }
+        panic!("gait server did not start");
+    }
+
+    #[tokio::test]
+    async fn fit_classify_validate_and_refuse() {
+        let (mut c, _stop, _dir) = start().await;
+        let generated = c
+            .generate_walking(pb::GenerateWalkingRequest {
+                sample_rate_hz: 100.0,
+                duration_s: 30.0,
+                ..Default::default()
+            })
+            .await
+            .unwrap()
+            .into_inner();
+        let kin = generated.kinematics.unwrap();
+        assert_eq!(kin.channels.len(), 12);
+        let fit = c
+            .fit(pb::FitRequest {
+                name: "walker".into(),
+                series: Some(kin.clone()),
+                params: None,
+            })
+            .await
+            .unwrap()
+            .into_inner();
+        let info = fit.model.unwrap();
+        assert_eq!(info.model_id, "walker@1");
+        assert_eq!(fit.modes.len(), 3000);
+        let got = c
+            .get_model(pb::GetModelRequest {
+                model_id: "walker".into(),
+            })
+            .await
+            .unwrap()
+            .into_inner();
+        assert_eq!(got, info);
+
+        // Validate the fit's own transitions against the generator's pressure.
+        let v = c
+            .validate_events(pb::ValidateEventsRequest {
+                pressure: generated.pressure.clone(),
+                transitions: fit.transitions.clone(),
+                threshold: None,
+                tolerance_ms: None,
+                toe_off: false,
+            })
+            .await
+            .unwrap()
+            .into_inner();
+        assert!(v.events > 40 && v.classification_rate >= 0.95, "{v:?}");
+
+        // Stream: the start message, then batches of 50 samples; the dwell-filtered causal
+        // stream agrees with the offline labels once each transition is confirmed.
+        let n = kin.channels[0].values.len();
+        let mut reqs = vec![pb::ClassifyRequest {
+            kind: Some(pb::classify_request::Kind::Start(pb::ClassifyStart {
+                model_id: "walker@1".into(),
+            })),
+        }];
+        for b in (0..n).step_by(50) {
+            let mut values = Vec::new();
+            for i in b..(b + 50).min(n) {
+                for ch in &kin.channels {
+                    values.push(ch.values[i]);
+                }
+            }
+            reqs.push(pb::ClassifyRequest {
+                kind: Some(pb::classify_request::Kind::Samples(pb::SampleBatch {
+                    values,
+                })),
+            });
+        }
+        let mut stream = c
+            .classify(tokio_stream::iter(reqs))
+            .await
+            .unwrap()
+            .into_inner();
+        let mut modes = Vec::new();
+        let mut transitions = Vec::new();
+        while let Some(r) = stream.message().await.unwrap() {
+            assert_eq!(r.first_index as usize, modes.len());
+            modes.extend(r.modes);
+            transitions.extend(r.transitions);
+        }
+        assert_eq!(modes.len(), n);
+        // Confirmed transitions are dated to the first sample of the new mode, as offline.
+        let offline: Vec<(u64, u32, u32)> = fit
+            .transitions
+            .iter()
+            .map(|t| (t.index, t.from, t.to))
+            .collect();
+        let online: Vec<(u64, u32, u32)> = transitions
+            .iter()
+            .map(|t| (t.index, t.from, t.to))
+            .collect();
+        let same = online.iter().filter(|t| offline.contains(t)).count();
+        assert!(
+            same * 10 >= offline.len() * 9,
+            "{same} of {} offline transitions reproduced online",
+            offline.len()
+        );
+
+        // A model fitted on 12 channels fed 10.
+        let reqs = vec![
+            pb::ClassifyRequest {
+                kind: Some(pb::classify_request::Kind::Start(pb::ClassifyStart {
+                    model_id: "walker@1".into(),
+                })),
+            },
+            pb::ClassifyRequest {
+                kind: Some(pb::classify_request::Kind::Samples(pb::SampleBatch {
+                    values: vec![0.1; 25],
+                })),
+            },
+        ];
+        let mut stream = c
+            .classify(tokio_stream::iter(reqs))
+            .await
+            .unwrap()
+            .into_inner();
+        let e = stream.message().await.unwrap_err();
+        assert_eq!(e.code(), tonic::Code::InvalidArgument);
+        assert!(e.message().contains("12 channels"), "{}", e.message());
+
+        // A model that does not exist, a stream that does not start with `start`.
+        let e = c
+            .get_model(pb::GetModelRequest {
+                model_id: "walker@9".into(),
+            })
+            .await
+            .unwrap_err();
+        assert_eq!(e.code(), tonic::Code::NotFound);
+        let reqs = vec![pb::ClassifyRequest {
+            kind: Some(pb::classify_request::Kind::Samples(pb::SampleBatch {
+                values: vec![0.0; 12],
+            })),
+        }];
+        let e = c.classify(tokio_stream::iter(reqs)).await.unwrap_err();
+        assert_eq!(e.code(), tonic::Code::InvalidArgument);
+
+        // Unequal channels, NaN, and no channels at all.
+        let mut bad = kin.clone();
+        bad.channels[2].values.pop();
+        let e = c
+            .fit(pb::FitRequest {
+                name: "x".into(),
+                series: Some(bad),
+                params: None,
+            })
+            .await
+            .unwrap_err();
+        assert_eq!(e.code(), tonic::Code::InvalidArgument);
+        assert!(e.message().contains("knee_velocity_l"), "{}", e.message());
+        let mut bad = kin.clone();
+        bad.channels[0].values[5] = f64::NAN;
+        let e = c
+            .fit(pb::FitRequest {
+                name: "x".into(),
+                series: Some(bad),
+                params: None,
+            })
+            .await
+            .unwrap_err();
+        assert!(e.message().contains("NaN"), "{}", e.message());
+        let e = c
+            .fit(pb::FitRequest {
+                name: "x".into(),
+                series: Some(kin.clone()),
+                params: Some(pb::FitParams {
+                    basis: "cubic+trig".into(),
+                    window: 40,
+                    ..Default::default()
+                }),
+            })
+            .await
+            .unwrap_err();
+        assert!(e.message().contains("window = 40"), "{}", e.message());
+        let e = c
+            .fit(pb::FitRequest {
+                name: "bad name!".into(),
+                series: Some(kin),
+                params: None,
+            })
+            .await
+            .unwrap_err();
+        assert!(e.message().starts_with("name = "), "{}", e.message());
+        let e = c
+            .generate_walking(pb::GenerateWalkingRequest {
+                gait: "limp".into(),
+                ..Default::default()
+            })
+            .await
+            .unwrap_err();
+        assert!(e.message().contains("gait = \"limp\""), "{}", e.message());
+    }
+}
