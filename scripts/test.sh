@@ -11,6 +11,10 @@ python3 -m pip install --quiet --disable-pip-version-check -r tests/python/requi
 echo "== cargo fmt --check"
 cargo fmt --all -- --check
 
+echo "== cargo clippy (warnings are errors; unwrap and expect only in tests, benches and examples)"
+cargo clippy --locked --workspace --all-targets -- -D warnings
+cargo clippy --locked --workspace --lib --bins -- -D warnings -W clippy::unwrap_used -W clippy::expect_used
+
 echo "== cargo test"
 cargo build --locked --bin dyad
 # A hung test fails the run (with the names of the tests still running) instead of holding CI.
