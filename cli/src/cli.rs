@@ -108,6 +108,16 @@ pub enum Command {
         #[command(subcommand)]
         command: dyad_assessment::stats::cli::StatsCommand,
     },
+    /// Gait segmentation (NCD) of your own kinematics, and generated walking data.
+    Gait {
+        #[command(subcommand)]
+        command: dyad_gait::cli::Command,
+    },
+    /// Communication-agent training runs on this machine.
+    Comms {
+        #[command(subcommand)]
+        command: dyad_comms_trainer::cli::Command,
+    },
     /// Exit 0 when the service at ADDR reports SERVING, 1 otherwise.
     Healthcheck {
         #[arg(long)]
@@ -124,10 +134,22 @@ pub enum Command {
 pub fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     init_logs(&cli)?;
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .build()?;
-    rt.block_on(run(cli.command))
+    // The per-area commands run the library code directly, outside any async runtime (some
+    // start their own); the rest serve or call services.
+    match cli.command {
+        Command::Simulate(args) => dyad_device_sim::cli::simulate(&args),
+        Command::Score(args) => {
+            print!("{}", dyad_assessment::cli::run_score(&args)?);
+            Ok(())
+        }
+        Command::Stats { command } => print_json(&dyad_assessment::stats::cli::run(&command)?),
+        Command::Gait { command } => dyad_gait::cli::run(&command),
+        Command::Comms { command } => dyad_comms_trainer::cli::run(&command),
+        command => tokio::runtime::Builder::new_multi_thread()
+            .enable_all()
+            .build()?
+            .block_on(run(command)),
+    }
 }
 
 /// Where each command's logs go (see [`dyad_kit::telemetry`]).
@@ -236,12 +258,13 @@ async fn run(cmd: Command) -> anyhow::Result<()> {
             .await
             .map(|_| ())
         }
-        Command::Simulate(args) => dyad_device_sim::cli::simulate(&args),
-        Command::Score(args) => {
-            print!("{}", dyad_assessment::cli::run_score(&args)?);
-            Ok(())
+        Command::Simulate(_)
+        | Command::Score(_)
+        | Command::Stats { .. }
+        | Command::Gait { .. }
+        | Command::Comms { .. } => {
+            anyhow::bail!("this command runs outside the async runtime")
         }
-        Command::Stats { command } => print_json(&dyad_assessment::stats::cli::run(&command)?),
         Command::Healthcheck {
             addr,
             service,

@@ -48,7 +48,7 @@ fn arm_label(side: i32, role: i32) -> String {
 pub fn write_table(out: &mut impl Write, s: &pb::SessionSummary) -> std::io::Result<()> {
     writeln!(
         out,
-        "{:<22} {:<16} {:>12} {:>17} {:>6}  note",
+        "{:<22} {:<16} {:>12} {:>17} {:>10}  note",
         "trial", "arm", "resonance_hz", "energy@resonance", "task_score"
     )?;
     for t in &s.trials {
@@ -60,7 +60,7 @@ pub fn write_table(out: &mut impl Write, s: &pb::SessionSummary) -> std::io::Res
         };
         writeln!(
             out,
-            "{:<22} {:<16} {:>12.2} {:>17.4} {:>6}  {note}",
+            "{:<22} {:<16} {:>12.2} {:>17.4} {:>10}  {note}",
             t.trial_id, arm, t.resonance_hz, t.energy_at_resonance, t.targets_collected
         )?;
     }
