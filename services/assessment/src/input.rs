@@ -8,6 +8,7 @@
 
 use dyad_kit::Error;
 
+use crate::kernels;
 use crate::{BAND_MAX_HZ, EDGE_TOLERANCE_HZ};
 
 /// Largest series scored in one call (samples per channel): 24 h at 100 Hz.
@@ -154,7 +155,7 @@ pub fn validate_shape(x: &Input<'_>) -> Result<(), Error> {
 /// Every force value finite; the error names the channel and the first bad index. A fast
 /// whole-array check runs first; the index is looked for only on failure.
 pub fn check_finite(name: &str, values: &[f64]) -> Result<(), Error> {
-    if crate::kernels::all_finite(values) {
+    if kernels::all_finite(values) {
         return Ok(());
     }
     dyad_kit::validate::all_finite(&format!("series.channels[{name}].values"), values)
@@ -162,7 +163,7 @@ pub fn check_finite(name: &str, values: &[f64]) -> Result<(), Error> {
 
 /// Every mask value 0 or 1; the error names the mask and the first bad index.
 pub fn check_binary(name: &str, m: &[f64]) -> Result<(), Error> {
-    if crate::kernels::all_binary(m) {
+    if kernels::all_binary(m) {
         return Ok(());
     }
     match m.iter().position(|v| *v != 0.0 && *v != 1.0) {
@@ -253,14 +254,13 @@ pub fn with_valid<R>(
     }
 }
 
-/// `(sum, peak)` of the valid samples of each axis, as [`crate::kernels::sum_peak`] gives
+/// `(sum, peak)` of the valid samples of each axis, as [`kernels::sum_peak`] gives
 /// them.
 pub type AxisSums = [(f64, f64); 2];
 
-/// Samples per block of [`with_valid_sums`]: the four streams (masks and axes) advance
-/// together a few cache lines at a time, a few per cent faster on the benchmark machine than
-/// 512-sample blocks (see `kernels::LOAD_BLOCK_SAMPLES`).
-pub const VALID_SUMS_BLOCK: usize = 64;
+/// Samples per block of [`with_valid_sums`] ([`kernels::SUM_BLOCK_SAMPLES`]: the four streams,
+/// masks and axes, advance together a few cache lines at a time).
+pub const VALID_SUMS_BLOCK: usize = kernels::SUM_BLOCK_SAMPLES;
 
 /// [`with_valid`] that, when the trial has both masks, also sums both axes over the valid
 /// samples in the same pass (the masks and the axes read from memory together, a block at a
@@ -297,7 +297,7 @@ pub fn with_valid_sums<R>(
                     }),
             );
             for (s, axis) in sums.iter_mut().zip([x.fx, x.fy]) {
-                let (sum, peak) = crate::kernels::sum_peak(&axis[start..end], Some(&w[start..end]));
+                let (sum, peak) = kernels::sum_peak(&axis[start..end], Some(&w[start..end]));
                 s.0 += sum;
                 s.1 = if peak > s.1 { peak } else { s.1 };
             }

@@ -7,6 +7,13 @@ use realfft::num_complex::Complex;
 
 const LANES: usize = 4;
 
+/// Samples per block when several streams of a trial are read together (the masks and both
+/// axes in `input::with_valid_sums`, both axes in [`sum_peak_two`]): the streams advance a
+/// few cache lines at a time, a few per cent faster on the benchmark machine than
+/// 512-sample blocks (see [`LOAD_BLOCK_SAMPLES`]). Both passes use the same blocks, so a
+/// trial whose masks keep every sample sums in the same order as one without masks.
+pub const SUM_BLOCK_SAMPLES: usize = 64;
+
 /// `max(a, b)` for finite values as one `maxsd` (`f64::max` carries NaN handling the
 /// compiler will not vectorize).
 #[inline(always)]
@@ -61,10 +68,10 @@ pub fn sum_peak_two(values: [&[f64]; 2], weights: Option<&[f64]>) -> [(f64, f64)
     if weights.is_some_and(|w| w.len() < n) || values[0].len() != values[1].len() {
         return values.map(|v| sum_peak(v, weights));
     }
-    // Both series advance together a few cache lines at a time, in the blocks of
-    // `input::with_valid_sums` (so a trial with all-valid masks sums in the same order as one
-    // without masks, to the last bit).
-    const BLOCK: usize = crate::input::VALID_SUMS_BLOCK;
+    // Both series advance together a few cache lines at a time, in the blocks of the masks'
+    // pass (so a trial with all-valid masks sums in the same order as one without masks, to
+    // the last bit).
+    const BLOCK: usize = SUM_BLOCK_SAMPLES;
     let mut out = [(0.0, 0.0); 2];
     for start in (0..n).step_by(BLOCK) {
         let end = (start + BLOCK).min(n);
@@ -205,7 +212,7 @@ pub(crate) fn move_rows(chunk: &[f64], t0: usize, l: usize, m: usize, z: &mut [C
 }
 
 /// Writes the two axes of a trial into low-band plans' input layout (`l` components of length
-/// `m`, two per complex row: see [`crate::lowband::LowBand::input`]) in one pass from memory,
+/// `m`, two per complex row: see `LowBand::input` in `lowband.rs`) in one pass from memory,
 /// reading the masks too (`lifted` 1 and `green` 0 is valid): each axis's
 /// `(sum, sum of squares)`, and whether every sample is valid. When it is not, what was
 /// loaded is to be discarded.

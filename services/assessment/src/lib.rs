@@ -8,8 +8,8 @@
 //! ([`input`]); every per-trial metric is then read off the spectrum ([`score`]), and the
 //! metrics that compare groups of trials (percent loss in function, haptic improvement, the
 //! nonparetic-peak inclusion check) are in [`study`]. [`plot`] renders spectra as SVG and PNG,
-//! [`cli`] is the `dyad score` logic. The domain code has no gRPC in it; [`server`] maps
-//! protobuf onto it. See `docs/qadr.md` for the definitions and where the methods differ.
+//! [`cli`] is the `dyad score` logic. The domain code has no gRPC in it; [`server`] (the
+//! transport: both gRPC services and the client of records) maps protobuf onto it. See `docs/qadr.md` for the definitions and where the methods differ.
 
 pub mod cli;
 pub mod dynamictasks;
@@ -17,13 +17,11 @@ pub mod input;
 pub mod kernels;
 pub mod lowband;
 pub mod plot;
-pub mod records_link;
 pub mod score;
 pub mod server;
 pub mod spectrum;
 pub mod standard;
 pub mod stats;
-pub mod stats_server;
 pub mod study;
 
 pub use input::{Input, Params};
@@ -34,8 +32,9 @@ pub use spectrum::Spectrum;
 /// Version of the scoring code, recorded with every score.
 pub const CODE_VERSION: &str = concat!("dyad-assessment ", env!("CARGO_PKG_VERSION"));
 
-/// Upper edge of the analysed band in Hz (SPEC §3: `0 < f_k <= 4 Hz`).
-pub const BAND_MAX_HZ: f64 = 4.0;
+/// Upper edge of the analysed band in Hz (SPEC §3: `0 < f_k <= 4 Hz`): the study's resonance
+/// limit, defined once in `dyad_proto::study`.
+pub use dyad_proto::study::MAX_RESONANCE_HZ as BAND_MAX_HZ;
 
 /// Trials with less valid time than this are excluded by the standard method (SPEC §3).
 pub const MIN_VALID_SECONDS: f64 = 1.25;
@@ -44,11 +43,12 @@ pub const MIN_VALID_SECONDS: f64 = 1.25;
 /// included (SPEC §3).
 pub const EDGE_TOLERANCE_HZ: f64 = 1e-9;
 
-/// Window w_f of the validation study (chapter 2), the default.
-pub const DEFAULT_WINDOW_HZ: f64 = 0.4;
+/// Window w_f of the validation study (chapter 2), the default (defined in `dyad_proto::study`).
+pub use dyad_proto::study::DEFAULT_WINDOW_HZ;
 
-/// Frequencies of the four ball-in-bowl tasks, at which energy@frequency is reported.
-pub const TASK_FREQUENCIES_HZ: [f64; 4] = [0.5, 1.0, 1.5, 2.5];
+/// Frequencies of the four ball-in-bowl tasks, at which energy@frequency is reported (the
+/// study's resonances, defined in `dyad_proto::study`).
+pub use dyad_proto::study::RESONANCES_HZ as TASK_FREQUENCIES_HZ;
 
 /// Width of the average-amplitude bands (thesis §3.3.2: `± 0.5 Hz`, `w_f = 1 Hz`).
 pub const AVERAGE_AMPLITUDE_WINDOW_HZ: f64 = 1.0;

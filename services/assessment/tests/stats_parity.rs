@@ -87,7 +87,7 @@ fn distribution_functions_match_r() {
     let f = load();
     let d = &f["distributions"];
     let mut worst = 0.0f64;
-    for c in d["pt"].as_array().unwrap() {
+    for c in cases(&d["pt"], "pt") {
         let (x, df) = (num(&c["x"]), num(&c["df"]));
         let (lo, up) = special::pt(x, df);
         check(&format!("pt({x}, {df})"), lo, num(&c["lower"]), &mut worst);
@@ -98,7 +98,7 @@ fn distribution_functions_match_r() {
             &mut worst,
         );
     }
-    for c in d["pf"].as_array().unwrap() {
+    for c in cases(&d["pf"], "pf") {
         let (x, a, b) = (num(&c["x"]), num(&c["df1"]), num(&c["df2"]));
         check(
             &format!("pf({x}, {a}, {b}, upper)"),
@@ -107,7 +107,7 @@ fn distribution_functions_match_r() {
             &mut worst,
         );
     }
-    for c in d["pchisq"].as_array().unwrap() {
+    for c in cases(&d["pchisq"], "pchisq") {
         let (x, k) = (num(&c["x"]), num(&c["df"]));
         check(
             &format!("pchisq({x}, {k}, upper)"),
@@ -116,7 +116,7 @@ fn distribution_functions_match_r() {
             &mut worst,
         );
     }
-    for c in d["pnorm"].as_array().unwrap() {
+    for c in cases(&d["pnorm"], "pnorm") {
         let x = num(&c["x"]);
         check(
             &format!("pnorm({x})"),
@@ -125,7 +125,7 @@ fn distribution_functions_match_r() {
             &mut worst,
         );
     }
-    for c in d["qt"].as_array().unwrap() {
+    for c in cases(&d["qt"], "qt") {
         let (p, df) = (num(&c["p"]), num(&c["df"]));
         check(
             &format!("qt({p}, {df})"),
@@ -134,7 +134,7 @@ fn distribution_functions_match_r() {
             &mut worst,
         );
     }
-    for c in d["qnorm"].as_array().unwrap() {
+    for c in cases(&d["qnorm"], "qnorm") {
         let p = num(&c["p"]);
         check(
             &format!("qnorm({p})"),
@@ -150,7 +150,7 @@ fn distribution_functions_match_r() {
 fn correlations_match_cor_test() {
     let f = load();
     let mut worst = 0.0f64;
-    for c in f["correlations"].as_array().unwrap() {
+    for c in cases(&f["correlations"], "correlations") {
         let name = c["name"].as_str().unwrap();
         let (x, y) = (nums(&c["x"]), nums(&c["y"]));
         let p = pearson(&x, &y, 0.95).unwrap();
@@ -191,7 +191,7 @@ fn correlations_match_cor_test() {
 fn t_tests_match_t_test() {
     let f = load();
     let mut worst = 0.0f64;
-    for c in f["t_tests"].as_array().unwrap() {
+    for c in cases(&f["t_tests"], "t_tests") {
         let name = c["name"].as_str().unwrap();
         let kind = match (
             c["paired"].as_bool().unwrap(),
@@ -253,11 +253,38 @@ fn design_table(c: &Value) -> LongTable {
     LongTable::new(within, rows).unwrap()
 }
 
+/// The cases of a fixture section; an empty or missing section fails instead of checking
+/// nothing.
+fn cases<'a>(section: &'a Value, name: &str) -> &'a [Value] {
+    let cases = section
+        .as_array()
+        .unwrap_or_else(|| panic!("fixture has no {name} section"));
+    assert!(!cases.is_empty(), "fixture section {name} is empty");
+    cases
+}
+
+/// Our rows beside R's, one to one: a result with fewer (or no) rows than R's must fail, not
+/// pass by zipping nothing.
+fn paired<'a, A, B>(
+    what: &str,
+    ours: &'a [A],
+    theirs: &'a [B],
+) -> std::iter::Zip<std::slice::Iter<'a, A>, std::slice::Iter<'a, B>> {
+    assert_eq!(
+        ours.len(),
+        theirs.len(),
+        "{what}: {} rows here, {} in R",
+        ours.len(),
+        theirs.len()
+    );
+    ours.iter().zip(theirs)
+}
+
 #[test]
 fn repeated_measures_anova_matches_rstatix() {
     let f = load();
     let mut worst = 0.0f64;
-    for c in f["anova"].as_array().unwrap() {
+    for c in cases(&f["anova"], "anova") {
         let name = c["name"].as_str().unwrap();
         let d = WithinDesign::from_table(&design_table(c), Duplicates::Refuse).unwrap();
         let a = rm_anova(&d).unwrap();
@@ -333,13 +360,21 @@ fn repeated_measures_anova_matches_rstatix() {
         }
         // What rstatix prints.
         let pr = &c["printed"];
-        for (ours, r) in a.effects.iter().zip(pr["effects"].as_array().unwrap()) {
+        for (ours, r) in paired(
+            &format!("{name} printed effects"),
+            &a.effects,
+            pr["effects"].as_array().unwrap(),
+        ) {
             let what = format!("{name} printed {}", ours.effect);
             check_printed(&format!("{what} F"), ours.f, num(&r["f"]));
             check_printed(&format!("{what} p"), ours.p, num(&r["p"]));
             check_printed(&format!("{what} ges"), ours.ges, num(&r["ges"]));
         }
-        for (ours, r) in a.mauchly.iter().zip(pr["mauchly"].as_array().unwrap()) {
+        for (ours, r) in paired(
+            &format!("{name} printed mauchly"),
+            &a.mauchly,
+            pr["mauchly"].as_array().unwrap(),
+        ) {
             check_printed(
                 &format!("{name} printed {} W", ours.effect),
                 ours.w,
@@ -351,11 +386,11 @@ fn repeated_measures_anova_matches_rstatix() {
                 num(&r["p"]),
             );
         }
-        for (ours, r) in a
-            .sphericity
-            .iter()
-            .zip(pr["sphericity"].as_array().unwrap())
-        {
+        for (ours, r) in paired(
+            &format!("{name} printed sphericity"),
+            &a.sphericity,
+            pr["sphericity"].as_array().unwrap(),
+        ) {
             let what = format!("{name} printed {}", ours.effect);
             check_printed(
                 &format!("{what} GGe"),
@@ -404,7 +439,7 @@ fn fixtures_cover_the_hard_cases() {
 fn pairwise_t_tests_match_pairwise_t_test() {
     let f = load();
     let mut worst = 0.0f64;
-    for c in f["pairwise"].as_array().unwrap() {
+    for c in cases(&f["pairwise"], "pairwise") {
         let name = c["name"].as_str().unwrap();
         let factor = c["factor"].as_str().unwrap();
         let rows = c["rows"]
@@ -489,7 +524,7 @@ fn cli_matches_r_on_the_csv_fixtures() {
         .iter()
         .filter(|e| e["effect"] != "(Intercept)")
         .collect();
-    for (ours, r) in v["effects"].as_array().unwrap().iter().zip(&effects) {
+    for (ours, r) in paired("cli effects", v["effects"].as_array().unwrap(), &effects) {
         assert_eq!(ours["effect"], r["effect"]);
         for k in ["dfn", "dfd", "f", "p", "ges"] {
             check(
@@ -500,12 +535,11 @@ fn cli_matches_r_on_the_csv_fixtures() {
             );
         }
     }
-    for (ours, r) in v["mauchly"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .zip(c["mauchly"].as_array().unwrap())
-    {
+    for (ours, r) in paired(
+        "cli mauchly",
+        v["mauchly"].as_array().unwrap(),
+        c["mauchly"].as_array().unwrap(),
+    ) {
         for k in ["w", "p"] {
             check(
                 &format!("cli mauchly {k}"),
@@ -515,12 +549,11 @@ fn cli_matches_r_on_the_csv_fixtures() {
             );
         }
     }
-    for (ours, r) in v["sphericity"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .zip(c["sphericity"].as_array().unwrap())
-    {
+    for (ours, r) in paired(
+        "cli sphericity",
+        v["sphericity"].as_array().unwrap(),
+        c["sphericity"].as_array().unwrap(),
+    ) {
         for k in ["gg_epsilon", "p_gg", "hf_epsilon", "p_hf"] {
             check(
                 &format!("cli sphericity {k}"),

@@ -5,8 +5,8 @@
 //!
 //! Everything here is pure and deterministic; input is a [`table::LongTable`] (subject,
 //! factor levels, value) read from CSV ([`table::parse_csv`]) or built from stored scores
-//! ([`records_rows`]). [`cli`] is the `dyad stats` command; the gRPC mapping is
-//! `crate::stats_server`. Parity with R is tested in `tests/stats_parity.rs` against fixtures
+//! (`server::records_rows`, transport). [`cli`] is the `dyad stats` command; the gRPC mapping
+//! is `server::stats`. Parity with R is tested in `tests/stats_parity.rs` against fixtures
 //! written by `scripts/reference/stats_r.R`.
 
 pub mod anova;
@@ -14,7 +14,6 @@ pub mod bootstrap;
 pub mod cli;
 pub mod correlation;
 pub mod pairwise;
-pub mod records_rows;
 pub mod special;
 pub mod table;
 pub mod ttest;

@@ -2,9 +2,8 @@
 //! sessions; the subject is the session's participant, the factors are trial conditions, the
 //! value a chosen score field. Records is reached over gRPC on behalf of the caller.
 //!
-//! [`rows_from_session`] is the pure part (unit-tested); [`StatsRecords`] fetches. It keeps its
-//! own client of records for `GetSession` next to the shared [`RecordsLink`] (which serves
-//! `session_scores`), built the same way, so `records_link.rs` stays as it is.
+//! [`rows_from_session`] is the pure part (unit-tested); [`StatsRecords`] fetches the sessions
+//! and their scores through [`RecordsLink`].
 
 use std::net::SocketAddr;
 use std::time::Instant;
@@ -12,10 +11,11 @@ use std::time::Instant;
 use dyad_kit::Error;
 use dyad_kit::auth::Caller;
 use dyad_proto::common::v1 as cpb;
+use dyad_proto::names::Named;
 use dyad_proto::records::v1 as rpb;
 
-use super::table::{LongTable, Row};
-use crate::records_link::RecordsLink;
+use super::records_link::RecordsLink;
+use crate::stats::table::{self, LongTable, Row};
 
 /// Most sessions one request may read.
 pub const MAX_SESSIONS: usize = 1000;
@@ -47,39 +47,17 @@ impl ConditionFactor {
     }
 
     /// The level of a trial's conditions, as text. Numbers use Rust's shortest round-trip
-    /// form ("1.5", "1", "0.35"), so levels compare exactly.
+    /// form ("1.5", "1", "0.35"), so levels compare exactly; enums their one display name
+    /// (`dyad_proto::names`: "paretic", "ball-in-bowl", "unspecified" for 0).
     pub fn level(self, c: &cpb::TrialConditions) -> String {
         match self {
             ConditionFactor::Resonance => format!("{}", c.resonance_hz),
             ConditionFactor::Loading => format!("{}", c.loading_fraction),
             ConditionFactor::Haptics => (if c.haptics { "on" } else { "off" }).to_string(),
-            ConditionFactor::Arm => match cpb::ArmRole::try_from(c.arm_role) {
-                Ok(cpb::ArmRole::Unaffected) => "unaffected",
-                Ok(cpb::ArmRole::Nonparetic) => "nonparetic",
-                Ok(cpb::ArmRole::Paretic) => "paretic",
-                _ => "unspecified",
-            }
-            .to_string(),
-            ConditionFactor::Side => match cpb::Side::try_from(c.side) {
-                Ok(cpb::Side::Left) => "left",
-                Ok(cpb::Side::Right) => "right",
-                _ => "unspecified",
-            }
-            .to_string(),
-            ConditionFactor::Task => match cpb::Task::try_from(c.task) {
-                Ok(cpb::Task::BallInBowl) => "ball_in_bowl",
-                Ok(cpb::Task::NailAndHammer) => "nail_and_hammer",
-                Ok(cpb::Task::ObjectHit) => "object_hit",
-                Ok(cpb::Task::OpenLoop) => "open_loop",
-                _ => "unspecified",
-            }
-            .to_string(),
-            ConditionFactor::Ball => match cpb::BallMotion::try_from(c.ball) {
-                Ok(cpb::BallMotion::Moving) => "moving",
-                Ok(cpb::BallMotion::Still) => "still",
-                _ => "unspecified",
-            }
-            .to_string(),
+            ConditionFactor::Arm => cpb::ArmRole::name_of(c.arm_role).to_string(),
+            ConditionFactor::Side => cpb::Side::name_of(c.side).to_string(),
+            ConditionFactor::Task => cpb::Task::name_of(c.task).to_string(),
+            ConditionFactor::Ball => cpb::BallMotion::name_of(c.ball).to_string(),
         }
     }
 }
@@ -271,7 +249,7 @@ impl StatsRecords {
                 .participant_id;
             let trials = self.link.session_scores(caller, deadline, sid).await?;
             rows.extend(rows_from_session(&participant, &trials, q, &mut summary)?);
-            if rows.len() > super::table::MAX_ROWS {
+            if rows.len() > table::MAX_ROWS {
                 return Err(Error::invalid(
                     "stored.session_ids",
                     q.session_ids.len(),
@@ -398,6 +376,38 @@ mod tests {
         let rows = rows_from_session("p1", &trials, &q, &mut sum).unwrap();
         assert!(rows.is_empty());
         assert_eq!(sum.skipped_filtered, 2);
+    }
+
+    #[test]
+    fn enum_levels_use_the_shared_display_names() {
+        let c = cpb::TrialConditions {
+            task: cpb::Task::BallInBowl as i32,
+            arm_role: cpb::ArmRole::Nonparetic as i32,
+            side: cpb::Side::Left as i32,
+            ball: cpb::BallMotion::Still as i32,
+            haptics: true,
+            resonance_hz: 2.5,
+            ..Default::default()
+        };
+        let levels = [
+            ConditionFactor::Task,
+            ConditionFactor::Arm,
+            ConditionFactor::Side,
+            ConditionFactor::Ball,
+            ConditionFactor::Haptics,
+            ConditionFactor::Resonance,
+        ]
+        .map(|f| f.level(&c));
+        assert_eq!(
+            levels,
+            ["ball-in-bowl", "nonparetic", "left", "still", "on", "2.5"]
+        );
+        let unset = cpb::TrialConditions {
+            task: 999,
+            ..Default::default()
+        };
+        assert_eq!(ConditionFactor::Task.level(&unset), "unspecified");
+        assert_eq!(ConditionFactor::Arm.level(&unset), "unspecified");
     }
 
     #[test]
