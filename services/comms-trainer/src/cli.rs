@@ -79,6 +79,18 @@ pub struct TrainArgs {
     /// Success rate that advances a curriculum stage (0.92, 0.95 or 0.97 in the thesis).
     #[arg(long)]
     pub threshold: Option<f32>,
+    /// Exploration rate at the start, decaying linearly to 0.01.
+    #[arg(long)]
+    pub epsilon_start: Option<f32>,
+    /// Steps over which exploration decays to 0.01.
+    #[arg(long, value_name = "N")]
+    pub epsilon_decay: Option<u64>,
+    /// Steps collected per environment between updates.
+    #[arg(long, value_name = "N")]
+    pub rollout: Option<usize>,
+    /// Replace the speaker by an oracle (a sanity check of the listener alone).
+    #[arg(long)]
+    pub oracle_speaker: bool,
     /// With --output, write DIR/checkpoint.json every N steps (0: never).
     #[arg(long, value_name = "N", default_value_t = 50_000)]
     pub checkpoint_every: u64,
@@ -111,6 +123,16 @@ impl TrainArgs {
             CurriculumPreset::Gradual => Curriculum::gradual(),
             CurriculumPreset::Steep => Curriculum::steep(),
         };
+        if let Some(e) = self.epsilon_start {
+            c.epsilon_start = e;
+        }
+        if let Some(n) = self.epsilon_decay {
+            c.epsilon_decay_steps = n;
+        }
+        if let Some(n) = self.rollout {
+            c.rollout = n;
+        }
+        c.oracle_speaker = self.oracle_speaker;
         if let Some(t) = self.threshold {
             c.curriculum.threshold = t;
         }

@@ -268,6 +268,22 @@ impl Env {
         }
     }
 
+    /// A shortest-path action toward the goal, relative to the heading (0-3), for the
+    /// oracle speaker of the listener-only sanity check.
+    pub fn optimal_action(&self) -> usize {
+        let dist = bfs(&self.layout.wall, self.goal());
+        let here = dist[self.pos.0][self.pos.1];
+        for a in 0..STAY {
+            let h = self.heading.turned(a);
+            if let Some((r, c)) = self.ahead(h)
+                && dist[r][c] < here
+            {
+                return a;
+            }
+        }
+        STAY
+    }
+
     fn pixel(&self, r: usize, c: usize) -> [f32; 3] {
         if (r, c) == self.pos {
             AGENT

@@ -118,6 +118,10 @@ pub struct Config {
     pub window: usize,
     /// Steps between learning-curve points.
     pub log_every: u64,
+    /// Sanity check of the listener alone: the speaker is replaced by an oracle whose
+    /// message is 1 + a shortest-path action.
+    #[serde(default)]
+    pub oracle_speaker: bool,
 }
 
 impl Config {
@@ -153,6 +157,7 @@ impl Config {
             minibatches: 4,
             window: 1000,
             log_every: 10_000,
+            oracle_speaker: false,
         }
     }
 
@@ -680,7 +685,11 @@ impl Trainer {
             let mut delivered = vec![None; n];
             let mut chosen = vec![0usize; n];
             for i in 0..n {
-                let a = epsilon_greedy(&q[i * sa..(i + 1) * sa], eps, &mut self.rng);
+                let a = if self.cfg.oracle_speaker {
+                    1 + self.venv.envs[i].optimal_action()
+                } else {
+                    epsilon_greedy(&q[i * sa..(i + 1) * sa], eps, &mut self.rng)
+                };
                 chosen[i] = a;
                 delivered[i] = match regime {
                     Regime::Situated => self.slots[i].asked.then_some(a),
