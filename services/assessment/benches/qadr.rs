@@ -1,15 +1,20 @@
-//! QADR scoring benchmark, side by side with the numpy reference in one run.
+//! QADR scoring benchmark, side by side with two numpy baselines in one run.
 //!
 //! `cargo bench -p dyad-assessment --bench qadr` (release profile) builds a study's worth of
 //! trials (1500 ball-in-bowl trials of 30 s at 20 Hz with lifted/green masks, plus 200
-//! object-hit trials of 2 min at 200 Hz), scores them with both methods on one thread and on
-//! every core, writes the same data to a temporary directory and times
-//! `python3 scripts/reference/qadr_numpy.py --bench DIR` on it (the checksums of
-//! energy@resonance must agree), then streams trials through ScoreTrials over loopback gRPC.
-//! Rust and numpy take turns (rounds), so both sample the same states of a shared machine.
-//! Prints a Markdown report. Environment: `QADR_BENCH_ROUNDS` (default 5), `QADR_BENCH_REPS`
-//! (Rust runs per round and mode, default 5), `QADR_BENCH_NUMPY_REPS` (numpy runs per round,
-//! default 2), `QADR_BENCH_STREAM_TRIALS` (default 30000), `QADR_BENCH_SKIP_NUMPY=1`.
+//! object-hit trials of 2 min at 200 Hz), writes it to a temporary directory, and then takes
+//! turns (rounds) between: Rust on one thread and on every core; the batched numpy baseline
+//! (`scripts/reference/qadr_numpy_batched.py --bench DIR`, whole study arrays, one FFT call
+//! per axis and group); the per-trial numpy reference in the lab's style
+//! (`scripts/reference/qadr_numpy.py --bench DIR`); and a read of the whole study from memory
+//! on one thread and on every core (the bandwidth floor). Every side runs the same number of
+//! times; each keeps its best run. numpy runs with one BLAS thread (its FFT is
+//! single-threaded), so the headline compares one thread with one thread. The checksums of
+//! energy@resonance must agree to 1e-9. Last it streams trials through ScoreTrials over
+//! loopback gRPC. Prints a Markdown report with the load average before and after.
+//! Environment: `QADR_BENCH_ROUNDS` (default 5), `QADR_BENCH_REPS` (runs per round of every
+//! side, default 3), `QADR_BENCH_STREAM_TRIALS` (default 30000), `QADR_BENCH_SKIP_NUMPY=1`,
+//! `QADR_BENCH_SKIP_PER_TRIAL=1` (keep the batched baseline, skip the slow per-trial one).
 
 use std::io::Write as _;
 use std::sync::Arc;
@@ -334,6 +339,79 @@ async fn stream(
     Ok((t0.elapsed().as_secs_f64(), n, ok))
 }
 
+/// The numpy baselines, in the order of the report's columns.
+const NUMPY_SCRIPTS: [(&str, &str); 2] = [
+    ("batched", "qadr_numpy_batched.py"),
+    ("per-trial", "qadr_numpy.py"),
+];
+
+/// Runs one numpy baseline on the study in `dir`, `reps` times, with one BLAS thread.
+fn run_numpy(
+    root: &str,
+    script: &str,
+    dir: &std::path::Path,
+    reps: usize,
+) -> anyhow::Result<serde_json::Value> {
+    let mut cmd = std::process::Command::new("python3");
+    cmd.arg(format!("{root}/scripts/reference/{script}"))
+        .arg("--bench")
+        .arg(dir)
+        .arg("--repeat")
+        .arg(reps.to_string());
+    for var in ["OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"] {
+        cmd.env(var, "1");
+    }
+    let o = cmd.output()?;
+    if !o.status.success() {
+        anyhow::bail!("{script} failed: {}", String::from_utf8_lossy(&o.stderr));
+    }
+    Ok(serde_json::from_slice(&o.stdout)?)
+}
+
+/// Sum of every value, eight independent accumulators: a read of the buffer at the speed
+/// memory delivers it (the floor any scoring of the study is bounded by).
+fn read_sum(values: &[f64]) -> f64 {
+    let mut acc = [0.0f64; 8];
+    let chunks = values.chunks_exact(8);
+    let rest: f64 = chunks.remainder().iter().sum();
+    for c in chunks {
+        for l in 0..8 {
+            acc[l] += c[l];
+        }
+    }
+    acc.iter().sum::<f64>() + rest
+}
+
+/// Seconds to read every group's buffer once with `threads` threads, each a contiguous part.
+fn read_study(groups: &[Group], threads: usize) -> f64 {
+    let t0 = Instant::now();
+    let mut total = 0.0;
+    for g in groups {
+        let v = g.trials.values();
+        let part = v.len().div_ceil(threads.max(1)).max(1);
+        total += std::thread::scope(|s| {
+            let handles: Vec<_> = v
+                .chunks(part)
+                .map(|c| s.spawn(move || read_sum(c)))
+                .collect();
+            handles
+                .into_iter()
+                .filter_map(|h| h.join().ok())
+                .sum::<f64>()
+        });
+    }
+    std::hint::black_box(total);
+    t0.elapsed().as_secs_f64()
+}
+
+/// The 1-, 5- and 15-minute load averages (Linux; "?" elsewhere).
+fn load_average() -> String {
+    std::fs::read_to_string("/proc/loadavg").map_or_else(
+        |_| "?".into(),
+        |s| s.split_whitespace().take(3).collect::<Vec<_>>().join(", "),
+    )
+}
+
 fn main() -> anyhow::Result<()> {
     // `cargo bench` passes `--bench`; nothing else is expected.
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
@@ -345,9 +423,14 @@ fn main() -> anyhow::Result<()> {
             .unwrap_or(default)
     };
     let rounds = env_count("QADR_BENCH_ROUNDS", 5);
-    let reps = env_count("QADR_BENCH_REPS", 5);
-    let np_reps = env_count("QADR_BENCH_NUMPY_REPS", 2);
+    let reps = env_count("QADR_BENCH_REPS", 3);
     let skip_numpy = std::env::var("QADR_BENCH_SKIP_NUMPY").is_ok();
+    let skip_per_trial = std::env::var("QADR_BENCH_SKIP_PER_TRIAL").is_ok();
+    let load_before = load_average();
+    let started = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    let started = format!("{:02}:{:02} UTC", started / 3600 % 24, started / 60 % 60);
     eprintln!("building the study...");
     let groups = study();
     let rust_huge_mib = huge_page_mib();
@@ -360,15 +443,22 @@ fn main() -> anyhow::Result<()> {
         write_study(&dir, &groups)?;
         Some(dir)
     };
+    let scripts: Vec<(&str, &str)> = NUMPY_SCRIPTS
+        .iter()
+        .copied()
+        .filter(|(style, _)| !(skip_per_trial && *style == "per-trial"))
+        .collect();
 
-    // Rust and numpy take turns, `rounds` times, so both sample the same states of a shared
-    // machine; each keeps its best (least disturbed) run over all rounds.
+    // Every side takes its turn in each of `rounds` rounds, `reps` runs each, so all sample the
+    // same states of a shared machine; each keeps its best (least disturbed) run.
     let runs = groups.len() * 2;
     let mut rust_all = vec![(f64::MAX, 0.0); runs];
     let mut rust_one = vec![(f64::MAX, 0.0); runs];
-    let mut numpy: Vec<Option<(f64, f64)>> = vec![None; runs];
+    // numpy[style][group * 2 + method]
+    let mut numpy: Vec<Vec<Option<(f64, f64)>>> = vec![vec![None; runs]; NUMPY_SCRIPTS.len()];
     let mut numpy_version = String::new();
-    let mut numpy_huge_mib = 0.0;
+    let mut numpy_huge_mib = 0.0f64;
+    let (mut read_one, mut read_all) = (f64::MAX, f64::MAX);
     std::thread::scope(|s| -> anyhow::Result<()> {
         let pool = Pool::new(s, cores);
         // Warm the FFT plans and buffers once, as a long-running service would be.
@@ -400,37 +490,35 @@ fn main() -> anyhow::Result<()> {
                     }
                 }
             }
-            let Some(dir) = &dir else { continue };
-            eprintln!("round {} of {rounds}: numpy", round + 1);
-            let o = std::process::Command::new("python3")
-                .arg(format!("{root}/scripts/reference/qadr_numpy.py"))
-                .arg("--bench")
-                .arg(dir)
-                .arg("--repeat")
-                .arg(np_reps.to_string())
-                .output()?;
-            if !o.status.success() {
-                anyhow::bail!(
-                    "numpy reference failed: {}",
-                    String::from_utf8_lossy(&o.stderr)
-                );
+            eprintln!("round {} of {rounds}: memory reads", round + 1);
+            for _ in 0..reps {
+                read_one = read_one.min(read_study(&groups, 1));
+                read_all = read_all.min(read_study(&groups, cores));
             }
-            let v: serde_json::Value = serde_json::from_slice(&o.stdout)?;
-            numpy_version = v["numpy"].as_str().unwrap_or("?").to_string();
-            numpy_huge_mib = v["huge_page_mib"].as_f64().unwrap_or(0.0);
-            for gi in 0..groups.len() {
-                for (mi, m) in [Method::Standard, Method::DynamicTasks]
-                    .into_iter()
-                    .enumerate()
-                {
-                    let r = &v["groups"][gi][m.as_str()];
-                    let (Some(sec), Some(sum)) = (r["seconds"].as_f64(), r["checksum"].as_f64())
-                    else {
-                        anyhow::bail!("numpy reference printed no result for group {gi} {m}");
-                    };
-                    let i = gi * 2 + mi;
-                    if numpy[i].is_none_or(|(best, _)| sec < best) {
-                        numpy[i] = Some((sec, sum));
+            let Some(dir) = &dir else { continue };
+            for (si, (style, script)) in NUMPY_SCRIPTS.iter().enumerate() {
+                if !scripts.iter().any(|(s, _)| s == style) {
+                    continue;
+                }
+                eprintln!("round {} of {rounds}: numpy {style}", round + 1);
+                let v = run_numpy(root, script, dir, reps)?;
+                numpy_version = v["numpy"].as_str().unwrap_or("?").to_string();
+                numpy_huge_mib = numpy_huge_mib.max(v["huge_page_mib"].as_f64().unwrap_or(0.0));
+                for gi in 0..groups.len() {
+                    for (mi, m) in [Method::Standard, Method::DynamicTasks]
+                        .into_iter()
+                        .enumerate()
+                    {
+                        let r = &v["groups"][gi][m.as_str()];
+                        let (Some(sec), Some(sum)) =
+                            (r["seconds"].as_f64(), r["checksum"].as_f64())
+                        else {
+                            anyhow::bail!("{script} printed no result for group {gi} {m}");
+                        };
+                        let i = gi * 2 + mi;
+                        if numpy[si][i].is_none_or(|(best, _)| sec < best) {
+                            numpy[si][i] = Some((sec, sum));
+                        }
                     }
                 }
             }
@@ -441,51 +529,89 @@ fn main() -> anyhow::Result<()> {
         let _ = std::fs::remove_dir_all(dir);
     }
 
-    out += "### Scoring a study: Rust vs the numpy reference (one run)\n\n";
-    out += &format!(
-        "{rounds} rounds; in each, Rust scores every group {reps} times on all {cores} cores \
-         (workers take trials from a shared queue, four at a time) and {reps} times on one thread, then the numpy reference \
-         (numpy {numpy_version}, one thread: its FFT is single-threaded) scores the same data \
-         {np_reps} times. Each column is the best run over all rounds: taking turns, both sample \
-         the same states of a shared machine, and the best run is the least disturbed. Both \
-         hold each group in one float64 buffer (trials x [fx, fy, lifted, green] x samples) on \
-         transparent huge pages, as numpy does for large arrays by default: {:.0} MiB of the \
-         Rust process's study and {:.0} MiB of numpy's were on huge pages.\n\n",
-        rust_huge_mib, numpy_huge_mib
-    );
-    out += "| trials | method | Rust, all cores (ms) | Rust, 1 thread (ms) | numpy, 1 thread (ms) | speed-up, all cores | speed-up, 1 thread |\n|---|---|---:|---:|---:|---:|---:|\n";
-    // (Rust all cores, Rust one thread, numpy) per method.
-    let mut totals = [(0.0, 0.0, 0.0); 2];
-    let ms = |x: f64| format!("{:.1}", x * 1e3);
+    // Checksums: every side's sum of energy@resonance over each group agrees to 1e-9.
     for (gi, g) in groups.iter().enumerate() {
         for (mi, m) in [Method::Standard, Method::DynamicTasks]
             .into_iter()
             .enumerate()
         {
             let i = gi * 2 + mi;
-            let (all, one) = (rust_all[i], rust_one[i]);
-            if let Some((_, sum)) = numpy[i] {
-                for rust_sum in [all.1, one.1] {
+            for (si, (style, _)) in NUMPY_SCRIPTS.iter().enumerate() {
+                let Some((_, sum)) = numpy[si][i] else {
+                    continue;
+                };
+                for rust_sum in [rust_all[i].1, rust_one[i].1] {
                     let rel = (sum - rust_sum).abs() / sum.abs().max(1e-300);
                     if rel > 1e-9 {
-                        anyhow::bail!("{} {m}: checksum {rust_sum} vs numpy {sum}", g.name);
+                        anyhow::bail!("{} {m}: checksum {rust_sum} vs numpy {style} {sum}", g.name);
                     }
                 }
             }
-            let nw = numpy[i].map_or(f64::NAN, |x| x.0);
+        }
+    }
+
+    let ms = |x: f64| {
+        if x.is_finite() {
+            format!("{:.1}", x * 1e3)
+        } else {
+            "-".into()
+        }
+    };
+    let ratio = |a: f64, b: f64| {
+        if (a / b).is_finite() {
+            format!("{:.1}x", a / b)
+        } else {
+            "-".into()
+        }
+    };
+    let np_secs = |si: usize, i: usize| numpy[si][i].map_or(f64::NAN, |x| x.0);
+    let study_bytes: usize = groups.iter().map(|g| g.trials.values().len() * 8).sum();
+    let (bw_one, bw_all) = (
+        study_bytes as f64 / read_one / 1e9,
+        study_bytes as f64 / read_all / 1e9,
+    );
+
+    out += "### Scoring a study, one thread against one thread (one run)\n\n";
+    out += &format!(
+        "Started at {started}; load average (1, 5, 15 min) {load_before} \
+         before the run and {} after it, on {cores} cores. {rounds} rounds; in each, every \
+         side runs {reps} times: Rust on one thread and on all {cores} cores (workers take \
+         trials from a shared queue, four at a time), the batched numpy baseline \
+         (`qadr_numpy_batched.py`), the per-trial numpy reference in the lab's style \
+         (`qadr_numpy.py`), and a read of the whole study from memory. numpy {numpy_version} \
+         runs with one BLAS thread (its FFT is single-threaded). Each column is the best of \
+         its {} runs: taking turns, all sides sample the same states of the machine. Both \
+         languages hold each group in one float64 buffer (trials x [fx, fy, lifted, green] x \
+         samples) on transparent huge pages, as numpy does for large arrays by default: \
+         {rust_huge_mib:.0} MiB of the Rust process's study and {numpy_huge_mib:.0} MiB of \
+         numpy's were on huge pages.\n\n",
+        load_average(),
+        rounds * reps,
+    );
+    out += "| trials | method | Rust, 1 thread (ms) | numpy batched, 1 thread (ms) | numpy per-trial, 1 thread (ms) | Rust vs batched numpy | Rust vs per-trial numpy |\n|---|---|---:|---:|---:|---:|---:|\n";
+    // (Rust all cores, Rust one thread, numpy batched, numpy per-trial) per method.
+    let mut totals = [(0.0, 0.0, 0.0, 0.0); 2];
+    for (gi, g) in groups.iter().enumerate() {
+        for (mi, m) in [Method::Standard, Method::DynamicTasks]
+            .into_iter()
+            .enumerate()
+        {
+            let i = gi * 2 + mi;
+            let (nb, nt) = (np_secs(0, i), np_secs(1, i));
             let t = &mut totals[mi];
-            t.0 += all.0;
-            t.1 += one.0;
-            t.2 += nw;
+            t.0 += rust_all[i].0;
+            t.1 += rust_one[i].0;
+            t.2 += nb;
+            t.3 += nt;
             out += &format!(
-                "| {} x {} | {m} | {} | {} | {} | {:.1}x | {:.1}x |\n",
+                "| {} x {} | {m} | {} | {} | {} | {} | {} |\n",
                 g.trials.count,
                 g.name,
-                ms(all.0),
-                ms(one.0),
-                ms(nw),
-                nw / all.0,
-                nw / one.0,
+                ms(rust_one[i].0),
+                ms(nb),
+                ms(nt),
+                ratio(nb, rust_one[i].0),
+                ratio(nt, rust_one[i].0),
             );
         }
     }
@@ -493,21 +619,70 @@ fn main() -> anyhow::Result<()> {
         .into_iter()
         .enumerate()
     {
-        let (ra, ro, nw) = totals[mi];
+        let (_, ro, nb, nt) = totals[mi];
         out += &format!(
-            "| **whole study (1700 trials)** | {m} | **{}** | **{}** | {} | **{:.1}x** | **{:.1}x** |\n",
-            ms(ra),
+            "| **whole study (1700 trials)** | {m} | **{}** | {} | {} | **{}** | **{}** |\n",
             ms(ro),
-            ms(nw),
-            nw / ra,
-            nw / ro
+            ms(nb),
+            ms(nt),
+            ratio(nb, ro),
+            ratio(nt, ro),
         );
     }
     out += if skip_numpy {
         "\nnumpy skipped (QADR_BENCH_SKIP_NUMPY).\n\n"
     } else {
-        "\nThe checksums (sum of energy@resonance over each group) of Rust and numpy agree to 1e-9.\n\n"
+        "\nThe checksums (sum of energy@resonance over each group) of Rust and of every numpy \
+         side that ran agree to 1e-9.\n\n"
     };
+
+    out += &format!(
+        "### The same study on all {cores} cores (Rust) against one numpy thread\n\n\
+         numpy has no parallel FFT; a numpy user would need processes to use more cores. \
+         Rust's all-cores time against the batched baseline:\n\n\
+         | method | Rust, all cores (ms) | Rust, 1 thread (ms) | numpy batched, 1 thread (ms) | Rust all cores vs batched numpy | all cores vs 1 thread |\n\
+         |---|---:|---:|---:|---:|---:|\n"
+    );
+    for (mi, m) in [Method::Standard, Method::DynamicTasks]
+        .into_iter()
+        .enumerate()
+    {
+        let (ra, ro, nb, _) = totals[mi];
+        out += &format!(
+            "| {m} | {} | {} | {} | {} | {} |\n",
+            ms(ra),
+            ms(ro),
+            ms(nb),
+            ratio(nb, ra),
+            ratio(ro, ra),
+        );
+    }
+
+    out += &format!(
+        "\n### Distance from the memory-bandwidth floor\n\n\
+         Reading the whole study once ({:.0} MB, both groups, a sum with eight accumulators) \
+         took at best {} ms on one thread ({bw_one:.1} GB/s) and {} ms on {cores} threads \
+         ({bw_all:.1} GB/s), in the same rounds. No scoring of the study can be faster than \
+         that read; the ratio is how far above it each side is.\n\n\
+         | method | Rust, 1 thread / floor | Rust, all cores / floor | numpy batched / floor (1 thread) |\n\
+         |---|---:|---:|---:|\n",
+        study_bytes as f64 / 1e6,
+        ms(read_one),
+        ms(read_all),
+    );
+    for (mi, m) in [Method::Standard, Method::DynamicTasks]
+        .into_iter()
+        .enumerate()
+    {
+        let (ra, ro, nb, _) = totals[mi];
+        out += &format!(
+            "| {m} | {} | {} | {} |\n",
+            ratio(ro, read_one),
+            ratio(ra, read_all),
+            ratio(nb, read_one),
+        );
+    }
+    out += "\n";
 
     // Streaming over loopback gRPC.
     let total: usize = std::env::var("QADR_BENCH_STREAM_TRIALS")
