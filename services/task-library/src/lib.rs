@@ -7,10 +7,18 @@
 //! [`planner`]; [`demonstrators`] simulate the people who give demonstrations.
 
 pub mod basis;
+pub mod cli;
 pub mod coefficients;
 pub mod definition;
+pub mod demonstrators;
 pub mod density;
+pub mod formats;
 pub mod metric;
+pub mod models;
+pub mod planner;
+pub mod plot;
+pub mod server;
+pub mod store;
 
 pub use basis::{Basis, Domain};
 pub use coefficients::{RunningSum, Trajectory, trajectory_coefficients};
@@ -21,36 +29,20 @@ use dyad_kit::server::Limits;
 use dyad_proto::tasks::v1 as pb;
 use std::future::Future;
 use tokio::net::TcpListener;
-use tonic::{Request, Response, Status};
 
-const NOT_BUILT: &str = "the task library's gRPC service is not built yet";
-
-/// The gRPC service; holds no state yet.
-#[derive(Debug, Default)]
-pub struct Service;
-
-#[tonic::async_trait]
-impl pb::task_library_server::TaskLibrary for Service {
-    async fn create_task(
-        &self,
-        _req: Request<pb::CreateTaskRequest>,
-    ) -> Result<Response<pb::TaskRef>, Status> {
-        Err(Status::unimplemented(NOT_BUILT))
-    }
-}
-
-/// Serves the task library on `listener` until `shutdown` resolves.
+/// Serves the task library on `listener` until `shutdown` resolves; the store is
+/// `data_dir/tasks.db`, created and migrated at startup.
 pub async fn serve(
     listener: TcpListener,
     data_dir: &std::path::Path,
     limits: &Limits,
     shutdown: impl Future<Output = ()> + Send,
 ) -> anyhow::Result<()> {
-    let _ = data_dir;
+    let store = store::Store::open(&data_dir.join("tasks.db")).await?;
     dyad_kit::serve_service!(
         listener,
         dyad_proto::service_names::TASKS,
-        pb::task_library_server::TaskLibraryServer::new(Service),
+        pb::task_library_server::TaskLibraryServer::new(server::Service::new(store)),
         limits,
         shutdown,
     )

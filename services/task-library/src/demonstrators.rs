@@ -1,0 +1,464 @@
+//! Simulated demonstrators, so the studies need no person: cart-pole users who try to invert
+//! the pole by pumping energy with reaction delay and motor noise (and sometimes fail), and
+//! keyboard-like end-effector demonstrations for reaching around an obstacle and for cleaning
+//! a table around an object.
+//!
+//! Everything is deterministic given a seed.
+
+use dyad_kit::rng::SplitMix64;
+
+use crate::coefficients::Trajectory;
+use crate::models::{CartPole, G, Model};
+
+/// Gaussian draws for the simulations (Box-Muller on SplitMix64).
+#[derive(Debug, Clone)]
+pub struct Noise(SplitMix64);
+
+impl Noise {
+    pub fn new(seed: u64) -> Noise {
+        Noise(SplitMix64::new(seed))
+    }
+
+    /// Uniform in `[0, 1)`.
+    pub fn unit(&mut self) -> f64 {
+        (self.0.next_u64() >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    pub fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
+        lo + (hi - lo) * self.unit()
+    }
+
+    pub fn gauss(&mut self) -> f64 {
+        let u1 = self.unit().max(1e-300);
+        let u2 = self.unit();
+        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+    }
+}
+
+/// The cart-pole inverted region (SPEC section 5): `|theta| < 0.4` rad, `|theta_dot| < 0.75`.
+pub fn inverted(theta: f64, theta_dot: f64) -> bool {
+    let th =
+        (theta + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+    th.abs() < 0.4 && theta_dot.abs() < 0.75
+}
+
+/// Seconds a full-state cart-pole trajectory (`[theta, theta_dot, x, x_dot]` rows) spends
+/// inverted, by the sample intervals that start inverted.
+pub fn time_inverted(times: &[f64], states: &[f64]) -> f64 {
+    (0..times.len().saturating_sub(1))
+        .filter(|&j| inverted(states[j * 4], states[j * 4 + 1]))
+        .map(|j| times[j + 1] - times[j])
+        .sum()
+}
+
+/// The traits of one simulated cart-pole user.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CartPoleUser {
+    /// Reaction delay, s.
+    pub delay: f64,
+    /// Standard deviation of the motor noise on the commanded acceleration, m/s^2.
+    pub motor_noise: f64,
+    /// Energy the user pumps to, relative to the upright's (J/kg per m of length): 0 is just
+    /// enough; errors over- or under-pump.
+    pub energy_error: f64,
+    /// Balancing gains (1/s^2, 1/s) and how much they vary from attempt to attempt.
+    pub kp: f64,
+    pub kd: f64,
+    pub gain_spread: f64,
+}
+
+impl CartPoleUser {
+    /// A novice of skill `0..1` (1 nearest to an expert), drawn from `noise`.
+    pub fn novice(skill: f64, noise: &mut Noise) -> CartPoleUser {
+        let s = skill.clamp(0.0, 1.0);
+        CartPoleUser {
+            delay: 0.22 - 0.12 * s + 0.02 * noise.gauss(),
+            motor_noise: 1.5 - 1.0 * s,
+            energy_error: (0.35 - 0.25 * s) * noise.gauss(),
+            kp: 6.0 + 2.0 * noise.gauss(),
+            kd: 3.0 + 0.8 * noise.gauss(),
+            gain_spread: 0.5 - 0.3 * s,
+        }
+    }
+
+    /// The expert of the thesis's figure 5.2: little delay and noise.
+    pub fn expert() -> CartPoleUser {
+        CartPoleUser {
+            delay: 0.04,
+            motor_noise: 0.1,
+            energy_error: 0.0,
+            kp: 8.0,
+            kd: 4.0,
+            gain_spread: 0.05,
+        }
+    }
+
+    /// One attempt of `seconds` from the pole hanging at rest; `practice` (0 early, 1 late)
+    /// lowers the noise as the user learns. The trajectory has the full state.
+    pub fn attempt(
+        &self,
+        model: &CartPole,
+        seconds: f64,
+        practice: f64,
+        noise: &mut Noise,
+    ) -> Trajectory {
+        let cp = Model::CartPole(model.clone());
+        let dt = model.dt;
+        let steps = (seconds / dt).round() as usize;
+        let lag = ((self.delay.max(0.0)) / dt).round() as usize;
+        let fatigue = 1.0 + 0.8 * (1.0 - practice.clamp(0.0, 1.0));
+        let kp = self.kp * (1.0 + self.gain_spread * fatigue * noise.gauss()).max(0.2);
+        let kd = self.kd * (1.0 + self.gain_spread * fatigue * noise.gauss()).max(0.2);
+        let target = self.energy_error * fatigue * noise.gauss().abs().max(0.3) * G * model.length;
+        let l = model.length;
+        let mut x = vec![std::f64::consts::PI - 0.05 * noise.gauss(), 0.0, 0.0, 0.0];
+        let mut times = Vec::with_capacity(steps + 1);
+        let mut states = Vec::with_capacity(4 * (steps + 1));
+        let mut motor = 0.0;
+        let mut next = [0.0; 4];
+        for j in 0..=steps {
+            times.push(j as f64 * dt);
+            states.extend_from_slice(&x);
+            if j == steps {
+                break;
+            }
+            // The user acts on what they saw `delay` ago.
+            let seen = &states[j.saturating_sub(lag) * 4..j.saturating_sub(lag) * 4 + 4];
+            let th = (seen[0] + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
+                - std::f64::consts::PI;
+            let w = seen[1];
+            let energy = 0.5 * l * l * w * w - G * l * (1.0 - th.cos());
+            let mut u = if th.abs() < 0.5 && w.abs() < 1.8 {
+                // Catch and balance: ask for theta_ddot = -kp theta - kd theta_dot.
+                (G * th.sin() + l * (kp * th + kd * w)) / th.cos().max(0.3)
+            } else {
+                // Pump: dE/dt = -l u theta_dot cos(theta), so push against theta_dot cos(theta)
+                // until the energy reaches the user's (mis-judged) target.
+                let push = -(target - energy) * w * th.cos();
+                2.0 * push
+            };
+            // Motor noise: a first-order low-passed Gaussian (about 0.1 s).
+            motor += (dt / 0.1) * (-motor + self.motor_noise * fatigue * noise.gauss() * 3.0);
+            u += motor;
+            u = u.clamp(-model.max_accel, model.max_accel);
+            cp.step(&x, &[u], &mut next, None);
+            x.copy_from_slice(&next);
+            // A user whose pole spins past the screen's speed range stops and lets it settle.
+            x[1] = x[1].clamp(-6.5, 6.5);
+        }
+        // Theta folded into [-pi, pi) as the lab recorded it.
+        for j in 0..times.len() {
+            let th = states[j * 4];
+            states[j * 4] = (th + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
+                - std::f64::consts::PI;
+        }
+        Trajectory {
+            dims: 4,
+            times,
+            states,
+        }
+    }
+}
+
+/// A cart-pole participant's demonstrations, chosen as in the thesis (section 5.3.2): the
+/// best attempts of the last set as positives, failed attempts of the first set as negatives.
+#[derive(Debug, Clone)]
+pub struct CartPoleDemos {
+    pub positives: Vec<Trajectory>,
+    pub negatives: Vec<Trajectory>,
+}
+
+/// Attempts per set (the lab gave 30; ten are enough to find three of each kind here).
+const ATTEMPTS_PER_SET: usize = 10;
+
+/// `count` positive and `count` negative 30-second demonstrations of a novice of the given
+/// skill. A positive must reach the inverted region at least once; a negative never does.
+/// Fewer are returned when the user produced fewer of a kind in a set.
+pub fn cartpole_participant(skill: f64, count: usize, seed: u64) -> CartPoleDemos {
+    let mut noise = Noise::new(seed);
+    let user = CartPoleUser::novice(skill, &mut noise);
+    let model = CartPole::default();
+    let mut late: Vec<(f64, Trajectory)> = (0..ATTEMPTS_PER_SET)
+        .map(|_| {
+            let t = user.attempt(&model, 30.0, 1.0, &mut noise);
+            (time_inverted(&t.times, &t.states), t)
+        })
+        .filter(|(s, _)| *s > 0.0)
+        .collect();
+    late.sort_by(|a, b| b.0.total_cmp(&a.0));
+    let positives = late.into_iter().take(count).map(|p| p.1).collect();
+    let negatives = (0..ATTEMPTS_PER_SET)
+        .map(|_| user.attempt(&model, 30.0, 0.0, &mut noise))
+        .filter(|t| time_inverted(&t.times, &t.states) == 0.0)
+        .take(count)
+        .collect();
+    CartPoleDemos {
+        positives,
+        negatives,
+    }
+}
+
+/// The table of the end-effector tasks: `[0, 1] x [0, 1]` m.
+pub const TABLE: (f64, f64) = (0.0, 1.0);
+
+/// Keyboard teleoperation: eight arrow directions at a fixed speed, the key chosen toward a
+/// goal and re-chosen after a human decision interval, sometimes wrongly.
+#[derive(Debug, Clone)]
+struct Keyboard {
+    speed: f64,
+    dt: f64,
+    key: (f64, f64),
+    hold: f64,
+}
+
+impl Keyboard {
+    fn new() -> Keyboard {
+        Keyboard {
+            speed: 0.15,
+            dt: 0.05,
+            key: (0.0, 0.0),
+            hold: 0.0,
+        }
+    }
+
+    /// Moves `p` one step toward `goal` (within `tol` it releases the keys).
+    fn step(&mut self, p: &mut [f64; 2], goal: [f64; 2], tol: f64, noise: &mut Noise) {
+        self.hold -= self.dt;
+        if self.hold <= 0.0 {
+            let (dx, dy) = (goal[0] - p[0], goal[1] - p[1]);
+            let sgn = |v: f64| if v.abs() < tol { 0.0 } else { v.signum() };
+            self.key = (sgn(dx), sgn(dy));
+            if noise.unit() < 0.08 {
+                // A wrong key now and then.
+                self.key = (
+                    (noise.unit() * 3.0).floor() - 1.0,
+                    (noise.unit() * 3.0).floor() - 1.0,
+                );
+            }
+            self.hold = noise.uniform(0.15, 0.4);
+        }
+        let norm = self.key.0.hypot(self.key.1).max(1.0);
+        for (i, k) in [self.key.0, self.key.1].into_iter().enumerate() {
+            p[i] = (p[i] + self.speed * self.dt * k / norm + 0.002 * noise.gauss())
+                .clamp(TABLE.0, TABLE.1);
+        }
+    }
+}
+
+fn record(times: &mut Vec<f64>, states: &mut Vec<f64>, t: f64, p: [f64; 2]) {
+    times.push(t);
+    states.extend_from_slice(&p);
+}
+
+/// The reaching scene: start region, obstacle and target (m).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ReachScene {
+    pub obstacle: [f64; 2],
+    pub obstacle_radius: f64,
+    pub target: [f64; 2],
+    pub target_radius: f64,
+}
+
+impl Default for ReachScene {
+    fn default() -> Self {
+        ReachScene {
+            obstacle: [0.5, 0.5],
+            obstacle_radius: 0.12,
+            target: [0.82, 0.82],
+            target_radius: 0.06,
+        }
+    }
+}
+
+/// A positive reaching demonstration (10-15 s, 2-D positions): around the obstacle by one
+/// side to the target, then holding there.
+pub fn reach_positive(scene: &ReachScene, noise: &mut Noise) -> Trajectory {
+    let seconds = noise.uniform(10.0, 15.0);
+    let mut kb = Keyboard::new();
+    let mut p = [noise.uniform(0.05, 0.3), noise.uniform(0.05, 0.3)];
+    let via = if noise.unit() < 0.5 {
+        [0.8, 0.2]
+    } else {
+        [0.2, 0.8]
+    };
+    let mut reached_via = false;
+    let (mut times, mut states) = (Vec::new(), Vec::new());
+    let mut t = 0.0;
+    while t <= seconds {
+        record(&mut times, &mut states, t, p);
+        if (p[0] - via[0]).hypot(p[1] - via[1]) < 0.08 {
+            reached_via = true;
+        }
+        let goal = if reached_via { scene.target } else { via };
+        kb.step(&mut p, goal, 0.03, noise);
+        t += kb.dt;
+    }
+    Trajectory {
+        dims: 2,
+        times,
+        states,
+    }
+}
+
+/// A negative reaching demonstration (10-15 s): circling the obstacle without reaching the
+/// target, as the thesis describes one.
+pub fn reach_negative(scene: &ReachScene, noise: &mut Noise) -> Trajectory {
+    let seconds = noise.uniform(10.0, 15.0);
+    let mut kb = Keyboard::new();
+    let o = scene.obstacle;
+    let mut p = [
+        o[0] + noise.uniform(-0.1, 0.1),
+        o[1] + noise.uniform(-0.1, 0.1),
+    ];
+    let r = scene.obstacle_radius * noise.uniform(0.5, 1.2);
+    let (mut times, mut states) = (Vec::new(), Vec::new());
+    let mut t = 0.0;
+    let mut angle = noise.uniform(0.0, std::f64::consts::TAU);
+    while t <= seconds {
+        record(&mut times, &mut states, t, p);
+        angle += 0.6 * kb.dt;
+        let goal = [o[0] + r * angle.cos(), o[1] + r * angle.sin()];
+        kb.step(&mut p, goal, 0.02, noise);
+        t += kb.dt;
+    }
+    Trajectory {
+        dims: 2,
+        times,
+        states,
+    }
+}
+
+/// The cleaning scene: an object on the table (m).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CleanScene {
+    pub object: [f64; 2],
+    pub object_radius: f64,
+}
+
+impl Default for CleanScene {
+    fn default() -> Self {
+        CleanScene {
+            object: [0.5, 0.5],
+            object_radius: 0.1,
+        }
+    }
+}
+
+/// A positive cleaning demonstration (40-50 s): back-and-forth sweeps over the table that
+/// mostly steer around the object but, being a novice's, sometimes wipe straight over it.
+pub fn clean_positive(scene: &CleanScene, noise: &mut Noise) -> Trajectory {
+    let seconds = noise.uniform(40.0, 50.0);
+    let mut kb = Keyboard::new();
+    let rows = 6;
+    let mut waypoints = Vec::new();
+    for r in 0..rows {
+        let y = 0.08 + 0.84 * r as f64 / (rows - 1) as f64;
+        let (a, b) = if r % 2 == 0 {
+            (0.06, 0.94)
+        } else {
+            (0.94, 0.06)
+        };
+        waypoints.push([a, y]);
+        let near = (y - scene.object[1]).abs() < scene.object_radius + 0.05;
+        if near && noise.unit() < 0.5 {
+            // Around the object: a detour above it.
+            let side = scene.object[1] + scene.object_radius + 0.08;
+            waypoints.push([scene.object[0] - 0.2 * (b - a).signum(), side]);
+            waypoints.push([scene.object[0] + 0.2 * (b - a).signum(), side]);
+        }
+        waypoints.push([b, y]);
+    }
+    let mut p = waypoints[0];
+    let (mut times, mut states) = (Vec::new(), Vec::new());
+    let mut t = 0.0;
+    let mut w = 0;
+    while t <= seconds {
+        record(&mut times, &mut states, t, p);
+        let goal = waypoints[w % waypoints.len()];
+        if (p[0] - goal[0]).hypot(p[1] - goal[1]) < 0.05 {
+            w += 1;
+        }
+        kb.step(&mut p, goal, 0.03, noise);
+        t += kb.dt;
+    }
+    Trajectory {
+        dims: 2,
+        times,
+        states,
+    }
+}
+
+/// A negative cleaning demonstration (18-25 s): wiping over and around the object.
+pub fn clean_negative(scene: &CleanScene, noise: &mut Noise) -> Trajectory {
+    let seconds = noise.uniform(18.0, 25.0);
+    let mut kb = Keyboard::new();
+    let o = scene.object;
+    let mut p = [
+        o[0] + noise.uniform(-0.15, 0.15),
+        o[1] + noise.uniform(-0.15, 0.15),
+    ];
+    let (mut times, mut states) = (Vec::new(), Vec::new());
+    let mut t = 0.0;
+    let mut angle = noise.uniform(0.0, std::f64::consts::TAU);
+    while t <= seconds {
+        record(&mut times, &mut states, t, p);
+        angle += 0.9 * kb.dt;
+        let r = scene.object_radius * (0.3 + 0.9 * (0.5 + 0.5 * (0.37 * t).sin()));
+        let goal = [o[0] + r * angle.cos(), o[1] + r * angle.sin()];
+        kb.step(&mut p, goal, 0.02, noise);
+        t += kb.dt;
+    }
+    Trajectory {
+        dims: 2,
+        times,
+        states,
+    }
+}
+
+/// Cleaning success (thesis section 5.3.2): 0 if the path comes within the object's radius,
+/// else the fraction of the 5 x 5 grid cells of the table it visited.
+pub fn cleaning_success(scene: &CleanScene, positions: &[[f64; 2]]) -> f64 {
+    let hit = positions
+        .iter()
+        .any(|p| (p[0] - scene.object[0]).hypot(p[1] - scene.object[1]) < scene.object_radius);
+    if hit {
+        return 0.0;
+    }
+    let mut seen = [false; 25];
+    for p in positions {
+        let c = |v: f64| {
+            ((v - TABLE.0) / (TABLE.1 - TABLE.0) * 5.0)
+                .floor()
+                .clamp(0.0, 4.0) as usize
+        };
+        seen[c(p[1]) * 5 + c(p[0])] = true;
+    }
+    seen.iter().filter(|s| **s).count() as f64 / 25.0
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_expert_inverts_the_pole_and_demos_are_deterministic() {
+        let model = CartPole::default();
+        let t = CartPoleUser::expert().attempt(&model, 30.0, 1.0, &mut Noise::new(1));
+        let up = time_inverted(&t.times, &t.states);
+        assert!(up > 10.0, "expert inverted for {up} s");
+        let a = cartpole_participant(0.5, 3, 7);
+        let b = cartpole_participant(0.5, 3, 7);
+        assert_eq!(a.positives, b.positives);
+        assert_eq!(a.negatives, b.negatives);
+    }
+
+    #[test]
+    fn cleaning_success_counts_cells_and_fails_on_contact() {
+        let s = CleanScene::default();
+        assert_eq!(
+            cleaning_success(&s, &[[0.05, 0.05], [0.95, 0.95]]),
+            2.0 / 25.0
+        );
+        assert_eq!(cleaning_success(&s, &[[0.05, 0.05], [0.5, 0.52]]), 0.0);
+    }
+}

@@ -1,0 +1,690 @@
+//! Receding-horizon ergodic MPC (thesis section 5.3.1, Algorithm 1; the controller of [127]
+//! recast as sequential convex programming).
+//!
+//! Each control step plans `horizon` piecewise-constant inputs ("knots", each held for
+//! `substeps` model steps). The cost is the ergodic metric of the whole trajectory so far
+//! (the running sum of the past, [`RunningSum`], plus the predicted future), a control cost,
+//! and a barrier that keeps the task coordinates inside the domain:
+//!
+//! `J(U) = q_eff sum_k Lambda_k (c_k(U) - phi_k)^2 + R dt_knot sum |u|^2 + w_b sum_t hinge^2`.
+//!
+//! Every term is a sum of squared residuals, so each iteration is a Gauss-Newton step: the
+//! residuals are linearized in the inputs through the model's sensitivities and the step
+//! solves the convex QP `min 1/2 d'(G'G)d + (G'r)'d` under the input bounds, a trust region
+//! and linearized obstacle constraints, with Clarabel. A backtracking line search on the true
+//! cost accepts or rejects the step. When the first solve fails or the time budget runs out
+//! before any step is accepted, the plan is the previous one shifted by a knot.
+//!
+//! `q_eff = q (T_total / T_horizon)^2`: the horizon's share of the time average shrinks as the
+//! past grows, and so does the gradient of the metric in the inputs; the factor keeps the
+//! ergodic term's curvature, measured against the control cost, independent of elapsed time.
+
+use std::time::{Duration, Instant};
+
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{
+    DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
+};
+use dyad_kit::{Error, Result};
+
+use crate::basis::{Basis, Scratch};
+use crate::coefficients::RunningSum;
+use crate::models::Model;
+
+/// Largest horizon in knots (the QP is dense in the knots).
+pub const MAX_HORIZON: usize = 200;
+
+/// A disc in the first two task coordinates the plan must stay out of.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Obstacle {
+    pub center: [f64; 2],
+    pub radius: f64,
+}
+
+/// The planner's tuning.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlannerConfig {
+    /// Knots in the horizon.
+    pub horizon: usize,
+    /// Model steps per knot (the control period is `substeps * dt`).
+    pub substeps: usize,
+    /// `q`, the weight of the ergodic metric.
+    pub ergodic_weight: f64,
+    /// `R`, the weight of the control effort per second.
+    pub control_weight: f64,
+    /// Weight of the domain barrier.
+    pub barrier_weight: f64,
+    /// The barrier starts this fraction of each non-wrapping dimension's length inside it.
+    pub barrier_margin: f64,
+    /// Initial and largest trust-region radius on each input change.
+    pub trust_radius: f64,
+    /// Gauss-Newton iterations per control step.
+    pub max_iterations: usize,
+    /// Wall-clock budget of one control step's planning.
+    pub time_budget: Duration,
+    pub obstacles: Vec<Obstacle>,
+}
+
+impl PlannerConfig {
+    /// Defaults that suit each model (section "Planner" of docs/tasks-results.md).
+    pub fn for_model(model: &Model) -> PlannerConfig {
+        match model {
+            Model::DoubleIntegrator(_) => PlannerConfig {
+                horizon: 20,
+                substeps: 1,
+                ergodic_weight: 50.0,
+                control_weight: 1e-3,
+                barrier_weight: 1e3,
+                barrier_margin: 0.02,
+                trust_radius: model.max_input(),
+                max_iterations: 2,
+                time_budget: Duration::from_millis(50),
+                obstacles: Vec::new(),
+            },
+            Model::CartPole(_) => PlannerConfig {
+                horizon: 30,
+                substeps: 5,
+                ergodic_weight: 50.0,
+                control_weight: 1e-3,
+                barrier_weight: 10.0,
+                barrier_margin: 0.1,
+                trust_radius: model.max_input(),
+                max_iterations: 2,
+                time_budget: Duration::from_millis(50),
+                obstacles: Vec::new(),
+            },
+        }
+    }
+
+    fn check(&self) -> Result<()> {
+        if self.horizon == 0 || self.horizon > MAX_HORIZON {
+            return Err(Error::invalid(
+                "horizon",
+                self.horizon,
+                &format!("must be 1 to {MAX_HORIZON} knots"),
+            ));
+        }
+        if self.substeps == 0 || self.substeps > 1000 {
+            return Err(Error::invalid(
+                "substeps",
+                self.substeps,
+                "must be 1 to 1000",
+            ));
+        }
+        if self.max_iterations == 0 || self.max_iterations > 100 {
+            return Err(Error::invalid(
+                "max_iterations",
+                self.max_iterations,
+                "must be 1 to 100",
+            ));
+        }
+        for (name, v) in [
+            ("ergodic_weight", self.ergodic_weight),
+            ("control_weight", self.control_weight),
+            ("barrier_weight", self.barrier_weight),
+            ("trust_radius", self.trust_radius),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(Error::invalid(name, v, "must be finite and >= 0"));
+            }
+        }
+        if self.trust_radius <= 0.0 {
+            return Err(Error::invalid(
+                "trust_radius",
+                self.trust_radius,
+                "must be > 0",
+            ));
+        }
+        if !(0.0..0.5).contains(&self.barrier_margin) {
+            return Err(Error::invalid(
+                "barrier_margin",
+                self.barrier_margin,
+                "must be in [0, 0.5)",
+            ));
+        }
+        for (i, o) in self.obstacles.iter().enumerate() {
+            if !(o.radius > 0.0 && o.radius.is_finite() && o.center.iter().all(|c| c.is_finite())) {
+                return Err(Error::invalid(
+                    &format!("obstacles[{i}]"),
+                    format!("{:?} r {}", o.center, o.radius),
+                    "need a finite centre and radius > 0",
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// What one control step planned.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StepReport {
+    /// The input to apply for the next knot.
+    pub control: Vec<f64>,
+    /// The planned inputs, `horizon x m`.
+    pub plan: Vec<f64>,
+    /// The predicted states at the end of each knot, `horizon x 4`.
+    pub predicted: Vec<f64>,
+    pub solve_seconds: f64,
+    pub iterations: usize,
+    /// The shifted previous plan was used (the first solve failed or the budget ran out).
+    pub fell_back: bool,
+    /// The true cost of the returned plan.
+    pub cost: f64,
+}
+
+/// The ergodic MPC controller of one run.
+#[derive(Debug, Clone)]
+pub struct Planner {
+    model: Model,
+    basis: Basis,
+    phi: Vec<f64>,
+    config: PlannerConfig,
+    memory: RunningSum,
+    plan: Vec<f64>,
+    trust: f64,
+    scratch: Scratch,
+}
+
+/// A rollout of a plan: states after every model step and, if asked, their sensitivities to
+/// the plan's inputs.
+struct Rollout {
+    /// `(steps + 1) x 4`, starting at the initial state.
+    states: Vec<f64>,
+    /// `steps x 4 x nv`: `d x_{t+1} / d U`.
+    sens: Vec<f64>,
+}
+
+impl Planner {
+    pub fn new(
+        model: Model,
+        basis: Basis,
+        phi: Vec<f64>,
+        config: PlannerConfig,
+    ) -> Result<Planner> {
+        config.check()?;
+        if basis.dims() != model.task_components().len() {
+            return Err(Error::invalid(
+                "dimensions",
+                basis.dims(),
+                &format!(
+                    "the {} model's task space has {} dimensions",
+                    model.name(),
+                    model.task_components().len()
+                ),
+            ));
+        }
+        if phi.len() != basis.len() {
+            return Err(Error::invalid(
+                "coefficients",
+                phi.len(),
+                &format!("the basis has {} coefficients", basis.len()),
+            ));
+        }
+        let memory = RunningSum::new(&basis);
+        let plan = vec![0.0; config.horizon * model.input_dim()];
+        let trust = config.trust_radius;
+        Ok(Planner {
+            model,
+            basis,
+            phi,
+            config,
+            memory,
+            plan,
+            trust,
+            scratch: Scratch::default(),
+        })
+    }
+
+    pub fn model(&self) -> &Model {
+        &self.model
+    }
+
+    pub fn config(&self) -> &PlannerConfig {
+        &self.config
+    }
+
+    /// Seconds per knot.
+    pub fn control_period(&self) -> f64 {
+        self.config.substeps as f64 * self.model.dt()
+    }
+
+    /// Adds an observed state at time `t` to the memory of the past.
+    pub fn observe(&mut self, t: f64, x: &[f64]) {
+        let task: Vec<f64> = self.model.task_components().iter().map(|&c| x[c]).collect();
+        self.memory.push(&self.basis, t, &task);
+    }
+
+    fn rollout(&self, x0: &[f64], plan: &[f64], sensitivities: bool) -> Rollout {
+        let m = self.model.input_dim();
+        let nv = plan.len();
+        let steps = self.config.horizon * self.config.substeps;
+        let mut states = Vec::with_capacity((steps + 1) * 4);
+        states.extend_from_slice(x0);
+        let mut sens = if sensitivities {
+            vec![0.0; steps * 4 * nv]
+        } else {
+            Vec::new()
+        };
+        let mut a = [0.0; 16];
+        let mut b = vec![0.0; 4 * m];
+        let mut next = [0.0; 4];
+        for t in 0..steps {
+            let knot = t / self.config.substeps;
+            let u = &plan[knot * m..(knot + 1) * m];
+            let x = &states[t * 4..t * 4 + 4];
+            if sensitivities {
+                self.model.step(x, u, &mut next, Some((&mut a, &mut b)));
+                // S_{t+1} = A S_t + B E_knot, where S_0 = 0 and only knots <= `knot` have
+                // moved the state so far.
+                let cols = (knot + 1) * m;
+                let (done, rest) = sens.split_at_mut(t * 4 * nv);
+                let prev = if t == 0 {
+                    None
+                } else {
+                    Some(&done[(t - 1) * 4 * nv..])
+                };
+                let cur = &mut rest[..4 * nv];
+                for i in 0..4 {
+                    if let Some(prev) = prev {
+                        for j in 0..4 {
+                            let aij = a[i * 4 + j];
+                            if aij != 0.0 {
+                                for c in 0..cols {
+                                    cur[i * nv + c] += aij * prev[j * nv + c];
+                                }
+                            }
+                        }
+                    }
+                    for l in 0..m {
+                        cur[i * nv + knot * m + l] += b[i * m + l];
+                    }
+                }
+            } else {
+                self.model.step(x, u, &mut next, None);
+            }
+            states.extend_from_slice(&next);
+        }
+        Rollout { states, sens }
+    }
+
+    /// Residuals of the cost (their squares sum to it) and, when `jac` is given, their
+    /// Jacobian in the plan's inputs (`rows x nv`, row-major).
+    fn residuals(&mut self, ro: &Rollout, plan: &[f64], jac: Option<&mut Vec<f64>>) -> Vec<f64> {
+        let nv = plan.len();
+        let dt = self.model.dt();
+        let steps = ro.states.len() / 4 - 1;
+        let comps = self.model.task_components();
+        let nd = comps.len();
+        let nk = self.basis.len();
+        let t_h = steps as f64 * dt;
+        let t_total = self.memory.duration() + t_h;
+        let q_eff = self.config.ergodic_weight * (t_total / t_h).powi(2);
+        let want_jac = jac.is_some();
+
+        let mut integral = self.memory.integral().to_vec();
+        let mut value = vec![0.0; nk];
+        let mut grad = vec![0.0; nk * nd];
+        // dc_k/dU, accumulated over the horizon (nk x nv).
+        let mut dc = if want_jac {
+            vec![0.0; nk * nv]
+        } else {
+            Vec::new()
+        };
+        let mut task = vec![0.0; nd];
+        let mut barrier_rows: Vec<(f64, Vec<f64>)> = Vec::new();
+        let dom = self.basis.domain().clone();
+        let wb = self.config.barrier_weight.sqrt();
+        for t in 1..=steps {
+            let x = &ro.states[t * 4..t * 4 + 4];
+            for (d, &c) in comps.iter().enumerate() {
+                task[d] = x[c];
+            }
+            if want_jac {
+                self.basis
+                    .evaluate_with_gradient(&task, &mut value, &mut grad, &mut self.scratch);
+                let s = &ro.sens[(t - 1) * 4 * nv..t * 4 * nv];
+                for k in 0..nk {
+                    let row = &mut dc[k * nv..(k + 1) * nv];
+                    for (d, &c) in comps.iter().enumerate() {
+                        let g = grad[k * nd + d] * dt;
+                        if g != 0.0 {
+                            for (r, sv) in row.iter_mut().zip(&s[c * nv..(c + 1) * nv]) {
+                                *r += g * sv;
+                            }
+                        }
+                    }
+                }
+            } else {
+                value.fill(0.0);
+                self.basis
+                    .accumulate(&task, 1.0, &mut value, &mut self.scratch);
+            }
+            for (acc, v) in integral.iter_mut().zip(&value) {
+                *acc += dt * v;
+            }
+            // The domain barrier: a hinge past the margin on each non-wrapping dimension.
+            for (d, &c) in comps.iter().enumerate() {
+                if dom.wraps[d] || wb == 0.0 {
+                    continue;
+                }
+                let pad = self.config.barrier_margin * dom.length(d);
+                let (lo, hi) = (dom.lo[d] + pad, dom.hi[d] - pad);
+                let (excess, sign) = if x[c] > hi {
+                    (x[c] - hi, 1.0)
+                } else if x[c] < lo {
+                    (lo - x[c], -1.0)
+                } else {
+                    continue;
+                };
+                let row = if want_jac {
+                    let s = &ro.sens[(t - 1) * 4 * nv..t * 4 * nv];
+                    s[c * nv..(c + 1) * nv]
+                        .iter()
+                        .map(|v| wb * sign * v)
+                        .collect()
+                } else {
+                    Vec::new()
+                };
+                barrier_rows.push((wb * excess, row));
+            }
+        }
+        let mut r = Vec::with_capacity(nk + nv + barrier_rows.len());
+        let lambda = self.basis.lambda();
+        for k in 0..nk {
+            let w = (q_eff * lambda[k]).sqrt();
+            r.push(w * (integral[k] / t_total - self.phi[k]));
+        }
+        let wr = (self.config.control_weight * self.control_period()).sqrt();
+        r.extend(plan.iter().map(|u| wr * u));
+        r.extend(barrier_rows.iter().map(|b| b.0));
+        if let Some(jac) = jac {
+            jac.clear();
+            jac.resize(r.len() * nv, 0.0);
+            for k in 0..nk {
+                let w = (q_eff * lambda[k]).sqrt() / t_total;
+                for (o, d) in jac[k * nv..(k + 1) * nv]
+                    .iter_mut()
+                    .zip(&dc[k * nv..(k + 1) * nv])
+                {
+                    *o = w * d;
+                }
+            }
+            for v in 0..nv {
+                jac[(nk + v) * nv + v] = wr;
+            }
+            for (i, (_, row)) in barrier_rows.iter().enumerate() {
+                jac[(nk + nv + i) * nv..(nk + nv + i + 1) * nv].copy_from_slice(row);
+            }
+        }
+        r
+    }
+
+    fn cost(&mut self, x0: &[f64], plan: &[f64]) -> f64 {
+        let ro = self.rollout(x0, plan, false);
+        let r = self.residuals(&ro, plan, None);
+        let mut c: f64 = r.iter().map(|v| v * v).sum();
+        c += self.obstacle_penalty(&ro);
+        c
+    }
+
+    /// A steep penalty on entering an obstacle, so the line search never accepts a step that
+    /// the linearized constraints let through.
+    fn obstacle_penalty(&self, ro: &Rollout) -> f64 {
+        let comps = self.model.task_components();
+        let mut p = 0.0;
+        for x in ro.states.chunks(4).skip(1) {
+            for o in &self.config.obstacles {
+                let d = (x[comps[0]] - o.center[0]).hypot(x[comps[1]] - o.center[1]);
+                if d < o.radius {
+                    p += 1e6 * (o.radius - d).powi(2);
+                }
+            }
+        }
+        p
+    }
+
+    /// Plans from state `x0`; the memory holds the past up to `x0`.
+    pub fn plan(&mut self, x0: &[f64]) -> StepReport {
+        let start = Instant::now();
+        let m = self.model.input_dim();
+        let h = self.config.horizon;
+        let umax = self.model.max_input();
+        // Warm start: the previous plan shifted by one knot, its last knot repeated.
+        let mut plan = self.plan.clone();
+        plan.copy_within(m.., 0);
+        let last = plan[(h - 1) * m..].to_vec();
+        if h > 1 {
+            plan[(h - 1) * m..].copy_from_slice(&last);
+        }
+        let mut cost = self.cost(x0, &plan);
+        let mut accepted = 0;
+        let mut iterations = 0;
+        let mut failed = false;
+        let mut jac = Vec::new();
+        for _ in 0..self.config.max_iterations {
+            let remaining = self.config.time_budget.saturating_sub(start.elapsed());
+            if remaining.is_zero() {
+                failed = accepted == 0;
+                break;
+            }
+            iterations += 1;
+            let ro = self.rollout(x0, &plan, true);
+            let r = self.residuals(&ro, &plan, Some(&mut jac));
+            let step = match self.solve_qp(&ro, &plan, &r, &jac, umax, remaining) {
+                Some(s) => s,
+                None => {
+                    failed = accepted == 0;
+                    break;
+                }
+            };
+            let mut improved = false;
+            for alpha in [1.0, 0.5, 0.25] {
+                let cand: Vec<f64> = plan
+                    .iter()
+                    .zip(&step)
+                    .map(|(u, d)| (u + alpha * d).clamp(-umax, umax))
+                    .collect();
+                let c = self.cost(x0, &cand);
+                if c < cost {
+                    plan = cand;
+                    cost = c;
+                    improved = true;
+                    self.trust = if alpha == 1.0 {
+                        (self.trust * 2.0).min(self.config.trust_radius)
+                    } else {
+                        self.trust
+                    };
+                    break;
+                }
+            }
+            if improved {
+                accepted += 1;
+            } else {
+                self.trust = (self.trust * 0.5).max(1e-3 * self.config.trust_radius);
+                break;
+            }
+        }
+        self.plan = plan.clone();
+        let ro = self.rollout(x0, &plan, false);
+        let predicted = (1..=h)
+            .flat_map(|k| {
+                ro.states[k * self.config.substeps * 4..k * self.config.substeps * 4 + 4].to_vec()
+            })
+            .collect();
+        StepReport {
+            control: plan[..m].to_vec(),
+            plan,
+            predicted,
+            solve_seconds: start.elapsed().as_secs_f64(),
+            iterations,
+            fell_back: failed,
+            cost,
+        }
+    }
+
+    /// The Gauss-Newton QP in the input change `d`; `None` when Clarabel does not solve it.
+    fn solve_qp(
+        &self,
+        ro: &Rollout,
+        plan: &[f64],
+        r: &[f64],
+        jac: &[f64],
+        umax: f64,
+        budget: Duration,
+    ) -> Option<Vec<f64>> {
+        let nv = plan.len();
+        let rows = r.len();
+        // P = G'G (upper triangle, column-major for CSC) plus a tiny ridge, q = G'r.
+        let mut gtg = vec![0.0; nv * nv];
+        let mut gtr = vec![0.0; nv];
+        for i in 0..rows {
+            let g = &jac[i * nv..(i + 1) * nv];
+            let ri = r[i];
+            for a in 0..nv {
+                let ga = g[a];
+                if ga == 0.0 {
+                    continue;
+                }
+                gtr[a] += ga * ri;
+                for b in a..nv {
+                    gtg[a * nv + b] += ga * g[b];
+                }
+            }
+        }
+        let mut colptr = Vec::with_capacity(nv + 1);
+        let mut rowval = Vec::new();
+        let mut nzval = Vec::new();
+        colptr.push(0);
+        for col in 0..nv {
+            for row in 0..=col {
+                let v = gtg[row * nv + col] + if row == col { 1e-9 } else { 0.0 };
+                rowval.push(row);
+                nzval.push(v);
+            }
+            colptr.push(rowval.len());
+        }
+        let p = CscMatrix::new(nv, nv, colptr, rowval, nzval);
+
+        // Constraints A d <= b (Clarabel: A d + s = b, s in the nonnegative cone). Rows: the
+        // box (input bounds intersected with the trust region), then one row per obstacle and
+        // knot end that the plan comes near.
+        let mut trip_i = Vec::new();
+        let mut trip_j = Vec::new();
+        let mut trip_v = Vec::new();
+        let mut b = Vec::new();
+        for (v, &u) in plan.iter().enumerate() {
+            trip_i.push(b.len());
+            trip_j.push(v);
+            trip_v.push(1.0);
+            b.push((umax - u).min(self.trust).max(0.0));
+            trip_i.push(b.len());
+            trip_j.push(v);
+            trip_v.push(-1.0);
+            b.push((umax + u).min(self.trust).max(0.0));
+        }
+        let comps = self.model.task_components();
+        for k in 1..=self.config.horizon {
+            let t = k * self.config.substeps;
+            let x = &ro.states[t * 4..t * 4 + 4];
+            let s = &ro.sens[(t - 1) * 4 * nv..t * 4 * nv];
+            for o in &self.config.obstacles {
+                let (dx, dy) = (x[comps[0]] - o.center[0], x[comps[1]] - o.center[1]);
+                let d = dx.hypot(dy);
+                if d > 3.0 * o.radius || d == 0.0 {
+                    continue;
+                }
+                let (nx, ny) = (dx / d, dy / d);
+                // n'(p + S_p d - o) >= radius  <=>  -n' S_p d <= n'(p - o) - radius
+                let row = b.len();
+                for v in 0..nv {
+                    let coef = -(nx * s[comps[0] * nv + v] + ny * s[comps[1] * nv + v]);
+                    if coef != 0.0 {
+                        trip_i.push(row);
+                        trip_j.push(v);
+                        trip_v.push(coef);
+                    }
+                }
+                b.push(d - o.radius);
+            }
+        }
+        let a = CscMatrix::new_from_triplets(b.len(), nv, trip_i, trip_j, trip_v);
+        let cones = [SupportedConeT::NonnegativeConeT(b.len())];
+        let settings = DefaultSettingsBuilder::default()
+            .verbose(false)
+            .max_iter(60)
+            .time_limit(budget.as_secs_f64())
+            .build()
+            .ok()?;
+        let mut solver = DefaultSolver::new(&p, &gtr, &a, &b, &cones, settings).ok()?;
+        solver.solve();
+        match solver.solution.status {
+            SolverStatus::Solved | SolverStatus::AlmostSolved => Some(solver.solution.x.clone()),
+            _ => None,
+        }
+    }
+}
+
+/// A closed-loop run: every model step's time, state and input, and every control step's
+/// planning report.
+#[derive(Debug, Clone, Default)]
+pub struct ClosedLoop {
+    pub times: Vec<f64>,
+    /// `len x 4`.
+    pub states: Vec<f64>,
+    /// `len x m`: the input applied from each time to the next (the last row repeats).
+    pub controls: Vec<f64>,
+    pub solve_seconds: Vec<f64>,
+    pub fallbacks: usize,
+}
+
+/// Runs the planner against its own model for `steps` control steps from `x0`, calling
+/// `on_step` after each (the CLI's progress bar, the gRPC stream); `on_step` returning false
+/// stops the run there.
+pub fn run_closed_loop(
+    planner: &mut Planner,
+    x0: &[f64],
+    steps: usize,
+    mut on_step: impl FnMut(usize, &StepReport, &[f64]) -> bool,
+) -> Result<ClosedLoop> {
+    if steps == 0 {
+        return Err(Error::invalid("steps", 0, "must be at least 1"));
+    }
+    if x0.len() != planner.model().state_dim() || x0.iter().any(|v| !v.is_finite()) {
+        return Err(Error::invalid(
+            "initial_state",
+            format!("{x0:?}"),
+            &format!("need {} finite values", planner.model().state_dim()),
+        ));
+    }
+    let model = planner.model().clone();
+    let m = model.input_dim();
+    let dt = model.dt();
+    let sub = planner.config().substeps;
+    let mut out = ClosedLoop::default();
+    let mut x = x0.to_vec();
+    let mut t = 0.0;
+    planner.observe(t, &x);
+    out.times.push(t);
+    out.states.extend_from_slice(&x);
+    let mut next = vec![0.0; 4];
+    for step in 0..steps {
+        let report = planner.plan(&x);
+        out.solve_seconds.push(report.solve_seconds);
+        out.fallbacks += usize::from(report.fell_back);
+        for _ in 0..sub {
+            model.step(&x, &report.control, &mut next, None);
+            x.copy_from_slice(&next);
+            t += dt;
+            planner.observe(t, &x);
+            out.controls.extend_from_slice(&report.control);
+            out.times.push(t);
+            out.states.extend_from_slice(&x);
+        }
+        if !on_step(step, &report, &x) {
+            break;
+        }
+    }
+    let tail = out.controls[out.controls.len() - m..].to_vec();
+    out.controls.extend_from_slice(&tail);
+    Ok(out)
+}
