@@ -39,7 +39,7 @@ pub struct SegmentArgs {
     /// Basis functions: linear, quadratic, cubic, trig or a combination (quadratic+trig).
     #[arg(long, default_value = "linear")]
     pub basis: String,
-    /// Samples per window (default: 0.1 s, at least 2N + 2 for N basis functions).
+    /// Samples per window (default: 0.15 s, at least N + 2 for N basis functions).
     #[arg(long, value_name = "N")]
     pub window: Option<usize>,
     /// Fraction of a window shared with the next, in [0, 1).
@@ -150,7 +150,8 @@ pub fn read_csv(text: &str, rate_hz: f64) -> anyhow::Result<Series> {
     })
 }
 
-fn segment(a: &SegmentArgs) -> anyhow::Result<Value> {
+/// `dyad gait segment` without the printing: the JSON it prints.
+pub fn segment(a: &SegmentArgs) -> anyhow::Result<Value> {
     if !(a.rate.is_finite() && a.rate > 0.0) {
         bail!("--rate {}: must be a positive number of Hz", a.rate);
     }

@@ -9,7 +9,8 @@
 //! its own duration and amplitude (stride-to-stride variability), the cadence drifts slowly
 //! (speed changes), the knee rings briefly at heel strike (impact), and the motor currents
 //! of an unpowered, backdrivable exoskeleton carry the joint's viscous drag plus, in stance
-//! only, the gravity load, so the dynamics switch at heel strike and toe-off as in a walker.
+//! only, the gravity load (ramped in over 60 ms after heel strike and out over 80 ms before
+//! toe-off), so the dynamics switch around heel strike and toe-off as in a walker.
 //! Variants: hemiparetic (paretic left leg with shorter stance, reduced knee flexion and a
 //! late step) and stiff knee (both knees flex little in swing).
 
@@ -282,7 +283,7 @@ pub fn generate(p: &WalkingParams) -> Result<Walking, Error> {
     let mut strides = vec![-p.stride_s];
     let mut amp: Vec<[f64; 4]> = Vec::new();
     let mut t = 0.0;
-    while t <= p.duration_s + 2.0 * p.stride_s {
+    while t <= p.duration_s + 3.0 * p.stride_s {
         strides.push(t);
         let drift = 1.0 + p.speed_change * (std::f64::consts::TAU * t / 12.0).sin();
         let jitter = (1.0 + p.variability * rng.normal()).clamp(0.7, 1.3);
@@ -295,7 +296,7 @@ pub fn generate(p: &WalkingParams) -> Result<Walking, Error> {
     let deg = std::f64::consts::PI / 180.0;
     // Clean angles first (velocities are their exact time derivatives, by central differences
     // on a fine step), then the currents from the clean signals, then noise.
-    let angle = |leg: usize, time: f64| -> (f64, f64, bool, f64) {
+    let angle = |leg: usize, time: f64| -> (f64, f64, f64, f64) {
         // (knee rad, hip rad, in stance, time since this leg's heel strike)
         let k = strides.partition_point(|&s| s <= time).saturating_sub(1);
         let (s0, s1) = (strides[k], strides[(k + 1).min(strides.len() - 1)]);
@@ -324,22 +325,36 @@ pub fn generate(p: &WalkingParams) -> Result<Walking, Error> {
         let since = pl * len;
         // Impact at heel strike: the knee rings at 25 Hz, decaying in 15 ms.
         let ring = 0.6 * (-since / 0.015).exp() * (std::f64::consts::TAU * 25.0 * since).sin();
-        (knee * deg + ring * deg, hip * deg, pl < l.stance, since)
+        // Body weight comes onto the leg over the 60 ms after heel strike (loading response)
+        // and leaves it over the 80 ms before toe-off (pre-swing), as ground reaction force
+        // does; 0 in swing.
+        let until_toe_off = (l.stance - pl) * len;
+        let smooth = |x: f64| {
+            let x = x.clamp(0.0, 1.0);
+            x * x * (3.0 - 2.0 * x)
+        };
+        let load = if pl < l.stance {
+            smooth(since / 0.06).min(smooth(until_toe_off / 0.08))
+        } else {
+            0.0
+        };
+        (knee * deg + ring * deg, hip * deg, load, since)
     };
     let mut ch: Vec<Vec<f64>> = (0..12).map(|_| Vec::with_capacity(n)).collect();
     let mut heel = [Vec::with_capacity(n), Vec::with_capacity(n)];
     let mut toe = [Vec::with_capacity(n), Vec::with_capacity(n)];
     let h = 1e-4;
     for i in 0..n {
-        let time = i as f64 * dt;
+        // The recording starts 0.3 strides in, so it does not open on an event.
+        let time = i as f64 * dt + 0.3 * p.stride_s;
         for leg in 0..2 {
-            let (knee, hip, stance, _) = angle(leg, time);
+            let (knee, hip, load, _) = angle(leg, time);
             let (kp, hp, _, _) = angle(leg, time + h);
             let (km, hm, _, _) = angle(leg, time - h);
             let kv = (kp - km) / (2.0 * h);
             let hv = (hp - hm) / (2.0 * h);
-            // Backdriven motors: viscous drag always; gravity load through the joint in stance.
-            let load = if stance { 1.0 } else { 0.0 };
+            // Backdriven motors: viscous drag always; the gravity load through the joint in
+            // stance.
             let kc = 0.08 * kv + load * 1.2 * knee;
             let hc = 0.06 * hv - load * 0.9 * hip;
             ch[leg].push(knee + p.noise * 0.3 * deg * rng.normal());

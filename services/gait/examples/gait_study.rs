@@ -1,0 +1,267 @@
+//! The study behind docs/gait-results.md: NCD on generated walking data (2-, 4- and
+//! 6-phase decompositions by basis and window, a hemiparetic gait, the CLI defaults at 100 and
+//! 500 Hz), validated against the generator's heel and toe pressure. Prints markdown and
+//! writes SVG plots to the directory given (default docs/gait).
+//!
+//!     cargo run --release -p dyad-gait --example gait_study -- docs/gait
+
+use std::path::PathBuf;
+
+use dyad_gait::cli::{self, SegmentArgs};
+use dyad_gait::events::{self, Kind, Validation};
+use dyad_gait::walking::{self, GaitKind, Walking, WalkingParams};
+use dyad_gait::{Basis, NcdConfig, Series, ncd, plot};
+
+fn walk(rate: f64, kind: GaitKind, seed: u64) -> Walking {
+    walking::generate(&WalkingParams {
+        rate_hz: rate,
+        kind,
+        seed,
+        ..WalkingParams::default()
+    })
+    .unwrap()
+}
+
+fn validate(w: &Walking, modes: &[usize], kinds: &[Kind], tol_ms: f64) -> Validation {
+    let ev = events::detect(&w.heel, &w.toe, 0.5);
+    let tol = (tol_ms * w.series.rate_hz / 1000.0).round() as usize;
+    events::validate(&ev, &ncd::transitions(modes), kinds, tol, w.series.rate_hz)
+}
+
+fn kind_stats(v: &Validation, kind: Kind) -> String {
+    let g: Vec<_> = v.groups.iter().filter(|g| g.kind == kind).collect();
+    let events: usize = g.iter().map(|g| g.events).sum();
+    let matched: usize = g.iter().map(|g| g.matched).sum();
+    let abs: Vec<f64> = g
+        .iter()
+        .flat_map(|g| g.offsets_ms.iter().map(|v| v.abs()))
+        .collect();
+    if abs.is_empty() {
+        return format!("{matched}/{events}");
+    }
+    let m = abs.iter().sum::<f64>() / abs.len() as f64;
+    let sd =
+        (abs.iter().map(|v| (v - m) * (v - m)).sum::<f64>() / (abs.len().max(2) - 1) as f64).sqrt();
+    format!("{matched}/{events}, {m:.1} ± {sd:.1} ms")
+}
+
+fn excerpt(s: &Series, seconds: f64) -> Series {
+    let n = ((seconds * s.rate_hz) as usize).min(s.len());
+    Series {
+        rate_hz: s.rate_hz,
+        names: s.names.clone(),
+        channels: s.channels.iter().map(|c| c[..n].to_vec()).collect(),
+    }
+}
+
+fn save_plot(dir: &std::path::Path, name: &str, w: &Walking, modes: &[usize], title: &str) {
+    let ex = excerpt(&w.series, 6.0);
+    let n = ex.len();
+    let hs: Vec<usize> = events::detect(&w.heel, &w.toe, 0.5)
+        .iter()
+        .filter(|e| e.kind == Kind::HeelStrike && e.index < n)
+        .map(|e| e.index)
+        .collect();
+    let svg = plot::segmentation_svg(&ex, &modes[..n], &hs, title);
+    std::fs::write(dir.join(name), svg).unwrap();
+}
+
+fn main() {
+    let dir = PathBuf::from(
+        std::env::args()
+            .nth(1)
+            .unwrap_or_else(|| "docs/gait".into()),
+    );
+    std::fs::create_dir_all(&dir).unwrap();
+    let both = [Kind::HeelStrike, Kind::ToeOff];
+
+    println!("## Sweep: normal gait, 500 Hz, 30 s, seed 1\n");
+    println!(
+        "| basis | window (samples) | modes | noise windows | heel strikes within 50 ms | toe-offs within 50 ms | fit (s) |"
+    );
+    println!("|---|---|---|---|---|---|---|");
+    let w500 = walk(500.0, GaitKind::Normal, 1);
+    let mut by_modes: Vec<(usize, String, usize, Vec<usize>, Validation)> = Vec::new();
+    for basis in [
+        "linear",
+        "quadratic",
+        "cubic",
+        "trig",
+        "quadratic+trig",
+        "cubic+trig",
+    ] {
+        for window in [40usize, 75, 100] {
+            let cfg = NcdConfig {
+                basis: Basis::parse(basis).unwrap(),
+                window: Some(window),
+                ..NcdConfig::default()
+            };
+            let t0 = std::time::Instant::now();
+            let fit = match ncd::fit(&w500.series, &cfg) {
+                Ok(f) => f,
+                Err(e) => {
+                    println!("| {basis} | {window} | refused: {e} | | | | |");
+                    continue;
+                }
+            };
+            let secs = t0.elapsed().as_secs_f64();
+            let v = validate(&w500, &fit.modes, &both, 50.0);
+            let noise = fit.window_labels.iter().filter(|&&l| l < 0).count();
+            println!(
+                "| {basis} | {window} | {} | {noise}/{} | {} | {} | {secs:.2} |",
+                fit.mode_count,
+                fit.window_labels.len(),
+                kind_stats(&v, Kind::HeelStrike),
+                kind_stats(&v, Kind::ToeOff)
+            );
+            by_modes.push((
+                fit.mode_count,
+                basis.to_string(),
+                window,
+                fit.modes.clone(),
+                v,
+            ));
+        }
+    }
+
+    println!("\n## 2-, 4- and 6-phase decompositions\n");
+    println!(
+        "The first setting of the sweep (in its order) that yields each number of phases, validated against heel strikes (and toe-offs for 6 phases) with a 50 ms tolerance.\n"
+    );
+    println!(
+        "| phases | basis | window | events | classification | mean abs offset ± sd (ms) | target |"
+    );
+    println!("|---|---|---|---|---|---|---|");
+    for (k, target) in [(2usize, 15.0), (4, 25.0), (6, 40.0)] {
+        match by_modes.iter().find(|(m, ..)| *m == k) {
+            Some((_, basis, window, modes, _)) => {
+                let kinds: &[Kind] = if k == 6 { &both } else { &[Kind::HeelStrike] };
+                let v = validate(&w500, modes, kinds, 50.0);
+                let ok = v.classification_rate >= 1.0 && v.mean_abs_offset_ms <= target;
+                println!(
+                    "| {k} | {basis} | {window} | {} | {:.1} % | {:.1} ± {:.1} | 100 %, ≤ {target} ms: {} |",
+                    if k == 6 {
+                        "heel strike + toe-off"
+                    } else {
+                        "heel strike"
+                    },
+                    100.0 * v.classification_rate,
+                    v.mean_abs_offset_ms,
+                    v.sd_abs_offset_ms,
+                    if ok { "met" } else { "missed" }
+                );
+                save_plot(
+                    &dir,
+                    &format!("phases-{k}.svg"),
+                    &w500,
+                    modes,
+                    &format!(
+                        "{k} phases: basis {basis}, window {window} (first 6 s; ticks: heel strikes)"
+                    ),
+                );
+            }
+            None => println!("| {k} | none of the sweep | | | | | missed |"),
+        }
+    }
+
+    println!("\n## Hemiparetic gait (500 Hz, seed 1), defaults but the basis\n");
+    println!("| basis | modes | heel strikes (left, paretic / right) | toe-offs (left / right) |");
+    println!("|---|---|---|---|");
+    let wh = walk(500.0, GaitKind::Hemiparetic, 1);
+    for basis in ["linear", "quadratic", "cubic"] {
+        let cfg = NcdConfig {
+            basis: Basis::parse(basis).unwrap(),
+            ..NcdConfig::default()
+        };
+        let fit = ncd::fit(&wh.series, &cfg).unwrap();
+        let v = validate(&wh, &fit.modes, &both, 50.0);
+        let side = |kind: Kind| -> String {
+            v.groups
+                .iter()
+                .filter(|g| g.kind == kind)
+                .map(|g| {
+                    let m = g.offsets_ms.iter().map(|x| x.abs()).sum::<f64>()
+                        / g.offsets_ms.len().max(1) as f64;
+                    format!("{}/{} ({m:.1} ms)", g.matched, g.events)
+                })
+                .collect::<Vec<_>>()
+                .join(" / ")
+        };
+        println!(
+            "| {basis} | {} | {} | {} |",
+            fit.mode_count,
+            side(Kind::HeelStrike),
+            side(Kind::ToeOff)
+        );
+        if basis == "linear" {
+            save_plot(
+                &dir,
+                "hemiparetic.svg",
+                &wh,
+                &fit.modes,
+                &format!(
+                    "hemiparetic, {} modes (defaults; ticks: heel strikes)",
+                    fit.mode_count
+                ),
+            );
+        }
+    }
+
+    println!("\n## `dyad gait segment` defaults (only --input and --rate), seeds 1-5\n");
+    println!(
+        "| rate (Hz) | seed | modes | heel strikes within 50 ms | mean abs offset ± sd (ms) | segment (s) |"
+    );
+    println!("|---|---|---|---|---|---|");
+    let tmp = std::env::temp_dir().join(format!("gait-study-{}", std::process::id()));
+    std::fs::create_dir_all(&tmp).unwrap();
+    for rate in [100.0, 500.0] {
+        let (mut matched, mut total) = (0, 0);
+        for seed in 1..=5u64 {
+            let w = walk(rate, GaitKind::Normal, seed);
+            let path = tmp.join(format!("walk-{rate}-{seed}.csv"));
+            std::fs::write(&path, cli::walking_csv(&w).0).unwrap();
+            let args = SegmentArgs {
+                input: path,
+                rate,
+                basis: "linear".into(),
+                window: None,
+                overlap: 0.9,
+                min_cluster_size: None,
+                plot: None,
+            };
+            let t0 = std::time::Instant::now();
+            let out = cli::segment(&args).unwrap();
+            let secs = t0.elapsed().as_secs_f64();
+            let modes: Vec<usize> = serde_json::from_value(out["modes"].clone()).unwrap();
+            let v = validate(&w, &modes, &[Kind::HeelStrike], 50.0);
+            matched += v.matched;
+            total += v.events;
+            println!(
+                "| {rate} | {seed} | {} | {}/{} ({:.1} %) | {:.1} ± {:.1} | {secs:.2} |",
+                out["mode_count"],
+                v.matched,
+                v.events,
+                100.0 * v.classification_rate,
+                v.mean_abs_offset_ms,
+                v.sd_abs_offset_ms
+            );
+            if seed == 1 {
+                save_plot(
+                    &dir,
+                    &format!("cli-{rate}hz.svg"),
+                    &w,
+                    &modes,
+                    &format!(
+                        "dyad gait segment defaults at {rate} Hz: {} modes",
+                        out["mode_count"]
+                    ),
+                );
+            }
+        }
+        println!(
+            "| {rate} | all | | {matched}/{total} ({:.1} %) | | |",
+            100.0 * matched as f64 / total as f64
+        );
+    }
+    let _ = std::fs::remove_dir_all(&tmp);
+}
