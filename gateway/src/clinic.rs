@@ -520,38 +520,14 @@ impl Clinic {
         deadline: Option<Instant>,
         session_id: &str,
     ) -> Result<HashMap<u32, pb::TrialRow>, Error> {
-        let trials = self
+        let stored = self
             .records
-            .list_trials(
-                caller,
-                deadline,
-                rpb::ListTrialsRequest {
-                    session_id: session_id.into(),
-                },
-            )
-            .await?
-            .trials;
-        let scores = self
-            .records
-            .list_scores(
-                caller,
-                deadline,
-                rpb::ListScoresRequest {
-                    trial_id: String::new(),
-                    session_id: session_id.into(),
-                },
-            )
-            .await?
-            .scores;
-        let scored: HashMap<&str, &rpb::Score> = scores
+            .session_scores(caller, deadline, session_id)
+            .await?;
+        Ok(stored
             .iter()
-            .filter(|s| s.method == "standard")
-            .map(|s| (s.trial_id.as_str(), s))
-            .collect();
-        Ok(trials
-            .iter()
-            .filter_map(|t| {
-                let s = scored.get(t.trial_id.as_str())?;
+            .filter_map(|(t, scores)| {
+                let s = scores.iter().rev().find(|s| s.method == "standard")?;
                 let c = t.conditions.unwrap_or_default();
                 Some((
                     t.ordinal,

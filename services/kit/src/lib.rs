@@ -8,6 +8,7 @@
 //! - [`deadline`]: passing a request's remaining deadline downstream;
 //! - [`client`]: lazily connected, bounded channels between services;
 //! - [`records`]: the typed records client the gateway and assessment share;
+//! - `sqlite` (feature `sqlite`): opening a store's SQLite file and running its migrations;
 //! - [`rng`], [`time`]: seeded choices and timestamps without extra crates.
 
 pub mod auth;
@@ -18,6 +19,8 @@ pub mod progress;
 pub mod records;
 pub mod rng;
 pub mod server;
+#[cfg(any(test, feature = "sqlite"))]
+pub mod sqlite;
 pub mod telemetry;
 pub mod time;
 pub mod validate;

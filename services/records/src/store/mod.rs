@@ -12,15 +12,9 @@
 
 use std::path::Path;
 use std::sync::Arc;
-use std::time::Duration;
 
-use anyhow::Context as _;
 use dyad_kit::Result;
-use sqlx::migrate::Migrator;
-use sqlx::sqlite::{
-    SqliteConnectOptions, SqliteConnection, SqliteJournalMode, SqlitePool, SqlitePoolOptions,
-    SqliteSynchronous,
-};
+use sqlx::sqlite::{SqliteConnection, SqlitePool};
 use sqlx::{Sqlite, Transaction};
 use tokio::sync::{Mutex, OwnedMutexGuard};
 use tracing::info;
@@ -40,9 +34,9 @@ pub use scores::ScoreScope;
 
 use rows::db;
 
-/// How long a write waits for another process's write lock before failing UNAVAILABLE.
-/// Writers inside this process queue on [`Store::write_lock`] instead and never hit it.
-const BUSY_TIMEOUT: Duration = Duration::from_secs(5);
+// A write waits `dyad_kit::sqlite::BUSY_TIMEOUT` for another process's write lock before
+// failing UNAVAILABLE; writers inside this process queue on [`Store::write_lock`] instead and
+// never hit it.
 /// Connections in the pool: WAL lets readers run beside the one writer; the machine has 2 cores.
 const MAX_CONNECTIONS: u32 = 4;
 
@@ -92,34 +86,8 @@ impl Store {
     /// Opens (creating if missing, parent directory included) the database at `path` and
     /// brings its schema up to date.
     pub async fn open(path: &Path) -> anyhow::Result<Store> {
-        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir)
-                .with_context(|| format!("cannot create directory {}", dir.display()))?;
-        }
-        let options = SqliteConnectOptions::new()
-            .filename(path)
-            .create_if_missing(true)
-            // WAL: readers never block the writer, and a commit is one sequential append.
-            .journal_mode(SqliteJournalMode::Wal)
-            // FULL, not NORMAL: in WAL mode NORMAL skips the fsync at commit, so a power loss
-            // can drop the last transactions even though the caller was told they were stored.
-            // This is health data, a trial cannot be re-recorded, and writes are few (about one
-            // per trial), so one fsync per commit costs nothing that matters.
-            .synchronous(SqliteSynchronous::Full)
-            .busy_timeout(BUSY_TIMEOUT)
-            // Foreign keys are off by default in SQLite; every parent check and the
-            // per-participant cascade rely on them.
-            .foreign_keys(true);
-        let pool = SqlitePoolOptions::new()
-            .max_connections(MAX_CONNECTIONS)
-            .connect_with(options)
-            .await
-            .with_context(|| format!("cannot open records database {}", path.display()))?;
-        let migrator = Migrator::new(migrations::EmbeddedMigrations).await?;
-        migrator
-            .run(&pool)
-            .await
-            .with_context(|| format!("cannot migrate records database {}", path.display()))?;
+        let pool = dyad_kit::sqlite::open(path, "records", migrations::MIGRATIONS, MAX_CONNECTIONS)
+            .await?;
         info!(path = %path.display(), "records database open");
         Ok(Store {
             pool,
