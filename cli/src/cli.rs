@@ -108,6 +108,11 @@ pub enum Command {
         #[command(subcommand)]
         command: dyad_assessment::stats::cli::StatsCommand,
     },
+    /// Ergodic task definitions from demonstrations, and the ergodic planner, as JSON.
+    Tasks {
+        #[command(subcommand)]
+        command: dyad_task_library::cli::Command,
+    },
     /// Gait segmentation (NCD) of your own kinematics, and generated walking data.
     Gait {
         #[command(subcommand)]
@@ -143,6 +148,7 @@ pub fn main() -> anyhow::Result<()> {
             Ok(())
         }
         Command::Stats { command } => print_json(&dyad_assessment::stats::cli::run(&command)?),
+        Command::Tasks { command } => dyad_task_library::cli::run(&command),
         Command::Gait { command } => dyad_gait::cli::run(&command),
         Command::Comms { command } => dyad_comms_trainer::cli::run(&command),
         command => tokio::runtime::Builder::new_multi_thread()
@@ -261,6 +267,7 @@ async fn run(cmd: Command) -> anyhow::Result<()> {
         Command::Simulate(_)
         | Command::Score(_)
         | Command::Stats { .. }
+        | Command::Tasks { .. }
         | Command::Gait { .. }
         | Command::Comms { .. } => {
             anyhow::bail!("this command runs outside the async runtime")
