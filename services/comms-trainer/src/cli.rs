@@ -82,6 +82,15 @@ pub struct TrainArgs {
     /// Exploration rate at the start, decaying linearly to 0.01.
     #[arg(long)]
     pub epsilon_start: Option<f32>,
+    /// Discount factor (0.99 in the thesis).
+    #[arg(long)]
+    pub gamma: Option<f32>,
+    /// Replace the listener by one that obeys messages (a sanity check of the speaker alone).
+    #[arg(long)]
+    pub oracle_listener: bool,
+    /// The speaker's exploration rate at the start (default: --epsilon-start).
+    #[arg(long)]
+    pub speaker_epsilon_start: Option<f32>,
     /// Steps over which exploration decays to 0.01.
     #[arg(long, value_name = "N")]
     pub epsilon_decay: Option<u64>,
@@ -132,7 +141,12 @@ impl TrainArgs {
         if let Some(n) = self.rollout {
             c.rollout = n;
         }
+        if let Some(g) = self.gamma {
+            c.gamma = g;
+        }
         c.oracle_speaker = self.oracle_speaker;
+        c.oracle_listener = self.oracle_listener;
+        c.speaker_epsilon_start = self.speaker_epsilon_start;
         if let Some(t) = self.threshold {
             c.curriculum.threshold = t;
         }

@@ -122,6 +122,14 @@ pub struct Config {
     /// message is 1 + a shortest-path action.
     #[serde(default)]
     pub oracle_speaker: bool,
+    /// Sanity check of the speaker alone: the listener is replaced by one that takes
+    /// action m - 1 on message m > 0 and moves ahead on the null message.
+    #[serde(default)]
+    pub oracle_listener: bool,
+    /// The speaker's own starting exploration rate (None: `epsilon_start`); both decay
+    /// over `epsilon_decay_steps` to `epsilon`.
+    #[serde(default)]
+    pub speaker_epsilon_start: Option<f32>,
 }
 
 impl Config {
@@ -158,6 +166,8 @@ impl Config {
             window: 1000,
             log_every: 10_000,
             oracle_speaker: false,
+            speaker_epsilon_start: None,
+            oracle_listener: false,
         }
     }
 
@@ -174,6 +184,9 @@ impl Config {
         unit("gamma", self.gamma)?;
         unit("epsilon", self.epsilon)?;
         unit("epsilon_start", self.epsilon_start)?;
+        if let Some(e) = self.speaker_epsilon_start {
+            unit("speaker_epsilon_start", e)?;
+        }
         unit("curriculum threshold", self.curriculum.threshold)?;
         if self.memory {
             return Err("memory (the LSTM listener and speaker) is not built yet".into());
@@ -467,13 +480,25 @@ impl Trainer {
         })
     }
 
-    fn epsilon(&self) -> f32 {
+    fn epsilon_from(&self, start: f32) -> f32 {
         let c = &self.cfg;
         if self.steps_done >= c.epsilon_decay_steps {
             return c.epsilon;
         }
         let f = self.steps_done as f32 / c.epsilon_decay_steps.max(1) as f32;
-        c.epsilon_start + (c.epsilon - c.epsilon_start) * f
+        start + (c.epsilon - start) * f
+    }
+
+    fn epsilon(&self) -> f32 {
+        self.epsilon_from(self.cfg.epsilon_start)
+    }
+
+    fn speaker_epsilon(&self) -> f32 {
+        self.epsilon_from(
+            self.cfg
+                .speaker_epsilon_start
+                .unwrap_or(self.cfg.epsilon_start),
+        )
     }
 
     /// The per-message penalty in force now.
@@ -659,6 +684,7 @@ impl Trainer {
         let t_len = self.cfg.rollout;
         let regime = self.cfg.regime;
         let eps = self.epsilon();
+        let eps_s = self.speaker_epsilon();
         let penalty = self.penalty();
         let sa = self.speaker.n_actions();
         let lw = self.cfg.view_width() + self.cfg.message_width();
@@ -688,7 +714,7 @@ impl Trainer {
                 let a = if self.cfg.oracle_speaker {
                     1 + self.venv.envs[i].optimal_action()
                 } else {
-                    epsilon_greedy(&q[i * sa..(i + 1) * sa], eps, &mut self.rng)
+                    epsilon_greedy(&q[i * sa..(i + 1) * sa], eps_s, &mut self.rng)
                 };
                 chosen[i] = a;
                 delivered[i] = match regime {
@@ -719,7 +745,11 @@ impl Trainer {
             s_obs.extend_from_slice(&obs);
             s_extra.extend_from_slice(&extra);
             for i in 0..n {
-                let a = epsilon_greedy(&ql[i * N_ACTIONS..(i + 1) * N_ACTIONS], eps, &mut self.rng);
+                let a = if self.cfg.oracle_listener {
+                    delivered[i].map_or(0, |m| if m == 0 { 0 } else { (m - 1) % N_ACTIONS })
+                } else {
+                    epsilon_greedy(&ql[i * N_ACTIONS..(i + 1) * N_ACTIONS], eps, &mut self.rng)
+                };
                 let env = &mut self.venv.envs[i];
                 let cell = (env.pos.0 * SIZE + env.pos.1) as u8;
                 let out = env.step(a);
