@@ -38,21 +38,18 @@ pub fn standardize_columns(f: &mut DMatrix<f64>) {
 pub fn distance_matrix(f: &DMatrix<f64>) -> Vec<Vec<f64>> {
     let gram = f * f.transpose();
     let s = gram.nrows();
-    (0..s)
-        .map(|i| {
-            (0..s)
-                .map(|j| {
-                    if i == j {
-                        0.0
-                    } else {
-                        (gram[(i, i)] + gram[(j, j)] - 2.0 * gram[(i, j)])
-                            .max(0.0)
-                            .sqrt()
-                    }
-                })
-                .collect()
-        })
-        .collect()
+    let diag: Vec<f64> = (0..s).map(|i| gram[(i, i)]).collect();
+    let mut d = vec![vec![0.0; s]; s];
+    // The Gram matrix is column-major: walk each column once and fill both halves.
+    for j in 0..s {
+        let col = gram.column(j);
+        for i in (j + 1)..s {
+            let v = (diag[i] + diag[j] - 2.0 * col[i]).max(0.0).sqrt();
+            d[i][j] = v;
+            d[j][i] = v;
+        }
+    }
+    d
 }
 
 /// HDBSCAN labels (0.. for clusters, -1 for noise) of the points whose distances are `d`.
