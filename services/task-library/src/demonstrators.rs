@@ -72,12 +72,12 @@ impl CartPoleUser {
     pub fn novice(skill: f64, noise: &mut Noise) -> CartPoleUser {
         let s = skill.clamp(0.0, 1.0);
         CartPoleUser {
-            delay: 0.22 - 0.12 * s + 0.02 * noise.gauss(),
-            motor_noise: 1.5 - 1.0 * s,
-            energy_error: (0.35 - 0.25 * s) * noise.gauss(),
-            kp: 6.0 + 2.0 * noise.gauss(),
-            kd: 3.0 + 0.8 * noise.gauss(),
-            gain_spread: 0.5 - 0.3 * s,
+            delay: 0.30 - 0.12 * s + 0.03 * noise.gauss(),
+            motor_noise: 3.0 - 1.5 * s,
+            energy_error: (0.5 - 0.3 * s) * noise.gauss(),
+            kp: 5.0 + 2.0 * noise.gauss(),
+            kd: 2.5 + 0.8 * noise.gauss(),
+            gain_spread: 0.6 - 0.3 * s,
         }
     }
 
@@ -168,8 +168,8 @@ pub struct CartPoleDemos {
     pub negatives: Vec<Trajectory>,
 }
 
-/// Attempts per set (the lab gave 30; ten are enough to find three of each kind here).
-const ATTEMPTS_PER_SET: usize = 10;
+/// Attempts per set, as in the lab (thesis section 5.3.2).
+const ATTEMPTS_PER_SET: usize = 30;
 
 /// `count` positive and `count` negative 30-second demonstrations of a novice of the given
 /// skill. A positive must reach the inverted region at least once; a negative never does.

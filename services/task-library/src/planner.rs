@@ -320,6 +320,8 @@ impl Planner {
         let t_total = self.memory.duration() + t_h;
         let q_eff = self.config.ergodic_weight * (t_total / t_h).powi(2);
         let want_jac = jac.is_some();
+        let sub = self.config.substeps;
+        let m = self.model.input_dim();
 
         let mut integral = self.memory.integral().to_vec();
         let mut value = vec![0.0; nk];
@@ -339,16 +341,22 @@ impl Planner {
             for (d, &c) in comps.iter().enumerate() {
                 task[d] = x[c];
             }
-            if want_jac {
+            // The metric's Jacobian is sampled at knot ends only, each sample standing for its
+            // knot's `substeps` model steps: the Gauss-Newton model needs the slope, not the
+            // exact quadrature (the line search checks every step against the true cost), and
+            // it divides the dominant cost of a step by `substeps`.
+            if want_jac && t % sub == 0 {
                 self.basis
                     .evaluate_with_gradient(&task, &mut value, &mut grad, &mut self.scratch);
                 let s = &ro.sens[(t - 1) * 4 * nv..t * 4 * nv];
+                // Inputs after this step's knot have not moved the state yet.
+                let cols = (t / sub) * m;
                 for k in 0..nk {
-                    let row = &mut dc[k * nv..(k + 1) * nv];
+                    let row = &mut dc[k * nv..k * nv + cols];
                     for (d, &c) in comps.iter().enumerate() {
-                        let g = grad[k * nd + d] * dt;
+                        let g = grad[k * nd + d] * dt * sub as f64;
                         if g != 0.0 {
-                            for (r, sv) in row.iter_mut().zip(&s[c * nv..(c + 1) * nv]) {
+                            for (r, sv) in row.iter_mut().zip(&s[c * nv..c * nv + cols]) {
                                 *r += g * sv;
                             }
                         }
@@ -687,4 +695,93 @@ pub fn run_closed_loop(
     let tail = out.controls[out.controls.len() - m..].to_vec();
     out.controls.extend_from_slice(&tail);
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::basis::Domain;
+
+    fn target_definition(basis: &Basis, at: [f64; 2]) -> Vec<f64> {
+        basis.evaluate(&at)
+    }
+
+    fn di_planner(obstacles: Vec<Obstacle>, budget: Duration) -> Planner {
+        let model = Model::from_name("double-integrator").unwrap();
+        let basis = Basis::new(Domain::boxed(&[(0.0, 1.0), (0.0, 1.0)]).unwrap(), 6).unwrap();
+        let phi = target_definition(&basis, [0.8, 0.8]);
+        let mut cfg = PlannerConfig::for_model(&model);
+        cfg.obstacles = obstacles;
+        cfg.time_budget = budget;
+        Planner::new(model, basis, phi, cfg).unwrap()
+    }
+
+    #[test]
+    fn reaches_a_concentrated_definition_around_an_obstacle() {
+        let obstacle = Obstacle {
+            center: [0.5, 0.5],
+            radius: 0.1,
+        };
+        let mut p = di_planner(vec![obstacle], Duration::from_secs(5));
+        let run = run_closed_loop(&mut p, &[0.2, 0.2, 0.0, 0.0], 160, |_, _, _| true).unwrap();
+        let end = &run.states[run.states.len() - 4..];
+        let closest = run
+            .states
+            .chunks(4)
+            .map(|x| (x[0] - 0.8).hypot(x[1] - 0.8))
+            .fold(f64::INFINITY, f64::min);
+        assert!(
+            closest < 0.1,
+            "came within {closest} of the target; ended at {end:?}"
+        );
+        let clearance = run
+            .states
+            .chunks(4)
+            .map(|x| (x[0] - 0.5).hypot(x[1] - 0.5) - 0.1)
+            .fold(f64::INFINITY, f64::min);
+        assert!(clearance >= -1e-3, "entered the obstacle by {clearance}");
+        assert!(
+            run.controls.iter().all(|u| u.abs() <= 2.0 + 1e-9),
+            "input bounds hold"
+        );
+        assert_eq!(run.fallbacks, 0);
+    }
+
+    #[test]
+    fn an_exhausted_budget_falls_back_to_the_shifted_plan() {
+        let mut p = di_planner(vec![], Duration::ZERO);
+        let r = p.plan(&[0.2, 0.2, 0.0, 0.0]);
+        assert!(r.fell_back);
+        assert_eq!(r.iterations, 0);
+        assert!(r.plan.iter().all(|u| *u == 0.0), "the shifted initial plan");
+    }
+
+    #[test]
+    fn bad_configurations_are_refused() {
+        let model = Model::from_name("cart-pole").unwrap();
+        let basis = Basis::new(Domain::boxed(&[(0.0, 1.0), (0.0, 1.0)]).unwrap(), 3).unwrap();
+        let phi = basis.uniform();
+        let mut cfg = PlannerConfig::for_model(&model);
+        cfg.horizon = 0;
+        let e = Planner::new(model.clone(), basis.clone(), phi.clone(), cfg).unwrap_err();
+        assert!(e.to_string().starts_with("horizon = 0"), "{e}");
+        let one_d = Basis::new(Domain::boxed(&[(0.0, 1.0)]).unwrap(), 3).unwrap();
+        let e = Planner::new(
+            model.clone(),
+            one_d.clone(),
+            one_d.uniform(),
+            PlannerConfig::for_model(&model),
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("task space has 2 dimensions"), "{e}");
+        let mut p = Planner::new(
+            model,
+            basis,
+            phi,
+            PlannerConfig::for_model(&Model::from_name("cart-pole").unwrap()),
+        )
+        .unwrap();
+        let e = run_closed_loop(&mut p, &[0.0; 4], 0, |_, _, _| true).unwrap_err();
+        assert!(e.to_string().starts_with("steps = 0"), "{e}");
+    }
 }

@@ -1,0 +1,150 @@
+//! Per-step planning time of the ergodic MPC, side by side with the numpy/scipy reference of
+//! the same controller (scripts/reference/tasks_planner.py), in one run, one thread each.
+//!
+//! `OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 cargo run --release -p dyad-task-library --example tasks_bench -- [STEPS]`
+
+use std::io::Write;
+use std::process::{Command, Stdio};
+
+use dyad_task_library::basis::{Basis, Domain};
+use dyad_task_library::coefficients::{Trajectory, trajectory_coefficients};
+use dyad_task_library::definition::{Label, Summary, combine};
+use dyad_task_library::demonstrators::*;
+use dyad_task_library::models::Model;
+use dyad_task_library::planner::*;
+use serde_json::json;
+
+fn summary(basis: &Basis, label: Label, t: &Trajectory) -> Summary {
+    Summary {
+        label,
+        weight: 1.0,
+        duration: t.duration(),
+        coefficients: trajectory_coefficients(basis, t).unwrap(),
+    }
+}
+
+fn quantile(v: &[f64], p: f64) -> f64 {
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    s[((s.len() - 1) as f64 * p).round() as usize]
+}
+
+fn main() {
+    let steps: usize = std::env::args()
+        .nth(1)
+        .map(|s| s.parse().unwrap())
+        .unwrap_or(300);
+    let pi = std::f64::consts::PI;
+    let mut rows = Vec::new();
+    for name in ["double-integrator", "cart-pole"] {
+        let model = Model::from_name(name).unwrap();
+        let (basis, phi, x0) = match &model {
+            Model::DoubleIntegrator(_) => {
+                let b = Basis::new(Domain::boxed(&[(0.0, 1.0), (0.0, 1.0)]).unwrap(), 10).unwrap();
+                let scene = CleanScene::default();
+                let mut n = Noise::new(5);
+                let d = [
+                    summary(&b, Label::Positive, &clean_positive(&scene, &mut n)),
+                    summary(&b, Label::Negative, &clean_negative(&scene, &mut n)),
+                ];
+                let (phi, _) = combine(&b, &d, 0.5).unwrap();
+                (b, phi, vec![0.2, 0.2, 0.0, 0.0])
+            }
+            Model::CartPole(_) => {
+                let b = Basis::new(
+                    Domain::new(vec![-pi, -7.0], vec![pi, 7.0], vec![true, false]).unwrap(),
+                    10,
+                )
+                .unwrap();
+                let demos = cartpole_participant(0.5, 3, 1012);
+                let mut d = Vec::new();
+                for t in &demos.positives {
+                    d.push(summary(&b, Label::Positive, &t.select(&[0, 1]).unwrap()));
+                }
+                for t in &demos.negatives {
+                    d.push(summary(&b, Label::Negative, &t.select(&[0, 1]).unwrap()));
+                }
+                let (phi, _) = combine(&b, &d, 0.5).unwrap();
+                (b, phi, vec![pi, 0.0, 0.0, 0.0])
+            }
+        };
+        let cfg = PlannerConfig::for_model(&model);
+        let mut planner =
+            Planner::new(model.clone(), basis.clone(), phi.clone(), cfg.clone()).unwrap();
+        let mut first = None;
+        let run = run_closed_loop(&mut planner, &x0, steps, |i, r, _| {
+            if i == 0 {
+                first = Some(r.control.clone());
+            }
+            true
+        })
+        .unwrap();
+        let rust = run.solve_seconds.clone();
+
+        let model_json = match &model {
+            Model::DoubleIntegrator(m) => {
+                json!({"name": name, "dt": m.dt, "max_accel": m.max_accel})
+            }
+            Model::CartPole(m) => {
+                json!({"name": name, "dt": m.dt, "max_accel": m.max_accel, "mass": m.mass, "damping": m.damping, "length": m.length})
+            }
+        };
+        let d = basis.domain();
+        let case = json!({
+            "model": model_json, "phi": phi, "order": basis.order(), "lo": d.lo, "hi": d.hi, "wraps": d.wraps,
+            "x0": x0, "steps": steps,
+            "config": {"horizon": cfg.horizon, "substeps": cfg.substeps, "ergodic_weight": cfg.ergodic_weight,
+                       "control_weight": cfg.control_weight, "barrier_weight": cfg.barrier_weight,
+                       "barrier_margin": cfg.barrier_margin, "trust_radius": cfg.trust_radius,
+                       "max_iterations": cfg.max_iterations},
+        });
+        let mut child = Command::new("python3")
+            .arg("scripts/reference/tasks_planner.py")
+            .env("OMP_NUM_THREADS", "1")
+            .env("OPENBLAS_NUM_THREADS", "1")
+            .env("MKL_NUM_THREADS", "1")
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .spawn()
+            .expect("python3 scripts/reference/tasks_planner.py (run from the repository root)");
+        child
+            .stdin
+            .take()
+            .unwrap()
+            .write_all(case.to_string().as_bytes())
+            .unwrap();
+        let out = child.wait_with_output().unwrap();
+        assert!(out.status.success(), "reference failed");
+        let py: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        let numpy: Vec<f64> = py["solve_seconds"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect();
+        let first_py: Vec<f64> = py["first_control"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect();
+        let first_rs = first.unwrap();
+        let diff = first_rs
+            .iter()
+            .zip(&first_py)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        let row = json!({
+            "model": name, "order": basis.order(), "coefficients": basis.len(),
+            "horizon_knots": cfg.horizon, "substeps": cfg.substeps, "steps": steps,
+            "rust_ms": {"median": quantile(&rust, 0.5) * 1e3, "p99": quantile(&rust, 0.99) * 1e3},
+            "numpy_ms": {"median": quantile(&numpy, 0.5) * 1e3, "p99": quantile(&numpy, 0.99) * 1e3},
+            "speedup_median": quantile(&numpy, 0.5) / quantile(&rust, 0.5),
+            "first_control_rust": first_rs, "first_control_numpy": first_py, "first_control_max_abs_diff": diff,
+            "rust_fallbacks": run.fallbacks,
+        });
+        eprintln!("{row}");
+        rows.push(row);
+    }
+    println!("{}", serde_json::to_string_pretty(&rows).unwrap());
+}

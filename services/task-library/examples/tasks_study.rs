@@ -1,0 +1,517 @@
+//! The chapter-5 studies on simulated demonstrators (docs/tasks-results.md):
+//! cart-pole inversion for 24 novices (3 positive + 3 negative demonstrations each),
+//! reaching around an obstacle from 10 random starts, and table cleaning around an object.
+//!
+//! `cargo run --release -p dyad-task-library --example tasks_study -- OUTDIR`
+//! writes OUTDIR/results.json and the SVG plots.
+
+use std::path::PathBuf;
+
+use dyad_task_library::basis::{Basis, Domain};
+use dyad_task_library::coefficients::{Trajectory, trajectory_coefficients};
+use dyad_task_library::definition::{Label, Summary, combine};
+use dyad_task_library::demonstrators::*;
+use dyad_task_library::density::marginal_image;
+use dyad_task_library::metric::ergodic_metric;
+use dyad_task_library::models::Model;
+use dyad_task_library::planner::*;
+use dyad_task_library::plot::{Line, density_svg, groups_svg};
+use serde_json::json;
+
+const PI: f64 = std::f64::consts::PI;
+
+fn summary(basis: &Basis, label: Label, t: &Trajectory) -> Summary {
+    Summary {
+        label,
+        weight: 1.0,
+        duration: t.duration(),
+        coefficients: trajectory_coefficients(basis, t).unwrap(),
+    }
+}
+
+fn pick(all: &[Summary], which: &str) -> Vec<Summary> {
+    all.iter()
+        .filter(|s| match which {
+            "posneg" => true,
+            "posonly" => s.label == Label::Positive,
+            _ => s.label == Label::Negative,
+        })
+        .cloned()
+        .collect()
+}
+
+fn run(
+    model: &Model,
+    basis: &Basis,
+    phi: &[f64],
+    x0: &[f64],
+    steps: usize,
+    obstacles: Vec<Obstacle>,
+) -> ClosedLoop {
+    let mut cfg = PlannerConfig::for_model(model);
+    cfg.obstacles = obstacles;
+    let mut p = Planner::new(model.clone(), basis.clone(), phi.to_vec(), cfg).unwrap();
+    run_closed_loop(&mut p, x0, steps, |_, _, _| true).unwrap()
+}
+
+fn mean(v: &[f64]) -> f64 {
+    v.iter().sum::<f64>() / v.len().max(1) as f64
+}
+
+fn median(v: &[f64]) -> f64 {
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    if s.is_empty() {
+        f64::NAN
+    } else if s.len() % 2 == 1 {
+        s[s.len() / 2]
+    } else {
+        0.5 * (s[s.len() / 2 - 1] + s[s.len() / 2])
+    }
+}
+
+/// Runs `f` over `0..n` on all cores, results in index order.
+fn par<T: Send>(n: usize, f: impl Fn(usize) -> T + Sync) -> Vec<T> {
+    let threads = std::thread::available_parallelism()
+        .map(|t| t.get())
+        .unwrap_or(1);
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let mut out: Vec<(usize, T)> = std::thread::scope(|s| {
+        let hs: Vec<_> = (0..threads)
+            .map(|_| {
+                s.spawn(|| {
+                    let mut mine = Vec::new();
+                    loop {
+                        let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                        if i >= n {
+                            break mine;
+                        }
+                        mine.push((i, f(i)));
+                    }
+                })
+            })
+            .collect();
+        hs.into_iter().flat_map(|h| h.join().unwrap()).collect()
+    });
+    out.sort_by_key(|p| p.0);
+    out.into_iter().map(|p| p.1).collect()
+}
+
+fn main() {
+    let out = PathBuf::from(
+        std::env::args()
+            .nth(1)
+            .unwrap_or_else(|| "docs/tasks-results".into()),
+    );
+    std::fs::create_dir_all(&out).unwrap();
+    let started = std::time::Instant::now();
+    let mut results = serde_json::Map::new();
+
+    // ---- cart-pole inversion, 24 simulated novices ---------------------------------------
+    let cp = Model::from_name("cart-pole").unwrap();
+    let cp_basis = Basis::new(
+        Domain::new(vec![-PI, -7.0], vec![PI, 7.0], vec![true, false]).unwrap(),
+        10,
+    )
+    .unwrap();
+    // The true task (thesis section 5.3.2): a delta at the upright, theta = theta_dot = 0.
+    let truth = cp_basis.evaluate(&[0.0, 0.0]);
+    let seconds = 30.0;
+    let cp_steps =
+        (seconds / (PlannerConfig::for_model(&cp).substeps as f64 * cp.dt())).round() as usize;
+    let people = par(24, |i| {
+        // Novices: skills spread over the lower 60 % of the simulated range.
+        let skill = 0.6 * i as f64 / 23.0;
+        let demos = cartpole_participant(skill, 3, 1000 + i as u64);
+        let task = |t: &Trajectory| t.select(&[0, 1]).unwrap();
+        let mut sums = Vec::new();
+        for t in &demos.positives {
+            sums.push(summary(&cp_basis, Label::Positive, &task(t)));
+        }
+        for t in &demos.negatives {
+            sums.push(summary(&cp_basis, Label::Negative, &task(t)));
+        }
+        let demo_up: Vec<f64> = demos
+            .positives
+            .iter()
+            .map(|t| time_inverted(&t.times, &t.states))
+            .collect();
+        let demo_metric: Vec<f64> = demos
+            .positives
+            .iter()
+            .map(|t| {
+                ergodic_metric(
+                    &cp_basis,
+                    &trajectory_coefficients(&cp_basis, &task(t)).unwrap(),
+                    &truth,
+                )
+                .unwrap()
+            })
+            .collect();
+        let mut row = json!({
+            "participant": i, "skill": skill,
+            "positives": demos.positives.len(), "negatives": demos.negatives.len(),
+            "demo_time_inverted_s": demo_up, "demo_ergodic_metric_vs_truth": demo_metric,
+        });
+        let mut traj = None;
+        for which in ["posonly", "posneg", "negonly"] {
+            let chosen = pick(&sums, which);
+            if chosen.is_empty() {
+                row[which] = json!(null);
+                continue;
+            }
+            let (phi, _) = combine(&cp_basis, &chosen, 0.5).unwrap();
+            let r = run(&cp, &cp_basis, &phi, &[PI, 0.0, 0.0, 0.0], cp_steps, vec![]);
+            let tt = Trajectory::new(
+                2,
+                r.times.clone(),
+                r.states.chunks(4).flat_map(|x| [x[0], x[1]]).collect(),
+            )
+            .unwrap();
+            let metric = ergodic_metric(
+                &cp_basis,
+                &trajectory_coefficients(&cp_basis, &tt).unwrap(),
+                &truth,
+            )
+            .unwrap();
+            row[which] = json!({
+                "time_inverted_s": time_inverted(&r.times, &r.states),
+                "ergodic_metric_vs_truth": metric,
+                "fallbacks": r.fallbacks,
+                "solve_ms_median": median(&r.solve_seconds) * 1e3,
+            });
+            if which == "posneg" {
+                traj = Some((phi, r));
+            }
+        }
+        (row, traj)
+    });
+    let get = |which: &str| -> Vec<f64> {
+        people
+            .iter()
+            .filter_map(|p| p.0[which]["time_inverted_s"].as_f64())
+            .collect()
+    };
+    let demo_best: Vec<f64> = people
+        .iter()
+        .map(|p| {
+            p.0["demo_time_inverted_s"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .filter_map(|v| v.as_f64())
+                .fold(0.0, f64::max)
+        })
+        .collect();
+    let demo_mean: Vec<f64> = people
+        .iter()
+        .map(|p| {
+            mean(
+                &p.0["demo_time_inverted_s"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .filter_map(|v| v.as_f64())
+                    .collect::<Vec<_>>(),
+            )
+        })
+        .collect();
+    let (posonly, posneg, negonly) = (get("posonly"), get("posneg"), get("negonly"));
+    let paired = |a: &str, b: &str| -> usize {
+        people
+            .iter()
+            .filter(|p| {
+                match (
+                    p.0[a]["time_inverted_s"].as_f64(),
+                    p.0[b]["time_inverted_s"].as_f64(),
+                ) {
+                    (Some(x), Some(y)) => x > y,
+                    _ => false,
+                }
+            })
+            .count()
+    };
+    let posneg_beats_best_demo = people
+        .iter()
+        .zip(&demo_best)
+        .filter(|(p, best)| {
+            p.0["posneg"]["time_inverted_s"]
+                .as_f64()
+                .is_some_and(|x| x > **best)
+        })
+        .count();
+    results.insert(
+        "cartpole".into(),
+        json!({
+            "participants": people.iter().map(|p| p.0.clone()).collect::<Vec<_>>(),
+            "seconds": seconds,
+            "mean_time_inverted_s": {
+                "demonstrations_mean": mean(&demo_mean), "demonstrations_best": mean(&demo_best),
+                "posonly": mean(&posonly), "posneg": mean(&posneg), "negonly": mean(&negonly),
+            },
+            "median_time_inverted_s": {
+                "demonstrations_best": median(&demo_best),
+                "posonly": median(&posonly), "posneg": median(&posneg), "negonly": median(&negonly),
+            },
+            "participants_where_posneg_beats_posonly": paired("posneg", "posonly"),
+            "participants_where_posonly_beats_posneg": paired("posonly", "posneg"),
+            "participants_where_posneg_beats_best_demo": posneg_beats_best_demo,
+            "negonly_runs_that_invert": negonly.iter().filter(|v| **v > 0.0).count(),
+            "negonly_runs": negonly.len(),
+        }),
+    );
+    std::fs::write(
+        out.join("cartpole_time_inverted.svg"),
+        groups_svg(
+            "Cart-pole: seconds inverted in 30 s (24 simulated novices)",
+            "time inverted (s)",
+            &[
+                ("demos (mean)", demo_mean.clone()),
+                ("demos (best)", demo_best.clone()),
+                ("posonly", posonly.clone()),
+                ("posneg", posneg.clone()),
+                ("negonly", negonly.clone()),
+            ],
+        ),
+    )
+    .unwrap();
+    if let Some((phi, r)) = people.iter().filter_map(|p| p.1.as_ref()).nth(6) {
+        let img = marginal_image(&cp_basis, phi, (0, 1), 96, 96).unwrap();
+        let pts = r.states.chunks(4).map(|x| [x[0], x[1]]).collect();
+        std::fs::write(
+            out.join("cartpole_posneg_example.svg"),
+            density_svg(
+                &img,
+                [-PI, PI, -7.0, 7.0],
+                &[Line {
+                    points: pts,
+                    color: "white",
+                    width: 1.0,
+                }],
+                &[],
+                "Cart-pole posneg definition (participant 6) and the planned trajectory",
+                ("theta (rad)", "theta_dot (rad/s)"),
+            ),
+        )
+        .unwrap();
+    }
+    eprintln!("cart-pole done in {:.0} s", started.elapsed().as_secs_f64());
+
+    // ---- reaching with an obstacle --------------------------------------------------------
+    let di = Model::from_name("double-integrator").unwrap();
+    let plane = Basis::new(Domain::boxed(&[(0.0, 1.0), (0.0, 1.0)]).unwrap(), 10).unwrap();
+    let scene = ReachScene::default();
+    let mut noise = Noise::new(77);
+    let mut sums = Vec::new();
+    for _ in 0..13 {
+        sums.push(summary(
+            &plane,
+            Label::Positive,
+            &reach_positive(&scene, &mut noise),
+        ));
+    }
+    for _ in 0..3 {
+        sums.push(summary(
+            &plane,
+            Label::Negative,
+            &reach_negative(&scene, &mut noise),
+        ));
+    }
+    let starts: Vec<[f64; 2]> = (0..10)
+        .map(|_| [noise.uniform(0.05, 0.3), noise.uniform(0.05, 0.3)])
+        .collect();
+    let reach_steps = (15.0 / di.dt()).round() as usize;
+    let mut reach = serde_json::Map::new();
+    for (which, constrained) in [
+        ("posneg", true),
+        ("posonly", true),
+        ("posneg", false),
+        ("posonly", false),
+    ] {
+        let (phi, _) = combine(&plane, &pick(&sums, which), 0.5).unwrap();
+        let obstacles = if constrained {
+            vec![Obstacle {
+                center: scene.obstacle,
+                radius: scene.obstacle_radius,
+            }]
+        } else {
+            vec![]
+        };
+        let runs = par(starts.len(), |i| {
+            run(
+                &di,
+                &plane,
+                &phi,
+                &[starts[i][0], starts[i][1], 0.0, 0.0],
+                reach_steps,
+                obstacles.clone(),
+            )
+        });
+        let mut rows = Vec::new();
+        let mut lines = Vec::new();
+        for r in &runs {
+            let pos: Vec<[f64; 2]> = r.states.chunks(4).map(|x| [x[0], x[1]]).collect();
+            let dist = |p: &[f64; 2], c: [f64; 2]| (p[0] - c[0]).hypot(p[1] - c[1]);
+            let collided = pos
+                .iter()
+                .any(|p| dist(p, scene.obstacle) < scene.obstacle_radius);
+            let reached = pos
+                .iter()
+                .position(|p| dist(p, scene.target) < scene.target_radius);
+            rows.push(json!({
+                "reached": reached.is_some(), "collided": collided,
+                "success": reached.is_some() && !collided,
+                "time_to_target_s": reached.map(|j| r.times[j]),
+                "min_obstacle_clearance_m": pos.iter().map(|p| dist(p, scene.obstacle) - scene.obstacle_radius).fold(f64::INFINITY, f64::min),
+            }));
+            lines.push(Line {
+                points: pos,
+                color: "white",
+                width: 1.0,
+            });
+        }
+        let ok = rows
+            .iter()
+            .filter(|r| r["success"].as_bool() == Some(true))
+            .count();
+        let key = format!(
+            "{which}{}",
+            if constrained {
+                ""
+            } else {
+                "_no_obstacle_constraint"
+            }
+        );
+        if constrained || which == "posneg" {
+            let img = marginal_image(&plane, &phi, (0, 1), 80, 80).unwrap();
+            std::fs::write(
+                out.join(format!("reach_{key}.svg")),
+                density_svg(
+                    &img,
+                    [0.0, 1.0, 0.0, 1.0],
+                    &lines,
+                    &[
+                        (
+                            scene.obstacle[0],
+                            scene.obstacle[1],
+                            scene.obstacle_radius,
+                            "red",
+                        ),
+                        (
+                            scene.target[0],
+                            scene.target[1],
+                            scene.target_radius,
+                            "cyan",
+                        ),
+                    ],
+                    &format!("Reaching, {key}: {ok}/10 succeed"),
+                    ("x (m)", "y (m)"),
+                ),
+            )
+            .unwrap();
+        }
+        reach.insert(key, json!({"runs": rows, "successes": ok}));
+    }
+    results.insert("reaching".into(), serde_json::Value::Object(reach));
+    eprintln!("reaching done in {:.0} s", started.elapsed().as_secs_f64());
+
+    // ---- table cleaning around an object --------------------------------------------------
+    let clean = CleanScene::default();
+    let mut noise = Noise::new(99);
+    let pos: Vec<Summary> = (0..5)
+        .map(|_| summary(&plane, Label::Positive, &clean_positive(&clean, &mut noise)))
+        .collect();
+    let neg: Vec<Summary> = (0..2)
+        .map(|_| summary(&plane, Label::Negative, &clean_negative(&clean, &mut noise)))
+        .collect();
+    // The thesis's sets: posonly from 5 positives, negonly from 2 negatives, posneg from 3 + 2.
+    let sets: [(&str, Vec<Summary>); 3] = [
+        ("posonly", pos.clone()),
+        ("negonly", neg.clone()),
+        (
+            "posneg",
+            pos[..3].iter().chain(neg.iter()).cloned().collect(),
+        ),
+    ];
+    let clean_starts: Vec<[f64; 2]> = (0..10)
+        .map(|_| {
+            loop {
+                let p = [noise.uniform(0.05, 0.95), noise.uniform(0.05, 0.95)];
+                if (p[0] - clean.object[0]).hypot(p[1] - clean.object[1])
+                    > 2.0 * clean.object_radius
+                {
+                    break p;
+                }
+            }
+        })
+        .collect();
+    let clean_steps = (60.0 / di.dt()).round() as usize;
+    let mut cleaning = serde_json::Map::new();
+    let mut groups = Vec::new();
+    for (which, set) in &sets {
+        let (phi, _) = combine(&plane, set, 0.5).unwrap();
+        let runs = par(clean_starts.len(), |i| {
+            run(
+                &di,
+                &plane,
+                &phi,
+                &[clean_starts[i][0], clean_starts[i][1], 0.0, 0.0],
+                clean_steps,
+                vec![],
+            )
+        });
+        let scores: Vec<f64> = runs
+            .iter()
+            .map(|r| {
+                cleaning_success(
+                    &clean,
+                    &r.states.chunks(4).map(|x| [x[0], x[1]]).collect::<Vec<_>>(),
+                )
+            })
+            .collect();
+        let img = marginal_image(&plane, &phi, (0, 1), 80, 80).unwrap();
+        let lines: Vec<Line> = runs
+            .iter()
+            .take(1)
+            .map(|r| Line {
+                points: r.states.chunks(4).map(|x| [x[0], x[1]]).collect(),
+                color: "white",
+                width: 1.0,
+            })
+            .collect();
+        std::fs::write(
+            out.join(format!("clean_{which}.svg")),
+            density_svg(
+                &img,
+                [0.0, 1.0, 0.0, 1.0],
+                &lines,
+                &[(clean.object[0], clean.object[1], clean.object_radius, "red")],
+                &format!("Cleaning, {which}: median success {:.2}", median(&scores)),
+                ("x (m)", "y (m)"),
+            ),
+        )
+        .unwrap();
+        cleaning.insert(
+            which.to_string(),
+            json!({"success": scores, "mean": mean(&scores), "median": median(&scores), "failures": scores.iter().filter(|s| **s == 0.0).count()}),
+        );
+        groups.push((*which, scores));
+    }
+    std::fs::write(
+        out.join("clean_success.svg"),
+        groups_svg(
+            "Table cleaning: success m (10 random starts each)",
+            "success",
+            &groups,
+        ),
+    )
+    .unwrap();
+    results.insert("cleaning".into(), serde_json::Value::Object(cleaning));
+    results.insert(
+        "wall_seconds".into(),
+        json!(started.elapsed().as_secs_f64()),
+    );
+    let text = serde_json::to_string_pretty(&serde_json::Value::Object(results)).unwrap();
+    std::fs::write(out.join("results.json"), &text).unwrap();
+    println!("{text}");
+}
