@@ -46,6 +46,12 @@ fn main() {
             "  nail median freq: nonparetic {:.2} mod-sev paretic {:.2} mild paretic {:.2}",
             r.nail_nonparetic_hz, r.nail_moderate_severe_paretic_hz, r.nail_mild_paretic_hz
         );
+        println!(
+            "  nail mild paretic vs nonparetic paired p {:.3}; vs mod-sev paretic {:+.2} Hz, Welch p {:.4}",
+            r.nail_mild_paired_p,
+            r.nail_mild_minus_moderate_severe_hz,
+            r.nail_mild_vs_moderate_severe_p
+        );
         println!("  open-loop peaks {:.2?}", r.open_loop_peaks_hz);
         let bad = cohort_eval::check(&r);
         for b in &bad {

@@ -7,6 +7,7 @@
 #![allow(clippy::needless_range_loop, clippy::too_many_arguments)]
 
 use dyad_assessment::spectrum::combine;
+use dyad_assessment::stats::ttest::{TTestKind, t_test};
 use dyad_assessment::{Input, Method, Params, Score, Spectrum};
 use dyad_device_sim::cohort::{Member, thesis_cohort};
 use dyad_device_sim::trial::{
@@ -14,9 +15,11 @@ use dyad_device_sim::trial::{
     run_trial,
 };
 
-pub const FREQS: [f64; 4] = [0.5, 1.0, 1.5, 2.5];
-/// Window of the validation study (thesis ch. 2: +-0.2 Hz) and the stroke study (+-0.3 Hz).
-pub const W_VALIDATION: f64 = 0.4;
+/// Window of the validation study (thesis ch. 2: +-0.2 Hz, the platform's default) and the
+/// stroke study (+-0.3 Hz).
+pub use dyad_proto::study::DEFAULT_WINDOW_HZ as W_VALIDATION;
+/// The study's four ball-in-bowl resonances.
+pub use dyad_proto::study::RESONANCES_HZ as FREQS;
 pub const W_STROKE: f64 = 0.6;
 /// Ball-in-bowl attempts per stroke condition (arm x loading x frequency).
 pub const STROKE_ATTEMPTS: usize = 2;
@@ -140,6 +143,14 @@ pub struct CohortReport {
     pub nail_nonparetic_hz: f64,
     pub nail_moderate_severe_paretic_hz: f64,
     pub nail_mild_paretic_hz: f64,
+    /// Two-sided p of the thesis's comparisons of nail-and-hammer median frequency (§3.5.2):
+    /// mild survivors' paretic against their nonparetic arms, paired by person and loading;
+    /// moderate-severe paretic against mild paretic trials (Welch). NaN when a test could
+    /// not be computed (too few trials, no variance).
+    pub nail_mild_paired_p: f64,
+    pub nail_mild_vs_moderate_severe_p: f64,
+    /// Mean of mild paretic minus moderate-severe paretic trial medians, Hz.
+    pub nail_mild_minus_moderate_severe_hz: f64,
     /// Open-loop peak frequency per able-bodied person.
     pub open_loop_peaks_hz: Vec<f64>,
     pub trials: usize,
@@ -349,6 +360,9 @@ pub fn run_cohort(seed: u64) -> CohortReport {
     let mut spectra: Vec<Vec<Vec<Vec<Spectrum>>>> =
         vec![vec![vec![Vec::new(); 3]; 2]; stroke.len()];
     let (mut nail_np, mut nail_ms, mut nail_mild) = (Vec::new(), Vec::new(), Vec::new());
+    // Mild survivors' trials by (person, loading): [paretic, nonparetic].
+    let mut nail_mild_pairs: std::collections::BTreeMap<(usize, usize), [f64; 2]> =
+        Default::default();
     for (job, sc, value) in results {
         match job {
             Job::Able {
@@ -368,11 +382,19 @@ pub fn run_cohort(seed: u64) -> CohortReport {
                 let ri = usize::from(role == ArmRole::Nonparetic);
                 spectra[who][ri][f].push(sc.spectrum);
             }
-            Job::Nail { who, role, .. } => match role {
-                ArmRole::Nonparetic => nail_np.push(value),
-                _ if stroke[who].moderate_severe() => nail_ms.push(value),
-                _ => nail_mild.push(value),
-            },
+            Job::Nail { who, role, loading } => {
+                if stroke[who].mild() {
+                    let i = usize::from(role == ArmRole::Nonparetic);
+                    nail_mild_pairs
+                        .entry((who, loading))
+                        .or_insert([f64::NAN; 2])[i] = value;
+                }
+                match role {
+                    ArmRole::Nonparetic => nail_np.push(value),
+                    _ if stroke[who].moderate_severe() => nail_ms.push(value),
+                    _ => nail_mild.push(value),
+                }
+            }
             Job::OpenLoop { .. } => r.open_loop_peaks_hz.push(value),
         }
     }
@@ -413,12 +435,66 @@ pub fn run_cohort(seed: u64) -> CohortReport {
     r.nail_nonparetic_hz = median(&nail_np);
     r.nail_moderate_severe_paretic_hz = median(&nail_ms);
     r.nail_mild_paretic_hz = median(&nail_mild);
+    let (paretic, nonparetic): (Vec<f64>, Vec<f64>) =
+        nail_mild_pairs.values().map(|p| (p[0], p[1])).unzip();
+    r.nail_mild_paired_p =
+        t_test(TTestKind::Paired, &paretic, &nonparetic, 0.95).map_or(f64::NAN, |t| t.p);
+    let welch = t_test(TTestKind::Welch, &nail_mild, &nail_ms, 0.95);
+    r.nail_mild_vs_moderate_severe_p = welch.as_ref().map_or(f64::NAN, |t| t.p);
+    r.nail_mild_minus_moderate_severe_hz = welch.map_or(f64::NAN, |t| t.mean_difference);
     r
 }
 
 /// Every trend the calibration test asserts; the failures, described (empty when all hold).
 pub fn check(r: &CohortReport) -> Vec<String> {
     let mut bad = Vec::new();
+    // A NaN fails no comparison below, so every number must first be finite (and every
+    // group present: an empty group's median is NaN).
+    let mut numbers: Vec<(&str, f64)> = vec![
+        ("nail nonparetic", r.nail_nonparetic_hz),
+        (
+            "nail moderate-severe paretic",
+            r.nail_moderate_severe_paretic_hz,
+        ),
+        ("nail mild paretic", r.nail_mild_paretic_hz),
+        ("nail mild paired p", r.nail_mild_paired_p),
+        (
+            "nail mild vs moderate-severe p",
+            r.nail_mild_vs_moderate_severe_p,
+        ),
+        (
+            "nail mild minus moderate-severe",
+            r.nail_mild_minus_moderate_severe_hz,
+        ),
+    ];
+    numbers.extend(
+        r.energy_at_frequency
+            .iter()
+            .flatten()
+            .flatten()
+            .map(|e| ("E@F", *e)),
+    );
+    numbers.extend(r.able_e_at_r.iter().flatten().map(|e| ("E@R", *e)));
+    numbers.extend(r.able_still_e_at_r.iter().map(|e| ("still E@R", *e)));
+    numbers.extend(
+        r.loss_moderate_severe
+            .iter()
+            .map(|e| ("moderate-severe loss", *e)),
+    );
+    numbers.extend(r.loss_mild.iter().map(|e| ("mild loss", *e)));
+    numbers.extend(r.open_loop_peaks_hz.iter().map(|e| ("open-loop peak", *e)));
+    for (name, v) in numbers {
+        if !v.is_finite() {
+            bad.push(format!("{name} = {v}: not finite"));
+        }
+    }
+    if r.open_loop_peaks_hz.len() != 7 || r.losses_mild.len() != 4 {
+        bad.push(format!(
+            "groups: {} open-loop peaks (want 7), {} mild survivors (want 4)",
+            r.open_loop_peaks_hz.len(),
+            r.losses_mild.len()
+        ));
+    }
     for h in 0..2 {
         for f in 0..4 {
             let e = r.energy_at_frequency[h][f];
@@ -476,6 +552,28 @@ pub fn check(r: &CohortReport) -> Vec<String> {
         bad.push(format!(
             "nail moderate-severe paretic {:.2} Hz not 0.2 Hz below nonparetic {:.2}",
             r.nail_moderate_severe_paretic_hz, r.nail_nonparetic_hz
+        ));
+    }
+    // Thesis §3.5.2: the moderate-severe survivors' paretic median frequency is
+    // significantly lower than the mild survivors' (t = -7.2, p < 0.001), and for mild
+    // stroke no primary metric differs significantly between the paretic and nonparetic
+    // arm. The same two tests on the simulated trials, at the 5 % level.
+    // (NaN was caught above.)
+    if r.nail_mild_minus_moderate_severe_hz <= 0.0 || r.nail_mild_vs_moderate_severe_p >= 0.05 {
+        bad.push(format!(
+            "nail mild paretic {:.2} Hz not significantly above moderate-severe paretic {:.2} Hz \
+             (mean difference {:.2} Hz, Welch p = {:.3})",
+            r.nail_mild_paretic_hz,
+            r.nail_moderate_severe_paretic_hz,
+            r.nail_mild_minus_moderate_severe_hz,
+            r.nail_mild_vs_moderate_severe_p
+        ));
+    }
+    if r.nail_mild_paired_p < 0.05 {
+        bad.push(format!(
+            "nail mild paretic {:.2} Hz differs significantly from the nonparetic arms \
+             (paired p = {:.3})",
+            r.nail_mild_paretic_hz, r.nail_mild_paired_p
         ));
     }
     for p in &r.open_loop_peaks_hz {
