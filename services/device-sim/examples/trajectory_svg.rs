@@ -5,6 +5,8 @@
 
 use std::fmt::Write;
 
+use dyad_proto::study::MAX_UE_FMA;
+
 use dyad_device_sim::trial::{
     ArmRole, BallMotion, Conditions, Group, ParticipantSpec, Side, TaskKind, TrialSpec, run_trial,
 };
@@ -31,7 +33,7 @@ fn main() -> anyhow::Result<()> {
         },
         ParticipantSpec {
             group,
-            ue_fma: fma.unwrap_or(66),
+            ue_fma: fma.unwrap_or(MAX_UE_FMA),
             seed: 1,
             person_seed: Some(1),
         },
@@ -105,11 +107,12 @@ fn main() -> anyhow::Result<()> {
     )?;
     writeln!(
         svg,
-        r#"<text x="10" y="16">ball-in-bowl {f0} Hz, {} — score {}; blue: scored samples (lifted, ball not green)</text>"#,
+        r#"<text x="10" y="16">{} {f0} Hz, {} — score {}; blue: scored samples (lifted, ball not green)</text>"#,
+        TaskKind::BallInBowl.name(),
         if fma.is_some() {
-            "paretic arm"
+            format!("{} arm", ArmRole::Paretic.name())
         } else {
-            "able-bodied"
+            Group::AbleBodied.name().to_string()
         },
         rec.summary.score
     )?;
