@@ -18,6 +18,7 @@ pub mod ncd;
 pub mod plot;
 pub mod rng;
 pub mod server;
+pub mod slip;
 pub mod store;
 pub mod svm;
 pub mod walking;
