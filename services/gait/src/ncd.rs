@@ -640,6 +640,70 @@ mod tests {
         );
     }
 
+    #[test]
+    fn pooled_operator_of_one_mode_is_the_system_operator() {
+        // x_{k+1} = M x_k in runs split across two labels' worth of runs, all mode 0: the
+        // pooled operator over the runs recovers M (the constant row/column as identity).
+        let m = [[0.95, 0.1], [-0.1, 0.9]];
+        let mut rng = crate::rng::Rng::new(5);
+        let mut rows = Vec::new();
+        let mut modes = Vec::new();
+        for run in 0..10 {
+            let mut x = [rng.normal(), rng.normal()];
+            for _ in 0..15 {
+                rows.push(x);
+                // Alternate labels per run so runs are pooled, not concatenated.
+                modes.push(run % 2);
+                x = [
+                    m[0][0] * x[0] + m[0][1] * x[1],
+                    m[1][0] * x[0] + m[1][1] * x[1],
+                ];
+            }
+        }
+        let psi = DMatrix::from_fn(
+            rows.len(),
+            3,
+            |i, j| if j == 0 { 1.0 } else { rows[i][j - 1] },
+        );
+        let ops = pooled_operators(&psi, &modes, 2, 0.0);
+        for k in &ops {
+            for r in 0..2 {
+                for c in 0..2 {
+                    assert!((k[(r + 1, c + 1)] - m[r][c]).abs() < 1e-6, "{k}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn classifier_refuses_the_wrong_width() {
+        let model = Model {
+            channel_names: (0..12).map(|i| format!("c{i}")).collect(),
+            rate_hz: 500.0,
+            basis: Basis::LINEAR,
+            scaler: Scaler {
+                mean: vec![0.0; 12],
+                scale: vec![1.0; 12],
+            },
+            svm: LinearSvm {
+                mean: vec![0.0; 12],
+                inv_scale: vec![1.0; 12],
+                weights: vec![vec![0.0; 13]],
+            },
+            min_dwell: 1,
+            mode_operators: Vec::new(),
+        };
+        let e = model.classifier().push(&[0.0; 10]).unwrap_err();
+        assert_eq!(e.code(), tonic::Code::InvalidArgument);
+        assert!(
+            e.to_string()
+                .contains("channels = 10: the model was fitted on 12 channels"),
+            "{e}"
+        );
+        assert!(model.classifier().push(&[f64::NAN; 12]).is_err());
+        assert_eq!(model.classifier().push(&[0.0; 12]).unwrap().mode, 0);
+    }
+
     fn series(channels: Vec<Vec<f64>>) -> Series {
         Series {
             rate_hz: 100.0,
