@@ -83,8 +83,24 @@ def no_motion(x, weights, count):
     return (count == 0) | (peak == 0.0) | (rms <= ref.NO_MOTION_RMS * peak), mean
 
 
+# Trials per block of the standard method: a block's temporaries (a few arrays of
+# block x samples float64 and its rfft) stay in the 2 MiB L2 cache for the short trials
+# instead of streaming through memory; long trials take a few trials at a time.
+BLOCK_VALUES = 1 << 17
+
+
 def standard(data, fs, f0, w):
-    """The standard method on a (trials x 4 x n) group: masked samples set to 0 after removing
+    """The standard method on a (trials x 4 x n) group, in blocks of trials (each block one
+    rfft call per axis); the results are joined in trial order."""
+    block = max(1, BLOCK_VALUES // data.shape[2])
+    parts = [standard_block(data[i:i + block], fs, f0, w) for i in range(0, data.shape[0], block)]
+    included = np.concatenate([p[0] for p in parts])
+    metrics = {k: np.concatenate([p[1][k] for p in parts]) for k in parts[0][1]}
+    return included, metrics
+
+
+def standard_block(data, fs, f0, w):
+    """The standard method on a (trials x 4 x n) block: masked samples set to 0 after removing
     the mean of the valid ones, one rfft over the sample axis per force axis."""
     fx, fy, lifted, green = (data[:, c, :] for c in range(4))
     n = data.shape[2]
@@ -102,7 +118,7 @@ def standard(data, fs, f0, w):
     for v in (fx, fy):
         still, mean = no_motion(v, weights, count)
         x = (v - mean[:, None]) * weights
-        amp = np.abs(np.fft.rfft(x, axis=1))[:, band]
+        amp = np.abs(np.fft.rfft(x, axis=1)[:, band])
         band_energy = (amp * amp).sum(axis=1)
         ok = ~still & (band_energy > ref.NO_BAND_ENERGY * n * (x * x).sum(axis=1))
         norm = np.sqrt(np.where(ok, band_energy, 1.0) * df)
@@ -121,11 +137,14 @@ def dt_binned(x, fs, centers):
     carry motion in bins 1..24."""
     n = x.shape[1]
     still, _ = no_motion(x, np.ones_like(x), np.full(x.shape[0], n))
-    mag = np.abs(np.fft.rfft(x, axis=1, norm="ortho"))[:, : n // 2]
     frq = np.fft.fftfreq(n, d=1.0 / fs)[: n // 2]
     dw = centers[1] - centers[0]
     member = (frq[:, None] >= centers - dw / 2) & (frq[:, None] < centers + dw / 2)
+    # Only FFT bins inside some 0.15 Hz bin matter: the magnitude of the others is never read.
+    used = np.flatnonzero(member.any(axis=1))
+    member = member[used].astype(float)
     counts = member.sum(axis=0)
+    mag = np.abs(np.fft.rfft(x, axis=1, norm="ortho")[:, used])
     a = (mag @ member) / np.maximum(counts, 1)
     e = (a[:, 1:] ** 2).sum(axis=1)
     ok = ~still & (e > ref.NO_BAND_ENERGY * (x * x).sum(axis=1))

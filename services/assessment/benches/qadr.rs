@@ -14,7 +14,8 @@
 //! loopback gRPC. Prints a Markdown report with the load average before and after.
 //! Environment: `QADR_BENCH_ROUNDS` (default 5), `QADR_BENCH_REPS` (runs per round of every
 //! side, default 3), `QADR_BENCH_STREAM_TRIALS` (default 30000), `QADR_BENCH_SKIP_NUMPY=1`,
-//! `QADR_BENCH_SKIP_PER_TRIAL=1` (keep the batched baseline, skip the slow per-trial one).
+//! `QADR_BENCH_SKIP_PER_TRIAL=1` (keep the batched baseline, skip the slow per-trial one),
+//! `QADR_BENCH_KEEP_STUDY=1` (leave the study files for `qadr_numpy_batched.py --compare`).
 
 use std::io::Write as _;
 use std::sync::Arc;
@@ -526,7 +527,11 @@ fn main() -> anyhow::Result<()> {
         Ok(())
     })?;
     if let Some(dir) = &dir {
-        let _ = std::fs::remove_dir_all(dir);
+        if std::env::var("QADR_BENCH_KEEP_STUDY").is_ok() {
+            eprintln!("study kept in {}", dir.display());
+        } else {
+            let _ = std::fs::remove_dir_all(dir);
+        }
     }
 
     // Checksums: every side's sum of energy@resonance over each group agrees to 1e-9.
