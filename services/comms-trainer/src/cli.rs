@@ -79,7 +79,10 @@ pub struct TrainArgs {
     /// Success rate that advances a curriculum stage (0.92, 0.95 or 0.97 in the thesis).
     #[arg(long)]
     pub threshold: Option<f32>,
-    /// Exploration rate at the start, decaying linearly to 0.01.
+    /// Final exploration rate (0.01 in the thesis).
+    #[arg(long)]
+    pub epsilon: Option<f32>,
+    /// Exploration rate at the start, decaying linearly to --epsilon.
     #[arg(long)]
     pub epsilon_start: Option<f32>,
     /// Discount factor (0.99 in the thesis).
@@ -91,7 +94,7 @@ pub struct TrainArgs {
     /// The speaker's exploration rate at the start (default: --epsilon-start).
     #[arg(long)]
     pub speaker_epsilon_start: Option<f32>,
-    /// Steps over which exploration decays to 0.01.
+    /// Steps over which exploration decays to --epsilon.
     #[arg(long, value_name = "N")]
     pub epsilon_decay: Option<u64>,
     /// Steps collected per environment between updates.
@@ -100,6 +103,10 @@ pub struct TrainArgs {
     /// Replace the speaker by an oracle (a sanity check of the listener alone).
     #[arg(long)]
     pub oracle_speaker: bool,
+    /// After training, play N episodes greedily (no exploration) and add what happened
+    /// to the JSON line as "greedy".
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    pub greedy_eval: usize,
     /// With --output, write DIR/checkpoint.json every N steps (0: never).
     #[arg(long, value_name = "N", default_value_t = 50_000)]
     pub checkpoint_every: u64,
@@ -132,6 +139,9 @@ impl TrainArgs {
             CurriculumPreset::Gradual => Curriculum::gradual(),
             CurriculumPreset::Steep => Curriculum::steep(),
         };
+        if let Some(e) = self.epsilon {
+            c.epsilon = e;
+        }
         if let Some(e) = self.epsilon_start {
             c.epsilon_start = e;
         }
@@ -181,7 +191,12 @@ pub fn train(args: &TrainArgs) -> anyhow::Result<serde_json::Value> {
             args.checkpoint_every.to_string(),
         )?;
     }
-    drive(trainer, args.output.as_deref(), args.checkpoint_every)
+    drive(
+        trainer,
+        args.output.as_deref(),
+        args.checkpoint_every,
+        args.greedy_eval,
+    )
 }
 
 /// Continues a run from `DIR/checkpoint.json`, as `dyad comms resume` does.
@@ -201,13 +216,14 @@ pub fn resume(args: &ResumeArgs) -> anyhow::Result<serde_json::Value> {
             .and_then(|s| s.trim().parse().ok())
             .unwrap_or(50_000),
     };
-    drive(trainer, Some(&args.output), every)
+    drive(trainer, Some(&args.output), every, 0)
 }
 
 fn drive(
     mut trainer: Trainer,
     output: Option<&Path>,
     checkpoint_every: u64,
+    greedy_eval: usize,
 ) -> anyhow::Result<serde_json::Value> {
     let bar = std::io::stderr().is_terminal();
     let mut last_pct = u64::MAX;
@@ -245,7 +261,9 @@ fn drive(
         trainer.save_checkpoint(&dir.join("checkpoint.json"))?;
     }
     let m = &result.metrics;
-    Ok(json!({
+    let greedy =
+        (greedy_eval > 0).then(|| trainer.evaluate_greedy(greedy_eval, trainer.cfg.seed ^ 0x5EED));
+    let mut summary = json!({
         "mean_return": m.mean_return,
         "reward_per_step": m.reward_per_step,
         "sparsity": m.sparsity,
@@ -253,7 +271,11 @@ fn drive(
         "message_entropy": m.message_entropy,
         "steps": result.steps,
         "seconds": result.seconds,
-    }))
+    });
+    if let Some(g) = greedy {
+        summary["greedy"] = serde_json::to_value(g)?;
+    }
+    Ok(summary)
 }
 
 fn write_outputs(dir: &Path, cfg: &Config, r: &RunResult) -> anyhow::Result<()> {

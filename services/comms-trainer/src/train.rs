@@ -433,6 +433,18 @@ pub struct Trainer {
     pub trace: Option<Vec<TraceStep>>,
 }
 
+/// What [`Trainer::evaluate_greedy`] measures.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct GreedyEval {
+    pub episodes: usize,
+    pub success: f64,
+    pub mean_steps: f64,
+    /// Listener actions: up, down, right, left, stay.
+    pub actions: [u64; N_ACTIONS],
+    /// Speaker symbols chosen, 0 = null.
+    pub symbols: [u64; N_SYMBOLS],
+}
+
 /// One step as [`Trainer::trace`] records it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct TraceStep {
@@ -676,6 +688,60 @@ impl Trainer {
         let bytes = std::fs::read(path)?;
         let ck: Checkpoint = serde_json::from_slice(&bytes)?;
         Self::from_checkpoint(ck)
+    }
+
+    /// Greedy play (no exploration, no learning) of `episodes` episodes in fresh
+    /// environments: the share that reach the goal, mean steps, and how often the listener
+    /// took each action and the speaker sent each symbol (delivered or not).
+    pub fn evaluate_greedy(&mut self, episodes: usize, seed: u64) -> GreedyEval {
+        let n = self.venv.len();
+        let mut venv = VecEnv::new(self.cfg.env, n, seed);
+        let saved = std::mem::replace(&mut self.venv, venv.clone());
+        let saved_slots = std::mem::replace(&mut self.slots, vec![Slot::default(); n]);
+        let mut ev = GreedyEval::default();
+        let sa = self.speaker.n_actions();
+        let (mut obs, mut extra) = (Vec::new(), Vec::new());
+        let mut finished = 0;
+        while finished < episodes {
+            self.speaker_obs(&mut obs, &mut extra);
+            let q = self.speaker.q_values(&obs, &extra, n);
+            let mut l_obs = Vec::new();
+            let mut delivered = vec![None; n];
+            for (i, d) in delivered.iter_mut().enumerate() {
+                let m = argmax(&q[i * sa..(i + 1) * sa]);
+                ev.symbols[m % N_SYMBOLS] += 1;
+                *d = match self.cfg.regime {
+                    Regime::Situated => self.slots[i].asked.then_some(m),
+                    Regime::Upfront => Some(*self.slots[i].upfront.get_or_insert(m)),
+                    _ => Some(m),
+                };
+                self.listener_obs(i, *d, &mut l_obs);
+            }
+            let ql = self.listener.q_values(&l_obs, &[], n);
+            for i in 0..n {
+                let a = argmax(&ql[i * N_ACTIONS..(i + 1) * N_ACTIONS]);
+                ev.actions[a] += 1;
+                let out = self.venv.envs[i].step(a);
+                self.slots[i].asked = a == STAY;
+                if out.done {
+                    if finished < episodes {
+                        finished += 1;
+                        ev.episodes += 1;
+                        ev.success += f64::from(u8::from(out.reached));
+                        ev.mean_steps += f64::from(self.venv.envs[i].steps);
+                    }
+                    self.slots[i] = Slot::default();
+                    self.venv.envs[i].reset();
+                }
+            }
+        }
+        venv = std::mem::replace(&mut self.venv, saved);
+        drop(venv);
+        self.slots = saved_slots;
+        let e = ev.episodes.max(1) as f64;
+        ev.success /= e;
+        ev.mean_steps /= e;
+        ev
     }
 
     /// One rollout of `rollout` steps in every environment, then the learning step.
@@ -1046,6 +1112,22 @@ mod tests {
         t.trace = Some(Vec::new());
         t.run(|_| Ok(true)).unwrap();
         assert!(t.trace.unwrap().iter().all(|s| s.delivered.is_some()));
+    }
+
+    #[test]
+    fn greedy_evaluation_counts_whole_episodes_and_leaves_training_state_alone() {
+        let mut t = situated_pair_trainer(6);
+        let before = t.checkpoint();
+        let ev = t.evaluate_greedy(3, 99);
+        assert_eq!(ev.episodes, 3);
+        assert!((0.0..=1.0).contains(&ev.success));
+        assert!(ev.mean_steps >= 9.0 && ev.mean_steps <= f64::from(crate::env::TIMEOUT));
+        // Every step the listener takes one action and the speaker chooses one symbol.
+        let a: u64 = ev.actions.iter().sum();
+        let s: u64 = ev.symbols.iter().sum();
+        assert_eq!(a, s);
+        assert!(a as f64 >= 3.0 * ev.mean_steps);
+        assert_eq!(t.checkpoint(), before);
     }
 
     #[test]
