@@ -447,6 +447,45 @@ pub fn run_cohort(seed: u64) -> CohortReport {
 
 /// Every trend the calibration test asserts; the failures, described (empty when all hold).
 pub fn check(r: &CohortReport) -> Vec<String> {
+    let mut bad = check_trends(r);
+    bad.extend(check_mild_nail(r));
+    bad
+}
+
+/// The mild survivors' nail-and-hammer comparisons (checked since issue 8; the model was
+/// tuned before they were), the failures described.
+pub fn check_mild_nail(r: &CohortReport) -> Vec<String> {
+    let mut bad = Vec::new();
+    // Thesis §3.5.2: the moderate-severe survivors' paretic median frequency is
+    // significantly lower than the mild survivors' (t = -7.2, p < 0.001), and for mild
+    // stroke no primary metric differs significantly between the paretic and nonparetic
+    // arm. The same two tests on the simulated trials, at the 5 % level.
+    // Both comparisons are false for NaN (a test that could not be computed fails).
+    let above =
+        r.nail_mild_minus_moderate_severe_hz > 0.0 && r.nail_mild_vs_moderate_severe_p < 0.05;
+    if !above {
+        bad.push(format!(
+            "nail mild paretic {:.2} Hz not significantly above moderate-severe paretic {:.2} Hz \
+             (mean difference {:.2} Hz, Welch p = {:.3})",
+            r.nail_mild_paretic_hz,
+            r.nail_moderate_severe_paretic_hz,
+            r.nail_mild_minus_moderate_severe_hz,
+            r.nail_mild_vs_moderate_severe_p
+        ));
+    }
+    let not_different = r.nail_mild_paired_p >= 0.05;
+    if !not_different {
+        bad.push(format!(
+            "nail mild paretic {:.2} Hz differs significantly from the nonparetic arms \
+             (paired p = {:.3})",
+            r.nail_mild_paretic_hz, r.nail_mild_paired_p
+        ));
+    }
+    bad
+}
+
+/// Every trend checked before issue 8 (and every number finite), the failures described.
+pub fn check_trends(r: &CohortReport) -> Vec<String> {
     let mut bad = Vec::new();
     // A NaN fails no comparison below, so every number must first be finite (and every
     // group present: an empty group's median is NaN).
@@ -552,28 +591,6 @@ pub fn check(r: &CohortReport) -> Vec<String> {
         bad.push(format!(
             "nail moderate-severe paretic {:.2} Hz not 0.2 Hz below nonparetic {:.2}",
             r.nail_moderate_severe_paretic_hz, r.nail_nonparetic_hz
-        ));
-    }
-    // Thesis §3.5.2: the moderate-severe survivors' paretic median frequency is
-    // significantly lower than the mild survivors' (t = -7.2, p < 0.001), and for mild
-    // stroke no primary metric differs significantly between the paretic and nonparetic
-    // arm. The same two tests on the simulated trials, at the 5 % level.
-    // (NaN was caught above.)
-    if r.nail_mild_minus_moderate_severe_hz <= 0.0 || r.nail_mild_vs_moderate_severe_p >= 0.05 {
-        bad.push(format!(
-            "nail mild paretic {:.2} Hz not significantly above moderate-severe paretic {:.2} Hz \
-             (mean difference {:.2} Hz, Welch p = {:.3})",
-            r.nail_mild_paretic_hz,
-            r.nail_moderate_severe_paretic_hz,
-            r.nail_mild_minus_moderate_severe_hz,
-            r.nail_mild_vs_moderate_severe_p
-        ));
-    }
-    if r.nail_mild_paired_p < 0.05 {
-        bad.push(format!(
-            "nail mild paretic {:.2} Hz differs significantly from the nonparetic arms \
-             (paired p = {:.3})",
-            r.nail_mild_paretic_hz, r.nail_mild_paired_p
         ));
     }
     for p in &r.open_loop_peaks_hz {
