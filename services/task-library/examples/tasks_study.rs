@@ -119,10 +119,24 @@ fn main() {
     let seconds = 30.0;
     let cp_steps =
         (seconds / (PlannerConfig::for_model(&cp).substeps as f64 * cp.dt())).round() as usize;
-    let people = par(24, |i| {
-        // Novices: skills spread over the lower 60 % of the simulated range.
-        let skill = 0.6 * i as f64 / 23.0;
-        let demos = cartpole_participant(skill, 3, 1000 + i as u64);
+    // Inclusion, as in the lab study where every participant gave 3 positive and 3 negative
+    // demonstrations: simulated candidates (skills spread over the lower 60 % of the
+    // simulated range) are drawn in seed order, and the first 24 whose 30 + 30 attempts hold
+    // at least 3 successes in the last set and 3 failures in the first are included.
+    let candidates = 72;
+    let drawn = par(candidates, |c| {
+        let skill = 0.6 * ((c * 7) % 24) as f64 / 23.0;
+        let demos = cartpole_participant(skill, 3, 1000 + c as u64);
+        (c, skill, demos)
+    });
+    let included: Vec<_> = drawn
+        .into_iter()
+        .filter(|(_, _, d)| d.positives.len() == 3 && d.negatives.len() == 3)
+        .take(24)
+        .collect();
+    let candidates_drawn = included.last().map(|l| l.0 + 1).unwrap_or(candidates);
+    let people = par(included.len(), |i| {
+        let (c, skill, demos) = (included[i].0, included[i].1, included[i].2.clone());
         let task = |t: &Trajectory| t.select(&[0, 1]).unwrap();
         let mut sums = Vec::new();
         for t in &demos.positives {
@@ -149,7 +163,7 @@ fn main() {
             })
             .collect();
         let mut row = json!({
-            "participant": i, "skill": skill,
+            "participant": i, "candidate": c, "skill": skill,
             "positives": demos.positives.len(), "negatives": demos.negatives.len(),
             "demo_time_inverted_s": demo_up, "demo_ergodic_metric_vs_truth": demo_metric,
         });
@@ -244,6 +258,7 @@ fn main() {
         "cartpole".into(),
         json!({
             "participants": people.iter().map(|p| p.0.clone()).collect::<Vec<_>>(),
+            "candidates_drawn": candidates_drawn,
             "seconds": seconds,
             "mean_time_inverted_s": {
                 "demonstrations_mean": mean(&demo_mean), "demonstrations_best": mean(&demo_best),
