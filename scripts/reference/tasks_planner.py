@@ -9,7 +9,8 @@ rollout with its sensitivities is a Python loop over time (each step depends on 
 
 Reads a JSON case from stdin ({"model", "phi", "order", "lo", "hi", "wraps", "x0",
 "steps", config...}) as written by the Rust benchmark, runs the closed loop for `steps`
-control steps, and prints {"solve_seconds": [...], "first_control": [...]} on stdout.
+control steps, and prints {"solve_seconds": [...], "cpu_seconds": [...], "first_control": [...]} on stdout
+(wall-clock and this thread's CPU time per plan step).
 """
 import json
 import sys
@@ -230,9 +231,12 @@ def main():
     t = 0.0
     p.observe(t, x)
     times = []
+    cpu = []
     first = None
     for i in range(case["steps"]):
+        c0 = time.thread_time_ns()
         u, secs = p.plan_step(x)
+        cpu.append((time.thread_time_ns() - c0) * 1e-9)
         if first is None:
             first = u.tolist()
         times.append(secs)
@@ -240,7 +244,7 @@ def main():
             x, _, _ = step(case["model"], x, u, False)
             t += case["model"]["dt"]
             p.observe(t, x)
-    json.dump({"solve_seconds": times, "first_control": first}, sys.stdout)
+    json.dump({"solve_seconds": times, "cpu_seconds": cpu, "first_control": first}, sys.stdout)
 
 
 if __name__ == "__main__":

@@ -23,6 +23,15 @@ fn summary(basis: &Basis, label: Label, t: &Trajectory) -> Summary {
     }
 }
 
+/// This thread's on-CPU time in ns, from the scheduler's accounting (Linux
+/// `/proc/thread-self/schedstat`, first field).
+fn thread_cpu_ns() -> u64 {
+    std::fs::read_to_string("/proc/thread-self/schedstat")
+        .ok()
+        .and_then(|s| s.split_whitespace().next().and_then(|v| v.parse().ok()))
+        .unwrap_or(0)
+}
+
 fn quantile(v: &[f64], p: f64) -> f64 {
     let mut s = v.to_vec();
     s.sort_by(f64::total_cmp);
@@ -71,15 +80,32 @@ fn main() {
         let cfg = PlannerConfig::for_model(&model);
         let mut planner =
             Planner::new(model.clone(), basis.clone(), phi.clone(), cfg.clone()).unwrap();
+        // The closed loop of `run_closed_loop`, spelled out so each plan call is timed in
+        // wall-clock and in this thread's on-CPU time (the machine is shared; CPU time is
+        // what the step costs when it has a core to itself).
         let mut first = None;
-        let run = run_closed_loop(&mut planner, &x0, steps, |i, r, _| {
-            if i == 0 {
+        let mut rust = Vec::with_capacity(steps);
+        let mut rust_cpu = Vec::with_capacity(steps);
+        let mut fallbacks = 0;
+        let (mut x, mut t) = (x0.clone(), 0.0);
+        planner.observe(t, &x);
+        let mut next = vec![0.0; 4];
+        for _ in 0..steps {
+            let c0 = thread_cpu_ns();
+            let r = planner.plan(&x);
+            rust_cpu.push((thread_cpu_ns() - c0) as f64 * 1e-9);
+            rust.push(r.solve_seconds);
+            fallbacks += usize::from(r.fell_back);
+            if first.is_none() {
                 first = Some(r.control.clone());
             }
-            true
-        })
-        .unwrap();
-        let rust = run.solve_seconds.clone();
+            for _ in 0..cfg.substeps {
+                model.step(&x, &r.control, &mut next, None);
+                x.copy_from_slice(&next);
+                t += model.dt();
+                planner.observe(t, &x);
+            }
+        }
 
         let model_json = match &model {
             Model::DoubleIntegrator(m) => {
@@ -122,6 +148,12 @@ fn main() {
             .iter()
             .map(|v| v.as_f64().unwrap())
             .collect();
+        let numpy_cpu: Vec<f64> = py["cpu_seconds"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect();
         let first_py: Vec<f64> = py["first_control"]
             .as_array()
             .unwrap()
@@ -139,9 +171,14 @@ fn main() {
             "horizon_knots": cfg.horizon, "substeps": cfg.substeps, "steps": steps,
             "rust_ms": {"median": quantile(&rust, 0.5) * 1e3, "p99": quantile(&rust, 0.99) * 1e3},
             "numpy_ms": {"median": quantile(&numpy, 0.5) * 1e3, "p99": quantile(&numpy, 0.99) * 1e3},
+            // Mean, not quantiles: the kernel's per-thread accounting read here advances at
+            // scheduler ticks, too coarse for one step but unbiased over all of them.
+            "rust_cpu_ms_mean": rust_cpu.iter().sum::<f64>() / steps as f64 * 1e3,
+            "numpy_cpu_ms_mean": numpy_cpu.iter().sum::<f64>() / steps as f64 * 1e3,
             "speedup_median": quantile(&numpy, 0.5) / quantile(&rust, 0.5),
+            "speedup_cpu_mean": numpy_cpu.iter().sum::<f64>() / rust_cpu.iter().sum::<f64>(),
             "first_control_rust": first_rs, "first_control_numpy": first_py, "first_control_max_abs_diff": diff,
-            "rust_fallbacks": run.fallbacks,
+            "rust_fallbacks": fallbacks,
         });
         eprintln!("{row}");
         rows.push(row);
