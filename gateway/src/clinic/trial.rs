@@ -214,19 +214,23 @@ impl Clinic {
             .run_on_device(caller, deadline, block, t, who, seed)
             .await?;
 
+        // The trial is stored before it is scored, whatever its status: an aborted recording
+        // is kept as what it is and never scored; a completed one whose scoring fails is
+        // scored when the session resumes (storing it again is an idempotent repeat).
         let status = trial_status(&rec.summary)?;
+        let summary = rec.summary.clone();
+        let series = scoring_series(&rec.series);
+        self.records
+            .store_trial(
+                caller,
+                deadline,
+                stored_trial(block, t, &id, seed, status, rec),
+            )
+            .await?;
         if status != COMPLETED {
-            // An aborted recording is kept as what it is, and never scored as a trial.
-            let reason = rec.summary.abort_reason.clone();
-            self.records
-                .store_trial(
-                    caller,
-                    deadline,
-                    stored_trial(block, t, &id, seed, status, rec),
-                )
-                .await?;
             return Err(Error::Unavailable(format!(
-                "trial {id} was aborted by the device simulator: {reason}"
+                "trial {id} was aborted by the device simulator: {}",
+                summary.abort_reason
             )));
         }
         let score = self
@@ -236,9 +240,7 @@ impl Clinic {
                 caller,
                 deadline,
                 apb::ScoreTrialRequest {
-                    source: Some(apb::score_trial_request::Source::Series(scoring_series(
-                        &rec.series,
-                    ))),
+                    source: Some(apb::score_trial_request::Source::Series(series)),
                     task_frequency_hz: t.resonance_hz,
                     window_hz: block.window_hz,
                     method: apb::Method::Standard as i32,
@@ -248,15 +250,8 @@ impl Clinic {
             .await
             .map_err(from_status("assessment"))?
             .into_inner();
-        let metrics_json = score_metrics(&score, &rec.summary)?;
-        let targets_collected = rec.summary.task_score;
-        self.records
-            .store_trial(
-                caller,
-                deadline,
-                stored_trial(block, t, &id, seed, status, rec),
-            )
-            .await?;
+        let metrics_json = score_metrics(&score, &summary)?;
+        let targets_collected = summary.task_score;
         // The exclusion is the scoring method's decision, so it lives on the score alone; a
         // trial's own `excluded` is left for a person's decision about the recording.
         self.records
