@@ -34,26 +34,59 @@ pub fn standardize_columns(f: &mut DMatrix<f64>) {
 }
 
 /// Pairwise Euclidean distances between the rows of `f`, from the Gram matrix F F^T:
-/// d_ij² = g_ii + g_jj - 2 g_ij (clamped at 0 against rounding).
-pub fn distance_matrix(f: &DMatrix<f64>) -> Vec<Vec<f64>> {
-    let gram = f * f.transpose();
-    let s = gram.nrows();
-    let diag: Vec<f64> = (0..s).map(|i| gram[(i, i)]).collect();
-    let mut d = vec![vec![0.0; s]; s];
-    // The Gram matrix is column-major: walk each column once and fill both halves.
-    for j in 0..s {
-        let col = gram.column(j);
-        for i in (j + 1)..s {
-            let v = (diag[i] + diag[j] - 2.0 * col[i]).max(0.0).sqrt();
-            d[i][j] = v;
-            d[j][i] = v;
+/// d_ij² = g_ii + g_jj - 2 g_ij (clamped at 0 against rounding). Only the upper triangle of
+/// the Gram matrix is computed (it is symmetric: half the work of a full product), on
+/// row-major copies of the rows so each dot product reads two contiguous slices. Distances
+/// are kept as f32: HDBSCAN only compares them, and half the bytes halve the memory
+/// traffic of its O(S²) passes.
+pub fn distance_matrix(f: &DMatrix<f64>) -> Vec<Vec<f32>> {
+    let (s, p) = (f.nrows(), f.ncols());
+    let rows: Vec<f64> = (0..s)
+        .flat_map(|i| f.row(i).iter().copied().collect::<Vec<_>>())
+        .collect();
+    let row = |i: usize| &rows[i * p..(i + 1) * p];
+    let norms: Vec<f64> = (0..s).map(|i| dot(row(i), row(i))).collect();
+    let mut d = vec![vec![0.0f32; s]; s];
+    // 64 x 64 tiles of the upper triangle: the mirrored writes d[j][i] then touch 64 rows
+    // at a time instead of striding through all S of them for every i.
+    const TILE: usize = 64;
+    for i0 in (0..s).step_by(TILE) {
+        for j0 in (i0..s).step_by(TILE) {
+            for i in i0..(i0 + TILE).min(s) {
+                let ri = row(i);
+                for j in j0.max(i + 1)..(j0 + TILE).min(s) {
+                    let v = (norms[i] + norms[j] - 2.0 * dot(ri, row(j)))
+                        .max(0.0)
+                        .sqrt() as f32;
+                    d[i][j] = v;
+                    d[j][i] = v;
+                }
+            }
         }
     }
     d
 }
 
+/// Dot product with four independent accumulators (lets the compiler vectorize it).
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let mut acc = [0.0f64; 4];
+    let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
+    let tail: f64 = ca
+        .remainder()
+        .iter()
+        .zip(cb.remainder())
+        .map(|(x, y)| x * y)
+        .sum();
+    for (x, y) in ca.zip(cb) {
+        for k in 0..4 {
+            acc[k] += x[k] * y[k];
+        }
+    }
+    acc[0] + acc[1] + acc[2] + acc[3] + tail
+}
+
 /// HDBSCAN labels (0.. for clusters, -1 for noise) of the points whose distances are `d`.
-pub fn hdbscan_precomputed(d: &[Vec<f64>], params: &ClusterParams) -> Result<Vec<i32>, Error> {
+pub fn hdbscan_precomputed(d: &[Vec<f32>], params: &ClusterParams) -> Result<Vec<i32>, Error> {
     if params.min_cluster_size < 2 {
         return Err(Error::invalid(
             "min_cluster_size",
@@ -146,8 +179,8 @@ mod tests {
     fn distances_from_the_gram_matrix() {
         let f = DMatrix::from_row_slice(3, 2, &[0.0, 0.0, 3.0, 4.0, 1.0, 0.0]);
         let d = distance_matrix(&f);
-        assert!((d[0][1] - 5.0).abs() < 1e-12);
-        assert!((d[1][2] - 20f64.sqrt()).abs() < 1e-12);
+        assert!((d[0][1] - 5.0).abs() < 1e-6);
+        assert!((d[1][2] - 20f32.sqrt()).abs() < 1e-6);
         assert_eq!(d[2][2], 0.0);
     }
 
@@ -163,7 +196,7 @@ mod tests {
 
     #[test]
     fn refuses_too_few_windows() {
-        let d = vec![vec![0.0; 3]; 3];
+        let d = vec![vec![0.0f32; 3]; 3];
         let p = ClusterParams {
             min_cluster_size: 5,
             min_samples: None,

@@ -84,6 +84,12 @@ impl LinearSvm {
             let mut w = vec![0.0; dim + 1];
             w[dim] = 1.0;
             vec![w]
+        } else if classes == 2 {
+            // Two classes need one separating hyperplane (as LIBLINEAR does): class 1 scores
+            // w·z, class 0 scores -w·z.
+            let sign: Vec<f64> = y.iter().map(|&l| if l == 1 { 1.0 } else { -1.0 }).collect();
+            let w = binary_dual_cd(&z, &q, &sign, params);
+            vec![w.iter().map(|v| -v).collect(), w]
         } else {
             (0..classes)
                 .map(|c| {
@@ -204,6 +210,18 @@ mod tests {
             .count();
         assert_eq!(wrong, 0);
         assert_eq!(svm.classes(), 3);
+    }
+
+    #[test]
+    fn two_classes_share_one_hyperplane() {
+        let x: Vec<Vec<f64>> = (0..40).map(|i| vec![i as f64, (i % 3) as f64]).collect();
+        let y: Vec<usize> = (0..40).map(|i| usize::from(i >= 20)).collect();
+        let svm = LinearSvm::train(&x, &y, 2, &SvmParams::default());
+        assert_eq!(
+            svm.weights[0],
+            svm.weights[1].iter().map(|v| -v).collect::<Vec<_>>()
+        );
+        assert!(x.iter().zip(&y).all(|(r, l)| svm.predict(r) == *l));
     }
 
     #[test]
