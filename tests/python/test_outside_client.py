@@ -132,9 +132,51 @@ def test_gateway_refuses_bad_input_with_clear_status(addrs):
     assert "resonances_hz[0] = 9" in e.value.details()
 
 
-def test_unbuilt_services_say_unimplemented(addrs):
+def test_gait_generates_walking_fits_ncd_and_refuses_nans(addrs):
     r = Reflected(channel(addrs["gait"]))
-    req, segment = r.method("dyad.gait.v1.Gait", "Segment")
+    gen_req, generate = r.method("dyad.gait.v1.Gait", "GenerateWalking")
+    walk = generate(gen_req(sample_rate_hz=100.0, duration_s=20.0, seed=3), metadata=ROLE, timeout=60)
+    kin = walk.kinematics
+    assert kin.sample_rate_hz == 100.0
+    assert len(kin.channels) == 12
+    assert all(len(c.values) == 2000 for c in kin.channels)
+
+    fit_req, fit = r.method("dyad.gait.v1.Gait", "Fit")
+    resp = fit(fit_req(name="py-walk", series=kin), metadata=ROLE, timeout=300)
+    assert resp.model.model_id == "py-walk@1"
+    assert resp.model.mode_count >= 2
+    assert len(resp.modes) == 2000, "every sample is labelled"
+    assert all(t.to != getattr(t, "from") for t in resp.transitions)
+
+    bad = fit_req(name="py-bad", series=kin)
+    bad.series.channels[0].values[5] = float("nan")
     with pytest.raises(grpc.RpcError) as e:
-        segment(req(), timeout=10)
-    assert e.value.code() == grpc.StatusCode.UNIMPLEMENTED
+        fit(bad, metadata=ROLE, timeout=60)
+    assert e.value.code() == grpc.StatusCode.INVALID_ARGUMENT
+    assert "nan" in e.value.details().lower(), e.value.details()
+
+
+def test_task_library_stores_a_task_and_refuses_a_bad_order(addrs):
+    r = Reflected(channel(addrs["task-library"]))
+    create_req, create = r.method("dyad.tasks.v1.TaskLibrary", "CreateTask")
+    task_cls = r.message("dyad.tasks.v1.Task")
+    dim_cls = r.message("dyad.tasks.v1.Dimension")
+    task = task_cls(
+        task_id="py-reach",
+        name="reach",
+        dimensions=[dim_cls(name="x", unit="m", lo=0.0, hi=1.0), dim_cls(name="y", unit="m", lo=0.0, hi=1.0)],
+        order=5,
+    )
+    made = create(create_req(task=task), metadata=ROLE, timeout=30)
+    assert made.task_id == "py-reach" and made.order == 5
+    get_req, get = r.method("dyad.tasks.v1.TaskLibrary", "GetTask")
+    assert get(get_req(task_id="py-reach"), metadata=ROLE, timeout=30).name == "reach"
+
+    bad = task_cls()
+    bad.CopyFrom(task)
+    bad.task_id = "py-bad"
+    bad.order = 0
+    with pytest.raises(grpc.RpcError) as e:
+        create(create_req(task=bad), metadata=ROLE, timeout=30)
+    assert e.value.code() == grpc.StatusCode.INVALID_ARGUMENT
+    assert "order" in e.value.details(), e.value.details()
