@@ -12,7 +12,7 @@
 //! CSV files have a `t` column and one column per dimension of the state space, in the
 //! order of `--bounds`. `--wrap` lists the dimensions (from 0) that are angles.
 
-use std::io::{IsTerminal, Write};
+use std::io::Write;
 use std::path::PathBuf;
 
 use anyhow::{Context, bail};
@@ -273,24 +273,19 @@ fn plan(a: &PlanArgs) -> anyhow::Result<serde_json::Value> {
         a.initial_state.clone()
     };
     let mut planner = Planner::new(model.clone(), basis.clone(), phi.clone(), config)?;
-    let bar = std::io::stderr().is_terminal();
+    // The platform's progress bar: drawn on stderr only when it is a terminal.
+    let mut bar = dyad_kit::progress::Bar::new(a.steps as u64, "steps");
     let steps = a.steps;
-    let run = run_closed_loop(&mut planner, &x0, steps, |i, _, _| {
-        if bar && (i % 10 == 0 || i + 1 == steps) {
-            let done = (i + 1) * 40 / steps.max(1);
-            eprint!(
-                "\r[{}{}] {}/{}",
-                "#".repeat(done),
-                " ".repeat(40 - done),
-                i + 1,
-                steps
+    let run = run_closed_loop(&mut planner, &x0, steps, |i, r, _| {
+        if i % 10 == 0 || i + 1 == steps {
+            bar.set(
+                (i + 1) as u64,
+                &format!("{:.1} ms/step", r.solve_seconds * 1e3),
             );
-            if i + 1 == steps {
-                eprintln!();
-            }
         }
         true
     })?;
+    bar.finish();
     // The CSV: t, every state component, every input.
     let m = model.input_dim();
     let mut names: Vec<String> = model.state_names().iter().map(|s| s.to_string()).collect();
