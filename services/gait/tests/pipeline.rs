@@ -18,7 +18,15 @@ fn walking_100hz() -> walking::Walking {
 #[tokio::test]
 async fn stored_model_reloads_byte_for_byte_and_classifies_identically() {
     let w = walking_100hz();
-    let fit = ncd::fit(&w.series, &NcdConfig::default()).unwrap();
+    // 80 % overlap (a third of the default's windows) keeps this debug-build test quick.
+    let fit = ncd::fit(
+        &w.series,
+        &NcdConfig {
+            overlap: 0.8,
+            ..NcdConfig::default()
+        },
+    )
+    .unwrap();
     assert!(fit.mode_count >= 2, "{} modes", fit.mode_count);
     let dir = tempfile::tempdir().unwrap();
     let store = dyad_gait::store::Store::open(&dir.path().join("gait.db"))
@@ -239,7 +247,11 @@ mod grpc {
             .fit(pb::FitRequest {
                 name: "walker".into(),
                 series: Some(kin.clone()),
-                params: None,
+                // 80 % overlap keeps the debug build quick; the defaults have their own test.
+                params: Some(pb::FitParams {
+                    overlap: Some(0.8),
+                    ..Default::default()
+                }),
             })
             .await
             .unwrap()
