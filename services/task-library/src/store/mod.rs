@@ -661,3 +661,70 @@ impl Store {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn embedded_migrations_match_the_directory() {
+        let dir =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../migrations/task-library");
+        let mut files: Vec<String> = std::fs::read_dir(dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .filter(|n| n.ends_with(".sql"))
+            .collect();
+        files.sort();
+        let embedded: Vec<String> = MIGRATIONS
+            .iter()
+            .map(|(v, d, _)| format!("{v:04}_{d}.sql"))
+            .collect();
+        assert_eq!(files, embedded);
+    }
+
+    #[tokio::test]
+    async fn a_reopened_store_keeps_its_records() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("tasks.db");
+        let task = Task {
+            task_id: "t1".into(),
+            name: "line".into(),
+            dimensions: vec![Dimension {
+                name: "x".into(),
+                unit: "m".into(),
+                lo: 0.0,
+                hi: 1.0,
+                wraps: false,
+            }],
+            order: 4,
+            created_at: String::new(),
+        };
+        let s = Store::open(&path).await.unwrap();
+        s.create_task(&task).await.unwrap();
+        let traj = Trajectory::new(1, vec![0.0, 0.5, 1.0], vec![0.1, 0.5, 0.9]).unwrap();
+        let d = s
+            .add_demonstration(&NewDemonstration {
+                task_id: "t1".into(),
+                label: Label::Positive,
+                weight: 1.0,
+                demonstrator: "a".into(),
+                device: "b".into(),
+                recorded_at: "c".into(),
+                trajectory: traj.clone(),
+            })
+            .await
+            .unwrap();
+        assert!(d.created);
+        s.close().await;
+        let s = Store::open(&path).await.unwrap();
+        let back = s
+            .get_demonstration(&d.record.demonstration_id, true)
+            .await
+            .unwrap();
+        assert_eq!(back.trajectory, Some(traj));
+        assert_eq!(back.coefficients, d.record.coefficients);
+        let def = s.definition("t1", &[], 0.5).await.unwrap();
+        assert_eq!((def.version, def.kind.as_str()), (1, "posonly"));
+    }
+}
