@@ -6,21 +6,11 @@
 //! transaction opened only after the request is validated and its coefficients computed, so a
 //! refused request writes nothing and a failure mid-way leaves nothing half-stored.
 
-use std::borrow::Cow;
-use std::future::Future;
 use std::path::Path;
-use std::pin::Pin;
 use std::sync::Arc;
-use std::time::Duration;
 
-use anyhow::Context as _;
 use dyad_kit::{Error, Result};
-use sqlx::error::BoxDynError;
-use sqlx::migrate::{Migration, MigrationSource, MigrationType, Migrator};
-use sqlx::sqlite::{
-    SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteRow,
-    SqliteSynchronous,
-};
+use sqlx::sqlite::{SqlitePool, SqliteRow};
 use sqlx::{Row, Sqlite, Transaction};
 use tokio::sync::{Mutex, OwnedMutexGuard};
 use tracing::info;
@@ -29,42 +19,17 @@ use crate::basis::{Basis, Domain};
 use crate::coefficients::{Trajectory, check_fits, trajectory_coefficients};
 use crate::definition::{Label, Summary, combine};
 
-const BUSY_TIMEOUT: Duration = Duration::from_secs(5);
 const MAX_CONNECTIONS: u32 = 4;
 /// Largest demonstration: 2^22 values (32 MiB of f64), e.g. 10 minutes at 1 kHz in 6-D.
 pub const MAX_VALUES: usize = 1 << 22;
 
-/// The migrations of `migrations/task-library/`, embedded (as the records store does, without
-/// sqlx's proc-macro crate).
-const MIGRATIONS: &[(i64, &str, &str)] = &[(
+/// The migrations of `migrations/task-library/`, embedded and applied by
+/// [`dyad_kit::sqlite::open`].
+const MIGRATIONS: dyad_kit::sqlite::Migrations = &[(
     1,
     "init",
     include_str!("../../../../migrations/task-library/0001_init.sql"),
 )];
-
-#[derive(Debug)]
-struct EmbeddedMigrations;
-
-impl MigrationSource<'static> for EmbeddedMigrations {
-    fn resolve(
-        self,
-    ) -> Pin<Box<dyn Future<Output = std::result::Result<Vec<Migration>, BoxDynError>> + Send>>
-    {
-        let migrations = MIGRATIONS
-            .iter()
-            .map(|&(version, description, sql)| {
-                Migration::new(
-                    version,
-                    Cow::Borrowed(description),
-                    MigrationType::Simple,
-                    Cow::Borrowed(sql),
-                    false,
-                )
-            })
-            .collect();
-        Box::pin(async move { Ok(migrations) })
-    }
-}
 
 /// One dimension of a task's state space.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -223,27 +188,7 @@ pub fn digest(parts: &[&[u8]]) -> String {
 impl Store {
     /// Opens (creating if missing) the database at `path` and migrates it.
     pub async fn open(path: &Path) -> anyhow::Result<Store> {
-        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir)
-                .with_context(|| format!("cannot create directory {}", dir.display()))?;
-        }
-        let options = SqliteConnectOptions::new()
-            .filename(path)
-            .create_if_missing(true)
-            .journal_mode(SqliteJournalMode::Wal)
-            .synchronous(SqliteSynchronous::Full)
-            .busy_timeout(BUSY_TIMEOUT)
-            .foreign_keys(true);
-        let pool = SqlitePoolOptions::new()
-            .max_connections(MAX_CONNECTIONS)
-            .connect_with(options)
-            .await
-            .with_context(|| format!("cannot open task database {}", path.display()))?;
-        Migrator::new(EmbeddedMigrations)
-            .await?
-            .run(&pool)
-            .await
-            .with_context(|| format!("cannot migrate task database {}", path.display()))?;
+        let pool = dyad_kit::sqlite::open(path, "task", MIGRATIONS, MAX_CONNECTIONS).await?;
         info!(path = %path.display(), "task database open");
         Ok(Store {
             pool,
@@ -670,17 +615,7 @@ mod tests {
     fn embedded_migrations_match_the_directory() {
         let dir =
             std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../migrations/task-library");
-        let mut files: Vec<String> = std::fs::read_dir(dir)
-            .unwrap()
-            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
-            .filter(|n| n.ends_with(".sql"))
-            .collect();
-        files.sort();
-        let embedded: Vec<String> = MIGRATIONS
-            .iter()
-            .map(|(v, d, _)| format!("{v:04}_{d}.sql"))
-            .collect();
-        assert_eq!(files, embedded);
+        dyad_kit::sqlite::check_directory(&dir, MIGRATIONS).unwrap();
     }
 
     #[tokio::test]
