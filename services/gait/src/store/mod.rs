@@ -5,13 +5,10 @@
 mod migrations;
 
 use std::path::Path;
-use std::time::Duration;
 
 use dyad_kit::Error;
 use sqlx::Row;
-use sqlx::sqlite::{
-    SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteSynchronous,
-};
+use sqlx::sqlite::SqlitePool;
 
 use crate::codec;
 use crate::ncd::Model;
@@ -85,21 +82,7 @@ pub fn parse_id(id: &str) -> Result<(String, Option<u32>), Error> {
 impl Store {
     /// Opens (creating) the database at `path` and runs the migrations.
     pub async fn open(path: &Path) -> anyhow::Result<Store> {
-        let options = SqliteConnectOptions::new()
-            .filename(path)
-            .create_if_missing(true)
-            .journal_mode(SqliteJournalMode::Wal)
-            .synchronous(SqliteSynchronous::Full)
-            .busy_timeout(Duration::from_secs(5))
-            .foreign_keys(true);
-        let pool = SqlitePoolOptions::new()
-            .max_connections(4)
-            .connect_with(options)
-            .await?;
-        sqlx::migrate::Migrator::new(migrations::Embedded)
-            .await?
-            .run(&pool)
-            .await?;
+        let pool = dyad_kit::sqlite::open(path, "gait", migrations::MIGRATIONS, 4).await?;
         Ok(Store { pool })
     }
 
