@@ -4,7 +4,7 @@ use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::time::Duration;
 
-use clap::{Parser, Subcommand, ValueEnum};
+use clap::{Parser, Subcommand};
 use dyad_kit::server::Limits;
 use dyad_proto::common::v1::Group;
 
@@ -27,10 +27,13 @@ pub struct Cli {
     pub command: Command,
 }
 
-#[derive(Debug, Clone, Copy, ValueEnum)]
-pub enum GroupArg {
-    AbleBodied,
-    Stroke,
+/// A participant group by its one display name ("able-bodied", "stroke").
+fn group_arg(v: &str) -> Result<Group, String> {
+    use dyad_proto::names::Named;
+    Group::from_name(v).ok_or_else(|| {
+        let names: Vec<&str> = Group::NAMES.iter().map(|(_, n)| *n).collect();
+        format!("must be one of {}", names.join(", "))
+    })
 }
 
 #[derive(Debug, Subcommand)]
@@ -83,8 +86,8 @@ pub enum Command {
         /// Pseudonymous code of the simulated participant.
         #[arg(long, default_value = "SIM01")]
         participant: String,
-        #[arg(long, value_enum, default_value = "able-bodied")]
-        group: GroupArg,
+        #[arg(long, default_value = "able-bodied", value_parser = group_arg)]
+        group: Group,
         /// UE-FMA total (0-66) of a simulated stroke survivor.
         #[arg(long, default_value_t = 40,
             value_parser = clap::value_parser!(u32).range(0..=i64::from(dyad_proto::study::MAX_UE_FMA)))]
@@ -247,23 +250,17 @@ async fn run(cmd: Command) -> anyhow::Result<()> {
             repetitions,
             seed,
             haptics,
-        } => {
-            let group = match group {
-                GroupArg::AbleBodied => Group::AbleBodied,
-                GroupArg::Stroke => Group::Stroke,
-            };
-            demo::run(demo::DemoOptions {
-                data_dir,
-                participant_code: participant,
-                group,
-                ue_fma: fma,
-                repetitions,
-                seed,
-                haptics,
-            })
-            .await
-            .map(|_| ())
-        }
+        } => demo::run(demo::DemoOptions {
+            data_dir,
+            participant_code: participant,
+            group,
+            ue_fma: fma,
+            repetitions,
+            seed,
+            haptics,
+        })
+        .await
+        .map(|_| ()),
         Command::Simulate(_)
         | Command::Score(_)
         | Command::Stats { .. }

@@ -180,3 +180,11 @@ def test_task_library_stores_a_task_and_refuses_a_bad_order(addrs):
         create(create_req(task=bad), metadata=ROLE, timeout=30)
     assert e.value.code() == grpc.StatusCode.INVALID_ARGUMENT
     assert "order" in e.value.details(), e.value.details()
+
+
+def test_unbuilt_comms_jobs_say_unimplemented(addrs):
+    r = Reflected(channel(addrs["comms-trainer"]))
+    req, start = r.method("dyad.comms.v1.CommsTrainer", "StartRun")
+    with pytest.raises(grpc.RpcError) as e:
+        start(req(), metadata=ROLE, timeout=10)
+    assert e.value.code() == grpc.StatusCode.UNIMPLEMENTED
