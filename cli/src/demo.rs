@@ -140,9 +140,9 @@ async fn drive(p: &platform::Platform, opts: &DemoOptions) -> anyhow::Result<pb:
         stdout,
         "participant {participant_id} ({}){}",
         if stroke {
-            format!("stroke, UE-FMA {}", opts.ue_fma)
+            format!("{}, UE-FMA {}", opts.group.name(), opts.ue_fma)
         } else {
-            "able-bodied".into()
+            opts.group.name().to_string()
         },
         if enrol.created {
             ", enrolled now"
