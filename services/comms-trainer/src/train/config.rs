@@ -1,0 +1,263 @@
+//! What a run is: the regime, visibility, curriculum and every setting of a run.
+
+use serde::{Deserialize, Serialize};
+
+use crate::env::{EnvKind, LISTENER_VIEW};
+
+/// Symbols of the speaker's alphabet; 0 is the null message.
+pub const N_SYMBOLS: usize = 5;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Regime {
+    CheapTalk,
+    FixedPenalty,
+    Curriculum,
+    Situated,
+    Upfront,
+}
+
+impl Regime {
+    pub const ALL: [Regime; 5] = [
+        Regime::CheapTalk,
+        Regime::FixedPenalty,
+        Regime::Curriculum,
+        Regime::Situated,
+        Regime::Upfront,
+    ];
+    pub fn name(self) -> &'static str {
+        match self {
+            Regime::CheapTalk => "cheap-talk",
+            Regime::FixedPenalty => "fixed-penalty",
+            Regime::Curriculum => "curriculum",
+            Regime::Situated => "situated",
+            Regime::Upfront => "upfront",
+        }
+    }
+    pub fn from_name(s: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|r| r.name() == s)
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Visibility {
+    None,
+    Partial,
+}
+
+/// The penalty curriculum (section 4.5): a penalty per stage, and a stage advances once it
+/// has lasted `min_steps` and the success rate over the metric window reaches `threshold`,
+/// or once it has lasted `max_steps`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Curriculum {
+    pub penalties: Vec<f32>,
+    pub threshold: f32,
+    pub min_steps: u64,
+    pub max_steps: u64,
+}
+
+impl Curriculum {
+    /// The thesis's first mapping, m_p1 = {0: 0, 1: 0.01, 2: 0.02, ...}, continued to 0.1.
+    pub fn gradual() -> Vec<f32> {
+        (0..=10).map(|k| k as f32 * 0.01).collect()
+    }
+    /// The thesis's second mapping {0: 0, 1: 0.01, 2: 0.05, 3: 0.1, 4: 0.2, 5: 0.3}.
+    pub fn steep() -> Vec<f32> {
+        vec![0.0, 0.01, 0.05, 0.1, 0.2, 0.3]
+    }
+    /// The thesis's three progression thresholds.
+    pub const THRESHOLDS: [f32; 3] = [0.92, 0.95, 0.97];
+}
+
+/// Every setting of a run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Config {
+    pub env: EnvKind,
+    pub regime: Regime,
+    pub visibility: Visibility,
+    pub memory: bool,
+    pub seed: u64,
+    /// Environment steps in total (summed over the parallel environments).
+    pub steps: u64,
+    /// Per non-null message, charged to the speaker (fixed-penalty regime).
+    pub penalty: f32,
+    pub curriculum: Curriculum,
+    /// Tokens of the upfront message (1-3, appendix C.2).
+    pub upfront_tokens: usize,
+    pub gamma: f32,
+    pub lambda: f32,
+    /// Exploration decays linearly from `epsilon_start` to `epsilon` over
+    /// `epsilon_decay_steps`, then stays at `epsilon` (0.01 in the thesis).
+    pub epsilon: f32,
+    pub epsilon_start: f32,
+    pub epsilon_decay_steps: u64,
+    pub lr_speaker: f32,
+    pub lr_listener: f32,
+    /// Size of the representation s (8 or 16 in the thesis).
+    pub features: usize,
+    /// Width of the fully connected head's hidden layer.
+    pub hidden: usize,
+    pub n_envs: usize,
+    pub rollout: usize,
+    pub epochs: usize,
+    pub minibatches: usize,
+    /// Episodes the final metrics average over (1000 in the thesis).
+    pub window: usize,
+    /// Steps between learning-curve points.
+    pub log_every: u64,
+    /// Sanity check of the listener alone: the speaker is replaced by an oracle whose
+    /// message is 1 + a shortest-path action.
+    #[serde(default)]
+    pub oracle_speaker: bool,
+    /// Sanity check of the speaker alone: the listener is replaced by one that takes
+    /// action m - 1 on message m > 0 and moves ahead on the null message.
+    #[serde(default)]
+    pub oracle_listener: bool,
+    /// The speaker's own starting exploration rate (None: `epsilon_start`); both decay
+    /// over `epsilon_decay_steps` to `epsilon`.
+    #[serde(default)]
+    pub speaker_epsilon_start: Option<f32>,
+}
+
+impl Config {
+    /// Settings that converge on the T-maze; `--steps` and the rest override them.
+    pub fn new(env: EnvKind, regime: Regime, visibility: Visibility, seed: u64) -> Self {
+        Config {
+            env,
+            regime,
+            visibility,
+            memory: false,
+            seed,
+            steps: 400_000,
+            penalty: 0.05,
+            curriculum: Curriculum {
+                penalties: Curriculum::gradual(),
+                threshold: 0.95,
+                min_steps: 20_000,
+                max_steps: 100_000,
+            },
+            upfront_tokens: 1,
+            gamma: 0.99,
+            lambda: 0.9,
+            epsilon: 0.01,
+            epsilon_start: 0.5,
+            epsilon_decay_steps: 100_000,
+            lr_speaker: 1e-3,
+            lr_listener: 1e-3,
+            features: 16,
+            hidden: 32,
+            n_envs: 32,
+            rollout: 8,
+            epochs: 2,
+            minibatches: 4,
+            window: 1000,
+            log_every: 10_000,
+            oracle_speaker: false,
+            speaker_epsilon_start: None,
+            oracle_listener: false,
+        }
+    }
+
+    /// Refuses settings outside their domain, naming the field and value.
+    pub fn validate(&self) -> Result<(), String> {
+        let unit = |name: &str, v: f32| {
+            if (0.0..=1.0).contains(&v) {
+                Ok(())
+            } else {
+                Err(format!("{name} must be in [0, 1], got {v}"))
+            }
+        };
+        unit("lambda", self.lambda)?;
+        unit("gamma", self.gamma)?;
+        unit("epsilon", self.epsilon)?;
+        unit("epsilon_start", self.epsilon_start)?;
+        if let Some(e) = self.speaker_epsilon_start {
+            unit("speaker_epsilon_start", e)?;
+        }
+        unit("curriculum threshold", self.curriculum.threshold)?;
+        if self.memory {
+            return Err("memory (the LSTM listener and speaker) is not built yet".into());
+        }
+        if !(self.penalty.is_finite() && self.penalty >= 0.0) {
+            return Err(format!("penalty must be >= 0, got {}", self.penalty));
+        }
+        if self.curriculum.penalties.is_empty()
+            || self
+                .curriculum
+                .penalties
+                .iter()
+                .any(|p| !(p.is_finite() && *p >= 0.0))
+        {
+            return Err("curriculum penalties must be a non-empty list of values >= 0".into());
+        }
+        if self.curriculum.min_steps > self.curriculum.max_steps {
+            return Err(format!(
+                "curriculum min_steps {} exceeds max_steps {}",
+                self.curriculum.min_steps, self.curriculum.max_steps
+            ));
+        }
+        if !(1..=3).contains(&self.upfront_tokens) {
+            return Err(format!(
+                "upfront_tokens must be 1, 2 or 3, got {}",
+                self.upfront_tokens
+            ));
+        }
+        for (name, v) in [
+            ("lr_speaker", self.lr_speaker),
+            ("lr_listener", self.lr_listener),
+        ] {
+            if !(v.is_finite() && v > 0.0 && v <= 1.0) {
+                return Err(format!("{name} must be in (0, 1], got {v}"));
+            }
+        }
+        for (name, v, max) in [
+            ("features", self.features, 256),
+            ("hidden", self.hidden, 1024),
+            ("n_envs", self.n_envs, 4096),
+            ("rollout", self.rollout, 1000),
+            ("epochs", self.epochs, 100),
+            ("window", self.window, 1_000_000),
+        ] {
+            if v == 0 || v > max {
+                return Err(format!("{name} must be in 1..={max}, got {v}"));
+            }
+        }
+        if self.minibatches == 0 || self.minibatches > self.n_envs * self.rollout {
+            return Err(format!(
+                "minibatches must be in 1..={} (n_envs x rollout), got {}",
+                self.n_envs * self.rollout,
+                self.minibatches
+            ));
+        }
+        if self.steps == 0 || self.steps > 10_000_000_000 {
+            return Err(format!("steps must be in 1..=1e10, got {}", self.steps));
+        }
+        if self.log_every == 0 {
+            return Err("log_every must be > 0".into());
+        }
+        Ok(())
+    }
+
+    pub(crate) fn speaker_actions(&self) -> usize {
+        match self.regime {
+            Regime::Upfront => N_SYMBOLS.pow(self.upfront_tokens as u32),
+            _ => N_SYMBOLS,
+        }
+    }
+    pub(crate) fn message_width(&self) -> usize {
+        match self.regime {
+            Regime::Upfront => N_SYMBOLS * self.upfront_tokens,
+            _ => N_SYMBOLS,
+        }
+    }
+    pub(crate) fn view_width(&self) -> usize {
+        match self.visibility {
+            Visibility::None => 0,
+            Visibility::Partial => LISTENER_VIEW,
+        }
+    }
+    pub(crate) fn speaker_extra(&self) -> usize {
+        usize::from(self.regime == Regime::Situated)
+    }
+}
