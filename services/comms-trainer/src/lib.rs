@@ -40,7 +40,6 @@ impl pb::comms_trainer_server::CommsTrainer for Service {
 /// Serves the Communication-agent trainer (thesis chapter 4) service on `listener` until `shutdown` resolves.
 pub async fn serve(
     listener: TcpListener,
-
     limits: &Limits,
     shutdown: impl Future<Output = ()> + Send,
 ) -> anyhow::Result<()> {
