@@ -5,6 +5,8 @@
 //! service (the `dyad` command in `cli/` does, to serve them all from one binary).
 
 pub mod clinic;
+pub mod http;
+pub mod report;
 
 /// Version of the gateway, reported in session records.
 pub const VERSION: &str = env!("CARGO_PKG_VERSION");

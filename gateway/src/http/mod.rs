@@ -1,0 +1,1 @@
+//! The clinic HTTP JSON API and web page served by the gateway.

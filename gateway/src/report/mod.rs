@@ -1,0 +1,1 @@
+//! Session and participant reports (JSON and HTML with plots), built from records.
