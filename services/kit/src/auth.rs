@@ -1,18 +1,34 @@
 //! Who is calling, with which role.
 //!
-//! Callers identify themselves with two metadata entries: `x-dyad-actor`, a pseudonymous
-//! staff id (never a participant's or staff member's name), and `x-dyad-role`, one of
-//! `clinician`, `researcher`, `admin`. Services check the role per RPC and write the actor
-//! into the audit log. This trusts the network the platform runs on (loopback or a private
-//! deployment network); token verification belongs in front of it.
+//! Every call to a Dyad service carries `authorization: Bearer <token>`. The server's
+//! [`GateLayer`] checks the token against the hashed store ([`crate::tokens`]) before the
+//! service sees the call, and then writes the verified identity into two metadata entries:
+//! `x-dyad-actor`, the token's label (a pseudonymous staff id, never a name) and
+//! `x-dyad-role`, one of `clinician`, `researcher`, `admin`. Whatever a client put in those
+//! entries itself is replaced. Services read the identity with [`Caller::from_metadata`],
+//! check the role per RPC and write the actor into their audit logs.
+//!
+//! Calls between the platform's own services carry the service token instead, and state on
+//! whose behalf they are made in the same two entries ([`Caller::apply`] does both).
+//! [`service_roles`] says which roles may reach each service at all.
+//!
+//! A server built with `Limits::default()` (the in-process test harnesses) trusts the two
+//! entries as sent: [`Auth::TrustMetadata`]. The `dyad` command always serves with tokens.
+
+use std::sync::Arc;
+use std::task::{Context, Poll};
 
 use crate::Error;
+use crate::tokens::{Identity, TokenStore};
+use futures_util::future::Either;
 use tonic::metadata::MetadataMap;
 
 /// Metadata key of the caller's pseudonymous id.
 pub const ACTOR_KEY: &str = "x-dyad-actor";
 /// Metadata key of the caller's role.
 pub const ROLE_KEY: &str = "x-dyad-role";
+/// The header that carries the bearer token.
+pub const AUTHORIZATION: &str = "authorization";
 
 /// A caller's role.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -83,7 +99,19 @@ impl Caller {
     }
 
     /// Writes this caller's identity into outgoing metadata (for calls made on its behalf).
+    /// Unless the request already carries a token, it gets this process's service token,
+    /// which lets the receiving service accept the stated identity.
     pub fn apply(&self, md: &mut MetadataMap) {
+        if !md.contains_key(AUTHORIZATION)
+            && let Ok(v) = format!("Bearer {}", crate::tokens::service_token().expose()).parse()
+        {
+            md.insert(AUTHORIZATION, v);
+        }
+        self.apply_identity(md);
+    }
+
+    /// Writes only the role and actor (no token).
+    fn apply_identity(&self, md: &mut MetadataMap) {
         if let Ok(v) = self.role.as_str().parse() {
             md.insert(ROLE_KEY, v);
         }
@@ -97,6 +125,202 @@ impl Caller {
         let mut r = tonic::Request::new(msg);
         self.apply(r.metadata_mut());
         r
+    }
+}
+
+/// Puts `token` in a request's `authorization` header (a client calling with its own token).
+pub fn set_bearer(md: &mut MetadataMap, token: &str) -> Result<(), Error> {
+    let v = format!("Bearer {token}")
+        .parse()
+        .map_err(|_| Error::Unauthenticated("a token must be printable ASCII".into()))?;
+    md.insert(AUTHORIZATION, v);
+    Ok(())
+}
+
+/// The roles that may call a service at all (each service checks its RPCs more finely).
+///
+/// - the clinic, records and assessment (scoring and statistics): every role; records and the
+///   clinic decide per RPC who may read or change what;
+/// - the device simulator (it drives the robot or its stand-in): clinicians and admins;
+/// - the research services (communication trainer, task library, gait): researchers and
+///   admins;
+/// - anything else: admins only.
+pub fn service_roles(service: &str) -> &'static [Role] {
+    const ALL: &[Role] = &[Role::Clinician, Role::Researcher, Role::Admin];
+    match service {
+        s if s.starts_with("dyad.clinic.")
+            || s.starts_with("dyad.records.")
+            || s.starts_with("dyad.assessment.") =>
+        {
+            ALL
+        }
+        s if s.starts_with("dyad.device.") => &[Role::Clinician, Role::Admin],
+        s if s.starts_with("dyad.comms.")
+            || s.starts_with("dyad.tasks.")
+            || s.starts_with("dyad.gait.") =>
+        {
+            &[Role::Researcher, Role::Admin]
+        }
+        _ => &[Role::Admin],
+    }
+}
+
+/// Services anyone may call: health (load balancers and `dyad healthcheck` carry no token)
+/// and reflection (the schema is public).
+fn is_open(service: &str) -> bool {
+    service.starts_with("grpc.health.") || service.starts_with("grpc.reflection.")
+}
+
+/// How a server decides who is calling.
+#[derive(Debug, Clone, Default)]
+pub enum Auth {
+    /// Trust `x-dyad-role` and `x-dyad-actor` as sent: for servers that only code in the
+    /// same process can reach (test harnesses). Never used by the `dyad` command.
+    #[default]
+    TrustMetadata,
+    /// Require a valid bearer token on every call.
+    Tokens(Arc<Gate>),
+}
+
+impl Auth {
+    /// Tokens from `data_dir`'s store, with this process's service token.
+    pub fn tokens(data_dir: &std::path::Path) -> Result<Auth, Error> {
+        let store = TokenStore::open(data_dir, crate::tokens::service_token().clone())?;
+        Ok(Auth::Tokens(Arc::new(Gate { store })))
+    }
+
+    fn gate(&self) -> Option<Arc<Gate>> {
+        match self {
+            Auth::TrustMetadata => None,
+            Auth::Tokens(g) => Some(g.clone()),
+        }
+    }
+}
+
+/// Checks bearer tokens and the roles of [`service_roles`].
+#[derive(Debug)]
+pub struct Gate {
+    store: TokenStore,
+}
+
+impl Gate {
+    /// Admits a gRPC call to `path` (`/package.Service/Method`) or refuses it, writing the
+    /// verified identity into `headers`.
+    pub fn admit(&self, path: &str, headers: &mut http::HeaderMap) -> Result<(), Error> {
+        let service = path.trim_start_matches('/').split('/').next().unwrap_or("");
+        if is_open(service) {
+            return Ok(());
+        }
+        self.admit_as(service, headers).map(|_| ())
+    }
+
+    /// Admits a call to `service` (a gRPC service's full name, for HTTP front ends of it) and
+    /// returns the verified caller, whose identity is now in `headers`.
+    pub fn admit_as(&self, service: &str, headers: &mut http::HeaderMap) -> Result<Caller, Error> {
+        let token = headers
+            .get(AUTHORIZATION)
+            .ok_or_else(|| {
+                Error::Unauthenticated(
+                    "missing authorization: Bearer <token> (create one with `dyad token create`)"
+                        .into(),
+                )
+            })?
+            .to_str()
+            .ok()
+            .and_then(|v| {
+                v.strip_prefix("Bearer ")
+                    .or_else(|| v.strip_prefix("bearer "))
+            })
+            .ok_or_else(|| {
+                Error::Unauthenticated("authorization must be `Bearer <token>`".into())
+            })?;
+        let caller = match self.store.verify(token) {
+            None => return Err(Error::Unauthenticated("unknown or revoked token".into())),
+            Some(Identity::User(entry)) => {
+                let caller = Caller {
+                    actor: entry.label,
+                    role: entry.role,
+                };
+                headers.remove(ROLE_KEY);
+                headers.remove(ACTOR_KEY);
+                let mut md = MetadataMap::from_headers(std::mem::take(headers));
+                caller.apply_identity(&mut md);
+                *headers = md.into_headers();
+                caller
+            }
+            Some(Identity::Service) => {
+                let md = MetadataMap::from_headers(std::mem::take(headers));
+                let caller = Caller::from_metadata(&md);
+                *headers = md.into_headers();
+                caller.map_err(|e| {
+                    Error::Unauthenticated(format!("a call with the service token: {e}"))
+                })?
+            }
+        };
+        let allowed = service_roles(service);
+        if !allowed.contains(&caller.role) {
+            return Err(Error::PermissionDenied(format!(
+                "role {} may not call {service}",
+                caller.role.as_str()
+            )));
+        }
+        Ok(caller)
+    }
+}
+
+/// A tower layer that puts a [`Gate`] in front of every route of a server.
+#[derive(Debug, Clone, Default)]
+pub struct GateLayer {
+    gate: Option<Arc<Gate>>,
+}
+
+impl GateLayer {
+    pub fn new(auth: &Auth) -> GateLayer {
+        GateLayer { gate: auth.gate() }
+    }
+}
+
+impl<S> tower_layer::Layer<S> for GateLayer {
+    type Service = GateService<S>;
+    fn layer(&self, inner: S) -> GateService<S> {
+        GateService {
+            inner,
+            gate: self.gate.clone(),
+        }
+    }
+}
+
+/// The service [`GateLayer`] wraps around a server's routes.
+#[derive(Debug, Clone)]
+pub struct GateService<S> {
+    inner: S,
+    gate: Option<Arc<Gate>>,
+}
+
+impl<S, B, RB> tower_service::Service<http::Request<B>> for GateService<S>
+where
+    S: tower_service::Service<http::Request<B>, Response = http::Response<RB>>,
+    RB: Default,
+{
+    type Response = S::Response;
+    type Error = S::Error;
+    type Future = Either<S::Future, std::future::Ready<Result<S::Response, S::Error>>>;
+
+    fn poll_ready(&mut self, cx: &mut Context<'_>) -> Poll<Result<(), Self::Error>> {
+        self.inner.poll_ready(cx)
+    }
+
+    fn call(&mut self, mut req: http::Request<B>) -> Self::Future {
+        if let Some(gate) = &self.gate {
+            let path = req.uri().path().to_string();
+            if let Err(e) = gate.admit(&path, req.headers_mut()) {
+                // The refusal names what is missing; the token itself is never logged.
+                tracing::info!(%path, code = ?e.code(), "call refused");
+                let status = tonic::Status::from(e);
+                return Either::Right(std::future::ready(Ok(status.into_http())));
+            }
+        }
+        Either::Left(self.inner.call(req))
     }
 }
 
@@ -122,5 +346,94 @@ mod tests {
         let md = MetadataMap::new();
         let e = Caller::from_metadata(&md).unwrap_err();
         assert!(matches!(e, Error::Unauthenticated(_)));
+    }
+
+    fn gate_with(role: Role) -> (tempfile::TempDir, Auth, String) {
+        let dir = tempfile::tempdir().unwrap();
+        let (tok, _) = crate::tokens::create(dir.path(), role, "staff-3").unwrap();
+        let auth = Auth::tokens(dir.path()).unwrap();
+        (dir, auth, tok.expose().to_string())
+    }
+
+    fn headers(pairs: &[(&'static str, String)]) -> http::HeaderMap {
+        let mut h = http::HeaderMap::new();
+        for (k, v) in pairs {
+            h.insert(*k, v.parse().unwrap());
+        }
+        h
+    }
+
+    #[test]
+    fn the_gate_needs_a_token_and_replaces_a_claimed_identity() {
+        let (_d, auth, tok) = gate_with(Role::Researcher);
+        let Auth::Tokens(gate) = auth else { panic!() };
+        let path = "/dyad.records.v1.Records/GetTrial";
+        // A claimed role without a token is refused.
+        let mut h = headers(&[(ROLE_KEY, "admin".into())]);
+        let e = gate.admit(path, &mut h).unwrap_err();
+        assert!(matches!(e, Error::Unauthenticated(_)), "{e:?}");
+        let mut h = headers(&[(AUTHORIZATION, "Bearer dyad_nope".into())]);
+        assert!(matches!(
+            gate.admit(path, &mut h),
+            Err(Error::Unauthenticated(_))
+        ));
+        // A researcher's token claiming admin is a researcher.
+        let mut h = headers(&[
+            (AUTHORIZATION, format!("Bearer {tok}")),
+            (ROLE_KEY, "admin".into()),
+            (ACTOR_KEY, "someone-else".into()),
+        ]);
+        gate.admit(path, &mut h).unwrap();
+        let c = Caller::from_metadata(&MetadataMap::from_headers(h)).unwrap();
+        assert_eq!(
+            c,
+            Caller {
+                actor: "staff-3".into(),
+                role: Role::Researcher
+            }
+        );
+        // Health needs no token.
+        let mut h = http::HeaderMap::new();
+        gate.admit("/grpc.health.v1.Health/Check", &mut h).unwrap();
+    }
+
+    #[test]
+    fn roles_are_checked_per_service() {
+        let (_d, auth, tok) = gate_with(Role::Researcher);
+        let Auth::Tokens(gate) = auth else { panic!() };
+        let mut h = headers(&[(AUTHORIZATION, format!("Bearer {tok}"))]);
+        let e = gate
+            .admit("/dyad.device.v1.DeviceSimulator/RunTrial", &mut h)
+            .unwrap_err();
+        assert!(matches!(e, Error::PermissionDenied(_)), "{e:?}");
+        let mut h = headers(&[(AUTHORIZATION, format!("Bearer {tok}"))]);
+        gate.admit("/dyad.gait.v1.Gait/Fit", &mut h).unwrap();
+    }
+
+    #[test]
+    fn the_service_token_carries_the_stated_identity() {
+        let (_d, auth, _) = gate_with(Role::Researcher);
+        let Auth::Tokens(gate) = auth else { panic!() };
+        let c = Caller {
+            actor: "clin-1".into(),
+            role: Role::Clinician,
+        };
+        let r = c.request(());
+        let mut h = r.metadata().clone().into_headers();
+        gate.admit("/dyad.device.v1.DeviceSimulator/RunTrial", &mut h)
+            .unwrap();
+        assert_eq!(
+            Caller::from_metadata(&MetadataMap::from_headers(h)).unwrap(),
+            c
+        );
+        // The service token alone, with no stated identity, is not enough.
+        let mut h = headers(&[(
+            AUTHORIZATION,
+            format!("Bearer {}", crate::tokens::service_token().expose()),
+        )]);
+        assert!(matches!(
+            gate.admit("/dyad.records.v1.Records/GetTrial", &mut h),
+            Err(Error::Unauthenticated(_))
+        ));
     }
 }

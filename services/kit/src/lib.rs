@@ -1,7 +1,8 @@
 //! `dyad-kit`: what every Dyad server shares.
 //!
 //! - [`error`]: the closed error enum every domain error maps into, and its gRPC codes;
-//! - [`auth`]: the caller's pseudonymous actor id and role, read from request metadata;
+//! - [`auth`]: who is calling: bearer tokens checked in front of every service, roles;
+//! - [`tokens`]: the hashed token store and the platform's service token;
 //! - [`server`]: bootstrap of a gRPC server with health, reflection and bounded limits;
 //! - [`telemetry`]: structured logging setup (stderr, a log file, or off);
 //! - [`progress`]: a progress bar on stderr for long commands;
@@ -23,6 +24,7 @@ pub mod server;
 pub mod sqlite;
 pub mod telemetry;
 pub mod time;
+pub mod tokens;
 pub mod validate;
 
 pub use error::{Error, Result};

@@ -28,6 +28,10 @@ pub struct Limits {
     /// may take to finish before the server closes their connections (milliseconds).
     #[arg(long, env = "DYAD_DRAIN_TIMEOUT_MS", default_value_t = 10_000)]
     pub drain_timeout_ms: u64,
+    /// Who may call: set by the `dyad` command to the data directory's token store; the
+    /// default trusts request metadata (in-process test harnesses only).
+    #[arg(skip)]
+    pub auth: crate::auth::Auth,
 }
 
 impl Default for Limits {
@@ -36,6 +40,7 @@ impl Default for Limits {
             request_timeout_ms: 600_000,
             concurrency_per_connection: 64,
             drain_timeout_ms: 10_000,
+            auth: crate::auth::Auth::TrustMetadata,
         }
     }
 }
@@ -136,6 +141,7 @@ pub async fn serve_many(
         .timeout(Duration::from_millis(limits.request_timeout_ms))
         .concurrency_limit_per_connection(limits.concurrency_per_connection)
         .load_shed(true)
+        .layer(crate::auth::GateLayer::new(&limits.auth))
         .add_routes(routes)
         .serve_with_incoming_shutdown(TcpListenerStream::new(listener), shutdown);
     let drain = Duration::from_millis(limits.drain_timeout_ms);
@@ -228,5 +234,55 @@ mod tests {
             "stopped before the drain: {took:?}"
         );
         drop(watch);
+    }
+
+    /// With tokens, a call without one never reaches a route; with one, it does (and this
+    /// server has no device route, so it answers UNIMPLEMENTED); health stays open.
+    #[tokio::test]
+    async fn a_token_server_refuses_calls_without_a_token() {
+        use dyad_proto::device::v1 as dpb;
+        let dir = tempfile::tempdir().unwrap();
+        let (tok, _) =
+            crate::tokens::create(dir.path(), crate::auth::Role::Clinician, "c-1").unwrap();
+        let listener = bind("127.0.0.1:0".parse().unwrap()).await.unwrap();
+        let addr = listener.local_addr().unwrap();
+        let limits = Limits {
+            auth: crate::auth::Auth::tokens(dir.path()).unwrap(),
+            ..Limits::default()
+        };
+        let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+        let server = tokio::spawn(async move {
+            serve(
+                listener,
+                "dyad.test.v1.Nothing",
+                Routes::default(),
+                &limits,
+                async {
+                    let _ = stop_rx.await;
+                },
+            )
+            .await
+        });
+        let ch = crate::client::lazy_channel(addr, Duration::from_secs(30));
+        let mut device = dpb::device_simulator_client::DeviceSimulatorClient::new(ch.clone());
+        let e = device
+            .calibrate(dpb::CalibrateRequest::default())
+            .await
+            .unwrap_err();
+        assert_eq!(e.code(), tonic::Code::Unauthenticated, "{e:?}");
+        let mut r = tonic::Request::new(dpb::CalibrateRequest::default());
+        crate::auth::set_bearer(r.metadata_mut(), tok.expose()).unwrap();
+        let e = device.calibrate(r).await.unwrap_err();
+        assert_eq!(e.code(), tonic::Code::Unimplemented, "{e:?}");
+        let mut health = HealthClient::new(ch);
+        let ok = health
+            .check(HealthCheckRequest {
+                service: String::new(),
+            })
+            .await
+            .unwrap();
+        assert_eq!(ok.into_inner().status, ServingStatus::Serving as i32);
+        stop_tx.send(()).unwrap();
+        server.await.unwrap().unwrap();
     }
 }
