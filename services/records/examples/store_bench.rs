@@ -111,7 +111,7 @@ async fn main() -> anyhow::Result<()> {
             store.store_trial(&who, &t).await?;
             put.push(t0.elapsed().as_secs_f64() * 1e3);
             let t0 = Instant::now();
-            let back = store.get_trial(&id).await?;
+            let back = store.get_trial(&who, &id).await?;
             get.push(t0.elapsed().as_secs_f64() * 1e3);
             assert_eq!(back.series.channels.len(), s.channels.len());
         }

@@ -75,8 +75,64 @@ same_fields!(
     }
 );
 same_fields!(model::AuditEntry => pb::AuditEntry {
-    id, at, actor, role, action, entity, entity_id,
+    id, at, actor, role, action, entity, entity_id, details_json,
 });
+
+impl TryFrom<pb::Calibration> for model::Calibration {
+    type Error = Error;
+
+    fn try_from(c: pb::Calibration) -> Result<Self> {
+        let measured = c
+            .measured
+            .ok_or_else(|| Error::invalid("measured", "none", "required"))?;
+        let workspace = measured
+            .workspace
+            .ok_or_else(|| Error::invalid("measured.workspace", "none", "required"))?;
+        Ok(model::Calibration {
+            arm_role: known("arm_role", c.arm_role, "arm role")?,
+            calibration_id: c.calibration_id,
+            participant_id: c.participant_id,
+            session_id: c.session_id,
+            arm_weight_n: measured.arm_weight_n,
+            max_abduction_force_n: measured.max_abduction_force_n,
+            abduction_tries_n: measured.abduction_tries_n,
+            workspace,
+            created_at: c.created_at,
+        })
+    }
+}
+
+impl From<model::Calibration> for pb::Calibration {
+    fn from(c: model::Calibration) -> Self {
+        pb::Calibration {
+            calibration_id: c.calibration_id,
+            participant_id: c.participant_id,
+            session_id: c.session_id,
+            arm_role: c.arm_role.into(),
+            measured: Some(dyad_proto::device::v1::Calibration {
+                arm_weight_n: c.arm_weight_n,
+                max_abduction_force_n: c.max_abduction_force_n,
+                abduction_tries_n: c.abduction_tries_n,
+                workspace: Some(c.workspace),
+            }),
+            created_at: c.created_at,
+        }
+    }
+}
+
+impl From<model::Erasure> for pb::ErasureReport {
+    fn from(e: model::Erasure) -> Self {
+        pb::ErasureReport {
+            participant_id: e.participant_id,
+            rows_erased: e
+                .rows_erased
+                .into_iter()
+                .map(|(table, n)| (table.to_string(), n))
+                .collect(),
+            erased_at: e.erased_at,
+        }
+    }
+}
 
 impl TryFrom<pb::Participant> for model::Participant {
     type Error = Error;

@@ -68,6 +68,14 @@ pub fn score(s: &model::Score) -> String {
     })
 }
 
+/// Digest of a calibration, ignoring `created_at`.
+pub fn calibration(c: &model::Calibration) -> String {
+    of::<pb::Calibration, _>(model::Calibration {
+        created_at: String::new(),
+        ..c.clone()
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

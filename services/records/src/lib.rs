@@ -17,6 +17,7 @@ pub mod model;
 pub mod server;
 pub mod store;
 pub mod validate;
+pub mod view;
 
 #[cfg(test)]
 mod proptests;
@@ -24,4 +25,4 @@ mod proptests;
 mod tests;
 
 pub use server::{RecordsService, serve};
-pub use store::{ScoreScope, Store, Stored};
+pub use store::{CalibrationScope, ExportScope, ExportWhat, ScoreScope, Store, Stored};

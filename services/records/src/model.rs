@@ -10,6 +10,8 @@
 //! there (it is not part of the idempotency digest either).
 
 pub use dyad_proto::common::v1::{ArmRole, BallMotion, Group, Side, Task};
+/// The reachable workspace as the device simulator measures it (a grid of covered cells).
+pub use dyad_proto::device::v1::Workspace;
 
 /// A record a create call returns, and whether this call stored it.
 #[derive(Debug, Clone, PartialEq)]
@@ -147,14 +149,46 @@ pub struct Score {
     pub created_at: String,
 }
 
-/// One row of the audit log: who wrote which record, by pseudonymous ids only.
+/// What calibration measured for one arm of a participant in one session
+/// (`dyad.device.v1.Calibration`, with the workspace required).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Calibration {
+    pub calibration_id: String,
+    pub participant_id: String,
+    pub session_id: String,
+    pub arm_role: ArmRole,
+    /// Weight of the relaxed arm on the robot, N.
+    pub arm_weight_n: f64,
+    /// Highest shoulder abduction (z) force of the tries, N; loading is a fraction of it.
+    pub max_abduction_force_n: f64,
+    /// The peak z force of each try, N.
+    pub abduction_tries_n: Vec<f64>,
+    pub workspace: Workspace,
+    /// Output only.
+    pub created_at: String,
+}
+
+/// One row of the audit log: who wrote or read which record, by pseudonymous ids only.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct AuditEntry {
     pub id: i64,
     pub at: String,
     pub actor: String,
     pub role: String,
+    /// What was done: a write ("store_trial"), a read ("read_trial", "list_trials"), an
+    /// export or an erasure.
     pub action: String,
     pub entity: String,
     pub entity_id: String,
+    /// Extra facts as JSON (an erasure's rows per table), or "".
+    pub details_json: String,
+}
+
+/// What erasing a participant removed: rows per table, and when.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Erasure {
+    pub participant_id: String,
+    /// (table, rows), in the order the tables were emptied.
+    pub rows_erased: Vec<(&'static str, u64)>,
+    pub erased_at: String,
 }

@@ -10,10 +10,12 @@ use dyad_kit::{Error, Result};
 use dyad_proto::records::v1 as pb;
 use dyad_proto::records::v1::records_server::{Records, RecordsServer};
 use tokio::net::TcpListener;
+use tokio::sync::mpsc;
+use tokio_stream::wrappers::ReceiverStream;
 use tonic::{Request, Response, Status};
 
-use crate::model;
-use crate::store::{ScoreScope, Store};
+use crate::store::{CalibrationScope, ExportScope, ExportWhat, ScoreScope, Store};
+use crate::{model, view};
 
 /// Enrolment and clinical scores are clinical acts (records.proto).
 const CLINICAL: &[Role] = &[Role::Clinician, Role::Admin];
@@ -21,6 +23,8 @@ const CLINICAL: &[Role] = &[Role::Clinician, Role::Admin];
 const SESSION_WORK: &[Role] = &[Role::Clinician, Role::Researcher, Role::Admin];
 /// The audit log says who touched which participant's data: administrators only.
 const AUDIT_READERS: &[Role] = &[Role::Admin];
+/// Erasing a participant is irreversible: administrators only.
+const ERASERS: &[Role] = &[Role::Admin];
 
 /// The Records gRPC service over a [`Store`].
 #[derive(Debug, Clone)]
@@ -74,12 +78,12 @@ impl Records for RecordsService {
         &self,
         req: Request<pb::GetParticipantRequest>,
     ) -> std::result::Result<Response<pb::Participant>, Status> {
-        authorize(&req, None, "read participants")?;
+        let caller = authorize(&req, None, "read participants")?;
         let p = self
             .store
-            .get_participant(&req.get_ref().participant_id)
+            .get_participant(&caller, &req.get_ref().participant_id)
             .await;
-        reply(p.map(Into::into))
+        reply(p.map(|p| view::participant(&caller, p).into()))
     }
 
     async fn record_assessment(
@@ -96,10 +100,10 @@ impl Records for RecordsService {
         &self,
         req: Request<pb::ListAssessmentsRequest>,
     ) -> std::result::Result<Response<pb::ListAssessmentsResponse>, Status> {
-        authorize(&req, None, "read clinical assessments")?;
+        let caller = authorize(&req, None, "read clinical assessments")?;
         let assessments = self
             .store
-            .list_assessments(&req.get_ref().participant_id)
+            .list_assessments(&caller, &req.get_ref().participant_id)
             .await;
         reply(assessments.map(|a| pb::ListAssessmentsResponse {
             assessments: encode_all(a),
@@ -120,8 +124,11 @@ impl Records for RecordsService {
         &self,
         req: Request<pb::GetSessionRequest>,
     ) -> std::result::Result<Response<pb::Session>, Status> {
-        authorize(&req, None, "read sessions")?;
-        let s = self.store.get_session(&req.get_ref().session_id).await;
+        let caller = authorize(&req, None, "read sessions")?;
+        let s = self
+            .store
+            .get_session(&caller, &req.get_ref().session_id)
+            .await;
         reply(s.map(Into::into))
     }
 
@@ -129,11 +136,11 @@ impl Records for RecordsService {
         &self,
         req: Request<pb::ListSessionsRequest>,
     ) -> std::result::Result<Response<pb::ListSessionsResponse>, Status> {
-        authorize(&req, None, "read sessions")?;
+        let caller = authorize(&req, None, "read sessions")?;
         let pid = req.get_ref().participant_id.as_str();
         let sessions = self
             .store
-            .list_sessions((!pid.is_empty()).then_some(pid))
+            .list_sessions(&caller, (!pid.is_empty()).then_some(pid))
             .await;
         reply(sessions.map(|s| pb::ListSessionsResponse {
             sessions: encode_all(s),
@@ -167,23 +174,30 @@ impl Records for RecordsService {
         &self,
         req: Request<pb::GetTrialRequest>,
     ) -> std::result::Result<Response<pb::Trial>, Status> {
-        authorize(&req, None, "read trials")?;
-        reply(
-            self.store
-                .get_trial(&req.get_ref().trial_id)
-                .await
-                .map(Into::into),
-        )
+        let caller = authorize(&req, None, "read trials")?;
+        let trial = self.store.get_trial(&caller, &req.get_ref().trial_id).await;
+        reply(trial.map(|mut t| {
+            t.header = view::trial(&caller, t.header);
+            t.into()
+        }))
     }
 
     async fn list_trials(
         &self,
         req: Request<pb::ListTrialsRequest>,
     ) -> std::result::Result<Response<pb::ListTrialsResponse>, Status> {
-        authorize(&req, None, "read trials")?;
-        let trials = self.store.list_trials(&req.get_ref().session_id).await;
-        reply(trials.map(|t| pb::ListTrialsResponse {
-            trials: encode_all(t),
+        let caller = authorize(&req, None, "read trials")?;
+        let trials = self
+            .store
+            .list_trials(&caller, &req.get_ref().session_id)
+            .await;
+        reply(trials.map(|t| {
+            pb::ListTrialsResponse {
+                trials: t
+                    .into_iter()
+                    .map(|t| view::trial(&caller, t).into())
+                    .collect(),
+            }
         }))
     }
 
@@ -201,7 +215,7 @@ impl Records for RecordsService {
         &self,
         req: Request<pb::ListScoresRequest>,
     ) -> std::result::Result<Response<pb::ListScoresResponse>, Status> {
-        authorize(&req, None, "read scores")?;
+        let caller = authorize(&req, None, "read scores")?;
         let r = req.get_ref();
         let scope = match (r.trial_id.is_empty(), r.session_id.is_empty()) {
             (false, true) => ScoreScope::Trial(&r.trial_id),
@@ -215,7 +229,7 @@ impl Records for RecordsService {
                 .into());
             }
         };
-        let scores = self.store.list_scores(scope).await;
+        let scores = self.store.list_scores(&caller, scope).await;
         reply(scores.map(|s| pb::ListScoresResponse {
             scores: encode_all(s),
         }))
@@ -225,11 +239,96 @@ impl Records for RecordsService {
         &self,
         req: Request<pb::ListAuditRequest>,
     ) -> std::result::Result<Response<pb::ListAuditResponse>, Status> {
-        authorize(&req, Some(AUDIT_READERS), "read the audit log")?;
-        let entries = self.store.list_audit(req.get_ref().limit).await;
+        let caller = authorize(&req, Some(AUDIT_READERS), "read the audit log")?;
+        let entries = self.store.list_audit(&caller, req.get_ref().limit).await;
         reply(entries.map(|e| pb::ListAuditResponse {
             entries: encode_all(e),
         }))
+    }
+
+    async fn record_calibration(
+        &self,
+        req: Request<pb::Calibration>,
+    ) -> std::result::Result<Response<pb::Calibration>, Status> {
+        let caller = authorize(&req, Some(SESSION_WORK), "record calibrations")?;
+        let c = model::Calibration::try_from(req.into_inner())?;
+        let stored = self.store.record_calibration(&caller, &c).await;
+        reply(stored.map(|s| s.record.into()))
+    }
+
+    async fn list_calibrations(
+        &self,
+        req: Request<pb::ListCalibrationsRequest>,
+    ) -> std::result::Result<Response<pb::ListCalibrationsResponse>, Status> {
+        let caller = authorize(&req, None, "read calibrations")?;
+        let r = req.get_ref();
+        let scope = match (r.participant_id.is_empty(), r.session_id.is_empty()) {
+            (false, true) => CalibrationScope::Participant(&r.participant_id),
+            (true, false) => CalibrationScope::Session(&r.session_id),
+            _ => {
+                return Err(Error::invalid(
+                    "participant_id, session_id",
+                    format!("{:?}, {:?}", r.participant_id, r.session_id),
+                    "give exactly one of the two",
+                )
+                .into());
+            }
+        };
+        let calibrations = self.store.list_calibrations(&caller, scope).await;
+        reply(calibrations.map(|c| pb::ListCalibrationsResponse {
+            calibrations: encode_all(c),
+        }))
+    }
+
+    type ExportCsvStream = ReceiverStream<std::result::Result<pb::CsvChunk, Status>>;
+
+    async fn export_csv(
+        &self,
+        req: Request<pb::ExportCsvRequest>,
+    ) -> std::result::Result<Response<Self::ExportCsvStream>, Status> {
+        let caller = authorize(&req, None, "export records")?;
+        let r = req.get_ref();
+        let what = ExportWhat::parse("what", &r.what)?;
+        let scope = match (r.session_id.is_empty(), r.participant_id.is_empty()) {
+            (false, true) => ExportScope::Session(&r.session_id),
+            (true, false) => ExportScope::Participant(&r.participant_id),
+            _ => {
+                return Err(Error::invalid(
+                    "session_id, participant_id",
+                    format!("{:?}, {:?}", r.session_id, r.participant_id),
+                    "give exactly one of the two",
+                )
+                .into());
+            }
+        };
+        let mut chunks = self
+            .store
+            .export_csv(&caller, scope, what, view::pseudonymous(&caller))
+            .await?;
+        let (tx, rx) = mpsc::channel(1);
+        tokio::spawn(async move {
+            while let Some(chunk) = chunks.recv().await {
+                let msg = chunk
+                    .map(|data| pb::CsvChunk { data })
+                    .map_err(Status::from);
+                if tx.send(msg).await.is_err() {
+                    break;
+                }
+            }
+        });
+        Ok(Response::new(ReceiverStream::new(rx)))
+    }
+
+    async fn erase_participant(
+        &self,
+        req: Request<pb::EraseParticipantRequest>,
+    ) -> std::result::Result<Response<pb::ErasureReport>, Status> {
+        let caller = authorize(&req, Some(ERASERS), "erase participants")?;
+        let erased = self
+            .store
+            .erase_participant(&caller, &req.get_ref().participant_id)
+            .await;
+        reply(erased.map(Into::into))
     }
 }
 

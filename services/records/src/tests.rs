@@ -229,6 +229,24 @@ async fn records_round_trip() {
         .await
         .unwrap()
         .into_inner();
+    // Researchers get the pseudonymous view (crate::view): no code, the age's 5-year band,
+    // whole years since stroke.
+    assert_eq!(
+        got,
+        pb::Participant {
+            code: String::new(),
+            age: 60,
+            years_since_stroke: 4.0,
+            ..p.clone()
+        }
+    );
+    let got = svc
+        .get_participant(clinician().request(pb::GetParticipantRequest {
+            participant_id: "P1".into(),
+        }))
+        .await
+        .unwrap()
+        .into_inner();
     assert_eq!(got, p);
 
     // Recorded out of date order; listed oldest first.
@@ -1064,7 +1082,14 @@ async fn roles_are_enforced() {
         Code::Unauthenticated
     );
 
-    assert_eq!(counts(svc).await, before, "refused callers write nothing");
+    // The admin's read of the log is audited (one row); refused callers write nothing.
+    let mut expected = before.clone();
+    for (table, n) in &mut expected {
+        if *table == "audit_log" {
+            *n += 1;
+        }
+    }
+    assert_eq!(counts(svc).await, expected, "refused callers write nothing");
 
     // Every role reads; clinicians, researchers and admins all store trials and scores.
     for (i, caller) in [clinician(), researcher(), admin()].into_iter().enumerate() {
@@ -1133,10 +1158,11 @@ async fn every_write_is_audited_with_actor_and_role() {
             )
         })
         .collect();
-    // Newest first.
+    // Newest first; reading the log is itself a read, audited before it is answered.
     assert_eq!(
         seen,
         [
+            ("staff-a1", "admin", "read_audit", "audit_log", "*"),
             (
                 "staff-r1",
                 "researcher",
@@ -1187,7 +1213,11 @@ async fn every_write_is_audited_with_actor_and_role() {
         .unwrap()
         .into_inner()
         .entries;
-    assert_eq!(two, entries[..2].to_vec());
+    // The second read of the log is audited first, so it sees itself, then the first read.
+    assert_eq!(two.len(), 2);
+    assert_eq!(two[0].action, "read_audit");
+    assert!(two[0].id > entries[0].id);
+    assert_eq!(two[1], entries[0]);
 }
 
 #[tokio::test]

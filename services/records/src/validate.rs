@@ -267,6 +267,109 @@ pub fn score(s: &model::Score) -> Result<()> {
     Ok(())
 }
 
+/// Largest arm weight, abduction force or abduction try, N (the device simulator's bound).
+pub const MAX_CALIBRATION_FORCE_N: f64 = 500.0;
+/// Most cells per side of a workspace grid (the device simulator's bound).
+pub const MAX_WORKSPACE_CELLS_PER_SIDE: u32 = 100;
+
+/// A force of a calibration: finite, in [0, 500] N.
+fn calibration_force(field: &str, v: f64) -> Result<()> {
+    if v.is_finite() && (0.0..=MAX_CALIBRATION_FORCE_N).contains(&v) {
+        Ok(())
+    } else {
+        Err(Error::invalid(field, v, "must be finite and in [0, 500] N"))
+    }
+}
+
+/// A calibration of one arm: known ids, forces in range with no try above the maximum, and a
+/// workspace the device simulator would accept (a duplicated covered cell is refused rather
+/// than silently merged, so what is stored is what was sent).
+pub fn calibration(c: &model::Calibration) -> Result<()> {
+    client_id("calibration_id", &c.calibration_id)?;
+    client_id("participant_id", &c.participant_id)?;
+    client_id("session_id", &c.session_id)?;
+    if c.arm_role == model::ArmRole::Unspecified {
+        return Err(Error::invalid(
+            "arm_role",
+            "ARM_ROLE_UNSPECIFIED",
+            "say which arm was calibrated",
+        ));
+    }
+    calibration_force("measured.arm_weight_n", c.arm_weight_n)?;
+    calibration_force("measured.max_abduction_force_n", c.max_abduction_force_n)?;
+    if c.abduction_tries_n.len() > 1000 {
+        return Err(Error::invalid(
+            "measured.abduction_tries_n",
+            c.abduction_tries_n.len(),
+            "at most 1000 tries",
+        ));
+    }
+    for (i, &t) in c.abduction_tries_n.iter().enumerate() {
+        let field = format!("measured.abduction_tries_n[{i}]");
+        calibration_force(&field, t)?;
+        if t > c.max_abduction_force_n {
+            return Err(Error::invalid(
+                &field,
+                t,
+                &format!(
+                    "exceeds max_abduction_force_n = {} (the maximum is the highest try)",
+                    c.max_abduction_force_n
+                ),
+            ));
+        }
+    }
+    let w = &c.workspace;
+    if !(w.cell_m.is_finite() && (0.001..=0.1).contains(&w.cell_m)) {
+        return Err(Error::invalid(
+            "measured.workspace.cell_m",
+            w.cell_m,
+            "must be in [0.001, 0.1] m",
+        ));
+    }
+    for (name, v) in [("origin_x_m", w.origin_x_m), ("origin_y_m", w.origin_y_m)] {
+        if !(v.is_finite() && v.abs() <= 1.0) {
+            return Err(Error::invalid(
+                &format!("measured.workspace.{name}"),
+                v,
+                "must be finite and within 1 m of home",
+            ));
+        }
+    }
+    for (name, n) in [("nx", w.nx), ("ny", w.ny)] {
+        if n == 0 || n > MAX_WORKSPACE_CELLS_PER_SIDE {
+            return Err(Error::invalid(
+                &format!("measured.workspace.{name}"),
+                n,
+                "must be 1-100",
+            ));
+        }
+    }
+    if w.covered.is_empty() {
+        return Err(Error::invalid(
+            "measured.workspace.covered",
+            "[]",
+            "at least one cell must be covered",
+        ));
+    }
+    let cells = w.nx * w.ny;
+    let mut seen = vec![false; cells as usize];
+    for (i, &cell) in w.covered.iter().enumerate() {
+        let field = format!("measured.workspace.covered[{i}]");
+        let slot = seen.get_mut(cell as usize).ok_or_else(|| {
+            Error::invalid(
+                &field,
+                cell,
+                &format!("outside the {} x {} grid", w.nx, w.ny),
+            )
+        })?;
+        if *slot {
+            return Err(Error::invalid(&field, cell, "is listed twice"));
+        }
+        *slot = true;
+    }
+    Ok(())
+}
+
 /// A date written YYYY-MM-DD that exists in the calendar (1900 or later).
 pub fn date(field: &str, value: &str) -> Result<()> {
     let bad = || Error::invalid(field, format!("{value:?}"), "must be a date YYYY-MM-DD");

@@ -5,9 +5,9 @@ use dyad_kit::auth::Caller;
 use sqlx::sqlite::{SqliteConnection, SqliteRow};
 use tracing::info;
 
-use super::Store;
 use super::create::{Create, Kind, Parent, stored};
 use super::rows::{PARTICIPANT, db, get, get_u32, require_exists};
+use super::{Access, Store};
 use crate::model::{Assessment, Stored};
 use crate::{digest, validate};
 
@@ -95,7 +95,18 @@ impl Store {
     }
 
     /// A participant's assessments, oldest first (by date assessed, then by recording order).
-    pub async fn list_assessments(&self, participant_id: &str) -> Result<Vec<Assessment>> {
+    /// Audited.
+    pub async fn list_assessments(
+        &self,
+        caller: &Caller,
+        participant_id: &str,
+    ) -> Result<Vec<Assessment>> {
+        dyad_kit::validate::client_id("participant_id", participant_id)?;
+        self.audit_read(
+            caller,
+            Access::new("list_assessments", "participant", participant_id),
+        )
+        .await?;
         require_exists(&self.pool, PARTICIPANT, participant_id).await?;
         let rows = sqlx::query(concat!(
             "SELECT ",

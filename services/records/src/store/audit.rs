@@ -1,9 +1,16 @@
-//! The audit log: one row per write, in the write's own transaction, holding pseudonymous
-//! ids only (never a code or a participant detail).
+//! The audit log: one row per write, in the write's own transaction, and one row per read of
+//! participant data, holding pseudonymous ids only (never a code or a participant detail).
+//!
+//! Reads are audited before the data is read and answered only once their audit row is
+//! durable: a read that cannot be audited is refused (UNAVAILABLE), never answered unaudited.
+//! Read audit rows are group-committed: a worker takes every read waiting at that moment
+//! (up to [`READ_BATCH`]) and writes them in one transaction, so a burst of reads shares one
+//! disk sync instead of queueing one each behind the writers.
 
-use dyad_kit::Result;
 use dyad_kit::auth::Caller;
+use dyad_kit::{Error, Result};
 use sqlx::sqlite::{SqliteConnection, SqliteRow};
+use tokio::sync::{mpsc, oneshot};
 
 use super::Store;
 use super::rows::{db, get};
@@ -12,6 +19,45 @@ use crate::model::AuditEntry;
 /// ListAudit's default and largest page (records.proto).
 const AUDIT_DEFAULT_LIMIT: u32 = 100;
 const AUDIT_MAX_LIMIT: u32 = 10_000;
+/// Most read audit rows written in one transaction.
+const READ_BATCH: usize = 512;
+/// Reads waiting for their audit row before new ones wait for room.
+const READ_QUEUE: usize = 4096;
+
+/// The entity id of a read that is not of one record (listing every session).
+pub const ALL: &str = "*";
+
+/// What one read touched: the action ("read_trial"), the kind of record and its id.
+#[derive(Debug, Clone)]
+pub struct Access {
+    pub action: &'static str,
+    pub entity: &'static str,
+    pub entity_id: String,
+}
+
+impl Access {
+    pub fn new(action: &'static str, entity: &'static str, entity_id: &str) -> Access {
+        Access {
+            action,
+            entity,
+            entity_id: entity_id.to_string(),
+        }
+    }
+}
+
+/// A read waiting for its audit row, and where to say it is written.
+struct Pending {
+    actor: String,
+    role: &'static str,
+    access: Access,
+    done: oneshot::Sender<std::result::Result<(), ()>>,
+}
+
+/// The queue of reads waiting to be audited. Cheap to clone.
+#[derive(Debug, Clone)]
+pub(super) struct ReadAudit {
+    queue: mpsc::Sender<Pending>,
+}
 
 /// Writes the audit row of a write, inside its transaction.
 pub(super) async fn write(
@@ -21,15 +67,50 @@ pub(super) async fn write(
     entity: &str,
     entity_id: &str,
 ) -> Result<()> {
+    write_with_details(conn, caller, action, entity, entity_id, "").await
+}
+
+/// [`write`] with extra facts as JSON (an erasure's rows per table).
+pub(super) async fn write_with_details(
+    conn: &mut SqliteConnection,
+    caller: &Caller,
+    action: &str,
+    entity: &str,
+    entity_id: &str,
+    details_json: &str,
+) -> Result<()> {
+    insert(
+        conn,
+        &caller.actor,
+        caller.role.as_str(),
+        action,
+        entity,
+        entity_id,
+        details_json,
+    )
+    .await
+}
+
+async fn insert(
+    conn: &mut SqliteConnection,
+    actor: &str,
+    role: &str,
+    action: &str,
+    entity: &str,
+    entity_id: &str,
+    details_json: &str,
+) -> Result<()> {
     // `at` is the column default: RFC 3339 UTC with milliseconds, from SQLite's clock.
     sqlx::query(
-        "INSERT INTO audit_log (actor, role, action, entity, entity_id) VALUES (?, ?, ?, ?, ?)",
+        "INSERT INTO audit_log (actor, role, action, entity, entity_id, details_json)
+         VALUES (?, ?, ?, ?, ?, ?)",
     )
-    .bind(&caller.actor)
-    .bind(caller.role.as_str())
+    .bind(actor)
+    .bind(role)
     .bind(action)
     .bind(entity)
     .bind(entity_id)
+    .bind(details_json)
     .execute(conn)
     .await
     .map_err(db)?;
@@ -45,18 +126,104 @@ fn entry_from_row(r: &SqliteRow) -> Result<AuditEntry> {
         action: get(r, "action")?,
         entity: get(r, "entity")?,
         entity_id: get(r, "entity_id")?,
+        details_json: get(r, "details_json")?,
     })
 }
 
+impl ReadAudit {
+    /// Starts the worker that writes read audit rows into `pool`, taking its turn in
+    /// `write_lock` like every writer of the store.
+    pub(super) fn start(
+        pool: sqlx::SqlitePool,
+        write_lock: std::sync::Arc<tokio::sync::Mutex<()>>,
+    ) -> ReadAudit {
+        let (queue, rx) = mpsc::channel(READ_QUEUE);
+        tokio::spawn(run(pool, write_lock, rx));
+        ReadAudit { queue }
+    }
+}
+
+/// The worker: waits for a read, takes every other read already waiting, writes them all in
+/// one transaction (in this process's write queue), then answers each. It ends when the last
+/// store clone is dropped.
+async fn run(
+    pool: sqlx::SqlitePool,
+    write_lock: std::sync::Arc<tokio::sync::Mutex<()>>,
+    mut rx: mpsc::Receiver<Pending>,
+) {
+    let mut batch = Vec::with_capacity(READ_BATCH);
+    while rx.recv_many(&mut batch, READ_BATCH).await > 0 {
+        let written = write_batch(&pool, &write_lock, &batch).await;
+        if let Err(e) = &written {
+            tracing::error!(error = %e, reads = batch.len(), "could not audit reads");
+        }
+        for p in batch.drain(..) {
+            // The reader may have gone (deadline, client gone): nothing to answer then.
+            let _ = p.done.send(written.as_ref().map(|_| ()).map_err(|_| ()));
+        }
+    }
+}
+
+async fn write_batch(
+    pool: &sqlx::SqlitePool,
+    write_lock: &tokio::sync::Mutex<()>,
+    batch: &[Pending],
+) -> Result<()> {
+    let _turn = write_lock.lock().await;
+    let mut tx = pool.begin_with("BEGIN IMMEDIATE").await.map_err(db)?;
+    for p in batch {
+        let a = &p.access;
+        insert(
+            &mut tx,
+            &p.actor,
+            p.role,
+            a.action,
+            a.entity,
+            &a.entity_id,
+            "",
+        )
+        .await?;
+    }
+    tx.commit().await.map_err(db)
+}
+
 impl Store {
+    /// Audits a read of participant data by `caller`, returning once the row is durable.
+    /// The entity id must be a client id (or [`ALL`]), so nothing else reaches the log.
+    pub async fn audit_read(&self, caller: &Caller, access: Access) -> Result<()> {
+        if access.entity_id != ALL {
+            dyad_kit::validate::client_id(&format!("{}_id", access.entity), &access.entity_id)?;
+        }
+        let unavailable =
+            || Error::Unavailable("could not write the audit row of this read; retry".into());
+        let (done, written) = oneshot::channel();
+        self.read_audit
+            .queue
+            .send(Pending {
+                actor: caller.actor.clone(),
+                role: caller.role.as_str(),
+                access,
+                done,
+            })
+            .await
+            .map_err(|_| unavailable())?;
+        match written.await {
+            Ok(Ok(())) => Ok(()),
+            _ => Err(unavailable()),
+        }
+    }
+
     /// The newest audit entries first; `limit` 0 means 100, and more than 10000 is capped.
-    pub async fn list_audit(&self, limit: u32) -> Result<Vec<AuditEntry>> {
+    /// Reading the log is itself audited.
+    pub async fn list_audit(&self, caller: &Caller, limit: u32) -> Result<Vec<AuditEntry>> {
+        self.audit_read(caller, Access::new("read_audit", "audit_log", ALL))
+            .await?;
         let limit = match limit {
             0 => AUDIT_DEFAULT_LIMIT,
             n => n.min(AUDIT_MAX_LIMIT),
         };
         let rows = sqlx::query(
-            "SELECT id, at, actor, role, action, entity, entity_id FROM audit_log
+            "SELECT id, at, actor, role, action, entity, entity_id, details_json FROM audit_log
              ORDER BY id DESC LIMIT ?",
         )
         .bind(i64::from(limit))

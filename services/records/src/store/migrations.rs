@@ -3,11 +3,18 @@
 
 /// The migrations of `migrations/records/`, in version order. The test below keeps this list
 /// in step with the files.
-pub(super) const MIGRATIONS: dyad_kit::sqlite::Migrations = &[(
-    1,
-    "init",
-    include_str!("../../../../migrations/records/0001_init.sql"),
-)];
+pub(super) const MIGRATIONS: dyad_kit::sqlite::Migrations = &[
+    (
+        1,
+        "init",
+        include_str!("../../../../migrations/records/0001_init.sql"),
+    ),
+    (
+        2,
+        "calibrations audit details",
+        include_str!("../../../../migrations/records/0002_calibrations_audit_details.sql"),
+    ),
+];
 
 #[cfg(test)]
 mod tests {

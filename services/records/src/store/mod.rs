@@ -21,7 +21,10 @@ use tracing::info;
 
 mod assessments;
 mod audit;
+mod calibrations;
 mod create;
+mod erase;
+mod export;
 mod migrations;
 mod participants;
 mod rows;
@@ -30,6 +33,9 @@ mod sessions;
 mod trials;
 
 pub use crate::model::Stored;
+pub use audit::{ALL, Access};
+pub use calibrations::CalibrationScope;
+pub use export::{ExportScope, ExportWhat};
 pub use scores::ScoreScope;
 
 use rows::db;
@@ -62,6 +68,8 @@ pub struct Store {
     /// could exhaust). BEGIN IMMEDIATE and the busy timeout still guard against other
     /// processes (an export tool, a second server) opening the same file.
     write_lock: Arc<Mutex<()>>,
+    /// Where reads are audited before they are answered ([`audit`]).
+    read_audit: audit::ReadAudit,
 }
 
 /// One write transaction: rolled back unless committed, including when the request's future
@@ -89,9 +97,11 @@ impl Store {
         let pool = dyad_kit::sqlite::open(path, "records", migrations::MIGRATIONS, MAX_CONNECTIONS)
             .await?;
         info!(path = %path.display(), "records database open");
+        let write_lock = Arc::new(Mutex::new(()));
         Ok(Store {
+            read_audit: audit::ReadAudit::start(pool.clone(), write_lock.clone()),
             pool,
-            write_lock: Arc::new(Mutex::new(())),
+            write_lock,
         })
     }
 

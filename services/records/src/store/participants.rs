@@ -6,9 +6,9 @@ use dyad_kit::{Error, Result};
 use sqlx::sqlite::{SqliteConnection, SqliteRow};
 use tracing::info;
 
-use super::Store;
 use super::create::{Create, Kind, Parent, stored};
 use super::rows::{db, exists, get, get_u32, require_by_key, stored_enum};
+use super::{Access, Store};
 use crate::model::{Group, Participant, Side, Stored};
 use crate::{digest, validate};
 
@@ -104,9 +104,10 @@ impl Store {
         self.create(caller, p).await
     }
 
-    /// Reads one participant.
-    pub async fn get_participant(&self, id: &str) -> Result<Participant> {
-        dyad_kit::validate::client_id("participant_id", id)?;
+    /// Reads one participant (audited).
+    pub async fn get_participant(&self, caller: &Caller, id: &str) -> Result<Participant> {
+        self.audit_read(caller, Access::new("read_participant", "participant", id))
+            .await?;
         require_by_key(
             &self.pool,
             SELECT_PARTICIPANT,

@@ -5,9 +5,9 @@ use dyad_kit::auth::Caller;
 use sqlx::sqlite::{SqliteConnection, SqliteRow};
 use tracing::info;
 
-use super::Store;
 use super::create::{Create, Kind, Parent, stored};
 use super::rows::{SESSION, TRIAL, db, get, require_exists};
+use super::{Access, Store};
 use crate::model::{Score, Stored};
 use crate::{digest, validate};
 
@@ -131,7 +131,19 @@ impl Store {
 
     /// The scores of a trial, or of every trial of a session (by trial ordinal, then in the
     /// order stored).
-    pub async fn list_scores(&self, scope: ScoreScope<'_>) -> Result<Vec<Score>> {
+    /// Audited.
+    pub async fn list_scores(&self, caller: &Caller, scope: ScoreScope<'_>) -> Result<Vec<Score>> {
+        let access = match scope {
+            ScoreScope::Trial(id) => {
+                dyad_kit::validate::client_id("trial_id", id)?;
+                Access::new("list_scores", "trial", id)
+            }
+            ScoreScope::Session(id) => {
+                dyad_kit::validate::client_id("session_id", id)?;
+                Access::new("list_scores", "session", id)
+            }
+        };
+        self.audit_read(caller, access).await?;
         let rows = match scope {
             ScoreScope::Trial(trial_id) => {
                 require_exists(&self.pool, TRIAL, trial_id).await?;

@@ -8,7 +8,7 @@ use tracing::info;
 
 use super::create::{Create, Kind, Parent, stored};
 use super::rows::{PARTICIPANT, db, get, require_by_key, require_exists};
-use super::{Store, audit};
+use super::{ALL, Access, Store, audit};
 use crate::model::{Session, Stored};
 use crate::{digest, validate};
 
@@ -84,14 +84,24 @@ impl Store {
         self.create(caller, s).await
     }
 
-    /// Reads one session.
-    pub async fn get_session(&self, id: &str) -> Result<Session> {
-        dyad_kit::validate::client_id("session_id", id)?;
+    /// Reads one session (audited).
+    pub async fn get_session(&self, caller: &Caller, id: &str) -> Result<Session> {
+        self.audit_read(caller, Access::new("read_session", "session", id))
+            .await?;
         require_by_key(&self.pool, SELECT_SESSION, "session", id, session_from_row).await
     }
 
-    /// Every session, or those of one participant, oldest first.
-    pub async fn list_sessions(&self, participant_id: Option<&str>) -> Result<Vec<Session>> {
+    /// Every session, or those of one participant, oldest first (audited).
+    pub async fn list_sessions(
+        &self,
+        caller: &Caller,
+        participant_id: Option<&str>,
+    ) -> Result<Vec<Session>> {
+        let access = match participant_id {
+            Some(pid) => Access::new("list_sessions", "participant", pid),
+            None => Access::new("list_sessions", "session", ALL),
+        };
+        self.audit_read(caller, access).await?;
         let rows = match participant_id {
             Some(pid) => {
                 require_exists(&self.pool, PARTICIPANT, pid).await?;

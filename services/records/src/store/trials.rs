@@ -6,9 +6,9 @@ use dyad_kit::{Error, Result};
 use sqlx::sqlite::{SqliteConnection, SqliteRow};
 use tracing::info;
 
-use super::Store;
 use super::create::{Create, Kind, Parent};
 use super::rows::{SESSION, db, get, get_u32, require_exists, stored_enum};
+use super::{Access, Store};
 use crate::model::{
     ArmRole, BallMotion, Channel, Conditions, Series, Side, Stored, Task, Trial, TrialHeader,
     TrialRef,
@@ -190,9 +190,10 @@ impl Store {
         self.create(caller, t).await
     }
 
-    /// Reads a trial with its series, channels in the order they were stored.
-    pub async fn get_trial(&self, id: &str) -> Result<Trial> {
-        dyad_kit::validate::client_id("trial_id", id)?;
+    /// Reads a trial with its series, channels in the order they were stored (audited).
+    pub async fn get_trial(&self, caller: &Caller, id: &str) -> Result<Trial> {
+        self.audit_read(caller, Access::new("read_trial", "trial", id))
+            .await?;
         // One read transaction, so the header and the channels are one snapshot.
         let mut tx = self.pool.begin().await.map_err(db)?;
         let row = sqlx::query(concat!(
@@ -243,8 +244,11 @@ impl Store {
         })
     }
 
-    /// A session's trials without their series, in ordinal order.
-    pub async fn list_trials(&self, session_id: &str) -> Result<Vec<TrialHeader>> {
+    /// A session's trials without their series, in ordinal order (audited).
+    pub async fn list_trials(&self, caller: &Caller, session_id: &str) -> Result<Vec<TrialHeader>> {
+        dyad_kit::validate::client_id("session_id", session_id)?;
+        self.audit_read(caller, Access::new("list_trials", "session", session_id))
+            .await?;
         require_exists(&self.pool, SESSION, session_id).await?;
         let rows = sqlx::query(concat!(
             "SELECT ",
