@@ -24,7 +24,7 @@ mod audit;
 mod calibrations;
 mod create;
 mod erase;
-mod export;
+pub mod export;
 mod migrations;
 mod participants;
 mod rows;

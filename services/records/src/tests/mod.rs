@@ -13,6 +13,11 @@ use crate::{RecordsService, Store};
 
 use crate::store::TABLES;
 
+mod calibrations;
+mod erasure;
+mod export;
+mod reads;
+
 struct Fixture {
     // Kept alive for the test's duration: dropping it deletes the database.
     _dir: tempfile::TempDir,
