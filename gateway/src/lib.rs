@@ -6,6 +6,7 @@
 
 pub mod clinic;
 pub mod http;
+pub mod protocol;
 pub mod report;
 
 /// Version of the gateway, reported in session records.
