@@ -15,6 +15,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "dyad/tasks/v1/tasks.proto",
         "dyad/gait/v1/gait.proto",
         "dyad/clinic/v1/clinic.proto",
+        "dyad/clinic/v1/reports.proto",
     ];
     for f in &files {
         println!("cargo:rerun-if-changed={f}");

@@ -19,6 +19,7 @@ pub mod service_names {
     pub const TASKS: &str = "dyad.tasks.v1.TaskLibrary";
     pub const GAIT: &str = "dyad.gait.v1.Gait";
     pub const CLINIC: &str = "dyad.clinic.v1.Clinic";
+    pub const REPORTS: &str = "dyad.clinic.v1.Reports";
 }
 
 pub mod common {
