@@ -22,6 +22,7 @@ pub mod server;
 pub mod spectrum;
 pub mod standard;
 pub mod stats;
+pub mod stream;
 pub mod study;
 
 pub use input::{Input, Params};
