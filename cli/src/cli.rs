@@ -126,6 +126,11 @@ pub enum Command {
         #[command(subcommand)]
         command: dyad_comms_trainer::cli::Command,
     },
+    /// Bearer tokens: `create` prints a new one once; every call to a service needs one.
+    Token {
+        #[command(subcommand)]
+        command: crate::token::TokenCommand,
+    },
     /// Exit 0 when the service at ADDR reports SERVING, 1 otherwise.
     Healthcheck {
         #[arg(long)]
@@ -154,6 +159,7 @@ pub fn main() -> anyhow::Result<()> {
         Command::Tasks { command } => dyad_task_library::cli::run(&command),
         Command::Gait { command } => dyad_gait::cli::run(&command),
         Command::Comms { command } => dyad_comms_trainer::cli::run(&command),
+        Command::Token { command } => crate::token::run(&command),
         command => tokio::runtime::Builder::new_multi_thread()
             .enable_all()
             .build()?
@@ -190,8 +196,9 @@ async fn run(cmd: Command) -> anyhow::Result<()> {
             device_addr,
             records_addr,
             assessment_addr,
-            limits,
+            mut limits,
         } => {
+            platform::require_tokens(&mut limits, &data_dir)?;
             let addr =
                 addr.unwrap_or_else(|| SocketAddr::from(([127, 0, 0, 1], service.default_port())));
             let listener = dyad_kit::server::bind(addr).await?;
@@ -214,17 +221,25 @@ async fn run(cmd: Command) -> anyhow::Result<()> {
             addr_file,
             limits,
         } => {
-            let mut p = platform::start(platform::Config {
-                data_dir,
-                host,
-                base_port,
-                limits,
-            })
+            let (token_file, _) = platform::local_token(&data_dir)?;
+            let mut p = platform::start(
+                platform::Config {
+                    data_dir,
+                    host,
+                    base_port,
+                    limits,
+                }
+                .with_tokens()?,
+            )
             .await?;
             for (name, addr) in &p.addrs {
                 println!("{name:<14} {addr}");
             }
             println!("records db     {}", p.records_db.display());
+            println!(
+                "admin token    {} (send `authorization: Bearer <token>`; more with `dyad token create`)",
+                token_file.display()
+            );
             if let Some(f) = addr_file {
                 let json: serde_json::Map<String, serde_json::Value> = p
                     .addrs
@@ -266,7 +281,8 @@ async fn run(cmd: Command) -> anyhow::Result<()> {
         | Command::Stats { .. }
         | Command::Tasks { .. }
         | Command::Gait { .. }
-        | Command::Comms { .. } => {
+        | Command::Comms { .. }
+        | Command::Token { .. } => {
             anyhow::bail!("this command runs outside the async runtime")
         }
         Command::Healthcheck {

@@ -3,7 +3,8 @@
 use std::io::Write;
 use std::path::PathBuf;
 
-use dyad_kit::auth::{Caller, Role};
+use dyad_kit::auth::{Role, bearer_request};
+use dyad_kit::tokens::Secret;
 use dyad_proto::clinic::v1 as pb;
 use dyad_proto::common::v1::{ArmRole, Group, Side};
 use dyad_proto::names::Named;
@@ -27,12 +28,17 @@ pub struct DemoOptions {
     pub haptics: bool,
 }
 
-/// The staff identity the demo acts as.
-pub fn demo_caller() -> Caller {
-    Caller {
-        actor: "demo-clinician".into(),
-        role: Role::Clinician,
-    }
+/// File (in the data directory) of the clinician token the demo creates and calls with.
+pub const DEMO_TOKEN_FILE: &str = "demo-clinician.token";
+
+/// The demo's clinician token (label `demo-clinician`), created on first use.
+pub fn demo_token(data_dir: &std::path::Path) -> anyhow::Result<(PathBuf, Secret)> {
+    Ok(dyad_kit::tokens::local_token(
+        data_dir,
+        DEMO_TOKEN_FILE,
+        Role::Clinician,
+        "demo-clinician",
+    )?)
 }
 
 /// An arm as the table shows it: its side, and its role when it has one ("left (paretic)").
@@ -104,35 +110,49 @@ pub fn write_condition_means(out: &mut impl Write, s: &pb::SessionSummary) -> st
 /// Starts the platform, enrols the participant, runs the session through the gateway's
 /// clinic API and prints progress and the table to stdout.
 pub async fn run(opts: DemoOptions) -> anyhow::Result<pb::SessionSummary> {
-    let p = platform::start(platform::Config::loopback(&opts.data_dir)).await?;
-    let result = drive(&p, &opts).await;
+    let cfg = platform::Config::loopback(&opts.data_dir).with_tokens()?;
+    let (token_file, token) = demo_token(&opts.data_dir)?;
+    let p = platform::start(cfg).await?;
+    let result = drive(&p, &opts, &token).await;
+    if result.is_ok() {
+        eprintln!(
+            "the demo called the platform with the clinician token in {}",
+            token_file.display()
+        );
+    }
     let stopped = p.stop().await;
     let summary = result?;
     stopped?;
     Ok(summary)
 }
 
-async fn drive(p: &platform::Platform, opts: &DemoOptions) -> anyhow::Result<pb::SessionSummary> {
+async fn drive(
+    p: &platform::Platform,
+    opts: &DemoOptions,
+    token: &Secret,
+) -> anyhow::Result<pb::SessionSummary> {
     let mut clinic = pb::clinic_client::ClinicClient::connect(p.url("gateway")).await?;
-    let caller = demo_caller();
     let participant_id = format!("demo-{}", opts.participant_code);
     let stroke = opts.group == Group::Stroke;
     let enrol = clinic
-        .enrol_participant(caller.request(pb::EnrolParticipantRequest {
-            participant_id: participant_id.clone(),
-            code: opts.participant_code.clone(),
-            group: opts.group as i32,
-            age: 58,
-            sex: String::new(),
-            dominant_hand: Side::Right as i32,
-            affected_side: if stroke {
-                Side::Left as i32
-            } else {
-                Side::Unspecified as i32
+        .enrol_participant(bearer_request(
+            token,
+            pb::EnrolParticipantRequest {
+                participant_id: participant_id.clone(),
+                code: opts.participant_code.clone(),
+                group: opts.group as i32,
+                age: 58,
+                sex: String::new(),
+                dominant_hand: Side::Right as i32,
+                affected_side: if stroke {
+                    Side::Left as i32
+                } else {
+                    Side::Unspecified as i32
+                },
+                years_since_stroke: if stroke { 4.0 } else { 0.0 },
+                ue_fma_total: if stroke { opts.ue_fma } else { 0 },
             },
-            years_since_stroke: if stroke { 4.0 } else { 0.0 },
-            ue_fma_total: if stroke { opts.ue_fma } else { 0 },
-        }))
+        ))
         .await?
         .into_inner();
     let mut stdout = std::io::stdout();
@@ -151,15 +171,19 @@ async fn drive(p: &platform::Platform, opts: &DemoOptions) -> anyhow::Result<pb:
         }
     )?;
     let mut events = clinic
-        .run_session(caller.request(pb::RunSessionRequest {
-            session_id: String::new(),
-            participant_id,
-            repetitions: opts.repetitions,
-            resonances_hz: vec![],
-            seed: opts.seed,
-            window_hz: 0.0,
-            haptics: opts.haptics,
-        }))
+        .run_session(bearer_request(
+            token,
+            pb::RunSessionRequest {
+                session_id: String::new(),
+                participant_id,
+                repetitions: opts.repetitions,
+                resonances_hz: vec![],
+                seed: opts.seed,
+                window_hz: 0.0,
+                haptics: opts.haptics,
+                ..Default::default()
+            },
+        ))
         .await?
         .into_inner();
     stdout.flush()?;
@@ -199,7 +223,11 @@ async fn drive(p: &platform::Platform, opts: &DemoOptions) -> anyhow::Result<pb:
                 writeln!(stdout, "records: {}", p.records_db.display())?;
                 return Ok(s);
             }
-            None => {}
+            // The demo block has no calibration, training or breaks to show.
+            Some(
+                pb::session_event::Event::StepDone(_) | pb::session_event::Event::StateChanged(_),
+            )
+            | None => {}
         }
     }
     anyhow::bail!("the gateway ended the session stream without a summary")

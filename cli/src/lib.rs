@@ -4,6 +4,7 @@
 //!   on loopback ports, each speaking real gRPC (for `dyad up`, `dyad demo` and the
 //!   end-to-end tests);
 //! - [`demo`]: `dyad demo`, a clinic session for a simulated participant;
+//! - [`token`]: `dyad token`, the bearer tokens of a data directory;
 //! - [`cli`]: the command line itself.
 //!
 //! This crate links every service so that one binary can serve each of them; the gateway
@@ -12,3 +13,4 @@
 pub mod cli;
 pub mod demo;
 pub mod platform;
+pub mod token;

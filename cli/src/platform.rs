@@ -95,7 +95,9 @@ impl Service {
             Service::TaskLibrary => dyad_task_library::serve(listener, dir, limits, shutdown).await,
             Service::Gait => dyad_gait::serve(listener, dir, limits, shutdown).await,
             Service::Gateway => {
-                dyad_gateway::clinic::serve(listener, ctx.down, limits, shutdown).await
+                // The gateway's own store of sessions (created with its directory if missing).
+                let db = dir.join(dyad_gateway::clinic::store::DB_FILE);
+                dyad_gateway::clinic::serve(listener, ctx.down, &db, limits, shutdown).await
             }
         }
     }
@@ -146,6 +148,8 @@ pub struct Config {
 }
 
 impl Config {
+    /// Every service on 127.0.0.1, trusting request metadata (in-process harnesses); the
+    /// `dyad` command adds tokens with [`Config::with_tokens`].
     pub fn loopback(data_dir: impl Into<PathBuf>) -> Self {
         Config {
             data_dir: data_dir.into(),
@@ -154,6 +158,39 @@ impl Config {
             limits: Limits::default(),
         }
     }
+
+    /// The same platform, requiring a bearer token from the data directory's store on
+    /// every call.
+    pub fn with_tokens(mut self) -> anyhow::Result<Self> {
+        require_tokens(&mut self.limits, &self.data_dir)?;
+        Ok(self)
+    }
+}
+
+/// Makes servers built with `limits` require a token from `data_dir`'s store, and loads
+/// (or creates) the service token the platform's own processes share through `data_dir`.
+pub fn require_tokens(limits: &mut Limits, data_dir: &std::path::Path) -> anyhow::Result<()> {
+    std::fs::create_dir_all(data_dir)
+        .map_err(|e| anyhow::anyhow!("cannot create data dir {}: {e}", data_dir.display()))?;
+    dyad_kit::tokens::init_service_token(data_dir)?;
+    limits.auth = dyad_kit::auth::Auth::tokens(data_dir)?;
+    Ok(())
+}
+
+/// File (in the data directory) of the admin token `dyad up` and `dyad demo` create for
+/// local use.
+pub const LOCAL_TOKEN_FILE: &str = "local-admin.token";
+
+/// The local admin token of `data_dir`, created on first use; with the file that holds it.
+pub fn local_token(
+    data_dir: &std::path::Path,
+) -> anyhow::Result<(PathBuf, dyad_kit::tokens::Secret)> {
+    Ok(dyad_kit::tokens::local_token(
+        data_dir,
+        LOCAL_TOKEN_FILE,
+        dyad_kit::auth::Role::Admin,
+        "local-admin",
+    )?)
 }
 
 /// A running platform. Dropping it without [`Platform::stop`] aborts the servers.

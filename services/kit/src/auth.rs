@@ -137,6 +137,14 @@ pub fn set_bearer(md: &mut MetadataMap, token: &str) -> Result<(), Error> {
     Ok(())
 }
 
+/// A request that carries `token` (a client calling with its own token).
+pub fn bearer_request<T>(token: &crate::tokens::Secret, msg: T) -> tonic::Request<T> {
+    let mut r = tonic::Request::new(msg);
+    // A generated token is printable ASCII; a hand-made unprintable one is sent without.
+    let _ = set_bearer(r.metadata_mut(), token.expose());
+    r
+}
+
 /// The roles that may call a service at all (each service checks its RPCs more finely).
 ///
 /// - the clinic, records and assessment (scoring and statistics): every role; records and the

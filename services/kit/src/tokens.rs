@@ -254,6 +254,28 @@ pub fn list(data_dir: &Path) -> Result<Vec<Entry>, Error> {
     Ok(v)
 }
 
+/// The token kept in `data_dir/file_name` for local use (`dyad up`, `dyad demo`): read back
+/// when the file holds a token the store still knows, otherwise a new one for `role` and
+/// `label` is created and written there, readable by its owner only.
+pub fn local_token(
+    data_dir: &Path,
+    file_name: &str,
+    role: Role,
+    label: &str,
+) -> Result<(PathBuf, Secret), Error> {
+    let path = data_dir.join(file_name);
+    if let Ok(text) = std::fs::read_to_string(&path) {
+        let secret = Secret::new(text);
+        let known = read_file(&data_dir.join(TOKENS_FILE))?.contains_key(&secret.digest());
+        if known {
+            return Ok((path, secret));
+        }
+    }
+    let (secret, _) = create(data_dir, role, label)?;
+    write_private(&path, &format!("{}\n", secret.expose()))?;
+    Ok((path, secret))
+}
+
 /// A service's view of the token store: verifies tokens, rereading the file when it changes.
 pub struct TokenStore {
     path: PathBuf,
@@ -391,6 +413,19 @@ mod tests {
         assert!(revoke(dir.path(), &entry.id).unwrap());
         assert_eq!(store.verify(tok.expose()), None);
         assert!(!revoke(dir.path(), &entry.id).unwrap());
+    }
+
+    #[test]
+    fn a_local_token_is_kept_until_revoked() {
+        let dir = tempfile::tempdir().unwrap();
+        let (p, a) = local_token(dir.path(), "local.token", Role::Admin, "local-admin").unwrap();
+        let (_, b) = local_token(dir.path(), "local.token", Role::Admin, "local-admin").unwrap();
+        assert_eq!(a, b);
+        assert_eq!(std::fs::read_to_string(&p).unwrap().trim(), a.expose());
+        let id = list(dir.path()).unwrap()[0].id.clone();
+        revoke(dir.path(), &id).unwrap();
+        let (_, c) = local_token(dir.path(), "local.token", Role::Admin, "local-admin").unwrap();
+        assert_ne!(a, c);
     }
 
     #[test]
