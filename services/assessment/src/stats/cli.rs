@@ -10,6 +10,7 @@ use serde_json::{Value, json};
 use super::anova::{RmAnova, rm_anova};
 use super::bootstrap::{BootstrapCi, CorrelationKind, correlation_ci, percent_loss_ci};
 use super::correlation::{pearson, spearman};
+use super::lmm::{Contrasts, LmmOptions, fit_csv, lmm_json};
 use super::pairwise::{Adjust, pairwise_t};
 use super::table::{Csv, Duplicates, WithinDesign, parse_csv};
 use super::ttest::TTestKind;
@@ -30,6 +31,30 @@ pub enum StatsCommand {
     TTest(TTestArgs),
     /// Percentile bootstrap interval of the mean percent loss in function.
     PercentLoss(PercentLossArgs),
+    /// A linear mixed model, as lme4's lmer, with Type II Wald chi-square tests as
+    /// car::Anova(type = "II").
+    Lmm(LmmArgs),
+}
+
+/// `dyad stats lmm --csv FILE --formula "E ~ Arm*Loading + (1+Arm*Loading|Subject)" [--ml] [--contrasts sum|treatment]`
+#[derive(Debug, Clone, clap::Args)]
+pub struct LmmArgs {
+    /// CSV with a header row and one row per observation (trial).
+    #[arg(long)]
+    pub csv: PathBuf,
+    /// The model in lme4's syntax; the response column is numeric, every other column it
+    /// names is a factor.
+    #[arg(long)]
+    pub formula: String,
+    /// Fit by REML (the default, as lmer).
+    #[arg(long, conflicts_with = "ml")]
+    pub reml: bool,
+    /// Fit by maximum likelihood instead of REML.
+    #[arg(long)]
+    pub ml: bool,
+    /// Factor coding: sum (contr.sum, the lab's setting) or treatment (contr.treatment).
+    #[arg(long, default_value = "sum")]
+    pub contrasts: String,
 }
 
 /// `dyad stats anova --csv FILE --subject COL --within COL[,COL] --value COL`
@@ -296,6 +321,14 @@ pub fn run(cmd: &StatsCommand) -> anyhow::Result<Value> {
             )?;
             let ci = percent_loss_ci(&reference, &test, a.resamples, a.seed, a.conf_level)?;
             Ok(json!({ "subjects": subjects.len(), "percent_loss": ci_json(&ci) }))
+        }
+        StatsCommand::Lmm(a) => {
+            let csv = read_csv(&a.csv)?;
+            let opts = LmmOptions {
+                reml: !a.ml,
+                contrasts: Contrasts::parse(&a.contrasts)?,
+            };
+            Ok(lmm_json(&fit_csv(&csv, &a.formula, opts)?))
         }
     }
 }

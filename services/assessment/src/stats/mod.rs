@@ -13,6 +13,7 @@ pub mod anova;
 pub mod bootstrap;
 pub mod cli;
 pub mod correlation;
+pub mod lmm;
 pub mod pairwise;
 pub mod special;
 pub mod table;
