@@ -38,4 +38,4 @@ for _ in $(seq 1 300); do
     sleep 0.1
 done
 [ -s "$work/addrs.json" ] || { echo "dyad up did not start in 30 s:"; cat "$work/up.log"; exit 1; }
-DYAD_ADDR_FILE="$work/addrs.json" python3 -m pytest -q -p no:cacheprovider tests/python
+DYAD_ADDR_FILE="$work/addrs.json" DYAD_DATA_DIR="$work/data" DYAD_BIN=target/debug/dyad python3 -m pytest -q -p no:cacheprovider tests/python

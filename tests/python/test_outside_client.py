@@ -2,10 +2,13 @@
 reflection (no generated code, no Dyad source), against a platform started by `dyad up`.
 
 The addresses come from the JSON file `dyad up --addr-file` writes, named by DYAD_ADDR_FILE.
+Tokens are issued the way a user issues them, with `dyad token create` on the platform's data
+directory (DYAD_DATA_DIR; the binary is DYAD_BIN, default target/debug/dyad).
 """
 
 import json
 import os
+import subprocess
 
 import grpc
 import pytest
@@ -25,7 +28,29 @@ EXPECTED = {
     "task-library": "dyad.tasks.v1.TaskLibrary",
     "gait": "dyad.gait.v1.Gait",
 }
-ROLE = (("x-dyad-role", "clinician"), ("x-dyad-actor", "py-clinician"))
+DYAD = os.environ.get("DYAD_BIN", "target/debug/dyad")
+
+
+def token(role, name):
+    """A new token for `role`, from `dyad token create` (printed once on stdout)."""
+    data = os.environ.get("DYAD_DATA_DIR")
+    if not data:
+        pytest.fail("DYAD_DATA_DIR must name the data directory of `dyad up`")
+    out = subprocess.run(
+        [DYAD, "token", "create", "--data-dir", data, "--role", role, "--name", name],
+        check=True, capture_output=True, text=True,
+    )
+    tok = out.stdout.strip()
+    assert tok.startswith("dyad_") and tok not in out.stderr
+    return tok
+
+
+def bearer(role, name):
+    return (("authorization", "Bearer " + token(role, name)),)
+
+
+ROLE = bearer("clinician", "py-clinician")
+RESEARCHER = bearer("researcher", "py-researcher")
 
 
 @pytest.fixture(scope="module")
@@ -135,14 +160,14 @@ def test_gateway_refuses_bad_input_with_clear_status(addrs):
 def test_gait_generates_walking_fits_ncd_and_refuses_nans(addrs):
     r = Reflected(channel(addrs["gait"]))
     gen_req, generate = r.method("dyad.gait.v1.Gait", "GenerateWalking")
-    walk = generate(gen_req(sample_rate_hz=100.0, duration_s=20.0, seed=3), metadata=ROLE, timeout=60)
+    walk = generate(gen_req(sample_rate_hz=100.0, duration_s=20.0, seed=3), metadata=RESEARCHER, timeout=60)
     kin = walk.kinematics
     assert kin.sample_rate_hz == 100.0
     assert len(kin.channels) == 12
     assert all(len(c.values) == 2000 for c in kin.channels)
 
     fit_req, fit = r.method("dyad.gait.v1.Gait", "Fit")
-    resp = fit(fit_req(name="py-walk", series=kin), metadata=ROLE, timeout=300)
+    resp = fit(fit_req(name="py-walk", series=kin), metadata=RESEARCHER, timeout=300)
     assert resp.model.model_id == "py-walk@1"
     assert resp.model.mode_count >= 2
     assert len(resp.modes) == 2000, "every sample is labelled"
@@ -151,7 +176,7 @@ def test_gait_generates_walking_fits_ncd_and_refuses_nans(addrs):
     bad = fit_req(name="py-bad", series=kin)
     bad.series.channels[0].values[5] = float("nan")
     with pytest.raises(grpc.RpcError) as e:
-        fit(bad, metadata=ROLE, timeout=60)
+        fit(bad, metadata=RESEARCHER, timeout=60)
     assert e.value.code() == grpc.StatusCode.INVALID_ARGUMENT
     assert "nan" in e.value.details().lower(), e.value.details()
 
@@ -167,17 +192,17 @@ def test_task_library_stores_a_task_and_refuses_a_bad_order(addrs):
         dimensions=[dim_cls(name="x", unit="m", lo=0.0, hi=1.0), dim_cls(name="y", unit="m", lo=0.0, hi=1.0)],
         order=5,
     )
-    made = create(create_req(task=task), metadata=ROLE, timeout=30)
+    made = create(create_req(task=task), metadata=RESEARCHER, timeout=30)
     assert made.task_id == "py-reach" and made.order == 5
     get_req, get = r.method("dyad.tasks.v1.TaskLibrary", "GetTask")
-    assert get(get_req(task_id="py-reach"), metadata=ROLE, timeout=30).name == "reach"
+    assert get(get_req(task_id="py-reach"), metadata=RESEARCHER, timeout=30).name == "reach"
 
     bad = task_cls()
     bad.CopyFrom(task)
     bad.task_id = "py-bad"
     bad.order = 0
     with pytest.raises(grpc.RpcError) as e:
-        create(create_req(task=bad), metadata=ROLE, timeout=30)
+        create(create_req(task=bad), metadata=RESEARCHER, timeout=30)
     assert e.value.code() == grpc.StatusCode.INVALID_ARGUMENT
     assert "order" in e.value.details(), e.value.details()
 
@@ -186,5 +211,54 @@ def test_unbuilt_comms_jobs_say_unimplemented(addrs):
     r = Reflected(channel(addrs["comms-trainer"]))
     req, start = r.method("dyad.comms.v1.CommsTrainer", "StartRun")
     with pytest.raises(grpc.RpcError) as e:
-        start(req(), metadata=ROLE, timeout=10)
+        start(req(), metadata=RESEARCHER, timeout=10)
     assert e.value.code() == grpc.StatusCode.UNIMPLEMENTED
+
+
+def test_calls_without_a_valid_token_are_unauthenticated_and_roles_are_enforced(addrs):
+    """On the gateway and on the services behind it: no token, a made-up token, or a claimed
+    role without a token is UNAUTHENTICATED; a real token of the wrong role is
+    PERMISSION_DENIED; health needs no token."""
+    spoofed = (("x-dyad-role", "admin"), ("x-dyad-actor", "py-spoof"))
+    made_up = (("authorization", "Bearer dyad_" + "0" * 64),)
+    g = Reflected(channel(addrs["gateway"]))
+    summary_req, summary = g.method("dyad.clinic.v1.Clinic", "GetSessionSummary")
+    for md in ((), spoofed, made_up):
+        with pytest.raises(grpc.RpcError) as e:
+            summary(summary_req(session_id="py-S1"), metadata=md, timeout=10)
+        assert e.value.code() == grpc.StatusCode.UNAUTHENTICATED, (md, e.value.details())
+    assert "dyad token create" in e.value.details() or "token" in e.value.details()
+
+    rec = Reflected(channel(addrs["records"]))
+    audit_req, audit = rec.method("dyad.records.v1.Records", "ListAudit")
+    with pytest.raises(grpc.RpcError) as e:
+        audit(audit_req(), metadata=spoofed, timeout=10)
+    assert e.value.code() == grpc.StatusCode.UNAUTHENTICATED
+    # A researcher may not read the audit log, whatever role it claims beside its token.
+    with pytest.raises(grpc.RpcError) as e:
+        audit(audit_req(), metadata=RESEARCHER + (("x-dyad-role", "admin"),), timeout=10)
+    assert e.value.code() == grpc.StatusCode.PERMISSION_DENIED, e.value.details()
+
+    # A clinician's token does not reach the research services.
+    gait = Reflected(channel(addrs["gait"]))
+    gen_req, generate = gait.method("dyad.gait.v1.Gait", "GenerateWalking")
+    with pytest.raises(grpc.RpcError) as e:
+        generate(gen_req(sample_rate_hz=100.0, duration_s=5.0, seed=1), metadata=ROLE, timeout=10)
+    assert e.value.code() == grpc.StatusCode.PERMISSION_DENIED, e.value.details()
+
+    health = health_pb2_grpc.HealthStub(channel(addrs["records"]))
+    assert health.Check(health_pb2.HealthCheckRequest(service=""), timeout=10).status == (
+        health_pb2.HealthCheckResponse.SERVING
+    )
+
+
+def test_the_audit_log_names_who_read_and_wrote(addrs):
+    """Records' audit shows the token's label as the actor of the gateway's writes made on
+    the clinician's behalf, never a token."""
+    admin = bearer("admin", "py-admin")
+    rec = Reflected(channel(addrs["records"]))
+    audit_req, audit = rec.method("dyad.records.v1.Records", "ListAudit")
+    resp = audit(audit_req(limit=10000), metadata=admin, timeout=30)
+    text = str(resp)
+    assert "py-clinician" in text, text[:2000]
+    assert "dyad_" not in text
