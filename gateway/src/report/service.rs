@@ -245,6 +245,63 @@ impl Sources {
     }
 }
 
+impl Sources {
+    /// Stored sessions (of one participant, or all when `participant_id` is empty), newest
+    /// first, each with its participant's code and group.
+    pub async fn list_reports(
+        &self,
+        caller: &Caller,
+        deadline: Option<Instant>,
+        participant_id: &str,
+    ) -> Result<Vec<pb::ReportEntry>, Error> {
+        let mut sessions = self
+            .records_raw
+            .clone()
+            .list_sessions(down(
+                caller,
+                deadline,
+                rpb::ListSessionsRequest {
+                    participant_id: participant_id.into(),
+                },
+            ))
+            .await
+            .map_err(|s| Error::from_status("records", &s))?
+            .into_inner()
+            .sessions;
+        sessions
+            .sort_by(|a, b| (&b.created_at, &b.session_id).cmp(&(&a.created_at, &a.session_id)));
+        let mut people: std::collections::HashMap<String, rpb::Participant> =
+            std::collections::HashMap::new();
+        let mut out = Vec::with_capacity(sessions.len());
+        for s in sessions {
+            if !people.contains_key(&s.participant_id) {
+                let p = self
+                    .records
+                    .get_participant(
+                        caller,
+                        deadline,
+                        rpb::GetParticipantRequest {
+                            participant_id: s.participant_id.clone(),
+                        },
+                    )
+                    .await?;
+                people.insert(s.participant_id.clone(), p);
+            }
+            let p = people.get(&s.participant_id);
+            out.push(pb::ReportEntry {
+                code: p.map(|p| p.code.clone()).unwrap_or_default(),
+                group: p.map_or(0, |p| p.group),
+                session_id: s.session_id,
+                participant_id: s.participant_id,
+                protocol: s.protocol,
+                status: s.status,
+                created_at: s.created_at,
+            });
+        }
+        Ok(out)
+    }
+}
+
 /// A spectrum the gateway stored with a score, under `metrics_json["trial"]["spectrum"]` as
 /// `{frequencies, amplitude, bin_width_hz}` (optional: older scores have none).
 fn stored_spectrum(score: &rpb::Score) -> Option<Spectrum> {
@@ -418,5 +475,21 @@ impl pb::reports_server::Reports for Reports {
             &model::build(Scope::Participant, &input),
             r.format,
         )?))
+    }
+
+    async fn list_reports(
+        &self,
+        req: Request<pb::ListReportsRequest>,
+    ) -> Result<Response<pb::ListReportsResponse>, Status> {
+        let (caller, deadline) = caller_of(&req)?;
+        let r = req.into_inner();
+        if !r.participant_id.is_empty() {
+            dyad_kit::validate::client_id("participant_id", &r.participant_id)?;
+        }
+        let entries = self
+            .sources
+            .list_reports(&caller, deadline, &r.participant_id)
+            .await?;
+        Ok(Response::new(pb::ListReportsResponse { entries }))
     }
 }
