@@ -15,6 +15,7 @@ pub mod cli;
 pub mod correlation;
 pub mod lmm;
 pub mod pairwise;
+pub mod shapiro;
 pub mod special;
 pub mod table;
 pub mod ttest;
