@@ -1,5 +1,6 @@
 //! The `dyad.assessment.v1.Assessment` service: ScoreTrial, the ScoreTrials stream (batches
-//! scored on blocking threads, replies in order) and RenderSpectrum. Scoring itself is pure
+//! scored on blocking threads, replies in order), RenderSpectrum and ScoreStream (streaming
+//! QADR, [`super::stream`]). Scoring itself is pure
 //! ([`super::trial`], [`crate::score`]); records is reached over gRPC.
 
 use std::pin::Pin;
@@ -188,6 +189,15 @@ impl pb::assessment_server::Assessment for Service {
         Ok(Response::new(Box::pin(
             tokio_stream::wrappers::ReceiverStream::new(rx),
         )))
+    }
+
+    type ScoreStreamStream = super::stream::UpdateStream;
+
+    async fn score_stream(
+        &self,
+        req: Request<Streaming<pb::ScoreStreamRequest>>,
+    ) -> Result<Response<Self::ScoreStreamStream>, Status> {
+        Ok(Response::new(super::stream::score_stream(req.into_inner())))
     }
 
     async fn render_spectrum(

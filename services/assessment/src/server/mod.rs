@@ -17,6 +17,7 @@ pub mod records_link;
 pub mod records_rows;
 pub mod render;
 pub mod stats;
+pub mod stream;
 pub mod trial;
 
 pub use assess::Service;

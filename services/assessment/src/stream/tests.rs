@@ -138,7 +138,7 @@ fn long_streams_do_not_drift() {
     let mut fx = tones(fs, n, &[(2.0, 1.0, 0.2), (1.0, 3.0, 0.1)], 500.0, 6);
     let fy = tones(fs, n, &[(1.0, 1.0, 0.4)], -50.0, 7);
     for v in fx.iter_mut().take(20_000) {
-        *v = 1e4 * *v;
+        *v *= 1e4;
     }
     let valid = vec![true; n];
     let mut e = Estimator::new(cfg(fs, 2000, 50, 1.0)).unwrap();
