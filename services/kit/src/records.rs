@@ -99,6 +99,45 @@ impl Records {
         /// Stored scores of a trial or a session.
         list_scores(rpb::ListScoresRequest) -> rpb::ListScoresResponse
     );
+    unary!(
+        /// Stores a calibration of one arm in a session (idempotent by its id).
+        record_calibration(rpb::Calibration) -> rpb::Calibration
+    );
+    unary!(
+        /// A participant's or a session's calibrations, oldest first.
+        list_calibrations(rpb::ListCalibrationsRequest) -> rpb::ListCalibrationsResponse
+    );
+    unary!(
+        /// Erases every record of one participant (admin only); the rows removed per table.
+        erase_participant(rpb::EraseParticipantRequest) -> rpb::ErasureReport
+    );
+    unary!(
+        /// The audit log, newest first (admin only).
+        list_audit(rpb::ListAuditRequest) -> rpb::ListAuditResponse
+    );
+
+    /// The CSV export of a session's or a participant's trials or scores, gathered whole
+    /// (header row first). A failure mid-stream is returned as the error, never a partial text.
+    pub async fn export_csv(
+        &self,
+        caller: &Caller,
+        deadline: Option<Instant>,
+        msg: rpb::ExportCsvRequest,
+    ) -> Result<Vec<u8>, Error> {
+        let named = |s: tonic::Status| Error::from_status("records", &s);
+        let mut stream = self
+            .inner
+            .clone()
+            .export_csv(request(caller, deadline, msg))
+            .await
+            .map_err(named)?
+            .into_inner();
+        let mut csv = Vec::new();
+        while let Some(chunk) = stream.message().await.map_err(named)? {
+            csv.extend_from_slice(&chunk.data);
+        }
+        Ok(csv)
+    }
 
     /// A session's trials (without samples), in ordinal order, each with its stored scores.
     pub async fn session_scores(

@@ -5,12 +5,15 @@
 //! - [`store`]: the [`Store`]: transactional, idempotent writes (client-chosen ids), each with
 //!   its audit row; durable on power loss (WAL + `synchronous=FULL`); one module per entity;
 //! - [`validate`]: record checks, run before anything is written;
+//! - [`view`]: what each role sees (researchers: pseudonymous views);
+//! - [`cli`]: `dyad records export|erase`, on the database file directly;
 //! - [`server`]: the gRPC service (role checks, proto <-> domain through `convert`) and
 //!   [`serve`].
 //!
 //! Participant data is health data: participants are known by pseudonymous codes only, and
 //! logs and the audit log carry ids, never codes or details.
 
+pub mod cli;
 mod convert;
 mod digest;
 pub mod model;
