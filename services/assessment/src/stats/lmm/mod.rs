@@ -379,3 +379,146 @@ pub fn lmm_json(fit: &LmmFit) -> Value {
         "residual": { "variance": num(fit.sigma * fit.sigma), "sd": num(fit.sigma) },
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::stats::table::parse_csv;
+
+    /// Four subjects by two arms by three trials, with subject and arm effects.
+    fn csv(extra: &str) -> Csv {
+        let mut s = String::from("Subject,Arm,Site,E\n");
+        for (i, subj) in ["a", "b", "c", "d"].iter().enumerate() {
+            for (j, arm) in ["np", "p"].iter().enumerate() {
+                for t in 0..3 {
+                    let e =
+                        1.0 + 0.3 * i as f64 - 0.4 * j as f64 + 0.05 * ((i + 2 * t + j) % 3) as f64;
+                    s.push_str(&format!("{subj},{arm},x,{e}\n"));
+                }
+            }
+        }
+        s.push_str(extra);
+        parse_csv(&s).unwrap()
+    }
+
+    fn err(formula: &str) -> String {
+        fit_csv(&csv(""), formula, LmmOptions::default())
+            .unwrap_err()
+            .to_string()
+    }
+
+    #[test]
+    fn fits_a_small_model() {
+        let fit = fit_csv(&csv(""), "E ~ Arm + (1 | Subject)", LmmOptions::default()).unwrap();
+        assert_eq!(fit.nobs, 24);
+        assert_eq!(fit.fixed[1].term, "Arm1");
+        // Arm1 is +1 at "np": half the np - p difference of 0.4.
+        assert!((fit.fixed[1].estimate - 0.2).abs() < 0.02, "{fit:?}");
+        assert!(fit.converged && !fit.singular);
+        let v = lmm_json(&fit);
+        assert_eq!(v["wald_type2"][0]["term"], "Arm");
+        assert!(v["reml"].as_f64().is_some());
+    }
+
+    #[test]
+    fn refuses_an_unknown_column() {
+        let e = err("E ~ Loading + (1 | Subject)");
+        assert!(e.contains("column \"Loading\": unknown column"), "{e}");
+        let e = err("EResonance ~ Arm + (1 | Subject)");
+        assert!(e.contains("column \"EResonance\""), "{e}");
+    }
+
+    #[test]
+    fn refuses_a_random_term_the_data_cannot_carry() {
+        // Three subjects with two rows each: (1 + Arm | Subject) has 3 x 2 random effects.
+        let small =
+            parse_csv("Subject,Arm,E\na,x,1\na,y,2\nb,x,1.5\nb,y,2.5\nc,x,1.1\nc,y,2.9\n").unwrap();
+        let e = fit_csv(&small, "E ~ 1 + (1 + Arm | Subject)", LmmOptions::default())
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("formula = (1 + Arm | Subject)"), "{e}");
+        assert!(
+            e.contains("6 parameters, not fewer than the 6 observations"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn refuses_a_grouping_factor_with_one_level() {
+        let e = err("E ~ Arm + (1 | Site)");
+        assert!(
+            e.contains("the grouping factor \"Site\" has 1 level"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn refuses_nan_values() {
+        for bad in ["NaN", "nan", "inf", "NA"] {
+            let c = format!("Subject,Arm,E\na,x,1\nb,x,{bad}\n");
+            let e = fit_csv(
+                &parse_csv(&c).unwrap(),
+                "E ~ Arm + (1 | Subject)",
+                LmmOptions::default(),
+            )
+            .unwrap_err()
+            .to_string();
+            assert!(
+                e.contains("csv line 3, column \"E\"") && e.contains("finite"),
+                "{bad}: {e}"
+            );
+        }
+        // The same through the factors directly (the gRPC path checks here too).
+        let f = parse("E ~ 1 + (1 | g)").unwrap();
+        let g = factor("g", vec!["a".into(), "b".into(), "a".into(), "b".into()]);
+        let e = fit_factors(
+            &f,
+            "E ~ 1 + (1 | g)",
+            vec![g],
+            vec![1.0, f64::NAN, 2.0, 3.0],
+            LmmOptions::default(),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.starts_with("E[1] = NaN"), "{e}");
+    }
+
+    #[test]
+    fn refuses_a_design_with_an_empty_cell() {
+        // Arm x Site where Site has a second level only at one arm: the interaction column
+        // is aliased.
+        let c = csv("a,np,y,1.2\nb,np,y,1.4\n");
+        let e = fit_csv(&c, "E ~ Arm*Site + (1 | Subject)", LmmOptions::default())
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("rank deficient") && e.contains("Arm1:Site1"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn a_singular_fit_is_reported_not_refused() {
+        // No subject effect at all: the subject variance goes to its bound.
+        let mut s = String::from("Subject,Arm,E\n");
+        for subj in ["a", "b", "c", "d", "e"] {
+            for (j, arm) in ["np", "p"].iter().enumerate() {
+                for t in 0..4 {
+                    s.push_str(&format!(
+                        "{subj},{arm},{}\n",
+                        j as f64 + [0.1, -0.1, 0.05, -0.05][t]
+                    ));
+                }
+            }
+        }
+        let fit = fit_csv(
+            &parse_csv(&s).unwrap(),
+            "E ~ Arm + (1 | Subject)",
+            LmmOptions::default(),
+        )
+        .unwrap();
+        assert!(fit.singular, "{fit:?}");
+        assert!(fit.theta[0] < SINGULAR_TOL);
+        assert!(fit.wald[0].chisq > 100.0);
+    }
+}
