@@ -23,6 +23,13 @@ pub enum TokenCommand {
         #[arg(long)]
         name: Option<String>,
     },
+    /// Make the data directory ready for services in separate processes or containers: the
+    /// shared service token (`service.token`) and a first admin token (`local-admin.token`),
+    /// each created only when missing. Prints the admin token's path.
+    Init {
+        #[arg(long, env = "DYAD_DATA_DIR", default_value = "dyad-data")]
+        data_dir: PathBuf,
+    },
     /// List the tokens (id, role, label, created), never the tokens themselves.
     List {
         #[arg(long, env = "DYAD_DATA_DIR", default_value = "dyad-data")]
@@ -63,6 +70,12 @@ pub fn run(cmd: &TokenCommand) -> anyhow::Result<()> {
                 role.as_str(),
                 data_dir.join(dyad_kit::tokens::TOKENS_FILE).display()
             );
+            Ok(())
+        }
+        TokenCommand::Init { data_dir } => {
+            dyad_kit::tokens::init_service_token(data_dir)?;
+            let (path, _) = crate::platform::local_token(data_dir)?;
+            println!("{}", path.display());
             Ok(())
         }
         TokenCommand::List { data_dir } => {
