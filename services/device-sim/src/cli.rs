@@ -9,7 +9,21 @@
 //!
 //! `--arm left|right` is an able-bodied participant's arm; `paretic|nonparetic` a stroke
 //! survivor's (simulated with the paretic side on the left; the model is mirror-symmetric).
-//! `--seed` seeds both the person's traits and the trial.
+//! `--seed` seeds both the person's traits and the trial. `--population FILE.toml` draws the
+//! person from a population fitted with `dyad simulate fit` instead of the shipped default;
+//! its id is recorded in the recording's provenance (`config_json`).
+//!
+//! ```text
+//! dyad simulate fit --data DIR --output PARAMS.toml [--seed N] [--evaluations N]
+//!   [--trials N] [--from PARAMS.toml] [--report REPORT.json] [--leave-one-out]
+//! dyad simulate compare --data DIR [--population PARAMS.toml] [--seed N] [--trials N]
+//!   --output REPORT.json
+//! ```
+//!
+//! `fit` estimates a population from the lab's recorded ball-in-bowl metrics (the
+//! `dynamictasks` data directory: see `crate::fit`), deterministic given `--seed`;
+//! `compare` simulates the data's design on fresh seeds and writes the comparison as JSON
+//! (what `scripts/reference/sim_fidelity.py` plots).
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -19,6 +33,8 @@ use anyhow::Context;
 use dyad_proto::study::MAX_UE_FMA;
 
 use crate::domain::{ArmRole, BallMotion, Group, Side, TaskKind};
+use crate::fit::{self, FitOptions, data::LabData};
+use crate::human::Population;
 use crate::trial::{Conditions, ParticipantSpec, Recording, TrialSpec, run_trial};
 
 // The flags' values are the shared display names (`dyad_proto::names`), through the domain
@@ -72,12 +88,15 @@ impl clap::ValueEnum for ArmArg {
     }
 }
 
-/// Simulate one trial and write it as CSV.
+/// Simulate one trial and write it as CSV, or fit or check a population (subcommands).
 #[derive(Debug, Clone, clap::Args)]
+#[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
 pub struct SimulateArgs {
+    #[command(subcommand)]
+    pub command: Option<PopulationCommand>,
     /// The task.
-    #[arg(long, value_enum)]
-    pub task: TaskKind,
+    #[arg(long, value_enum, required = true)]
+    pub task: Option<TaskKind>,
     /// Ball-in-bowl resonance in Hz, in (0, 4].
     #[arg(long, default_value_t = 1.0)]
     pub resonance: f64,
@@ -88,31 +107,103 @@ pub struct SimulateArgs {
     #[arg(long, value_enum, default_value_t = BallMotion::Moving)]
     pub ball: BallMotion,
     /// Participant group.
-    #[arg(long, value_enum)]
-    pub group: Group,
+    #[arg(long, value_enum, required = true)]
+    pub group: Option<Group>,
     /// UE-FMA 0-66 (required for stroke).
     #[arg(long)]
     pub fma: Option<u32>,
     /// The arm: left|right (able-bodied) or paretic|nonparetic (stroke).
-    #[arg(long, value_enum)]
-    pub arm: ArmArg,
+    #[arg(long, value_enum, required = true)]
+    pub arm: Option<ArmArg>,
     /// Shoulder-abduction loading as a fraction of the maximum (the studies: 0 or 0.35).
     #[arg(long, default_value_t = 0.0)]
     pub loading: f64,
     /// Seed of the person and the trial.
+    #[arg(long, required = true)]
+    pub seed: Option<u64>,
+    /// A population file (`dyad simulate fit`); the shipped default when not given.
     #[arg(long)]
-    pub seed: u64,
+    pub population: Option<PathBuf>,
     /// Where to write the CSV.
+    #[arg(long, required = true)]
+    pub output: Option<PathBuf>,
+}
+
+/// `dyad simulate fit` and `dyad simulate compare`.
+#[derive(Debug, Clone, clap::Subcommand)]
+pub enum PopulationCommand {
+    /// Fit a population to the lab's recorded ball-in-bowl data.
+    Fit(FitArgs),
+    /// Simulate the data's design with a population on fresh seeds and compare.
+    Compare(CompareArgs),
+}
+
+/// `dyad simulate fit`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct FitArgs {
+    /// The data directory (stroke-energy-at-resonance.csv, stroke-spectra.csv,
+    /// able-bodied-energy.csv).
+    #[arg(long)]
+    pub data: PathBuf,
+    /// Where to write the fitted population (TOML).
+    #[arg(long)]
+    pub output: PathBuf,
+    /// Seed of the simulated people and trials (common to every candidate).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Objective evaluations.
+    #[arg(long, default_value_t = 150)]
+    pub evaluations: usize,
+    /// Simulated trials per person and condition while fitting.
+    #[arg(long, default_value_t = 3)]
+    pub trials: usize,
+    /// Start from this population (default: the hand-tuned constants).
+    #[arg(long)]
+    pub from: Option<PathBuf>,
+    /// Name of the fitted population.
+    #[arg(long, default_value = "dynamictasks-fit")]
+    pub name: String,
+    /// Also write the fit's comparison (and, with --leave-one-out, the folds) as JSON.
+    #[arg(long)]
+    pub report: Option<PathBuf>,
+    /// Also cross-validate: fit without each stroke survivor, predict them (slow).
+    #[arg(long)]
+    pub leave_one_out: bool,
+    /// Evaluations per leave-one-out fold (each starts from the full fit).
+    #[arg(long, default_value_t = 40)]
+    pub fold_evaluations: usize,
+}
+
+/// `dyad simulate compare`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct CompareArgs {
+    /// The data directory.
+    #[arg(long)]
+    pub data: PathBuf,
+    /// The population (default: the shipped one).
+    #[arg(long)]
+    pub population: Option<PathBuf>,
+    /// Seed of the simulated people and trials (use one the fit did not).
+    #[arg(long, default_value_t = 1001)]
+    pub seed: u64,
+    /// Simulated trials per person and condition (the lab recorded 9).
+    #[arg(long, default_value_t = 9)]
+    pub trials: usize,
+    /// Where to write the comparison (JSON).
     #[arg(long)]
     pub output: PathBuf,
 }
 
 /// The trial `args` describe, validated.
 pub fn spec_from_args(args: &SimulateArgs) -> anyhow::Result<TrialSpec> {
-    let group = args.group;
+    let need = |flag: &str| anyhow::anyhow!("{flag}: required");
+    let group = args.group.ok_or_else(|| need("--group"))?;
+    let arm = args.arm.ok_or_else(|| need("--arm"))?;
+    let seed = args.seed.ok_or_else(|| need("--seed"))?;
+    let task = args.task.ok_or_else(|| need("--task"))?;
     // A stroke survivor is simulated with the paretic side on the left (the model is
     // mirror-symmetric).
-    let (arm_role, side) = match (group, args.arm) {
+    let (arm_role, side) = match (group, arm) {
         (Group::AbleBodied, ArmArg::Side(side)) => (ArmRole::Unaffected, side),
         (Group::Stroke, ArmArg::Role(ArmRole::Paretic)) => (ArmRole::Paretic, Side::Left),
         (Group::Stroke, ArmArg::Role(ArmRole::Nonparetic)) => (ArmRole::Nonparetic, Side::Right),
@@ -130,8 +221,7 @@ pub fn spec_from_args(args: &SimulateArgs) -> anyhow::Result<TrialSpec> {
         (_, Some(f)) => f,
         (Group::AbleBodied, None) => MAX_UE_FMA,
     };
-    let task = args.task;
-    let spec = TrialSpec::new(
+    let mut spec = TrialSpec::new(
         Conditions {
             task,
             resonance_hz: if task == TaskKind::BallInBowl {
@@ -149,10 +239,14 @@ pub fn spec_from_args(args: &SimulateArgs) -> anyhow::Result<TrialSpec> {
         ParticipantSpec {
             group,
             ue_fma,
-            seed: args.seed,
-            person_seed: Some(args.seed),
+            seed,
+            person_seed: Some(seed),
         },
     );
+    if let Some(path) = &args.population {
+        spec.population =
+            Population::load(path).map_err(|e| anyhow::anyhow!("--population {e}"))?;
+    }
     // Name the flag as well as the request field.
     spec.validated().map_err(|e| {
         let msg = e.to_string();
@@ -189,23 +283,166 @@ pub fn write_csv(rec: &Recording, out: &mut impl Write) -> std::io::Result<()> {
     Ok(())
 }
 
-/// Runs `dyad simulate`.
+/// Runs `dyad simulate` (one trial, or the `fit` and `compare` subcommands).
 pub fn simulate(args: &SimulateArgs) -> anyhow::Result<()> {
+    match &args.command {
+        Some(PopulationCommand::Fit(f)) => return fit_command(f),
+        Some(PopulationCommand::Compare(c)) => return compare_command(c),
+        None => {}
+    }
     let spec = spec_from_args(args)?;
+    let output = args
+        .output
+        .as_ref()
+        .ok_or_else(|| anyhow::anyhow!("--output: required"))?;
     let rec = run_trial(&spec).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let file = std::fs::File::create(&args.output)
-        .with_context(|| format!("--output {}: cannot create", args.output.display()))?;
-    let mut w = std::io::BufWriter::new(file);
-    write_csv(&rec, &mut w)
-        .with_context(|| format!("--output {}: write failed", args.output.display()))?;
-    w.flush()
-        .with_context(|| format!("--output {}: write failed", args.output.display()))?;
+    write_file(output, |w| write_csv(&rec, w))?;
     tracing::info!(
         task = spec.conditions.task.name(),
         samples = rec.len(),
         score = rec.summary.score,
-        output = %args.output.display(),
+        population = spec.population.id(),
+        output = %output.display(),
         "recording written"
+    );
+    Ok(())
+}
+
+/// Writes a whole file through `body` (a failure names the path).
+fn write_file(
+    path: &std::path::Path,
+    body: impl FnOnce(&mut std::io::BufWriter<std::fs::File>) -> std::io::Result<()>,
+) -> anyhow::Result<()> {
+    let file = std::fs::File::create(path)
+        .with_context(|| format!("--output {}: cannot create", path.display()))?;
+    let mut w = std::io::BufWriter::new(file);
+    body(&mut w).with_context(|| format!("--output {}: write failed", path.display()))?;
+    w.flush()
+        .with_context(|| format!("--output {}: write failed", path.display()))
+}
+
+fn load_data(dir: &std::path::Path) -> anyhow::Result<LabData> {
+    LabData::load(dir).map_err(|e| anyhow::anyhow!("--data {}: {e}", dir.display()))
+}
+
+fn load_population(path: Option<&std::path::Path>, flag: &str) -> anyhow::Result<Population> {
+    match path {
+        Some(p) => Population::load(p).map_err(|e| anyhow::anyhow!("{flag} {e}")),
+        None => Ok(Population::default()),
+    }
+}
+
+/// `dyad simulate fit`.
+pub fn fit_command(a: &FitArgs) -> anyhow::Result<()> {
+    let data = load_data(&a.data)?;
+    let start = match &a.from {
+        Some(p) => load_population(Some(p), "--from")?,
+        None => Population::thesis_tuned(),
+    };
+    let options = FitOptions {
+        seed: a.seed,
+        max_evaluations: a.evaluations,
+        stroke_trials: a.trials,
+        ..FitOptions::default()
+    };
+    let started = std::time::Instant::now();
+    let mut result = fit::fit(&data, &start, &options, &mut |i, loss| {
+        tracing::info!(evaluation = i, loss, "fit");
+    })
+    .map_err(|e| anyhow::anyhow!("{e}"))?;
+    result.population.name = a.name.clone();
+    result.population.source = format!(
+        "dyad simulate fit --data {} --seed {} --evaluations {} --trials {} (loss {:.4} from          {:.4}, {} evaluations, {:.0} s)",
+        a.data.display(),
+        a.seed,
+        a.evaluations,
+        a.trials,
+        result.loss,
+        result.start_loss,
+        result.evaluations,
+        started.elapsed().as_secs_f64()
+    );
+    let text = result.population.to_toml();
+    write_file(&a.output, |w| w.write_all(text.as_bytes()))?;
+    println!(
+        "population {} written to {} (loss {:.4}, start {:.4})",
+        result.population.id(),
+        a.output.display(),
+        result.loss,
+        result.start_loss
+    );
+    if let Some(report) = &a.report {
+        let check = FitOptions {
+            seed: a.seed.wrapping_add(1000),
+            stroke_trials: 9,
+            ..options.clone()
+        };
+        let comparison = fit::compare(&data, &result.population, &check);
+        let folds = if a.leave_one_out {
+            let fold = FitOptions {
+                max_evaluations: a.fold_evaluations,
+                ..options.clone()
+            };
+            Some(
+                fit::leave_one_out(&data, &result.population, &fold, &check, &mut |s, i, l| {
+                    tracing::info!(left_out = s, evaluation = i, loss = l, "fold");
+                })
+                .map_err(|e| anyhow::anyhow!("{e}"))?,
+            )
+        } else {
+            None
+        };
+        let json = serde_json::json!({
+            "population": result.population.id(),
+            "options": options,
+            "loss": result.loss,
+            "start_loss": result.start_loss,
+            "comparison": comparison,
+            "leave_one_out": folds,
+        });
+        let text = serde_json::to_string_pretty(&json)?;
+        write_file(report, |w| w.write_all(text.as_bytes()))?;
+    }
+    Ok(())
+}
+
+/// `dyad simulate compare`.
+pub fn compare_command(a: &CompareArgs) -> anyhow::Result<()> {
+    let data = load_data(&a.data)?;
+    let population = load_population(a.population.as_deref(), "--population")?;
+    if a.trials == 0 {
+        anyhow::bail!("--trials: must be at least 1");
+    }
+    let options = FitOptions {
+        seed: a.seed,
+        stroke_trials: a.trials,
+        able_trials: a.trials,
+        ..FitOptions::default()
+    };
+    let c = fit::compare(&data, &population, &options);
+    let json = serde_json::json!({
+        "population": population.id(),
+        "params": population.params,
+        "seed": a.seed,
+        "trials_per_condition": a.trials,
+        "worst_median_error": c.worst_median_error(),
+        "medians_within_0_04": c.medians_within(0.04),
+        "worst_spectrum_error": c.worst_spectrum_error(),
+        "peaks_off_by_more_than_a_bin": c.peaks_off_by_more_than_a_bin(),
+        "worst_able_ratio_error": c.worst_able_ratio_error(),
+        "comparison": c,
+    });
+    let text = serde_json::to_string_pretty(&json)?;
+    write_file(&a.output, |w| w.write_all(text.as_bytes()))?;
+    println!(
+        "{}: {}/{} group medians within 0.04 (worst {:.3}), worst spectrum error {:.1} %,          {} peaks off by more than a bin, worst able-bodied ratio error {:.1} %",
+        population.id(),
+        c.medians_within(0.04),
+        c.groups.len(),
+        c.worst_median_error(),
+        100.0 * c.worst_spectrum_error(),
+        c.peaks_off_by_more_than_a_bin(),
+        100.0 * c.worst_able_ratio_error()
     );
     Ok(())
 }

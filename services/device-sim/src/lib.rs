@@ -26,6 +26,7 @@ pub mod channels;
 pub mod cli;
 pub mod cohort;
 pub mod domain;
+pub mod fit;
 pub mod human;
 pub mod nail_and_hammer;
 pub mod object_hit;

@@ -34,6 +34,7 @@
 //! [`PersonTraits::drawn`], seeded per person.
 
 mod params;
+pub mod population;
 mod senses;
 
 use crate::ball_in_bowl::{BallView, GRAVITY_M_PER_S2, nearest};
@@ -46,6 +47,7 @@ use crate::robot::{X, Y, Z};
 use senses::{DelayLine, Motor, Percept, wrap};
 
 pub use params::{ArmParams, PersonTraits, Profile, soft_cap};
+pub use population::{MODEL_VERSION, Population, PopulationParams};
 
 /// Ball-in-bowl behaviour state.
 #[derive(Debug, Clone, Default)]
@@ -247,7 +249,9 @@ impl SimulatedParticipant {
                 self.ball.psi[axis] = phase_now;
             }
             let err = wrap(phase_now - self.ball.psi[axis]);
-            let rate = soft_cap(w0 + p.lock_gain_per_s * err, cap);
+            // The oscillator's own rate sits `tempo_bias` below resonance; the lock pulls it
+            // up, and phase noise makes it slip more often backwards than forwards.
+            let rate = soft_cap(w0 * (1.0 - p.tempo_bias) + p.lock_gain_per_s * err, cap);
             self.ball.psi[axis] += rate * dt + (2.0 * diffusion * dt).sqrt() * self.rng.normal();
             let u = -k * h * w0 * amplitude * self.ball.psi[axis].sin();
             f[axis] = p.inertia_estimate_kg * u - p.hold_damping_n_s_per_m * vel[axis];
@@ -415,7 +419,7 @@ impl Participant for SimulatedParticipant {
 
     fn describe(&self) -> serde_json::Value {
         serde_json::json!({
-            "model": "human_operator_v2",
+            "model": MODEL_VERSION,
             "seed": self.seed,
             "physics_rate_hz": self.physics_rate_hz,
             "control_rate_hz": self.physics_rate_hz / self.control_every as f64,

@@ -5,6 +5,7 @@ use dyad_proto::study::MAX_UE_FMA;
 use serde::Serialize;
 
 use crate::domain::{ArmRole, Group};
+use crate::human::population::{Population, PopulationParams};
 use crate::rng::{Rng, Stream};
 
 /// Soft rate limit of the rhythm generator: `d / (1 + (d / cap)^4)^(1/4)` (rad/s or Hz alike).
@@ -87,11 +88,13 @@ pub struct Profile {
 pub struct ArmParams {
     /// The person's traits the parameters were derived from.
     pub traits: PersonTraits,
-    /// 0 (none) to 1: `1 - UE-FMA / 66` for a paretic arm, 0 otherwise.
+    /// 0 (none) to 1: `1 - UE-FMA / 66` for a paretic arm, the population's
+    /// `nonparetic_share` of it for the nonparetic arm, 0 for able-bodied people.
     pub impairment: f64,
     /// Rate limit of the rhythm generator, Hz (see the module docs): the open-loop ceiling,
-    /// lowered by `1 - 1.2 impairment^1.5` (mild stroke, impairment < 0.32, loses under
-    /// 22 %) and by `1 - loading (0.05 + 1.4 impairment)`, and never below 1.15 Hz.
+    /// lowered by `1 - cap_loss impairment^exponent` and by
+    /// `1 - loading (load_base + load_impaired impairment)`, never below the population's
+    /// minimum (the hand-tuned population: 1.2, 1.5, 0.05, 1.4 and 1.15 Hz).
     pub rhythm_cap_hz: f64,
     /// First-order low-pass of the motor output, Hz: 1.5 times the rhythm cap, so it shapes
     /// but does not set the bandwidth.
@@ -104,6 +107,9 @@ pub struct ArmParams {
     pub haptic_bandwidth_hz: f64,
     /// Fraction of the feedback delay the internal model predicts away.
     pub prediction_fraction: f64,
+    /// How far the settling oscillator's own rate sits below the bowl's resonance, as a
+    /// fraction of it (see `PopulationParams::tempo_bias`).
+    pub tempo_bias: f64,
     /// Phase diffusion of the rhythm generator with visual timing, rad^2/s per Hz of the
     /// rhythm: timing variability grows with the pace (a constant phase error per cycle).
     pub phase_diffusion_visual: f64,
@@ -129,7 +135,8 @@ pub struct ArmParams {
     pub lift_height_m: f64,
     pub lift_stiffness_n_per_m: f64,
     pub lift_damping_n_s_per_m: f64,
-    /// Largest planar force, N (thesis ch. 2: forces rarely exceed 10 N); `1 - 0.4 impairment`.
+    /// Largest planar force, N (thesis ch. 2: forces rarely exceed 10 N), less the
+    /// population's `planar_force_loss` times impairment.
     pub max_planar_force_n: f64,
     /// Maximum shoulder abduction force, N (what calibration measures); `1 - 0.5 impairment`.
     pub max_abduction_force_n: f64,
@@ -147,62 +154,59 @@ pub struct ArmParams {
 }
 
 impl ArmParams {
-    /// How much of the rhythm cap stroke takes, times `impairment^1.5` (mild stroke is nearly
-    /// unaffected, thesis §3.5.2). Calibrated with `examples/calibrate.rs` so the
-    /// moderate-severe median percent loss is near the thesis's 0 / 10 / 40 % at 1 / 1.5 /
-    /// 2.5 Hz (§3.5.3).
-    const CAP_LOSS_AT_FULL_IMPAIRMENT: f64 = 1.2;
-    /// Loading's cost to the cap: `loading (LOAD_BASE + LOAD_IMPAIRED impairment)`. Large for
-    /// impaired arms: at 1.5 Hz the loaded paretic peak shows "a secondary peak below
-    /// resonance" (thesis Fig. 3.11), which is where most of the 1.5 Hz loss comes from.
-    const LOAD_BASE: f64 = 0.05;
-    const LOAD_IMPAIRED: f64 = 1.4;
-    /// No arm's cap falls below this: thesis §3.5.4, "at 1 Hz all stroke survivors are able
-    /// to complete the task".
-    const MIN_RHYTHM_CAP_HZ: f64 = 1.15;
-
-    /// The parameters of an arm with `profile`.
+    /// The parameters of an arm with `profile` in the default population.
     pub fn derive(profile: &Profile) -> Self {
+        Self::derive_with(profile, &Population::default().params)
+    }
+
+    /// The parameters of an arm with `profile` in a population with `pop` (every scaling is
+    /// documented on [`PopulationParams`]'s fields).
+    pub fn derive_with(profile: &Profile, pop: &PopulationParams) -> Self {
         let t = profile.traits;
+        let stroke = 1.0 - f64::from(profile.ue_fma.min(MAX_UE_FMA)) / f64::from(MAX_UE_FMA);
         let impairment = match (profile.group, profile.arm_role) {
-            (Group::Stroke, ArmRole::Paretic) => {
-                1.0 - f64::from(profile.ue_fma.min(MAX_UE_FMA)) / f64::from(MAX_UE_FMA)
-            }
+            (Group::Stroke, ArmRole::Paretic) => stroke,
+            (Group::Stroke, ArmRole::Nonparetic) => pop.nonparetic_share * stroke,
             _ => 0.0,
         };
         let loading = profile.loading_fraction.clamp(0.0, 1.0);
+        // Mild stroke (impairment < 0.32) is nearly unaffected for exponents above 1 (thesis
+        // §3.5.2); loading costs impaired arms the most (thesis Fig. 3.11: "a secondary peak
+        // below resonance" under loading at 1.5 Hz).
         let rhythm_cap_hz = (t.open_loop_ceiling_hz
-            * (1.0 - Self::CAP_LOSS_AT_FULL_IMPAIRMENT * impairment.powf(1.5))
-            * (1.0 - loading * (Self::LOAD_BASE + Self::LOAD_IMPAIRED * impairment)))
-            .max(Self::MIN_RHYTHM_CAP_HZ);
+            * (1.0 - pop.cap_loss_at_full_impairment * impairment.powf(pop.cap_loss_exponent))
+            * (1.0 - loading * (pop.load_base + pop.load_impaired * impairment)))
+            .max(pop.min_rhythm_cap_hz);
         ArmParams {
             traits: t,
             impairment,
             rhythm_cap_hz,
             motor_cutoff_hz: 1.5 * rhythm_cap_hz,
-            visual_delay_s: 0.2 * t.delay_scale,
-            haptic_delay_s: 0.1 * t.delay_scale,
-            haptic_bandwidth_hz: 2.0,
-            prediction_fraction: 0.8,
-            phase_diffusion_visual: 8.0 * t.timing_noise_scale,
-            phase_diffusion_haptic: 0.8 * t.timing_noise_scale,
-            lock_gain_per_s: std::f64::consts::TAU * 1.5,
-            ball_damping_per_cycle: 0.2,
-            settle_dwell_cycles: 0.6,
+            visual_delay_s: pop.visual_delay_s * t.delay_scale,
+            haptic_delay_s: pop.haptic_delay_s * t.delay_scale,
+            haptic_bandwidth_hz: pop.haptic_bandwidth_hz,
+            prediction_fraction: pop.prediction_fraction,
+            tempo_bias: pop.tempo_bias,
+            phase_diffusion_visual: pop.phase_diffusion_visual * t.timing_noise_scale,
+            phase_diffusion_haptic: pop.phase_diffusion_haptic * t.timing_noise_scale,
+            lock_gain_per_s: std::f64::consts::TAU * pop.lock_gain_hz,
+            ball_damping_per_cycle: pop.ball_damping_per_cycle,
+            settle_dwell_cycles: pop.settle_dwell_cycles,
             inertia_estimate_kg: 4.0,
             hold_damping_n_s_per_m: 15.0,
-            reach_frequency_hz: 1.0 * (1.0 - 0.3 * impairment),
+            reach_frequency_hz: pop.reach_frequency_hz * (1.0 - pop.reach_slowing * impairment),
             reach_damping_ratio: 1.0,
             lift_height_m: 0.05,
             lift_stiffness_n_per_m: 300.0,
             lift_damping_n_s_per_m: 50.0,
-            max_planar_force_n: 10.0 * (1.0 - 0.4 * impairment),
+            max_planar_force_n: pop.max_planar_force_n * (1.0 - pop.planar_force_loss * impairment),
             max_abduction_force_n: t.max_abduction_force_n * (1.0 - 0.5 * impairment),
             arm_weight_n: t.arm_weight_n,
             reach_radius_m: t.reach_radius_m * (1.0 - 0.5 * impairment),
             hammer_rhythm_hz: t.hammer_rhythm_hz,
-            noise_floor_n: 0.1,
-            noise_signal_fraction: 0.05 * (1.0 + impairment),
+            noise_floor_n: pop.noise_floor_n,
+            noise_signal_fraction: pop.noise_signal_fraction
+                * (1.0 + pop.noise_impairment_gain * impairment),
         }
     }
 }
@@ -221,13 +225,33 @@ mod tests {
         }
     }
 
+    /// The hand-tuned population, whose constants these tests were written for.
+    fn tuned(p: &Profile) -> ArmParams {
+        ArmParams::derive_with(p, &PopulationParams::thesis_tuned())
+    }
+
+    #[test]
+    fn the_nonparetic_arm_shares_the_populations_fraction_of_the_impairment() {
+        let mut pop = PopulationParams::thesis_tuned();
+        pop.nonparetic_share = 0.25;
+        let np =
+            ArmParams::derive_with(&profile(Group::Stroke, 33, ArmRole::Nonparetic, 0.0), &pop);
+        assert!((np.impairment - 0.125).abs() < 1e-12);
+        let able = ArmParams::derive_with(
+            &profile(Group::AbleBodied, 33, ArmRole::Unaffected, 0.0),
+            &pop,
+        );
+        assert_eq!(able.impairment, 0.0);
+        assert!(np.rhythm_cap_hz < able.rhythm_cap_hz);
+    }
+
     #[test]
     fn paretic_arm_is_slower_and_weaker_with_severity_and_loading() {
-        let able = ArmParams::derive(&profile(Group::AbleBodied, 0, ArmRole::Unaffected, 0.0));
-        let nonparetic = ArmParams::derive(&profile(Group::Stroke, 20, ArmRole::Nonparetic, 0.0));
-        let mild = ArmParams::derive(&profile(Group::Stroke, 60, ArmRole::Paretic, 0.0));
-        let severe = ArmParams::derive(&profile(Group::Stroke, 20, ArmRole::Paretic, 0.0));
-        let severe_loaded = ArmParams::derive(&profile(Group::Stroke, 20, ArmRole::Paretic, 0.35));
+        let able = tuned(&profile(Group::AbleBodied, 0, ArmRole::Unaffected, 0.0));
+        let nonparetic = tuned(&profile(Group::Stroke, 20, ArmRole::Nonparetic, 0.0));
+        let mild = tuned(&profile(Group::Stroke, 60, ArmRole::Paretic, 0.0));
+        let severe = tuned(&profile(Group::Stroke, 20, ArmRole::Paretic, 0.0));
+        let severe_loaded = tuned(&profile(Group::Stroke, 20, ArmRole::Paretic, 0.35));
         assert_eq!(able.rhythm_cap_hz, 4.0);
         assert_eq!(
             nonparetic, able,
@@ -237,7 +261,7 @@ mod tests {
         assert!(severe.rhythm_cap_hz < mild.rhythm_cap_hz);
         assert!(severe_loaded.rhythm_cap_hz < severe.rhythm_cap_hz);
         assert!(severe.max_planar_force_n < able.max_planar_force_n);
-        let able_fma = ArmParams::derive(&profile(Group::AbleBodied, 10, ArmRole::Unaffected, 0.0));
+        let able_fma = tuned(&profile(Group::AbleBodied, 10, ArmRole::Unaffected, 0.0));
         assert_eq!(
             able_fma, able,
             "UE-FMA is ignored for able-bodied participants"

@@ -11,7 +11,7 @@ use crate::domain::{
     ArmRole, BallMotion, DEFAULT_PHYSICS_RATE_HZ, Group, MAX_DURATION_S, MAX_PHYSICS_RATE_HZ, Side,
     TaskKind,
 };
-use crate::human::{ArmParams, PersonTraits, Profile};
+use crate::human::{ArmParams, PersonTraits, Population, Profile};
 use crate::workspace::Workspace;
 
 /// Maximum abduction force assumed when no calibration is given, N (the typical person).
@@ -64,6 +64,19 @@ pub struct TrialSpec {
     /// Physics integration rate in Hz: >= 1000 (SPEC §1), at most 20 000, and a whole
     /// multiple of the task's recording rate.
     pub physics_rate_hz: f64,
+    /// The population the simulated participant is drawn from (the shipped default unless
+    /// set); recorded in full, with its id, in `config_json`.
+    #[serde(serialize_with = "population_with_id")]
+    pub population: Population,
+}
+
+/// The population with its id beside its fields, for the recording's provenance.
+fn population_with_id<S: serde::Serializer>(p: &Population, s: S) -> Result<S::Ok, S::Error> {
+    serde::Serialize::serialize(
+        &serde_json::json!({ "id": p.id(), "model": p.model, "name": p.name,
+            "source": p.source, "params": p.params }),
+        s,
+    )
 }
 
 impl TrialSpec {
@@ -73,6 +86,7 @@ impl TrialSpec {
             conditions,
             participant,
             physics_rate_hz: DEFAULT_PHYSICS_RATE_HZ,
+            population: Population::default(),
         }
     }
 
@@ -198,12 +212,18 @@ impl TrialSpec {
     /// Parameters of the simulated participant's tested arm for this trial.
     pub fn participant_params(&self) -> ArmParams {
         let c = &self.conditions;
-        ArmParams::derive(&self.profile(c.arm_role, c.loading_fraction))
+        ArmParams::derive_with(
+            &self.profile(c.arm_role, c.loading_fraction),
+            &self.population.params,
+        )
     }
 
     /// Parameters of the other arm (object hit; it is not loaded).
     pub fn other_arm_params(&self) -> ArmParams {
-        ArmParams::derive(&self.profile(self.conditions.arm_role.other(), 0.0))
+        ArmParams::derive_with(
+            &self.profile(self.conditions.arm_role.other(), 0.0),
+            &self.population.params,
+        )
     }
 }
 

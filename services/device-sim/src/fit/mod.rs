@@ -1,0 +1,277 @@
+//! Fitting the simulated population to the lab's recorded people (`dyad simulate fit`).
+//!
+//! What is fitted: the population's parameters that mean something (timing, lag,
+//! bandwidth, noise, strength, and how each scales with UE-FMA, arm and loading; see
+//! [`FITTED`]), never one number per condition. The other parameters keep their values.
+//!
+//! How: [`simulate::Design`] runs the lab's conditions with simulated people who have the
+//! data's UE-FMA scores; [`stats::loss`] compares them with the recordings (group median and
+//! IQR of energy@resonance per severity x arm x loading x resonance over 0.04 and 0.08, mean
+//! normalized spectra per severity x arm x resonance over 10 % and their peak's position
+//! over one bin, the able-bodied haptic and still-ball ratios over 20 %, each squared and
+//! averaged per kind), and COBYLA (the `cobyla` crate: derivative-free, with bounds) searches
+//! the fitted parameters, mapped to [0, 1] between their bounds. Every candidate is run on
+//! the same simulated people and noise (common random numbers), so the search follows the
+//! parameters, not the luck of the draw; the whole fit is deterministic given its seed.
+
+pub mod data;
+pub mod simulate;
+pub mod stats;
+
+use serde::Serialize;
+
+use crate::human::{MODEL_VERSION, Population, PopulationParams};
+use data::{LabData, Subject};
+use simulate::Design;
+use stats::{Comparison, Observed};
+
+/// A fitted parameter: its name, how to read and write it, and its bounds.
+pub struct Fitted {
+    pub name: &'static str,
+    pub get: fn(&PopulationParams) -> f64,
+    pub set: fn(&mut PopulationParams, f64),
+    pub lo: f64,
+    pub hi: f64,
+}
+
+macro_rules! fitted {
+    ($field:ident, $lo:expr, $hi:expr) => {
+        Fitted {
+            name: stringify!($field),
+            get: |p| p.$field,
+            set: |p, v| p.$field = v,
+            lo: $lo,
+            hi: $hi,
+        }
+    };
+}
+
+/// The parameters the fit estimates, with bounds that keep them physiological.
+pub const FITTED: [Fitted; 14] = [
+    fitted!(visual_delay_s, 0.12, 0.35),
+    fitted!(prediction_fraction, 0.3, 1.0),
+    fitted!(tempo_bias, 0.0, 0.3),
+    fitted!(lock_gain_hz, 0.3, 3.0),
+    fitted!(phase_diffusion_visual, 1.0, 30.0),
+    fitted!(phase_diffusion_haptic, 0.1, 8.0),
+    fitted!(haptic_bandwidth_hz, 1.0, 3.5),
+    fitted!(cap_loss_at_full_impairment, 0.3, 1.5),
+    fitted!(cap_loss_exponent, 0.8, 3.0),
+    fitted!(load_impaired, 0.0, 2.0),
+    fitted!(nonparetic_share, 0.0, 0.6),
+    fitted!(ball_damping_per_cycle, 0.05, 0.6),
+    fitted!(reach_frequency_hz, 0.6, 1.8),
+    fitted!(noise_signal_fraction, 0.01, 0.2),
+];
+
+/// How a fit runs.
+#[derive(Debug, Clone, Serialize)]
+pub struct FitOptions {
+    /// Seeds the simulated people and trials of every candidate.
+    pub seed: u64,
+    /// Objective evaluations COBYLA may spend.
+    pub max_evaluations: usize,
+    /// Simulated trials per person and condition while fitting.
+    pub stroke_trials: usize,
+    /// Simulated able-bodied people and attempts per condition.
+    pub able_people: usize,
+    pub able_trials: usize,
+}
+
+impl Default for FitOptions {
+    fn default() -> Self {
+        FitOptions {
+            seed: 1,
+            max_evaluations: 150,
+            stroke_trials: 3,
+            able_people: 4,
+            able_trials: 2,
+        }
+    }
+}
+
+/// What a fit found.
+#[derive(Debug, Clone)]
+pub struct FitResult {
+    pub population: Population,
+    pub loss: f64,
+    pub start_loss: f64,
+    pub evaluations: usize,
+}
+
+fn to_unit(p: &PopulationParams) -> Vec<f64> {
+    FITTED
+        .iter()
+        .map(|f| (((f.get)(p) - f.lo) / (f.hi - f.lo)).clamp(0.0, 1.0))
+        .collect()
+}
+
+fn from_unit(base: &PopulationParams, x: &[f64]) -> PopulationParams {
+    let mut p = *base;
+    for (f, u) in FITTED.iter().zip(x) {
+        (f.set)(&mut p, f.lo + u.clamp(0.0, 1.0) * (f.hi - f.lo));
+    }
+    p
+}
+
+/// The design a fit simulates for `subjects`.
+pub fn design(subjects: Vec<Subject>, o: &FitOptions) -> Design {
+    Design {
+        subjects,
+        stroke_trials: o.stroke_trials,
+        able_people: o.able_people,
+        able_trials: o.able_trials,
+        seed: o.seed,
+    }
+}
+
+/// Fits the population to `data`, starting from `start`. `progress` sees every evaluation
+/// (its number and loss).
+pub fn fit(
+    data: &LabData,
+    start: &Population,
+    o: &FitOptions,
+    progress: &mut dyn FnMut(usize, f64),
+) -> Result<FitResult, String> {
+    if o.max_evaluations < FITTED.len() + 2 {
+        return Err(format!(
+            "max evaluations {}: COBYLA needs at least {}",
+            o.max_evaluations,
+            FITTED.len() + 2
+        ));
+    }
+    if o.stroke_trials == 0 {
+        return Err("stroke trials per condition: must be at least 1".into());
+    }
+    let real = Observed::from_lab(data);
+    let d = design(data.subjects(), o);
+    let base = start.params;
+    let everyone = |_: &str| true;
+    let evaluate = |x: &[f64]| {
+        let mut pop = start.clone();
+        pop.params = from_unit(&base, x);
+        let sim = d.run(&pop);
+        stats::loss(&real, &sim, &everyone)
+    };
+    let x0 = to_unit(&base);
+    let start_loss = evaluate(&x0);
+    let count = std::cell::Cell::new(0usize);
+    let best = std::cell::RefCell::new((start_loss, x0.clone()));
+    let progress = std::cell::RefCell::new(progress);
+    let objective = |x: &[f64], _: &mut ()| {
+        let l = evaluate(x);
+        count.set(count.get() + 1);
+        let mut b = best.borrow_mut();
+        if l < b.0 {
+            *b = (l, x.to_vec());
+        }
+        (progress.borrow_mut())(count.get(), l);
+        l
+    };
+    let bounds = vec![(0.0, 1.0); FITTED.len()];
+    let no_constraints: &[fn(&[f64], &mut ()) -> f64] = &[];
+    // Whatever COBYLA reports (it may stop on its evaluation budget), the best candidate it
+    // evaluated is the answer.
+    let _ = cobyla::minimize(
+        objective,
+        &x0,
+        &bounds,
+        no_constraints,
+        (),
+        o.max_evaluations,
+        cobyla::RhoBeg::All(0.15),
+        Some(cobyla::StopTols {
+            xtol_rel: 1e-3,
+            ..Default::default()
+        }),
+    );
+    let (loss, x) = best.into_inner();
+    let mut population = start.clone();
+    population.model = MODEL_VERSION.into();
+    population.params = from_unit(&base, &x);
+    Ok(FitResult {
+        population,
+        loss,
+        start_loss,
+        evaluations: count.get() + 1,
+    })
+}
+
+/// Simulates the data's design with `population` on fresh seeds (`seed`, with
+/// `stroke_trials` per condition) and compares it with the recordings.
+pub fn compare(data: &LabData, population: &Population, o: &FitOptions) -> Comparison {
+    let real = Observed::from_lab(data);
+    let sim = design(data.subjects(), o).run(population);
+    Comparison::new(&real, &sim, &|_| true)
+}
+
+/// One fold of leave-one-person-out: the error on the person left out.
+#[derive(Debug, Clone, Serialize)]
+pub struct HeldOut {
+    pub subject: String,
+    pub ue_fma: u32,
+    /// |simulated - real| median energy@resonance per arm x resonance (both loadings) of
+    /// the person left out, and their median.
+    pub group_errors: Vec<f64>,
+    pub median_error: f64,
+    /// The fold's fitted parameters.
+    pub params: PopulationParams,
+}
+
+/// Leave-one-person-out: for each stroke survivor, fit on the others (from `start`), then
+/// simulate that person (their UE-FMA, fresh seeds from `check`) and compare with their own
+/// recordings.
+pub fn leave_one_out(
+    data: &LabData,
+    start: &Population,
+    o: &FitOptions,
+    check: &FitOptions,
+    progress: &mut dyn FnMut(&str, usize, f64),
+) -> Result<Vec<HeldOut>, String> {
+    let mut out = Vec::new();
+    for s in data.subjects() {
+        let train = data.filter_subjects(|c| c != s.code);
+        let fold = fit(&train, start, o, &mut |i, l| progress(&s.code, i, l))?;
+        let one = data.filter_subjects(|c| c == s.code);
+        let real = Observed::from_lab(&one);
+        let sim = design(vec![s.clone()], check).run(&fold.population);
+        let mut errs = Vec::new();
+        for arm in 0..2 {
+            for r in 0..data::STROKE_RESONANCES_HZ.len() {
+                let re = real.group_energies(s.mild(), arm, None, r, &|_| true);
+                let se = sim.group_energies(s.mild(), arm, None, r, &|_| true);
+                if !re.is_empty() {
+                    errs.push((stats::quantile(&se, 0.5) - stats::quantile(&re, 0.5)).abs());
+                }
+            }
+        }
+        out.push(HeldOut {
+            subject: s.code.clone(),
+            ue_fma: s.ue_fma,
+            median_error: stats::quantile(&errs, 0.5),
+            group_errors: errs,
+            params: fold.population.params,
+        });
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_unit_map_round_trips_inside_the_bounds() {
+        let p = PopulationParams::thesis_tuned();
+        let back = from_unit(&p, &to_unit(&p));
+        for f in &FITTED {
+            let (a, b) = ((f.get)(&p), (f.get)(&back));
+            assert!(
+                (a.clamp(f.lo, f.hi) - b).abs() < 1e-12,
+                "{}: {a} -> {b}",
+                f.name
+            );
+            assert!(f.lo < f.hi, "{}", f.name);
+        }
+    }
+}
