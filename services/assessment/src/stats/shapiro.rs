@@ -147,6 +147,46 @@ pub fn shapiro_wilk(x: &[f64]) -> Result<ShapiroWilk, Error> {
     Ok(ShapiroWilk { n, w, p })
 }
 
+/// A cell of a table and its test.
+pub type CellTest = (Vec<String>, ShapiroWilk);
+
+/// The test of a table's values per cell of the factors `by` (of all values when `by` is
+/// empty), cells in level order, the first factor varying slowest. A cell whose values R
+/// would refuse (fewer than 3, all equal) is refused by its levels.
+pub fn by_cells(table: &super::table::LongTable, by: &[String]) -> Result<Vec<CellTest>, Error> {
+    let idx = by
+        .iter()
+        .map(|f| table.factor_index(f))
+        .collect::<Result<Vec<_>, _>>()?;
+    let mut cells: std::collections::BTreeMap<Vec<usize>, Vec<f64>> = Default::default();
+    let levels: Vec<Vec<String>> = idx.iter().map(|&i| table.levels(i)).collect();
+    for r in table.rows() {
+        let key = idx
+            .iter()
+            .zip(&levels)
+            .map(|(&i, ls)| ls.iter().position(|l| *l == r.levels[i]).unwrap_or(0))
+            .collect();
+        cells.entry(key).or_default().push(r.value);
+    }
+    cells
+        .into_iter()
+        .map(|(key, x)| {
+            let names: Vec<String> = key
+                .iter()
+                .zip(&levels)
+                .map(|(&k, ls)| ls[k].clone())
+                .collect();
+            let t = shapiro_wilk(&x).map_err(|e| match e {
+                Error::InvalidArgument(m) if !by.is_empty() => {
+                    Error::InvalidArgument(format!("cell {by:?} = {names:?}: {m}"))
+                }
+                other => other,
+            })?;
+            Ok((names, t))
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -178,5 +218,26 @@ mod tests {
         assert!(shapiro_wilk(&vec![0.5; 5001]).is_err());
         let e = shapiro_wilk(&[1.0, f64::NAN, 2.0]).unwrap_err().to_string();
         assert!(e.starts_with("x[1]"), "{e}");
+    }
+
+    #[test]
+    fn tests_each_cell_of_a_table() {
+        use crate::stats::table::{LongTable, Row};
+        let rows = (0..12)
+            .map(|i| Row {
+                subject: format!("s{}", i % 6),
+                levels: vec![if i < 6 { "np" } else { "p" }.into()],
+                value: [1.0, 2.5, 2.0, 4.0, 3.1, 7.0][i % 6] * if i < 6 { 1.0 } else { 0.5 },
+            })
+            .collect();
+        let t = LongTable::new(vec!["arm".into()], rows).unwrap();
+        let cells = by_cells(&t, &["arm".into()]).unwrap();
+        assert_eq!(cells.len(), 2);
+        assert_eq!(cells[0].0, ["np"]);
+        // Scaling a sample leaves W and p as they are.
+        assert!((cells[0].1.w - cells[1].1.w).abs() < 1e-14);
+        assert_eq!(by_cells(&t, &[]).unwrap()[0].1.n, 12);
+        let e = by_cells(&t, &["side".into()]).unwrap_err().to_string();
+        assert!(e.contains("side"), "{e}");
     }
 }

@@ -8,6 +8,7 @@ use dyad_proto::assessment::v1 as pb;
 use crate::server::records_rows::{ConditionFactor, StoredQuery, Summary};
 use crate::stats::anova::RmAnova;
 use crate::stats::bootstrap::BootstrapCi;
+use crate::stats::lmm::LmmFit;
 use crate::stats::pairwise::Pairwise;
 use crate::stats::table::{Duplicates, LongTable, Row};
 use crate::stats::ttest::{TTest, TTestKind};
@@ -217,4 +218,53 @@ pub(super) fn conf_level(v: f64) -> Result<f64, Error> {
     let l = level_or_default(v);
     check_level(l)?;
     Ok(l)
+}
+
+/// A mixed model's fit as its response message.
+pub fn lmm_pb(f: &LmmFit, data: Option<pb::DataSummary>) -> pb::LmmResponse {
+    let n = |v: usize| u32::try_from(v).unwrap_or(u32::MAX);
+    pb::LmmResponse {
+        formula: f.formula.clone(),
+        method: if f.reml { "REML" } else { "ML" }.into(),
+        contrasts: f.contrasts.as_str().into(),
+        nobs: n(f.nobs),
+        criterion: f.criterion,
+        singular: f.singular,
+        fixed_effects: f
+            .fixed
+            .iter()
+            .map(|e| pb::LmmFixedEffect {
+                term: e.term.clone(),
+                estimate: e.estimate,
+                std_error: e.std_error,
+            })
+            .collect(),
+        random_effects: f
+            .random
+            .iter()
+            .map(|r| pb::LmmRandomEffect {
+                group: r.group.clone(),
+                levels: n(r.levels),
+                terms: r.terms.clone(),
+                variance: r.variance.clone(),
+                sd: r.sd.clone(),
+                correlation: r.correlation.iter().flatten().copied().collect(),
+            })
+            .collect(),
+        residual_sd: f.sigma,
+        wald_type2: f
+            .wald
+            .iter()
+            .map(|w| pb::WaldChiSquare {
+                term: w.term.clone(),
+                chisq: w.chisq,
+                df: n(w.df),
+                p: w.p,
+            })
+            .collect(),
+        theta: f.theta.clone(),
+        converged: f.converged,
+        evaluations: n(f.evaluations),
+        data,
+    }
 }

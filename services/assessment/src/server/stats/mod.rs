@@ -18,7 +18,9 @@ use crate::server::records_rows::{StatsRecords, Summary};
 use crate::stats::anova::rm_anova;
 use crate::stats::bootstrap::{CorrelationKind, correlation_ci, percent_loss_ci};
 use crate::stats::correlation::{pearson, spearman};
+use crate::stats::lmm::{Contrasts, LmmOptions, fit_table};
 use crate::stats::pairwise::{Adjust, pairwise_t};
+use crate::stats::shapiro::{by_cells, shapiro_wilk};
 use crate::stats::table::{Duplicates, LongTable, WithinDesign};
 use crate::stats::ttest::{TTestKind, t_test};
 use crate::stats::{paired_by_subject, t_test_table};
@@ -27,7 +29,7 @@ mod convert;
 #[cfg(test)]
 mod tests;
 
-pub use convert::{anova_pb, inline_table, stored_query};
+pub use convert::{anova_pb, inline_table, lmm_pb, stored_query};
 use convert::{
     at, ci_pb, conf_level, duplicates, pairwise_pb, required_data, summary_pb, t_test_pb,
 };
@@ -289,6 +291,100 @@ impl Statistics for StatsService {
             Ok(ci_pb(&ci, summary))
         })
         .await?;
+        Ok(Response::new(out))
+    }
+
+    async fn lmm(&self, req: Request<pb::LmmRequest>) -> Result<Response<pb::LmmResponse>, Status> {
+        let data = required_data(&req.get_ref().data)?;
+        if duplicates(data.duplicates)? == Duplicates::Mean {
+            return Err(Error::invalid(
+                "data.duplicates",
+                "DUPLICATE_POLICY_MEAN",
+                "a mixed model fits every row; rows are not averaged",
+            )
+            .into());
+        }
+        let contrasts = match pb::Contrasts::try_from(req.get_ref().contrasts) {
+            Ok(pb::Contrasts::Unspecified | pb::Contrasts::Sum) => Contrasts::Sum,
+            Ok(pb::Contrasts::Treatment) => Contrasts::Treatment,
+            Err(_) => {
+                return Err(Error::invalid(
+                    "contrasts",
+                    req.get_ref().contrasts,
+                    "unknown contrasts",
+                )
+                .into());
+            }
+        };
+        let (table, _, summary) = self.table(&req, &data).await?;
+        let r = req.into_inner();
+        let opts = LmmOptions {
+            reml: !r.ml,
+            contrasts,
+        };
+        let out = blocking(move || {
+            let fit = fit_table(&table, &r.formula, opts)?;
+            tracing::info!(
+                formula = %r.formula,
+                nobs = fit.nobs,
+                singular = fit.singular,
+                evaluations = fit.evaluations,
+                "mixed model fitted"
+            );
+            Ok(lmm_pb(&fit, Some(summary_pb(&summary))))
+        })
+        .await?;
+        Ok(Response::new(out))
+    }
+
+    async fn shapiro_wilk(
+        &self,
+        req: Request<pb::ShapiroWilkRequest>,
+    ) -> Result<Response<pb::ShapiroWilkResponse>, Status> {
+        let test_pb =
+            |levels: Vec<String>, t: crate::stats::shapiro::ShapiroWilk| pb::ShapiroWilkTest {
+                levels,
+                n: u32::try_from(t.n).unwrap_or(u32::MAX),
+                w: t.w,
+                p: t.p,
+            };
+        let out = match &req.get_ref().data {
+            None => {
+                if !req.get_ref().by.is_empty() {
+                    return Err(Error::invalid(
+                        "by",
+                        format!("{:?}", req.get_ref().by),
+                        "needs `data`",
+                    )
+                    .into());
+                }
+                let x = req.into_inner().x;
+                blocking(move || {
+                    Ok(pb::ShapiroWilkResponse {
+                        by: vec![],
+                        tests: vec![test_pb(vec![], shapiro_wilk(&x)?)],
+                        data: None,
+                    })
+                })
+                .await?
+            }
+            Some(data) => {
+                let (table, _, summary) = self.table(&req, data).await?;
+                let by = req.into_inner().by;
+                blocking(move || {
+                    let tests = by_cells(&table, &by)?
+                        .into_iter()
+                        .map(|(levels, t)| test_pb(levels, t))
+                        .collect();
+                    Ok(pb::ShapiroWilkResponse {
+                        by,
+                        tests,
+                        data: Some(summary_pb(&summary)),
+                    })
+                })
+                .await?
+            }
+        };
         Ok(Response::new(out))
     }
 }

@@ -346,7 +346,7 @@ async fn stored_scores_through_records() {
     }
 
     let svc = StatsService::new(Some(addr)).unwrap();
-    let stored = pb::StudyData {
+    let stored_data = || pb::StudyData {
         source: Some(pb::study_data::Source::Stored(pb::StoredScores {
             session_ids: (0..4).map(|p| format!("s{p}")).collect(),
             value: "energy_at_resonance".into(),
@@ -355,6 +355,7 @@ async fn stored_scores_through_records() {
         })),
         duplicates: 0,
     };
+    let stored = stored_data();
     let researcher = Caller {
         actor: "staff-2".into(),
         role: dyad_kit::auth::Role::Researcher,
@@ -387,6 +388,195 @@ async fn stored_scores_through_records() {
         (summary.skipped_incomplete, summary.skipped_excluded),
         (4, 4)
     );
+
+    // The mixed model over the stored scores equals the one over the same rows inline.
+    let formula = "energy_at_resonance ~ resonance + (1 | subject)";
+    let stored_fit = svc
+        .lmm(researcher.request(pb::LmmRequest {
+            data: Some(stored_data()),
+            formula: formula.into(),
+            ..Default::default()
+        }))
+        .await
+        .unwrap()
+        .into_inner();
+    let inline_fit = svc
+        .lmm(Request::new(pb::LmmRequest {
+            data: Some(table(&rows)),
+            formula: formula.into(),
+            ..Default::default()
+        }))
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(stored_fit.wald_type2, inline_fit.wald_type2);
+    assert_eq!(stored_fit.criterion, inline_fit.criterion);
+    assert_eq!(stored_fit.data.unwrap().rows, 12);
     let _ = stop.send(());
     let _ = server.await;
+}
+
+/// Two arms by three trials per subject, one trial missing: an LMM keeps every row.
+fn arm_trials() -> pb::StudyData {
+    let mut rows = Vec::new();
+    for (i, s) in ["a", "b", "c", "d", "e"].iter().enumerate() {
+        for (j, arm) in ["nonparetic", "paretic"].iter().enumerate() {
+            for t in 0..3 {
+                if (i, j, t) == (2, 1, 2) {
+                    continue;
+                }
+                let v = 0.5 + 0.05 * i as f64 - 0.1 * j as f64
+                    + [0.01, -0.02, 0.015][t] * (1 + i) as f64;
+                rows.push(pb::StudyRow {
+                    subject: (*s).into(),
+                    levels: vec![(*arm).into()],
+                    value: v,
+                });
+            }
+        }
+    }
+    pb::StudyData {
+        source: Some(pb::study_data::Source::Table(pb::StudyTable {
+            factors: vec!["arm".into()],
+            rows,
+        })),
+        duplicates: 0,
+    }
+}
+
+#[tokio::test]
+async fn lmm_over_an_inline_table_and_its_refusals() {
+    let svc = StatsService::default();
+    let fit = svc
+        .lmm(Request::new(pb::LmmRequest {
+            data: Some(arm_trials()),
+            formula: "e ~ arm + (1 | subject)".into(),
+            ..Default::default()
+        }))
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!((fit.nobs, fit.method.as_str()), (29, "REML"));
+    assert_eq!(fit.wald_type2[0].term, "arm");
+    assert_eq!(fit.wald_type2[0].df, 1);
+    assert_eq!(fit.fixed_effects[1].term, "arm1");
+    assert!(
+        (fit.fixed_effects[1].estimate - 0.05).abs() < 0.01,
+        "{fit:?}"
+    );
+    assert_eq!(fit.random_effects[0].group, "subject");
+    assert_eq!(fit.random_effects[0].levels, 5);
+    assert!(fit.converged);
+    let ml = svc
+        .lmm(Request::new(pb::LmmRequest {
+            data: Some(arm_trials()),
+            formula: "e ~ arm + (1 | subject)".into(),
+            ml: true,
+            contrasts: pb::Contrasts::Treatment as i32,
+        }))
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(
+        (ml.method.as_str(), ml.contrasts.as_str()),
+        ("ML", "treatment")
+    );
+    assert_eq!(ml.fixed_effects[1].term, "armparetic");
+
+    let refused = |formula: &str, data: pb::StudyData, contrasts: i32| {
+        let svc = svc.clone();
+        let formula = formula.to_string();
+        async move {
+            svc.lmm(Request::new(pb::LmmRequest {
+                data: Some(data),
+                formula,
+                ml: false,
+                contrasts,
+            }))
+            .await
+            .unwrap_err()
+        }
+    };
+    let e = refused("e ~ loading + (1 | subject)", arm_trials(), 0).await;
+    assert_eq!(e.code(), tonic::Code::InvalidArgument);
+    assert!(
+        e.message().contains("column \"loading\": unknown column"),
+        "{}",
+        e.message()
+    );
+    let e = refused("arm ~ 1 + (1 | subject)", arm_trials(), 0).await;
+    assert!(
+        e.message().contains("is a factor of the table"),
+        "{}",
+        e.message()
+    );
+    let e = refused("e ~ arm + (1 | subject)", arm_trials(), 7).await;
+    assert!(e.message().starts_with("contrasts = 7"), "{}", e.message());
+    let mut mean = arm_trials();
+    mean.duplicates = pb::DuplicatePolicy::Mean as i32;
+    let e = refused("e ~ arm + (1 | subject)", mean, 0).await;
+    assert!(
+        e.message().starts_with("data.duplicates"),
+        "{}",
+        e.message()
+    );
+    let mut one = arm_trials();
+    if let Some(pb::study_data::Source::Table(t)) = &mut one.source {
+        for r in &mut t.rows {
+            r.subject = "a".into();
+        }
+    }
+    let e = refused("e ~ arm + (1 | subject)", one, 0).await;
+    assert!(e.message().contains("has 1 level"), "{}", e.message());
+    let mut nan = arm_trials();
+    if let Some(pb::study_data::Source::Table(t)) = &mut nan.source {
+        t.rows[3].value = f64::NAN;
+    }
+    let e = refused("e ~ arm + (1 | subject)", nan, 0).await;
+    assert_eq!(e.code(), tonic::Code::InvalidArgument);
+    assert!(e.message().contains("finite"), "{}", e.message());
+}
+
+#[tokio::test]
+async fn shapiro_wilk_inline_and_by_cell() {
+    let svc = StatsService::default();
+    let r = svc
+        .shapiro_wilk(Request::new(pb::ShapiroWilkRequest {
+            x: vec![1.2, 0.4, 2.9],
+            ..Default::default()
+        }))
+        .await
+        .unwrap()
+        .into_inner();
+    // R: shapiro.test(c(1.2, 0.4, 2.9)) gives W = 0.95859, p = 0.6086.
+    assert!((r.tests[0].w - 0.958588957055215).abs() < 1e-12);
+    assert!((r.tests[0].p - 0.6086156334703).abs() < 1e-10);
+    let r = svc
+        .shapiro_wilk(Request::new(pb::ShapiroWilkRequest {
+            data: Some(arm_trials()),
+            by: vec!["arm".into()],
+            ..Default::default()
+        }))
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(r.tests.len(), 2);
+    assert_eq!(
+        (r.tests[0].levels[0].as_str(), r.tests[0].n),
+        ("nonparetic", 15)
+    );
+    assert_eq!(r.tests[1].n, 14);
+    let e = svc
+        .shapiro_wilk(Request::new(pb::ShapiroWilkRequest {
+            x: vec![1.0, 2.0],
+            ..Default::default()
+        }))
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), tonic::Code::InvalidArgument);
+    assert!(
+        e.message().contains("between 3 and 5000"),
+        "{}",
+        e.message()
+    );
 }
