@@ -1,67 +1,109 @@
-# One container per service, each on its conventional port, with health checks.
-# docker compose -f deploy/docker-compose.yml up --build
+# The Dyad platform, one container per service, with health checks.
+#   docker-compose -f deploy/docker-compose.yml up -d --build
+# Every service shares the data volume: records.db, tasks.db, gait.db, the token store
+# (tokens.tsv, hashes only) and the service token the containers call each other with.
+# `init` creates the service token and a first admin token once, before anything serves.
+# Addresses and limits come from the environment (DYAD_*), never secrets from flags.
+version: "3.9"
+
 x-dyad: &dyad
   build:
     context: ..
     dockerfile: deploy/Dockerfile
-  image: dyad:latest
+  image: ${DYAD_IMAGE:-dyad:latest}
   restart: unless-stopped
+  volumes: ["dyad-data:/var/lib/dyad"]
+  depends_on:
+    init: { condition: service_completed_successfully }
+
+x-health: &health
+  interval: 5s
+  timeout: 5s
+  retries: 12
+  start_period: 5s
 
 services:
+  init:
+    image: ${DYAD_IMAGE:-dyad:latest}
+    command: ["token", "init"]
+    volumes: ["dyad-data:/var/lib/dyad"]
+    restart: "no"
+
   gateway:
     <<: *dyad
-    command: ["serve", "gateway", "--addr", "0.0.0.0:50051"]
+    command: ["serve", "gateway"]
     environment:
+      DYAD_ADDR: 0.0.0.0:50051
       DYAD_DEVICE_ADDR: device-sim:50052
       DYAD_RECORDS_ADDR: records:50053
       DYAD_ASSESSMENT_ADDR: assessment:50054
     ports: ["50051:50051"]
     depends_on:
+      init: { condition: service_completed_successfully }
       device-sim: { condition: service_healthy }
       records: { condition: service_healthy }
       assessment: { condition: service_healthy }
     healthcheck:
+      <<: *health
       test: ["CMD", "dyad", "healthcheck", "--addr", "127.0.0.1:50051"]
-      interval: 10s
-      timeout: 5s
-      retries: 5
+
   device-sim:
     <<: *dyad
-    command: ["serve", "device-sim", "--addr", "0.0.0.0:50052"]
+    command: ["serve", "device-sim"]
+    environment:
+      DYAD_ADDR: 0.0.0.0:50052
     healthcheck:
+      <<: *health
       test: ["CMD", "dyad", "healthcheck", "--addr", "127.0.0.1:50052"]
-      interval: 10s
+
   records:
     <<: *dyad
-    command: ["serve", "records", "--addr", "0.0.0.0:50053"]
-    volumes: ["records-data:/var/lib/dyad"]
+    command: ["serve", "records"]
+    environment:
+      DYAD_ADDR: 0.0.0.0:50053
     healthcheck:
+      <<: *health
       test: ["CMD", "dyad", "healthcheck", "--addr", "127.0.0.1:50053"]
-      interval: 10s
+
   assessment:
     <<: *dyad
-    command: ["serve", "assessment", "--addr", "0.0.0.0:50054"]
+    command: ["serve", "assessment"]
+    environment:
+      DYAD_ADDR: 0.0.0.0:50054
+      DYAD_RECORDS_ADDR: records:50053
+    depends_on:
+      init: { condition: service_completed_successfully }
+      records: { condition: service_healthy }
     healthcheck:
+      <<: *health
       test: ["CMD", "dyad", "healthcheck", "--addr", "127.0.0.1:50054"]
-      interval: 10s
+
   comms-trainer:
     <<: *dyad
-    command: ["serve", "comms-trainer", "--addr", "0.0.0.0:50055"]
+    command: ["serve", "comms-trainer"]
+    environment:
+      DYAD_ADDR: 0.0.0.0:50055
     healthcheck:
+      <<: *health
       test: ["CMD", "dyad", "healthcheck", "--addr", "127.0.0.1:50055"]
-      interval: 10s
+
   task-library:
     <<: *dyad
-    command: ["serve", "task-library", "--addr", "0.0.0.0:50056"]
+    command: ["serve", "task-library"]
+    environment:
+      DYAD_ADDR: 0.0.0.0:50056
     healthcheck:
+      <<: *health
       test: ["CMD", "dyad", "healthcheck", "--addr", "127.0.0.1:50056"]
-      interval: 10s
+
   gait:
     <<: *dyad
-    command: ["serve", "gait", "--addr", "0.0.0.0:50057"]
+    command: ["serve", "gait"]
+    environment:
+      DYAD_ADDR: 0.0.0.0:50057
     healthcheck:
+      <<: *health
       test: ["CMD", "dyad", "healthcheck", "--addr", "127.0.0.1:50057"]
-      interval: 10s
 
 volumes:
-  records-data:
+  dyad-data:
