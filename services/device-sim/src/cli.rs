@@ -15,15 +15,18 @@
 //!
 //! ```text
 //! dyad simulate fit --data DIR --output PARAMS.toml [--seed N] [--evaluations N]
-//!   [--trials N] [--from PARAMS.toml] [--report REPORT.json] [--leave-one-out]
+//!   [--trials N] [--from PARAMS.toml] [--name NAME] [--report REPORT.json]
 //! dyad simulate compare --data DIR [--population PARAMS.toml] [--seed N] [--trials N]
 //!   --output REPORT.json
+//! dyad simulate cross-validate --data DIR [--seed N] [--evaluations N] [--trials N]
+//!   [--check-trials N] --output FOLDS.json
 //! ```
 //!
 //! `fit` estimates a population from the lab's recorded ball-in-bowl metrics (the
 //! `dynamictasks` data directory: see `crate::fit`), deterministic given `--seed`;
 //! `compare` simulates the data's design on fresh seeds and writes the comparison as JSON
-//! (what `scripts/reference/sim_fidelity.py` plots).
+//! (what `scripts/fidelity/plots.py` plots); `cross-validate` fits without each stroke
+//! survivor in turn and reports the error on the person left out.
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -33,9 +36,9 @@ use anyhow::Context;
 use dyad_proto::study::MAX_UE_FMA;
 
 use crate::domain::{ArmRole, BallMotion, Group, Side, TaskKind};
-use crate::fit::{self, FitOptions, data::LabData};
+use crate::fit::{self, data::LabData, FitOptions};
 use crate::human::Population;
-use crate::trial::{Conditions, ParticipantSpec, Recording, TrialSpec, run_trial};
+use crate::trial::{run_trial, Conditions, ParticipantSpec, Recording, TrialSpec};
 
 // The flags' values are the shared display names (`dyad_proto::names`), through the domain
 // enums: clap lists and parses exactly those spellings.
@@ -136,6 +139,32 @@ pub enum PopulationCommand {
     Fit(FitArgs),
     /// Simulate the data's design with a population on fresh seeds and compare.
     Compare(CompareArgs),
+    /// Leave one stroke survivor out: fit on the others, predict them, for each in turn.
+    CrossValidate(CrossValidateArgs),
+}
+
+/// `dyad simulate cross-validate`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct CrossValidateArgs {
+    /// The data directory.
+    #[arg(long)]
+    pub data: PathBuf,
+    /// Seed of the folds' simulated people and trials.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Objective evaluations per fold (each starts from the hand-tuned constants, as the
+    /// full fit does, so no fold starts from numbers that saw the person left out).
+    #[arg(long, default_value_t = 60)]
+    pub evaluations: usize,
+    /// Simulated trials per person and condition while fitting a fold.
+    #[arg(long, default_value_t = 1)]
+    pub trials: usize,
+    /// Simulated trials per condition for the person left out (fresh seeds).
+    #[arg(long, default_value_t = 9)]
+    pub check_trials: usize,
+    /// Where to write the folds (JSON).
+    #[arg(long)]
+    pub output: PathBuf,
 }
 
 /// `dyad simulate fit`.
@@ -155,7 +184,7 @@ pub struct FitArgs {
     #[arg(long, default_value_t = 150)]
     pub evaluations: usize,
     /// Simulated trials per person and condition while fitting.
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, default_value_t = 2)]
     pub trials: usize,
     /// Start from this population (default: the hand-tuned constants).
     #[arg(long)]
@@ -163,15 +192,9 @@ pub struct FitArgs {
     /// Name of the fitted population.
     #[arg(long, default_value = "dynamictasks-fit")]
     pub name: String,
-    /// Also write the fit's comparison (and, with --leave-one-out, the folds) as JSON.
+    /// Also write the fit's comparison on fresh seeds as JSON.
     #[arg(long)]
     pub report: Option<PathBuf>,
-    /// Also cross-validate: fit without each stroke survivor, predict them (slow).
-    #[arg(long)]
-    pub leave_one_out: bool,
-    /// Evaluations per leave-one-out fold (each starts from the full fit).
-    #[arg(long, default_value_t = 40)]
-    pub fold_evaluations: usize,
 }
 
 /// `dyad simulate compare`.
@@ -288,6 +311,7 @@ pub fn simulate(args: &SimulateArgs) -> anyhow::Result<()> {
     match &args.command {
         Some(PopulationCommand::Fit(f)) => return fit_command(f),
         Some(PopulationCommand::Compare(c)) => return compare_command(c),
+        Some(PopulationCommand::CrossValidate(c)) => return cross_validate_command(c),
         None => {}
     }
     let spec = spec_from_args(args)?;
@@ -352,7 +376,7 @@ pub fn fit_command(a: &FitArgs) -> anyhow::Result<()> {
     .map_err(|e| anyhow::anyhow!("{e}"))?;
     result.population.name = a.name.clone();
     result.population.source = format!(
-        "dyad simulate fit --data {} --seed {} --evaluations {} --trials {} (loss {:.4} from          {:.4}, {} evaluations, {:.0} s)",
+        "dyad simulate fit --data {} --seed {} --evaluations {} --trials {} (loss {:.4} from {:.4}, {} evaluations, {:.0} s)",
         a.data.display(),
         a.seed,
         a.evaluations,
@@ -378,30 +402,59 @@ pub fn fit_command(a: &FitArgs) -> anyhow::Result<()> {
             ..options.clone()
         };
         let comparison = fit::compare(&data, &result.population, &check);
-        let folds = if a.leave_one_out {
-            let fold = FitOptions {
-                max_evaluations: a.fold_evaluations,
-                ..options.clone()
-            };
-            Some(
-                fit::leave_one_out(&data, &result.population, &fold, &check, &mut |s, i, l| {
-                    tracing::info!(left_out = s, evaluation = i, loss = l, "fold");
-                })
-                .map_err(|e| anyhow::anyhow!("{e}"))?,
-            )
-        } else {
-            None
-        };
         let json = serde_json::json!({
             "population": result.population.id(),
             "options": options,
             "loss": result.loss,
             "start_loss": result.start_loss,
             "comparison": comparison,
-            "leave_one_out": folds,
         });
         let text = serde_json::to_string_pretty(&json)?;
         write_file(report, |w| w.write_all(text.as_bytes()))?;
+    }
+    Ok(())
+}
+
+/// `dyad simulate cross-validate`.
+pub fn cross_validate_command(a: &CrossValidateArgs) -> anyhow::Result<()> {
+    let data = load_data(&a.data)?;
+    if a.trials == 0 || a.check_trials == 0 {
+        anyhow::bail!("--trials, --check-trials: must be at least 1");
+    }
+    let fold = FitOptions {
+        seed: a.seed,
+        max_evaluations: a.evaluations,
+        stroke_trials: a.trials,
+        ..FitOptions::default()
+    };
+    let check = FitOptions {
+        seed: a.seed.wrapping_add(1000),
+        stroke_trials: a.check_trials,
+        ..fold.clone()
+    };
+    let folds = fit::leave_one_out(
+        &data,
+        &Population::thesis_tuned(),
+        &fold,
+        &check,
+        &mut |s, i, l| tracing::info!(left_out = s, evaluation = i, loss = l, "fold"),
+    )
+    .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let errors: Vec<f64> = folds.iter().map(|f| f.median_error).collect();
+    let json = serde_json::json!({
+        "options": fold,
+        "check_trials": a.check_trials,
+        "median_of_median_errors": fit::stats::quantile(&errors, 0.5),
+        "worst_median_error": errors.iter().copied().fold(0.0, f64::max),
+        "folds": folds,
+    });
+    let text = serde_json::to_string_pretty(&json)?;
+    write_file(&a.output, |w| w.write_all(text.as_bytes()))?;
+    for f in &folds {
+        println!(
+            "left out {} (UE-FMA {}): median error per group {:.3}",
+            f.subject, f.ue_fma, f.median_error
+        );
     }
     Ok(())
 }
@@ -435,7 +488,7 @@ pub fn compare_command(a: &CompareArgs) -> anyhow::Result<()> {
     let text = serde_json::to_string_pretty(&json)?;
     write_file(&a.output, |w| w.write_all(text.as_bytes()))?;
     println!(
-        "{}: {}/{} group medians within 0.04 (worst {:.3}), worst spectrum error {:.1} %,          {} peaks off by more than a bin, worst able-bodied ratio error {:.1} %",
+        "{}: {}/{} group medians within 0.04 (worst {:.3}), worst spectrum error {:.1} %, {} peaks off by more than a bin, worst able-bodied ratio error {:.1} %",
         population.id(),
         c.medians_within(0.04),
         c.groups.len(),

@@ -47,7 +47,7 @@ macro_rules! fitted {
 }
 
 /// The parameters the fit estimates, with bounds that keep them physiological.
-pub const FITTED: [Fitted; 14] = [
+pub const FITTED: [Fitted; 18] = [
     fitted!(visual_delay_s, 0.12, 0.35),
     fitted!(prediction_fraction, 0.3, 1.0),
     fitted!(tempo_bias, 0.0, 0.3),
@@ -62,6 +62,10 @@ pub const FITTED: [Fitted; 14] = [
     fitted!(ball_damping_per_cycle, 0.05, 0.6),
     fitted!(reach_frequency_hz, 0.6, 1.8),
     fitted!(noise_signal_fraction, 0.01, 0.2),
+    fitted!(noise_floor_n, 0.01, 0.4),
+    fitted!(settle_dwell_cycles, 0.2, 3.0),
+    fitted!(motor_cutoff_ratio, 0.3, 2.0),
+    fitted!(reach_smoothing_s, 0.0, 0.5),
 ];
 
 /// How a fit runs.
@@ -83,9 +87,9 @@ impl Default for FitOptions {
         FitOptions {
             seed: 1,
             max_evaluations: 150,
-            stroke_trials: 3,
+            stroke_trials: 2,
             able_people: 4,
-            able_trials: 2,
+            able_trials: 1,
         }
     }
 }

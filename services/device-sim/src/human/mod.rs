@@ -59,6 +59,9 @@ struct BallState {
     green_since: Option<f64>,
     settled: bool,
     committed_target: Option<[f64; 2]>,
+    /// Where the reach plan has the hand going now (lagging the committed target by
+    /// `reach_smoothing_s`); `None` when not reaching.
+    planned_goal: Option<[f64; 2]>,
     /// Time at which the last seen set of targets changed (a collection), for the reaction delay.
     targets_changed_at: f64,
     last_targets: Vec<[f64; 2]>,
@@ -228,7 +231,21 @@ impl SimulatedParticipant {
                 .ball
                 .committed_target
                 .filter(|g| b.targets.contains(g) || !reaction_due);
-            return Self::reach_force(&p, here, vel, goal);
+            // The plan moves from where the hand is toward the target through a first-order
+            // lag (a step when the time constant is 0).
+            let plan = match (goal, self.ball.planned_goal) {
+                (Some(g), Some(prev)) if p.reach_smoothing_s > 0.0 => {
+                    let a = (obs.dt / p.reach_smoothing_s).min(1.0);
+                    Some([prev[0] + a * (g[0] - prev[0]), prev[1] + a * (g[1] - prev[1])])
+                }
+                (Some(g), None) if p.reach_smoothing_s > 0.0 => {
+                    let a = (obs.dt / p.reach_smoothing_s).min(1.0);
+                    Some([here[0] + a * (g[0] - here[0]), here[1] + a * (g[1] - here[1])])
+                }
+                (g, _) => g,
+            };
+            self.ball.planned_goal = plan;
+            return Self::reach_force(&p, here, vel, plan);
         }
         // Settle the ball: a phase-locked oscillator per axis drives the bowl with the ball's
         // predicted angular velocity, u = k h theta_dot, which drains the ball's energy
@@ -258,6 +275,7 @@ impl SimulatedParticipant {
         }
         self.ball.stabilising = true;
         self.ball.committed_target = None;
+        self.ball.planned_goal = None;
         f
     }
 

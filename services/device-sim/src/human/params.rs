@@ -96,8 +96,9 @@ pub struct ArmParams {
     /// `1 - loading (load_base + load_impaired impairment)`, never below the population's
     /// minimum (the hand-tuned population: 1.2, 1.5, 0.05, 1.4 and 1.15 Hz).
     pub rhythm_cap_hz: f64,
-    /// First-order low-pass of the motor output, Hz: 1.5 times the rhythm cap, so it shapes
-    /// but does not set the bandwidth.
+    /// First-order low-pass of the motor output, Hz: the population's `motor_cutoff_ratio`
+    /// times the rhythm cap (1.5 in the hand-tuned model: it shapes but does not set the
+    /// bandwidth).
     pub motor_cutoff_hz: f64,
     /// Visual delay, s (SPEC §1: about 0.2 s).
     pub visual_delay_s: f64,
@@ -129,6 +130,8 @@ pub struct ArmParams {
     pub hold_damping_n_s_per_m: f64,
     /// Natural frequency of target reaching, Hz (SPEC §1: a rhythm near 1 Hz).
     pub reach_frequency_hz: f64,
+    /// Time constant of the reach plan's lag toward a new target, s (0: a step).
+    pub reach_smoothing_s: f64,
     /// Damping ratio of target reaching.
     pub reach_damping_ratio: f64,
     /// Height the arm is held at, m, with a PD of the next two fields.
@@ -181,7 +184,8 @@ impl ArmParams {
             traits: t,
             impairment,
             rhythm_cap_hz,
-            motor_cutoff_hz: 1.5 * rhythm_cap_hz,
+            motor_cutoff_hz: pop.motor_cutoff_ratio * rhythm_cap_hz,
+            reach_smoothing_s: pop.reach_smoothing_s,
             visual_delay_s: pop.visual_delay_s * t.delay_scale,
             haptic_delay_s: pop.haptic_delay_s * t.delay_scale,
             haptic_bandwidth_hz: pop.haptic_bandwidth_hz,

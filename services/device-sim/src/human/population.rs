@@ -14,7 +14,7 @@ use serde::{Deserialize, Serialize};
 
 /// The operator model the parameters belong to. A population file written for another model
 /// version is refused: its parameters would mean something else.
-pub const MODEL_VERSION: &str = "human_operator_v3";
+pub const MODEL_VERSION: &str = "human_operator_v4";
 
 /// The shipped default population (the fit to the lab's data, see docs/sim-fidelity.md).
 const DEFAULT_TOML: &str = include_str!("../../populations/default.toml");
@@ -77,10 +77,16 @@ pub struct PopulationParams {
     pub max_planar_force_n: f64,
     /// Fraction of the planar force lost at full impairment.
     pub planar_force_loss: f64,
+    /// Cutoff of the motor output's low-pass over the arm's rhythm cap (the muscle's
+    /// bandwidth follows the arm's: 1.5 in the hand-tuned model).
+    pub motor_cutoff_ratio: f64,
+    /// Time constant of the reach plan, s: the hand's goal moves to a new target through a
+    /// first-order lag, so reaches are smooth rather than steps (0: a step, as in v3).
+    pub reach_smoothing_s: f64,
 }
 
 impl PopulationParams {
-    /// The hand-tuned constants of issues 3 and 8 (model v2, with the v3 additions off):
+    /// The hand-tuned constants of issues 3 and 8 (model v2, with every later addition off):
     /// tuned to the thesis's reported trends, not to recorded data. The fit starts here.
     pub const fn thesis_tuned() -> Self {
         PopulationParams {
@@ -107,6 +113,8 @@ impl PopulationParams {
             reach_slowing: 0.3,
             max_planar_force_n: 10.0,
             planar_force_loss: 0.4,
+            motor_cutoff_ratio: 1.5,
+            reach_smoothing_s: 0.0,
         }
     }
 
@@ -137,6 +145,8 @@ impl PopulationParams {
             ("reach_slowing", p.reach_slowing),
             ("max_planar_force_n", p.max_planar_force_n),
             ("planar_force_loss", p.planar_force_loss),
+            ("motor_cutoff_ratio", p.motor_cutoff_ratio),
+            ("reach_smoothing_s", p.reach_smoothing_s),
         ]
     }
 
@@ -146,7 +156,13 @@ impl PopulationParams {
         let positive = |v: f64| v > 0.0;
         let non_negative = |v: f64| v >= 0.0;
         type Rule<'a> = (&'a str, f64, fn(f64) -> bool, &'a str);
-        let rules: [Rule; 10] = [
+        let rules: [Rule; 11] = [
+            (
+                "motor_cutoff_ratio",
+                self.motor_cutoff_ratio,
+                positive,
+                "> 0",
+            ),
             (
                 "visual_delay_s",
                 self.visual_delay_s,
