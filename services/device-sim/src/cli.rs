@@ -36,9 +36,9 @@ use anyhow::Context;
 use dyad_proto::study::MAX_UE_FMA;
 
 use crate::domain::{ArmRole, BallMotion, Group, Side, TaskKind};
-use crate::fit::{self, data::LabData, FitOptions};
+use crate::fit::{self, FitOptions, data::LabData};
 use crate::human::Population;
-use crate::trial::{run_trial, Conditions, ParticipantSpec, Recording, TrialSpec};
+use crate::trial::{Conditions, ParticipantSpec, Recording, TrialSpec, run_trial};
 
 // The flags' values are the shared display names (`dyad_proto::names`), through the domain
 // enums: clap lists and parses exactly those spellings.

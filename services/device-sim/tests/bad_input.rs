@@ -9,11 +9,11 @@
 
 use std::path::{Path, PathBuf};
 
-use dyad_device_sim::cli::{compare_command, fit_command, CompareArgs, FitArgs};
+use dyad_device_sim::cli::{CompareArgs, FitArgs, compare_command, fit_command};
 use dyad_device_sim::fit::data::{
-    LabData, ABLE_BODIED_FILE, STROKE_ENERGY_FILE, STROKE_SPECTRA_FILE,
+    ABLE_BODIED_FILE, LabData, STROKE_ENERGY_FILE, STROKE_SPECTRA_FILE,
 };
-use dyad_device_sim::human::{Population, MODEL_VERSION};
+use dyad_device_sim::human::{MODEL_VERSION, Population};
 
 fn lab_dir() -> Option<PathBuf> {
     let d = std::env::var_os("DYAD_LAB_DATA")

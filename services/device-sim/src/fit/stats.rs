@@ -6,7 +6,7 @@ use std::collections::BTreeMap;
 
 use serde::Serialize;
 
-use crate::fit::data::{AbleCondition, LabData, Subject, SPECTRUM_BINS, STROKE_RESONANCES_HZ};
+use crate::fit::data::{AbleCondition, LabData, SPECTRUM_BINS, STROKE_RESONANCES_HZ, Subject};
 
 /// Key of one person's condition: (subject, arm 0 paretic / 1 nonparetic, loading index,
 /// resonance index).
@@ -166,11 +166,7 @@ pub fn centroid_hz(a: &[f64; SPECTRUM_BINS], resonance_hz: f64) -> f64 {
             den += w;
         }
     }
-    if den > 0.0 {
-        num / den
-    } else {
-        resonance_hz
-    }
+    if den > 0.0 { num / den } else { resonance_hz }
 }
 
 /// Mean absolute difference per bin over the real spectrum's mean bin.
@@ -181,11 +177,7 @@ pub fn spectrum_error(sim: &[f64; SPECTRUM_BINS], real: &[f64; SPECTRUM_BINS]) -
         .map(|(a, b)| (a - b).abs())
         .sum::<f64>();
     let level: f64 = real.iter().sum::<f64>();
-    if level > 0.0 {
-        diff / level
-    } else {
-        f64::NAN
-    }
+    if level > 0.0 { diff / level } else { f64::NAN }
 }
 
 /// One severity x arm x resonance group, recorded against simulated.

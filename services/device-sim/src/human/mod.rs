@@ -236,11 +236,17 @@ impl SimulatedParticipant {
             let plan = match (goal, self.ball.planned_goal) {
                 (Some(g), Some(prev)) if p.reach_smoothing_s > 0.0 => {
                     let a = (obs.dt / p.reach_smoothing_s).min(1.0);
-                    Some([prev[0] + a * (g[0] - prev[0]), prev[1] + a * (g[1] - prev[1])])
+                    Some([
+                        prev[0] + a * (g[0] - prev[0]),
+                        prev[1] + a * (g[1] - prev[1]),
+                    ])
                 }
                 (Some(g), None) if p.reach_smoothing_s > 0.0 => {
                     let a = (obs.dt / p.reach_smoothing_s).min(1.0);
-                    Some([here[0] + a * (g[0] - here[0]), here[1] + a * (g[1] - here[1])])
+                    Some([
+                        here[0] + a * (g[0] - here[0]),
+                        here[1] + a * (g[1] - here[1]),
+                    ])
                 }
                 (g, _) => g,
             };
