@@ -221,6 +221,106 @@ impl QNetwork for HandNet {
     }
 }
 
+/// A lookup table behind the same trait: one row of Q values per distinct binary input
+/// (observation and extra inputs thresholded at 0.5), moved towards each target by
+/// `q += lr (target - q)`. The diagnostic that separates the joint Q(lambda) dynamics from
+/// function approximation (every input of these worlds is binary and their number small).
+#[derive(Debug, Clone, Default)]
+pub struct TableNet {
+    n_actions: usize,
+    obs_size: usize,
+    extra_size: usize,
+    table: std::collections::BTreeMap<Vec<u8>, Vec<f32>>,
+}
+
+impl TableNet {
+    pub fn new(obs_size: usize, extra_size: usize, n_actions: usize) -> Self {
+        TableNet {
+            n_actions,
+            obs_size,
+            extra_size,
+            table: Default::default(),
+        }
+    }
+
+    /// The row's key: the inputs as bits, packed 8 to a byte.
+    fn key(&self, obs: &[f32], extra: &[f32], b: usize) -> Vec<u8> {
+        let o = &obs[b * self.obs_size..(b + 1) * self.obs_size];
+        let e = &extra[b * self.extra_size..(b + 1) * self.extra_size];
+        let mut key = vec![0u8; (self.obs_size + self.extra_size).div_ceil(8)];
+        for (k, &x) in o.iter().chain(e).enumerate() {
+            if x > 0.5 {
+                key[k / 8] |= 1 << (k % 8);
+            }
+        }
+        key
+    }
+}
+
+impl QNetwork for TableNet {
+    fn n_actions(&self) -> usize {
+        self.n_actions
+    }
+
+    fn q_values(&mut self, obs: &[f32], extra: &[f32], batch: usize) -> Vec<f32> {
+        let mut out = Vec::with_capacity(batch * self.n_actions);
+        for b in 0..batch {
+            match self.table.get(&self.key(obs, extra, b)) {
+                Some(row) => out.extend_from_slice(row),
+                None => out.extend(std::iter::repeat_n(0.0, self.n_actions)),
+            }
+        }
+        out
+    }
+
+    fn train_batch(
+        &mut self,
+        obs: &[f32],
+        extra: &[f32],
+        batch: usize,
+        actions: &[usize],
+        targets: &[f32],
+        lr: f32,
+    ) -> f32 {
+        let mut loss = 0.0;
+        for b in 0..batch {
+            let key = self.key(obs, extra, b);
+            let n = self.n_actions;
+            let q = &mut self.table.entry(key).or_insert_with(|| vec![0.0; n])[actions[b]];
+            let err = *q - targets[b];
+            loss += 0.5 * err * err;
+            *q -= lr * err;
+        }
+        loss / batch.max(1) as f32
+    }
+
+    /// Rows in key order: the key's bytes as numbers, then the row (both lengths fixed).
+    fn save(&self) -> Vec<f32> {
+        let mut out = Vec::new();
+        for (k, row) in &self.table {
+            out.extend(k.iter().map(|&b| f32::from(b)));
+            out.extend_from_slice(row);
+        }
+        out
+    }
+
+    fn load(&mut self, data: &[f32]) -> anyhow::Result<()> {
+        let kb = (self.obs_size + self.extra_size).div_ceil(8);
+        let w = kb + self.n_actions;
+        anyhow::ensure!(
+            data.len().is_multiple_of(w),
+            "table checkpoint of {} numbers is not whole rows of {w}",
+            data.len()
+        );
+        self.table.clear();
+        for row in data.chunks(w) {
+            let key = row[..kb].iter().map(|&x| x as u8).collect();
+            self.table.insert(key, row[kb..].to_vec());
+        }
+        Ok(())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -64,6 +64,9 @@ pub struct TrainArgs {
     /// Adam learning rate of both agents.
     #[arg(long)]
     pub lr: Option<f32>,
+    /// Adam learning rate of the speaker alone (overrides --lr for it).
+    #[arg(long)]
+    pub speaker_lr: Option<f32>,
     /// Size of the representation s (8 or 16 in the thesis).
     #[arg(long)]
     pub features: Option<usize>,
@@ -103,6 +106,15 @@ pub struct TrainArgs {
     /// Replace the speaker by an oracle (a sanity check of the listener alone).
     #[arg(long)]
     pub oracle_speaker: bool,
+    /// Diagnostic: the speaker as a lookup table instead of a network.
+    #[arg(long)]
+    pub speaker_table: bool,
+    /// Diagnostic: the listener as a lookup table instead of a network.
+    #[arg(long)]
+    pub listener_table: bool,
+    /// Step size of the lookup tables.
+    #[arg(long)]
+    pub table_lr: Option<f32>,
     /// After training, play N episodes greedily (no exploration) and add what happened
     /// to the JSON line as "greedy".
     #[arg(long, value_name = "N", default_value_t = 0)]
@@ -125,6 +137,9 @@ impl TrainArgs {
         if let Some(lr) = self.lr {
             c.lr_speaker = lr;
             c.lr_listener = lr;
+        }
+        if let Some(lr) = self.speaker_lr {
+            c.lr_speaker = lr;
         }
         if let Some(f) = self.features {
             c.features = f;
@@ -157,6 +172,11 @@ impl TrainArgs {
         c.oracle_speaker = self.oracle_speaker;
         c.oracle_listener = self.oracle_listener;
         c.speaker_epsilon_start = self.speaker_epsilon_start;
+        c.speaker_table = self.speaker_table;
+        c.listener_table = self.listener_table;
+        if let Some(a) = self.table_lr {
+            c.table_lr = a;
+        }
         if let Some(t) = self.threshold {
             c.curriculum.threshold = t;
         }

@@ -118,6 +118,18 @@ pub struct Config {
     /// over `epsilon_decay_steps` to `epsilon`.
     #[serde(default)]
     pub speaker_epsilon_start: Option<f32>,
+    /// Diagnostics: replace the speaker's or the listener's network by a lookup table
+    /// over its (binary) inputs, learning at `table_lr`.
+    #[serde(default)]
+    pub speaker_table: bool,
+    #[serde(default)]
+    pub listener_table: bool,
+    #[serde(default = "default_table_lr")]
+    pub table_lr: f32,
+}
+
+fn default_table_lr() -> f32 {
+    0.1
 }
 
 impl Config {
@@ -156,6 +168,9 @@ impl Config {
             oracle_speaker: false,
             speaker_epsilon_start: None,
             oracle_listener: false,
+            speaker_table: false,
+            listener_table: false,
+            table_lr: default_table_lr(),
         }
     }
 
@@ -206,6 +221,7 @@ impl Config {
         for (name, v) in [
             ("lr_speaker", self.lr_speaker),
             ("lr_listener", self.lr_listener),
+            ("table_lr", self.table_lr),
         ] {
             if !(v.is_finite() && v > 0.0 && v <= 1.0) {
                 return Err(format!("{name} must be in (0, 1], got {v}"));

@@ -17,12 +17,13 @@ use std::collections::VecDeque;
 
 use serde::{Deserialize, Serialize};
 
-use crate::agent::{HandNet, QNetwork};
+use crate::agent::{HandNet, QNetwork, TableNet};
 use crate::env::{N_ACTIONS, SIZE, SPEAKER_VIEW, STAY, VecEnv};
 use crate::qlambda::lambda_returns;
 use crate::rng::Rng;
 
-const CHECKPOINT_VERSION: u32 = 1;
+// 2: an undelivered message is all zeros in the listener's input (1: the null symbol).
+const CHECKPOINT_VERSION: u32 = 2;
 
 /// A run's whole state between two updates (f32 values as their bit patterns, so a
 /// round trip through JSON is exact).
@@ -64,6 +65,23 @@ struct Slot {
     /// observation when it chose it.
     upfront: Option<usize>,
     upfront_obs: Vec<f32>,
+    /// Situated: the speaker's decisions of this episode, one per delivered message.
+    #[serde(default)]
+    asks: Vec<Ask>,
+}
+
+/// A situated speaker's decision: it speaks only when asked, so its Q(lambda) runs over
+/// these decision points (a semi-Markov chain, discount gamma^k across the k steps between
+/// two asks), not over every step, where its symbol is never delivered.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+struct Ask {
+    obs: Vec<f32>,
+    symbol: usize,
+    /// The episode step (0-based) at which the message was delivered.
+    step: u32,
+    /// max over symbols of the speaker's Q for `obs` when it spoke (the bootstrap of the
+    /// previous decision).
+    max_q: f32,
 }
 
 fn argmax(q: &[f32]) -> usize {
@@ -83,8 +101,8 @@ fn epsilon_greedy(q: &[f32], eps: f32, rng: &mut Rng) -> usize {
 pub struct Trainer {
     pub cfg: Config,
     venv: VecEnv,
-    speaker: HandNet,
-    listener: HandNet,
+    speaker: Box<dyn QNetwork>,
+    listener: Box<dyn QNetwork>,
     rng: Rng,
     slots: Vec<Slot>,
     history: VecDeque<Episode>,
@@ -124,20 +142,33 @@ impl Trainer {
     pub fn new(cfg: Config) -> Result<Self, String> {
         cfg.validate()?;
         let mut init = Rng::new(dyad_kit::rng::derive_seed(cfg.seed, 1));
-        let speaker = HandNet::speaker(
-            cfg.features,
-            cfg.hidden,
-            cfg.speaker_extra(),
-            cfg.speaker_actions(),
-            &mut init,
-        );
-        let listener = HandNet::listener(
-            cfg.view_width() + cfg.message_width(),
-            cfg.features,
-            cfg.hidden,
-            N_ACTIONS,
-            &mut init,
-        );
+        let speaker: Box<dyn QNetwork> = if cfg.speaker_table {
+            Box::new(TableNet::new(
+                SPEAKER_VIEW,
+                cfg.speaker_extra(),
+                cfg.speaker_actions(),
+            ))
+        } else {
+            Box::new(HandNet::speaker(
+                cfg.features,
+                cfg.hidden,
+                cfg.speaker_extra(),
+                cfg.speaker_actions(),
+                &mut init,
+            ))
+        };
+        let listener_inputs = cfg.view_width() + cfg.message_width();
+        let listener: Box<dyn QNetwork> = if cfg.listener_table {
+            Box::new(TableNet::new(listener_inputs, 0, N_ACTIONS))
+        } else {
+            Box::new(HandNet::listener(
+                listener_inputs,
+                cfg.features,
+                cfg.hidden,
+                N_ACTIONS,
+                &mut init,
+            ))
+        };
         let venv = VecEnv::new(cfg.env, cfg.n_envs, dyad_kit::rng::derive_seed(cfg.seed, 2));
         Ok(Trainer {
             slots: vec![Slot::default(); cfg.n_envs],
@@ -190,6 +221,11 @@ impl Trainer {
         }
     }
 
+    /// The curriculum stage reached.
+    pub fn stage(&self) -> usize {
+        self.stage
+    }
+
     /// The metrics over the current window.
     pub fn metrics(&self) -> Metrics {
         metrics_of(self.history.iter())
@@ -208,22 +244,35 @@ impl Trainer {
 
     /// The listener's input for env `i` given the symbol(s) it receives (joint index).
     fn listener_obs(&self, i: usize, message: Option<usize>, out: &mut Vec<f32>) {
-        let vw = self.cfg.view_width();
-        let start = out.len();
-        out.resize(start + vw + self.cfg.message_width(), 0.0);
-        if vw > 0 {
-            self.venv.envs[i].listener_view(&mut out[start..start + vw]);
+        listener_input(&self.cfg, &self.venv.envs[i], message, out);
+    }
+
+    /// The trained speaker's greedy symbol (a joint index for upfront messages) for `env`;
+    /// `asked`: the listener stayed on the previous step (the situated regime's input).
+    /// An oracle speaker (the sanity check) sends 1 + a shortest-path action.
+    pub fn greedy_message(&mut self, env: &crate::env::Env, asked: bool) -> usize {
+        if self.cfg.oracle_speaker {
+            return 1 + env.optimal_action();
         }
-        let tokens = if self.cfg.regime == Regime::Upfront {
-            self.cfg.upfront_tokens
+        let mut obs = vec![0.0; SPEAKER_VIEW];
+        env.speaker_view(&mut obs);
+        let extra: Vec<f32> = if self.cfg.regime == Regime::Situated {
+            vec![f32::from(u8::from(asked))]
         } else {
-            1
+            Vec::new()
         };
-        let mut m = message.unwrap_or(0);
-        for k in 0..tokens {
-            out[start + vw + k * N_SYMBOLS + m % N_SYMBOLS] = 1.0;
-            m /= N_SYMBOLS;
+        argmax(&self.speaker.q_values(&obs, &extra, 1))
+    }
+
+    /// The trained listener's greedy action in `env` given the message it receives.
+    /// An oracle listener (the sanity check) obeys: action m - 1 on m > 0, ahead otherwise.
+    pub fn greedy_action(&mut self, env: &crate::env::Env, message: Option<usize>) -> usize {
+        if self.cfg.oracle_listener {
+            return message.map_or(0, |m| if m == 0 { 0 } else { (m - 1) % N_ACTIONS });
         }
+        let mut obs = Vec::new();
+        listener_input(&self.cfg, env, message, &mut obs);
+        argmax(&self.listener.q_values(&obs, &[], 1))
     }
 
     /// Runs until `cfg.steps`, calling `hook` after each update; stops early when the hook
@@ -516,6 +565,15 @@ impl Trainer {
                         }
                     }
                 }
+                if regime == Regime::Situated && delivered[i].is_some() {
+                    let qi = &q[i * sa..(i + 1) * sa];
+                    slot.asks.push(Ask {
+                        obs: obs[i * SPEAKER_VIEW..(i + 1) * SPEAKER_VIEW].to_vec(),
+                        symbol: chosen[i],
+                        step: env.steps - 1,
+                        max_q: qi.iter().copied().fold(f32::MIN, f32::max),
+                    });
+                }
                 s_act.push(chosen[i]);
                 s_rew.push(rs);
                 l_act.push(a);
@@ -537,6 +595,32 @@ impl Trainer {
                             let g = r * self.cfg.gamma.powi(env.steps as i32 - 1);
                             self.upfront_buf.0.extend_from_slice(&slot.upfront_obs);
                             self.upfront_buf.1.push(m);
+                            self.upfront_buf.2.push(g);
+                        }
+                    }
+                    if regime == Regime::Situated && !slot.asks.is_empty() {
+                        let asks = std::mem::take(&mut slot.asks);
+                        let k = asks.len();
+                        let gamma = self.cfg.gamma;
+                        let (mut rew, mut dn) = (vec![0.0; k], vec![false; k]);
+                        let (mut nm, mut disc) = (vec![0.0; k], vec![gamma; k]);
+                        for j in 0..k {
+                            if j + 1 < k {
+                                nm[j] = asks[j + 1].max_q;
+                                disc[j] = gamma.powi((asks[j + 1].step - asks[j].step) as i32);
+                            } else {
+                                // The last decision: the reward of 1 at the goal, discounted
+                                // over the steps from this decision to it; 0 at a timeout.
+                                dn[j] = true;
+                                if out.reached {
+                                    rew[j] = gamma.powi((env.steps - 1 - asks[j].step) as i32);
+                                }
+                            }
+                        }
+                        let g = lambda_returns(&rew, &dn, &nm, &disc, self.cfg.lambda);
+                        for (a, g) in asks.into_iter().zip(g) {
+                            self.upfront_buf.0.extend_from_slice(&a.obs);
+                            self.upfront_buf.1.push(a.symbol);
                             self.upfront_buf.2.push(g);
                         }
                     }
@@ -572,14 +656,22 @@ impl Trainer {
             out
         };
         let l_targets = targets(&l_q, N_ACTIONS, &l_rew);
-        let lr_l = self.cfg.lr_listener;
-        let lr_s = self.cfg.lr_speaker;
+        let lr_l = if self.cfg.listener_table {
+            self.cfg.table_lr
+        } else {
+            self.cfg.lr_listener
+        };
+        let lr_s = if self.cfg.speaker_table {
+            self.cfg.table_lr
+        } else {
+            self.cfg.lr_speaker
+        };
         let samples = t_len * n;
         let mut order: Vec<usize> = (0..samples).collect();
         for _ in 0..self.cfg.epochs {
             shuffle(&mut order, &mut self.rng);
             train_minibatches(
-                &mut self.listener,
+                self.listener.as_mut(),
                 &order,
                 self.cfg.minibatches,
                 &l_obs,
@@ -591,22 +683,24 @@ impl Trainer {
                 lr_l,
             );
         }
-        if regime == Regime::Upfront {
-            // Train on the episodes that ended, once at least one minibatch's worth has come.
+        if regime == Regime::Upfront || regime == Regime::Situated {
+            // Train on the decisions of the episodes that ended, once at least one
+            // minibatch's worth has come (the situated speaker's "asked" input is 1 on each).
             if self.upfront_buf.1.len() >= n {
                 let (o, a, g) = std::mem::take(&mut self.upfront_buf);
                 let m = a.len();
+                let ones = vec![1.0; m * se];
                 let mut order: Vec<usize> = (0..m).collect();
                 for _ in 0..self.cfg.epochs {
                     shuffle(&mut order, &mut self.rng);
                     train_minibatches(
-                        &mut self.speaker,
+                        self.speaker.as_mut(),
                         &order,
                         1,
                         &o,
                         SPEAKER_VIEW,
-                        &[],
-                        0,
+                        &ones,
+                        se,
                         &a,
                         &g,
                         lr_s,
@@ -618,7 +712,7 @@ impl Trainer {
             for _ in 0..self.cfg.epochs {
                 shuffle(&mut order, &mut self.rng);
                 train_minibatches(
-                    &mut self.speaker,
+                    self.speaker.as_mut(),
                     &order,
                     self.cfg.minibatches,
                     &s_obs,
@@ -655,6 +749,29 @@ impl Trainer {
     }
 }
 
+/// Appends the listener's input: its view (if any), then the received symbol(s) one-hot.
+/// No delivered message (situated, before asking) leaves the message part all zeros, so
+/// that "nothing arrived" differs from the null symbol.
+fn listener_input(cfg: &Config, env: &crate::env::Env, message: Option<usize>, out: &mut Vec<f32>) {
+    let vw = cfg.view_width();
+    let start = out.len();
+    out.resize(start + vw + cfg.message_width(), 0.0);
+    if vw > 0 {
+        env.listener_view(&mut out[start..start + vw]);
+    }
+    let tokens = if cfg.regime == Regime::Upfront {
+        cfg.upfront_tokens
+    } else {
+        1
+    };
+    if let Some(mut m) = message {
+        for k in 0..tokens {
+            out[start + vw + k * N_SYMBOLS + m % N_SYMBOLS] = 1.0;
+            m /= N_SYMBOLS;
+        }
+    }
+}
+
 fn shuffle(v: &mut [usize], rng: &mut Rng) {
     for i in (1..v.len()).rev() {
         let j = rng.below(i + 1);
@@ -664,7 +781,7 @@ fn shuffle(v: &mut [usize], rng: &mut Rng) {
 
 #[allow(clippy::too_many_arguments)]
 fn train_minibatches(
-    net: &mut HandNet,
+    net: &mut dyn QNetwork,
     order: &[usize],
     minibatches: usize,
     obs: &[f32],

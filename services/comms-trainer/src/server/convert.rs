@@ -1,0 +1,317 @@
+//! Protobuf <-> domain: a RunSpec to a validated trainer Config, rows and results to Runs.
+
+use dyad_kit::Error;
+use dyad_proto::comms::v1 as pb;
+
+use crate::env::{EnvKind, SIZE};
+use crate::store::RunRow;
+use crate::train::{Config, Curriculum, Metrics, Regime, RunResult, Visibility};
+
+/// Checks a run or sweep id: 1-128 of letters, digits, '-', '_', '.', not starting with '.'
+/// (it names a directory).
+pub fn check_id(field: &str, id: &str) -> Result<(), Error> {
+    let ok = !id.is_empty()
+        && id.len() <= 128
+        && !id.starts_with('.')
+        && id
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'));
+    if ok {
+        Ok(())
+    } else {
+        Err(Error::invalid(
+            field,
+            format!("{id:?}"),
+            "1-128 characters of letters, digits, '-', '_', '.', not starting with '.'",
+        ))
+    }
+}
+
+/// The trainer's settings for `spec` (defaults where unset), validated.
+pub fn config_of(field: &str, spec: &pb::RunSpec) -> Result<Config, Error> {
+    let env = EnvKind::from_name(&spec.env).ok_or_else(|| {
+        Error::invalid(
+            &format!("{field}.env"),
+            format!("{:?}", spec.env),
+            "must be tmaze, dead-ends or four-rooms",
+        )
+    })?;
+    let regime = Regime::from_name(&spec.regime).ok_or_else(|| {
+        Error::invalid(
+            &format!("{field}.regime"),
+            format!("{:?}", spec.regime),
+            "must be cheap-talk, fixed-penalty, curriculum, situated or upfront",
+        )
+    })?;
+    let visibility = match spec.visibility.as_str() {
+        "none" => Visibility::None,
+        "partial" => Visibility::Partial,
+        v => {
+            return Err(Error::invalid(
+                &format!("{field}.visibility"),
+                format!("{v:?}"),
+                "must be none or partial",
+            ));
+        }
+    };
+    let mut c = Config::new(env, regime, visibility, spec.seed);
+    c.memory = spec.memory;
+    if spec.steps > 0 {
+        c.steps = spec.steps;
+    }
+    if let Some(p) = spec.penalty {
+        c.penalty = p;
+    }
+    if let Some(lr) = spec.lr {
+        c.lr_listener = lr;
+        c.lr_speaker = lr;
+    }
+    if let Some(lr) = spec.speaker_lr {
+        c.lr_speaker = lr;
+    }
+    if let Some(f) = spec.features {
+        c.features = f as usize;
+    }
+    if let Some(l) = spec.lambda {
+        c.lambda = l;
+    }
+    if let Some(e) = spec.epsilon {
+        c.epsilon = e;
+    }
+    if let Some(g) = spec.gamma {
+        c.gamma = g;
+    }
+    c.curriculum.penalties = match spec.curriculum.as_str() {
+        "" | "gradual" => Curriculum::gradual(),
+        "steep" => Curriculum::steep(),
+        v => {
+            return Err(Error::invalid(
+                &format!("{field}.curriculum"),
+                format!("{v:?}"),
+                "must be gradual or steep",
+            ));
+        }
+    };
+    if let Some(t) = spec.threshold {
+        c.curriculum.threshold = t;
+    }
+    if let Some(k) = spec.upfront_tokens {
+        c.upfront_tokens = k as usize;
+    }
+    if spec.envs > 0 {
+        c.n_envs = spec.envs as usize;
+    }
+    if let Some(e) = spec.epsilon_start {
+        c.epsilon_start = e;
+    }
+    if let Some(n) = spec.epsilon_decay_steps {
+        c.epsilon_decay_steps = n;
+    }
+    if spec.log_every > 0 {
+        c.log_every = spec.log_every;
+    }
+    c.oracle_speaker = spec.oracle_speaker;
+    c.oracle_listener = spec.oracle_listener;
+    c.speaker_table = spec.speaker_table;
+    c.listener_table = spec.listener_table;
+    c.validate()
+        .map_err(|e| Error::InvalidArgument(format!("{field}: {e}")))?;
+    Ok(c)
+}
+
+/// The spec a config stands for, every field filled in (what the run actually uses).
+pub fn spec_of(c: &Config) -> pb::RunSpec {
+    pb::RunSpec {
+        env: c.env.name().into(),
+        regime: c.regime.name().into(),
+        visibility: match c.visibility {
+            Visibility::None => "none",
+            Visibility::Partial => "partial",
+        }
+        .into(),
+        memory: c.memory,
+        seed: c.seed,
+        steps: c.steps,
+        penalty: Some(c.penalty),
+        lr: Some(c.lr_listener),
+        speaker_lr: Some(c.lr_speaker),
+        features: Some(c.features as u32),
+        lambda: Some(c.lambda),
+        epsilon: Some(c.epsilon),
+        gamma: Some(c.gamma),
+        curriculum: if c.curriculum.penalties == Curriculum::steep() {
+            "steep".into()
+        } else {
+            "gradual".into()
+        },
+        threshold: Some(c.curriculum.threshold),
+        upfront_tokens: Some(c.upfront_tokens as u32),
+        envs: c.n_envs as u32,
+        epsilon_start: Some(c.epsilon_start),
+        epsilon_decay_steps: Some(c.epsilon_decay_steps),
+        oracle_speaker: c.oracle_speaker,
+        oracle_listener: c.oracle_listener,
+        speaker_table: c.speaker_table,
+        listener_table: c.listener_table,
+        log_every: c.log_every,
+    }
+}
+
+pub fn metrics_pb(m: &Metrics) -> pb::Metrics {
+    pb::Metrics {
+        mean_return: m.mean_return,
+        reward_per_step: m.reward_per_step,
+        sparsity: m.sparsity,
+        messages_per_episode: m.messages_per_episode,
+        message_entropy: m.message_entropy,
+        episodes: m.episodes as u64,
+    }
+}
+
+/// The curve and protocol of a result, as stored in a row's `result` column.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct StoredResult {
+    pub curve: Vec<crate::train::CurvePoint>,
+    pub protocol: Vec<[u64; crate::train::N_SYMBOLS]>,
+}
+
+impl StoredResult {
+    pub fn of(r: &RunResult) -> StoredResult {
+        StoredResult {
+            curve: r.curve.clone(),
+            protocol: r.protocol.clone(),
+        }
+    }
+}
+
+/// A stored row as a Run; `details` adds the curve and protocol.
+pub fn run_pb(row: &RunRow, details: bool) -> Result<pb::Run, Error> {
+    let cfg: Config = serde_json::from_str(&row.config).map_err(Error::internal)?;
+    let metrics = match &row.metrics {
+        Some(m) => Some(metrics_pb(
+            &serde_json::from_str::<Metrics>(m).map_err(Error::internal)?,
+        )),
+        None => None,
+    };
+    let mut run = pb::Run {
+        run_id: row.run_id.clone(),
+        state: row.state.clone(),
+        spec: Some(spec_of(&cfg)),
+        sweep_id: row.sweep_id.clone().unwrap_or_default(),
+        steps_done: row.steps_done,
+        steps_total: row.steps_total,
+        metrics,
+        stage: row.stage,
+        seconds: row.seconds,
+        error: row.error.clone().unwrap_or_default(),
+        curve: Vec::new(),
+        protocol: Vec::new(),
+    };
+    if details && let Some(r) = &row.result {
+        let r: StoredResult = serde_json::from_str(r).map_err(Error::internal)?;
+        run.curve = r
+            .curve
+            .iter()
+            .map(|p| pb::CurvePoint {
+                steps: p.steps,
+                stage: p.stage as u32,
+                penalty: p.penalty,
+                metrics: Some(metrics_pb(&p.metrics)),
+            })
+            .collect();
+        run.protocol = r
+            .protocol
+            .iter()
+            .enumerate()
+            .filter(|(_, c)| c.iter().any(|&n| n > 0))
+            .map(|(cell, c)| pb::ProtocolCell {
+                row: (cell / SIZE) as u32,
+                col: (cell % SIZE) as u32,
+                counts: c.to_vec(),
+            })
+            .collect();
+    }
+    Ok(run)
+}
+
+/// The request's spec as JSON, kept in the row as it was asked for.
+pub fn spec_json(s: &pb::RunSpec) -> String {
+    serde_json::json!({
+        "env": s.env, "regime": s.regime, "visibility": s.visibility, "memory": s.memory,
+        "seed": s.seed, "steps": s.steps, "penalty": s.penalty, "lr": s.lr,
+        "speaker_lr": s.speaker_lr, "features": s.features, "lambda": s.lambda,
+        "epsilon": s.epsilon, "gamma": s.gamma, "curriculum": s.curriculum,
+        "threshold": s.threshold, "upfront_tokens": s.upfront_tokens, "envs": s.envs,
+        "epsilon_start": s.epsilon_start, "epsilon_decay_steps": s.epsilon_decay_steps,
+        "oracle_speaker": s.oracle_speaker, "oracle_listener": s.oracle_listener,
+        "speaker_table": s.speaker_table, "listener_table": s.listener_table,
+        "log_every": s.log_every,
+    })
+    .to_string()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spec() -> pb::RunSpec {
+        pb::RunSpec {
+            env: "tmaze".into(),
+            regime: "situated".into(),
+            visibility: "partial".into(),
+            seed: 1,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn bad_specs_are_refused_by_field() {
+        assert!(config_of("spec", &spec()).is_ok());
+        type Edit = fn(&mut pb::RunSpec);
+        let cases: [(Edit, &str); 11] = [
+            (|s| s.env = "maze".into(), "spec.env = \"maze\""),
+            (|s| s.regime = "chatty".into(), "spec.regime = \"chatty\""),
+            (|s| s.visibility = "full".into(), "spec.visibility"),
+            (
+                |s| s.lambda = Some(1.5),
+                "lambda must be in [0, 1], got 1.5",
+            ),
+            (|s| s.epsilon = Some(-0.1), "epsilon must be in [0, 1]"),
+            (|s| s.gamma = Some(f32::NAN), "gamma"),
+            (|s| s.curriculum = "fast".into(), "spec.curriculum"),
+            (|s| s.upfront_tokens = Some(4), "upfront_tokens"),
+            (
+                |s| s.lambda = Some(-0.5),
+                "lambda must be in [0, 1], got -0.5",
+            ),
+            (
+                |s| s.epsilon = Some(2.0),
+                "epsilon must be in [0, 1], got 2",
+            ),
+            (|s| s.envs = 5000, "n_envs must be in 1..=4096, got 5000"),
+        ];
+        for (edit, want) in cases {
+            let mut s = spec();
+            edit(&mut s);
+            let e = config_of("spec", &s).unwrap_err();
+            assert_eq!(e.code(), tonic::Code::InvalidArgument);
+            assert!(e.to_string().contains(want), "{e} lacks {want}");
+        }
+        assert!(check_id("run_id", "a-b_c.1").is_ok());
+        for bad in ["", ".hidden", "a/b", &"x".repeat(129)] {
+            assert!(check_id("run_id", bad).is_err(), "{bad}");
+        }
+    }
+
+    #[test]
+    fn a_spec_round_trips_through_its_config() {
+        let mut s = spec();
+        s.lr = Some(3e-4);
+        s.steps = 5000;
+        let c = config_of("spec", &s).unwrap();
+        let full = spec_of(&c);
+        assert_eq!(full.lr, Some(3e-4));
+        assert_eq!(full.steps, 5000);
+        assert_eq!(config_of("spec", &full).unwrap(), c);
+    }
+}
