@@ -72,6 +72,23 @@ impl Service {
         limits: &Limits,
         shutdown: impl Future<Output = ()> + Send,
     ) -> anyhow::Result<()> {
+        self.serve_with_http(listener, None, ctx, limits, shutdown)
+            .await
+    }
+
+    /// Like [`Service::serve`]; the gateway also serves the clinic HTTP API and web page on
+    /// `http` when given (other services take none).
+    pub async fn serve_with_http(
+        self,
+        listener: TcpListener,
+        http: Option<TcpListener>,
+        ctx: &Context,
+        limits: &Limits,
+        shutdown: impl Future<Output = ()> + Send,
+    ) -> anyhow::Result<()> {
+        if http.is_some() && self != Service::Gateway {
+            anyhow::bail!("only the gateway serves HTTP (not {})", self.name());
+        }
         let dir = ctx.data_dir.as_path();
         if matches!(
             self,
@@ -91,13 +108,16 @@ impl Service {
                 };
                 dyad_assessment::serve(listener, &cfg, limits, shutdown).await
             }
-            Service::CommsTrainer => dyad_comms_trainer::serve(listener, limits, shutdown).await,
+            Service::CommsTrainer => dyad_comms_trainer::serve(listener, dir, limits, shutdown).await,
             Service::TaskLibrary => dyad_task_library::serve(listener, dir, limits, shutdown).await,
             Service::Gait => dyad_gait::serve(listener, dir, limits, shutdown).await,
             Service::Gateway => {
-                // The gateway's own store of sessions (created with its directory if missing).
+                // The gateway's own store of sessions (created with its directory if missing);
+                // gRPC (clinic and reports) on `listener`, the clinic page and HTTP API on
+                // `http`, over one clinic.
                 let db = dir.join(dyad_gateway::clinic::store::DB_FILE);
-                dyad_gateway::clinic::serve(listener, ctx.down, &db, limits, shutdown).await
+                dyad_gateway::http::serve_gateway(listener, http, ctx.down, &db, limits, shutdown)
+                    .await
             }
         }
     }
@@ -124,6 +144,15 @@ pub const SERVICES: [&str; 7] = {
     names
 };
 
+/// Key of the gateway's HTTP address (the clinic web page and HTTP JSON API) in
+/// [`Platform::addrs`] and the addr file of `dyad up`.
+pub const GATEWAY_HTTP: &str = "gateway_http";
+
+/// The URL of the clinic web page served at `addr`.
+pub fn page_url(addr: SocketAddr) -> String {
+    format!("http://{addr}/")
+}
+
 /// The records database's file name inside the data directory.
 pub const RECORDS_DB: &str = "records.db";
 
@@ -144,6 +173,9 @@ pub struct Config {
     pub host: IpAddr,
     /// When non-zero, service i listens on `base_port + i` in the order of [`SERVICES`].
     pub base_port: u16,
+    /// The gateway's HTTP API and page; by default on `host`, at `base_port + 7` (after the
+    /// gRPC services) when `base_port` is set, else on a port the OS picks.
+    pub http_addr: Option<SocketAddr>,
     pub limits: Limits,
 }
 
@@ -155,6 +187,7 @@ impl Config {
             data_dir: data_dir.into(),
             host: IpAddr::V4(Ipv4Addr::LOCALHOST),
             base_port: 0,
+            http_addr: None,
             limits: Limits::default(),
         }
     }
@@ -195,7 +228,8 @@ pub fn local_token(
 
 /// A running platform. Dropping it without [`Platform::stop`] aborts the servers.
 pub struct Platform {
-    /// Address of each service, keyed by its [`SERVICES`] name.
+    /// Address of each service, keyed by its [`SERVICES`] name, and the gateway's HTTP
+    /// address (the clinic page) as [`GATEWAY_HTTP`].
     pub addrs: BTreeMap<&'static str, SocketAddr>,
     /// Path of the records database.
     pub records_db: PathBuf,
@@ -211,6 +245,11 @@ impl Platform {
     /// `http://host:port` of a service, for clients.
     pub fn url(&self, service: &str) -> String {
         format!("http://{}", self.addr(service))
+    }
+
+    /// The URL of the clinic web page.
+    pub fn page_url(&self) -> String {
+        page_url(self.addr(GATEWAY_HTTP))
     }
 
     /// Stops every service gracefully and reports the first failure.
@@ -270,6 +309,18 @@ pub async fn start(cfg: Config) -> anyhow::Result<Platform> {
         addrs.insert(service.name(), l.local_addr()?);
         listeners.push((service, l));
     }
+    let http_addr = cfg.http_addr.unwrap_or_else(|| {
+        let port = if cfg.base_port == 0 {
+            0
+        } else {
+            cfg.base_port + Service::ALL.len() as u16
+        };
+        SocketAddr::new(cfg.host, port)
+    });
+    let mut http = Some(dyad_kit::server::bind(http_addr).await?);
+    if let Some(l) = &http {
+        addrs.insert(GATEWAY_HTTP, l.local_addr()?);
+    }
     let (stop, rx) = watch::channel(false);
     let records_db = cfg.data_dir.join(RECORDS_DB);
     // Open the database before serving so a bad data dir fails start-up, not the first call.
@@ -287,11 +338,18 @@ pub async fn start(cfg: Config) -> anyhow::Result<Platform> {
         let limits = cfg.limits.clone();
         let ctx = ctx.clone();
         let mut rx = rx.clone();
+        let http = if service == Service::Gateway {
+            http.take()
+        } else {
+            None
+        };
         let task = tokio::spawn(async move {
             let shutdown = async move {
                 let _ = rx.wait_for(|s| *s).await;
             };
-            service.serve(listener, &ctx, &limits, shutdown).await
+            service
+                .serve_with_http(listener, http, &ctx, &limits, shutdown)
+                .await
         });
         tasks.push((service.name(), task));
     }
