@@ -234,6 +234,9 @@ pub struct BallInBowl {
     green: bool,
     /// The haptic force for the current ball state, kept in step likewise.
     haptic: [f64; 2],
+    /// Assistance level in [0, 1] scaling the rendered haptic force (1: the lab's haptics
+    /// on; set per period by a client or the assist-as-needed controller, [`crate::assist`]).
+    assistance: f64,
 }
 
 impl BallInBowl {
@@ -259,6 +262,7 @@ impl BallInBowl {
             rng,
             green: false,
             haptic: [0.0; 2],
+            assistance: 1.0,
         };
         engine.green = engine.ball.green(&engine.cfg.ball);
         engine.haptic = engine.rendered_haptic_force();
@@ -316,9 +320,21 @@ impl BallInBowl {
         self.haptic
     }
 
+    /// The assistance level scaling the haptic force.
+    pub fn assistance(&self) -> f64 {
+        self.assistance
+    }
+
+    /// Sets the assistance level (in [0, 1], checked by the caller) from the next step on.
+    pub fn set_assistance(&mut self, level: f64) {
+        self.assistance = level;
+        self.haptic = self.rendered_haptic_force();
+    }
+
     fn rendered_haptic_force(&self) -> [f64; 2] {
         if self.cfg.haptics {
-            self.ball.haptic_force(self.cfg.ball.haptic_force_n)
+            self.ball
+                .haptic_force(self.assistance * self.cfg.ball.haptic_force_n)
         } else {
             [0.0, 0.0]
         }

@@ -15,11 +15,13 @@
 //! - [`human`]: the simulated human operator and its parameters;
 //! - [`calibration`]: arm weight, maximum abduction, reachable workspace;
 //! - [`cohort`]: a study population like the thesis's;
+//! - [`assist`]: assist-as-needed, the haptic level from the streaming QADR metric;
 //! - [`trial`]: trial specification, validation, the period-by-period run loop, recordings.
 //!
 //! [`server`] maps the `dyad.device.v1` protobuf API onto it (`RunTrial`, `RunReplay`,
 //! `Interact`, `Calibrate`); [`cli`] is `dyad simulate`.
 
+pub mod assist;
 pub mod ball_in_bowl;
 pub mod calibration;
 pub mod channels;

@@ -295,6 +295,35 @@ pub fn summary_to_proto(s: &Summary) -> pb::TrialSummary {
         abort_reason: s.abort_reason.clone().unwrap_or_default(),
         period_jitter_p99_s: 0.0,
         period_jitter_max_s: 0.0,
+        mean_assistance: s.mean_assistance,
+        assist_json: s
+            .assist
+            .as_ref()
+            .and_then(|a| serde_json::to_string(a).ok())
+            .unwrap_or_default(),
+    }
+}
+
+/// The assist-as-needed settings of a request, defaults filled in (checked by the
+/// controller, which names the `assist.` field of a bad value).
+pub fn assist_from_proto(a: &pb::AssistConfig) -> crate::assist::AssistConfig {
+    let d = crate::assist::AssistConfig::default();
+    let or = |v: f64, default: f64| if v == 0.0 { default } else { v };
+    crate::assist::AssistConfig {
+        target: a.target,
+        window_s: or(a.window_s, d.window_s),
+        hop_samples: if a.hop_samples == 0 {
+            d.hop_samples
+        } else {
+            a.hop_samples as usize
+        },
+        window_hz: or(a.window_hz, d.window_hz),
+        gain_per_s: or(a.gain_per_s, d.gain_per_s),
+        max_rate_per_s: or(a.max_rate_per_s, d.max_rate_per_s),
+        min_level: a.min_level.unwrap_or(d.min_level),
+        max_level: a.max_level.unwrap_or(d.max_level),
+        initial_level: a.initial_level.unwrap_or(d.initial_level),
+        deadband: a.deadband,
     }
 }
 

@@ -26,9 +26,11 @@ use dyad_proto::device::v1 as pb;
 use tokio::sync::mpsc;
 use tonic::{Response, Status, Streaming};
 
+use crate::assist::check_level;
 use crate::participant::{HandForces, Observation, Participant};
 use crate::server::convert::{
-    conditions_from_proto, external_spec, header_to_proto, setup_from_proto, summary_to_proto,
+    assist_from_proto, conditions_from_proto, external_spec, header_to_proto, setup_from_proto,
+    summary_to_proto,
 };
 use crate::server::stream::BoxStream;
 use crate::trial::TrialRun;
@@ -55,6 +57,8 @@ struct Frame {
     index: Option<u64>,
     forces: HandForces,
     z: Option<f64>,
+    /// The haptic assistance level from this period on, when the client sets it.
+    assistance: Option<f64>,
 }
 
 /// Checks a force message (not the first one).
@@ -90,6 +94,7 @@ fn frame_from_input(msg: &pb::InteractInput) -> Result<Frame, Error> {
             other: [msg.other_fx, msg.other_fy],
         },
         z: msg.z,
+        assistance: msg.assistance.map(check_level).transpose()?,
     })
 }
 
@@ -118,6 +123,7 @@ fn state_frame(run: &TrialRun, frame: Option<u64>, held: bool) -> pb::InteractOu
         header: None,
         channel_names: Vec::new(),
         summary: None,
+        assistance: run.assistance(),
     }
 }
 
@@ -189,11 +195,18 @@ pub async fn start(
         })?;
     let setup = setup_from_proto(&spec, config.calibration.as_ref(), "config.calibration")?;
     let clock = pb::Clock::try_from(config.clock);
-    let run = TrialRun::new(
+    let mut run = TrialRun::new(
         &spec,
         setup,
         serde_json::json!({ "model": "interact", "clock": clock.map(|c| c.as_str_name()).unwrap_or("?") }),
     )?;
+    if let Some(a) = &config.assist {
+        run.enable_assist(assist_from_proto(a))
+            .map_err(|e| match e {
+                Error::InvalidArgument(m) => Error::InvalidArgument(format!("config.{m}")),
+                other => other,
+            })?;
+    }
     let (tx, rx) = mpsc::channel(OUTPUT_QUEUE_FRAMES);
     match clock {
         Ok(pb::Clock::Lockstep) => {
@@ -254,6 +267,9 @@ async fn lockstep(mut run: TrialRun, mut inputs: Streaming<pb::InteractInput>, t
                     i,
                     &format!("out of order: lockstep expects frame {expected} next"),
                 ));
+            }
+            if let Some(level) = f.assistance {
+                run.set_assistance(level)?;
             }
             run.advance(&mut Held(f.forces), f.z)?;
             Ok(f.index.unwrap_or(expected))
@@ -356,6 +372,7 @@ fn clock_thread(mut run: TrialRun, mut events: mpsc::Receiver<Event>, tx: Tx) {
     let start = Instant::now();
     let mut held = HandForces::default();
     let mut held_z: Option<f64> = None;
+    let mut level: Option<f64> = None;
     let mut pending: Option<Frame> = None;
     let mut last_tick: Option<Instant> = None;
     let mut jitter = Vec::with_capacity(run.total_samples());
@@ -384,6 +401,7 @@ fn clock_thread(mut run: TrialRun, mut events: mpsc::Receiver<Event>, tx: Tx) {
                 }
                 held = f.forces;
                 held_z = f.z;
+                level = f.assistance.or(level);
                 fresh = true;
                 pending = None;
             }
@@ -424,6 +442,12 @@ fn clock_thread(mut run: TrialRun, mut events: mpsc::Receiver<Event>, tx: Tx) {
         }
         if !fresh {
             run.count_missed_input();
+        }
+        if let Some(l) = level.take()
+            && let Err(e) = run.set_assistance(l)
+        {
+            abort = Some((e.to_string(), Some(e)));
+            break;
         }
         if let Err(e) = run.advance(&mut Held(held), held_z) {
             abort = Some((e.to_string(), Some(e)));

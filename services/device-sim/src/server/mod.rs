@@ -16,7 +16,7 @@ use tonic::{Request, Response, Status, Streaming};
 
 use crate::calibration::calibrate_simulated;
 use crate::human::{ArmParams, PersonTraits, Profile};
-use crate::trial::{run_trial, run_with};
+use crate::trial::{run_trial, run_trial_with_assist, run_with};
 
 pub mod convert;
 pub mod interact;
@@ -49,9 +49,13 @@ impl pb::device_simulator_server::DeviceSimulator for Service {
         let spec = trial_spec_from_request(&req)?;
         let chunk_samples = chunk_size(req.chunk_samples);
         // A trial is CPU-bound (up to 600 s at 20 kHz): keep it off the async workers.
-        let rec = tokio::task::spawn_blocking(move || run_trial(&spec))
-            .await
-            .map_err(Error::internal)??;
+        let assist = req.assist.as_ref().map(convert::assist_from_proto);
+        let rec = tokio::task::spawn_blocking(move || match assist {
+            Some(a) => run_trial_with_assist(&spec, a),
+            None => run_trial(&spec),
+        })
+        .await
+        .map_err(Error::internal)??;
         tracing::info!(
             samples = rec.len(),
             score = rec.summary.score,

@@ -24,6 +24,7 @@ fn request(f0: f64, chunk_samples: u32) -> pb::RunTrialRequest {
             seed: 17,
         }),
         chunk_samples,
+        assist: None,
     }
 }
 

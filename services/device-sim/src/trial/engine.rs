@@ -112,6 +112,26 @@ impl Engine {
         }
     }
 
+    /// The haptic assistance level (ball-in-bowl; 1 for the other tasks, whose haptics are
+    /// not scaled).
+    pub(crate) fn assistance(&self) -> f64 {
+        match self {
+            Engine::Ball(e) => e.assistance(),
+            _ => 1.0,
+        }
+    }
+
+    /// Sets the ball-in-bowl assistance level; false for the other tasks.
+    pub(crate) fn set_assistance(&mut self, level: f64) -> bool {
+        match self {
+            Engine::Ball(e) => {
+                e.set_assistance(level);
+                true
+            }
+            _ => false,
+        }
+    }
+
     pub(crate) fn score(&self) -> u32 {
         match self {
             Engine::Ball(e) => e.score(),

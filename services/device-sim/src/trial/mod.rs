@@ -23,5 +23,7 @@ pub use crate::domain::{
     Group, MAX_DURATION_S, MAX_PHYSICS_RATE_HZ, Side, TaskKind,
 };
 pub use recording::{Channel, Recording, Summary, TrialStatus};
-pub use run::{TrialRun, run_ball_in_bowl, run_trial, run_with, simulated_setup};
+pub use run::{
+    TrialRun, run_ball_in_bowl, run_trial, run_trial_with_assist, run_with, simulated_setup,
+};
 pub use spec::{Conditions, DEFAULT_MAX_ABDUCTION_FORCE_N, ParticipantSpec, Setup, TrialSpec};

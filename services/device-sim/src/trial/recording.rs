@@ -44,6 +44,11 @@ pub struct Summary {
     pub late_inputs: u64,
     /// Why the trial was aborted, if it was.
     pub abort_reason: Option<String>,
+    /// Time-averaged haptic assistance level over the recorded samples (ball-in-bowl: 1 with
+    /// haptics on at full level, 0 with haptics off).
+    pub mean_assistance: f64,
+    /// The assist-as-needed controller's record (settings, every level change), when it ran.
+    pub assist: Option<crate::assist::AssistLog>,
 }
 
 /// A whole recording of one trial.

@@ -5,6 +5,7 @@
 use dyad_kit::Error;
 
 use crate::SIMULATOR_VERSION;
+use crate::assist::{AssistConfig, Controller, check_level};
 use crate::calibration::calibrate_simulated;
 use crate::human::SimulatedParticipant;
 use crate::participant::{Observation, Participant};
@@ -31,6 +32,10 @@ pub struct TrialRun {
     config_json: String,
     missed_inputs: u64,
     late_inputs: u64,
+    /// Assist-as-needed controller, when on.
+    assist: Option<Controller>,
+    /// Sum of the assistance level in effect over the recorded periods (for its mean).
+    assistance_sum: f64,
 }
 
 impl TrialRun {
@@ -82,7 +87,67 @@ impl TrialRun {
             spec,
             missed_inputs: 0,
             late_inputs: 0,
+            assist: None,
+            assistance_sum: 0.0,
         })
+    }
+
+    /// The haptic assistance level in effect (1: the task's haptics at full strength).
+    pub fn assistance(&self) -> f64 {
+        self.engine.assistance()
+    }
+
+    /// Sets the ball-in-bowl haptic assistance level from the next period on. Refused when
+    /// the assist-as-needed controller sets it, for other tasks, and outside [0, 1].
+    pub fn set_assistance(&mut self, level: f64) -> Result<(), Error> {
+        let level = check_level(level)?;
+        if self.assist.is_some() {
+            return Err(Error::FailedPrecondition(
+                "assistance: the assist-as-needed controller sets the level in this trial".into(),
+            ));
+        }
+        if !self.engine.set_assistance(level) {
+            return Err(Error::invalid(
+                "assistance",
+                level,
+                "only ball-in-bowl has an assistance level",
+            ));
+        }
+        Ok(())
+    }
+
+    /// Turns the assist-as-needed controller on (before the first period; ball-in-bowl with
+    /// haptics on only): it sets the level from the streaming energy@resonance.
+    pub fn enable_assist(&mut self, cfg: AssistConfig) -> Result<(), Error> {
+        let c = &self.spec.conditions;
+        if c.task != crate::domain::TaskKind::BallInBowl {
+            return Err(Error::invalid(
+                "assist",
+                "present",
+                "assist-as-needed drives the ball-in-bowl haptics only",
+            ));
+        }
+        if !c.haptics {
+            return Err(Error::invalid(
+                "assist",
+                "present",
+                "assist-as-needed scales the haptic guidance: the trial needs haptics on",
+            ));
+        }
+        if self.k > 0 {
+            return Err(Error::FailedPrecondition(
+                "assist: the controller starts with the trial".into(),
+            ));
+        }
+        let ctl = Controller::new(cfg, self.spec.sample_rate_hz(), c.resonance_hz)?;
+        self.engine.set_assistance(ctl.level());
+        self.assist = Some(ctl);
+        Ok(())
+    }
+
+    /// The assist-as-needed controller, when on.
+    pub fn assist(&self) -> Option<&Controller> {
+        self.assist.as_ref()
     }
 
     pub fn spec(&self) -> &TrialSpec {
@@ -149,7 +214,8 @@ impl TrialRun {
             self.k,
             self.dt,
             self.time(),
-            self.spec.conditions.haptics,
+            // The participant feels the haptic cue only while some of it is rendered.
+            self.spec.conditions.haptics && self.engine.assistance() > 0.0,
             self.setup.loading_force_n,
         )
     }
@@ -204,7 +270,31 @@ impl TrialRun {
             col.push(*v);
         }
         self.k += 1;
+        self.assistance_sum += if self.spec.conditions.haptics {
+            self.engine.assistance()
+        } else {
+            0.0
+        };
+        self.control();
         Ok(())
+    }
+
+    /// Feeds the period's recorded sample to the assist-as-needed controller and applies the
+    /// level it sets from the next period on.
+    fn control(&mut self) {
+        let Some(ctl) = self.assist.as_mut() else {
+            return;
+        };
+        // Every task's row starts t, x, y, z, fx, fy and ends score, lifted, green.
+        let r = &self.row;
+        let (Some(fx), Some(fy), [.., lifted, green]) = (r.get(4), r.get(5), r.as_slice()) else {
+            return;
+        };
+        let valid = *lifted == 1.0 && *green == 0.0;
+        let t = self.k as f64 / self.spec.sample_rate_hz();
+        if let Some(c) = ctl.observe(t, *fx, *fy, valid) {
+            self.engine.set_assistance(c.new);
+        }
     }
 
     /// The recording so far: complete when every sample was recorded, aborted otherwise
@@ -248,6 +338,18 @@ impl TrialRun {
             missed_inputs: self.missed_inputs,
             late_inputs: self.late_inputs,
             abort_reason,
+            mean_assistance: if self.k == 0 {
+                0.0
+            } else {
+                self.assistance_sum / self.k as f64
+            },
+            assist: self.assist.as_ref().map(|c| {
+                c.log(if self.k == 0 {
+                    0.0
+                } else {
+                    self.assistance_sum / self.k as f64
+                })
+            }),
         };
         let channels = self
             .channels
@@ -286,6 +388,18 @@ pub fn simulated_setup(spec: &TrialSpec) -> Result<(SimulatedParticipant, Setup)
 pub fn run_trial(spec: &TrialSpec) -> Result<Recording, Error> {
     let (mut participant, setup) = simulated_setup(spec)?;
     run_with(spec, setup, &mut participant)
+}
+
+/// Runs a ball-in-bowl trial (haptics on) with the simulated participant the spec describes
+/// and the assist-as-needed controller setting the haptic level; the summary carries its log.
+pub fn run_trial_with_assist(spec: &TrialSpec, assist: AssistConfig) -> Result<Recording, Error> {
+    let (mut participant, setup) = simulated_setup(spec)?;
+    let mut run = TrialRun::new(spec, setup, participant.describe())?;
+    run.enable_assist(assist)?;
+    while !run.is_done() {
+        run.advance(&mut participant, None)?;
+    }
+    run.finish(None)
 }
 
 /// Runs a whole trial driven by any participant (simulated, replayed, ...).

@@ -1,0 +1,482 @@
+//! The assist-as-needed study (docs/assist-results.md): 13 simulated moderate-severe stroke
+//! participants (paretic arm, no loading, moving ball) play ball-in-bowl at 1.5 and 2.5 Hz
+//! three ways: assist-as-needed (the controller of `dyad_device_sim::assist` sets the haptic
+//! level from the streaming energy@resonance), haptics always on (level 1) and always off.
+//!
+//! `cargo run --release -p dyad-device-sim --example assist_study -- [OUT_DIR] [TARGET]
+//! [DURATION_S]` (defaults `docs`, 0.5, 60). Writes `OUT_DIR/img/assist-timelines-1.5hz.svg`,
+//! `OUT_DIR/img/assist-timelines-2.5hz.svg` (per participant: the assistance level beside
+//! the streaming metric, with the target band) and `OUT_DIR/img/assist-summary.svg` (share
+//! of time within 0.05 of the target and mean assistance per trial), and prints a JSON
+//! summary and a Markdown table of every trial on stdout.
+//!
+//! The streaming metric of every trial (all three conditions) is recomputed here from the
+//! recorded fx, fy, lifted and green channels by the same estimator, so the on and off trials
+//! are measured the same way as the controlled ones. "Share within" is the share of the
+//! windows from the first full window to the end of the trial whose energy@resonance lies
+//! within 0.05 of the target; an excluded window (too little valid time) counts as outside.
+
+use std::fmt::Write as _;
+use std::path::PathBuf;
+
+use dyad_assessment::Params;
+use dyad_assessment::stream::{Estimator, StreamConfig};
+use dyad_device_sim::assist::AssistConfig;
+use dyad_device_sim::trial::{
+    ArmRole, BallMotion, Conditions, Group, ParticipantSpec, Recording, Side, TaskKind, TrialSpec,
+    run_trial, run_trial_with_assist,
+};
+use serde_json::json;
+
+/// UE-FMA of the 13 simulated participants: the 9 moderate-severe scores of thesis Table 3.1
+/// (7 to 32) and 4 more within the moderate-severe range (<= 45).
+const UE_FMA: [u32; 13] = [31, 30, 17, 13, 32, 26, 7, 9, 21, 38, 44, 24, 11];
+const BAND: f64 = 0.05;
+
+#[derive(Clone, Copy, PartialEq)]
+enum Mode {
+    Assist,
+    On,
+    Off,
+}
+
+struct Trial {
+    code: String,
+    fma: u32,
+    f0: f64,
+    mode: Mode,
+    /// (t, energy@resonance or None when excluded) per window.
+    metric: Vec<(f64, Option<f64>)>,
+    /// (t, level) step function: the level from t on.
+    level: Vec<(f64, f64)>,
+    share_within: f64,
+    share_excluded: f64,
+    mean_metric: f64,
+    mean_assistance: f64,
+    changes: usize,
+    duration_s: f64,
+}
+
+fn spec(f0: f64, fma: u32, haptics: bool, seed: u64, duration_s: f64) -> TrialSpec {
+    TrialSpec::new(
+        Conditions {
+            task: TaskKind::BallInBowl,
+            resonance_hz: f0,
+            haptics,
+            ball: BallMotion::Moving,
+            side: if seed.is_multiple_of(2) {
+                Side::Left
+            } else {
+                Side::Right
+            },
+            arm_role: ArmRole::Paretic,
+            loading_fraction: 0.0,
+            duration_s,
+        },
+        ParticipantSpec {
+            group: Group::Stroke,
+            ue_fma: fma,
+            seed: 7000 + seed,
+            person_seed: Some(9100 + seed),
+        },
+    )
+}
+
+fn channel<'a>(rec: &'a Recording, name: &str) -> &'a [f64] {
+    rec.channel(name).expect("ball-in-bowl channel")
+}
+
+fn measure(
+    rec: &Recording,
+    cfg: &AssistConfig,
+    f0: f64,
+    mode: Mode,
+    code: &str,
+    fma: u32,
+) -> Trial {
+    let fs = rec.sample_rate_hz;
+    let (fx, fy) = (channel(rec, "fx"), channel(rec, "fy"));
+    let (lifted, green) = (channel(rec, "lifted"), channel(rec, "green"));
+    let mut e = Estimator::new(StreamConfig {
+        sample_rate_hz: fs,
+        window_samples: (cfg.window_s * fs).round() as usize,
+        hop_samples: cfg.hop_samples,
+        params: Params::resonant(f0, cfg.window_hz),
+    })
+    .expect("stream config");
+    let mut metric = Vec::new();
+    for i in 0..fx.len() {
+        if let Some(u) = e.push(fx[i], fy[i], lifted[i] == 1.0 && green[i] == 0.0) {
+            let m = if u.excluded.is_some() {
+                None
+            } else {
+                u.energy_at_resonance
+            };
+            metric.push(((i + 1) as f64 / fs, m));
+        }
+    }
+    let n = metric.len().max(1) as f64;
+    let within = metric
+        .iter()
+        .filter(|(_, m)| m.is_some_and(|m| (m - cfg.target).abs() <= BAND))
+        .count() as f64;
+    let excluded = metric.iter().filter(|(_, m)| m.is_none()).count() as f64;
+    let scored: Vec<f64> = metric.iter().filter_map(|(_, m)| *m).collect();
+    let mean_metric = scored.iter().sum::<f64>() / scored.len().max(1) as f64;
+    let duration_s = fx.len() as f64 / fs;
+    let (level, changes) = match (&rec.summary.assist, mode) {
+        (Some(log), _) => {
+            let mut l = vec![(0.0, log.config.initial_level)];
+            l.extend(log.changes.iter().map(|c| (c.t_s, c.new)));
+            (l, log.changes.len())
+        }
+        (None, Mode::On) => (vec![(0.0, 1.0)], 0),
+        (None, _) => (vec![(0.0, 0.0)], 0),
+    };
+    Trial {
+        code: code.into(),
+        fma,
+        f0,
+        mode,
+        metric,
+        level,
+        share_within: within / n,
+        share_excluded: excluded / n,
+        mean_metric,
+        mean_assistance: rec.summary.mean_assistance,
+        changes,
+        duration_s,
+    }
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n == 0 {
+        f64::NAN
+    } else if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+/// Timelines of one frequency: a panel per participant, assistance (orange, left half of the
+/// scale is 0-1) and the streaming metric of the assist (blue), on (grey) and off (light)
+/// trials, with the target band.
+fn timelines_svg(trials: &[Trial], f0: f64, target: f64) -> String {
+    let codes: Vec<&str> = trials
+        .iter()
+        .filter(|t| t.f0 == f0 && t.mode == Mode::Assist)
+        .map(|t| t.code.as_str())
+        .collect();
+    let (cols, pw, ph, pad) = (3usize, 300.0, 150.0, 40.0);
+    let rows = codes.len().div_ceil(cols);
+    let (w, h) = (
+        cols as f64 * (pw + pad) + pad,
+        rows as f64 * (ph + pad) + 70.0,
+    );
+    let mut s = String::new();
+    let _ = write!(
+        s,
+        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" font-family="sans-serif" font-size="11">
+<rect width="100%" height="100%" fill="white"/>
+<text x="{pad}" y="18" font-size="14">Assist-as-needed at {f0} Hz: assistance level (orange) beside the streaming energy@resonance (blue: assist-as-needed; grey: haptics always on; green dashed: always off); band: target {target} +- {BAND}</text>
+"#
+    );
+    for (i, code) in codes.iter().enumerate() {
+        let (cx, cy) = (
+            pad + (i % cols) as f64 * (pw + pad),
+            40.0 + (i / cols) as f64 * (ph + pad),
+        );
+        let get = |m: Mode| {
+            trials
+                .iter()
+                .find(|t| t.f0 == f0 && t.code == *code && t.mode == m)
+        };
+        let a = get(Mode::Assist).expect("assist trial");
+        let dur = a.duration_s;
+        let px = |t: f64| cx + pw * t / dur;
+        let py = |v: f64| cy + ph * (1.0 - v.clamp(0.0, 1.0));
+        let _ = write!(
+            s,
+            r##"<rect x="{cx}" y="{cy}" width="{pw}" height="{ph}" fill="none" stroke="#999"/>
+<rect x="{cx}" y="{}" width="{pw}" height="{}" fill="#1f77b4" fill-opacity="0.12"/>
+<text x="{cx}" y="{}">{code} (UE-FMA {}): within {:.0}% (on {:.0}%, off {:.0}%), mean assistance {:.2}</text>
+<text x="{}" y="{}">0</text><text x="{}" y="{}">1</text><text x="{}" y="{}">{dur:.0} s</text>
+"##,
+            py(target + BAND),
+            py(target - BAND) - py(target + BAND),
+            cy - 4.0,
+            a.fma,
+            100.0 * a.share_within,
+            100.0 * get(Mode::On).map_or(f64::NAN, |t| t.share_within),
+            100.0 * get(Mode::Off).map_or(f64::NAN, |t| t.share_within),
+            a.mean_assistance,
+            cx - 10.0,
+            cy + ph,
+            cx - 10.0,
+            cy + 8.0,
+            cx + pw - 20.0,
+            cy + ph + 12.0,
+        );
+        let metric_path = |t: &Trial| {
+            let mut d = String::new();
+            let mut pen = false;
+            for (x, m) in &t.metric {
+                match m {
+                    Some(v) => {
+                        let _ = write!(
+                            d,
+                            "{}{:.1},{:.1} ",
+                            if pen { "L" } else { "M" },
+                            px(*x),
+                            py(*v)
+                        );
+                        pen = true;
+                    }
+                    None => pen = false,
+                }
+            }
+            d
+        };
+        for (m, style) in [
+            (Mode::Off, r##"stroke="#2ca02c" stroke-dasharray="3,2""##),
+            (Mode::On, r##"stroke="#888""##),
+            (Mode::Assist, r##"stroke="#1f77b4" stroke-width="1.5""##),
+        ] {
+            if let Some(t) = get(m) {
+                let _ = writeln!(s, r#"<path d="{}" fill="none" {style}/>"#, metric_path(t));
+            }
+        }
+        let mut d = String::new();
+        let mut last = a.level[0].1;
+        let _ = write!(d, "M{:.1},{:.1} ", px(0.0), py(last));
+        for (t, l) in &a.level[1..] {
+            let _ = write!(
+                d,
+                "L{:.1},{:.1} L{:.1},{:.1} ",
+                px(*t),
+                py(last),
+                px(*t),
+                py(*l)
+            );
+            last = *l;
+        }
+        let _ = write!(d, "L{:.1},{:.1}", px(dur), py(last));
+        let _ = writeln!(
+            s,
+            r##"<path d="{d}" fill="none" stroke="#ff7f0e" stroke-width="1.5"/>"##
+        );
+    }
+    s.push_str("</svg>\n");
+    s
+}
+
+/// Per trial: share of time within the band (bars per participant, three conditions) and the
+/// mean assistance (assist-as-needed against on), one panel per frequency.
+fn summary_svg(trials: &[Trial], target: f64) -> String {
+    let (pw, ph, pad) = (560.0, 170.0, 50.0);
+    let (w, h) = (2.0 * (pw + pad) + pad, 2.0 * (ph + pad) + 60.0);
+    let mut s = String::new();
+    let _ = write!(
+        s,
+        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" font-family="sans-serif" font-size="11">
+<rect width="100%" height="100%" fill="white"/>
+<text x="{pad}" y="18" font-size="14">Per trial: share of time with energy@resonance within {BAND} of {target} (top) and mean assistance (bottom); blue assist-as-needed, grey always on, green always off</text>
+"#
+    );
+    for (col, f0) in [1.5, 2.5].into_iter().enumerate() {
+        let cx = pad + col as f64 * (pw + pad);
+        let codes: Vec<&Trial> = trials
+            .iter()
+            .filter(|t| t.f0 == f0 && t.mode == Mode::Assist)
+            .collect();
+        let slot = pw / codes.len() as f64;
+        for (row, what) in ["share within", "mean assistance"].into_iter().enumerate() {
+            let cy = 40.0 + row as f64 * (ph + pad);
+            let _ = write!(
+                s,
+                r##"<rect x="{cx}" y="{cy}" width="{pw}" height="{ph}" fill="none" stroke="#999"/>
+<text x="{cx}" y="{}">{f0} Hz: {what}</text><text x="{}" y="{}">0</text><text x="{}" y="{}">1</text>
+"##,
+                cy - 4.0,
+                cx - 12.0,
+                cy + ph,
+                cx - 12.0,
+                cy + 8.0
+            );
+            for (i, a) in codes.iter().enumerate() {
+                let modes: &[Mode] = if row == 0 {
+                    &[Mode::Assist, Mode::On, Mode::Off]
+                } else {
+                    &[Mode::Assist, Mode::On]
+                };
+                let bw = slot * 0.8 / modes.len() as f64;
+                for (j, m) in modes.iter().enumerate() {
+                    let Some(t) = trials
+                        .iter()
+                        .find(|t| t.f0 == f0 && t.code == a.code && t.mode == *m)
+                    else {
+                        continue;
+                    };
+                    let v = if row == 0 {
+                        t.share_within
+                    } else {
+                        t.mean_assistance
+                    };
+                    let color = match m {
+                        Mode::Assist => "#1f77b4",
+                        Mode::On => "#888",
+                        Mode::Off => "#2ca02c",
+                    };
+                    let _ = writeln!(
+                        s,
+                        r#"<rect x="{:.1}" y="{:.1}" width="{bw:.1}" height="{:.1}" fill="{color}"/>"#,
+                        cx + i as f64 * slot + 0.1 * slot + j as f64 * bw,
+                        cy + ph * (1.0 - v),
+                        ph * v
+                    );
+                }
+                let _ = writeln!(
+                    s,
+                    r#"<text x="{:.1}" y="{}" font-size="9">{}</text>"#,
+                    cx + i as f64 * slot + 0.1 * slot,
+                    cy + ph + 11.0,
+                    a.code
+                );
+            }
+        }
+    }
+    s.push_str("</svg>\n");
+    s
+}
+
+fn main() -> anyhow::Result<()> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let out = PathBuf::from(args.first().map_or("docs", String::as_str));
+    let target: f64 = args.get(1).map_or(Ok(0.5), |a| a.parse())?;
+    let duration_s: f64 = args.get(2).map_or(Ok(60.0), |a| a.parse())?;
+    let cfg = AssistConfig {
+        target,
+        ..AssistConfig::default()
+    };
+    std::fs::create_dir_all(out.join("img"))?;
+    let started = std::time::Instant::now();
+    let mut trials = Vec::new();
+    for f0 in [1.5, 2.5] {
+        for (i, fma) in UE_FMA.iter().enumerate() {
+            let code = format!("P{}", i + 1);
+            let seed = i as u64;
+            for mode in [Mode::Assist, Mode::On, Mode::Off] {
+                let sp = spec(f0, *fma, mode != Mode::Off, seed, duration_s);
+                let rec = match mode {
+                    Mode::Assist => run_trial_with_assist(&sp, cfg)?,
+                    _ => run_trial(&sp)?,
+                };
+                trials.push(measure(&rec, &cfg, f0, mode, &code, *fma));
+            }
+        }
+    }
+    let elapsed = started.elapsed().as_secs_f64();
+    std::fs::write(
+        out.join("img/assist-timelines-1.5hz.svg"),
+        timelines_svg(&trials, 1.5, target),
+    )?;
+    std::fs::write(
+        out.join("img/assist-timelines-2.5hz.svg"),
+        timelines_svg(&trials, 2.5, target),
+    )?;
+    std::fs::write(
+        out.join("img/assist-summary.svg"),
+        summary_svg(&trials, target),
+    )?;
+
+    println!(
+        "assist_study: {} trials of {duration_s} s in {elapsed:.1} s; config {}",
+        trials.len(),
+        serde_json::to_string(&cfg)?
+    );
+    println!();
+    println!(
+        "| participant | UE-FMA | f0 (Hz) | within 0.05, assist | on | off | excluded windows, assist | mean metric assist / on / off | mean assistance, assist | changes |"
+    );
+    println!("|---|---|---|---|---|---|---|---|---|---|");
+    let mut per = Vec::new();
+    for a in trials.iter().filter(|t| t.mode == Mode::Assist) {
+        let get = |m: Mode| {
+            trials
+                .iter()
+                .find(|t| t.f0 == a.f0 && t.code == a.code && t.mode == m)
+                .expect("trial")
+        };
+        let (on, off) = (get(Mode::On), get(Mode::Off));
+        println!(
+            "| {} | {} | {} | {:.0}% | {:.0}% | {:.0}% | {:.0}% | {:.2} / {:.2} / {:.2} | {:.2} | {} |",
+            a.code,
+            a.fma,
+            a.f0,
+            100.0 * a.share_within,
+            100.0 * on.share_within,
+            100.0 * off.share_within,
+            100.0 * a.share_excluded,
+            a.mean_metric,
+            on.mean_metric,
+            off.mean_metric,
+            a.mean_assistance,
+            a.changes
+        );
+        per.push(json!({
+            "participant": a.code, "ue_fma": a.fma, "f0_hz": a.f0,
+            "share_within": {"assist": a.share_within, "on": on.share_within, "off": off.share_within},
+            "share_excluded_assist": a.share_excluded,
+            "mean_metric": {"assist": a.mean_metric, "on": on.mean_metric, "off": off.mean_metric},
+            "mean_assistance_assist": a.mean_assistance, "changes": a.changes,
+        }));
+    }
+    println!();
+    println!(
+        "| f0 (Hz) | trials with >50% within, assist / on / off | median share within, assist / on / off | mean assistance assist (median, max) | trials with less assistance than on |"
+    );
+    println!("|---|---|---|---|---|");
+    let mut summary = Vec::new();
+    for f0 in [1.5, 2.5] {
+        let sel = |m: Mode| -> Vec<&Trial> {
+            trials
+                .iter()
+                .filter(|t| t.f0 == f0 && t.mode == m)
+                .collect()
+        };
+        let most = |m: Mode| sel(m).iter().filter(|t| t.share_within > 0.5).count();
+        let med = |m: Mode| median(sel(m).iter().map(|t| t.share_within).collect());
+        let assist = sel(Mode::Assist);
+        let levels: Vec<f64> = assist.iter().map(|t| t.mean_assistance).collect();
+        let max = levels.iter().cloned().fold(f64::NAN, f64::max);
+        let less = levels.iter().filter(|l| **l < 1.0).count();
+        println!(
+            "| {f0} | {} / {} / {} of {} | {:.0}% / {:.0}% / {:.0}% | {:.2}, {:.2} | {less} of {} |",
+            most(Mode::Assist),
+            most(Mode::On),
+            most(Mode::Off),
+            assist.len(),
+            100.0 * med(Mode::Assist),
+            100.0 * med(Mode::On),
+            100.0 * med(Mode::Off),
+            median(levels.clone()),
+            max,
+            assist.len()
+        );
+        summary.push(json!({"f0_hz": f0,
+            "trials_over_half_within": {"assist": most(Mode::Assist), "on": most(Mode::On), "off": most(Mode::Off)},
+            "median_share_within": {"assist": med(Mode::Assist), "on": med(Mode::On), "off": med(Mode::Off)},
+            "mean_assistance_assist_median": median(levels), "mean_assistance_assist_max": max}));
+    }
+    println!();
+    println!(
+        "{}",
+        serde_json::to_string(
+            &json!({"config": cfg, "duration_s": duration_s, "per_trial": per, "summary": summary})
+        )?
+    );
+    Ok(())
+}
