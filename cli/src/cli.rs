@@ -9,6 +9,9 @@ use dyad_kit::server::Limits;
 use dyad_proto::common::v1::Group;
 
 use crate::demo;
+// `dyad session` (cli/src/session.rs), declared here beside its subcommand.
+#[path = "session.rs"]
+pub mod session;
 use crate::platform::{self, Service};
 use dyad_gateway::clinic;
 
@@ -46,18 +49,23 @@ pub enum Command {
         /// comms-trainer 50055, task-library 50056, gait 50057).
         #[arg(long, env = "DYAD_ADDR")]
         addr: Option<SocketAddr>,
+        /// Gateway only: also serve the clinic web page and HTTP JSON API here (e.g.
+        /// 127.0.0.1:8080); none unless given.
+        #[arg(long, env = "DYAD_HTTP_ADDR")]
+        http_addr: Option<SocketAddr>,
         /// Data directory (records keeps `records.db` here).
         #[arg(long, env = "DYAD_DATA_DIR", default_value = "dyad-data")]
         data_dir: PathBuf,
-        /// Gateway only: the device simulator's address.
+        /// Gateway only: the device simulator's address (HOST:PORT; a name is resolved once at
+        /// start-up).
         #[arg(long, env = "DYAD_DEVICE_ADDR", default_value = "127.0.0.1:50052")]
-        device_addr: SocketAddr,
+        device_addr: String,
         /// Gateway and assessment: the records service's address.
         #[arg(long, env = "DYAD_RECORDS_ADDR", default_value = "127.0.0.1:50053")]
-        records_addr: SocketAddr,
+        records_addr: String,
         /// Gateway only: the assessment service's address.
         #[arg(long, env = "DYAD_ASSESSMENT_ADDR", default_value = "127.0.0.1:50054")]
-        assessment_addr: SocketAddr,
+        assessment_addr: String,
         #[command(flatten)]
         limits: Limits,
     },
@@ -71,6 +79,11 @@ pub enum Command {
         /// First port; services take consecutive ports. 0 lets the OS pick free ports.
         #[arg(long, default_value_t = 0)]
         base_port: u16,
+        /// The gateway's clinic web page and HTTP JSON API; default on --host, at base port + 7
+        /// with --base-port, else a port the OS picks (printed, and in --addr-file as
+        /// `gateway_http`).
+        #[arg(long)]
+        http_addr: Option<SocketAddr>,
         /// Also write the addresses as JSON to this file (for scripts and tests).
         #[arg(long)]
         addr_file: Option<PathBuf>,
@@ -100,6 +113,11 @@ pub enum Command {
         /// Haptic rendering of the ball on.
         #[arg(long)]
         haptics: bool,
+    },
+    /// Clinic sessions: run (or resume) one visit of a study protocol through the gateway.
+    Session {
+        #[command(subcommand)]
+        command: session::Command,
     },
     /// Simulate one trial with a simulated participant and write it as CSV (synthetic data).
     Simulate(dyad_device_sim::cli::SimulateArgs),
@@ -192,6 +210,7 @@ async fn run(cmd: Command) -> anyhow::Result<()> {
         Command::Serve {
             service,
             addr,
+            http_addr,
             data_dir,
             device_addr,
             records_addr,
@@ -202,22 +221,38 @@ async fn run(cmd: Command) -> anyhow::Result<()> {
             let addr =
                 addr.unwrap_or_else(|| SocketAddr::from(([127, 0, 0, 1], service.default_port())));
             let listener = dyad_kit::server::bind(addr).await?;
+            let http = match http_addr {
+                Some(a) if service == Service::Gateway => {
+                    let l = dyad_kit::server::bind(a).await?;
+                    eprintln!("clinic page    {}", platform::page_url(l.local_addr()?));
+                    Some(l)
+                }
+                Some(_) => anyhow::bail!("--http-addr is for the gateway only"),
+                None => None,
+            };
             let ctx = platform::Context {
                 data_dir,
                 down: clinic::Downstream {
-                    device: device_addr,
-                    records: records_addr,
-                    assessment: assessment_addr,
+                    device: resolve("--device-addr", &device_addr)?,
+                    records: resolve("--records-addr", &records_addr)?,
+                    assessment: resolve("--assessment-addr", &assessment_addr)?,
                 },
             };
             service
-                .serve(listener, &ctx, &limits, dyad_kit::server::shutdown_signal())
+                .serve_with_http(
+                    listener,
+                    http,
+                    &ctx,
+                    &limits,
+                    dyad_kit::server::shutdown_signal(),
+                )
                 .await
         }
         Command::Up {
             data_dir,
             host,
             base_port,
+            http_addr,
             addr_file,
             limits,
         } => {
@@ -227,6 +262,7 @@ async fn run(cmd: Command) -> anyhow::Result<()> {
                     data_dir,
                     host,
                     base_port,
+                    http_addr,
                     limits,
                 }
                 .with_tokens()?,
@@ -236,6 +272,7 @@ async fn run(cmd: Command) -> anyhow::Result<()> {
                 println!("{name:<14} {addr}");
             }
             println!("records db     {}", p.records_db.display());
+            eprintln!("clinic page    {} (paste the admin token below)", p.page_url());
             println!(
                 "admin token    {} (send `authorization: Bearer <token>`; more with `dyad token create`)",
                 token_file.display()
@@ -276,6 +313,7 @@ async fn run(cmd: Command) -> anyhow::Result<()> {
         })
         .await
         .map(|_| ()),
+        Command::Session { command } => session::run(command).await,
         Command::Simulate(_)
         | Command::Score(_)
         | Command::Stats { .. }
@@ -300,6 +338,17 @@ async fn run(cmd: Command) -> anyhow::Result<()> {
             }
         },
     }
+}
+
+/// A `HOST:PORT` (a name such as `records:50053` in a container network, or an address),
+/// resolved once at start-up to its first address.
+fn resolve(flag: &str, host_port: &str) -> anyhow::Result<SocketAddr> {
+    use std::net::ToSocketAddrs;
+    host_port
+        .to_socket_addrs()
+        .map_err(|e| anyhow::anyhow!("{flag} {host_port}: {e}"))?
+        .next()
+        .ok_or_else(|| anyhow::anyhow!("{flag} {host_port}: no address"))
 }
 
 fn print_json(v: &serde_json::Value) -> anyhow::Result<()> {

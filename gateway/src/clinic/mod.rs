@@ -1,24 +1,34 @@
 //! The clinic session API (`dyad.clinic.v1.Clinic`).
 //!
-//! A session is a block of ball-in-bowl trials (resonances x arms x repetitions) in a
-//! seeded random order. Each trial is run on the device simulator, stored in records with
-//! its raw samples, scored by assessment, and its score stored, before it is reported.
-//! Trial ids are derived from the session id and the trial's position, so running a session
-//! id again resumes it: trials that already have a stored score are not run again.
+//! A session runs one visit of a study protocol ([`crate::protocol`]): its plan (calibration,
+//! training, trials with their conditions, breaks) is expanded from a seed and stored in the
+//! gateway's own SQLite store with the session, so the order can be reproduced. A runner
+//! task works through the plan in the gateway, not in any client's call: each trial is
+//! recorded (simulated participant or attached device), stored in records with its raw
+//! samples, scored by assessment and its score stored before the step is marked done. Trial
+//! ids derive from the session id and the trial's ordinal, so every step is idempotent and a
+//! restarted gateway resumes its running sessions where they stopped.
 //!
-//! [`plan`] turns a request into a block of trials, [`trial`] runs, scores and stores one,
-//! [`session`] runs a block and resumes it; this module is the gRPC face.
+//! [`plan`] checks requests, [`store`] persists sessions, [`live`] keeps what readers and
+//! watchers see, [`session`] is the runner, [`trial`] one trial, [`device`] the devices in
+//! the loop, [`api`] the gRPC face.
 
+mod api;
+mod device;
+mod live;
 mod plan;
 mod session;
+pub mod store;
 mod trial;
 
-use plan::{arms, plan_block, validate_enrol};
+use plan::{arms, demo_protocol, validate_enrol};
 
-use std::collections::{HashMap, HashSet};
+use std::collections::HashMap;
 use std::future::Future;
 use std::net::SocketAddr;
+use std::path::Path;
 use std::pin::Pin;
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use dyad_kit::Error;
@@ -27,14 +37,19 @@ use dyad_kit::records::Records;
 use dyad_kit::server::Limits;
 use dyad_proto::assessment::v1 as apb;
 use dyad_proto::clinic::v1 as pb;
-use dyad_proto::common::v1::{self as cpb, ArmRole, BallMotion, Group, Side, Task, TimeSeries};
+use dyad_proto::common::v1::{ArmRole, BallMotion, Group, Side, Task, TimeSeries};
 use dyad_proto::device::v1 as dpb;
+use dyad_proto::names::Named;
 use dyad_proto::records::v1 as rpb;
 use futures_util::Stream;
 use tokio::net::TcpListener;
 use tokio::sync::mpsc;
 use tonic::transport::Channel;
 use tonic::{Request, Response, Status};
+
+use crate::protocol::{Protocol, plan::expand};
+use live::{Control, Live, Registry};
+use store::{SessionRow, State, Store};
 
 type DeviceClient = dpb::device_simulator_client::DeviceSimulatorClient<Channel>;
 type AssessmentClient = apb::assessment_client::AssessmentClient<Channel>;
@@ -66,17 +81,61 @@ pub struct Clinic {
     device: DeviceClient,
     records: Records,
     assessment: AssessmentClient,
+    store: Store,
+    registry: Arc<Registry>,
+    devices: Arc<device::Devices>,
+    /// Serializes session starts, so two cannot both find a device free.
+    start_lock: Arc<tokio::sync::Mutex<()>>,
+    /// Where finished sessions' reports are written (the store's data directory).
+    reports: Arc<(crate::report::Sources, std::path::PathBuf)>,
 }
 
 impl Clinic {
-    pub fn new(down: Downstream) -> Self {
-        Clinic {
+    /// Opens the gateway's store at `db` (created if missing) and loads its sessions. Call
+    /// [`Clinic::resume_all`] to restart the runners of the sessions that were running.
+    pub async fn open(down: Downstream, db: &Path) -> anyhow::Result<Self> {
+        let store = Store::open(db).await?;
+        let registry = Arc::new(Registry::default());
+        for row in store.sessions().await? {
+            let steps = store.steps(&row.session_id).await?;
+            registry.insert(Arc::new(Live::new(row, &steps)));
+        }
+        Ok(Clinic {
             device: dyad_kit::with_message_limits!(DeviceClient::new(channel(down.device))),
             records: Records::connect(down.records),
             assessment: dyad_kit::with_message_limits!(AssessmentClient::new(channel(
                 down.assessment
             ))),
+            store,
+            registry,
+            devices: Arc::new(device::Devices::default()),
+            start_lock: Arc::new(tokio::sync::Mutex::new(())),
+            reports: Arc::new((
+                crate::report::Sources::connect(down.records, down.assessment),
+                db.parent().unwrap_or(Path::new(".")).to_path_buf(),
+            )),
+        })
+    }
+
+    /// Restarts the runner of every session a previous gateway left running; returns their
+    /// ids.
+    pub fn resume_all(&self) -> Vec<String> {
+        let mut resumed = Vec::new();
+        for live in self.registry.all() {
+            if live.state().is_active() {
+                tracing::info!(session_id = %live.row.session_id, state = live.state().as_str(), "resuming session after restart");
+                resumed.push(live.row.session_id.clone());
+                self.spawn_runner(live);
+            }
         }
+        resumed
+    }
+
+    fn session(&self, id: &str) -> Result<Arc<Live>, Error> {
+        dyad_kit::validate::client_id("session_id", id)?;
+        self.registry
+            .get(id)
+            .ok_or_else(|| Error::not_found("session", id))
     }
 }
 
@@ -95,149 +154,5 @@ fn caller_of<T>(req: &Request<T>) -> Result<(Caller, Option<Instant>), Status> {
     Ok((caller, dyad_kit::deadline::from_metadata(req.metadata())))
 }
 
-type EventStream = Pin<Box<dyn Stream<Item = Result<pb::SessionEvent, Status>> + Send>>;
 
-#[tonic::async_trait]
-impl pb::clinic_server::Clinic for Clinic {
-    async fn enrol_participant(
-        &self,
-        req: Request<pb::EnrolParticipantRequest>,
-    ) -> Result<Response<pb::EnrolParticipantResponse>, Status> {
-        let (caller, deadline) = caller_of(&req)?;
-        caller.require(&[Role::Clinician, Role::Admin], "enrol participants")?;
-        let r = req.into_inner();
-        validate_enrol(&r)?;
-        let records = &self.records;
-        let existed = match records
-            .get_participant(
-                &caller,
-                deadline,
-                rpb::GetParticipantRequest {
-                    participant_id: r.participant_id.clone(),
-                },
-            )
-            .await
-        {
-            Ok(_) => true,
-            Err(Error::NotFound(_)) => false,
-            Err(e) => return Err(e.into()),
-        };
-        records
-            .create_participant(
-                &caller,
-                deadline,
-                rpb::Participant {
-                    participant_id: r.participant_id.clone(),
-                    code: r.code.clone(),
-                    age: r.age,
-                    sex: r.sex.clone(),
-                    dominant_hand: r.dominant_hand,
-                    affected_side: r.affected_side,
-                    years_since_stroke: r.years_since_stroke,
-                    group: r.group,
-                    created_at: String::new(),
-                },
-            )
-            .await?;
-        if r.ue_fma_total > 0 || r.group == Group::Stroke as i32 {
-            // One enrolment assessment per participant: its id makes the repeat idempotent.
-            records
-                .record_assessment(
-                    &caller,
-                    deadline,
-                    rpb::ClinicalAssessment {
-                        assessment_id: format!("{}-enrolment", r.participant_id),
-                        participant_id: r.participant_id.clone(),
-                        assessed_on: dyad_kit::time::today_utc(),
-                        ue_fma_total: r.ue_fma_total,
-                        ue_fma_arm: 0,
-                        knee_to_nose_left_s: 0.0,
-                        knee_to_nose_right_s: 0.0,
-                    },
-                )
-                .await?;
-        }
-        Ok(Response::new(pb::EnrolParticipantResponse {
-            participant_id: r.participant_id,
-            created: !existed,
-        }))
-    }
-
-    type RunSessionStream = EventStream;
-
-    async fn run_session(
-        &self,
-        req: Request<pb::RunSessionRequest>,
-    ) -> Result<Response<Self::RunSessionStream>, Status> {
-        let (caller, deadline) = caller_of(&req)?;
-        let mut r = req.into_inner();
-        if r.session_id.is_empty() {
-            r.session_id = format!("S-{}", &uuid::Uuid::new_v4().simple().to_string()[..12]);
-        }
-        // Refuse bad requests and unknown participants before anything is written.
-        plan_block(&r, arms(Group::AbleBodied, Side::Unspecified)?)?;
-        let (who, affected) = self.who(&caller, deadline, &r.participant_id).await?;
-        let block = plan_block(&r, arms(who.group, affected)?)?;
-        tracing::info!(session_id = %block.session_id, trials = block.trials.len(), "session starting");
-        let (tx, rx) = mpsc::channel(16);
-        let this = self.clone();
-        tokio::spawn(async move {
-            let err_tx = tx.clone();
-            if let Err(e) = this.run_block(caller, deadline, block, who, tx).await {
-                tracing::warn!(error = %e, "session stopped");
-                let _ = err_tx.send(Err(e.into())).await;
-            }
-        });
-        Ok(Response::new(Box::pin(
-            tokio_stream::wrappers::ReceiverStream::new(rx),
-        )))
-    }
-
-    async fn get_session_summary(
-        &self,
-        req: Request<pb::GetSessionSummaryRequest>,
-    ) -> Result<Response<pb::SessionSummary>, Status> {
-        let (caller, deadline) = caller_of(&req)?;
-        let r = req.into_inner();
-        dyad_kit::validate::client_id("session_id", &r.session_id)?;
-        let session = self
-            .records
-            .get_session(
-                &caller,
-                deadline,
-                rpb::GetSessionRequest {
-                    session_id: r.session_id.clone(),
-                },
-            )
-            .await?;
-        let mut rows: Vec<_> = self
-            .stored_rows(&caller, deadline, &r.session_id)
-            .await?
-            .into_values()
-            .collect();
-        rows.sort_by_key(|r| r.ordinal);
-        Ok(Response::new(pb::SessionSummary {
-            session_id: session.session_id,
-            participant_id: session.participant_id,
-            status: session.status,
-            trials: rows,
-        }))
-    }
-}
-
-/// Serves the clinic API on `listener` until `shutdown` resolves.
-pub async fn serve(
-    listener: TcpListener,
-    down: Downstream,
-    limits: &Limits,
-    shutdown: impl Future<Output = ()> + Send,
-) -> anyhow::Result<()> {
-    dyad_kit::serve_service!(
-        listener,
-        dyad_proto::service_names::CLINIC,
-        pb::clinic_server::ClinicServer::new(Clinic::new(down)),
-        limits,
-        shutdown,
-    )
-    .await
-}
+pub use api::serve;

@@ -1,26 +1,9 @@
-//! A block of trials planned from a RunSession request: validated, in a seeded random order.
+//! Requests checked before anything is written: enrolments, the participant's arms, and the
+//! demo block (a RunSession request without a protocol) as a protocol of its own.
 
 use super::*;
 
-/// One planned trial of a block.
-#[derive(Debug, Clone, Copy)]
-pub(super) struct PlannedTrial {
-    pub(super) ordinal: u32,
-    pub(super) resonance_hz: f64,
-    pub(super) side: Side,
-    pub(super) role: ArmRole,
-}
-
-/// A validated RunSession request.
-#[derive(Debug, Clone)]
-pub(super) struct Block {
-    pub(super) session_id: String,
-    pub(super) participant_id: String,
-    pub(super) seed: u64,
-    pub(super) window_hz: f64,
-    pub(super) haptics: bool,
-    pub(super) trials: Vec<PlannedTrial>,
-}
+use crate::protocol::{Arms, Block as ProtocolBlock, Cell, Protocol, StepSpec, Visit};
 
 pub(super) fn validate_enrol(r: &pb::EnrolParticipantRequest) -> Result<(), Error> {
     dyad_kit::validate::client_id("participant_id", &r.participant_id)?;
@@ -69,13 +52,10 @@ pub(super) fn arms(group: Group, affected: Side) -> Result<[(Side, ArmRole); 2],
     })
 }
 
-pub(super) fn plan_block(
-    r: &pb::RunSessionRequest,
-    arms: [(Side, ArmRole); 2],
-) -> Result<Block, Error> {
-    dyad_kit::validate::client_id("participant_id", &r.participant_id)?;
-    dyad_kit::validate::client_id("session_id", &r.session_id)?;
-    let session_id = r.session_id.clone();
+/// The demo block of a RunSession request without a protocol, as a one-visit protocol:
+/// ball-in-bowl at the given resonances with both arms, `repetitions` of each condition in
+/// one randomly ordered set.
+pub(super) fn demo_protocol(r: &pb::RunSessionRequest) -> Result<Protocol, Error> {
     let repetitions = if r.repetitions == 0 {
         DEFAULT_REPETITIONS
     } else {
@@ -121,33 +101,34 @@ pub(super) fn plan_block(
             "must be in (0, 8] Hz",
         ));
     }
-    let mut conditions = Vec::new();
-    for _ in 0..repetitions {
-        for (side, role) in arms {
-            for f in &resonances {
-                conditions.push((*f, side, role));
-            }
-        }
-    }
-    // Randomized trial order (the thesis's protocols randomize conditions), seeded.
-    dyad_kit::rng::SplitMix64::new(r.seed).shuffle(&mut conditions);
-    let trials = conditions
+    let cells = resonances
         .into_iter()
-        .enumerate()
-        .map(|(i, (resonance_hz, side, role))| PlannedTrial {
-            ordinal: i as u32,
-            resonance_hz,
-            side,
-            role,
+        .map(|f| Cell {
+            ball: BallMotion::Moving,
+            haptics: r.haptics,
+            loading_fraction: 0.0,
+            resonance_hz: Some(f),
         })
         .collect();
-    Ok(Block {
-        session_id,
-        participant_id: r.participant_id.clone(),
-        seed: r.seed,
+    Ok(Protocol {
+        name: PROTOCOL.into(),
+        title: "demo block".into(),
+        group: None,
         window_hz,
-        haptics: r.haptics,
-        trials,
+        visits: vec![Visit {
+            max_minutes: 60.0,
+            arms: Arms::Both,
+            breaks_after: vec![],
+            break_minutes: 0.0,
+            steps: vec![StepSpec::Trials(ProtocolBlock {
+                task: Task::BallInBowl,
+                duration_s: 0.0,
+                sets: 1,
+                per_set: repetitions,
+                cells,
+            })],
+        }],
+        source: String::new(),
     })
 }
 
@@ -158,16 +139,14 @@ pub(super) fn trial_id(session_id: &str, ordinal: u32) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::protocol::plan::{Step, expand};
 
     fn req() -> pb::RunSessionRequest {
         pb::RunSessionRequest {
             session_id: "S1".into(),
             participant_id: "P1".into(),
-            repetitions: 0,
-            resonances_hz: vec![],
             seed: 3,
-            window_hz: 0.0,
-            haptics: false,
+            ..Default::default()
         }
     }
 
@@ -176,29 +155,30 @@ mod tests {
         (Side::Right, ArmRole::Unaffected),
     ];
 
+    fn trials(p: &Protocol) -> Vec<(f64, i32)> {
+        expand(p, 1, 3, AB)
+            .unwrap()
+            .iter()
+            .filter_map(|s| match s {
+                Step::Trial { conditions, .. } => Some((conditions.resonance_hz, conditions.side)),
+                _ => None,
+            })
+            .collect()
+    }
+
     #[test]
     fn default_block_is_4_resonances_by_2_arms_by_2() {
-        let b = plan_block(&req(), AB).unwrap();
-        assert_eq!(b.trials.len(), 16);
+        let p = demo_protocol(&req()).unwrap();
+        let t = trials(&p);
+        assert_eq!(t.len(), 16);
         for f in RESONANCES_HZ {
             for side in [Side::Left, Side::Right] {
-                let n = b
-                    .trials
-                    .iter()
-                    .filter(|t| t.resonance_hz == f && t.side == side)
-                    .count();
+                let n = t.iter().filter(|x| x.0 == f && x.1 == side as i32).count();
                 assert_eq!(n, 2);
             }
         }
-        let again = plan_block(&req(), AB).unwrap();
-        let order = |b: &Block| {
-            b.trials
-                .iter()
-                .map(|t| (t.resonance_hz, t.side as i32))
-                .collect::<Vec<_>>()
-        };
-        assert_eq!(order(&b), order(&again));
-        assert_eq!(b.window_hz, 0.4);
+        assert_eq!(t, trials(&demo_protocol(&req()).unwrap()));
+        assert_eq!(p.window_hz, 0.4);
     }
 
     #[test]
@@ -206,7 +186,7 @@ mod tests {
         let mut r = req();
         r.resonances_hz = vec![1.0, 4.5];
         assert!(
-            plan_block(&r, AB)
+            demo_protocol(&r)
                 .unwrap_err()
                 .to_string()
                 .starts_with("resonances_hz[1] = 4.5")
@@ -214,18 +194,10 @@ mod tests {
         let mut r = req();
         r.repetitions = 11;
         assert!(
-            plan_block(&r, AB)
+            demo_protocol(&r)
                 .unwrap_err()
                 .to_string()
                 .starts_with("repetitions = 11")
-        );
-        let mut r = req();
-        r.session_id = "bad id".into();
-        assert!(
-            plan_block(&r, AB)
-                .unwrap_err()
-                .to_string()
-                .starts_with("session_id")
         );
     }
 
