@@ -12,16 +12,36 @@ use tonic::transport::Channel;
 
 struct Server {
     client: CommsTrainerClient<Channel>,
-    _dir: tempfile::TempDir,
+    _dir: Option<tempfile::TempDir>,
     _stop: tokio::sync::oneshot::Sender<()>,
 }
 
 async fn start(limits: JobLimits) -> Server {
     let dir = tempfile::tempdir().unwrap();
+    let mut s = start_at(dir.path(), limits).await;
+    s._dir = Some(dir);
+    s
+}
+
+async fn connect(addr: std::net::SocketAddr) -> CommsTrainerClient<Channel> {
+    loop {
+        match Channel::from_shared(format!("http://{addr}"))
+            .unwrap()
+            .connect()
+            .await
+        {
+            Ok(c) => return CommsTrainerClient::new(c),
+            Err(_) => tokio::task::yield_now().await,
+        }
+    }
+}
+
+/// A server over the store in `dir` (kept when the server stops).
+async fn start_at(dir: &std::path::Path, limits: JobLimits) -> Server {
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
     let addr = listener.local_addr().unwrap();
     let (stop, rx) = tokio::sync::oneshot::channel::<()>();
-    let svc = Service::open(dir.path(), limits).await.unwrap();
+    let svc = Service::open(dir, limits).await.unwrap();
     tokio::spawn(async move {
         let limits = dyad_kit::server::Limits::default();
         dyad_comms_trainer::serve_service(listener, svc, &limits, async {
@@ -30,19 +50,9 @@ async fn start(limits: JobLimits) -> Server {
         .await
         .unwrap();
     });
-    let channel = loop {
-        match Channel::from_shared(format!("http://{addr}"))
-            .unwrap()
-            .connect()
-            .await
-        {
-            Ok(c) => break c,
-            Err(_) => tokio::task::yield_now().await,
-        }
-    };
     Server {
-        client: CommsTrainerClient::new(channel),
-        _dir: dir,
+        client: connect(addr).await,
+        _dir: None,
         _stop: stop,
     }
 }
@@ -540,4 +550,91 @@ async fn a_scripted_listener_follows_a_trained_speaker_to_the_goal() {
         .await
         .unwrap_err();
     assert_eq!(e.code(), Code::NotFound);
+}
+
+/// A served run whose server process is killed with SIGKILL mid-way is `interrupted` when
+/// the service opens its store again, and ResumeRun continues it from its last checkpoint
+/// to exactly the result of an uninterrupted run with the same seed. The server is this
+/// test binary run again as a child process.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_served_run_killed_with_its_server_resumes_to_the_uninterrupted_result() {
+    const STEPS: u64 = 1920;
+    if let Ok(dir) = std::env::var("COMMS_CHILD_SERVER_DIR") {
+        // The child: serve on a free port, say which, and train until killed.
+        let dir = std::path::PathBuf::from(dir);
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let port = listener.local_addr().unwrap().port();
+        let svc = Service::open(&dir, limits(1)).await.unwrap();
+        std::fs::write(dir.join("port.tmp"), port.to_string()).unwrap();
+        std::fs::rename(dir.join("port.tmp"), dir.join("port")).unwrap();
+        let limits = dyad_kit::server::Limits::default();
+        dyad_comms_trainer::serve_service(listener, svc, &limits, std::future::pending())
+            .await
+            .unwrap();
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let mut child = std::process::Command::new(std::env::current_exe().unwrap())
+        .args([
+            "--exact",
+            "a_served_run_killed_with_its_server_resumes_to_the_uninterrupted_result",
+            "--nocapture",
+        ])
+        .env("COMMS_CHILD_SERVER_DIR", dir.path())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let port_file = dir.path().join("port");
+    let t0 = std::time::Instant::now();
+    while !port_file.exists() {
+        assert!(
+            t0.elapsed().as_secs() < 60,
+            "the child server did not start"
+        );
+        tokio::time::sleep(std::time::Duration::from_millis(5)).await;
+    }
+    let port: u16 = std::fs::read_to_string(&port_file)
+        .unwrap()
+        .parse()
+        .unwrap();
+    let mut c = connect(([127, 0, 0, 1], port).into()).await;
+    start_run(&mut c, "served", small(21, STEPS)).await;
+    let ck = dir.path().join("comms/served/checkpoint.json");
+    while !ck.exists() {
+        assert!(t0.elapsed().as_secs() < 120, "no checkpoint written");
+        tokio::time::sleep(std::time::Duration::from_millis(2)).await;
+    }
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+    drop(c);
+
+    let mut s = start_at(dir.path(), limits(1)).await;
+    let c = &mut s.client;
+    let r = details(c, "served").await;
+    assert_eq!(r.state, "interrupted", "{r:?}");
+    assert!(
+        r.steps_done < STEPS,
+        "killed at {} of {STEPS}",
+        r.steps_done
+    );
+    c.resume_run(req(pb::ResumeRunRequest {
+        run_id: "served".into(),
+    }))
+    .await
+    .unwrap();
+    assert_eq!(
+        watch_to_end(c, "served").await.pop().unwrap().state,
+        "completed"
+    );
+    start_run(c, "whole", small(21, STEPS)).await;
+    assert_eq!(
+        watch_to_end(c, "whole").await.pop().unwrap().state,
+        "completed"
+    );
+    let (cut, whole) = (details(c, "served").await, details(c, "whole").await);
+    assert_eq!(cut.metrics, whole.metrics);
+    assert_eq!(cut.curve, whole.curve);
+    assert_eq!(cut.protocol, whole.protocol);
+    assert_eq!(cut.steps_done, STEPS);
 }

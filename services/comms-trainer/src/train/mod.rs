@@ -392,8 +392,14 @@ impl Trainer {
     /// Writes the checkpoint to `path` atomically (a temporary file, then a rename), so a
     /// kill at any moment leaves either the old checkpoint or the new one.
     pub fn save_checkpoint(&self, path: &std::path::Path) -> anyhow::Result<()> {
+        use std::io::Write as _;
+        // Written whole to a temporary file, synced, then renamed over the old one: a
+        // crash at any point leaves the previous checkpoint or the new one, never a part.
         let tmp = path.with_extension("tmp");
-        std::fs::write(&tmp, serde_json::to_vec(&self.checkpoint())?)?;
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(&serde_json::to_vec(&self.checkpoint())?)?;
+        f.sync_all()?;
+        drop(f);
         std::fs::rename(&tmp, path)?;
         Ok(())
     }
