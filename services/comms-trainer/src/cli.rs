@@ -15,6 +15,24 @@ pub enum Command {
     Train(TrainArgs),
     /// Continue a run from the checkpoint.json in its output directory.
     Resume(ResumeArgs),
+    /// Play one episode in the listener's or the speaker's seat against a trained run's
+    /// other agent, in the terminal: the grid is drawn after every step; type an arrow key
+    /// (or w/s/d/a, or 0-4) and Enter; "." or "x" stays; q quits.
+    Play(PlayArgs),
+}
+
+/// Arguments of `dyad comms play`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct PlayArgs {
+    /// The trained run's --output directory (its checkpoint.json).
+    #[arg(long, value_name = "DIR")]
+    pub output: PathBuf,
+    /// listener or speaker.
+    #[arg(long, default_value = "listener")]
+    pub seat: String,
+    /// Seeds the goal.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
 }
 
 /// Arguments of `dyad comms resume`.
@@ -197,7 +215,89 @@ pub fn run(cmd: &Command) -> anyhow::Result<()> {
             writeln!(std::io::stdout().lock(), "{summary}")?;
             Ok(())
         }
+        Command::Play(args) => {
+            let stdin = std::io::stdin();
+            let summary = play(args, &mut stdin.lock(), &mut std::io::stdout().lock())?;
+            writeln!(std::io::stdout().lock(), "{summary}")?;
+            Ok(())
+        }
     }
+}
+
+/// A typed line as a listener action (relative to the heading) or a speaker symbol: arrow
+/// keys (their escape sequences), w/s/d/a, "." or "x" for stay, or the number itself.
+pub fn parse_choice(line: &str) -> Option<usize> {
+    let t = line.trim();
+    match t {
+        "\x1b[A" | "w" | "up" => Some(0),
+        "\x1b[B" | "s" | "down" => Some(1),
+        "\x1b[C" | "d" | "right" => Some(2),
+        "\x1b[D" | "a" | "left" => Some(3),
+        "." | "x" | "stay" => Some(4),
+        _ => t.parse().ok(),
+    }
+}
+
+/// Plays one episode as `dyad comms play` does, reading choices from `input` and drawing
+/// to `out`; returns a JSON summary (steps, reached).
+pub fn play(
+    args: &PlayArgs,
+    input: &mut impl std::io::BufRead,
+    out: &mut impl Write,
+) -> anyhow::Result<serde_json::Value> {
+    use crate::play::{Play, Seat};
+    let seat = Seat::from_name(&args.seat)
+        .ok_or_else(|| anyhow::anyhow!("seat = {:?}: must be listener or speaker", args.seat))?;
+    let path = args.output.join("checkpoint.json");
+    anyhow::ensure!(
+        path.exists(),
+        "no trained run to play against: {} does not exist",
+        path.display()
+    );
+    let trainer =
+        Trainer::load_checkpoint(&path).with_context(|| format!("reading {}", path.display()))?;
+    let mut p = Play::new(trainer, seat, args.seed);
+    let mut o = p.observe();
+    let prompt = match seat {
+        Seat::Listener => "your move (arrow/w s d a, . to stay, q quits)",
+        Seat::Speaker => "your symbol (0 null, 1-4; q quits)",
+    };
+    loop {
+        writeln!(out, "\nstep {}", o.step)?;
+        write!(out, "{}", o.board)?;
+        match (seat, o.message) {
+            (Seat::Listener, Some(m)) => writeln!(out, "the speaker says: {m}")?,
+            (Seat::Listener, None) => writeln!(out, "no message (stay to ask)")?,
+            (Seat::Speaker, _) => {
+                if let Some(a) = o.listener_action {
+                    writeln!(out, "the listener's last action: {a}")?;
+                }
+            }
+        }
+        if o.done {
+            writeln!(
+                out,
+                "{}",
+                if o.reached { "goal reached" } else { "timeout" }
+            )?;
+            break;
+        }
+        writeln!(out, "{prompt}")?;
+        out.flush()?;
+        let mut line = String::new();
+        if input.read_line(&mut line)? == 0 || line.trim() == "q" {
+            break;
+        }
+        let Some(c) = parse_choice(&line) else {
+            writeln!(out, "not understood: {:?}", line.trim())?;
+            continue;
+        };
+        match p.act(c) {
+            Ok(next) => o = next,
+            Err(e) => writeln!(out, "refused: {e}")?,
+        }
+    }
+    Ok(json!({ "steps": o.step, "reached": o.reached, "done": o.done }))
 }
 
 /// Trains as `dyad comms train` does and returns the JSON summary it prints.

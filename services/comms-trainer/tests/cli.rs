@@ -181,3 +181,41 @@ fn killed_and_resumed_matches_uninterrupted() {
     let curve = |d: &std::path::Path| std::fs::read_to_string(d.join("curve.csv")).unwrap();
     assert_eq!(curve(cut.path()), curve(whole.path()));
 }
+
+#[test]
+fn play_draws_the_grid_and_takes_arrow_keys_in_the_terminal() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path().to_str().unwrap();
+    let args = small_train(d, "5", "32");
+    run(&parse(&args.iter().map(String::as_str).collect::<Vec<_>>())
+        .unwrap()
+        .command)
+    .unwrap();
+    let cli = parse(&["play", "--output", d, "--seed", "2"]).unwrap();
+    let Command::Play(play_args) = cli.command else {
+        panic!("not play");
+    };
+    // An action outside the set, a word it does not know, then up (an arrow key's escape
+    // sequence), stay, and quit.
+    let mut input = std::io::Cursor::new("5\nfly\n\x1b[A\n.\nq\n");
+    let mut out = Vec::new();
+    let summary = dyad_comms_trainer::cli::play(&play_args, &mut input, &mut out).unwrap();
+    let out = String::from_utf8(out).unwrap();
+    assert!(out.contains("refused: action = 5"), "{out}");
+    assert!(out.contains("not understood: \"fly\""), "{out}");
+    assert!(out.contains("step 2"), "{out}");
+    assert!(out.contains("no message (stay to ask)"), "{out}");
+    assert!(
+        out.contains("the speaker says:"),
+        "situated: a message after the stay\n{out}"
+    );
+    assert!(out.contains('#') && out.contains('G'), "{out}");
+    assert_eq!(summary["steps"], 2);
+    let bad = parse(&["play", "--output", d, "--seat", "referee"]).unwrap();
+    let Command::Play(bad) = bad.command else {
+        panic!("not play");
+    };
+    let e = dyad_comms_trainer::cli::play(&bad, &mut std::io::Cursor::new(""), &mut Vec::new())
+        .unwrap_err();
+    assert!(e.to_string().contains("seat = \"referee\""), "{e}");
+}

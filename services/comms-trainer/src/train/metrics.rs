@@ -60,7 +60,8 @@ pub(crate) fn metrics_of<'a>(eps: impl Iterator<Item = &'a Episode>) -> Metrics 
             let p = c as f64 / total as f64;
             -p * p.log2()
         })
-        .sum();
+        .sum::<f64>()
+        + 0.0; // an empty sum is -0.0: no symbols print as 0
     m
 }
 
