@@ -37,6 +37,7 @@ fn config(c: cpb::TrialConditions, clock: dpb::Clock, seed: u64) -> dpb::Interac
             seed,
             calibration: None,
             physics_rate_hz: 0.0,
+            assist: None,
         }),
         ..Default::default()
     }
@@ -124,6 +125,7 @@ async fn interact_lockstep_with_30_s_of_recorded_forces_equals_run_replay() {
                 seed: 11,
             }),
             chunk_samples: 0,
+            assist: None,
         })
         .await
         .unwrap()
@@ -402,6 +404,7 @@ async fn bad_interact_input_is_refused_naming_the_field() {
                 seed: 1,
             }),
             chunk_samples: 0,
+            assist: None,
         })
         .await
         .unwrap_err();

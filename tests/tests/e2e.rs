@@ -7,7 +7,7 @@ use dyad_proto::common::v1::{
 };
 use dyad_proto::device::v1 as dpb;
 use dyad_proto::records::v1 as rpb;
-use dyad_tests::{Harness, SERVICES, admin, clinician};
+use dyad_tests::{admin, clinician, Harness, SERVICES};
 use tonic::Code;
 
 fn enrol(id: &str, group: Group) -> pb::EnrolParticipantRequest {
@@ -34,6 +34,7 @@ fn block(session: &str, participant: &str, reps: u32) -> pb::RunSessionRequest {
         seed: 11,
         window_hz: 0.0,
         haptics: true,
+        ..Default::default()
     }
 }
 
@@ -55,12 +56,17 @@ async fn run(
                 rows.push(t);
             }
             Some(pb::session_event::Event::Summary(s)) => return Ok((s, rows)),
+            Some(
+                pb::session_event::Event::StepDone(_) | pb::session_event::Event::StateChanged(_),
+            ) => {}
             None => panic!("empty event"),
         }
     }
     panic!("stream ended without a summary");
 }
 
+/// Writes in records' audit log (records audits every read too: reads are left out, so a
+/// check that nothing was written is not moved by the reads a refusal needed).
 async fn audit_len(h: &Harness) -> usize {
     let mut rec = h.records().await.unwrap();
     rec.list_audit(admin().request(rpb::ListAuditRequest { limit: 10_000 }))
@@ -68,7 +74,9 @@ async fn audit_len(h: &Harness) -> usize {
         .unwrap()
         .into_inner()
         .entries
-        .len()
+        .iter()
+        .filter(|e| !["read_", "list_", "export_"].iter().any(|p| e.action.starts_with(p)))
+        .count()
 }
 
 #[tokio::test]
@@ -89,11 +97,13 @@ async fn every_service_answers_health() {
     )
     .await
     .unwrap();
-    assert!(
-        dyad_cli::cli::healthcheck(addr, "dyad.nope.v1.Nope", std::time::Duration::from_secs(5))
-            .await
-            .is_err()
-    );
+    assert!(dyad_cli::cli::healthcheck(
+        addr,
+        "dyad.nope.v1.Nope",
+        std::time::Duration::from_secs(5)
+    )
+    .await
+    .is_err());
     h.stop().await.unwrap();
 }
 
@@ -171,6 +181,7 @@ async fn demo_session_runs_end_to_end_through_the_gateway() {
     let back = clinic
         .get_session_summary(clinician().request(pb::GetSessionSummaryRequest {
             session_id: "S01".into(),
+            ..Default::default()
         }))
         .await
         .unwrap()
@@ -183,14 +194,15 @@ async fn demo_session_runs_end_to_end_through_the_gateway() {
     for t in &summary.trials {
         assert_eq!(by_id(&back, &t.trial_id), *t);
     }
-    // Re-running the completed session resumes it: nothing is run or written twice.
+    // Running the finished session again is refused: nothing is run or written twice.
     let before = audit_len(&h).await;
-    let (resumed, _) = run(&h, block("S01", "P01", 1)).await.unwrap();
-    assert_eq!(resumed.trials, summary.trials);
+    let e = run(&h, block("S01", "P01", 1)).await.unwrap_err();
+    assert_eq!(e.code(), Code::FailedPrecondition, "{e:?}");
+    assert!(e.message().contains("finished"), "{}", e.message());
     let after = audit_len(&h).await;
     assert!(
         after - before <= 2,
-        "resume wrote {} audit rows",
+        "a refused resume wrote {} audit rows",
         after - before
     );
     h.stop().await.unwrap();
@@ -487,6 +499,7 @@ async fn device_and_records_refuse_bad_input_and_write_nothing() {
             conditions: Some(cond(4.5)),
             participant: who,
             chunk_samples: 0,
+            assist: None,
         })
         .await
         .unwrap_err();

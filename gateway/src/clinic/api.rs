@@ -73,10 +73,7 @@ impl Clinic {
                 return Err(Error::invalid(
                     "participant_id",
                     &r.participant_id,
-                    &format!(
-                        "session {} belongs to another participant",
-                        r.session_id
-                    ),
+                    &format!("session {} belongs to another participant", r.session_id),
                 ));
             }
             self.resume(&live, "")?;
@@ -204,10 +201,8 @@ impl Clinic {
         let (tx, rx) = mpsc::channel(WATCH_BUFFER);
         tokio::spawn(async move {
             let mut changed = live.subscribe();
-            let (summary, mut seen, state) = {
-                let g = live.lock();
-                (live.summary(), g.events.len(), g.state)
-            };
+            // Read together under one lock, so no event falls between the two.
+            let (summary, mut seen, state) = live.snapshot();
             let total = summary.planned;
             let mut first = Vec::new();
             for (i, row) in summary.trials.iter().enumerate() {
@@ -316,7 +311,14 @@ impl Clinic {
                     loading_fraction: c.loading_fraction,
                     duration_s: c.duration_s,
                 };
-                Some(trial::trial_row(&t.trial_id, t.ordinal, &cond, c.task != Task::BallInBowl as i32, t.task_score, s))
+                Some(trial::trial_row(
+                    &t.trial_id,
+                    t.ordinal,
+                    &cond,
+                    c.task != Task::BallInBowl as i32,
+                    t.task_score,
+                    s,
+                ))
             })
             .collect();
         Ok(pb::SessionSummary {

@@ -7,7 +7,7 @@
 use super::*;
 
 use super::trial::Recorded;
-use crate::protocol::plan::Conditions;
+use crate::protocol::plan::{Assist, Conditions};
 use dyad_proto::common::v1::Channel as SeriesChannel;
 use std::sync::Mutex;
 use tokio::sync::oneshot;
@@ -19,6 +19,8 @@ const FRAME_BUFFER: usize = 256;
 struct Job {
     start: pb::DeviceTrialStart,
     seed: u64,
+    /// Assist-as-needed settings of the trial's block, if any.
+    assist: Option<Assist>,
     caller: Caller,
     deadline: Option<Instant>,
     reply: oneshot::Sender<Result<Recorded, Error>>,
@@ -77,6 +79,7 @@ impl Devices {
         trial_id: &str,
         c: &Conditions,
         seed: u64,
+        assist: Option<Assist>,
         caller: &Caller,
         deadline: Option<Instant>,
     ) -> Result<Recorded, Error> {
@@ -94,6 +97,7 @@ impl Devices {
                 periods: 0,
             },
             seed,
+            assist,
             caller: caller.clone(),
             deadline,
             reply,
@@ -108,11 +112,7 @@ impl Devices {
 
 impl Clinic {
     /// Serves one attached device's client until it leaves.
-    pub(super) async fn attach(
-        &self,
-        mut inbound: Inbound,
-        out: Outbound,
-    ) -> Result<(), Error> {
+    pub(super) async fn attach(&self, mut inbound: Inbound, out: Outbound) -> Result<(), Error> {
         let hello = match inbound.message().await {
             Ok(Some(pb::DeviceMessage {
                 message: Some(pb::device_message::Message::Hello(h)),
@@ -158,7 +158,9 @@ impl Clinic {
             );
         }
         tracing::info!(device_id = %id, "device attached");
-        let r = self.serve_device(&id, clock, &mut inbound, &out, &mut job_rx).await;
+        let r = self
+            .serve_device(&id, clock, &mut inbound, &out, &mut job_rx)
+            .await;
         {
             let mut g = self.devices.lock();
             if g.get(&id).is_some_and(|a| a.generation == generation) {
@@ -183,7 +185,7 @@ impl Clinic {
                     let Some(job) = job else { return Ok(()) };
                     let side = job.start.conditions.as_ref().map_or(0, |c| c.side);
                     let calibration = self.devices.calibration(id, side);
-                    let (result, gone) = self.play(clock, calibration, job.start.clone(), job.seed, &job.caller, job.deadline, inbound, out).await;
+                    let (result, gone) = self.play(clock, calibration, job.start.clone(), job.seed, job.assist, &job.caller, job.deadline, inbound, out).await;
                     let end = pb::DeviceTrialEnd {
                         trial_id: job.start.trial_id.clone(),
                         complete: result.as_ref().is_ok_and(|r| r.summary.status == dpb::TrialStatus::Complete as i32),
@@ -211,6 +213,7 @@ impl Clinic {
         calibration: Option<dpb::Calibration>,
         mut start: pb::DeviceTrialStart,
         seed: u64,
+        assist: Option<Assist>,
         caller: &Caller,
         deadline: Option<Instant>,
         inbound: &mut Inbound,
@@ -224,7 +227,7 @@ impl Clinic {
                 seed,
                 calibration,
                 physics_rate_hz: 0.0,
-                assist: None,
+                assist: assist.map(Assist::to_proto),
             }),
             ..Default::default()
         };

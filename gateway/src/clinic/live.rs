@@ -121,6 +121,13 @@ impl Live {
         self.lock().summary.clone()
     }
 
+    /// The summary, how many events there are so far and the state, read together (under
+    /// one lock, so a watcher neither misses nor repeats an event).
+    pub(super) fn snapshot(&self) -> (Arc<pb::SessionSummary>, usize, State) {
+        let g = self.lock();
+        (g.summary.clone(), g.events.len(), g.state)
+    }
+
     /// The summary with its plan, step by step.
     pub(super) fn summary_with_plan(&self) -> pb::SessionSummary {
         let g = self.lock();
@@ -141,7 +148,11 @@ impl Live {
 
     /// Appends an event (after `apply` changed the state under the same lock), refreshes the
     /// summary and wakes the watchers.
-    fn publish(&self, apply: impl FnOnce(&mut LiveState), event: impl FnOnce(&LiveState) -> pb::SessionEvent) {
+    fn publish(
+        &self,
+        apply: impl FnOnce(&mut LiveState),
+        event: impl FnOnce(&LiveState) -> pb::SessionEvent,
+    ) {
         let len = {
             let mut g = self.lock();
             apply(&mut g);
@@ -285,11 +296,13 @@ pub(super) fn plan_step(index: u32, step: &Step, result: Option<&str>) -> pb::Pl
             ordinal,
             conditions,
             no_resonance,
+            assist,
         } => {
             p.kind = "trial".into();
             p.ordinal = *ordinal;
             p.conditions = Some(conditions.to_proto());
             p.no_resonance = *no_resonance;
+            p.assist = assist.map(|a| a.to_proto());
         }
         Step::Break {
             after_trials,

@@ -154,5 +154,4 @@ fn caller_of<T>(req: &Request<T>) -> Result<(Caller, Option<Instant>), Status> {
     Ok((caller, dyad_kit::deadline::from_metadata(req.metadata())))
 }
 
-
 pub use api::serve;

@@ -126,6 +126,7 @@ pub(super) fn demo_protocol(r: &pb::RunSessionRequest) -> Result<Protocol, Error
                 sets: 1,
                 per_set: repetitions,
                 cells,
+                assist: None,
             })],
         }],
         source: String::new(),

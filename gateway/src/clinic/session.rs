@@ -226,14 +226,25 @@ impl Clinic {
                     ordinal,
                     conditions,
                     no_resonance,
+                    assist,
                 } => self
-                    .trial_step(live, &caller, deadline, &prior, *ordinal, conditions, *no_resonance)
+                    .trial_step(
+                        live,
+                        &caller,
+                        deadline,
+                        &prior,
+                        *ordinal,
+                        conditions,
+                        *no_resonance,
+                        *assist,
+                    )
                     .await
                     .map(|row| (String::from("{}"), Some(row))),
                 Step::Training { conditions, .. } => {
-                    let seed = dyad_kit::rng::derive_seed(row.seed, TRAINING_STREAM + u64::from(index));
+                    let seed =
+                        dyad_kit::rng::derive_seed(row.seed, TRAINING_STREAM + u64::from(index));
                     self.retrying(live, deadline, "device", || {
-                        self.record(live, &caller, Some(deadline), conditions, seed, "")
+                        self.record(live, &caller, Some(deadline), conditions, seed, "", None)
                     })
                     .await
                     .map(|rec| {
@@ -256,7 +267,13 @@ impl Clinic {
             match done {
                 Ok((result, row)) => {
                     self.store
-                        .step_done(&live.row.session_id, index, step_kind(&step), row.as_ref(), &result)
+                        .step_done(
+                            &live.row.session_id,
+                            index,
+                            step_kind(&step),
+                            row.as_ref(),
+                            &result,
+                        )
                         .await?;
                     live.step_done(index, &result, row);
                 }
@@ -270,9 +287,14 @@ impl Clinic {
         // The report is written before the final event, so a client that sees the session
         // finish finds it; a failure is logged (the report can be built again from records).
         let (sources, dir) = &*self.reports;
-        match crate::report::write_session_report(sources, &caller, dir, &live.row.session_id).await {
-            Ok(path) => tracing::info!(session_id = %live.row.session_id, path = %path.display(), "report written"),
-            Err(e) => tracing::warn!(session_id = %live.row.session_id, error = %e, "report not written"),
+        match crate::report::write_session_report(sources, &caller, dir, &live.row.session_id).await
+        {
+            Ok(path) => {
+                tracing::info!(session_id = %live.row.session_id, path = %path.display(), "report written")
+            }
+            Err(e) => {
+                tracing::warn!(session_id = %live.row.session_id, error = %e, "report not written")
+            }
         }
         live.finished();
         tracing::info!(session_id = %live.row.session_id, trials = live.planned, "session finished");
@@ -374,12 +396,14 @@ impl Clinic {
 /// Seed stream of training attempts (far from the trials' ordinals).
 const TRAINING_STREAM: u64 = 1 << 32;
 
-/// The protocol as records stores it with the session: its name, and the visit when the
-/// protocol has more than one.
+/// The protocol as records stores it with the session: its name and the visit,
+/// `NAME.visit-N` (records takes 1-64 characters of `[A-Za-z0-9._-]`; a name too long for the
+/// suffix is cut to fit, the gateway's store keeps it whole).
 pub(super) fn records_protocol(name: &str, visit: u32) -> String {
     if name == PROTOCOL {
-        name.to_string()
-    } else {
-        format!("{name}/visit-{visit}")
+        return name.to_string();
     }
+    let suffix = format!(".visit-{visit}");
+    let keep = 64usize.saturating_sub(suffix.len()).min(name.len());
+    format!("{}{suffix}", &name[..keep])
 }

@@ -8,7 +8,7 @@ use super::*;
 use super::live::Live;
 use super::plan::trial_id;
 use super::session::Stop;
-use crate::protocol::plan::Conditions;
+use crate::protocol::plan::{Assist, Conditions};
 
 /// Status records stores for a trial the device completed.
 pub(super) const COMPLETED: &str = "completed";
@@ -148,6 +148,7 @@ impl Clinic {
         c: &Conditions,
         who: Who,
         seed: u64,
+        assist: Option<Assist>,
     ) -> Result<Recorded, Error> {
         let req = dpb::RunTrialRequest {
             conditions: Some(c.to_proto()),
@@ -157,7 +158,7 @@ impl Clinic {
                 seed,
             }),
             chunk_samples: 0,
-            assist: None,
+            assist: assist.map(Assist::to_proto),
         };
         let mut stream = self
             .device
@@ -199,6 +200,7 @@ impl Clinic {
 
     /// Records a trial on the session's device: the simulated participant, or the attached
     /// device playing it through the simulator's Interact. Only complete recordings return.
+    #[allow(clippy::too_many_arguments)]
     pub(super) async fn record(
         &self,
         live: &Live,
@@ -207,13 +209,15 @@ impl Clinic {
         c: &Conditions,
         seed: u64,
         trial_id: &str,
+        assist: Option<Assist>,
     ) -> Result<Recorded, Error> {
         let rec = if live.row.device_id.is_empty() {
             let who = Who {
                 group: Group::try_from(live.row.group).unwrap_or(Group::AbleBodied),
                 ue_fma: live.row.ue_fma,
             };
-            self.record_simulated(caller, deadline, c, who, seed).await?
+            self.record_simulated(caller, deadline, c, who, seed, assist)
+                .await?
         } else {
             self.devices
                 .record(
@@ -222,6 +226,7 @@ impl Clinic {
                     trial_id,
                     c,
                     seed,
+                    assist,
                     caller,
                     deadline,
                 )
@@ -278,6 +283,7 @@ impl Clinic {
         ordinal: u32,
         c: &Conditions,
         no_resonance: bool,
+        assist: Option<Assist>,
     ) -> Result<pb::TrialRow, Stop> {
         let row = &live.row;
         let id = trial_id(&row.session_id, ordinal);
@@ -306,7 +312,7 @@ impl Clinic {
             _ => {
                 let rec = self
                     .retrying(live, deadline, "device", || {
-                        self.record(live, caller, dl, c, seed, &id)
+                        self.record(live, caller, dl, c, seed, &id, assist)
                     })
                     .await?;
                 let series = scoring_series(&rec.series);
@@ -364,6 +370,13 @@ impl Clinic {
         })
         .await?;
         tracing::info!(trial_id = %id, resonance_hz = c.resonance_hz, excluded = score.excluded, "trial stored and scored");
-        Ok(trial_row(&id, ordinal, c, no_resonance, task_score, &stored))
+        Ok(trial_row(
+            &id,
+            ordinal,
+            c,
+            no_resonance,
+            task_score,
+            &stored,
+        ))
     }
 }

@@ -141,6 +141,8 @@ pub struct Block {
     pub sets: u32,
     pub per_set: u32,
     pub cells: Vec<Cell>,
+    /// Assist-as-needed for the block's haptic trials (ball-in-bowl only).
+    pub assist: Option<plan::Assist>,
 }
 
 /// One step of a visit as the file lists it.
@@ -319,6 +321,23 @@ struct RawStep {
     sets: Option<Spanned<i64>>,
     per_set: Option<Spanned<i64>>,
     conditions: Option<Vec<Spanned<RawCondition>>>,
+    assist: Option<Spanned<RawAssist>>,
+}
+
+/// `[visit.step.assist]`: the device simulator's AssistConfig fields; unset means its default.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawAssist {
+    target: Option<Spanned<f64>>,
+    window_s: Option<Spanned<f64>>,
+    hop_samples: Option<Spanned<i64>>,
+    window_hz: Option<Spanned<f64>>,
+    gain_per_s: Option<Spanned<f64>>,
+    max_rate_per_s: Option<Spanned<f64>>,
+    min_level: Option<Spanned<f64>>,
+    max_level: Option<Spanned<f64>>,
+    initial_level: Option<Spanned<f64>>,
+    deadband: Option<Spanned<f64>>,
 }
 
 #[derive(Deserialize)]
@@ -482,7 +501,7 @@ impl Validator<'_> {
     fn step(&mut self, rs: &Spanned<RawStep>) -> Option<StepSpec> {
         let s = rs.get_ref();
         // Fields a kind does not take are refused, so a misplaced key is not silently ignored.
-        let given: [(&str, bool); 9] = [
+        let given: [(&str, bool); 10] = [
             ("measure", s.measure.is_some()),
             ("task", s.task.is_some()),
             ("attempts", s.attempts.is_some()),
@@ -492,6 +511,7 @@ impl Validator<'_> {
             ("sets", s.sets.is_some()),
             ("per_set", s.per_set.is_some()),
             ("conditions", s.conditions.is_some()),
+            ("assist", s.assist.is_some()),
         ];
         let kind = s.kind.get_ref().as_str();
         let takes: &[&str] = match kind {
@@ -504,6 +524,7 @@ impl Validator<'_> {
                 "sets",
                 "per_set",
                 "conditions",
+                "assist",
             ],
             other => {
                 self.problem(
@@ -688,13 +709,95 @@ impl Validator<'_> {
                 });
             }
         }
+        let assist = s.assist.as_ref().and_then(|a| {
+            if !ball_in_bowl {
+                self.problem(
+                    a,
+                    format!(
+                        "assist: only ball-in-bowl has haptics to assist, not {}",
+                        task.name()
+                    ),
+                );
+                return None;
+            }
+            if !cells.iter().any(|c| c.haptics) {
+                self.problem(
+                    a,
+                    "assist: the block has no condition with haptics to assist".into(),
+                );
+            }
+            Some(self.assist(a))
+        });
         Some(Block {
             task,
             duration_s,
             sets,
             per_set,
             cells,
+            assist,
         })
+    }
+
+    /// The assist settings, each in the device simulator's range (0 or unset: its default).
+    fn assist(&mut self, ra: &Spanned<RawAssist>) -> plan::Assist {
+        let a = ra.get_ref();
+        let target = match &a.target {
+            Some(t) => {
+                let x = *t.get_ref();
+                if !(x.is_finite() && x > 0.0 && x < 1.0) {
+                    self.problem(t, format!("assist.target = {x}: must be in (0, 1)"));
+                }
+                x
+            }
+            None => {
+                self.problem(
+                    ra,
+                    "assist needs target = (0, 1), the energy@resonance to reach".into(),
+                );
+                0.5
+            }
+        };
+        let mut opt = |v: &Option<Spanned<f64>>, field: &str, hi: f64| {
+            v.as_ref().map_or(0.0, |v| {
+                self.range(v, &format!("assist.{field}"), 0.0, hi, false)
+            })
+        };
+        let window_s = opt(&a.window_s, "window_s", 60.0);
+        let window_hz = opt(&a.window_hz, "window_hz", MAX_RESONANCE_HZ);
+        let gain_per_s = opt(&a.gain_per_s, "gain_per_s", 100.0);
+        let max_rate_per_s = opt(&a.max_rate_per_s, "max_rate_per_s", 10.0);
+        let deadband = opt(&a.deadband, "deadband", 0.5);
+        let mut level = |v: &Option<Spanned<f64>>, field: &str| {
+            v.as_ref()
+                .map(|v| self.range(v, &format!("assist.{field}"), 0.0, 1.0, false))
+        };
+        let min_level = level(&a.min_level, "min_level");
+        let max_level = level(&a.max_level, "max_level");
+        let initial_level = level(&a.initial_level, "initial_level");
+        if let (Some(lo), Some(hi), Some(at)) = (min_level, max_level, a.max_level.as_ref()) {
+            if lo > hi {
+                self.problem(
+                    at,
+                    format!("assist.max_level = {hi}: below min_level = {lo}"),
+                );
+            }
+        }
+        let hop_samples = a
+            .hop_samples
+            .as_ref()
+            .map_or(0, |h| self.count(h, "assist.hop_samples", 0, 1000));
+        plan::Assist {
+            target,
+            window_s,
+            hop_samples,
+            window_hz,
+            gain_per_s,
+            max_rate_per_s,
+            min_level,
+            max_level,
+            initial_level,
+            deadband,
+        }
     }
 }
 

@@ -43,6 +43,39 @@ impl Conditions {
     }
 }
 
+/// A block's assist-as-needed settings (thesis 3.6.3), as the plan stores them: the device
+/// simulator's `AssistConfig`, passed into each haptic ball-in-bowl trial of the block.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Assist {
+    pub target: f64,
+    pub window_s: f64,
+    pub hop_samples: u32,
+    pub window_hz: f64,
+    pub gain_per_s: f64,
+    pub max_rate_per_s: f64,
+    pub min_level: Option<f64>,
+    pub max_level: Option<f64>,
+    pub initial_level: Option<f64>,
+    pub deadband: f64,
+}
+
+impl Assist {
+    pub fn to_proto(self) -> dyad_proto::device::v1::AssistConfig {
+        dyad_proto::device::v1::AssistConfig {
+            target: self.target,
+            window_s: self.window_s,
+            hop_samples: self.hop_samples,
+            window_hz: self.window_hz,
+            gain_per_s: self.gain_per_s,
+            max_rate_per_s: self.max_rate_per_s,
+            min_level: self.min_level,
+            max_level: self.max_level,
+            initial_level: self.initial_level,
+            deadband: self.deadband,
+        }
+    }
+}
+
 /// One step of a session's plan.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "kebab-case")]
@@ -63,6 +96,10 @@ pub enum Step {
         ordinal: u32,
         conditions: Conditions,
         no_resonance: bool,
+        /// Assist-as-needed for this trial (haptic ball-in-bowl trials of a block with
+        /// `[visit.step.assist]`); absent in plans stored before the option existed.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        assist: Option<Assist>,
     },
     /// A rest after `after_trials` recorded trials.
     Break { after_trials: u32, minutes: f64 },
@@ -175,6 +212,9 @@ pub fn expand(
                                 ordinal,
                                 conditions,
                                 no_resonance: b.task != Task::BallInBowl || resonance.is_none(),
+                                // The assistance scales the rendered haptics: none to scale
+                                // without them.
+                                assist: b.assist.filter(|_| conditions.haptics),
                             });
                             ordinal += 1;
                             if breaks.next_if(|after| **after == ordinal).is_some() {

@@ -23,6 +23,7 @@ fn trials(steps: &[Step]) -> Vec<(u32, plan::Conditions, bool)> {
                 ordinal,
                 conditions,
                 no_resonance,
+                ..
             } => Some((*ordinal, *conditions, *no_resonance)),
             _ => None,
         })
@@ -296,4 +297,87 @@ fn the_shipped_files_in_the_repo_are_the_embedded_ones() {
         assert_eq!(on_disk, text);
         assert_eq!(shipped(name).name, name);
     }
+}
+
+#[test]
+fn a_block_with_assist_as_needed_passes_it_into_its_haptic_trials() {
+    let text = r#"name = "assisted"
+[[visit]]
+arms = "one-random"
+[[visit.step]]
+kind = "trials"
+task = "ball-in-bowl"
+resonances_hz = [1.0, 2.5]
+conditions = [ { haptics = true }, { haptics = false } ]
+[visit.step.assist]
+target = 0.6
+window_hz = 0.6
+min_level = 0.2
+"#;
+    let p = Protocol::parse(text, "protocol file").unwrap();
+    let steps = expand(&p, 1, 3, AB).unwrap();
+    let mut with = 0;
+    for s in &steps {
+        if let Step::Trial {
+            conditions, assist, ..
+        } = s
+        {
+            assert_eq!(assist.is_some(), conditions.haptics);
+            if let Some(a) = assist {
+                with += 1;
+                let c = a.to_proto();
+                assert_eq!((c.target, c.window_hz, c.min_level), (0.6, 0.6, Some(0.2)));
+                assert_eq!(
+                    (c.max_level, c.initial_level, c.window_s),
+                    (None, None, 0.0)
+                );
+            }
+        }
+    }
+    assert_eq!(with, 2);
+    // Stored plans round-trip, and plans stored without the option still load.
+    let json = serde_json::to_string(&steps).unwrap();
+    assert_eq!(serde_json::from_str::<Vec<Step>>(&json).unwrap(), steps);
+    let old = r#"[{"kind":"trial","ordinal":0,"conditions":{"task":1,"resonance_hz":1.0,"haptics":true,"ball":1,"side":1,"arm_role":1,"loading_fraction":0.0,"duration_s":30.0},"no_resonance":false}]"#;
+    let old: Vec<Step> = serde_json::from_str(old).unwrap();
+    assert!(matches!(old[0], Step::Trial { assist: None, .. }));
+}
+
+#[test]
+fn bad_assist_settings_are_refused_with_their_line() {
+    let text = r#"name = "assisted"
+[[visit]]
+arms = "one-random"
+[[visit.step]]
+kind = "trials"
+task = "ball-in-bowl"
+resonances_hz = [1.0]
+[visit.step.assist]
+target = 1.5
+max_rate_per_s = -1
+min_level = 0.8
+max_level = 0.3
+[[visit.step]]
+kind = "trials"
+task = "nail-and-hammer"
+[visit.step.assist]
+target = 0.5
+"#;
+    let p = problems(text);
+    let at = |line: usize, needle: &str| {
+        assert!(
+            p.iter().any(|(l, r)| *l == line && r.contains(needle)),
+            "no problem {needle:?} at line {line} in {p:?}"
+        )
+    };
+    at(9, "assist.target = 1.5: must be in (0, 1)");
+    at(10, "assist.max_rate_per_s = -1");
+    at(12, "assist.max_level = 0.3: below min_level = 0.8");
+    // The table's own problems name its header or its first line.
+    assert!(
+        p.iter()
+            .any(|(l, r)| (15..=16).contains(l)
+                && r.contains("only ball-in-bowl has haptics to assist")),
+        "{p:?}"
+    );
 }

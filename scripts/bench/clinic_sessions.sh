@@ -1,0 +1,12 @@
+#!/usr/bin/env bash
+# Clinic sessions benchmark (docs/benchmarks.md, section "Clinic sessions"), release build:
+# 20 simulated chapter 3 sessions concurrently through one gateway (time per session), then
+# h2load at 64 concurrent streams on GetSessionSummary and Reports/GetSessionReport beside
+# grpc.health.v1 Health/Check in the same run. Needs h2load (Debian: nghttp2-client).
+# Usage: scripts/bench/clinic_sessions.sh   (CARGO_TARGET_DIR is honoured)
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+command -v h2load >/dev/null || { echo "h2load not found: apt-get install nghttp2-client" >&2; exit 1; }
+nproc_=$(nproc); echo "machine: $nproc_ cores, $(uname -sr), load: $(cut -d' ' -f1-3 /proc/loadavg)"
+cargo test --release -p dyad-tests --test session_bench -- --ignored --nocapture --test-threads=1 \
+  bench_clinic_sessions 2>&1 | grep -v '^\s*$' | grep -Ev '^(running|test result)'

@@ -1,0 +1,247 @@
+//! Clinic sessions benchmark (docs/benchmarks.md, "Clinic sessions"); not in the default
+//! suite. Run it as `scripts/bench/clinic_sessions.sh` (a release build):
+//!
+//! 1. 20 simulated sessions of the chapter 3 protocol (visit 1) run concurrently through one
+//!    gateway; prints each session's wall time.
+//! 2. h2load at 64 concurrent streams (4 connections x 16 streams) on the clinic API's read
+//!    calls (GetSessionSummary, Reports/GetSessionReport) and, in the same run, on
+//!    grpc.health.v1.Health/Check; prints requests/s and latency percentiles computed from
+//!    h2load's per-request log.
+//!
+//! The platform requires bearer tokens, as `dyad up` does; h2load sends a clinician's.
+
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use dyad_cli::platform;
+use dyad_kit::auth::{Role, bearer_request};
+use dyad_proto::clinic::v1 as pb;
+use dyad_proto::common::v1::{Group, Side};
+
+const SESSIONS: usize = 20;
+const STREAMS: (u32, u32) = (4, 16);
+const REQUESTS: u32 = 40_000;
+
+/// One gRPC message frame (uncompressed flag, big-endian length, the message) of a request
+/// whose only field is string field 1 (`session_id`; empty: the empty message).
+fn frame(field_1: &str) -> Vec<u8> {
+    let mut body = Vec::new();
+    if !field_1.is_empty() {
+        assert!(field_1.len() < 128, "one-byte length");
+        body.push(0x0a); // field 1, length-delimited
+        body.push(field_1.len() as u8);
+        body.extend_from_slice(field_1.as_bytes());
+    }
+    let mut f = vec![0u8];
+    f.extend_from_slice(&(body.len() as u32).to_be_bytes());
+    f.extend_from_slice(&body);
+    f
+}
+
+struct H2 {
+    rps: f64,
+    ok: u64,
+    p50_ms: f64,
+    p99_ms: f64,
+    mean_ms: f64,
+}
+
+/// Runs h2load against `path` with `body`; the rate from its summary, the latencies from its
+/// per-request log.
+fn h2load(dir: &Path, url: &str, path: &str, body: &[u8], token: &str) -> H2 {
+    let name = path.rsplit('/').next().unwrap();
+    let data = dir.join(format!("{name}.bin"));
+    let log = dir.join(format!("{name}.log"));
+    std::fs::write(&data, body).unwrap();
+    let out = std::process::Command::new("h2load")
+        .args([
+            "-n",
+            &REQUESTS.to_string(),
+            "-c",
+            &STREAMS.0.to_string(),
+            "-m",
+            &STREAMS.1.to_string(),
+        ])
+        .args(["-H", "content-type: application/grpc", "-H", "te: trailers"])
+        .args(["-H", &format!("authorization: Bearer {token}")])
+        .arg("-d")
+        .arg(&data)
+        .arg(format!("--log-file={}", log.display()))
+        .arg(format!("{url}{path}"))
+        .output()
+        .expect("h2load (Debian's nghttp2-client) installed");
+    let text = String::from_utf8_lossy(&out.stdout).to_string();
+    assert!(out.status.success(), "h2load failed: {text}");
+    let rps = text
+        .lines()
+        .find(|l| l.starts_with("finished in"))
+        .and_then(|l| l.split(", ").nth(1))
+        .and_then(|s| s.split_whitespace().next())
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| panic!("no rate in {text}"));
+    let ok = text
+        .lines()
+        .find(|l| l.starts_with("status codes:"))
+        .and_then(|l| l.split_whitespace().nth(2))
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(0);
+    // Log lines: start time (µs), HTTP status, elapsed (µs).
+    let mut us: Vec<f64> = std::fs::read_to_string(&log)
+        .unwrap()
+        .lines()
+        .filter_map(|l| l.split_whitespace().nth(2)?.parse().ok())
+        .collect();
+    us.sort_by(f64::total_cmp);
+    let pct = |p: f64| us[((us.len() as f64 - 1.0) * p).round() as usize] / 1000.0;
+    H2 {
+        rps,
+        ok,
+        p50_ms: pct(0.50),
+        p99_ms: pct(0.99),
+        mean_ms: us.iter().sum::<f64>() / us.len() as f64 / 1000.0,
+    }
+}
+
+#[tokio::test(flavor = "multi_thread")]
+#[ignore = "benchmark: scripts/bench/clinic_sessions.sh"]
+async fn bench_clinic_sessions() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = platform::start(
+        platform::Config::loopback(dir.path())
+            .with_tokens()
+            .unwrap(),
+    )
+    .await
+    .unwrap();
+    let (_, token) =
+        dyad_kit::tokens::local_token(dir.path(), "bench.token", Role::Clinician, "bench").unwrap();
+    let ch = tonic::transport::Channel::from_shared(p.url("gateway"))
+        .unwrap()
+        .connect()
+        .await
+        .unwrap();
+    let clinic = pb::clinic_client::ClinicClient::new(ch);
+    let t0 = Instant::now();
+    let mut tasks = Vec::new();
+    for i in 0..SESSIONS {
+        let mut c = clinic.clone();
+        let token = token.clone();
+        tasks.push(tokio::spawn(async move {
+            let id = format!("B{i:02}");
+            c.enrol_participant(bearer_request(
+                &token,
+                pb::EnrolParticipantRequest {
+                    participant_id: id.clone(),
+                    code: format!("C-{id}"),
+                    group: Group::Stroke as i32,
+                    age: 60,
+                    sex: String::new(),
+                    dominant_hand: Side::Right as i32,
+                    affected_side: Side::Left as i32,
+                    years_since_stroke: 2.0,
+                    ue_fma_total: 20 + i as u32,
+                },
+            ))
+            .await
+            .unwrap();
+            let start = Instant::now();
+            let mut s = c
+                .run_session(bearer_request(
+                    &token,
+                    pb::RunSessionRequest {
+                        session_id: format!("S-{id}"),
+                        participant_id: id,
+                        seed: i as u64,
+                        protocol: "stroke-assessment".into(),
+                        visit: 1,
+                        ..Default::default()
+                    },
+                ))
+                .await
+                .unwrap()
+                .into_inner();
+            let mut stored = 0;
+            while let Some(ev) = s.message().await.unwrap() {
+                if let Some(pb::session_event::Event::Summary(sum)) = ev.event {
+                    stored = sum.stored;
+                }
+            }
+            assert_eq!(stored, 80);
+            start.elapsed()
+        }));
+    }
+    let mut times: Vec<Duration> = Vec::new();
+    for t in tasks {
+        times.push(t.await.unwrap());
+    }
+    let wall = t0.elapsed();
+    times.sort();
+    let secs: Vec<f64> = times.iter().map(Duration::as_secs_f64).collect();
+    println!(
+        "sessions: {SESSIONS} x stroke-assessment visit 1 (80 trials of 30 s, 10 training attempts, 2 calibrations) concurrently: wall {:.1} s; per session min {:.1} s, median {:.1} s, max {:.1} s; {:.2} s of wall time per session",
+        wall.as_secs_f64(),
+        secs[0],
+        secs[SESSIONS / 2],
+        secs[SESSIONS - 1],
+        wall.as_secs_f64() / SESSIONS as f64
+    );
+    // The read calls under load, beside the health check, on the gateway above.
+    let url = p.url("gateway");
+    // GetSessionSummaryRequest and GetSessionReportRequest {session_id}; HealthCheckRequest {}.
+    let summary = frame("S-B00");
+    let report = frame("S-B00");
+    let health = frame("");
+    let secret = token.expose().to_string();
+    let d = dir.path().to_path_buf();
+    let rows = tokio::task::spawn_blocking(move || {
+        [
+            (
+                "grpc.health.v1.Health/Check",
+                "/grpc.health.v1.Health/Check",
+                health,
+            ),
+            (
+                "dyad.clinic.v1.Clinic/GetSessionSummary (80 trials)",
+                "/dyad.clinic.v1.Clinic/GetSessionSummary",
+                summary,
+            ),
+            (
+                "dyad.clinic.v1.Reports/GetSessionReport (80 trials)",
+                "/dyad.clinic.v1.Reports/GetSessionReport",
+                report,
+            ),
+        ]
+        .into_iter()
+        .map(|(label, path, body)| (label, h2load(&d, &url, path, &body, &secret)))
+        .collect::<Vec<_>>()
+    })
+    .await
+    .unwrap();
+    println!(
+        "h2load -n {REQUESTS} -c {} -m {} (64 concurrent streams), loopback:",
+        STREAMS.0, STREAMS.1
+    );
+    println!("| call | req/s | HTTP 200 | mean ms | p50 ms | p99 ms |");
+    println!("|---|---:|---:|---:|---:|---:|");
+    for (label, r) in &rows {
+        println!(
+            "| {label} | {:.0} | {} | {:.2} | {:.2} | {:.2} |",
+            r.rps, r.ok, r.mean_ms, r.p50_ms, r.p99_ms
+        );
+    }
+    // The same call through tonic answers OK (h2load sees HTTP status, not grpc-status).
+    let s = clinic
+        .clone()
+        .get_session_summary(bearer_request(
+            &token,
+            pb::GetSessionSummaryRequest {
+                session_id: "S-B00".into(),
+                include_plan: false,
+            },
+        ))
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(s.stored, 80);
+    p.stop().await.unwrap();
+}
