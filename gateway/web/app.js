@@ -260,8 +260,9 @@ async function showReport(path, title) {
     $("report-section").hidden = false;
     $("report-title").textContent = title;
     const frame = $("report");
-    // The report is self-contained (inline CSS and SVG, no script): a sandboxed frame.
-    frame.setAttribute("sandbox", "");
+    // The report is self-contained (inline CSS and SVG, no script): a sandboxed frame that
+    // may run no script; same-origin only so the page (and its test) can read what it shows.
+    frame.setAttribute("sandbox", "allow-same-origin");
     frame.srcdoc = text;
     const a = $("report-download");
     if (a.href) URL.revokeObjectURL(a.href);
