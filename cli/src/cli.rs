@@ -272,7 +272,7 @@ async fn run(cmd: Command) -> anyhow::Result<()> {
                 println!("{name:<14} {addr}");
             }
             println!("records db     {}", p.records_db.display());
-            eprintln!("clinic page    {} (paste the admin token below)", p.page_url());
+            eprintln!("clinic page    {} (use a token)", p.page_url());
             println!(
                 "admin token    {} (send `authorization: Bearer <token>`; more with `dyad token create`)",
                 token_file.display()

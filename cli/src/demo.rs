@@ -113,6 +113,11 @@ pub async fn run(opts: DemoOptions) -> anyhow::Result<pb::SessionSummary> {
     let cfg = platform::Config::loopback(&opts.data_dir).with_tokens()?;
     let (token_file, token) = demo_token(&opts.data_dir)?;
     let p = platform::start(cfg).await?;
+    eprintln!(
+        "clinic page {} while the demo runs (token in {})",
+        p.page_url(),
+        token_file.display()
+    );
     let result = drive(&p, &opts, &token).await;
     if result.is_ok() {
         eprintln!(

@@ -108,7 +108,9 @@ impl Service {
                 };
                 dyad_assessment::serve(listener, &cfg, limits, shutdown).await
             }
-            Service::CommsTrainer => dyad_comms_trainer::serve(listener, dir, limits, shutdown).await,
+            Service::CommsTrainer => {
+                dyad_comms_trainer::serve(listener, dir, limits, shutdown).await
+            }
             Service::TaskLibrary => dyad_task_library::serve(listener, dir, limits, shutdown).await,
             Service::Gait => dyad_gait::serve(listener, dir, limits, shutdown).await,
             Service::Gateway => {
