@@ -66,6 +66,11 @@ pub enum Command {
         /// Gateway only: the assessment service's address.
         #[arg(long, env = "DYAD_ASSESSMENT_ADDR", default_value = "127.0.0.1:50054")]
         assessment_addr: String,
+        /// Records only: a file whose first line is the database URL (`postgres://...` or a
+        /// SQLite path). Without it, DYAD_RECORDS_DATABASE_URL; without that, DIR/records.db.
+        /// The URL is never a flag: it can hold a password.
+        #[arg(long, value_name = "FILE")]
+        database_url_file: Option<PathBuf>,
         #[command(flatten)]
         limits: Limits,
     },
@@ -215,6 +220,7 @@ async fn run(cmd: Command) -> anyhow::Result<()> {
             device_addr,
             records_addr,
             assessment_addr,
+            database_url_file,
             mut limits,
         } => {
             platform::require_tokens(&mut limits, &data_dir)?;
@@ -237,6 +243,7 @@ async fn run(cmd: Command) -> anyhow::Result<()> {
                     records: resolve("--records-addr", &records_addr)?,
                     assessment: resolve("--assessment-addr", &assessment_addr)?,
                 },
+                records_database_url_file: database_url_file,
             };
             service
                 .serve_with_http(

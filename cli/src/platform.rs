@@ -100,7 +100,13 @@ impl Service {
         match self {
             Service::DeviceSim => dyad_device_sim::serve(listener, limits, shutdown).await,
             Service::Records => {
-                dyad_records::serve(listener, &dir.join(RECORDS_DB), limits, shutdown).await
+                // SQLite in the data dir unless a URL file or DYAD_RECORDS_DATABASE_URL names
+                // another database (PostgreSQL, issue 14).
+                let url = dyad_records::database_url(
+                    ctx.records_database_url_file.as_deref(),
+                    &dir.join(RECORDS_DB),
+                )?;
+                dyad_records::serve_url(listener, &url, limits, shutdown).await
             }
             Service::Assessment => {
                 let cfg = dyad_assessment::Config {
@@ -164,6 +170,9 @@ pub const RECORDS_DB: &str = "records.db";
 pub struct Context {
     pub data_dir: PathBuf,
     pub down: Downstream,
+    /// Records only: a file holding the database URL (`dyad serve records
+    /// --database-url-file`).
+    pub records_database_url_file: Option<PathBuf>,
 }
 
 /// How to start the platform.
@@ -334,6 +343,7 @@ pub async fn start(cfg: Config) -> anyhow::Result<Platform> {
             records: addrs[Service::Records.name()],
             assessment: addrs[Service::Assessment.name()],
         },
+        records_database_url_file: None,
     };
     let mut tasks: Vec<(&'static str, JoinHandle<anyhow::Result<()>>)> = Vec::new();
     for (service, listener) in listeners {

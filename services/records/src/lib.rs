@@ -1,5 +1,6 @@
 //! `dyad-records`: participants, clinical assessments, sessions, trials with their raw time
-//! series, scores and an audit log, in SQLite (SPEC.md section 2).
+//! series, scores and an audit log, in SQLite or PostgreSQL, chosen by the database URL
+//! (SPEC.md section 2; issue 14).
 //!
 //! - [`model`]: the records' own types, which the store reads and writes;
 //! - [`store`]: the [`Store`]: transactional, idempotent writes (client-chosen ids), each with
@@ -27,5 +28,5 @@ mod proptests;
 #[cfg(test)]
 mod tests;
 
-pub use server::{RecordsService, serve};
+pub use server::{DATABASE_URL_ENV, RecordsService, database_url, serve, serve_url};
 pub use store::{CalibrationScope, ExportScope, ExportWhat, ScoreScope, Store, Stored};

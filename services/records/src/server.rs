@@ -332,6 +332,51 @@ impl Records for RecordsService {
     }
 }
 
+/// The environment variable that names the records database when `dyad serve records` is
+/// given no `--database-url-file` (a URL can hold a password, so it is never a flag).
+pub const DATABASE_URL_ENV: &str = "DYAD_RECORDS_DATABASE_URL";
+
+/// The records database to open: the URL in `url_file` (its first line; a password stays out
+/// of the process list), else `DYAD_RECORDS_DATABASE_URL`, else the SQLite file
+/// `default_path` (the data directory's `records.db`). An unreadable or empty file is an
+/// error naming the file, never its contents.
+pub fn database_url(url_file: Option<&Path>, default_path: &Path) -> anyhow::Result<String> {
+    if let Some(file) = url_file {
+        let text = std::fs::read_to_string(file).map_err(|e| {
+            anyhow::anyhow!(
+                "cannot read the records database URL file {}: {e}",
+                file.display()
+            )
+        })?;
+        let url = text.lines().next().unwrap_or_default().trim();
+        anyhow::ensure!(
+            !url.is_empty(),
+            "the records database URL file {} is empty",
+            file.display()
+        );
+        return Ok(url.to_string());
+    }
+    match std::env::var(DATABASE_URL_ENV) {
+        Ok(url) if !url.trim().is_empty() => Ok(url.trim().to_string()),
+        _ => default_path
+            .to_str()
+            .map(str::to_string)
+            .ok_or_else(|| anyhow::anyhow!("{} is not UTF-8", default_path.display())),
+    }
+}
+
+/// [`serve`] on the database `url` names ([`Store::connect`]: a SQLite path or
+/// `sqlite://PATH`, or `postgres://...`).
+pub async fn serve_url(
+    listener: TcpListener,
+    url: &str,
+    limits: &Limits,
+    shutdown: impl Future<Output = ()> + Send,
+) -> anyhow::Result<()> {
+    let store = Store::connect(url).await?;
+    serve_store(listener, store, limits, shutdown).await
+}
+
 /// Opens (or creates) the records database at `db_path` and serves the Records service on
 /// `listener`, with health and reflection, until `shutdown` resolves.
 pub async fn serve(
@@ -341,6 +386,15 @@ pub async fn serve(
     shutdown: impl Future<Output = ()> + Send,
 ) -> anyhow::Result<()> {
     let store = Store::open(db_path).await?;
+    serve_store(listener, store, limits, shutdown).await
+}
+
+async fn serve_store(
+    listener: TcpListener,
+    store: Store,
+    limits: &Limits,
+    shutdown: impl Future<Output = ()> + Send,
+) -> anyhow::Result<()> {
     let served = dyad_kit::serve_service!(
         listener,
         dyad_proto::service_names::RECORDS,
@@ -352,4 +406,40 @@ pub async fn serve(
     // Checkpoints the WAL and closes the file cleanly once the last request is done.
     store.close().await;
     served
+}
+
+#[cfg(test)]
+mod url_tests {
+    use super::*;
+
+    #[test]
+    fn the_url_file_wins_and_a_bad_one_is_named_not_shown() {
+        let dir = tempfile::tempdir().unwrap();
+        let default = dir.path().join("records.db");
+        let file = dir.path().join("url");
+        std::fs::write(&file, "postgres://dyad:s3cret@db/records\nignored\n").unwrap();
+        assert_eq!(
+            database_url(Some(&file), &default).unwrap(),
+            "postgres://dyad:s3cret@db/records"
+        );
+        std::fs::write(&file, "  \n").unwrap();
+        let e = database_url(Some(&file), &default).unwrap_err().to_string();
+        assert!(
+            e.contains("is empty") && e.contains(&file.display().to_string()),
+            "{e}"
+        );
+        let missing = dir.path().join("missing");
+        let e = database_url(Some(&missing), &default)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("cannot read"), "{e}");
+        // Without a file: DYAD_RECORDS_DATABASE_URL if set (not touched here: tests share the
+        // process environment), else the data directory's SQLite file.
+        if std::env::var_os(DATABASE_URL_ENV).is_none() {
+            assert_eq!(
+                database_url(None, &default).unwrap(),
+                default.to_str().unwrap()
+            );
+        }
+    }
 }

@@ -2,7 +2,8 @@
 
 use dyad_kit::Result;
 use dyad_kit::auth::Caller;
-use sqlx::sqlite::{SqliteConnection, SqliteRow};
+use sqlx::AnyConnection;
+use sqlx::any::AnyRow;
 use tracing::info;
 
 use super::create::{Create, Kind, Parent, stored};
@@ -18,7 +19,7 @@ macro_rules! assessment_columns {
     };
 }
 
-fn assessment_from_row(row: &SqliteRow) -> Result<Assessment> {
+fn assessment_from_row(row: &AnyRow) -> Result<Assessment> {
     Ok(Assessment {
         assessment_id: get(row, "assessment_id")?,
         participant_id: get(row, "participant_id")?,
@@ -36,7 +37,7 @@ impl Create for Assessment {
         name: "assessment",
         action: "record_assessment",
         entity: "clinical_assessment",
-        digest_sql: "SELECT digest FROM clinical_assessments WHERE assessment_id = ?",
+        digest_sql: "SELECT digest FROM clinical_assessments WHERE assessment_id = $1",
         validate: validate::assessment,
         digest: digest::assessment,
     };
@@ -48,20 +49,20 @@ impl Create for Assessment {
         )
     }
 
-    async fn repeat(&self, conn: &mut SqliteConnection) -> Result<Assessment> {
+    async fn repeat(&self, conn: &mut AnyConnection) -> Result<Assessment> {
         let select = concat!(
             "SELECT ",
             assessment_columns!(),
-            " FROM clinical_assessments WHERE assessment_id = ?"
+            " FROM clinical_assessments WHERE assessment_id = $1"
         );
         stored(conn, self, select, assessment_from_row).await
     }
 
-    async fn insert(&self, conn: &mut SqliteConnection, digest: &str) -> Result<Assessment> {
+    async fn insert(&self, conn: &mut AnyConnection, digest: &str) -> Result<Assessment> {
         sqlx::query(concat!(
             "INSERT INTO clinical_assessments (",
             assessment_columns!(),
-            ", digest) VALUES (?, ?, ?, ?, ?, ?, ?, ?)"
+            ", digest) VALUES ($1, $2, $3, $4, $5, $6, $7, $8)"
         ))
         .bind(&self.assessment_id)
         .bind(&self.participant_id)
@@ -111,7 +112,7 @@ impl Store {
         let rows = sqlx::query(concat!(
             "SELECT ",
             assessment_columns!(),
-            " FROM clinical_assessments WHERE participant_id = ?
+            " FROM clinical_assessments WHERE participant_id = $1
              ORDER BY assessed_on, created_at, rowid"
         ))
         .bind(participant_id)

@@ -9,11 +9,12 @@
 
 use dyad_kit::auth::Caller;
 use dyad_kit::{Error, Result};
-use sqlx::sqlite::{SqliteConnection, SqliteRow};
+use sqlx::AnyConnection;
+use sqlx::any::AnyRow;
 use tokio::sync::{mpsc, oneshot};
 
-use super::Store;
 use super::rows::{db, get};
+use super::{Backend, Store, begin_immediate};
 use crate::model::AuditEntry;
 
 /// ListAudit's default and largest page (records.proto).
@@ -61,24 +62,26 @@ pub(super) struct ReadAudit {
 
 /// Writes the audit row of a write, inside its transaction.
 pub(super) async fn write(
-    conn: &mut SqliteConnection,
+    conn: &mut AnyConnection,
     caller: &Caller,
     action: &str,
     entity: &str,
     entity_id: &str,
 ) -> Result<()> {
-    write_with_details(conn, caller, action, entity, entity_id, "").await
+    write_with_details(conn, caller, action, entity, entity_id, "")
+        .await
+        .map(drop)
 }
 
-/// [`write`] with extra facts as JSON (an erasure's rows per table).
+/// [`write`] with extra facts as JSON (an erasure's rows per table); returns the row's time.
 pub(super) async fn write_with_details(
-    conn: &mut SqliteConnection,
+    conn: &mut AnyConnection,
     caller: &Caller,
     action: &str,
     entity: &str,
     entity_id: &str,
     details_json: &str,
-) -> Result<()> {
+) -> Result<String> {
     insert(
         conn,
         &caller.actor,
@@ -92,18 +95,18 @@ pub(super) async fn write_with_details(
 }
 
 async fn insert(
-    conn: &mut SqliteConnection,
+    conn: &mut AnyConnection,
     actor: &str,
     role: &str,
     action: &str,
     entity: &str,
     entity_id: &str,
     details_json: &str,
-) -> Result<()> {
-    // `at` is the column default: RFC 3339 UTC with milliseconds, from SQLite's clock.
-    sqlx::query(
+) -> Result<String> {
+    // `at` is the column default: RFC 3339 UTC with milliseconds, from the database's clock.
+    sqlx::query_scalar(
         "INSERT INTO audit_log (actor, role, action, entity, entity_id, details_json)
-         VALUES (?, ?, ?, ?, ?, ?)",
+         VALUES ($1, $2, $3, $4, $5, $6) RETURNING at",
     )
     .bind(actor)
     .bind(role)
@@ -111,13 +114,12 @@ async fn insert(
     .bind(entity)
     .bind(entity_id)
     .bind(details_json)
-    .execute(conn)
+    .fetch_one(conn)
     .await
-    .map_err(db)?;
-    Ok(())
+    .map_err(db)
 }
 
-fn entry_from_row(r: &SqliteRow) -> Result<AuditEntry> {
+fn entry_from_row(r: &AnyRow) -> Result<AuditEntry> {
     Ok(AuditEntry {
         id: get(r, "id")?,
         at: get(r, "at")?,
@@ -134,11 +136,12 @@ impl ReadAudit {
     /// Starts the worker that writes read audit rows into `pool`, taking its turn in
     /// `write_lock` like every writer of the store.
     pub(super) fn start(
-        pool: sqlx::SqlitePool,
+        pool: sqlx::AnyPool,
+        backend: Backend,
         write_lock: std::sync::Arc<tokio::sync::Mutex<()>>,
     ) -> ReadAudit {
         let (queue, rx) = mpsc::channel(READ_QUEUE);
-        tokio::spawn(run(pool, write_lock, rx));
+        tokio::spawn(run(pool, backend, write_lock, rx));
         ReadAudit { queue }
     }
 }
@@ -147,13 +150,14 @@ impl ReadAudit {
 /// one transaction (in this process's write queue), then answers each. It ends when the last
 /// store clone is dropped.
 async fn run(
-    pool: sqlx::SqlitePool,
+    pool: sqlx::AnyPool,
+    backend: Backend,
     write_lock: std::sync::Arc<tokio::sync::Mutex<()>>,
     mut rx: mpsc::Receiver<Pending>,
 ) {
     let mut batch = Vec::with_capacity(READ_BATCH);
     while rx.recv_many(&mut batch, READ_BATCH).await > 0 {
-        let written = write_batch(&pool, &write_lock, &batch).await;
+        let written = write_batch(&pool, backend, &write_lock, &batch).await;
         if let Err(e) = &written {
             tracing::error!(error = %e, reads = batch.len(), "could not audit reads");
         }
@@ -165,12 +169,13 @@ async fn run(
 }
 
 async fn write_batch(
-    pool: &sqlx::SqlitePool,
+    pool: &sqlx::AnyPool,
+    backend: Backend,
     write_lock: &tokio::sync::Mutex<()>,
     batch: &[Pending],
 ) -> Result<()> {
     let _turn = write_lock.lock().await;
-    let mut tx = pool.begin_with("BEGIN IMMEDIATE").await.map_err(db)?;
+    let mut tx = begin_immediate(pool, backend).await?;
     for p in batch {
         let a = &p.access;
         insert(
@@ -224,7 +229,7 @@ impl Store {
         };
         let rows = sqlx::query(
             "SELECT id, at, actor, role, action, entity, entity_id, details_json FROM audit_log
-             ORDER BY id DESC LIMIT ?",
+             ORDER BY id DESC LIMIT $1",
         )
         .bind(i64::from(limit))
         .fetch_all(&self.pool)

@@ -4,7 +4,8 @@
 
 use dyad_kit::auth::Caller;
 use dyad_kit::{Error, Result};
-use sqlx::sqlite::{SqliteConnection, SqliteRow};
+use sqlx::AnyConnection;
+use sqlx::any::AnyRow;
 use tracing::info;
 
 use super::create::{Create, Kind, Parent, stored};
@@ -29,13 +30,13 @@ macro_rules! calibration_columns {
 }
 
 /// A JSON column written by [`Calibration::insert`].
-fn json_column<T: serde::de::DeserializeOwned>(row: &SqliteRow, column: &str) -> Result<T> {
+fn json_column<T: serde::de::DeserializeOwned>(row: &AnyRow, column: &str) -> Result<T> {
     let text: String = get(row, column)?;
     serde_json::from_str(&text)
         .map_err(|e| Error::internal(format!("stored {column} is not the JSON written: {e}")))
 }
 
-fn calibration_from_row(row: &SqliteRow) -> Result<Calibration> {
+fn calibration_from_row(row: &AnyRow) -> Result<Calibration> {
     Ok(Calibration {
         calibration_id: get(row, "calibration_id")?,
         participant_id: get(row, "participant_id")?,
@@ -62,7 +63,7 @@ impl Create for Calibration {
         name: "calibration",
         action: "record_calibration",
         entity: "calibration",
-        digest_sql: "SELECT digest FROM calibrations WHERE calibration_id = ?",
+        digest_sql: "SELECT digest FROM calibrations WHERE calibration_id = $1",
         validate: validate::calibration,
         digest: digest::calibration,
     };
@@ -73,9 +74,9 @@ impl Create for Calibration {
 
     /// The session must be the participant's: a calibration filed under another
     /// participant's session would be erased with the wrong person.
-    async fn check_unique(&self, conn: &mut SqliteConnection) -> Result<()> {
+    async fn check_unique(&self, conn: &mut AnyConnection) -> Result<()> {
         let owner: Option<String> =
-            sqlx::query_scalar("SELECT participant_id FROM sessions WHERE session_id = ?")
+            sqlx::query_scalar("SELECT participant_id FROM sessions WHERE session_id = $1")
                 .bind(&self.session_id)
                 .fetch_optional(conn)
                 .await
@@ -91,16 +92,16 @@ impl Create for Calibration {
         }
     }
 
-    async fn repeat(&self, conn: &mut SqliteConnection) -> Result<Calibration> {
+    async fn repeat(&self, conn: &mut AnyConnection) -> Result<Calibration> {
         let select = concat!(
             "SELECT ",
             calibration_columns!(),
-            " FROM calibrations WHERE calibration_id = ?"
+            " FROM calibrations WHERE calibration_id = $1"
         );
         stored(conn, self, select, calibration_from_row).await
     }
 
-    async fn insert(&self, conn: &mut SqliteConnection, digest: &str) -> Result<Calibration> {
+    async fn insert(&self, conn: &mut AnyConnection, digest: &str) -> Result<Calibration> {
         let w = &self.workspace;
         let tries = serde_json::to_string(&self.abduction_tries_n).map_err(Error::internal)?;
         let covered = serde_json::to_string(&w.covered).map_err(Error::internal)?;
@@ -108,7 +109,7 @@ impl Create for Calibration {
             "INSERT INTO calibrations (calibration_id, participant_id, session_id, arm_role,
                  arm_weight_n, max_abduction_force_n, abduction_tries_json, cell_m, origin_x_m,
                  origin_y_m, nx, ny, covered_json, digest)
-             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?) RETURNING created_at",
+             VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14) RETURNING created_at",
         )
         .bind(&self.calibration_id)
         .bind(&self.participant_id)
@@ -168,7 +169,7 @@ impl Store {
             concat!(
                 "SELECT ",
                 calibration_columns!(),
-                " FROM calibrations WHERE {} = ? ORDER BY created_at, rowid"
+                " FROM calibrations WHERE {} = $1 ORDER BY created_at, rowid"
             ),
             column
         ))

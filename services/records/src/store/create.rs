@@ -15,7 +15,8 @@
 
 use dyad_kit::auth::Caller;
 use dyad_kit::{Error, Result};
-use sqlx::sqlite::{SqliteConnection, SqliteRow};
+use sqlx::AnyConnection;
+use sqlx::any::AnyRow;
 
 use super::rows::{ParentKind, db, exists, require_by_key};
 use super::{Store, audit};
@@ -41,7 +42,7 @@ pub(super) struct Kind<T> {
     /// The audit row's action ("record_assessment") and entity ("clinical_assessment").
     pub action: &'static str,
     pub entity: &'static str,
-    /// `SELECT digest FROM <table> WHERE <id> = ?`.
+    /// `SELECT digest FROM <table> WHERE <id> = $1`.
     pub digest_sql: &'static str,
     /// The checks of [`crate::validate`] (INVALID_ARGUMENT naming the field).
     pub validate: fn(&T) -> Result<()>,
@@ -58,24 +59,24 @@ pub(super) trait Create: Sync + Sized {
     /// The client-chosen id, and the parent that must exist (if any).
     fn keys(&self) -> (&str, Option<Parent<'_>>);
     /// Refuses a record whose other unique key (not the id) is already taken.
-    async fn check_unique(&self, _conn: &mut SqliteConnection) -> Result<()> {
+    async fn check_unique(&self, _conn: &mut AnyConnection) -> Result<()> {
         Ok(())
     }
     /// The stored record of an idempotent repeat (same id, same digest).
-    async fn repeat(&self, conn: &mut SqliteConnection) -> Result<Self::Record>;
+    async fn repeat(&self, conn: &mut AnyConnection) -> Result<Self::Record>;
     /// Inserts the record's rows (not the audit row) and returns it as stored.
-    async fn insert(&self, conn: &mut SqliteConnection, digest: &str) -> Result<Self::Record>;
+    async fn insert(&self, conn: &mut AnyConnection, digest: &str) -> Result<Self::Record>;
     /// The log line of a created record (ids only, never codes or details).
     fn log_created(&self, caller: &Caller);
 }
 
-/// The stored record `select` (a `SELECT ... WHERE <id> = ?`) finds under `new`'s id: what
+/// The stored record `select` (a `SELECT ... WHERE <id> = $1`) finds under `new`'s id: what
 /// a repeat of `new` returns.
 pub(super) async fn stored<T: Create, R>(
-    conn: &mut SqliteConnection,
+    conn: &mut AnyConnection,
     new: &T,
     select: &str,
-    from_row: fn(&SqliteRow) -> Result<R>,
+    from_row: fn(&AnyRow) -> Result<R>,
 ) -> Result<R> {
     require_by_key(conn, select, T::KIND.name, new.keys().0, from_row).await
 }

@@ -8,14 +8,14 @@ use dyad_kit::auth::Caller;
 use dyad_kit::{Error, Result};
 use tracing::info;
 
-use super::rows::db;
+use super::rows::{PARTICIPANT, db, exists};
 use super::{Store, audit};
 use crate::model::Erasure;
 
 /// The participant's trials, through their sessions.
 const TRIALS_OF: &str =
     "SELECT t.trial_id FROM trials t JOIN sessions s ON s.session_id = t.session_id
-     WHERE s.participant_id = ?";
+     WHERE s.participant_id = $1";
 
 /// Each table and the statement that removes the participant's rows from it, children first.
 fn deletions() -> [(&'static str, String); 7] {
@@ -34,19 +34,19 @@ fn deletions() -> [(&'static str, String); 7] {
         ),
         (
             "calibrations",
-            "DELETE FROM calibrations WHERE participant_id = ?".into(),
+            "DELETE FROM calibrations WHERE participant_id = $1".into(),
         ),
         (
             "sessions",
-            "DELETE FROM sessions WHERE participant_id = ?".into(),
+            "DELETE FROM sessions WHERE participant_id = $1".into(),
         ),
         (
             "clinical_assessments",
-            "DELETE FROM clinical_assessments WHERE participant_id = ?".into(),
+            "DELETE FROM clinical_assessments WHERE participant_id = $1".into(),
         ),
         (
             "participants",
-            "DELETE FROM participants WHERE participant_id = ?".into(),
+            "DELETE FROM participants WHERE participant_id = $1".into(),
         ),
     ]
 }
@@ -61,15 +61,9 @@ impl Store {
     ) -> Result<Erasure> {
         dyad_kit::validate::client_id("participant_id", participant_id)?;
         let mut tx = self.begin_write().await?;
-        let enrolled: Option<i64> =
-            sqlx::query_scalar("SELECT 1 FROM participants WHERE participant_id = ?")
-                .bind(participant_id)
-                .fetch_optional(tx.conn())
-                .await
-                .map_err(db)?;
-        if enrolled.is_none() {
+        if !exists(tx.conn(), PARTICIPANT.exists_sql, participant_id).await? {
             let erased_at: Option<String> = sqlx::query_scalar(
-                "SELECT at FROM audit_log WHERE action = 'erase_participant' AND entity_id = ?
+                "SELECT at FROM audit_log WHERE action = 'erase_participant' AND entity_id = $1
                  ORDER BY id DESC LIMIT 1",
             )
             .bind(participant_id)
@@ -98,7 +92,7 @@ impl Store {
             .map(|(t, n)| ((*t).to_string(), serde_json::Value::from(*n)))
             .collect();
         let details = serde_json::Value::Object(details).to_string();
-        audit::write_with_details(
+        let erased_at = audit::write_with_details(
             tx.conn(),
             caller,
             "erase_participant",
@@ -107,11 +101,6 @@ impl Store {
             &details,
         )
         .await?;
-        let erased_at: String =
-            sqlx::query_scalar("SELECT at FROM audit_log WHERE id = last_insert_rowid()")
-                .fetch_one(tx.conn())
-                .await
-                .map_err(db)?;
         tx.commit().await?;
         info!(participant_id = %participant_id, actor = %caller.actor, rows = %details,
             "participant erased");

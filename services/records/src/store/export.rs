@@ -8,10 +8,10 @@ use dyad_kit::auth::Caller;
 use dyad_kit::{Error, Result};
 use dyad_proto::names::Named;
 use futures_util::TryStreamExt;
-use sqlx::sqlite::SqliteRow;
+use sqlx::any::AnyRow;
 use tokio::sync::mpsc;
 
-use super::rows::{PARTICIPANT, SESSION, db, get, get_u32, require_exists, stored_enum};
+use super::rows::{PARTICIPANT, SESSION, db, get, get_bool, get_u32, require_exists, stored_enum};
 use super::{Access, Store};
 use crate::model::{ArmRole, BallMotion, Side, Task};
 
@@ -122,13 +122,13 @@ fn push_record<S: AsRef<str>>(out: &mut String, fields: &[S]) {
     out.push_str("\r\n");
 }
 
-fn flag(b: bool) -> String {
+fn csv_flag(b: bool) -> String {
     if b { "1" } else { "0" }.to_string()
 }
 
 /// One trial row. `pseudonymous` blanks the clinician's free-text exclusion reason.
-fn trial_record(row: &SqliteRow, pseudonymous: bool) -> Result<Vec<String>> {
-    let excluded: bool = get(row, "excluded")?;
+fn trial_record(row: &AnyRow, pseudonymous: bool) -> Result<Vec<String>> {
+    let excluded = get_bool(row, "excluded")?;
     let reason: String = if pseudonymous {
         String::new()
     } else {
@@ -141,7 +141,7 @@ fn trial_record(row: &SqliteRow, pseudonymous: bool) -> Result<Vec<String>> {
         get_u32(row, "ordinal")?.to_string(),
         stored_enum(row, "task", Task::from_str_name)?.name().into(),
         get::<f64>(row, "resonance_hz")?.to_string(),
-        flag(get(row, "haptics")?),
+        csv_flag(get_bool(row, "haptics")?),
         stored_enum(row, "ball", BallMotion::from_str_name)?
             .name()
             .into(),
@@ -155,7 +155,7 @@ fn trial_record(row: &SqliteRow, pseudonymous: bool) -> Result<Vec<String>> {
         get::<f64>(row, "start_time_s")?.to_string(),
         get::<i64>(row, "n_samples")?.to_string(),
         get(row, "status")?,
-        flag(excluded),
+        csv_flag(excluded),
         reason,
         get_u32(row, "task_score")?.to_string(),
         get(row, "seed")?,
@@ -165,7 +165,7 @@ fn trial_record(row: &SqliteRow, pseudonymous: bool) -> Result<Vec<String>> {
 }
 
 /// One score row (a score's exclusion reason is the scorer's, not free text: kept).
-fn score_record(row: &SqliteRow) -> Result<Vec<String>> {
+fn score_record(row: &AnyRow) -> Result<Vec<String>> {
     Ok(vec![
         get(row, "participant_id")?,
         get(row, "session_id")?,
@@ -176,7 +176,7 @@ fn score_record(row: &SqliteRow) -> Result<Vec<String>> {
         get(row, "code_version")?,
         get::<f64>(row, "energy_at_resonance")?.to_string(),
         get::<f64>(row, "valid_seconds")?.to_string(),
-        flag(get(row, "excluded")?),
+        csv_flag(get_bool(row, "excluded")?),
         get(row, "exclusion_reason")?,
         get(row, "parameters_json")?,
         get(row, "metrics_json")?,
@@ -188,8 +188,8 @@ fn score_record(row: &SqliteRow) -> Result<Vec<String>> {
 /// the order scores were stored.
 fn export_sql(scope: ExportScope<'_>, what: ExportWhat) -> String {
     let filter = match scope {
-        ExportScope::Session(_) => "t.session_id = ?",
-        ExportScope::Participant(_) => "s.participant_id = ?",
+        ExportScope::Session(_) => "t.session_id = $1",
+        ExportScope::Participant(_) => "s.participant_id = $1",
     };
     match what {
         ExportWhat::Trials => format!(
@@ -247,7 +247,7 @@ impl Store {
 
 /// Runs the export's query in one read transaction (one snapshot) and sends its CSV.
 async fn stream_rows(
-    pool: &sqlx::SqlitePool,
+    pool: &sqlx::AnyPool,
     sql: &str,
     id: &str,
     what: ExportWhat,

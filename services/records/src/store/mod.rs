@@ -11,11 +11,14 @@
 //! nothing. The five creates share one helper, [`create`].
 
 use std::path::Path;
+
+use anyhow::Context as _;
 use std::sync::Arc;
 
 use dyad_kit::Result;
-use sqlx::sqlite::{SqliteConnection, SqlitePool};
-use sqlx::{Sqlite, Transaction};
+use sqlx::any::AnyPoolOptions;
+use sqlx::{Any, Executor, Transaction};
+use sqlx::{AnyConnection, AnyPool};
 use tokio::sync::{Mutex, OwnedMutexGuard};
 use tracing::info;
 
@@ -27,6 +30,7 @@ mod erase;
 pub mod export;
 mod migrations;
 mod participants;
+mod postgres;
 mod rows;
 mod scores;
 mod sessions;
@@ -59,10 +63,25 @@ pub(crate) const TABLES: [&str; 8] = [
     "audit_log",
 ];
 
+/// The database engine a store runs on, chosen by its URL.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Backend {
+    /// One file on this machine (`sqlite://PATH`, or a plain path): a lab workstation.
+    Sqlite,
+    /// A shared server (`postgres://...`): several records services, a hospital network.
+    Postgres,
+}
+
 /// The records database. Cheap to clone; clones share the pool and the write queue.
+///
+/// The same queries run on SQLite and PostgreSQL through sqlx's `Any` driver: placeholders are
+/// `$1, $2, ...` (both engines read them), flags are 0/1 integers, times are RFC 3339 text
+/// written by the database, and the two schemas (`migrations/records`,
+/// `migrations/records-postgres`) have the same tables and columns.
 #[derive(Debug, Clone)]
 pub struct Store {
-    pool: SqlitePool,
+    pool: AnyPool,
+    backend: Backend,
     /// Serializes this process's writers in arrival order, so they wait in a fair queue
     /// instead of polling SQLite's lock inside the busy timeout (which a burst of large trials
     /// could exhaust). BEGIN IMMEDIATE and the busy timeout still guard against other
@@ -72,16 +91,84 @@ pub struct Store {
     read_audit: audit::ReadAudit,
 }
 
+/// Where a database URL points.
+#[derive(Debug, Clone, PartialEq, Eq)]
+enum Target {
+    Sqlite(std::path::PathBuf),
+    Postgres(String),
+}
+
+fn parse_url(url: &str) -> anyhow::Result<Target> {
+    if let Some(rest) = url
+        .strip_prefix("sqlite://")
+        .or_else(|| url.strip_prefix("sqlite:"))
+    {
+        anyhow::ensure!(!rest.is_empty(), "database URL {url:?} names no file");
+        anyhow::ensure!(
+            !rest.contains('?'),
+            "database URL {url:?}: SQLite options are set by the store, not the URL"
+        );
+        Ok(Target::Sqlite(rest.into()))
+    } else if url.starts_with("postgres://") || url.starts_with("postgresql://") {
+        Ok(Target::Postgres(url.to_string()))
+    } else if url.contains("://") {
+        anyhow::bail!(
+            "database URL {:?}: the records store runs on sqlite:// or postgres://",
+            url.split("://").next().unwrap_or_default()
+        )
+    } else {
+        // A plain path, as `dyad up --data-dir` lays the file out.
+        Ok(Target::Sqlite(url.into()))
+    }
+}
+
+/// The `Any` driver's URL of a SQLite file: the path percent-encoded except for the
+/// characters a path needs, so `?`, `#` and `%` in a directory name stay part of it.
+fn sqlite_url(path: &Path) -> String {
+    let mut url = String::from("sqlite://");
+    for b in path.to_string_lossy().bytes() {
+        if b.is_ascii_alphanumeric() || b"/._-~".contains(&b) {
+            url.push(char::from(b));
+        } else {
+            url.push_str(&format!("%{b:02X}"));
+        }
+    }
+    url
+}
+
+/// Opens a write transaction that holds the database's write lock from its first statement,
+/// so two writers never both read and then both try to write.
+///
+/// SQLite: BEGIN IMMEDIATE takes the write lock at BEGIN (a deferred transaction that read
+/// first and upgraded later could fail with SQLITE_BUSY mid-way, which busy_timeout cannot
+/// retry). PostgreSQL: a transaction-scoped advisory lock does the same for every records
+/// service sharing the database, so the check-then-insert of an idempotent create never
+/// races another replica's; it is released at COMMIT or ROLLBACK.
+async fn begin_immediate(pool: &AnyPool, backend: Backend) -> Result<Transaction<'static, Any>> {
+    match backend {
+        Backend::Sqlite => pool.begin_with("BEGIN IMMEDIATE").await.map_err(db),
+        Backend::Postgres => {
+            let mut tx = pool.begin().await.map_err(db)?;
+            sqlx::query("SELECT pg_advisory_xact_lock($1)")
+                .bind(postgres::WRITE_LOCK_KEY)
+                .execute(&mut *tx)
+                .await
+                .map_err(db)?;
+            Ok(tx)
+        }
+    }
+}
+
 /// One write transaction: rolled back unless committed, including when the request's future
 /// is dropped mid-write (client gone, deadline passed). Fields drop in order, so the rollback
 /// is issued before the next writer of this process is let in.
 struct WriteTx {
-    tx: Transaction<'static, Sqlite>,
+    tx: Transaction<'static, Any>,
     _queue: OwnedMutexGuard<()>,
 }
 
 impl WriteTx {
-    fn conn(&mut self) -> &mut SqliteConnection {
+    fn conn(&mut self) -> &mut AnyConnection {
         &mut self.tx
     }
 
@@ -91,26 +178,78 @@ impl WriteTx {
 }
 
 impl Store {
-    /// Opens (creating if missing, parent directory included) the database at `path` and
-    /// brings its schema up to date.
+    /// Opens (creating if missing, parent directory included) the SQLite database at `path`
+    /// and brings its schema up to date.
     pub async fn open(path: &Path) -> anyhow::Result<Store> {
-        let pool = dyad_kit::sqlite::open(path, "records", migrations::MIGRATIONS, MAX_CONNECTIONS)
-            .await?;
-        info!(path = %path.display(), "records database open");
-        let write_lock = Arc::new(Mutex::new(()));
-        Ok(Store {
-            read_audit: audit::ReadAudit::start(pool.clone(), write_lock.clone()),
-            pool,
-            write_lock,
-        })
+        // The platform's one way to open a store's SQLite file: created with its directory,
+        // WAL (which stays set in the file), and the migrations of `migrations/records`.
+        dyad_kit::sqlite::open(path, "records", migrations::MIGRATIONS, 1)
+            .await?
+            .close()
+            .await;
+        sqlx::any::install_default_drivers();
+        let pool = AnyPoolOptions::new()
+            .max_connections(MAX_CONNECTIONS)
+            // What dyad_kit::sqlite sets per connection (these do not persist in the file).
+            .after_connect(|conn, _meta| {
+                Box::pin(async move {
+                    conn.execute(
+                        format!(
+                            "PRAGMA foreign_keys = ON; PRAGMA synchronous = FULL; \
+                             PRAGMA busy_timeout = {};",
+                            dyad_kit::sqlite::BUSY_TIMEOUT.as_millis()
+                        )
+                        .as_str(),
+                    )
+                    .await
+                    .map(drop)
+                })
+            })
+            // Absolute and without `..`: the URL's parser would fold dot segments and read
+            // a relative path's first directory as a host.
+            .connect(&sqlite_url(&std::fs::canonicalize(path).with_context(
+                || format!("cannot resolve records database {}", path.display()),
+            )?))
+            .await
+            .with_context(|| format!("cannot open records database {}", path.display()))?;
+        info!(path = %path.display(), "records database open (SQLite)");
+        Ok(Store::with_pool(pool, Backend::Sqlite))
     }
 
-    /// Waits for this process's turn to write, then opens an IMMEDIATE transaction: the write
-    /// lock is taken at BEGIN, so two writers never both read, then both try to upgrade and
-    /// one fails with SQLITE_BUSY mid-transaction (which busy_timeout cannot retry).
+    /// Opens the database a URL names: `sqlite://PATH` (or a plain path) or
+    /// `postgres://USER@HOST/DB` (`postgresql://` too; a socket directory as `?host=/dir`).
+    /// A PostgreSQL database must exist; its schema is brought up to date.
+    pub async fn connect(url: &str) -> anyhow::Result<Store> {
+        match parse_url(url)? {
+            Target::Sqlite(path) => Store::open(&path).await,
+            Target::Postgres(url) => {
+                let pool = postgres::open(&url, MAX_CONNECTIONS).await?;
+                info!(url = %postgres::redacted(&url), "records database open (PostgreSQL)");
+                Ok(Store::with_pool(pool, Backend::Postgres))
+            }
+        }
+    }
+
+    fn with_pool(pool: AnyPool, backend: Backend) -> Store {
+        let write_lock = Arc::new(Mutex::new(()));
+        Store {
+            read_audit: audit::ReadAudit::start(pool.clone(), backend, write_lock.clone()),
+            pool,
+            backend,
+            write_lock,
+        }
+    }
+
+    /// The engine this store runs on.
+    pub fn backend(&self) -> Backend {
+        self.backend
+    }
+
+    /// Waits for this process's turn to write, then opens the write transaction
+    /// ([`begin_immediate`]).
     async fn begin_write(&self) -> Result<WriteTx> {
         let queue = self.write_lock.clone().lock_owned().await;
-        let tx = self.pool.begin_with("BEGIN IMMEDIATE").await.map_err(db)?;
+        let tx = begin_immediate(&self.pool, self.backend).await?;
         Ok(WriteTx { tx, _queue: queue })
     }
 
@@ -121,7 +260,7 @@ impl Store {
 
     /// The pool, for tests that inspect the database directly.
     #[cfg(test)]
-    pub(crate) fn pool(&self) -> &SqlitePool {
+    pub(crate) fn pool(&self) -> &AnyPool {
         &self.pool
     }
 
@@ -133,5 +272,44 @@ impl Store {
             .fetch_one(&self.pool)
             .await
             .expect("count rows")
+    }
+}
+
+#[cfg(test)]
+mod url_tests {
+    use super::*;
+
+    #[test]
+    fn urls_choose_the_engine() {
+        assert_eq!(
+            parse_url("/data/records.db").unwrap(),
+            Target::Sqlite("/data/records.db".into())
+        );
+        assert_eq!(
+            parse_url("sqlite:///data/records.db").unwrap(),
+            Target::Sqlite("/data/records.db".into())
+        );
+        assert_eq!(
+            parse_url("sqlite:records.db").unwrap(),
+            Target::Sqlite("records.db".into())
+        );
+        for pg in [
+            "postgres://u@h/db",
+            "postgresql://u:p@h:5432/db?sslmode=disable",
+        ] {
+            assert_eq!(parse_url(pg).unwrap(), Target::Postgres(pg.into()));
+        }
+        let e = parse_url("mysql://u:secret@h/db").unwrap_err().to_string();
+        assert!(e.contains("\"mysql\"") && !e.contains("secret"), "{e}");
+        assert!(parse_url("sqlite://").is_err());
+        assert!(parse_url("sqlite://x.db?mode=ro").is_err());
+    }
+
+    #[test]
+    fn sqlite_urls_keep_odd_directory_names() {
+        assert_eq!(
+            sqlite_url(Path::new("/tmp/a b?#%/records.db")),
+            "sqlite:///tmp/a%20b%3F%23%25/records.db"
+        );
     }
 }

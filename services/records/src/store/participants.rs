@@ -3,7 +3,8 @@
 
 use dyad_kit::auth::Caller;
 use dyad_kit::{Error, Result};
-use sqlx::sqlite::{SqliteConnection, SqliteRow};
+use sqlx::AnyConnection;
+use sqlx::any::AnyRow;
 use tracing::info;
 
 use super::create::{Create, Kind, Parent, stored};
@@ -13,9 +14,9 @@ use crate::model::{Group, Participant, Side, Stored};
 use crate::{digest, validate};
 
 const SELECT_PARTICIPANT: &str = "SELECT participant_id, code, age, sex, dominant_hand, \
-     affected_side, years_since_stroke, grp, created_at FROM participants WHERE participant_id = ?";
+     affected_side, years_since_stroke, grp, created_at FROM participants WHERE participant_id = $1";
 
-fn participant_from_row(row: &SqliteRow) -> Result<Participant> {
+fn participant_from_row(row: &AnyRow) -> Result<Participant> {
     Ok(Participant {
         participant_id: get(row, "participant_id")?,
         code: get(row, "code")?,
@@ -35,7 +36,7 @@ impl Create for Participant {
         name: "participant",
         action: "create_participant",
         entity: "participant",
-        digest_sql: "SELECT digest FROM participants WHERE participant_id = ?",
+        digest_sql: "SELECT digest FROM participants WHERE participant_id = $1",
         validate: validate::participant,
         digest: digest::participant,
     };
@@ -44,10 +45,10 @@ impl Create for Participant {
         (&self.participant_id, None)
     }
 
-    async fn check_unique(&self, conn: &mut SqliteConnection) -> Result<()> {
+    async fn check_unique(&self, conn: &mut AnyConnection) -> Result<()> {
         if exists(
             conn,
-            "SELECT 1 FROM participants WHERE code = ?",
+            "SELECT 1 FROM participants WHERE code = $1",
             &self.code,
         )
         .await?
@@ -60,15 +61,15 @@ impl Create for Participant {
         Ok(())
     }
 
-    async fn repeat(&self, conn: &mut SqliteConnection) -> Result<Participant> {
+    async fn repeat(&self, conn: &mut AnyConnection) -> Result<Participant> {
         stored(conn, self, SELECT_PARTICIPANT, participant_from_row).await
     }
 
-    async fn insert(&self, conn: &mut SqliteConnection, digest: &str) -> Result<Participant> {
+    async fn insert(&self, conn: &mut AnyConnection, digest: &str) -> Result<Participant> {
         let created_at: String = sqlx::query_scalar(
             "INSERT INTO participants (participant_id, code, age, sex, dominant_hand,
                  affected_side, years_since_stroke, grp, digest)
-             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?) RETURNING created_at",
+             VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9) RETURNING created_at",
         )
         .bind(&self.participant_id)
         .bind(&self.code)

@@ -2,40 +2,70 @@
 //! the mapping of database failures onto the closed error enum.
 
 use dyad_kit::{Error, Result};
-use sqlx::sqlite::{SqlitePool, SqliteRow};
-use sqlx::{Row, Sqlite};
+use sqlx::AnyPool;
+use sqlx::any::AnyRow;
+use sqlx::{Any, Row};
+
+/// Whether a database error code says "try again": SQLite's BUSY (5; its extended codes keep
+/// 5 in the low byte), or a PostgreSQL SQLSTATE (always five characters) of a serialization
+/// failure or deadlock (class 40), a lost connection (class 08), too many connections or
+/// another resource shortage (class 53), or a server shutting down or starting (57P0x).
+fn retryable_code(code: &str) -> bool {
+    if code.len() == 5 {
+        ["40", "08", "53"]
+            .iter()
+            .any(|class| code.starts_with(class))
+            || code.starts_with("57P0")
+    } else {
+        code.parse::<i32>().is_ok_and(|c| c & 0xff == 5)
+    }
+}
 
 /// Maps a database failure onto the closed error enum. Lock contention that outlasted the
-/// busy timeout is retryable; anything else is a bug or a broken disk, logged in full by
-/// the conversion into a status and sent only as "internal error".
+/// busy timeout, and a PostgreSQL server that is unreachable or asks for a retry, are
+/// retryable (UNAVAILABLE); anything else is a bug or a broken disk, logged in full by the
+/// conversion into a status and sent only as "internal error".
 pub(super) fn db(e: sqlx::Error) -> Error {
-    let busy = match &e {
-        // SQLITE_BUSY is 5; its extended codes keep 5 in the low byte.
-        sqlx::Error::Database(d) => d
-            .code()
-            .and_then(|c| c.parse::<i32>().ok())
-            .is_some_and(|c| c & 0xff == 5),
-        sqlx::Error::PoolTimedOut => true,
+    let retry = match &e {
+        sqlx::Error::Database(d) => d.code().is_some_and(|c| retryable_code(&c)),
+        sqlx::Error::PoolTimedOut | sqlx::Error::PoolClosed | sqlx::Error::Io(_) => true,
         _ => false,
     };
-    if busy {
-        tracing::warn!(error = %e, "records database busy");
-        Error::Unavailable("the records database is busy; retry".into())
+    if retry {
+        tracing::warn!(error = %e, "records database busy or unreachable");
+        Error::Unavailable("the records database is busy or unreachable; retry".into())
     } else {
         Error::internal(format!("records database: {e}"))
     }
 }
 
 /// A column of `row`.
-pub(super) fn get<'r, T>(row: &'r SqliteRow, column: &str) -> Result<T>
+pub(super) fn get<'r, T>(row: &'r AnyRow, column: &str) -> Result<T>
 where
-    T: sqlx::Decode<'r, Sqlite> + sqlx::Type<Sqlite>,
+    T: sqlx::Decode<'r, Any> + sqlx::Type<Any>,
 {
     row.try_get(column).map_err(db)
 }
 
+/// A 0/1 INTEGER column that holds a flag. Flags are integers on both engines (not
+/// PostgreSQL's BOOLEAN), so one query reads and writes them the same way.
+pub(super) fn get_bool(row: &AnyRow, column: &str) -> Result<bool> {
+    match get::<i64>(row, column)? {
+        0 => Ok(false),
+        1 => Ok(true),
+        v => Err(Error::internal(format!(
+            "stored {column} = {v} is not 0 or 1"
+        ))),
+    }
+}
+
+/// A flag as the 0/1 INTEGER it is stored as.
+pub(super) fn flag(b: bool) -> i64 {
+    i64::from(b)
+}
+
 /// An INTEGER column that holds a `u32` (the schema's CHECKs keep it in range).
-pub(super) fn get_u32(row: &SqliteRow, column: &str) -> Result<u32> {
+pub(super) fn get_u32(row: &AnyRow, column: &str) -> Result<u32> {
     let v: i64 = get(row, column)?;
     u32::try_from(v).map_err(|_| Error::internal(format!("stored {column} = {v} is out of range")))
 }
@@ -43,7 +73,7 @@ pub(super) fn get_u32(row: &SqliteRow, column: &str) -> Result<u32> {
 /// An enum column, stored by its proto name (`SIDE_LEFT`, see the migration's conventions);
 /// `parse` is the enum's `from_str_name`. Writing is the enum's own `as_str_name`.
 pub(super) fn stored_enum<E>(
-    row: &SqliteRow,
+    row: &AnyRow,
     column: &str,
     parse: fn(&str) -> Option<E>,
 ) -> Result<E> {
@@ -51,10 +81,10 @@ pub(super) fn stored_enum<E>(
     parse(&name).ok_or_else(|| Error::internal(format!("stored {column} = {name:?} is not known")))
 }
 
-/// Whether `sql` (a `SELECT 1 ... WHERE key = ?`) finds a row.
+/// Whether `sql` (a `SELECT 1 ... WHERE key = $1`) finds a row.
 pub(super) async fn exists<'e, E>(executor: E, sql: &str, key: &str) -> Result<bool>
 where
-    E: sqlx::Executor<'e, Database = Sqlite>,
+    E: sqlx::Executor<'e, Database = Any>,
 {
     let row = sqlx::query(sql)
         .bind(key)
@@ -64,15 +94,15 @@ where
     Ok(row.is_some())
 }
 
-/// The record that `sql` (a `SELECT ... WHERE key = ?`) finds, read by `from_row`.
+/// The record that `sql` (a `SELECT ... WHERE key = $1`) finds, read by `from_row`.
 pub(super) async fn fetch_by_key<'e, E, T>(
     executor: E,
     sql: &str,
     key: &str,
-    from_row: fn(&SqliteRow) -> Result<T>,
+    from_row: fn(&AnyRow) -> Result<T>,
 ) -> Result<Option<T>>
 where
-    E: sqlx::Executor<'e, Database = Sqlite>,
+    E: sqlx::Executor<'e, Database = Any>,
 {
     sqlx::query(sql)
         .bind(key)
@@ -90,10 +120,10 @@ pub(super) async fn require_by_key<'e, E, T>(
     sql: &str,
     kind: &str,
     key: &str,
-    from_row: fn(&SqliteRow) -> Result<T>,
+    from_row: fn(&AnyRow) -> Result<T>,
 ) -> Result<T>
 where
-    E: sqlx::Executor<'e, Database = Sqlite>,
+    E: sqlx::Executor<'e, Database = Any>,
 {
     fetch_by_key(executor, sql, key, from_row)
         .await?
@@ -107,7 +137,7 @@ pub(super) struct ParentKind {
     pub name: &'static str,
     /// The request field that holds its id ("participant_id").
     pub id_field: &'static str,
-    /// `SELECT 1 FROM <its table> WHERE <its id> = ?`.
+    /// `SELECT 1 FROM <its table> WHERE <its id> = $1`.
     pub exists_sql: &'static str,
 }
 
@@ -115,24 +145,24 @@ pub(super) struct ParentKind {
 pub(super) const PARTICIPANT: ParentKind = ParentKind {
     name: "participant",
     id_field: "participant_id",
-    exists_sql: "SELECT 1 FROM participants WHERE participant_id = ?",
+    exists_sql: "SELECT 1 FROM participants WHERE participant_id = $1",
 };
 /// The parent of trials.
 pub(super) const SESSION: ParentKind = ParentKind {
     name: "session",
     id_field: "session_id",
-    exists_sql: "SELECT 1 FROM sessions WHERE session_id = ?",
+    exists_sql: "SELECT 1 FROM sessions WHERE session_id = $1",
 };
 /// The parent of scores.
 pub(super) const TRIAL: ParentKind = ParentKind {
     name: "trial",
     id_field: "trial_id",
-    exists_sql: "SELECT 1 FROM trials WHERE trial_id = ?",
+    exists_sql: "SELECT 1 FROM trials WHERE trial_id = $1",
 };
 
 /// NOT_FOUND unless the `kind` with this id exists (the check before listing what it holds);
 /// the id is first checked as a client id.
-pub(super) async fn require_exists(pool: &SqlitePool, kind: ParentKind, id: &str) -> Result<()> {
+pub(super) async fn require_exists(pool: &AnyPool, kind: ParentKind, id: &str) -> Result<()> {
     dyad_kit::validate::client_id(kind.id_field, id)?;
     if exists(pool, kind.exists_sql, id).await? {
         Ok(())

@@ -2,11 +2,12 @@
 
 use dyad_kit::Result;
 use dyad_kit::auth::Caller;
-use sqlx::sqlite::{SqliteConnection, SqliteRow};
+use sqlx::AnyConnection;
+use sqlx::any::AnyRow;
 use tracing::info;
 
 use super::create::{Create, Kind, Parent, stored};
-use super::rows::{SESSION, TRIAL, db, get, require_exists};
+use super::rows::{SESSION, TRIAL, db, flag, get, get_bool, require_exists};
 use super::{Access, Store};
 use crate::model::{Score, Stored};
 use crate::{digest, validate};
@@ -50,7 +51,7 @@ macro_rules! score_columns {
     };
 }
 
-fn score_from_row(row: &SqliteRow) -> Result<Score> {
+fn score_from_row(row: &AnyRow) -> Result<Score> {
     Ok(Score {
         score_id: get(row, "score_id")?,
         trial_id: get(row, "trial_id")?,
@@ -59,7 +60,7 @@ fn score_from_row(row: &SqliteRow) -> Result<Score> {
         code_version: get(row, "code_version")?,
         energy_at_resonance: get(row, "energy_at_resonance")?,
         valid_seconds: get(row, "valid_seconds")?,
-        excluded: get(row, "excluded")?,
+        excluded: get_bool(row, "excluded")?,
         exclusion_reason: get(row, "exclusion_reason")?,
         metrics_json: get(row, "metrics_json")?,
         created_at: get(row, "created_at")?,
@@ -72,7 +73,7 @@ impl Create for Score {
         name: "score",
         action: "store_score",
         entity: "score",
-        digest_sql: "SELECT digest FROM scores WHERE score_id = ?",
+        digest_sql: "SELECT digest FROM scores WHERE score_id = $1",
         validate: validate::score,
         digest: digest::score,
     };
@@ -81,21 +82,21 @@ impl Create for Score {
         (&self.score_id, Some(TRIAL.of(&self.trial_id)))
     }
 
-    async fn repeat(&self, conn: &mut SqliteConnection) -> Result<Score> {
+    async fn repeat(&self, conn: &mut AnyConnection) -> Result<Score> {
         let select = concat!(
             "SELECT ",
             score_columns!(""),
-            " FROM scores WHERE score_id = ?"
+            " FROM scores WHERE score_id = $1"
         );
         stored(conn, self, select, score_from_row).await
     }
 
-    async fn insert(&self, conn: &mut SqliteConnection, digest: &str) -> Result<Score> {
+    async fn insert(&self, conn: &mut AnyConnection, digest: &str) -> Result<Score> {
         let created_at: String = sqlx::query_scalar(
             "INSERT INTO scores (score_id, trial_id, method, parameters_json, code_version,
                  energy_at_resonance, valid_seconds, excluded, exclusion_reason, metrics_json,
                  digest)
-             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?) RETURNING created_at",
+             VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11) RETURNING created_at",
         )
         .bind(&self.score_id)
         .bind(&self.trial_id)
@@ -104,7 +105,7 @@ impl Create for Score {
         .bind(&self.code_version)
         .bind(self.energy_at_resonance)
         .bind(self.valid_seconds)
-        .bind(self.excluded)
+        .bind(flag(self.excluded))
         .bind(&self.exclusion_reason)
         .bind(&self.metrics_json)
         .bind(digest)
@@ -150,7 +151,7 @@ impl Store {
                 sqlx::query(concat!(
                     "SELECT ",
                     score_columns!(""),
-                    " FROM scores WHERE trial_id = ? ORDER BY created_at, rowid"
+                    " FROM scores WHERE trial_id = $1 ORDER BY created_at, rowid"
                 ))
                 .bind(trial_id)
                 .fetch_all(&self.pool)
@@ -162,7 +163,7 @@ impl Store {
                     "SELECT ",
                     score_columns!("s."),
                     " FROM scores s JOIN trials t ON t.trial_id = s.trial_id
-                     WHERE t.session_id = ? ORDER BY t.ordinal, s.created_at, s.rowid"
+                     WHERE t.session_id = $1 ORDER BY t.ordinal, s.created_at, s.rowid"
                 ))
                 .bind(session_id)
                 .fetch_all(&self.pool)

@@ -3,7 +3,8 @@
 
 use dyad_kit::Result;
 use dyad_kit::auth::Caller;
-use sqlx::sqlite::{SqliteConnection, SqliteRow};
+use sqlx::AnyConnection;
+use sqlx::any::AnyRow;
 use tracing::info;
 
 use super::create::{Create, Kind, Parent, stored};
@@ -20,10 +21,10 @@ macro_rules! session_columns {
 const SELECT_SESSION: &str = concat!(
     "SELECT ",
     session_columns!(),
-    " FROM sessions WHERE session_id = ?"
+    " FROM sessions WHERE session_id = $1"
 );
 
-fn session_from_row(row: &SqliteRow) -> Result<Session> {
+fn session_from_row(row: &AnyRow) -> Result<Session> {
     Ok(Session {
         session_id: get(row, "session_id")?,
         participant_id: get(row, "participant_id")?,
@@ -39,7 +40,7 @@ impl Create for Session {
         name: "session",
         action: "create_session",
         entity: "session",
-        digest_sql: "SELECT digest FROM sessions WHERE session_id = ?",
+        digest_sql: "SELECT digest FROM sessions WHERE session_id = $1",
         validate: validate::session,
         digest: digest::session,
     };
@@ -49,14 +50,14 @@ impl Create for Session {
     }
 
     /// The stored status may have moved on since; the repeat returns it as it is.
-    async fn repeat(&self, conn: &mut SqliteConnection) -> Result<Session> {
+    async fn repeat(&self, conn: &mut AnyConnection) -> Result<Session> {
         stored(conn, self, SELECT_SESSION, session_from_row).await
     }
 
-    async fn insert(&self, conn: &mut SqliteConnection, digest: &str) -> Result<Session> {
+    async fn insert(&self, conn: &mut AnyConnection, digest: &str) -> Result<Session> {
         let created_at: String = sqlx::query_scalar(
             "INSERT INTO sessions (session_id, participant_id, protocol, status, digest)
-             VALUES (?, ?, ?, 'open', ?) RETURNING created_at",
+             VALUES ($1, $2, $3, 'open', $4) RETURNING created_at",
         )
         .bind(&self.session_id)
         .bind(&self.participant_id)
@@ -108,7 +109,7 @@ impl Store {
                 sqlx::query(concat!(
                     "SELECT ",
                     session_columns!(),
-                    " FROM sessions WHERE participant_id = ? ORDER BY created_at, rowid"
+                    " FROM sessions WHERE participant_id = $1 ORDER BY created_at, rowid"
                 ))
                 .bind(pid)
                 .fetch_all(&self.pool)
@@ -148,7 +149,7 @@ impl Store {
         if session.status == status {
             return Ok(session);
         }
-        sqlx::query("UPDATE sessions SET status = ? WHERE session_id = ?")
+        sqlx::query("UPDATE sessions SET status = $1 WHERE session_id = $2")
             .bind(status)
             .bind(session_id)
             .execute(tx.conn())

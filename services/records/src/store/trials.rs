@@ -3,11 +3,12 @@
 
 use dyad_kit::auth::Caller;
 use dyad_kit::{Error, Result};
-use sqlx::sqlite::{SqliteConnection, SqliteRow};
+use sqlx::AnyConnection;
+use sqlx::any::AnyRow;
 use tracing::info;
 
 use super::create::{Create, Kind, Parent};
-use super::rows::{SESSION, db, get, get_u32, require_exists, stored_enum};
+use super::rows::{SESSION, db, flag, get, get_bool, get_u32, require_exists, stored_enum};
 use super::{Access, Store};
 use crate::model::{
     ArmRole, BallMotion, Channel, Conditions, Series, Side, Stored, Task, Trial, TrialHeader,
@@ -43,7 +44,7 @@ fn decode_values(data: &[u8], n: usize) -> Option<Vec<f64>> {
 }
 
 /// A trial's header and conditions (the series is in other rows).
-fn header_from_row(row: &SqliteRow) -> Result<TrialHeader> {
+fn header_from_row(row: &AnyRow) -> Result<TrialHeader> {
     let seed: String = get(row, "seed")?;
     Ok(TrialHeader {
         trial_id: get(row, "trial_id")?,
@@ -52,7 +53,7 @@ fn header_from_row(row: &SqliteRow) -> Result<TrialHeader> {
         conditions: Conditions {
             task: stored_enum(row, "task", Task::from_str_name)?,
             resonance_hz: get(row, "resonance_hz")?,
-            haptics: get(row, "haptics")?,
+            haptics: get_bool(row, "haptics")?,
             ball: stored_enum(row, "ball", BallMotion::from_str_name)?,
             side: stored_enum(row, "side", Side::from_str_name)?,
             arm_role: stored_enum(row, "arm_role", ArmRole::from_str_name)?,
@@ -60,7 +61,7 @@ fn header_from_row(row: &SqliteRow) -> Result<TrialHeader> {
             duration_s: get(row, "duration_s")?,
         },
         status: get(row, "status")?,
-        excluded: get(row, "excluded")?,
+        excluded: get_bool(row, "excluded")?,
         exclusion_reason: get(row, "exclusion_reason")?,
         config_json: get(row, "config_json")?,
         seed: seed
@@ -84,7 +85,7 @@ impl Create for Trial {
         name: "trial",
         action: "store_trial",
         entity: "trial",
-        digest_sql: "SELECT digest FROM trials WHERE trial_id = ?",
+        digest_sql: "SELECT digest FROM trials WHERE trial_id = $1",
         validate: |t| validate::trial(t).map(|_samples| ()),
         digest: digest::trial,
     };
@@ -94,15 +95,16 @@ impl Create for Trial {
         (&t.trial_id, Some(SESSION.of(&t.session_id)))
     }
 
-    async fn check_unique(&self, conn: &mut SqliteConnection) -> Result<()> {
+    async fn check_unique(&self, conn: &mut AnyConnection) -> Result<()> {
         let t = &self.header;
-        let holder: Option<String> =
-            sqlx::query_scalar("SELECT trial_id FROM trials WHERE session_id = ? AND ordinal = ?")
-                .bind(&t.session_id)
-                .bind(i64::from(t.ordinal))
-                .fetch_optional(conn)
-                .await
-                .map_err(db)?;
+        let holder: Option<String> = sqlx::query_scalar(
+            "SELECT trial_id FROM trials WHERE session_id = $1 AND ordinal = $2",
+        )
+        .bind(&t.session_id)
+        .bind(i64::from(t.ordinal))
+        .fetch_optional(conn)
+        .await
+        .map_err(db)?;
         match holder {
             Some(other) => Err(Error::AlreadyExists(format!(
                 "ordinal {} of session {:?} is already used by trial {other:?}",
@@ -113,23 +115,23 @@ impl Create for Trial {
     }
 
     /// Equal digests mean an identical series, hence the same sample count.
-    async fn repeat(&self, _conn: &mut SqliteConnection) -> Result<TrialRef> {
+    async fn repeat(&self, _conn: &mut AnyConnection) -> Result<TrialRef> {
         self.reference()
     }
 
-    async fn insert(&self, conn: &mut SqliteConnection, digest: &str) -> Result<TrialRef> {
+    async fn insert(&self, conn: &mut AnyConnection, digest: &str) -> Result<TrialRef> {
         let (t, c, series) = (&self.header, &self.header.conditions, &self.series);
         sqlx::query(concat!(
             "INSERT INTO trials (",
             trial_columns!(),
-            ", digest) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)"
+            ", digest) VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14, $15, $16, $17, $18, $19, $20, $21)"
         ))
         .bind(&t.trial_id)
         .bind(&t.session_id)
         .bind(i64::from(t.ordinal))
         .bind(c.task.as_str_name())
         .bind(c.resonance_hz)
-        .bind(c.haptics)
+        .bind(flag(c.haptics))
         .bind(c.ball.as_str_name())
         .bind(c.side.as_str_name())
         .bind(c.arm_role.as_str_name())
@@ -139,7 +141,7 @@ impl Create for Trial {
         .bind(series.start_time_s)
         .bind(i64::try_from(self.samples()).map_err(Error::internal)?)
         .bind(&t.status)
-        .bind(t.excluded)
+        .bind(flag(t.excluded))
         .bind(&t.exclusion_reason)
         .bind(&t.config_json)
         // Decimal text: a u64 seed can exceed SQLite's INTEGER.
@@ -152,7 +154,7 @@ impl Create for Trial {
         for (position, ch) in series.channels.iter().enumerate() {
             sqlx::query(
                 "INSERT INTO trial_channels (trial_id, position, name, unit, data)
-                 VALUES (?, ?, ?, ?, ?)",
+                 VALUES ($1, $2, $3, $4, $5)",
             )
             .bind(&t.trial_id)
             .bind(i64::try_from(position).map_err(Error::internal)?)
@@ -199,7 +201,7 @@ impl Store {
         let row = sqlx::query(concat!(
             "SELECT ",
             trial_columns!(),
-            ", created_at FROM trials WHERE trial_id = ?"
+            ", created_at FROM trials WHERE trial_id = $1"
         ))
         .bind(id)
         .fetch_optional(&mut *tx)
@@ -208,7 +210,7 @@ impl Store {
         .ok_or_else(|| Error::not_found("trial", id))?;
         let n_samples = usize::try_from(get::<i64>(&row, "n_samples")?).map_err(Error::internal)?;
         let channel_rows = sqlx::query(
-            "SELECT name, unit, data FROM trial_channels WHERE trial_id = ? ORDER BY position",
+            "SELECT name, unit, data FROM trial_channels WHERE trial_id = $1 ORDER BY position",
         )
         .bind(id)
         .fetch_all(&mut *tx)
@@ -253,7 +255,7 @@ impl Store {
         let rows = sqlx::query(concat!(
             "SELECT ",
             trial_columns!(),
-            ", created_at FROM trials WHERE session_id = ? ORDER BY ordinal"
+            ", created_at FROM trials WHERE session_id = $1 ORDER BY ordinal"
         ))
         .bind(session_id)
         .fetch_all(&self.pool)

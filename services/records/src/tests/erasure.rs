@@ -46,13 +46,13 @@ async fn two_participants(svc: &RecordsService) {
 async fn rows_of(svc: &RecordsService, participant: &str) -> HashMap<&'static str, i64> {
     let like = format!("%-{participant}%");
     let queries: [(&str, String); 7] = [
-        ("participants", "SELECT count(*) FROM participants WHERE participant_id = ?1 OR participant_id LIKE ?2".into()),
-        ("clinical_assessments", "SELECT count(*) FROM clinical_assessments WHERE participant_id = ?1 OR assessment_id LIKE ?2".into()),
-        ("sessions", "SELECT count(*) FROM sessions WHERE participant_id = ?1 OR session_id LIKE ?2".into()),
-        ("calibrations", "SELECT count(*) FROM calibrations WHERE participant_id = ?1 OR session_id LIKE ?2 OR calibration_id LIKE ?2".into()),
-        ("trials", "SELECT count(*) FROM trials WHERE session_id LIKE ?2 OR trial_id LIKE ?2".into()),
-        ("trial_channels", "SELECT count(*) FROM trial_channels WHERE trial_id LIKE ?2".into()),
-        ("scores", "SELECT count(*) FROM scores WHERE trial_id LIKE ?2 OR score_id LIKE ?2".into()),
+        ("participants", "SELECT count(*) FROM participants WHERE participant_id = $1 OR participant_id LIKE $2".into()),
+        ("clinical_assessments", "SELECT count(*) FROM clinical_assessments WHERE participant_id = $1 OR assessment_id LIKE $2".into()),
+        ("sessions", "SELECT count(*) FROM sessions WHERE participant_id = $1 OR session_id LIKE $2".into()),
+        ("calibrations", "SELECT count(*) FROM calibrations WHERE participant_id = $1 OR session_id LIKE $2 OR calibration_id LIKE $2".into()),
+        ("trials", "SELECT count(*) FROM trials WHERE session_id LIKE $2 OR trial_id LIKE $2".into()),
+        ("trial_channels", "SELECT count(*) FROM trial_channels WHERE trial_id LIKE $2".into()),
+        ("scores", "SELECT count(*) FROM scores WHERE trial_id LIKE $2 OR score_id LIKE $2".into()),
     ];
     let mut out = HashMap::new();
     for (table, sql) in queries {
@@ -228,12 +228,7 @@ async fn a_failed_erasure_removes_nothing() {
     let before = counts(svc).await;
     // Fail the erasure at its fifth table, after channels, scores, trials and calibrations
     // are already deleted inside the transaction.
-    sqlx::query(
-        "CREATE TRIGGER keep_sessions BEFORE DELETE ON sessions BEGIN SELECT RAISE(ABORT, 'no'); END",
-    )
-    .execute(svc.store().pool())
-    .await
-    .unwrap();
+    super::fail_every(svc.store(), "DELETE", "sessions", "no").await;
     let e = svc
         .erase_participant(admin().request(erase("P1")))
         .await

@@ -1,5 +1,7 @@
 //! Service tests through the gRPC trait methods, on a real SQLite file in a temporary
-//! directory (no network except `serves_over_grpc`, which uses 127.0.0.1:0).
+//! directory (no network except `serves_over_grpc`, which uses 127.0.0.1:0); or, when
+//! `DYAD_TEST_PG_URL` is set (`scripts/pg-test.sh cargo test -p dyad-records`), the same tests
+//! on a fresh PostgreSQL database each.
 
 use std::path::PathBuf;
 
@@ -16,24 +18,70 @@ use crate::store::TABLES;
 mod calibrations;
 mod erasure;
 mod export;
+#[path = "../../tests/support/pg.rs"]
+pub(crate) mod pg;
+mod postgres;
 mod reads;
 
 struct Fixture {
     // Kept alive for the test's duration: dropping it deletes the database.
     _dir: tempfile::TempDir,
+    /// A SQLite file in the temporary directory (the served one of `serves_over_grpc`).
     path: PathBuf,
+    /// What [`Store::connect`] opens again: `path`, or the test's PostgreSQL database.
+    url: String,
     svc: RecordsService,
+}
+
+/// Whether this run's fixtures are on PostgreSQL (`DYAD_TEST_PG_URL` set).
+fn on_postgres() -> bool {
+    pg::suite_on_postgres()
 }
 
 async fn fixture() -> Fixture {
     let dir = tempfile::tempdir().expect("temp dir");
     // A parent that does not exist yet: open must create it.
     let path = dir.path().join("nested").join("records.db");
-    let store = Store::open(&path).await.expect("open store");
+    let url = if on_postgres() {
+        pg::fresh_database("fixture")
+            .await
+            .expect("DYAD_TEST_PG_URL is set")
+    } else {
+        path.to_str().expect("UTF-8 temp dir").to_string()
+    };
+    let store = Store::connect(&url).await.expect("open store");
     Fixture {
         _dir: dir,
         path,
+        url,
         svc: RecordsService::new(store),
+    }
+}
+
+/// Makes every `event` (DELETE, INSERT) on `table` fail with `message`, as a broken disk or
+/// a full one would: a trigger, in each engine's own dialect.
+async fn fail_every(store: &Store, event: &str, table: &str, message: &str) {
+    let statements = match store.backend() {
+        crate::store::Backend::Sqlite => vec![format!(
+            "CREATE TRIGGER fail_{table} BEFORE {event} ON {table} \
+             BEGIN SELECT RAISE(ABORT, '{message}'); END"
+        )],
+        crate::store::Backend::Postgres => vec![
+            format!(
+                "CREATE FUNCTION fail_{table}() RETURNS trigger LANGUAGE plpgsql \
+                 AS $$ BEGIN RAISE EXCEPTION '{message}'; END $$"
+            ),
+            format!(
+                "CREATE TRIGGER fail_{table} BEFORE {event} ON {table} \
+                 FOR EACH ROW EXECUTE FUNCTION fail_{table}()"
+            ),
+        ],
+    };
+    for sql in statements {
+        sqlx::query(&sql)
+            .execute(store.pool())
+            .await
+            .expect("create trigger");
     }
 }
 
@@ -1237,7 +1285,7 @@ async fn reopened_store_has_everything() {
     f.svc.store().close().await;
     drop(f.svc);
 
-    let svc = RecordsService::new(Store::open(&f.path).await.expect("reopen"));
+    let svc = RecordsService::new(Store::connect(&f.url).await.expect("reopen"));
     assert_eq!(counts(&svc).await, before);
     let t = svc
         .get_trial(researcher().request(pb::GetTrialRequest {
@@ -1285,7 +1333,7 @@ async fn concurrent_writers_all_succeed() {
     seed_p1_s1_t1(&f.svc).await;
     // A second store on the same file stands in for another process: its writers meet the
     // first store's at SQLite's lock (BEGIN IMMEDIATE + busy timeout), not at its queue.
-    let other = RecordsService::new(Store::open(&f.path).await.expect("second store"));
+    let other = RecordsService::new(Store::connect(&f.url).await.expect("second store"));
 
     let mut tasks = tokio::task::JoinSet::new();
     for i in 1..=8u32 {
@@ -1336,6 +1384,12 @@ async fn concurrent_writers_all_succeed() {
 
 #[tokio::test]
 async fn pragmas_and_cascade() {
+    if on_postgres() {
+        eprintln!(
+            "pragmas_and_cascade: SQLite's pragmas; postgres::postgres_round_trip_cascade_and_two_services covers PostgreSQL"
+        );
+        return;
+    }
     let f = fixture().await;
     seed_p1_s1_t1(&f.svc).await;
     f.svc

@@ -12,7 +12,7 @@ async fn audit_since(
     after_id: i64,
 ) -> Vec<(String, String, String, String, String)> {
     sqlx::query_as(
-        "SELECT actor, role, action, entity, entity_id FROM audit_log WHERE id > ? ORDER BY id",
+        "SELECT actor, role, action, entity, entity_id FROM audit_log WHERE id > $1 ORDER BY id",
     )
     .bind(after_id)
     .fetch_all(svc.store().pool())
@@ -231,12 +231,7 @@ async fn a_read_that_cannot_be_audited_is_refused() {
     let f = fixture().await;
     seed_p1_s1_t1(&f.svc).await;
     // Make every audit insert fail, as a full or read-only disk would.
-    sqlx::query(
-        "CREATE TRIGGER no_audit BEFORE INSERT ON audit_log BEGIN SELECT RAISE(ABORT, 'disk full'); END",
-    )
-    .execute(f.svc.store().pool())
-    .await
-    .unwrap();
+    super::fail_every(f.svc.store(), "INSERT", "audit_log", "disk full").await;
     let e = f
         .svc
         .get_trial(clinician().request(pb::GetTrialRequest {
