@@ -184,14 +184,64 @@ def table(rep, label):
     )
 
 
+MEANING = {
+    "visual_delay_s": "visual feedback delay, s (times the person's delay scale)",
+    "prediction_fraction": "fraction of the feedback delay the internal model predicts away",
+    "tempo_bias": "how far the settling rhythm's own rate sits below the bowl's resonance (fraction)",
+    "lock_gain_hz": "how tightly the settling rhythm locks to the seen ball phase, Hz",
+    "phase_diffusion_visual": "timing noise with visual timing, rad^2/s per Hz",
+    "phase_diffusion_haptic": "timing noise with haptic timing, rad^2/s per Hz",
+    "haptic_bandwidth_hz": "haptic timing cues are used up to this ball rhythm, Hz",
+    "cap_loss_at_full_impairment": "fraction of the rhythm cap lost at UE-FMA 0 (bandwidth)",
+    "cap_loss_exponent": "exponent of impairment in that loss (above 1: mild stroke nearly unaffected)",
+    "load_impaired": "how much abduction loading lowers an impaired arm's cap",
+    "nonparetic_share": "fraction of the paretic arm's impairment the nonparetic arm shares",
+    "ball_damping_per_cycle": "fraction of the ball's energy the settling drive removes per cycle (strength)",
+    "reach_frequency_hz": "natural frequency of target reaching, Hz",
+    "noise_signal_fraction": "signal-dependent motor noise, fraction of the command",
+    "noise_floor_n": "motor noise floor, N per axis",
+    "settle_dwell_cycles": "ball periods the ball must look green before turning to the targets",
+    "motor_cutoff_ratio": "motor output low-pass cutoff over the arm's rhythm cap (bandwidth)",
+    "reach_smoothing_s": "time constant of the reach plan's lag toward a new target, s",
+}
+
+
+def read_params(path):
+    """The [params] table of a population file (flat `name = value` lines)."""
+    out, on = {}, False
+    for line in open(path):
+        line = line.strip()
+        if line.startswith("["):
+            on = line == "[params]"
+        elif on and "=" in line and not line.startswith("#"):
+            k, v = line.split("=", 1)
+            out[k.strip()] = float(v)
+    return out
+
+
+def params_table(fitted, start):
+    f, s = read_params(fitted), read_params(start)
+    print("\n### Parameters\n")
+    print("| parameter | hand-tuned | fitted | meaning |")
+    print("|---|---|---|---|")
+    for k, v in f.items():
+        m = MEANING.get(k)
+        mark = "" if m else " (not fitted)"
+        print(f"| `{k}` | {s.get(k, float('nan')):.4g} | {v:.4g} | {m or ''}{mark} |")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--data", required=True)
     ap.add_argument("--compare", required=True, help="dyad simulate compare's JSON (the shipped population)")
     ap.add_argument("--before", help="the same for the hand-tuned constants")
     ap.add_argument("--folds", help="dyad simulate cross-validate's JSON")
+    ap.add_argument("--params", help="the fitted population file")
+    ap.add_argument("--start", help="the hand-tuned population file")
     ap.add_argument("--out", required=True)
     a = ap.parse_args()
+    if a.params and a.start:
+        params_table(a.params, a.start)
     os.makedirs(a.out, exist_ok=True)
     reps = [("fitted", json.load(open(a.compare)))]
     if a.before:
