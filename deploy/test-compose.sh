@@ -24,7 +24,9 @@ command -v docker-compose >/dev/null || need+=(docker-compose)
 command -v debootstrap >/dev/null || need+=(debootstrap)
 if [ ${#need[@]} -gt 0 ]; then
     echo "installing ${need[*]} from Debian's packages"
-    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "${need[@]}" >/dev/null
+    export DEBIAN_FRONTEND=noninteractive
+    apt-get install -y -qq "${need[@]}" >/dev/null 2>&1 \
+        || { apt-get update -qq >/dev/null && apt-get install -y -qq "${need[@]}" >/dev/null; }
 fi
 
 echo "-- docker-compose config validates the stack and the test override"
@@ -129,6 +131,24 @@ echo "   records restarted ($(docker inspect -f '{{.RestartCount}}' "$rec") rest
 echo "-- the session is still there, and a second one runs"
 python3 deploy/compose_session.py check compose-S1
 python3 deploy/compose_session.py run compose-S2
+
+echo "-- kill -9 the gateway in the middle of a session; it restarts and the session finishes"
+python3 deploy/compose_session.py start compose-S3
+for _ in $(seq 1 120); do
+    [ "$(python3 deploy/compose_session.py progress compose-S3)" -ge 2 ] && break
+    sleep 0.5
+done
+echo "   $(python3 deploy/compose_session.py progress compose-S3) trials stored when the gateway is killed"
+gw=$("${compose[@]}" ps -q gateway)
+started=$(docker inspect -f '{{.State.StartedAt}}' "$gw")
+kill -9 "$(docker inspect -f '{{.State.Pid}}' "$gw")"
+for _ in $(seq 1 60); do
+    [ "$(docker inspect -f '{{.State.StartedAt}}' "$gw")" != "$started" ] && break
+    sleep 1
+done
+[ "$(docker inspect -f '{{.State.StartedAt}}' "$gw")" != "$started" ] || { echo "the gateway was not restarted"; exit 1; }
+wait_healthy
+python3 deploy/compose_session.py wait compose-S3
 
 echo "-- stack down"
 DYAD_IMAGE=dyad:test "${compose[@]}" down -v --remove-orphans >/dev/null

@@ -20,6 +20,9 @@ cargo build --locked --bin dyad
 # A hung test fails the run (with the names of the tests still running) instead of holding CI.
 timeout --kill-after=30s 40m cargo test --workspace --locked
 
+echo "== the records suite again, on PostgreSQL (a throwaway cluster; Debian's postgresql installed when missing)"
+timeout --kill-after=30s 15m scripts/pg-test.sh cargo test --locked -p dyad-records
+
 echo "== outside-client tests (Python grpcio against dyad up)"
 work=$(mktemp -d)
 target/debug/dyad up --data-dir "$work/data" --addr-file "$work/addrs.json" >"$work/up.log" 2>&1 &
@@ -39,3 +42,20 @@ for _ in $(seq 1 300); do
 done
 [ -s "$work/addrs.json" ] || { echo "dyad up did not start in 30 s:"; cat "$work/up.log"; exit 1; }
 DYAD_ADDR_FILE="$work/addrs.json" DYAD_DATA_DIR="$work/data" DYAD_BIN=target/debug/dyad python3 -m pytest -q -p no:cacheprovider tests/python
+cleanup
+trap - EXIT
+
+echo "== browser test (the clinic page in Debian's headless chromium, over chromedriver)"
+need=()
+[ -x /usr/bin/chromium ] || need+=(chromium)
+[ -x /usr/bin/chromedriver ] || need+=(chromium-driver)
+if [ ${#need[@]} -gt 0 ]; then
+    echo "installing ${need[*]} from Debian's packages"
+    export DEBIAN_FRONTEND=noninteractive
+    apt-get install -y -qq "${need[@]}" >/dev/null 2>&1 \
+        || { apt-get update -qq >/dev/null && apt-get install -y -qq "${need[@]}" >/dev/null; }
+fi
+DYAD_BIN=target/debug/dyad python3 -m pytest -q -p no:cacheprovider tests/browser
+
+echo "== compose test (deploy/docker-compose.yml on Debian's docker.io; skipped, with the reason, where the daemon cannot start)"
+DYAD_BIN=target/debug/dyad bash deploy/test-compose.sh
