@@ -262,4 +262,92 @@ mod tests {
         assert!((f.peak_ratio.unwrap() - 1.0).abs() < 1e-9);
         assert!(f.reason.unwrap().contains("no peak"));
     }
+
+    /// Independent values from numpy (scripts/reference/report_numpy.py, which wrote the
+    /// fixture): per-level combination, energy at resonance, percent loss, inclusion peak.
+    fn refs(l: &[Vec<Spectrum>]) -> Vec<Vec<&Spectrum>> {
+        l.iter().map(|s| s.iter().collect()).collect()
+    }
+
+    #[test]
+    fn combination_percent_loss_and_inclusion_match_numpy() {
+        let fx: serde_json::Value =
+            serde_json::from_str(include_str!("fixtures/spectra_numpy.json")).unwrap();
+        let floats = |v: &serde_json::Value| -> Vec<f64> {
+            v.as_array()
+                .unwrap()
+                .iter()
+                .map(|x| x.as_f64().unwrap())
+                .collect()
+        };
+        let df = fx["bin_width_hz"].as_f64().unwrap();
+        let w = fx["window_hz"].as_f64().unwrap();
+        let freqs = floats(&fx["frequencies"]);
+        let spectrum = |v: &serde_json::Value| Spectrum {
+            frequencies: freqs.clone(),
+            amplitude: floats(v),
+            bin_width_hz: df,
+        };
+        let levels = |v: &serde_json::Value| -> Vec<Vec<Spectrum>> {
+            v.as_array()
+                .unwrap()
+                .iter()
+                .map(|l| l.as_array().unwrap().iter().map(spectrum).collect())
+                .collect()
+        };
+        let close = |a: f64, b: f64, what: &str| {
+            assert!(
+                (a - b).abs() <= 1e-9 * b.abs().max(1.0),
+                "{what}: {a} vs numpy {b}"
+            );
+        };
+        let cases = fx["cases"].as_array().unwrap();
+        assert_eq!(cases.len(), 4);
+        for c in cases {
+            let f0 = c["resonance_hz"].as_f64().unwrap();
+            let (p, n) = (
+                levels(&c["paretic_levels"]),
+                levels(&c["nonparetic_levels"]),
+            );
+
+            let cp = combine_levels(&refs(&p)).unwrap();
+            let cn = combine_levels(&refs(&n)).unwrap();
+            for (got, want) in [
+                (&cp, &c["combined_paretic"]),
+                (&cn, &c["combined_nonparetic"]),
+            ] {
+                for (a, b) in got.amplitude.iter().zip(floats(want)) {
+                    close(*a, b, &format!("combined amplitude at {f0} Hz"));
+                }
+            }
+            let loss = percent_loss(&cp, &cn, f0, w);
+            close(
+                loss.energy_at_resonance_paretic,
+                c["energy_at_resonance_paretic"].as_f64().unwrap(),
+                "E@R paretic",
+            );
+            close(
+                loss.energy_at_resonance_nonparetic,
+                c["energy_at_resonance_nonparetic"].as_f64().unwrap(),
+                "E@R nonparetic",
+            );
+            close(
+                loss.percent_loss.unwrap(),
+                c["percent_loss"].as_f64().unwrap(),
+                "percent loss",
+            );
+            let inc = inclusion(&cn, f0, w);
+            close(
+                inc.peak_frequency_hz.unwrap(),
+                c["inclusion_peak_hz"].as_f64().unwrap(),
+                "peak",
+            );
+            close(
+                inc.peak_ratio.unwrap(),
+                c["inclusion_peak_ratio"].as_f64().unwrap(),
+                "peak ratio",
+            );
+            assert!(inc.included, "{inc:?}");
+        }
+    }
 }
