@@ -250,3 +250,12 @@ fn a_population_file_from_another_model_version_is_refused_by_name() {
     std::fs::write(&good, Population::thesis_tuned().to_toml()).unwrap();
     assert!(Population::load(&good).is_ok());
 }
+
+#[test]
+fn the_shipped_fit_reads_and_is_of_this_model_version() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("populations/dynamictasks-fit.toml");
+    let p = Population::load(&path).unwrap();
+    assert_eq!(p.model, MODEL_VERSION);
+    assert!(p.id().starts_with("dynamictasks-fit-"), "{}", p.id());
+    assert_ne!(p.params, Population::thesis_tuned().params);
+}

@@ -1,7 +1,8 @@
 //! A population of simulated people: every constant of the operator model that is not a
 //! person's own trait, with its meaning, and how each one scales with UE-FMA, arm and
-//! loading. The defaults ship as `populations/default.toml` (fitted to the lab's recorded
-//! ball-in-bowl data by `dyad simulate fit`); a user's own fit is loaded with
+//! loading. The default ships as `populations/default.toml` (the hand-tuned constants: the
+//! fit to the lab's recorded ball-in-bowl data, `populations/dynamictasks-fit.toml`, breaks
+//! the chapter 2 and 3 trend sweep, see docs/sim-fidelity.md); a fit is loaded with
 //! `dyad simulate --population FILE`. The population's id is recorded with every simulated
 //! trial (`config_json`'s `spec.population`, the trial header's `population_id`).
 //!
@@ -16,7 +17,7 @@ use serde::{Deserialize, Serialize};
 /// version is refused: its parameters would mean something else.
 pub const MODEL_VERSION: &str = "human_operator_v4";
 
-/// The shipped default population (the fit to the lab's data, see docs/sim-fidelity.md).
+/// The shipped default population (hand-tuned; why the fit is not the default: docs/sim-fidelity.md).
 const DEFAULT_TOML: &str = include_str!("../../populations/default.toml");
 
 /// The parameters of the operator model shared by a population (module docs). Impairment is
