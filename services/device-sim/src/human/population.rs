@@ -17,7 +17,7 @@ use serde::{Deserialize, Serialize};
 /// version is refused: its parameters would mean something else.
 pub const MODEL_VERSION: &str = "human_operator_v4";
 
-/// The shipped default population (hand-tuned; why the fit is not the default: docs/sim-fidelity.md).
+/// The shipped default population (hand-tuned; docs/sim-fidelity.md says why the fit is not).
 const DEFAULT_TOML: &str = include_str!("../../populations/default.toml");
 
 /// The parameters of the operator model shared by a population (module docs). Impairment is
