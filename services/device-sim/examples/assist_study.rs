@@ -3,8 +3,8 @@
 //! three ways: assist-as-needed (the controller of `dyad_device_sim::assist` sets the haptic
 //! level from the streaming energy@resonance), haptics always on (level 1) and always off.
 //!
-//! `cargo run --release -p dyad-device-sim --example assist_study -- [OUT_DIR] [TARGET]
-//! [DURATION_S]` (defaults `docs`, 0.5, 60). Writes `OUT_DIR/img/assist-timelines-1.5hz.svg`,
+//! `cargo run --release -p dyad-device-sim --example assist_study -- [OUT_DIR] [TARGET_1.5HZ]
+//! [TARGET_2.5HZ] [DURATION_S]` (defaults `docs`, 0.5, the 1.5 Hz target, 60). Writes `OUT_DIR/img/assist-timelines-1.5hz.svg`,
 //! `OUT_DIR/img/assist-timelines-2.5hz.svg` (per participant: the assistance level beside
 //! the streaming metric, with the target band) and `OUT_DIR/img/assist-summary.svg` (share
 //! of time within 0.05 of the target and mean assistance per trial), and prints a JSON
@@ -275,7 +275,7 @@ fn timelines_svg(trials: &[Trial], f0: f64, target: f64) -> String {
 
 /// Per trial: share of time within the band (bars per participant, three conditions) and the
 /// mean assistance (assist-as-needed against on), one panel per frequency.
-fn summary_svg(trials: &[Trial], target: f64) -> String {
+fn summary_svg(trials: &[Trial], targets: [f64; 2]) -> String {
     let (pw, ph, pad) = (560.0, 170.0, 50.0);
     let (w, h) = (2.0 * (pw + pad) + pad, 2.0 * (ph + pad) + 60.0);
     let mut s = String::new();
@@ -283,8 +283,9 @@ fn summary_svg(trials: &[Trial], target: f64) -> String {
         s,
         r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" font-family="sans-serif" font-size="11">
 <rect width="100%" height="100%" fill="white"/>
-<text x="{pad}" y="18" font-size="14">Per trial: share of time with energy@resonance within {BAND} of {target} (top) and mean assistance (bottom); blue assist-as-needed, grey always on, green always off</text>
-"#
+<text x="{pad}" y="18" font-size="14">Per trial: share of time with energy@resonance within {BAND} of the target ({} at 1.5 Hz, {} at 2.5 Hz; top) and mean assistance (bottom); blue assist-as-needed, grey always on, green always off</text>
+"#,
+        targets[0], targets[1]
     );
     for (col, f0) in [1.5, 2.5].into_iter().enumerate() {
         let cx = pad + col as f64 * (pw + pad);
@@ -355,16 +356,19 @@ fn summary_svg(trials: &[Trial], target: f64) -> String {
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let out = PathBuf::from(args.first().map_or("docs", String::as_str));
-    let target: f64 = args.get(1).map_or(Ok(0.5), |a| a.parse())?;
-    let duration_s: f64 = args.get(2).map_or(Ok(60.0), |a| a.parse())?;
-    let cfg = AssistConfig {
-        target,
+    let target_15: f64 = args.get(1).map_or(Ok(0.5), |a| a.parse())?;
+    let target_25: f64 = args.get(2).map_or(Ok(target_15), |a| a.parse())?;
+    let duration_s: f64 = args.get(3).map_or(Ok(60.0), |a| a.parse())?;
+    let config = |f0: f64| AssistConfig {
+        target: if f0 == 1.5 { target_15 } else { target_25 },
         ..AssistConfig::default()
     };
+    let cfg = config(1.5);
     std::fs::create_dir_all(out.join("img"))?;
     let started = std::time::Instant::now();
     let mut trials = Vec::new();
     for f0 in [1.5, 2.5] {
+        let cfg = config(f0);
         for (i, fma) in UE_FMA.iter().enumerate() {
             let code = format!("P{}", i + 1);
             let seed = i as u64;
@@ -381,19 +385,19 @@ fn main() -> anyhow::Result<()> {
     let elapsed = started.elapsed().as_secs_f64();
     std::fs::write(
         out.join("img/assist-timelines-1.5hz.svg"),
-        timelines_svg(&trials, 1.5, target),
+        timelines_svg(&trials, 1.5, target_15),
     )?;
     std::fs::write(
         out.join("img/assist-timelines-2.5hz.svg"),
-        timelines_svg(&trials, 2.5, target),
+        timelines_svg(&trials, 2.5, target_25),
     )?;
     std::fs::write(
         out.join("img/assist-summary.svg"),
-        summary_svg(&trials, target),
+        summary_svg(&trials, [target_15, target_25]),
     )?;
 
     println!(
-        "assist_study: {} trials of {duration_s} s in {elapsed:.1} s; config {}",
+        "assist_study: {} trials of {duration_s} s in {elapsed:.1} s; config at 1.5 Hz {}; target at 2.5 Hz {target_25}",
         trials.len(),
         serde_json::to_string(&cfg)?
     );
