@@ -14,6 +14,7 @@ pub mod bootstrap;
 pub mod cli;
 pub mod correlation;
 pub mod lmm;
+pub mod object_hit;
 pub mod pairwise;
 pub mod shapiro;
 pub mod special;
