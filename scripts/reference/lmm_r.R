@@ -10,6 +10,13 @@
 #   lmm_r.json         every case: the data (columns), the formula and options, and R's fit
 #   lmm_slopes_2x2.csv the data of one case as a CSV, for the CLI path of the parity test
 #
+# Benchmark mode (services/assessment/benches/lmm.rs runs it in the same run as Dyad's fits):
+#   Rscript scripts/reference/lmm_r.R --bench RUNS FIXTURE_JSON
+# fits every case of FIXTURE_JSON RUNS times with lmer as a user would (default control)
+# and with the tight control above, after one warm-up fit each, and prints one JSON object:
+# per case, the best and median seconds of one fit. Run it with one BLAS thread
+# (OPENBLAS_NUM_THREADS=1); lmer itself is single-threaded.
+#
 # R from Debian: apt-get install r-base-core r-cran-lme4 r-cran-car r-cran-jsonlite.
 # Generated with R 4.2.2, lme4 1.1-31, car 3.1-1.
 #
@@ -27,8 +34,6 @@ suppressPackageStartupMessages({
 })
 
 args <- commandArgs(trailingOnly = TRUE)
-out_dir <- if (length(args) >= 1) args[1] else "services/assessment/tests/fixtures"
-dir.create(out_dir, showWarnings = FALSE, recursive = TRUE)
 
 tight <- lmerControl(
   optimizer = "nloptwrap",
@@ -36,6 +41,39 @@ tight <- lmerControl(
                  maxeval = 100000),
   check.conv.singular = "ignore", check.conv.grad = "ignore", check.conv.hess = "ignore"
 )
+
+if (length(args) >= 1 && args[1] == "--bench") {
+  runs <- as.integer(args[2])
+  cases <- fromJSON(args[3], simplifyVector = FALSE)$cases
+  out <- list()
+  for (case in cases) {
+    d <- as.data.frame(lapply(case$columns, unlist), stringsAsFactors = FALSE)
+    resp <- all.vars(as.formula(case$formula))[1]
+    for (f in setdiff(names(d), resp)) d[[f]] <- factor(d[[f]], levels = sort(unique(d[[f]])))
+    options(contrasts = c(if (case$contrasts == "sum") "contr.sum" else "contr.treatment",
+                          "contr.poly"))
+    fml <- as.formula(case$formula)
+    time_fits <- function(control) {
+      invisible(lmer(fml, data = d, REML = case$reml, control = control))
+      t <- vapply(seq_len(runs), function(r) {
+        t0 <- proc.time()[["elapsed"]]
+        invisible(lmer(fml, data = d, REML = case$reml, control = control))
+        proc.time()[["elapsed"]] - t0
+      }, 0)
+      list(best = min(t), median = median(t))
+    }
+    quiet_ctl <- lmerControl(check.conv.singular = "ignore")
+    out[[case$name]] <- list(default = time_fits(quiet_ctl), tight = time_fits(tight))
+  }
+  cat(toJSON(list(runs = runs, r = R.version.string,
+                  lme4 = as.character(packageVersion("lme4")), cases = out),
+             digits = NA, auto_unbox = TRUE))
+  quit(save = "no")
+}
+
+out_dir <- if (length(args) >= 1) args[1] else "services/assessment/tests/fixtures"
+dir.create(out_dir, showWarnings = FALSE, recursive = TRUE)
+
 quiet <- lmerControl(check.conv.singular = "ignore", check.conv.grad = "ignore",
                      check.conv.hess = "ignore")
 
