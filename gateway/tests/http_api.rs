@@ -160,7 +160,9 @@ async fn a_session_runs_end_to_end_over_http() {
 async fn refusals_are_http_codes_with_a_json_reason() {
     let p = start(false).await;
     let who = staff("clinician");
-    let cases: Vec<(&str, &str, Option<&str>, u16, &str, &str)> = vec![
+    // (method, path, body, HTTP status, gRPC code, a word the message must hold)
+    type Case<'a> = (&'a str, &'a str, Option<&'a str>, u16, &'a str, &'a str);
+    let cases: Vec<Case> = vec![
         (
             "GET",
             "/api/v1/sessions/S-nope",
