@@ -217,7 +217,7 @@ pub fn require_tokens(limits: &mut Limits, data_dir: &std::path::Path) -> anyhow
     std::fs::create_dir_all(data_dir)
         .map_err(|e| anyhow::anyhow!("cannot create data dir {}: {e}", data_dir.display()))?;
     dyad_kit::tokens::init_service_token(data_dir)?;
-    limits.auth = dyad_kit::auth::Auth::tokens(data_dir)?;
+    limits.auth = dyad_kit::auth::Auth::tokens_limited(data_dir, limits.rate_per_token)?;
     Ok(())
 }
 

@@ -12,11 +12,19 @@
 //! whose behalf they are made in the same two entries ([`Caller::apply`] does both).
 //! [`service_roles`] says which roles may reach each service at all.
 //!
+//! Each person's token is held to a call rate ([`Auth::tokens_limited`], the servers'
+//! `--rate-per-token`): a token bucket per token, refilled at that rate and as deep as two
+//! seconds of it; a call over it is shed with RESOURCE_EXHAUSTED before any work is done.
+//! Calls with the service token are not counted again: the person's call that caused them
+//! was counted where it came in.
+//!
 //! A server built with `Limits::default()` (the in-process test harnesses) trusts the two
 //! entries as sent: [`Auth::TrustMetadata`]. The `dyad` command always serves with tokens.
 
-use std::sync::Arc;
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
 use std::task::{Context, Poll};
+use std::time::Instant;
 
 use crate::Error;
 use crate::tokens::{Identity, TokenStore};
@@ -191,10 +199,22 @@ pub enum Auth {
 }
 
 impl Auth {
-    /// Tokens from `data_dir`'s store, with this process's service token.
+    /// Tokens from `data_dir`'s store, with this process's service token; no call rate.
     pub fn tokens(data_dir: &std::path::Path) -> Result<Auth, Error> {
+        Auth::tokens_limited(data_dir, 0.0)
+    }
+
+    /// As [`Auth::tokens`], with each person's token held to `calls_per_s` on average
+    /// (bursts of two seconds' worth); 0 means no limit.
+    pub fn tokens_limited(data_dir: &std::path::Path, calls_per_s: f64) -> Result<Auth, Error> {
+        if !(calls_per_s.is_finite() && calls_per_s >= 0.0) {
+            return Err(Error::InvalidArgument(format!(
+                "rate per token must be a finite number of calls per second >= 0, got {calls_per_s}"
+            )));
+        }
         let store = TokenStore::open(data_dir, crate::tokens::service_token().clone())?;
-        Ok(Auth::Tokens(Arc::new(Gate { store })))
+        let rate = (calls_per_s > 0.0).then(|| RateLimit::new(calls_per_s, 2.0 * calls_per_s));
+        Ok(Auth::Tokens(Arc::new(Gate { store, rate })))
     }
 
     fn gate(&self) -> Option<Arc<Gate>> {
@@ -209,6 +229,45 @@ impl Auth {
 #[derive(Debug)]
 pub struct Gate {
     store: TokenStore,
+    rate: Option<RateLimit>,
+}
+
+/// A token bucket per key: `rate` per second on average, at most `burst` at once.
+#[derive(Debug)]
+struct RateLimit {
+    rate: f64,
+    burst: f64,
+    buckets: Mutex<HashMap<String, (f64, Instant)>>,
+}
+
+impl RateLimit {
+    fn new(rate: f64, burst: f64) -> RateLimit {
+        RateLimit {
+            rate,
+            burst: burst.max(1.0),
+            buckets: Mutex::new(HashMap::new()),
+        }
+    }
+
+    /// Takes one call from `key`'s bucket at `now`; false when it is empty.
+    fn take(&self, key: &str, now: Instant) -> bool {
+        // A poisoned lock only means another call panicked mid-update of plain numbers.
+        let mut buckets = self.buckets.lock().unwrap_or_else(|p| p.into_inner());
+        let (level, at) = match buckets.get_mut(key) {
+            Some(b) => b,
+            None => buckets.entry(key.to_string()).or_insert((self.burst, now)),
+        };
+        let refilled =
+            (*level + now.saturating_duration_since(*at).as_secs_f64() * self.rate).min(self.burst);
+        *at = now;
+        if refilled >= 1.0 {
+            *level = refilled - 1.0;
+            true
+        } else {
+            *level = refilled;
+            false
+        }
+    }
 }
 
 impl Gate {
@@ -245,6 +304,14 @@ impl Gate {
         let caller = match self.store.verify(token) {
             None => return Err(Error::Unauthenticated("unknown or revoked token".into())),
             Some(Identity::User(entry)) => {
+                if let Some(rate) = &self.rate
+                    && !rate.take(&entry.id, Instant::now())
+                {
+                    return Err(Error::ResourceExhausted(format!(
+                        "token {} is over its rate of {} calls/s; try again shortly",
+                        entry.label, rate.rate
+                    )));
+                }
                 let caller = Caller {
                     actor: entry.label,
                     role: entry.role,
@@ -403,6 +470,44 @@ mod tests {
         // Health needs no token.
         let mut h = http::HeaderMap::new();
         gate.admit("/grpc.health.v1.Health/Check", &mut h).unwrap();
+    }
+
+    #[test]
+    fn a_token_over_its_rate_is_shed_and_refills() {
+        let r = RateLimit::new(10.0, 2.0);
+        let t0 = Instant::now();
+        assert!(r.take("a", t0));
+        assert!(r.take("a", t0));
+        assert!(!r.take("a", t0), "the burst is 2");
+        assert!(r.take("b", t0), "each token has its own bucket");
+        // 10 per second: one more after 0.1 s, and never more than the burst.
+        assert!(r.take("a", t0 + std::time::Duration::from_millis(100)));
+        assert!(!r.take("a", t0 + std::time::Duration::from_millis(100)));
+        let later = t0 + std::time::Duration::from_secs(60);
+        assert!(r.take("a", later) && r.take("a", later) && !r.take("a", later));
+    }
+
+    #[test]
+    fn the_gate_sheds_a_token_over_its_rate() {
+        let dir = tempfile::tempdir().unwrap();
+        let (tok, _) = crate::tokens::create(dir.path(), Role::Clinician, "staff-9").unwrap();
+        let Auth::Tokens(gate) = Auth::tokens_limited(dir.path(), 1.0).unwrap() else {
+            panic!()
+        };
+        let path = "/dyad.clinic.v1.Clinic/GetSessionSummary";
+        let call = || {
+            let mut h = headers(&[(AUTHORIZATION, format!("Bearer {}", tok.expose()))]);
+            gate.admit(path, &mut h)
+        };
+        // A burst of two seconds' worth, then shed by name.
+        call().unwrap();
+        call().unwrap();
+        let e = call().unwrap_err();
+        assert!(matches!(e, Error::ResourceExhausted(_)), "{e:?}");
+        assert_eq!(e.code(), tonic::Code::ResourceExhausted);
+        assert!(e.to_string().contains("staff-9"), "{e}");
+        assert!(Auth::tokens_limited(dir.path(), f64::NAN).is_err());
+        assert!(Auth::tokens_limited(dir.path(), -1.0).is_err());
     }
 
     #[test]

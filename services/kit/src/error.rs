@@ -30,6 +30,9 @@ pub enum Error {
     /// The operation is not built yet.
     #[error("{0}")]
     Unimplemented(String),
+    /// Over a bound (a token's call rate): shed, to be tried again later.
+    #[error("{0}")]
+    ResourceExhausted(String),
     /// A bug or an unexpected failure. The detail is logged, not sent.
     #[error("internal error: {0}")]
     Internal(String),
@@ -65,6 +68,7 @@ impl Error {
             Error::PermissionDenied(_) => tonic::Code::PermissionDenied,
             Error::Unavailable(_) => tonic::Code::Unavailable,
             Error::Unimplemented(_) => tonic::Code::Unimplemented,
+            Error::ResourceExhausted(_) => tonic::Code::ResourceExhausted,
             Error::Internal(_) => tonic::Code::Internal,
         }
     }

@@ -28,11 +28,20 @@ pub struct Limits {
     /// may take to finish before the server closes their connections (milliseconds).
     #[arg(long, env = "DYAD_DRAIN_TIMEOUT_MS", default_value_t = 10_000)]
     pub drain_timeout_ms: u64,
+    /// Calls per second each person's token may make on average, in bursts of up to two
+    /// seconds' worth; calls over it are shed with RESOURCE_EXHAUSTED. 0: no limit.
+    #[arg(long, env = "DYAD_RATE_PER_TOKEN", default_value_t = DEFAULT_RATE_PER_TOKEN)]
+    pub rate_per_token: f64,
     /// Who may call: set by the `dyad` command to the data directory's token store; the
     /// default trusts request metadata (in-process test harnesses only).
     #[arg(skip)]
     pub auth: crate::auth::Auth,
 }
+
+/// The default call rate per token: far above what a clinic's staff or a study script
+/// makes (the clinic API's read path serves about this many per second on the 2-core
+/// reference machine), so it only stops a runaway client from starving the others.
+pub const DEFAULT_RATE_PER_TOKEN: f64 = 20_000.0;
 
 impl Default for Limits {
     fn default() -> Self {
@@ -40,6 +49,7 @@ impl Default for Limits {
             request_timeout_ms: 600_000,
             concurrency_per_connection: 64,
             drain_timeout_ms: 10_000,
+            rate_per_token: DEFAULT_RATE_PER_TOKEN,
             auth: crate::auth::Auth::TrustMetadata,
         }
     }
@@ -276,6 +286,62 @@ mod tests {
         assert_eq!(e.code(), tonic::Code::Unimplemented, "{e:?}");
         let mut health = HealthClient::new(ch);
         let ok = health
+            .check(HealthCheckRequest {
+                service: String::new(),
+            })
+            .await
+            .unwrap();
+        assert_eq!(ok.into_inner().status, ServingStatus::Serving as i32);
+        stop_tx.send(()).unwrap();
+        server.await.unwrap().unwrap();
+    }
+
+    /// A token over its rate is shed with RESOURCE_EXHAUSTED before the call reaches a
+    /// route, over real gRPC; another token is not held back by it, nor is health.
+    #[tokio::test]
+    async fn a_token_over_its_rate_is_shed_over_grpc() {
+        use dyad_proto::device::v1 as dpb;
+        let dir = tempfile::tempdir().unwrap();
+        let (busy, _) =
+            crate::tokens::create(dir.path(), crate::auth::Role::Clinician, "busy").unwrap();
+        let (calm, _) =
+            crate::tokens::create(dir.path(), crate::auth::Role::Clinician, "calm").unwrap();
+        let listener = bind("127.0.0.1:0".parse().unwrap()).await.unwrap();
+        let addr = listener.local_addr().unwrap();
+        // 0.5 calls/s: a burst of one call, then one every two seconds.
+        let limits = Limits {
+            auth: crate::auth::Auth::tokens_limited(dir.path(), 0.5).unwrap(),
+            ..Limits::default()
+        };
+        let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+        let server = tokio::spawn(async move {
+            serve(
+                listener,
+                "dyad.test.v1.Nothing",
+                Routes::default(),
+                &limits,
+                async {
+                    let _ = stop_rx.await;
+                },
+            )
+            .await
+        });
+        let ch = crate::client::lazy_channel(addr, Duration::from_secs(30));
+        let mut device = dpb::device_simulator_client::DeviceSimulatorClient::new(ch.clone());
+        let call = |tok: &crate::tokens::Secret| {
+            let mut r = tonic::Request::new(dpb::CalibrateRequest::default());
+            crate::auth::set_bearer(r.metadata_mut(), tok.expose()).unwrap();
+            r
+        };
+        // Admitted (this server has no device route: UNIMPLEMENTED), then shed.
+        let e = device.calibrate(call(&busy)).await.unwrap_err();
+        assert_eq!(e.code(), tonic::Code::Unimplemented, "{e:?}");
+        let e = device.calibrate(call(&busy)).await.unwrap_err();
+        assert_eq!(e.code(), tonic::Code::ResourceExhausted, "{e:?}");
+        assert!(e.message().contains("busy"), "{e:?}");
+        let e = device.calibrate(call(&calm)).await.unwrap_err();
+        assert_eq!(e.code(), tonic::Code::Unimplemented, "{e:?}");
+        let ok = HealthClient::new(ch)
             .check(HealthCheckRequest {
                 service: String::new(),
             })
