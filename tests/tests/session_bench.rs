@@ -20,7 +20,9 @@ use dyad_proto::common::v1::{Group, Side};
 
 const SESSIONS: usize = 20;
 const STREAMS: (u32, u32) = (4, 16);
-const REQUESTS: u32 = 40_000;
+/// Requests per h2load run: the report is rebuilt from records on each read, so fewer.
+const REQUESTS: u32 = 20_000;
+const REPORT_REQUESTS: u32 = 1_000;
 
 /// One gRPC message frame (uncompressed flag, big-endian length, the message) of a request
 /// whose only field is string field 1 (`session_id`; empty: the empty message).
@@ -48,7 +50,7 @@ struct H2 {
 
 /// Runs h2load against `path` with `body`; the rate from its summary, the latencies from its
 /// per-request log.
-fn h2load(dir: &Path, url: &str, path: &str, body: &[u8], token: &str) -> H2 {
+fn h2load(dir: &Path, url: &str, path: &str, body: &[u8], token: &str, n: u32) -> H2 {
     let name = path.rsplit('/').next().unwrap();
     let data = dir.join(format!("{name}.bin"));
     let log = dir.join(format!("{name}.log"));
@@ -56,7 +58,7 @@ fn h2load(dir: &Path, url: &str, path: &str, body: &[u8], token: &str) -> H2 {
     let out = std::process::Command::new("h2load")
         .args([
             "-n",
-            &REQUESTS.to_string(),
+            &n.to_string(),
             "-c",
             &STREAMS.0.to_string(),
             "-m",
@@ -212,13 +214,22 @@ async fn bench_clinic_sessions() {
             ),
         ]
         .into_iter()
-        .map(|(label, path, body)| (label, h2load(&d, &url, path, &body, &secret)))
+        .map(|(label, path, body)| {
+            let n = if path.contains("Report") { REPORT_REQUESTS } else { REQUESTS };
+            let r = h2load(&d, &url, path, &body, &secret, n);
+            // Printed as it comes, so a slow call still leaves the others' numbers.
+            println!(
+                "h2load -n {n}: {label}: {:.0} req/s, {} HTTP 200, mean {:.2} ms, p50 {:.2} ms, p99 {:.2} ms",
+                r.rps, r.ok, r.mean_ms, r.p50_ms, r.p99_ms
+            );
+            (label, r)
+        })
         .collect::<Vec<_>>()
     })
     .await
     .unwrap();
     println!(
-        "h2load -n {REQUESTS} -c {} -m {} (64 concurrent streams), loopback:",
+        "h2load -c {} -m {} (64 concurrent streams), loopback:",
         STREAMS.0, STREAMS.1
     );
     println!("| call | req/s | HTTP 200 | mean ms | p50 ms | p99 ms |");
