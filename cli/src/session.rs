@@ -13,7 +13,6 @@ use dyad_proto::names::Named;
 
 use crate::platform;
 
-
 /// File (in the data directory) of the clinician token `dyad session` calls with.
 pub const SESSION_TOKEN_FILE: &str = "session-clinician.token";
 
@@ -193,7 +192,8 @@ async fn drive(
                 return Ok(s);
             }
         };
-        let bar = bar.get_or_insert_with(|| dyad_kit::progress::Bar::new(u64::from(ev.total), "trials"));
+        let bar =
+            bar.get_or_insert_with(|| dyad_kit::progress::Bar::new(u64::from(ev.total), "trials"));
         match ev.event {
             Some(pb::session_event::Event::TrialStored(t)) => {
                 bar.set(u64::from(ev.done), &t.trial_id);

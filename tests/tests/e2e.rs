@@ -7,7 +7,7 @@ use dyad_proto::common::v1::{
 };
 use dyad_proto::device::v1 as dpb;
 use dyad_proto::records::v1 as rpb;
-use dyad_tests::{admin, clinician, Harness, SERVICES};
+use dyad_tests::{Harness, SERVICES, admin, clinician};
 use tonic::Code;
 
 fn enrol(id: &str, group: Group) -> pb::EnrolParticipantRequest {
@@ -75,7 +75,11 @@ async fn audit_len(h: &Harness) -> usize {
         .into_inner()
         .entries
         .iter()
-        .filter(|e| !["read_", "list_", "export_"].iter().any(|p| e.action.starts_with(p)))
+        .filter(|e| {
+            !["read_", "list_", "export_"]
+                .iter()
+                .any(|p| e.action.starts_with(p))
+        })
         .count()
 }
 
@@ -97,13 +101,11 @@ async fn every_service_answers_health() {
     )
     .await
     .unwrap();
-    assert!(dyad_cli::cli::healthcheck(
-        addr,
-        "dyad.nope.v1.Nope",
-        std::time::Duration::from_secs(5)
-    )
-    .await
-    .is_err());
+    assert!(
+        dyad_cli::cli::healthcheck(addr, "dyad.nope.v1.Nope", std::time::Duration::from_secs(5))
+            .await
+            .is_err()
+    );
     h.stop().await.unwrap();
 }
 

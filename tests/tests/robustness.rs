@@ -13,13 +13,13 @@
 //!
 //! `DYAD_FUZZ_CASES` multiplies the case counts (e.g. 20 for a long run).
 
-use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::panic::{AssertUnwindSafe, catch_unwind};
 
 use dyad_kit::rng::SplitMix64;
 use dyad_proto::assessment::v1 as apb;
 use dyad_proto::common::v1 as cpb;
 use dyad_proto::device::v1 as dpb;
-use dyad_tests::{clinician, Harness};
+use dyad_tests::{Harness, clinician};
 use futures_util::StreamExt;
 use tonic::Code;
 
@@ -316,9 +316,13 @@ fn stats_table() -> String {
 fn stats_tables_and_formulas_never_panic() {
     use dyad_assessment::stats::{lmm, table};
     let text = stats_table();
-    let accepted = fuzz("stats csv", &[text.clone()], cases(3000), 5, |t| {
-        table::parse_csv(t).map(|_| ())
-    });
+    let accepted = fuzz(
+        "stats csv",
+        std::slice::from_ref(&text),
+        cases(3000),
+        5,
+        |t| table::parse_csv(t).map(|_| ()),
+    );
     eprintln!("stats csv: {accepted} accepted");
 
     let formulas: Vec<String> = [

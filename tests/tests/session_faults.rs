@@ -111,6 +111,7 @@ async fn backends(dir: &Path) -> Backends {
             records: r.local_addr().unwrap(),
             assessment: a.local_addr().unwrap(),
         },
+        records_database_url_file: None,
     };
     Backends {
         device: serve(Service::DeviceSim, d, &ctx, &limits),
@@ -318,6 +319,7 @@ fn fault_gateway_child() {
             let ctx = Context {
                 data_dir: dir,
                 down,
+                records_database_url_file: None,
             };
             // Runs until killed.
             Service::Gateway

@@ -774,13 +774,13 @@ impl Validator<'_> {
         let min_level = level(&a.min_level, "min_level");
         let max_level = level(&a.max_level, "max_level");
         let initial_level = level(&a.initial_level, "initial_level");
-        if let (Some(lo), Some(hi), Some(at)) = (min_level, max_level, a.max_level.as_ref()) {
-            if lo > hi {
-                self.problem(
-                    at,
-                    format!("assist.max_level = {hi}: below min_level = {lo}"),
-                );
-            }
+        if let (Some(lo), Some(hi), Some(at)) = (min_level, max_level, a.max_level.as_ref())
+            && lo > hi
+        {
+            self.problem(
+                at,
+                format!("assist.max_level = {hi}: below min_level = {lo}"),
+            );
         }
         let hop_samples = a
             .hop_samples
