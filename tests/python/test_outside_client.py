@@ -207,12 +207,19 @@ def test_task_library_stores_a_task_and_refuses_a_bad_order(addrs):
     assert "order" in e.value.details(), e.value.details()
 
 
-def test_unbuilt_comms_jobs_say_unimplemented(addrs):
+def test_comms_jobs_refuse_bad_input_by_name_and_unknown_runs(addrs):
+    """The trainer's jobs service answers a plain client: an empty run spec is refused with
+    INVALID_ARGUMENT saying what is wrong, and an unknown run is NOT_FOUND."""
     r = Reflected(channel(addrs["comms-trainer"]))
     req, start = r.method("dyad.comms.v1.CommsTrainer", "StartRun")
     with pytest.raises(grpc.RpcError) as e:
         start(req(), metadata=RESEARCHER, timeout=10)
-    assert e.value.code() == grpc.StatusCode.UNIMPLEMENTED
+    assert e.value.code() == grpc.StatusCode.INVALID_ARGUMENT, e.value.details()
+    assert e.value.details(), "the refusal says what is wrong"
+    get_req, get = r.method("dyad.comms.v1.CommsTrainer", "GetRun")
+    with pytest.raises(grpc.RpcError) as e:
+        get(get_req(run_id="no-such-run"), metadata=RESEARCHER, timeout=10)
+    assert e.value.code() in (grpc.StatusCode.NOT_FOUND, grpc.StatusCode.INVALID_ARGUMENT), e.value.details()
 
 
 def test_calls_without_a_valid_token_are_unauthenticated_and_roles_are_enforced(addrs):
