@@ -106,6 +106,22 @@ pub async fn serve(
 
 /// Like [`serve`] for a server that hosts several gRPC services (all in `routes`); health
 /// reports each of `service_names` as SERVING.
+/// The listener's connections with TCP_NODELAY set. A reply of several TCP segments (a
+/// session summary of 80 trials is tens of kilobytes) otherwise waits for the peer's delayed
+/// ACK before its last segment goes out (Nagle's algorithm): about 40 ms per reply.
+fn incoming(
+    listener: TcpListener,
+) -> impl tokio_stream::Stream<Item = std::io::Result<tokio::net::TcpStream>> {
+    use tokio_stream::StreamExt;
+    TcpListenerStream::new(listener).map(|conn| {
+        conn.inspect(|s| {
+            if let Err(e) = s.set_nodelay(true) {
+                tracing::debug!(error = %e, "TCP_NODELAY not set");
+            }
+        })
+    })
+}
+
 pub async fn serve_many(
     listener: TcpListener,
     service_names: &[&'static str],
@@ -153,7 +169,7 @@ pub async fn serve_many(
         .load_shed(true)
         .layer(crate::auth::GateLayer::new(&limits.auth))
         .add_routes(routes)
-        .serve_with_incoming_shutdown(TcpListenerStream::new(listener), shutdown);
+        .serve_with_incoming_shutdown(incoming(listener), shutdown);
     let drain = Duration::from_millis(limits.drain_timeout_ms);
     let drained = async move {
         if asked_rx.await.is_ok() {
