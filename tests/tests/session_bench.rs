@@ -20,19 +20,28 @@ use dyad_proto::common::v1::{Group, Side};
 
 const SESSIONS: usize = 20;
 const STREAMS: (u32, u32) = (4, 16);
-/// Requests per h2load run: the report is rebuilt from records on each read, so fewer.
+/// Requests per h2load run.
 const REQUESTS: u32 = 20_000;
-const REPORT_REQUESTS: u32 = 1_000;
 
 /// One gRPC message frame (uncompressed flag, big-endian length, the message) of a request
 /// whose only field is string field 1 (`session_id`; empty: the empty message).
 fn frame(field_1: &str) -> Vec<u8> {
+    frame_with(field_1, 0)
+}
+
+/// The same, with varint field 2 (a report's `format`) when it is not zero.
+fn frame_with(field_1: &str, field_2: u8) -> Vec<u8> {
     let mut body = Vec::new();
     if !field_1.is_empty() {
         assert!(field_1.len() < 128, "one-byte length");
         body.push(0x0a); // field 1, length-delimited
         body.push(field_1.len() as u8);
         body.extend_from_slice(field_1.as_bytes());
+    }
+    if field_2 != 0 {
+        assert!(field_2 < 128, "one-byte varint");
+        body.push(0x10); // field 2, varint
+        body.push(field_2);
     }
     let mut f = vec![0u8];
     f.extend_from_slice(&(body.len() as u32).to_be_bytes());
@@ -122,7 +131,7 @@ async fn bench_clinic_sessions() {
         .connect()
         .await
         .unwrap();
-    let clinic = pb::clinic_client::ClinicClient::new(ch);
+    let clinic = pb::clinic_client::ClinicClient::new(ch.clone());
     let t0 = Instant::now();
     let mut tasks = Vec::new();
     for i in 0..SESSIONS {
@@ -192,7 +201,11 @@ async fn bench_clinic_sessions() {
     // GetSessionSummaryRequest and GetSessionReportRequest {session_id}; HealthCheckRequest {}.
     let summary = frame("S-B00");
     let report = frame("S-B00");
+    let report_json = frame_with("S-B00", pb::ReportFormat::Json as u8);
     let health = frame("");
+    // The audited read of records that every report read makes first, on its own.
+    let records_url = p.url("records");
+    let records_read = frame("S-B00");
     let secret = token.expose().to_string();
     let d = dir.path().to_path_buf();
     let rows = tokio::task::spawn_blocking(move || {
@@ -208,15 +221,26 @@ async fn bench_clinic_sessions() {
                 summary,
             ),
             (
-                "dyad.clinic.v1.Reports/GetSessionReport (80 trials)",
+                "dyad.clinic.v1.Reports/GetSessionReport (80 trials, JSON and HTML)",
                 "/dyad.clinic.v1.Reports/GetSessionReport",
                 report,
+            ),
+            (
+                "dyad.clinic.v1.Reports/GetSessionReport (80 trials, JSON only)",
+                "/dyad.clinic.v1.Reports/GetSessionReport",
+                report_json,
+            ),
+            (
+                "dyad.records.v1.Records/GetSession (the audited read behind a report read)",
+                "/dyad.records.v1.Records/GetSession",
+                records_read,
             ),
         ]
         .into_iter()
         .map(|(label, path, body)| {
-            let n = if path.contains("Report") { REPORT_REQUESTS } else { REQUESTS };
-            let r = h2load(&d, &url, path, &body, &secret, n);
+            let n = REQUESTS;
+            let target = if path.contains("records") { &records_url } else { &url };
+            let r = h2load(&d, target, path, &body, &secret, n);
             // Printed as it comes, so a slow call still leaves the others' numbers.
             println!(
                 "h2load -n {n}: {label}: {:.0} req/s, {} HTTP 200, mean {:.2} ms, p50 {:.2} ms, p99 {:.2} ms",
@@ -254,5 +278,24 @@ async fn bench_clinic_sessions() {
         .unwrap()
         .into_inner();
     assert_eq!(s.stored, 80);
+    let r = pb::reports_client::ReportsClient::new(ch.clone())
+        .max_decoding_message_size(dyad_kit::server::MAX_MESSAGE_BYTES)
+        .get_session_report(bearer_request(
+            &token,
+            pb::GetSessionReportRequest {
+                session_id: "S-B00".into(),
+                format: pb::ReportFormat::Unspecified as i32,
+                rebuild: false,
+            },
+        ))
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(r.trials, 80);
+    println!(
+        "report reply: {} bytes of JSON, {} bytes of HTML",
+        r.json.len(),
+        r.html.len()
+    );
     p.stop().await.unwrap();
 }

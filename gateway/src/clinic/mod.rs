@@ -86,8 +86,8 @@ pub struct Clinic {
     devices: Arc<device::Devices>,
     /// Serializes session starts, so two cannot both find a device free.
     start_lock: Arc<tokio::sync::Mutex<()>>,
-    /// Where finished sessions' reports are written (the store's data directory).
-    reports: Arc<(crate::report::Sources, std::path::PathBuf)>,
+    /// Writes finished sessions' reports (under the store's data directory) and serves them.
+    reports: crate::report::Reports,
 }
 
 impl Clinic {
@@ -110,11 +110,17 @@ impl Clinic {
             registry,
             devices: Arc::new(device::Devices::default()),
             start_lock: Arc::new(tokio::sync::Mutex::new(())),
-            reports: Arc::new((
-                crate::report::Sources::connect(down.records, down.assessment),
-                db.parent().unwrap_or(Path::new(".")).to_path_buf(),
-            )),
+            reports: crate::report::Reports::connect(
+                down.records,
+                down.assessment,
+                Some(db.parent().unwrap_or(Path::new(".")).to_path_buf()),
+            ),
         })
+    }
+
+    /// The Reports service over this clinic's stored reports.
+    pub fn reports(&self) -> crate::report::Reports {
+        self.reports.clone()
     }
 
     /// Restarts the runner of every session a previous gateway left running; returns their

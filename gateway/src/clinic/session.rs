@@ -286,8 +286,10 @@ impl Clinic {
             .await?;
         // The report is written before the final event, so a client that sees the session
         // finish finds it; a failure is logged (the report can be built again from records).
-        let (sources, dir) = &*self.reports;
-        match crate::report::write_session_report(sources, &caller, dir, &live.row.session_id).await
+        match self
+            .reports
+            .write_session_report(&caller, &live.row.session_id)
+            .await
         {
             Ok(path) => {
                 tracing::info!(session_id = %live.row.session_id, path = %path.display(), "report written")

@@ -35,7 +35,7 @@ use std::sync::Arc;
 use axum::Router;
 use axum::body::Bytes;
 use axum::extract::{Path, State};
-use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
+use axum::http::{HeaderMap, HeaderValue, StatusCode, Uri, header};
 use axum::response::sse::{Event, KeepAlive, Sse};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
@@ -291,7 +291,7 @@ pub async fn serve_gateway(
 ) -> anyhow::Result<()> {
     let clinic = crate::clinic::Clinic::open(down, db).await?;
     clinic.resume_all();
-    let reports = crate::report::Reports::connect(down.records, down.assessment);
+    let reports = clinic.reports();
     let (stop, rx) = tokio::sync::watch::channel(false);
     let http_task = http.map(|l| {
         let router = router(clinic.clone(), reports.clone(), limits.auth.clone());
@@ -587,11 +587,20 @@ fn format(json: bool) -> i32 {
     }
 }
 
+/// Whether the query asks for the report to be built again (`?rebuild=1` or `=true`).
+fn rebuild_asked(uri: &Uri) -> bool {
+    uri.query().is_some_and(|q| {
+        q.split('&')
+            .any(|kv| matches!(kv, "rebuild" | "rebuild=1" | "rebuild=true"))
+    })
+}
+
 async fn session_report<C: Clinic, R: Reports>(
     api: &Api<C, R>,
     id: String,
     headers: &HeaderMap,
     as_json: bool,
+    rebuild: bool,
 ) -> Result<pb::Report, ApiError> {
     Ok(api
         .reports
@@ -601,6 +610,7 @@ async fn session_report<C: Clinic, R: Reports>(
             pb::GetSessionReportRequest {
                 session_id: id,
                 format: format(as_json),
+                rebuild,
             },
         )?)
         .await?
@@ -639,17 +649,27 @@ fn report_json(r: pb::Report) -> Response {
 async fn session_report_html<C: Clinic, R: Reports>(
     State(api): State<Shared<C, R>>,
     Path(id): Path<String>,
+    uri: Uri,
     headers: HeaderMap,
 ) -> Result<Response, ApiError> {
-    Ok(html(session_report(&api, id, &headers, false).await?.html))
+    let rebuild = rebuild_asked(&uri);
+    Ok(html(
+        session_report(&api, id, &headers, false, rebuild)
+            .await?
+            .html,
+    ))
 }
 
 async fn session_report_json<C: Clinic, R: Reports>(
     State(api): State<Shared<C, R>>,
     Path(id): Path<String>,
+    uri: Uri,
     headers: HeaderMap,
 ) -> Result<Response, ApiError> {
-    Ok(report_json(session_report(&api, id, &headers, true).await?))
+    let rebuild = rebuild_asked(&uri);
+    Ok(report_json(
+        session_report(&api, id, &headers, true, rebuild).await?,
+    ))
 }
 
 async fn participant_report_html<C: Clinic, R: Reports>(

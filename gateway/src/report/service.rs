@@ -1,8 +1,10 @@
 //! Reading a report's input from records (and each included trial's spectrum from
 //! assessment), the `dyad.clinic.v1.Reports` gRPC service, and the report files.
 
+use std::collections::{HashMap, VecDeque};
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use dyad_kit::Error;
@@ -182,15 +184,15 @@ impl Sources {
         Ok(())
     }
 
-    /// The input of one session's report.
-    pub async fn session_input(
+    /// A session as records has it (an audited read: records checks the caller's role and
+    /// answers NOT_FOUND for an unknown or erased session).
+    async fn get_session(
         &self,
         caller: &Caller,
         deadline: Option<Instant>,
         session_id: &str,
-    ) -> Result<ReportInput, Error> {
-        let session = self
-            .records
+    ) -> Result<rpb::Session, Error> {
+        self.records
             .get_session(
                 caller,
                 deadline,
@@ -198,7 +200,27 @@ impl Sources {
                     session_id: session_id.into(),
                 },
             )
-            .await?;
+            .await
+    }
+
+    /// The input of one session's report.
+    pub async fn session_input(
+        &self,
+        caller: &Caller,
+        deadline: Option<Instant>,
+        session_id: &str,
+    ) -> Result<ReportInput, Error> {
+        let session = self.get_session(caller, deadline, session_id).await?;
+        self.input_of(caller, deadline, session).await
+    }
+
+    /// The input of the report of `session`, already read from records.
+    async fn input_of(
+        &self,
+        caller: &Caller,
+        deadline: Option<Instant>,
+        session: rpb::Session,
+    ) -> Result<ReportInput, Error> {
         let (participant, assessment) = self
             .participant(caller, deadline, &session.participant_id)
             .await?;
@@ -331,37 +353,6 @@ pub fn report_path(data_dir: &Path, session_id: &str) -> PathBuf {
     data_dir.join("reports").join(format!("{session_id}.html"))
 }
 
-/// Builds the report of `session_id` and writes it to [`report_path`] (HTML) and the same
-/// path with `.json`, each through a temporary file renamed into place, so a reader never
-/// sees half a report. Returns the HTML path. Called by the clinic at a session's end.
-pub async fn write_session_report(
-    sources: &Sources,
-    caller: &Caller,
-    data_dir: &Path,
-    session_id: &str,
-) -> Result<PathBuf, Error> {
-    dyad_kit::validate::client_id("session_id", session_id)?;
-    let input = sources.session_input(caller, None, session_id).await?;
-    let report = model::build(Scope::Session, &input);
-    let html_path = report_path(data_dir, session_id);
-    let json_path = html_path.with_extension("json");
-    let json = to_json(&report)?;
-    let page = html::render(&report);
-    let dir = html_path
-        .parent()
-        .map(Path::to_path_buf)
-        .unwrap_or_else(|| data_dir.to_path_buf());
-    tokio::task::spawn_blocking(move || -> Result<(), Error> {
-        std::fs::create_dir_all(&dir)
-            .map_err(|e| Error::internal(format!("cannot create {}: {e}", dir.display())))?;
-        write_atomically(&json_path, json.as_bytes())?;
-        write_atomically(&html_path, page.as_bytes())
-    })
-    .await
-    .map_err(|e| Error::internal(format!("writing the report failed: {e}")))??;
-    Ok(report_path(data_dir, session_id))
-}
-
 fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), Error> {
     let tmp = path.with_extension(format!(
         "{}.tmp",
@@ -376,20 +367,287 @@ fn to_json(r: &Report) -> Result<String, Error> {
     serde_json::to_string_pretty(r).map_err(|e| Error::internal(format!("report JSON: {e}")))
 }
 
-/// The Reports service.
+/// A report rendered in both formats, with the counts a reply carries.
+struct Rendered {
+    json: String,
+    html: String,
+    trials: u32,
+    included: u32,
+}
+
+impl Rendered {
+    fn of(report: &Report) -> Result<Self, Error> {
+        Ok(Rendered {
+            json: to_json(report)?,
+            html: html::render(report),
+            trials: report.counts.trials as u32,
+            included: report.counts.included as u32,
+        })
+    }
+
+    /// A stored report: the HTML at `html_path` and the JSON beside it. `None` when either
+    /// file is missing or the JSON lacks its counts (a report from before they existed).
+    fn load(html_path: &Path) -> Option<Self> {
+        let html = std::fs::read_to_string(html_path).ok()?;
+        let json = std::fs::read_to_string(html_path.with_extension("json")).ok()?;
+        let v: serde_json::Value = serde_json::from_str(&json).ok()?;
+        let count = |k: &str| v.get("counts")?.get(k)?.as_u64().map(|n| n as u32);
+        Some(Rendered {
+            trials: count("trials")?,
+            included: count("included")?,
+            json,
+            html,
+        })
+    }
+
+    fn bytes(&self) -> usize {
+        self.json.len() + self.html.len()
+    }
+
+    fn reply(&self, format: pb::ReportFormat) -> pb::Report {
+        let (json, page) = parts(format);
+        pb::Report {
+            json: if json {
+                self.json.clone()
+            } else {
+                String::new()
+            },
+            html: if page {
+                self.html.clone()
+            } else {
+                String::new()
+            },
+            trials: self.trials,
+            included: self.included,
+        }
+    }
+}
+
+/// Which parts a reply in `format` carries: (JSON, HTML).
+fn parts(format: pb::ReportFormat) -> (bool, bool) {
+    (
+        matches!(
+            format,
+            pb::ReportFormat::Unspecified | pb::ReportFormat::Json
+        ),
+        matches!(
+            format,
+            pb::ReportFormat::Unspecified | pb::ReportFormat::Html
+        ),
+    )
+}
+
+/// Whether `role` reads the full report. It mirrors records' rule (researchers get the
+/// pseudonymous view: no study code, age bands, no free-text exclusion reasons), so a
+/// report built for one view is never served to the other.
+fn full_view(role: Role) -> bool {
+    role != Role::Researcher
+}
+
+/// Rendered reports of finished sessions, by session and view, oldest evicted first once
+/// they hold more than [`CACHE_BYTES`].
+#[derive(Default)]
+struct Cache {
+    entries: HashMap<(String, bool), Arc<Rendered>>,
+    order: VecDeque<(String, bool)>,
+    bytes: usize,
+}
+
+/// Most bytes of rendered reports kept in memory (an 80-trial session's is about 0.2 MB).
+const CACHE_BYTES: usize = 64 << 20;
+
+impl Cache {
+    fn get(&self, key: &(String, bool)) -> Option<Arc<Rendered>> {
+        self.entries.get(key).cloned()
+    }
+
+    fn put(&mut self, key: (String, bool), r: Arc<Rendered>) {
+        self.remove(&key);
+        self.bytes += r.bytes();
+        self.entries.insert(key.clone(), r);
+        self.order.push_back(key);
+        while self.bytes > CACHE_BYTES && self.order.len() > 1 {
+            if let Some(old) = self.order.front().cloned() {
+                self.remove(&old);
+            }
+        }
+    }
+
+    fn remove(&mut self, key: &(String, bool)) {
+        if let Some(old) = self.entries.remove(key) {
+            self.bytes -= old.bytes();
+            self.order.retain(|k| k != key);
+        }
+    }
+
+    /// Forgets both views of a session.
+    fn forget(&mut self, session_id: &str) {
+        for full in [true, false] {
+            self.remove(&(session_id.to_string(), full));
+        }
+    }
+}
+
+/// The Reports service, and the writer of finished sessions' reports.
+///
+/// A finished session's report is built once: when the session ends it is written to
+/// [`report_path`] (HTML, with the JSON beside it), and reads serve that file, or the copy
+/// in memory. Every read still asks records for the session first, so the read is audited
+/// and role-checked there, and a session that was erased (or never existed) is NOT_FOUND
+/// and its stored report is deleted. `rebuild` in the request builds it again from records.
 #[derive(Clone)]
 pub struct Reports {
     sources: Sources,
+    /// Where reports are stored; `None` keeps them in memory only.
+    dir: Option<PathBuf>,
+    cache: Arc<Mutex<Cache>>,
 }
 
 impl Reports {
-    pub fn new(sources: Sources) -> Self {
-        Reports { sources }
+    pub fn new(sources: Sources, dir: Option<PathBuf>) -> Self {
+        Reports {
+            sources,
+            dir,
+            cache: Arc::default(),
+        }
     }
 
-    /// Connects lazily to records and assessment.
-    pub fn connect(records: SocketAddr, assessment: SocketAddr) -> Self {
-        Reports::new(Sources::connect(records, assessment))
+    /// Connects lazily to records and assessment; reports are stored under `data_dir`.
+    pub fn connect(records: SocketAddr, assessment: SocketAddr, data_dir: Option<PathBuf>) -> Self {
+        Reports::new(Sources::connect(records, assessment), data_dir)
+    }
+
+    pub fn sources(&self) -> &Sources {
+        &self.sources
+    }
+
+    fn stored_path(&self, session_id: &str) -> Option<PathBuf> {
+        self.dir.as_deref().map(|d| report_path(d, session_id))
+    }
+
+    /// Builds the report of `session_id` and writes it to [`report_path`] (HTML) and the
+    /// same path with `.json`, each through a temporary file renamed into place, so a
+    /// reader never sees half a report. Returns the HTML path. Called by the clinic at a
+    /// session's end, with the caller who ran it.
+    pub async fn write_session_report(
+        &self,
+        caller: &Caller,
+        session_id: &str,
+    ) -> Result<PathBuf, Error> {
+        dyad_kit::validate::client_id("session_id", session_id)?;
+        let session = self.sources.get_session(caller, None, session_id).await?;
+        let rendered = self.build(caller, None, session).await?;
+        let path = self
+            .store(session_id, &rendered)
+            .await?
+            .ok_or_else(|| Error::internal("this gateway has no report directory"))?;
+        self.remember(session_id, full_view(caller.role), rendered);
+        Ok(path)
+    }
+
+    async fn build(
+        &self,
+        caller: &Caller,
+        deadline: Option<Instant>,
+        session: rpb::Session,
+    ) -> Result<Arc<Rendered>, Error> {
+        let input = self.sources.input_of(caller, deadline, session).await?;
+        Ok(Arc::new(Rendered::of(&model::build(
+            Scope::Session,
+            &input,
+        ))?))
+    }
+
+    /// Writes a full-view report to its files; `None` without a report directory.
+    async fn store(&self, session_id: &str, r: &Arc<Rendered>) -> Result<Option<PathBuf>, Error> {
+        let Some(html_path) = self.stored_path(session_id) else {
+            return Ok(None);
+        };
+        let r = Arc::clone(r);
+        let path = html_path.clone();
+        tokio::task::spawn_blocking(move || -> Result<(), Error> {
+            if let Some(dir) = path.parent() {
+                std::fs::create_dir_all(dir).map_err(|e| {
+                    Error::internal(format!("cannot create {}: {e}", dir.display()))
+                })?;
+            }
+            write_atomically(&path.with_extension("json"), r.json.as_bytes())?;
+            write_atomically(&path, r.html.as_bytes())
+        })
+        .await
+        .map_err(|e| Error::internal(format!("writing the report failed: {e}")))??;
+        Ok(Some(html_path))
+    }
+
+    fn remember(&self, session_id: &str, full: bool, r: Arc<Rendered>) {
+        self.lock().put((session_id.to_string(), full), r);
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, Cache> {
+        // A panic while holding the lock leaves nothing half-done worth refusing reads for.
+        self.cache.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// Deletes what is kept of a session records no longer has.
+    async fn forget(&self, session_id: &str) {
+        self.lock().forget(session_id);
+        if let Some(path) = self.stored_path(session_id) {
+            let _ = tokio::task::spawn_blocking(move || {
+                for p in [path.with_extension("json"), path] {
+                    match std::fs::remove_file(&p) {
+                        Ok(()) => tracing::info!(path = %p.display(), "stored report of an erased session deleted"),
+                        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+                        Err(e) => tracing::warn!(path = %p.display(), error = %e, "cannot delete stored report"),
+                    }
+                }
+            })
+            .await;
+        }
+    }
+
+    /// The report of one session as `caller` may read it.
+    async fn session_report(
+        &self,
+        caller: &Caller,
+        deadline: Option<Instant>,
+        session_id: &str,
+        rebuild: bool,
+    ) -> Result<Arc<Rendered>, Error> {
+        let session = match self.sources.get_session(caller, deadline, session_id).await {
+            Err(Error::NotFound(what)) => {
+                self.forget(session_id).await;
+                return Err(Error::NotFound(what));
+            }
+            other => other?,
+        };
+        let finished = matches!(session.status.as_str(), "completed" | "aborted");
+        if !finished {
+            return self.build(caller, deadline, session).await;
+        }
+        let full = full_view(caller.role);
+        let key = (session_id.to_string(), full);
+        if !rebuild {
+            if let Some(hit) = self.lock().get(&key) {
+                return Ok(hit);
+            }
+            if full && let Some(path) = self.stored_path(session_id) {
+                let loaded = tokio::task::spawn_blocking(move || Rendered::load(&path))
+                    .await
+                    .ok()
+                    .flatten();
+                if let Some(r) = loaded {
+                    let r = Arc::new(r);
+                    self.remember(session_id, full, Arc::clone(&r));
+                    return Ok(r);
+                }
+            }
+        }
+        let r = self.build(caller, deadline, session).await?;
+        if full {
+            self.store(session_id, &r).await?;
+        }
+        self.remember(session_id, full, Arc::clone(&r));
+        Ok(r)
     }
 }
 
@@ -402,22 +660,18 @@ fn caller_of<T>(req: &Request<T>) -> Result<(Caller, Option<Instant>), Status> {
     Ok((caller, dyad_kit::deadline::from_metadata(req.metadata())))
 }
 
-fn reply(report: &Report, format: i32) -> Result<pb::Report, Status> {
-    let format = pb::ReportFormat::try_from(format).map_err(|_| {
+fn report_format(format: i32) -> Result<pb::ReportFormat, Status> {
+    pb::ReportFormat::try_from(format).map_err(|_| {
         Status::from(Error::invalid(
             "format",
             format,
             "must be REPORT_FORMAT_UNSPECIFIED (both), _JSON or _HTML",
         ))
-    })?;
-    let json = matches!(
-        format,
-        pb::ReportFormat::Unspecified | pb::ReportFormat::Json
-    );
-    let page = matches!(
-        format,
-        pb::ReportFormat::Unspecified | pb::ReportFormat::Html
-    );
+    })
+}
+
+fn reply(report: &Report, format: pb::ReportFormat) -> Result<pb::Report, Status> {
+    let (json, page) = parts(format);
     Ok(pb::Report {
         json: if json {
             to_json(report)?
@@ -444,17 +698,11 @@ impl pb::reports_server::Reports for Reports {
         let r = req.into_inner();
         dyad_kit::validate::client_id("session_id", &r.session_id)?;
         // Refuse a bad format before reading anything.
-        pb::ReportFormat::try_from(r.format).map_err(|_| {
-            Status::from(Error::invalid("format", r.format, "unknown report format"))
-        })?;
-        let input = self
-            .sources
-            .session_input(&caller, deadline, &r.session_id)
+        let format = report_format(r.format)?;
+        let rendered = self
+            .session_report(&caller, deadline, &r.session_id, r.rebuild)
             .await?;
-        Ok(Response::new(reply(
-            &model::build(Scope::Session, &input),
-            r.format,
-        )?))
+        Ok(Response::new(rendered.reply(format)))
     }
 
     async fn get_participant_report(
@@ -464,16 +712,14 @@ impl pb::reports_server::Reports for Reports {
         let (caller, deadline) = caller_of(&req)?;
         let r = req.into_inner();
         dyad_kit::validate::client_id("participant_id", &r.participant_id)?;
-        pb::ReportFormat::try_from(r.format).map_err(|_| {
-            Status::from(Error::invalid("format", r.format, "unknown report format"))
-        })?;
+        let format = report_format(r.format)?;
         let input = self
             .sources
             .participant_input(&caller, deadline, &r.participant_id)
             .await?;
         Ok(Response::new(reply(
             &model::build(Scope::Participant, &input),
-            r.format,
+            format,
         )?))
     }
 

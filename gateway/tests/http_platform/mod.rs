@@ -9,7 +9,6 @@ use std::net::SocketAddr;
 use std::path::PathBuf;
 
 use dyad_gateway::clinic::{Clinic, Downstream};
-use dyad_gateway::report::Reports;
 use dyad_kit::auth::Auth;
 use dyad_kit::server::Limits;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
@@ -87,11 +86,8 @@ pub async fn start(tokens: bool) -> Platform {
     let clinic = Clinic::open(down, &dir.path().join("gateway.db"))
         .await
         .unwrap();
-    let router = dyad_gateway::http::router(
-        clinic,
-        Reports::connect(down.records, down.assessment),
-        auth,
-    );
+    let reports = clinic.reports();
+    let router = dyad_gateway::http::router(clinic, reports, auth);
     let s = until(rx.clone());
     tokio::spawn(async move { dyad_gateway::http::serve_http(lh, router, s).await });
     Platform {

@@ -1,0 +1,217 @@
+//! Reading a finished session's report (issue 12): it is built once, when the session ends,
+//! and later reads serve the stored file (or its copy in memory) instead of building it again
+//! from records. Every read is still audited by records, each role gets its own view, and an
+//! erased participant's stored reports are deleted, not served.
+
+use dyad_gateway::report::{Reports, report_path};
+use dyad_kit::auth::{Caller, Role};
+use dyad_proto::clinic::v1 as pb;
+use dyad_proto::common::v1::{Group, Side};
+use dyad_proto::records::v1 as rpb;
+use dyad_tests::{Harness, admin, clinician};
+use pb::reports_server::Reports as _;
+use tonic::Code;
+
+const SHORT: &str = r#"name = "short-block"
+title = "Four ball-in-bowl trials (tests)"
+window_hz = 0.4
+[[visit]]
+max_minutes = 30
+arms = "one-random"
+[[visit.step]]
+kind = "trials"
+task = "ball-in-bowl"
+duration_s = 30
+resonances_hz = [0.5, 1.0, 1.5, 2.5]
+sets = 1
+per_set = 1
+conditions = [ { ball = "moving", haptics = true } ]
+"#;
+
+fn researcher() -> Caller {
+    Caller {
+        actor: "test-researcher".into(),
+        role: Role::Researcher,
+    }
+}
+
+fn ask(session: &str, format: pb::ReportFormat, rebuild: bool) -> pb::GetSessionReportRequest {
+    pb::GetSessionReportRequest {
+        session_id: session.into(),
+        format: format as i32,
+        rebuild,
+    }
+}
+
+/// Runs the short protocol for a new stroke participant and waits for the session's end.
+async fn finished_session(h: &Harness, participant: &str, session: &str) {
+    let mut clinic = h.clinic().await.unwrap();
+    clinic
+        .enrol_participant(clinician().request(pb::EnrolParticipantRequest {
+            participant_id: participant.into(),
+            code: format!("CODE-{participant}"),
+            group: Group::Stroke as i32,
+            age: 63,
+            dominant_hand: Side::Right as i32,
+            affected_side: Side::Left as i32,
+            years_since_stroke: 2.5,
+            ue_fma_total: 35,
+            ..Default::default()
+        }))
+        .await
+        .unwrap();
+    let mut events = clinic
+        .run_session(clinician().request(pb::RunSessionRequest {
+            session_id: session.into(),
+            participant_id: participant.into(),
+            seed: 3,
+            protocol_toml: SHORT.into(),
+            ..Default::default()
+        }))
+        .await
+        .unwrap()
+        .into_inner();
+    let mut last = None;
+    while let Some(ev) = events.message().await.unwrap() {
+        if let Some(pb::session_event::Event::Summary(s)) = ev.event {
+            last = Some(s);
+        }
+    }
+    let s = last.expect("a summary at the end");
+    assert_eq!((s.state.as_str(), s.stored), ("finished", 4));
+}
+
+/// A Reports service of its own over the platform's records, assessment and report files:
+/// what a restarted gateway starts with (nothing in memory).
+fn fresh_reports(h: &Harness) -> Reports {
+    Reports::connect(
+        h.platform.addr("records"),
+        h.platform.addr("assessment"),
+        Some(h.dir.path().to_path_buf()),
+    )
+}
+
+async fn read_audit(h: &Harness) -> Vec<rpb::AuditEntry> {
+    h.records()
+        .await
+        .unwrap()
+        .list_audit(admin().request(rpb::ListAuditRequest { limit: 10_000 }))
+        .await
+        .unwrap()
+        .into_inner()
+        .entries
+}
+
+#[tokio::test]
+async fn a_finished_sessions_report_is_served_as_stored_audited_by_view_and_gone_after_erasure() {
+    let h = Harness::start().await.unwrap();
+    finished_session(&h, "RR01", "S-RR01").await;
+    let html_path = report_path(h.dir.path(), "S-RR01");
+    let json_path = html_path.with_extension("json");
+    let stored_json = std::fs::read_to_string(&json_path).unwrap();
+
+    // Through the platform's gateway: the reply is the stored report, byte for byte.
+    let mut client = pb::reports_client::ReportsClient::new(h.channel("gateway").await.unwrap())
+        .max_decoding_message_size(dyad_kit::server::MAX_MESSAGE_BYTES);
+    let r = client
+        .get_session_report(clinician().request(ask("S-RR01", pb::ReportFormat::Json, false)))
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(r.json, stored_json);
+    assert!(r.html.is_empty(), "only the JSON was asked for");
+    assert_eq!((r.trials, r.included), (4, 4));
+
+    // A gateway with nothing in memory serves the file: a mark put into the stored page
+    // comes back, so the report was not built again.
+    let marked = format!(
+        "<!-- stored -->{}",
+        std::fs::read_to_string(&html_path).unwrap()
+    );
+    std::fs::write(&html_path, &marked).unwrap();
+    let fresh = fresh_reports(&h);
+    let r = fresh
+        .get_session_report(clinician().request(ask("S-RR01", pb::ReportFormat::Html, false)))
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(r.html, marked);
+    assert_eq!((r.trials, r.included), (4, 4));
+    // Asked to rebuild, it builds from records again and replaces the stored files.
+    let r = fresh
+        .get_session_report(clinician().request(ask("S-RR01", pb::ReportFormat::Unspecified, true)))
+        .await
+        .unwrap()
+        .into_inner();
+    assert!(!r.html.contains("<!-- stored -->") && r.html.contains("<svg"));
+    assert_eq!(std::fs::read_to_string(&html_path).unwrap(), r.html);
+    assert_eq!(std::fs::read_to_string(&json_path).unwrap(), r.json);
+
+    // Each role gets its own view: the researcher's has no study code; the clinician's, read
+    // after it from the same gateway, still has it.
+    let seen_by = |r: &pb::Report| -> String {
+        let v: serde_json::Value = serde_json::from_str(&r.json).unwrap();
+        v["participant"]["code"].as_str().unwrap().to_string()
+    };
+    for _ in 0..2 {
+        let r = client
+            .get_session_report(researcher().request(ask("S-RR01", pb::ReportFormat::Json, false)))
+            .await
+            .unwrap()
+            .into_inner();
+        assert_eq!(seen_by(&r), "", "researcher's view");
+        let r = client
+            .get_session_report(clinician().request(ask("S-RR01", pb::ReportFormat::Json, false)))
+            .await
+            .unwrap()
+            .into_inner();
+        assert_eq!(seen_by(&r), "CODE-RR01", "clinician's view");
+    }
+
+    // Every read was audited by records, the served ones too: by whom, of which session.
+    let audit = read_audit(&h).await;
+    let reads_by = |actor: &str| {
+        audit
+            .iter()
+            .filter(|e| e.actor == actor && e.action == "read_session" && e.entity_id == "S-RR01")
+            .count()
+    };
+    assert!(reads_by("test-researcher") >= 2, "{audit:#?}");
+    assert!(reads_by("test-clinician") >= 5, "{audit:#?}");
+
+    // Bad input and unknown ids.
+    let e = client
+        .get_session_report(clinician().request(pb::GetSessionReportRequest {
+            session_id: "S-RR01".into(),
+            format: 9,
+            rebuild: false,
+        }))
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::InvalidArgument, "{e:?}");
+    assert!(e.message().contains("format"), "{}", e.message());
+    let e = client
+        .get_session_report(clinician().request(ask("S-NONE", pb::ReportFormat::Json, false)))
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::NotFound, "{e:?}");
+
+    // Erased: the report is not served from memory or from the file, and the files go.
+    h.records()
+        .await
+        .unwrap()
+        .erase_participant(admin().request(rpb::EraseParticipantRequest {
+            participant_id: "RR01".into(),
+        }))
+        .await
+        .unwrap();
+    let e = client
+        .get_session_report(clinician().request(ask("S-RR01", pb::ReportFormat::Json, false)))
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::NotFound, "{e:?}");
+    assert!(
+        !html_path.exists() && !json_path.exists(),
+        "stored report deleted"
+    );
+}
