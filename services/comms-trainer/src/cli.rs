@@ -19,6 +19,9 @@ pub enum Command {
     /// other agent, in the terminal: the grid is drawn after every step; type an arrow key
     /// (or w/s/d/a, or 0-4) and Enter; "." or "x" stays; q quits.
     Play(PlayArgs),
+    /// A trainer worker: claims runs from the jobs service's store (SQLite, or PostgreSQL
+    /// shared by several machines) and trains them, until SIGINT or SIGTERM.
+    Worker(crate::worker::WorkerArgs),
 }
 
 /// Arguments of `dyad comms play`.
@@ -221,6 +224,7 @@ pub fn run(cmd: &Command) -> anyhow::Result<()> {
             writeln!(std::io::stdout().lock(), "{summary}")?;
             Ok(())
         }
+        Command::Worker(args) => crate::worker::main(args),
     }
 }
 

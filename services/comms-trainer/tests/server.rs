@@ -84,6 +84,7 @@ fn limits(workers: usize) -> JobLimits {
         workers,
         max_sweep_runs: 4,
         checkpoint_every: 64,
+        external_workers: false,
     }
 }
 

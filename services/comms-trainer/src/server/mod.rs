@@ -1,6 +1,10 @@
-//! The gRPC face of the trainer: training runs and sweeps as jobs (stored in SQLite, each
-//! trained on the blocking pool, at most `workers` at a time), their live progress, cancel
-//! and resume from checkpoints, and `PlayEpisode`.
+//! The gRPC face of the trainer: training runs and sweeps as jobs (stored in SQLite or
+//! PostgreSQL), their progress, cancel and resume from checkpoints, and `PlayEpisode`.
+//!
+//! By default the service trains its runs itself, on the blocking pool, at most `workers` at
+//! a time. With [`JobLimits::external_workers`] it only queues them in the store, and
+//! `dyad comms worker` processes ([`crate::worker`]), on this machine or others, claim and
+//! train them; the service then reads their progress from the store.
 
 pub mod convert;
 
@@ -18,7 +22,7 @@ use tokio_stream::Stream;
 use tonic::{Request, Response, Status, Streaming};
 
 use crate::play::{Play, Seat};
-use crate::store::{Progress, RunRow, Store};
+use crate::store::{Executor, Progress, RunRow, Store};
 use crate::train::{Config, Trainer};
 use convert::{StoredResult, check_id, config_of, metrics_pb, run_pb, spec_json};
 
@@ -36,6 +40,9 @@ pub struct JobLimits {
     pub max_sweep_runs: usize,
     /// Steps between a run's checkpoints (and stored progress); at least 1.
     pub checkpoint_every: u64,
+    /// Train nothing here: queue runs for `dyad comms worker` processes
+    /// (`DYAD_COMMS_EXTERNAL_WORKERS=1` for `dyad serve comms-trainer`).
+    pub external_workers: bool,
 }
 
 impl Default for JobLimits {
@@ -46,6 +53,7 @@ impl Default for JobLimits {
             workers: std::thread::available_parallelism().map_or(1, |n| n.get()),
             max_sweep_runs: 400,
             checkpoint_every: CHECKPOINT_EVERY,
+            external_workers: false,
         }
     }
 }
@@ -92,7 +100,22 @@ fn is_terminal(state: &str) -> bool {
 impl Service {
     /// A service over the store at `data_dir/comms.db`, checkpoints under `data_dir/comms/`.
     pub async fn open(data_dir: &Path, limits: JobLimits) -> anyhow::Result<Service> {
-        let store = Store::open(&data_dir.join("comms.db")).await?;
+        let db = data_dir.join("comms.db");
+        Service::open_url(&db.to_string_lossy(), data_dir, limits).await
+    }
+
+    /// A service over the store at the database URL `url` (SQLite path or `postgres://`),
+    /// checkpoints under `data_dir/comms/` (for workers: a directory every worker reaches).
+    /// The service's own runs left queued or running by a previous process are marked
+    /// `interrupted`; runs for workers are left to their leases.
+    pub async fn open_url(
+        url: &str,
+        data_dir: &Path,
+        limits: JobLimits,
+    ) -> anyhow::Result<Service> {
+        std::fs::create_dir_all(data_dir)?;
+        let store = Store::connect(url).await?;
+        store.interrupt_service_runs().await?;
         let dir = data_dir.join("comms");
         std::fs::create_dir_all(&dir)?;
         Ok(Service {
@@ -105,7 +128,21 @@ impl Service {
     }
 
     fn checkpoint_path(&self, run_id: &str) -> PathBuf {
-        self.dir.join(run_id).join("checkpoint.json")
+        checkpoint_path(&self.dir, run_id)
+    }
+
+    /// Who trains the runs this service starts.
+    fn executor(&self) -> Executor {
+        if self.limits.external_workers {
+            Executor::Workers
+        } else {
+            Executor::Service
+        }
+    }
+
+    /// The store (tests and tools read runs' leases from it).
+    pub fn store(&self) -> &Store {
+        &self.store
     }
 
     fn live_lock(&self) -> std::sync::MutexGuard<'_, HashMap<String, Live>> {
@@ -285,25 +322,28 @@ impl Service {
     }
 
     fn new_row(
+        &self,
         run_id: &str,
         sweep_id: Option<&str>,
         spec: &pb::RunSpec,
         cfg: &Config,
     ) -> Result<RunRow, Error> {
-        Ok(RunRow {
-            run_id: run_id.into(),
-            sweep_id: sweep_id.map(str::to_string),
-            spec: spec_json(spec),
-            config: serde_json::to_string(cfg).map_err(Error::internal)?,
-            state: "queued".into(),
-            steps_done: 0,
-            steps_total: cfg.steps,
-            seconds: 0.0,
-            stage: 0,
-            metrics: None,
-            result: None,
-            error: None,
-        })
+        Ok(RunRow::queued(
+            run_id,
+            sweep_id,
+            spec_json(spec),
+            serde_json::to_string(cfg).map_err(Error::internal)?,
+            cfg.steps,
+            self.executor(),
+        ))
+    }
+
+    /// Trains `row` here, unless workers train this service's runs (they claim it).
+    fn start(&self, row: RunRow, cfg: Config, resume: bool) -> Result<(), Error> {
+        if self.limits.external_workers {
+            return Ok(());
+        }
+        self.launch(row, cfg, resume)
     }
 
     /// The run as it stands: the live progress while it trains, else the stored row.
@@ -314,6 +354,54 @@ impl Service {
         }
         run_pb(&row, details)
     }
+}
+
+impl Service {
+    /// CancelRun of a run for workers: at once when nobody holds it, else the worker is
+    /// asked (it sees the flag at its next heartbeat, checkpoints and records `cancelled`);
+    /// waits for the end, or for the worker's lease to run out if it died meanwhile.
+    async fn cancel_for_workers(&self, row: &RunRow) -> Result<Response<pb::Run>, Status> {
+        use crate::store::leases::CancelOutcome;
+        let started = std::time::Instant::now();
+        let mut first = true;
+        loop {
+            match self
+                .store
+                .cancel_for_workers(&row.run_id)
+                .await
+                .map_err(status)?
+            {
+                CancelOutcome::Cancelled => break,
+                CancelOutcome::Asked => {}
+                // Ended before the call (refused), or by its worker since it was asked.
+                CancelOutcome::NotActive if first => {
+                    let now = self.row(&row.run_id).await.map_err(status)?;
+                    return Err(status(Error::FailedPrecondition(format!(
+                        "run {:?} is {}, not queued or running",
+                        row.run_id, now.state
+                    ))));
+                }
+                CancelOutcome::NotActive => break,
+            }
+            first = false;
+            if started.elapsed() > CANCEL_WAIT {
+                break;
+            }
+            tokio::time::sleep(WORKER_POLL).await;
+        }
+        let run = self.current(&row.run_id, false).await.map_err(status)?;
+        Ok(Response::new(run))
+    }
+}
+
+/// How often the service reads a worker's run from the store (WatchRun, CancelRun).
+const WORKER_POLL: std::time::Duration = std::time::Duration::from_millis(200);
+/// Longest CancelRun waits for a worker to stop a run (it returns the run as it stands).
+const CANCEL_WAIT: std::time::Duration = std::time::Duration::from_secs(60);
+
+/// Where run `run_id`'s checkpoint lives under the checkpoint directory `dir`.
+pub fn checkpoint_path(dir: &Path, run_id: &str) -> PathBuf {
+    dir.join(run_id).join("checkpoint.json")
 }
 
 type PlayStream = Pin<Box<dyn Stream<Item = Result<pb::PlayOutput, Status>> + Send>>;
@@ -344,10 +432,10 @@ impl pb::comms_trainer_server::CommsTrainer for Service {
         check_id("run_id", &r.run_id).map_err(status)?;
         let spec = r.spec.unwrap_or_default();
         let cfg = config_of("spec", &spec).map_err(status)?;
-        let row = Self::new_row(&r.run_id, None, &spec, &cfg).map_err(status)?;
+        let row = self.new_row(&r.run_id, None, &spec, &cfg).map_err(status)?;
         self.store.insert_run(&row).await.map_err(status)?;
         let run = run_pb(&row, false).map_err(status)?;
-        self.launch(row, cfg, false).map_err(status)?;
+        self.start(row, cfg, false).map_err(status)?;
         Ok(Response::new(run))
     }
 
@@ -410,7 +498,8 @@ impl pb::comms_trainer_server::CommsTrainer for Service {
                         let id = format!("{}.{}", r.sweep_id, rows.len());
                         check_id("run_id", &id).map_err(status)?;
                         rows.push(
-                            Self::new_row(&id, Some(&r.sweep_id), &spec, &cfg).map_err(status)?,
+                            self.new_row(&id, Some(&r.sweep_id), &spec, &cfg)
+                                .map_err(status)?,
                         );
                         cfgs.push(cfg);
                     }
@@ -429,7 +518,7 @@ impl pb::comms_trainer_server::CommsTrainer for Service {
         let mut runs = Vec::with_capacity(total);
         for (row, cfg) in rows.into_iter().zip(cfgs) {
             runs.push(run_pb(&row, false).map_err(status)?);
-            self.launch(row, cfg, false).map_err(status)?;
+            self.start(row, cfg, false).map_err(status)?;
         }
         Ok(Response::new(pb::Sweep {
             sweep_id: r.sweep_id,
@@ -484,6 +573,38 @@ impl pb::comms_trainer_server::CommsTrainer for Service {
         let rx = self.live_lock().get(&r.run_id).map(|l| l.progress.clone());
         let (out, stream) = tokio::sync::mpsc::channel(16);
         match rx {
+            None if row.executor == Executor::Workers.name() && !is_terminal(&row.state) => {
+                // A worker trains it: follow its row, sending each change, until it ends.
+                let store = self.store.clone();
+                tokio::spawn(async move {
+                    let mut last: Option<pb::Run> = None;
+                    loop {
+                        let run = match store.get_run(&row.run_id).await {
+                            Ok(Some(r)) => run_pb(&r, false),
+                            Ok(None) => Err(Error::not_found("run", &row.run_id)),
+                            Err(e) => Err(e),
+                        };
+                        let run = match run {
+                            Ok(run) => run,
+                            Err(e) => {
+                                let _ = out.send(Err(status(e))).await;
+                                return;
+                            }
+                        };
+                        let end = is_terminal(&run.state);
+                        if last.as_ref() != Some(&run) {
+                            last = Some(run.clone());
+                            if out.send(Ok(run)).await.is_err() {
+                                return;
+                            }
+                        }
+                        if end {
+                            return;
+                        }
+                        tokio::time::sleep(WORKER_POLL).await;
+                    }
+                });
+            }
             None => {
                 let run = run_pb(&row, false).map_err(status)?;
                 let _ = out.send(Ok(run)).await;
@@ -524,6 +645,9 @@ impl pb::comms_trainer_server::CommsTrainer for Service {
             .live_lock()
             .get(&r.run_id)
             .map(|l| (l.cancel.clone(), l.progress.clone()));
+        if live.is_none() && row.executor == Executor::Workers.name() {
+            return self.cancel_for_workers(&row).await;
+        }
         let Some((cancel, mut rx)) = live else {
             return Err(status(Error::FailedPrecondition(format!(
                 "run {:?} is {}, not queued or running",
@@ -558,13 +682,21 @@ impl pb::comms_trainer_server::CommsTrainer for Service {
         }
         let cfg: Config =
             serde_json::from_str(&row.config).map_err(|e| status(Error::internal(e)))?;
-        self.store
-            .set_state(&r.run_id, "queued")
+        if !self
+            .store
+            .requeue(&r.run_id, self.executor())
             .await
-            .map_err(status)?;
+            .map_err(status)?
+        {
+            return Err(status(Error::FailedPrecondition(format!(
+                "run {:?} is no longer stopped",
+                r.run_id
+            ))));
+        }
         row.state = "queued".into();
+        row.executor = self.executor().name().into();
         let run = run_pb(&row, false).map_err(status)?;
-        self.launch(row, cfg, true).map_err(status)?;
+        self.start(row, cfg, true).map_err(status)?;
         Ok(Response::new(run))
     }
 

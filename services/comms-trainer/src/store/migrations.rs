@@ -3,11 +3,18 @@
 
 /// The migrations of `migrations/comms-trainer/`, in version order. The test below keeps
 /// this list in step with the files.
-pub(super) const MIGRATIONS: dyad_kit::sqlite::Migrations = &[(
-    1,
-    "init",
-    include_str!("../../../../migrations/comms-trainer/0001_init.sql"),
-)];
+pub(super) const MIGRATIONS: dyad_kit::sqlite::Migrations = &[
+    (
+        1,
+        "init",
+        include_str!("../../../../migrations/comms-trainer/0001_init.sql"),
+    ),
+    (
+        2,
+        "workers",
+        include_str!("../../../../migrations/comms-trainer/0002_workers.sql"),
+    ),
+];
 
 #[cfg(test)]
 mod tests {

@@ -1,15 +1,60 @@
-//! Training jobs in SQLite (`data_dir/comms.db`): one row per run (settings, state, progress,
-//! result), sweeps as named groups of runs. Checkpoints are files beside the database. WAL
-//! with `synchronous=FULL` through [`dyad_kit::sqlite::open`]; writes are single statements
-//! or `BEGIN IMMEDIATE` transactions.
+//! Training jobs in SQLite (`data_dir/comms.db`, the default) or PostgreSQL, chosen by the
+//! database URL: one row per run (settings, state, progress, lease, result), sweeps as named
+//! groups of runs. Checkpoints are files under the data directory (a path every worker
+//! reaches). The same queries run on both engines through sqlx's `Any` driver (`$1, $2, ...`
+//! placeholders, the same tables and columns in `migrations/comms-trainer/` and
+//! `migrations/comms-trainer-postgres/`). SQLite: WAL with `synchronous=FULL` and the busy
+//! timeout of [`dyad_kit::sqlite`]; writes are single statements or `BEGIN IMMEDIATE`
+//! transactions.
+//!
+//! Runs for workers ([`leases`]): a worker claims a run with a lease, renews it by heartbeat
+//! and records the end with an update conditional on still owning it.
 
+pub mod leases;
 mod migrations;
+pub mod postgres;
 
 use std::path::Path;
 
+use anyhow::Context as _;
 use dyad_kit::Error;
-use sqlx::Row;
-use sqlx::sqlite::{SqlitePool, SqliteRow};
+use sqlx::any::{AnyPoolOptions, AnyRow};
+use sqlx::{Any, AnyPool, Executor as _, Row, Transaction};
+
+pub use leases::{CancelOutcome, Lease};
+
+/// Connections in the pool (WAL lets readers run beside the one writer).
+const MAX_CONNECTIONS: u32 = 4;
+
+/// The environment variable holding the trainer's database URL.
+pub const URL_VAR: &str = "DYAD_COMMS_DATABASE_URL";
+
+/// The database engine a store runs on, chosen by its URL.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Backend {
+    /// One file on this machine (`sqlite://PATH`, or a plain path): workers on this machine.
+    Sqlite,
+    /// A shared server (`postgres://...`): workers on several machines.
+    Postgres,
+}
+
+/// Who trains a run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Executor {
+    /// The jobs service, in its own process.
+    Service,
+    /// `dyad comms worker` processes, which claim it from the store.
+    Workers,
+}
+
+impl Executor {
+    pub fn name(self) -> &'static str {
+        match self {
+            Executor::Service => "service",
+            Executor::Workers => "workers",
+        }
+    }
+}
 
 /// A run's row.
 #[derive(Debug, Clone, PartialEq)]
@@ -28,6 +73,45 @@ pub struct RunRow {
     pub metrics: Option<String>,
     pub result: Option<String>,
     pub error: Option<String>,
+    /// `service` or `workers` ([`Executor`]).
+    pub executor: String,
+    /// The worker holding the run's lease, if any.
+    pub owner: Option<String>,
+    /// How many times a worker claimed the run.
+    pub attempts: u64,
+    /// Whether CancelRun asked the run's worker to stop.
+    pub cancel: bool,
+}
+
+impl RunRow {
+    /// A queued run, not started, for `executor`.
+    pub fn queued(
+        run_id: &str,
+        sweep_id: Option<&str>,
+        spec: String,
+        config: String,
+        steps_total: u64,
+        executor: Executor,
+    ) -> RunRow {
+        RunRow {
+            run_id: run_id.into(),
+            sweep_id: sweep_id.map(str::to_string),
+            spec,
+            config,
+            state: "queued".into(),
+            steps_done: 0,
+            steps_total,
+            seconds: 0.0,
+            stage: 0,
+            metrics: None,
+            result: None,
+            error: None,
+            executor: executor.name().into(),
+            owner: None,
+            attempts: 0,
+            cancel: false,
+        }
+    }
 }
 
 /// Progress of a run as the worker reports it.
@@ -42,10 +126,11 @@ pub struct Progress<'a> {
     pub error: Option<String>,
 }
 
-/// The job store.
+/// The job store. Cheap to clone; clones share the pool.
 #[derive(Debug, Clone)]
 pub struct Store {
-    pool: SqlitePool,
+    pool: AnyPool,
+    backend: Backend,
 }
 
 fn db(e: sqlx::Error) -> Error {
@@ -56,12 +141,17 @@ fn now() -> String {
     dyad_kit::time::now_rfc3339()
 }
 
-fn row(r: &SqliteRow) -> Result<RunRow, Error> {
+fn to_i64(v: u64) -> Result<i64, Error> {
+    i64::try_from(v).map_err(Error::internal)
+}
+
+fn row(r: &AnyRow) -> Result<RunRow, Error> {
     let get_u64 = |name: &str| -> Result<u64, Error> {
         let v: i64 = r.try_get(name).map_err(db)?;
         u64::try_from(v).map_err(Error::internal)
     };
     let stage: i64 = r.try_get("stage").map_err(db)?;
+    let cancel: i64 = r.try_get("cancel").map_err(db)?;
     Ok(RunRow {
         run_id: r.try_get("run_id").map_err(db)?,
         sweep_id: r.try_get("sweep_id").map_err(db)?,
@@ -75,23 +165,165 @@ fn row(r: &SqliteRow) -> Result<RunRow, Error> {
         metrics: r.try_get("metrics").map_err(db)?,
         result: r.try_get("result").map_err(db)?,
         error: r.try_get("error").map_err(db)?,
+        executor: r.try_get("executor").map_err(db)?,
+        owner: r.try_get("owner").map_err(db)?,
+        attempts: get_u64("attempts")?,
+        cancel: cancel != 0,
     })
 }
 
-const COLUMNS: &str = "run_id, sweep_id, spec, config, state, steps_done, steps_total, seconds, stage, metrics, result, error";
+const COLUMNS: &str = "run_id, sweep_id, spec, config, state, steps_done, steps_total, seconds, \
+                       stage, metrics, result, error, executor, owner, attempts, cancel";
+
+/// Where a database URL points.
+#[derive(Debug, Clone, PartialEq, Eq)]
+enum Target {
+    Sqlite(std::path::PathBuf),
+    Postgres(String),
+}
+
+fn parse_url(url: &str) -> anyhow::Result<Target> {
+    if let Some(rest) = url
+        .strip_prefix("sqlite://")
+        .or_else(|| url.strip_prefix("sqlite:"))
+    {
+        anyhow::ensure!(!rest.is_empty(), "database URL {url:?} names no file");
+        anyhow::ensure!(
+            !rest.contains('?'),
+            "database URL {url:?}: SQLite options are set by the store, not the URL"
+        );
+        Ok(Target::Sqlite(rest.into()))
+    } else if url.starts_with("postgres://") || url.starts_with("postgresql://") {
+        Ok(Target::Postgres(url.to_string()))
+    } else if url.contains("://") {
+        anyhow::bail!(
+            "database URL {:?}: the comms store runs on sqlite:// or postgres://",
+            url.split("://").next().unwrap_or_default()
+        )
+    } else {
+        Ok(Target::Sqlite(url.into()))
+    }
+}
+
+/// The `Any` driver's URL of a SQLite file (the path percent-encoded except for the
+/// characters a path needs).
+fn sqlite_url(path: &Path) -> String {
+    let mut url = String::from("sqlite://");
+    for b in path.to_string_lossy().bytes() {
+        if b.is_ascii_alphanumeric() || b"/._-~".contains(&b) {
+            url.push(char::from(b));
+        } else {
+            url.push_str(&format!("%{b:02X}"));
+        }
+    }
+    url
+}
+
+/// The database URL the trainer uses: the first line of `file` when given, else
+/// `DYAD_COMMS_DATABASE_URL`, else the SQLite file `default` (the URL is never a flag: it
+/// can hold a password).
+pub fn database_url(file: Option<&Path>, default: &Path) -> anyhow::Result<String> {
+    if let Some(f) = file {
+        let text = std::fs::read_to_string(f)
+            .with_context(|| format!("cannot read the database URL file {}", f.display()))?;
+        let line = text.lines().next().unwrap_or_default().trim();
+        anyhow::ensure!(
+            !line.is_empty(),
+            "the database URL file {} is empty",
+            f.display()
+        );
+        return Ok(line.to_string());
+    }
+    match std::env::var(URL_VAR) {
+        Ok(u) if !u.trim().is_empty() => Ok(u.trim().to_string()),
+        _ => Ok(default.to_string_lossy().into_owned()),
+    }
+}
 
 impl Store {
-    /// Opens (creating) the database at `path`, runs the migrations, and marks runs that
-    /// were queued or running when the last process stopped as `interrupted`.
+    /// Opens (creating) the SQLite database at `path`, runs the migrations, and marks the
+    /// service's runs that were queued or running when the last process stopped as
+    /// `interrupted` ([`Store::interrupt_service_runs`]).
     pub async fn open(path: &Path) -> anyhow::Result<Store> {
-        let pool = dyad_kit::sqlite::open(path, "comms", migrations::MIGRATIONS, 4).await?;
-        sqlx::query(
-            "UPDATE runs SET state = 'interrupted', updated_at = ? WHERE state IN ('queued', 'running')",
+        let s = Store::open_sqlite(path).await?;
+        s.interrupt_service_runs().await?;
+        Ok(s)
+    }
+
+    async fn open_sqlite(path: &Path) -> anyhow::Result<Store> {
+        dyad_kit::sqlite::open(path, "comms", migrations::MIGRATIONS, 1)
+            .await?
+            .close()
+            .await;
+        sqlx::any::install_default_drivers();
+        let pool = AnyPoolOptions::new()
+            .max_connections(MAX_CONNECTIONS)
+            .after_connect(|conn, _meta| {
+                Box::pin(async move {
+                    conn.execute(
+                        format!(
+                            "PRAGMA foreign_keys = ON; PRAGMA synchronous = FULL; \
+                             PRAGMA busy_timeout = {};",
+                            dyad_kit::sqlite::BUSY_TIMEOUT.as_millis()
+                        )
+                        .as_str(),
+                    )
+                    .await
+                    .map(drop)
+                })
+            })
+            .connect(&sqlite_url(&std::fs::canonicalize(path).with_context(
+                || format!("cannot resolve comms database {}", path.display()),
+            )?))
+            .await
+            .with_context(|| format!("cannot open comms database {}", path.display()))?;
+        Ok(Store {
+            pool,
+            backend: Backend::Sqlite,
+        })
+    }
+
+    /// Opens the database a URL names (`sqlite://PATH` or a plain path, or
+    /// `postgres://USER@HOST/DB`) and brings its schema up to date; marks nothing.
+    pub async fn connect(url: &str) -> anyhow::Result<Store> {
+        match parse_url(url)? {
+            Target::Sqlite(path) => Store::open_sqlite(&path).await,
+            Target::Postgres(url) => {
+                let pool = postgres::open(&url, MAX_CONNECTIONS).await?;
+                tracing::info!(url = %postgres::redacted(&url), "comms database open (PostgreSQL)");
+                Ok(Store {
+                    pool,
+                    backend: Backend::Postgres,
+                })
+            }
+        }
+    }
+
+    /// The engine this store runs on.
+    pub fn backend(&self) -> Backend {
+        self.backend
+    }
+
+    /// Marks the runs the jobs service trains itself that were queued or running as
+    /// `interrupted` (the process that trained them has gone; ResumeRun continues them).
+    /// Runs for workers are left alone: their leases say whether their worker lives.
+    pub async fn interrupt_service_runs(&self) -> Result<u64, Error> {
+        let r = sqlx::query(
+            "UPDATE runs SET state = 'interrupted', updated_at = $1 \
+             WHERE executor = 'service' AND state IN ('queued', 'running')",
         )
         .bind(now())
-        .execute(&pool)
-        .await?;
-        Ok(Store { pool })
+        .execute(&self.pool)
+        .await
+        .map_err(db)?;
+        Ok(r.rows_affected())
+    }
+
+    async fn begin(&self) -> Result<Transaction<'static, Any>, Error> {
+        match self.backend {
+            Backend::Sqlite => self.pool.begin_with("BEGIN IMMEDIATE").await.map_err(db),
+            Backend::Postgres => self.pool.begin().await.map_err(db),
+        }
     }
 
     /// Adds a sweep and its runs in one transaction; refuses an id already taken.
@@ -101,25 +333,22 @@ impl Store {
         spec: &str,
         runs: &[RunRow],
     ) -> Result<(), Error> {
-        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await.map_err(db)?;
-        let taken: Option<String> =
-            sqlx::query_scalar("SELECT sweep_id FROM sweeps WHERE sweep_id = ?")
-                .bind(sweep_id)
-                .fetch_optional(&mut *tx)
-                .await
-                .map_err(db)?;
-        if taken.is_some() {
+        let mut tx = self.begin().await?;
+        let added = sqlx::query(
+            "INSERT INTO sweeps (sweep_id, created_at, spec) VALUES ($1, $2, $3) \
+             ON CONFLICT (sweep_id) DO NOTHING",
+        )
+        .bind(sweep_id)
+        .bind(now())
+        .bind(spec)
+        .execute(&mut *tx)
+        .await
+        .map_err(db)?;
+        if added.rows_affected() == 0 {
             return Err(Error::AlreadyExists(format!(
                 "sweep {sweep_id:?} already exists"
             )));
         }
-        sqlx::query("INSERT INTO sweeps (sweep_id, created_at, spec) VALUES (?, ?, ?)")
-            .bind(sweep_id)
-            .bind(now())
-            .bind(spec)
-            .execute(&mut *tx)
-            .await
-            .map_err(db)?;
         for r in runs {
             insert_run_in(&mut tx, r).await?;
         }
@@ -128,13 +357,13 @@ impl Store {
 
     /// Adds a run; refuses an id already taken.
     pub async fn insert_run(&self, r: &RunRow) -> Result<(), Error> {
-        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await.map_err(db)?;
+        let mut tx = self.begin().await?;
         insert_run_in(&mut tx, r).await?;
         tx.commit().await.map_err(db)
     }
 
     pub async fn get_run(&self, run_id: &str) -> Result<Option<RunRow>, Error> {
-        let r = sqlx::query(&format!("SELECT {COLUMNS} FROM runs WHERE run_id = ?"))
+        let r = sqlx::query(&format!("SELECT {COLUMNS} FROM runs WHERE run_id = $1"))
             .bind(run_id)
             .fetch_optional(&self.pool)
             .await
@@ -142,12 +371,12 @@ impl Store {
         r.as_ref().map(row).transpose()
     }
 
-    /// Runs newest first (all, or one sweep's in their order).
+    /// Runs newest first (all), or one sweep's in their order.
     pub async fn list_runs(&self, sweep_id: Option<&str>) -> Result<Vec<RunRow>, Error> {
         let rows = match sweep_id {
             Some(s) => {
                 sqlx::query(&format!(
-                    "SELECT {COLUMNS} FROM runs WHERE sweep_id = ? ORDER BY created_at, run_id"
+                    "SELECT {COLUMNS} FROM runs WHERE sweep_id = $1 ORDER BY created_at, run_id"
                 ))
                 .bind(s)
                 .fetch_all(&self.pool)
@@ -168,17 +397,17 @@ impl Store {
     /// Writes a run's state and progress (and, when given, its result and error).
     pub async fn update(&self, run_id: &str, p: &Progress<'_>) -> Result<(), Error> {
         sqlx::query(
-            "UPDATE runs SET state = ?, steps_done = ?, seconds = ?, stage = ?, \
-             metrics = COALESCE(?, metrics), result = COALESCE(?, result), error = ?, updated_at = ? \
-             WHERE run_id = ?",
+            "UPDATE runs SET state = $1, steps_done = $2, seconds = $3, stage = $4, \
+             metrics = COALESCE($5, metrics), result = COALESCE($6, result), error = $7, \
+             updated_at = $8 WHERE run_id = $9",
         )
         .bind(p.state)
-        .bind(i64::try_from(p.steps_done).map_err(Error::internal)?)
+        .bind(to_i64(p.steps_done)?)
         .bind(p.seconds)
         .bind(i64::from(p.stage))
-        .bind(&p.metrics)
-        .bind(&p.result)
-        .bind(&p.error)
+        .bind(p.metrics.clone())
+        .bind(p.result.clone())
+        .bind(p.error.clone())
         .bind(now())
         .bind(run_id)
         .execute(&self.pool)
@@ -189,7 +418,7 @@ impl Store {
 
     /// Sets only the state.
     pub async fn set_state(&self, run_id: &str, state: &str) -> Result<(), Error> {
-        sqlx::query("UPDATE runs SET state = ?, updated_at = ? WHERE run_id = ?")
+        sqlx::query("UPDATE runs SET state = $1, updated_at = $2 WHERE run_id = $3")
             .bind(state)
             .bind(now())
             .bind(run_id)
@@ -198,131 +427,41 @@ impl Store {
             .map_err(db)?;
         Ok(())
     }
+
+    /// Closes the pool.
+    pub async fn close(&self) {
+        self.pool.close().await;
+    }
 }
 
-async fn insert_run_in(
-    tx: &mut sqlx::Transaction<'_, sqlx::Sqlite>,
-    r: &RunRow,
-) -> Result<(), Error> {
-    let taken: Option<String> = sqlx::query_scalar("SELECT run_id FROM runs WHERE run_id = ?")
-        .bind(&r.run_id)
-        .fetch_optional(&mut **tx)
-        .await
-        .map_err(db)?;
-    if taken.is_some() {
-        return Err(Error::AlreadyExists(format!(
-            "run {:?} already exists",
-            r.run_id
-        )));
-    }
+async fn insert_run_in(tx: &mut Transaction<'static, Any>, r: &RunRow) -> Result<(), Error> {
     let t = now();
-    sqlx::query(
-        "INSERT INTO runs (run_id, sweep_id, created_at, updated_at, spec, config, state, steps_done, steps_total, seconds, stage) \
-         VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, 0, 0)",
+    let added = sqlx::query(
+        "INSERT INTO runs (run_id, sweep_id, created_at, updated_at, spec, config, state, \
+         steps_done, steps_total, seconds, stage, executor) \
+         VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, 0, 0, $10) ON CONFLICT (run_id) DO NOTHING",
     )
     .bind(&r.run_id)
-    .bind(&r.sweep_id)
+    .bind(r.sweep_id.clone())
     .bind(&t)
     .bind(&t)
     .bind(&r.spec)
     .bind(&r.config)
     .bind(&r.state)
-    .bind(i64::try_from(r.steps_done).map_err(Error::internal)?)
-    .bind(i64::try_from(r.steps_total).map_err(Error::internal)?)
+    .bind(to_i64(r.steps_done)?)
+    .bind(to_i64(r.steps_total)?)
+    .bind(&r.executor)
     .execute(&mut **tx)
     .await
     .map_err(db)?;
+    if added.rows_affected() == 0 {
+        return Err(Error::AlreadyExists(format!(
+            "run {:?} already exists",
+            r.run_id
+        )));
+    }
     Ok(())
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn run(id: &str, sweep: Option<&str>) -> RunRow {
-        RunRow {
-            run_id: id.into(),
-            sweep_id: sweep.map(str::to_string),
-            spec: "{}".into(),
-            config: "{}".into(),
-            state: "queued".into(),
-            steps_done: 0,
-            steps_total: 100,
-            seconds: 0.0,
-            stage: 0,
-            metrics: None,
-            result: None,
-            error: None,
-        }
-    }
-
-    #[tokio::test]
-    async fn runs_and_sweeps_round_trip_and_interrupted_runs_are_marked() {
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("comms.db");
-        let s = Store::open(&path).await.unwrap();
-        s.insert_run(&run("a", None)).await.unwrap();
-        let e = s.insert_run(&run("a", None)).await.unwrap_err();
-        assert_eq!(e.code(), tonic::Code::AlreadyExists);
-        s.insert_sweep(
-            "sw",
-            "{}",
-            &[run("sw.0", Some("sw")), run("sw.1", Some("sw"))],
-        )
-        .await
-        .unwrap();
-        // A sweep whose run ids collide is refused whole.
-        let e = s
-            .insert_sweep(
-                "sw2",
-                "{}",
-                &[run("sw2.0", Some("sw2")), run("a", Some("sw2"))],
-            )
-            .await
-            .unwrap_err();
-        assert_eq!(e.code(), tonic::Code::AlreadyExists);
-        assert!(s.get_run("sw2.0").await.unwrap().is_none());
-        let ids: Vec<String> = s
-            .list_runs(Some("sw"))
-            .await
-            .unwrap()
-            .into_iter()
-            .map(|r| r.run_id)
-            .collect();
-        assert_eq!(ids, ["sw.0", "sw.1"]);
-        assert_eq!(s.list_runs(None).await.unwrap().len(), 3);
-        s.update(
-            "sw.0",
-            &Progress {
-                state: "running",
-                steps_done: 40,
-                seconds: 1.5,
-                stage: 2,
-                metrics: Some("{\"m\":1}".into()),
-                result: None,
-                error: None,
-            },
-        )
-        .await
-        .unwrap();
-        s.set_state("a", "completed").await.unwrap();
-        drop(s);
-        // Reopened: the running and queued runs of the dead process are interrupted.
-        let s = Store::open(&path).await.unwrap();
-        let r = s.get_run("sw.0").await.unwrap().unwrap();
-        assert_eq!(
-            (
-                r.state.as_str(),
-                r.steps_done,
-                r.stage,
-                r.metrics.as_deref()
-            ),
-            ("interrupted", 40, 2, Some("{\"m\":1}"))
-        );
-        assert_eq!(
-            s.get_run("sw.1").await.unwrap().unwrap().state,
-            "interrupted"
-        );
-        assert_eq!(s.get_run("a").await.unwrap().unwrap().state, "completed");
-    }
-}
+pub(crate) mod tests;
