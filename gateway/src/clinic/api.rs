@@ -24,31 +24,13 @@ impl Clinic {
         deadline: Option<Instant>,
         participant_id: &str,
     ) -> Result<(Who, Side), Error> {
-        let p = self
+        let (p, latest) = self
             .records
-            .get_participant(
-                caller,
-                deadline,
-                rpb::GetParticipantRequest {
-                    participant_id: participant_id.into(),
-                },
-            )
+            .participant_today(caller, deadline, participant_id)
             .await?;
-        let assessments = self
-            .records
-            .list_assessments(
-                caller,
-                deadline,
-                rpb::ListAssessmentsRequest {
-                    participant_id: participant_id.into(),
-                },
-            )
-            .await?
-            .assessments;
         let group = Group::try_from(p.group).unwrap_or(Group::Unspecified);
-        // The latest assessment describes the participant today; able-bodied default to the
-        // maximum.
-        let ue_fma = assessments.last().map_or(MAX_UE_FMA, |a| a.ue_fma_total);
+        // Able-bodied participants, never assessed, default to the maximum.
+        let ue_fma = latest.map_or(MAX_UE_FMA, |a| a.ue_fma_total);
         let affected = Side::try_from(p.affected_side).unwrap_or(Side::Unspecified);
         Ok((Who { group, ue_fma }, affected))
     }

@@ -22,15 +22,12 @@ use super::model::{self, METHOD, Report, ReportInput, Scope, SessionInput, Trial
 use super::spectrum::Spectrum;
 
 type AssessmentClient = apb::assessment_client::AssessmentClient<Channel>;
-type RecordsClient = rpb::records_client::RecordsClient<Channel>;
 
 /// Where reports come from: records (trials and scores) and assessment (the spectra of
 /// included trials, recomputed from the stored samples: records keeps metrics, not spectra).
 #[derive(Clone)]
 pub struct Sources {
     records: Records,
-    // Listing a participant's sessions: the kit's typed records client has no list_sessions.
-    records_raw: RecordsClient,
     assessment: AssessmentClient,
 }
 
@@ -41,44 +38,10 @@ impl Sources {
         let timeout = Duration::from_secs(300);
         Sources {
             records: Records::connect(records),
-            records_raw: dyad_kit::with_message_limits!(RecordsClient::new(
-                dyad_kit::client::lazy_channel(records, dyad_kit::records::REQUEST_TIMEOUT)
-            )),
             assessment: dyad_kit::with_message_limits!(AssessmentClient::new(
                 dyad_kit::client::lazy_channel(assessment, timeout)
             )),
         }
-    }
-
-    async fn participant(
-        &self,
-        caller: &Caller,
-        deadline: Option<Instant>,
-        participant_id: &str,
-    ) -> Result<(rpb::Participant, Option<rpb::ClinicalAssessment>), Error> {
-        let p = self
-            .records
-            .get_participant(
-                caller,
-                deadline,
-                rpb::GetParticipantRequest {
-                    participant_id: participant_id.into(),
-                },
-            )
-            .await?;
-        let a = self
-            .records
-            .list_assessments(
-                caller,
-                deadline,
-                rpb::ListAssessmentsRequest {
-                    participant_id: participant_id.into(),
-                },
-            )
-            .await?
-            .assessments
-            .pop();
-        Ok((p, a))
     }
 
     async fn session(
@@ -222,13 +185,31 @@ impl Sources {
         session: rpb::Session,
     ) -> Result<ReportInput, Error> {
         let (participant, assessment) = self
-            .participant(caller, deadline, &session.participant_id)
+            .records
+            .participant_today(caller, deadline, &session.participant_id)
             .await?;
         Ok(ReportInput {
             participant,
             assessment,
             sessions: vec![self.session(caller, deadline, session).await?],
         })
+    }
+
+    /// A participant's sessions as records lists them (every session for an empty id).
+    async fn sessions_of(
+        &self,
+        caller: &Caller,
+        deadline: Option<Instant>,
+        participant_id: &str,
+    ) -> Result<Vec<rpb::Session>, Error> {
+        let r = rpb::ListSessionsRequest {
+            participant_id: participant_id.into(),
+        };
+        Ok(self
+            .records
+            .list_sessions(caller, deadline, r)
+            .await?
+            .sessions)
     }
 
     /// The input of a participant's report: every stored session, oldest first.
@@ -238,21 +219,11 @@ impl Sources {
         deadline: Option<Instant>,
         participant_id: &str,
     ) -> Result<ReportInput, Error> {
-        let (participant, assessment) = self.participant(caller, deadline, participant_id).await?;
-        let mut sessions = self
-            .records_raw
-            .clone()
-            .list_sessions(down(
-                caller,
-                deadline,
-                rpb::ListSessionsRequest {
-                    participant_id: participant_id.into(),
-                },
-            ))
-            .await
-            .map_err(|s| Error::from_status("records", &s))?
-            .into_inner()
-            .sessions;
+        let (participant, assessment) = self
+            .records
+            .participant_today(caller, deadline, participant_id)
+            .await?;
+        let mut sessions = self.sessions_of(caller, deadline, participant_id).await?;
         sessions
             .sort_by(|a, b| (&a.created_at, &a.session_id).cmp(&(&b.created_at, &b.session_id)));
         let mut inputs = Vec::with_capacity(sessions.len());
@@ -276,20 +247,7 @@ impl Sources {
         deadline: Option<Instant>,
         participant_id: &str,
     ) -> Result<Vec<pb::ReportEntry>, Error> {
-        let mut sessions = self
-            .records_raw
-            .clone()
-            .list_sessions(down(
-                caller,
-                deadline,
-                rpb::ListSessionsRequest {
-                    participant_id: participant_id.into(),
-                },
-            ))
-            .await
-            .map_err(|s| Error::from_status("records", &s))?
-            .into_inner()
-            .sessions;
+        let mut sessions = self.sessions_of(caller, deadline, participant_id).await?;
         sessions
             .sort_by(|a, b| (&b.created_at, &b.session_id).cmp(&(&a.created_at, &a.session_id)));
         let mut people: std::collections::HashMap<String, rpb::Participant> =

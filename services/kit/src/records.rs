@@ -108,6 +108,10 @@ impl Records {
         list_calibrations(rpb::ListCalibrationsRequest) -> rpb::ListCalibrationsResponse
     );
     unary!(
+        /// A participant's sessions (every session when the id is empty).
+        list_sessions(rpb::ListSessionsRequest) -> rpb::ListSessionsResponse
+    );
+    unary!(
         /// Erases every record of one participant (admin only); the rows removed per table.
         erase_participant(rpb::EraseParticipantRequest) -> rpb::ErasureReport
     );
@@ -137,6 +141,37 @@ impl Records {
             csv.extend_from_slice(&chunk.data);
         }
         Ok(csv)
+    }
+
+    /// A participant with their latest clinical assessment (the one that describes them
+    /// today), if any was recorded.
+    pub async fn participant_today(
+        &self,
+        caller: &Caller,
+        deadline: Option<Instant>,
+        participant_id: &str,
+    ) -> Result<(rpb::Participant, Option<rpb::ClinicalAssessment>), Error> {
+        let p = self
+            .get_participant(
+                caller,
+                deadline,
+                rpb::GetParticipantRequest {
+                    participant_id: participant_id.into(),
+                },
+            )
+            .await?;
+        let latest = self
+            .list_assessments(
+                caller,
+                deadline,
+                rpb::ListAssessmentsRequest {
+                    participant_id: participant_id.into(),
+                },
+            )
+            .await?
+            .assessments
+            .pop();
+        Ok((p, latest))
     }
 
     /// A session's trials (without samples), in ordinal order, each with its stored scores.
