@@ -63,9 +63,16 @@ pub enum Command {
         /// Gateway and assessment: the records service's address.
         #[arg(long, env = "DYAD_RECORDS_ADDR", default_value = "127.0.0.1:50053")]
         records_addr: String,
-        /// Gateway only: the assessment service's address.
-        #[arg(long, env = "DYAD_ASSESSMENT_ADDR", default_value = "127.0.0.1:50054")]
-        assessment_addr: String,
+        /// Gateway only: the assessment service's address; several replicas as the flag
+        /// repeated or a comma-separated list (scoring is balanced over those that pass
+        /// their health check, and a score that failed with UNAVAILABLE moves to another).
+        #[arg(
+            long,
+            env = "DYAD_ASSESSMENT_ADDR",
+            default_value = "127.0.0.1:50054",
+            value_delimiter = ','
+        )]
+        assessment_addr: Vec<String>,
         /// Records only: a file whose first line is the database URL (`postgres://...` or a
         /// SQLite path). Without it, DYAD_RECORDS_DATABASE_URL; without that, DIR/records.db.
         /// The URL is never a flag: it can hold a password.
@@ -92,6 +99,15 @@ pub enum Command {
         /// Also write the addresses as JSON to this file (for scripts and tests).
         #[arg(long)]
         addr_file: Option<PathBuf>,
+        /// Assessment replicas to run (1 to 16); the gateway balances scoring over them.
+        #[arg(long, env = "DYAD_ASSESSMENT_REPLICAS", default_value_t = 1,
+            value_parser = clap::value_parser!(u16).range(1..=16))]
+        assessment_replicas: u16,
+        /// Records' database: a file whose first line is the URL (`postgres://...` or a
+        /// SQLite path). Without it, DYAD_RECORDS_DATABASE_URL; without that,
+        /// DIR/records.db.
+        #[arg(long, value_name = "FILE")]
+        database_url_file: Option<PathBuf>,
         #[command(flatten)]
         limits: Limits,
     },
@@ -238,12 +254,19 @@ async fn run(cmd: Command) -> anyhow::Result<()> {
             };
             let ctx = platform::Context {
                 data_dir,
-                down: clinic::Downstream {
-                    device: resolve("--device-addr", &device_addr)?,
-                    records: resolve("--records-addr", &records_addr)?,
-                    assessment: resolve("--assessment-addr", &assessment_addr)?,
-                },
+                down: clinic::Downstream::new(
+                    resolve("--device-addr", &device_addr)?,
+                    resolve("--records-addr", &records_addr)?,
+                    dyad_kit::client::Replicas::new(
+                        &assessment_addr
+                            .iter()
+                            .map(|a| resolve("--assessment-addr", a.trim()))
+                            .collect::<anyhow::Result<Vec<_>>>()?,
+                    )
+                    .map_err(|e| anyhow::anyhow!("--assessment-addr: {e}"))?,
+                ),
                 records_database_url_file: database_url_file,
+                records_database_url: None,
             };
             service
                 .serve_with_http(
@@ -261,9 +284,15 @@ async fn run(cmd: Command) -> anyhow::Result<()> {
             base_port,
             http_addr,
             addr_file,
+            assessment_replicas,
+            database_url_file,
             limits,
         } => {
             let (token_file, _) = platform::local_token(&data_dir)?;
+            let records_database_url = dyad_records::database_url(
+                database_url_file.as_deref(),
+                &data_dir.join(platform::RECORDS_DB),
+            )?;
             let mut p = platform::start(
                 platform::Config {
                     data_dir,
@@ -271,6 +300,8 @@ async fn run(cmd: Command) -> anyhow::Result<()> {
                     base_port,
                     http_addr,
                     limits,
+                    records_database_url: Some(records_database_url),
+                    assessment_replicas: usize::from(assessment_replicas),
                 }
                 .with_tokens()?,
             )
@@ -278,7 +309,14 @@ async fn run(cmd: Command) -> anyhow::Result<()> {
             for (name, addr) in &p.addrs {
                 println!("{name:<14} {addr}");
             }
-            println!("records db     {}", p.records_db.display());
+            if p.records_url.starts_with("postgres") {
+                println!("records db     PostgreSQL (the URL is not printed)");
+            } else {
+                println!("records db     {}", p.records_url);
+            }
+            for (i, a) in p.assessment_replicas.iter().enumerate().skip(1) {
+                println!("{:<14} {a}", format!("assessment-{}", i + 1));
+            }
             eprintln!("clinic page    {} (use a token)", p.page_url());
             println!(
                 "admin token    {} (send `authorization: Bearer <token>`; more with `dyad token create`)",

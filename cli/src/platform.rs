@@ -102,10 +102,13 @@ impl Service {
             Service::Records => {
                 // SQLite in the data dir unless a URL file or DYAD_RECORDS_DATABASE_URL names
                 // another database (PostgreSQL, issue 14).
-                let url = dyad_records::database_url(
-                    ctx.records_database_url_file.as_deref(),
-                    &dir.join(RECORDS_DB),
-                )?;
+                let url = match &ctx.records_database_url {
+                    Some(url) => url.clone(),
+                    None => dyad_records::database_url(
+                        ctx.records_database_url_file.as_deref(),
+                        &dir.join(RECORDS_DB),
+                    )?,
+                };
                 dyad_records::serve_url(listener, &url, limits, shutdown).await
             }
             Service::Assessment => {
@@ -173,6 +176,9 @@ pub struct Context {
     /// Records only: a file holding the database URL (`dyad serve records
     /// --database-url-file`).
     pub records_database_url_file: Option<PathBuf>,
+    /// Records only: the database URL itself (the in-process platform's
+    /// [`Config::records_database_url`]); wins over the file.
+    pub records_database_url: Option<String>,
 }
 
 /// How to start the platform.
@@ -188,6 +194,13 @@ pub struct Config {
     /// gRPC services) when `base_port` is set, else on a port the OS picks.
     pub http_addr: Option<SocketAddr>,
     pub limits: Limits,
+    /// The records database: `postgres://...` or a SQLite path; `None` (the default) is
+    /// SQLite at `data_dir/records.db`.
+    pub records_database_url: Option<String>,
+    /// How many assessment replicas to run (default 1, at most
+    /// [`dyad_kit::client::MAX_REPLICAS`]); the gateway balances its scoring over them. With
+    /// `base_port` set, replicas after the first take ports after the gateway's HTTP port.
+    pub assessment_replicas: usize,
 }
 
 impl Config {
@@ -200,6 +213,8 @@ impl Config {
             base_port: 0,
             http_addr: None,
             limits: Limits::default(),
+            records_database_url: None,
+            assessment_replicas: 1,
         }
     }
 
@@ -242,8 +257,12 @@ pub struct Platform {
     /// Address of each service, keyed by its [`SERVICES`] name, and the gateway's HTTP
     /// address (the clinic page) as [`GATEWAY_HTTP`].
     pub addrs: BTreeMap<&'static str, SocketAddr>,
-    /// Path of the records database.
+    /// Path of the records database (SQLite; unused when `records_url` is PostgreSQL's).
     pub records_db: PathBuf,
+    /// What records opened: `records_db`, or the configured database URL.
+    pub records_url: String,
+    /// Every assessment replica, the first being `addrs["assessment"]`.
+    pub assessment_replicas: Vec<SocketAddr>,
     stop: watch::Sender<bool>,
     tasks: Vec<(&'static str, JoinHandle<anyhow::Result<()>>)>,
 }
@@ -332,18 +351,45 @@ pub async fn start(cfg: Config) -> anyhow::Result<Platform> {
     if let Some(l) = &http {
         addrs.insert(GATEWAY_HTTP, l.local_addr()?);
     }
+    if cfg.assessment_replicas == 0 || cfg.assessment_replicas > dyad_kit::client::MAX_REPLICAS {
+        anyhow::bail!(
+            "assessment replicas: {} (from 1 to {})",
+            cfg.assessment_replicas,
+            dyad_kit::client::MAX_REPLICAS
+        );
+    }
+    let mut assessment_replicas = vec![addrs[Service::Assessment.name()]];
+    for i in 1..cfg.assessment_replicas {
+        let port = if cfg.base_port == 0 {
+            0
+        } else {
+            cfg.base_port + (Service::ALL.len() + i) as u16
+        };
+        let l = dyad_kit::server::bind(SocketAddr::new(cfg.host, port)).await?;
+        assessment_replicas.push(l.local_addr()?);
+        listeners.push((Service::Assessment, l));
+    }
     let (stop, rx) = watch::channel(false);
     let records_db = cfg.data_dir.join(RECORDS_DB);
-    // Open the database before serving so a bad data dir fails start-up, not the first call.
-    dyad_records::Store::open(&records_db).await?.close().await;
+    let records_url = match &cfg.records_database_url {
+        Some(url) => url.clone(),
+        None => records_db.display().to_string(),
+    };
+    // Open the database before serving so a bad data dir (or database URL) fails start-up,
+    // not the first call.
+    match &cfg.records_database_url {
+        Some(url) => dyad_records::Store::connect(url).await?.close().await,
+        None => dyad_records::Store::open(&records_db).await?.close().await,
+    }
     let ctx = Context {
         data_dir: cfg.data_dir.clone(),
-        down: Downstream {
-            device: addrs[Service::DeviceSim.name()],
-            records: addrs[Service::Records.name()],
-            assessment: addrs[Service::Assessment.name()],
-        },
+        down: Downstream::new(
+            addrs[Service::DeviceSim.name()],
+            addrs[Service::Records.name()],
+            dyad_kit::client::Replicas::new(&assessment_replicas)?,
+        ),
         records_database_url_file: None,
+        records_database_url: cfg.records_database_url.clone(),
     };
     let mut tasks: Vec<(&'static str, JoinHandle<anyhow::Result<()>>)> = Vec::new();
     for (service, listener) in listeners {
@@ -368,6 +414,8 @@ pub async fn start(cfg: Config) -> anyhow::Result<Platform> {
     Ok(Platform {
         addrs,
         records_db,
+        records_url,
+        assessment_replicas,
         stop,
         tasks,
     })

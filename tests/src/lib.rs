@@ -1,6 +1,11 @@
 //! `dyad-tests`: a harness that starts every Dyad service on 127.0.0.1:0, in this process,
 //! each on its own port and speaking real gRPC, over a real SQLite file in a temporary
 //! directory. Nothing of ours is mocked.
+//!
+//! With `DYAD_TEST_PG_URL` set (`scripts/pg-test.sh cargo test -p dyad-tests`), records run
+//! on PostgreSQL instead: every harness creates a fresh database on that server
+//! (`CREATE DATABASE t_<pid>_<n>` over an admin connection) and drops it when stopped or
+//! dropped, so tests stay independent.
 
 use dyad_cli::platform::{self, Platform};
 use dyad_kit::auth::{Caller, Role};
@@ -14,6 +19,112 @@ pub struct Harness {
     pub platform: Platform,
     /// Holds the records database; removed when the harness is dropped.
     pub dir: tempfile::TempDir,
+    /// The harness's own PostgreSQL database, when records run there; dropped with it.
+    pub pg: Option<PgDatabase>,
+}
+
+/// The server that `DYAD_TEST_PG_URL` names, when set and not empty.
+pub const PG_URL_VAR: &str = "DYAD_TEST_PG_URL";
+
+/// The PostgreSQL server URL of this run, if the suite runs on PostgreSQL.
+pub fn pg_server() -> Option<String> {
+    std::env::var(PG_URL_VAR).ok().filter(|u| !u.is_empty())
+}
+
+/// A database of its own on the test server, dropped (with `WITH (FORCE)`, since pooled
+/// connections may still be open) by [`PgDatabase::drop_now`] or, failing that, on drop.
+pub struct PgDatabase {
+    server: String,
+    name: String,
+    /// The database's URL.
+    pub url: String,
+    dropped: bool,
+}
+
+/// `url` with its database replaced by `db` (any `?options` kept).
+fn with_database(url: &str, db: &str) -> anyhow::Result<String> {
+    let (base, query) = url
+        .split_once('?')
+        .map_or((url, None), |(b, q)| (b, Some(q)));
+    let (scheme, rest) = base
+        .split_once("://")
+        .ok_or_else(|| anyhow::anyhow!("{PG_URL_VAR} is not a URL"))?;
+    let authority = rest.split('/').next().unwrap_or_default();
+    Ok(match query {
+        Some(q) => format!("{scheme}://{authority}/{db}?{q}"),
+        None => format!("{scheme}://{authority}/{db}"),
+    })
+}
+
+impl PgDatabase {
+    /// Creates a fresh, empty database on `server`.
+    pub async fn create(server: &str) -> anyhow::Result<PgDatabase> {
+        use sqlx::Connection as _;
+        static NEXT: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
+        let name = format!(
+            "t_{}_{}_{}",
+            std::process::id(),
+            NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed),
+            rand_suffix()
+        );
+        let mut admin = sqlx::PgConnection::connect(server)
+            .await
+            .map_err(|e| anyhow::anyhow!("connect to the test PostgreSQL server: {e}"))?;
+        sqlx::query(&format!("CREATE DATABASE {name}"))
+            .execute(&mut admin)
+            .await
+            .map_err(|e| anyhow::anyhow!("create test database {name}: {e}"))?;
+        admin.close().await.ok();
+        Ok(PgDatabase {
+            url: with_database(server, &name)?,
+            server: server.to_string(),
+            name,
+            dropped: false,
+        })
+    }
+
+    /// Drops the database.
+    pub async fn drop_now(mut self) -> anyhow::Result<()> {
+        self.dropped = true;
+        drop_database(&self.server, &self.name).await
+    }
+}
+
+/// Some bits of the clock, so names differ between runs on one server as well.
+fn rand_suffix() -> u32 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.subsec_nanos() % 1_000_000)
+}
+
+async fn drop_database(server: &str, name: &str) -> anyhow::Result<()> {
+    use sqlx::Connection as _;
+    let mut admin = sqlx::PgConnection::connect(server).await?;
+    sqlx::query(&format!("DROP DATABASE IF EXISTS {name} WITH (FORCE)"))
+        .execute(&mut admin)
+        .await?;
+    admin.close().await.ok();
+    Ok(())
+}
+
+impl Drop for PgDatabase {
+    fn drop(&mut self) {
+        if self.dropped {
+            return;
+        }
+        // Dropped without drop_now (a failed test): drop it from a thread of its own, since
+        // this may run inside the test's runtime.
+        let (server, name) = (self.server.clone(), self.name.clone());
+        let _ = std::thread::spawn(move || {
+            if let Ok(rt) = tokio::runtime::Builder::new_current_thread()
+                .enable_all()
+                .build()
+            {
+                let _ = rt.block_on(drop_database(&server, &name));
+            }
+        })
+        .join();
+    }
 }
 
 /// A clinician, the role that runs sessions.
@@ -35,10 +146,28 @@ pub fn admin() -> Caller {
 impl Harness {
     /// Starts every service on 127.0.0.1:0.
     pub async fn start() -> anyhow::Result<Harness> {
+        Harness::start_with(|_| {}).await
+    }
+
+    /// Starts every service on 127.0.0.1:0 with the configuration `f` adjusts (records on
+    /// the run's PostgreSQL server when `DYAD_TEST_PG_URL` is set, as for [`Harness::start`]).
+    pub async fn start_with(f: impl FnOnce(&mut platform::Config)) -> anyhow::Result<Harness> {
         dyad_kit::telemetry::init();
         let dir = tempfile::tempdir()?;
-        let platform = platform::start(platform::Config::loopback(dir.path())).await?;
-        Ok(Harness { platform, dir })
+        let mut cfg = platform::Config::loopback(dir.path());
+        let pg = match pg_server() {
+            Some(server) => Some(PgDatabase::create(&server).await?),
+            None => None,
+        };
+        cfg.records_database_url = pg.as_ref().map(|d| d.url.clone());
+        f(&mut cfg);
+        let platform = platform::start(cfg).await?;
+        Ok(Harness { platform, dir, pg })
+    }
+
+    /// Whether records run on PostgreSQL.
+    pub fn on_postgres(&self) -> bool {
+        self.pg.is_some()
     }
 
     pub async fn channel(&self, service: &str) -> anyhow::Result<Channel> {
@@ -82,6 +211,10 @@ impl Harness {
 
     /// Stops every service and reports the first failure.
     pub async fn stop(self) -> anyhow::Result<()> {
-        self.platform.stop().await
+        let r = self.platform.stop().await;
+        if let Some(db) = self.pg {
+            db.drop_now().await?;
+        }
+        r
     }
 }

@@ -106,12 +106,13 @@ async fn backends(dir: &Path) -> Backends {
     let (d, r, a) = (listener().await, listener().await, listener().await);
     let ctx = Context {
         data_dir: dir.to_path_buf(),
-        down: Downstream {
-            device: d.local_addr().unwrap(),
-            records: r.local_addr().unwrap(),
-            assessment: a.local_addr().unwrap(),
-        },
+        down: Downstream::new(
+            d.local_addr().unwrap(),
+            r.local_addr().unwrap(),
+            dyad_kit::client::Replicas::one(a.local_addr().unwrap()),
+        ),
         records_database_url_file: None,
+        records_database_url: None,
     };
     Backends {
         device: serve(Service::DeviceSim, d, &ctx, &limits),
@@ -304,11 +305,11 @@ fn fault_gateway_child() {
     };
     let a: Vec<&str> = args.split(' ').collect();
     let (addr, dir) = (a[0].parse::<SocketAddr>().unwrap(), PathBuf::from(a[4]));
-    let down = Downstream {
-        device: a[1].parse().unwrap(),
-        records: a[2].parse().unwrap(),
-        assessment: a[3].parse().unwrap(),
-    };
+    let down = Downstream::new(
+        a[1].parse().unwrap(),
+        a[2].parse().unwrap(),
+        dyad_kit::client::Replicas::one(a[3].parse().unwrap()),
+    );
     tokio::runtime::Runtime::new()
         .unwrap()
         .block_on(async move {
@@ -320,6 +321,7 @@ fn fault_gateway_child() {
                 data_dir: dir,
                 down,
                 records_database_url_file: None,
+                records_database_url: None,
             };
             // Runs until killed.
             Service::Gateway

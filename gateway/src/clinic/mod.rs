@@ -67,7 +67,28 @@ pub const PROTOCOL: &str = "demo-block";
 pub struct Downstream {
     pub device: SocketAddr,
     pub records: SocketAddr,
+    /// The first of `assessment_replicas` (what the report sources call).
     pub assessment: SocketAddr,
+    /// Every assessment replica: the clinic balances its scoring over them, and a score
+    /// that failed with UNAVAILABLE is retried (scoring a series is a pure computation and
+    /// the score's id derives from the trial, so a retried score is stored once).
+    pub assessment_replicas: dyad_kit::client::Replicas,
+}
+
+impl Downstream {
+    /// The services at these addresses, with one or more assessment replicas.
+    pub fn new(
+        device: SocketAddr,
+        records: SocketAddr,
+        assessment: dyad_kit::client::Replicas,
+    ) -> Self {
+        Downstream {
+            device,
+            records,
+            assessment: assessment.first(),
+            assessment_replicas: assessment,
+        }
+    }
 }
 
 fn channel(addr: SocketAddr) -> Channel {
@@ -103,9 +124,12 @@ impl Clinic {
         Ok(Clinic {
             device: dyad_kit::with_message_limits!(DeviceClient::new(channel(down.device))),
             records: Records::connect(down.records),
-            assessment: dyad_kit::with_message_limits!(AssessmentClient::new(channel(
-                down.assessment
-            ))),
+            assessment: dyad_kit::with_message_limits!(AssessmentClient::new(
+                dyad_kit::client::balanced_channel(
+                    down.assessment_replicas,
+                    Duration::from_secs(300)
+                )
+            )),
             store,
             registry,
             devices: Arc::new(device::Devices::default()),

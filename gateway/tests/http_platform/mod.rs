@@ -53,11 +53,11 @@ pub async fn start(tokens: bool) -> Platform {
         listener().await,
         listener().await,
     );
-    let down = Downstream {
-        device: ld.local_addr().unwrap(),
-        records: lr.local_addr().unwrap(),
-        assessment: la.local_addr().unwrap(),
-    };
+    let down = Downstream::new(
+        ld.local_addr().unwrap(),
+        lr.local_addr().unwrap(),
+        dyad_kit::client::Replicas::one(la.local_addr().unwrap()),
+    );
     let http = lh.local_addr().unwrap();
     let limits = Limits::default();
     {

@@ -25,6 +25,158 @@ pub fn lazy_channel(addr: SocketAddr, request_timeout: Duration) -> Channel {
         .connect_lazy()
 }
 
+/// Most replicas of one service a caller balances over.
+pub const MAX_REPLICAS: usize = 16;
+
+/// How often a balanced channel asks each replica's health service whether it serves.
+pub const PROBE_INTERVAL: Duration = Duration::from_millis(200);
+
+/// The addresses of a service's replicas: one or more, at most [`MAX_REPLICAS`], no
+/// duplicates. A plain value (`Copy`), so that configuration holding it stays one.
+#[derive(Clone, Copy, PartialEq, Eq)]
+pub struct Replicas {
+    len: u8,
+    addrs: [SocketAddr; MAX_REPLICAS],
+}
+
+impl Replicas {
+    /// One replica.
+    pub fn one(addr: SocketAddr) -> Self {
+        Replicas {
+            len: 1,
+            addrs: [addr; MAX_REPLICAS],
+        }
+    }
+
+    /// The replicas at `addrs`, in order; refused when empty, over [`MAX_REPLICAS`], or with
+    /// an address given twice (naming it).
+    pub fn new(addrs: &[SocketAddr]) -> anyhow::Result<Self> {
+        let Some(&first) = addrs.first() else {
+            anyhow::bail!("no replica address given");
+        };
+        if addrs.len() > MAX_REPLICAS {
+            anyhow::bail!(
+                "{} replica addresses given; at most {MAX_REPLICAS}",
+                addrs.len()
+            );
+        }
+        let mut r = Replicas::one(first);
+        for (i, &a) in addrs.iter().enumerate().skip(1) {
+            if addrs[..i].contains(&a) {
+                anyhow::bail!("replica address {a} given twice");
+            }
+            r.addrs[i] = a;
+        }
+        r.len = addrs.len() as u8;
+        Ok(r)
+    }
+
+    /// The addresses, in the order given.
+    pub fn addrs(&self) -> &[SocketAddr] {
+        &self.addrs[..usize::from(self.len)]
+    }
+
+    /// The first address.
+    pub fn first(&self) -> SocketAddr {
+        self.addrs[0]
+    }
+}
+
+impl std::fmt::Debug for Replicas {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_list().entries(self.addrs()).finish()
+    }
+}
+
+// Allowed: the URI is built from a socket address, never from caller data.
+#[allow(clippy::expect_used)]
+fn endpoint(addr: SocketAddr, request_timeout: Duration) -> Endpoint {
+    Endpoint::from_shared(format!("http://{addr}"))
+        .expect("http:// and a socket address form a valid URI")
+        .connect_timeout(CONNECT_TIMEOUT)
+        .timeout(request_timeout)
+}
+
+/// A channel over every replica in `replicas` (lazily connected, as [`lazy_channel`]); one
+/// replica is a plain [`lazy_channel`].
+///
+/// With several, requests are balanced over the replicas that serve (tonic's balancer:
+/// power of two choices by pending requests), and a task asks each replica's
+/// `grpc.health.v1.Health/Check` every [`PROBE_INTERVAL`]: a replica that fails the check is
+/// taken out of the balance (unless no replica passes, in which case every one stays in, so
+/// calls fail fast with UNAVAILABLE instead of waiting) and put back once it passes again.
+/// The task ends when the last clone of the channel is dropped.
+///
+/// The channel does not retry: a call that was on a replica when it died fails with
+/// UNAVAILABLE, and retrying it (on the next pick, which then avoids the dead replica once
+/// the probe has seen it) is the caller's decision, safe only for idempotent calls.
+pub fn balanced_channel(replicas: Replicas, request_timeout: Duration) -> Channel {
+    let addrs = replicas.addrs().to_vec();
+    if addrs.len() == 1 {
+        return lazy_channel(addrs[0], request_timeout);
+    }
+    let (channel, tx) = Channel::balance_channel::<SocketAddr>(2 * MAX_REPLICAS);
+    for &a in &addrs {
+        // The channel's buffer holds every insertion; the receiver is alive (we hold the
+        // channel), so this cannot fail.
+        let _ = tx.try_send(tonic::transport::channel::Change::Insert(
+            a,
+            endpoint(a, request_timeout),
+        ));
+    }
+    tokio::spawn(watch_replicas(addrs, tx, request_timeout));
+    channel
+}
+
+type ChangeTx = tokio::sync::mpsc::Sender<tonic::transport::channel::Change<SocketAddr, Endpoint>>;
+
+async fn watch_replicas(addrs: Vec<SocketAddr>, tx: ChangeTx, request_timeout: Duration) {
+    use tonic::transport::channel::Change;
+    use tonic_health::pb::{
+        HealthCheckRequest, health_check_response::ServingStatus, health_client::HealthClient,
+    };
+    let probes: Vec<_> = addrs
+        .iter()
+        .map(|&a| HealthClient::new(lazy_channel(a, PROBE_INTERVAL * 5)))
+        .collect();
+    let mut balanced = vec![true; addrs.len()];
+    loop {
+        tokio::time::sleep(PROBE_INTERVAL).await;
+        if tx.is_closed() {
+            return;
+        }
+        let checks = probes.iter().map(|p| {
+            let mut p = p.clone();
+            async move {
+                p.check(HealthCheckRequest {
+                    service: String::new(),
+                })
+                .await
+                .is_ok_and(|r| r.into_inner().status == ServingStatus::Serving as i32)
+            }
+        });
+        let up = futures_util::future::join_all(checks).await;
+        let any_up = up.iter().any(|&u| u);
+        for (i, &a) in addrs.iter().enumerate() {
+            let want = up[i] || !any_up;
+            if want == balanced[i] {
+                continue;
+            }
+            let change = if want {
+                tracing::info!(replica = %a, "replica back in the balance");
+                Change::Insert(a, endpoint(a, request_timeout))
+            } else {
+                tracing::warn!(replica = %a, "replica failed its health check; out of the balance");
+                Change::Remove(a)
+            };
+            if tx.send(change).await.is_err() {
+                return;
+            }
+            balanced[i] = want;
+        }
+    }
+}
+
 /// A downstream request on behalf of `caller` (its identity in the metadata), with what
 /// remains of `deadline` as its timeout.
 pub fn request<T>(
@@ -40,6 +192,31 @@ pub fn request<T>(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn replicas_refuse_empty_duplicate_and_too_many() {
+        let a: SocketAddr = "127.0.0.1:1".parse().unwrap();
+        let b: SocketAddr = "127.0.0.1:2".parse().unwrap();
+        assert_eq!(Replicas::new(&[a, b]).unwrap().addrs(), &[a, b]);
+        assert_eq!(Replicas::one(a).addrs(), &[a]);
+        assert!(
+            Replicas::new(&[])
+                .unwrap_err()
+                .to_string()
+                .contains("no replica")
+        );
+        let e = Replicas::new(&[a, b, a]).unwrap_err().to_string();
+        assert!(e.contains("127.0.0.1:1 given twice"), "{e}");
+        let many: Vec<SocketAddr> = (1..=17)
+            .map(|p| SocketAddr::from(([127, 0, 0, 1], p)))
+            .collect();
+        assert!(
+            Replicas::new(&many)
+                .unwrap_err()
+                .to_string()
+                .contains("at most 16")
+        );
+    }
 
     #[tokio::test]
     async fn connects_lazily_and_fails_per_request() {
