@@ -3,12 +3,25 @@
 //! three ways: assist-as-needed (the controller of `dyad_device_sim::assist` sets the haptic
 //! level from the streaming energy@resonance), haptics always on (level 1) and always off.
 //!
-//! `cargo run --release -p dyad-device-sim --example assist_study -- [OUT_DIR] [TARGET_1.5HZ]
-//! [TARGET_2.5HZ] [DURATION_S]` (defaults `docs`, 0.5, the 1.5 Hz target, 60). Writes `OUT_DIR/img/assist-timelines-1.5hz.svg`,
-//! `OUT_DIR/img/assist-timelines-2.5hz.svg` (per participant: the assistance level beside
-//! the streaming metric, with the target band) and `OUT_DIR/img/assist-summary.svg` (share
-//! of time within 0.05 of the target and mean assistance per trial), and prints a JSON
-//! summary and a Markdown table of every trial on stdout.
+//! `cargo run --release -p dyad-device-sim --example assist_study -- [OUT_DIR] [NOMINAL_1.5HZ]
+//! [NOMINAL_2.5HZ] [DURATION_S] [WINDOW_S] [FRACTION] [KI] [KP] [COHORT]` (defaults `docs`,
+//! 0.5, 0.25, 60, 20, 0.75, 2, 0, 0). `COHORT` shifts every person and trial seed by
+//! 1000 x COHORT: another 13 simulated people with the same UE-FMA scores (a held-out check
+//! of settings chosen on cohort 0).
+//!
+//! Each participant first plays a calibration block at each frequency: two 60 s trials with
+//! haptics on at level 0 and at level 1 (their own seeds), whose mean streaming
+//! energy@resonance over the controller's window is the person's static map. The person's
+//! target is `FRACTION` of the way from the map's level-0 end to its level-1 end (thesis
+//! §3.6.3: assistance as needed "based on individual performance"); the nominal targets are
+//! only reported against the map (which people could reach them at all). The controller
+//! runs PI (`KI` per s, `KP`) with the map as feed-forward, the window `WINDOW_S` s, an
+//! update every sample.
+//!
+//! Writes `OUT_DIR/img/assist-timelines-1.5hz.svg`, `OUT_DIR/img/assist-timelines-2.5hz.svg`
+//! (per participant: the assistance level beside the streaming metric, with the person's
+//! target band) and `OUT_DIR/img/assist-summary.svg` (share of time within 0.05 of the target
+//! and mean assistance per trial), and prints a JSON summary and Markdown tables on stdout.
 //!
 //! The streaming metric of every trial (all three conditions) is recomputed here from the
 //! recorded fx, fy, lifted and green channels by the same estimator, so the on and off trials
@@ -21,10 +34,11 @@ use std::path::PathBuf;
 
 use dyad_assessment::Params;
 use dyad_assessment::stream::{Estimator, StreamConfig};
-use dyad_device_sim::assist::AssistConfig;
+use dyad_device_sim::Participant;
+use dyad_device_sim::assist::{AssistConfig, StaticMap};
 use dyad_device_sim::trial::{
-    ArmRole, BallMotion, Conditions, Group, ParticipantSpec, Recording, Side, TaskKind, TrialSpec,
-    run_trial, run_trial_with_assist,
+    ArmRole, BallMotion, Conditions, Group, ParticipantSpec, Recording, Side, TaskKind, TrialRun,
+    TrialSpec, run_trial, run_trial_with_assist, simulated_setup,
 };
 use serde_json::json;
 
@@ -45,6 +59,8 @@ struct Trial {
     fma: u32,
     f0: f64,
     mode: Mode,
+    /// The person's target.
+    target: f64,
     /// (t, energy@resonance or None when excluded) per window.
     metric: Vec<(f64, Option<f64>)>,
     /// (t, level) step function: the level from t on.
@@ -58,6 +74,18 @@ struct Trial {
 }
 
 fn spec(f0: f64, fma: u32, haptics: bool, seed: u64, duration_s: f64) -> TrialSpec {
+    spec_seeded(f0, fma, haptics, seed, 7000 + seed, duration_s)
+}
+
+/// The trial of participant `seed` with its own trial seed (the calibration block's trials).
+fn spec_seeded(
+    f0: f64,
+    fma: u32,
+    haptics: bool,
+    seed: u64,
+    trial_seed: u64,
+    duration_s: f64,
+) -> TrialSpec {
     TrialSpec::new(
         Conditions {
             task: TaskKind::BallInBowl,
@@ -76,10 +104,21 @@ fn spec(f0: f64, fma: u32, haptics: bool, seed: u64, duration_s: f64) -> TrialSp
         ParticipantSpec {
             group: Group::Stroke,
             ue_fma: fma,
-            seed: 7000 + seed,
+            seed: trial_seed,
             person_seed: Some(9100 + seed),
         },
     )
+}
+
+/// A trial at a fixed assistance level (haptics on).
+fn run_at_level(sp: &TrialSpec, level: f64) -> anyhow::Result<Recording> {
+    let (mut participant, setup) = simulated_setup(sp)?;
+    let mut run = TrialRun::new(sp, setup, participant.describe())?;
+    run.set_assistance(level)?;
+    while !run.is_done() {
+        run.advance(&mut participant, None)?;
+    }
+    Ok(run.finish(None)?)
 }
 
 fn channel<'a>(rec: &'a Recording, name: &str) -> &'a [f64] {
@@ -138,6 +177,7 @@ fn measure(
         fma,
         f0,
         mode,
+        target: cfg.target,
         metric,
         level,
         share_within: within / n,
@@ -164,7 +204,7 @@ fn median(mut v: Vec<f64>) -> f64 {
 /// Timelines of one frequency: a panel per participant, assistance (orange, left half of the
 /// scale is 0-1) and the streaming metric of the assist (blue), on (grey) and off (light)
 /// trials, with the target band.
-fn timelines_svg(trials: &[Trial], f0: f64, target: f64) -> String {
+fn timelines_svg(trials: &[Trial], f0: f64) -> String {
     let codes: Vec<&str> = trials
         .iter()
         .filter(|t| t.f0 == f0 && t.mode == Mode::Assist)
@@ -181,7 +221,7 @@ fn timelines_svg(trials: &[Trial], f0: f64, target: f64) -> String {
         s,
         r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" font-family="sans-serif" font-size="11">
 <rect width="100%" height="100%" fill="white"/>
-<text x="{pad}" y="18" font-size="14">Assist-as-needed at {f0} Hz: assistance level (orange) beside the streaming energy@resonance (blue: assist-as-needed; grey: haptics always on; green dashed: always off); band: target {target} +- {BAND}</text>
+<text x="{pad}" y="18" font-size="14">Assist-as-needed at {f0} Hz: assistance level (orange) beside the streaming energy@resonance (blue: assist-as-needed; grey: haptics always on; green dashed: always off); band: the person's target +- {BAND}</text>
 "#
     );
     for (i, code) in codes.iter().enumerate() {
@@ -195,6 +235,7 @@ fn timelines_svg(trials: &[Trial], f0: f64, target: f64) -> String {
                 .find(|t| t.f0 == f0 && t.code == *code && t.mode == m)
         };
         let a = get(Mode::Assist).expect("assist trial");
+        let target = a.target;
         let dur = a.duration_s;
         let px = |t: f64| cx + pw * t / dur;
         let py = |v: f64| cy + ph * (1.0 - v.clamp(0.0, 1.0));
@@ -202,7 +243,7 @@ fn timelines_svg(trials: &[Trial], f0: f64, target: f64) -> String {
             s,
             r##"<rect x="{cx}" y="{cy}" width="{pw}" height="{ph}" fill="none" stroke="#999"/>
 <rect x="{cx}" y="{}" width="{pw}" height="{}" fill="#1f77b4" fill-opacity="0.12"/>
-<text x="{cx}" y="{}">{code} (UE-FMA {}): within {:.0}% (on {:.0}%, off {:.0}%), mean assistance {:.2}</text>
+<text x="{cx}" y="{}">{code} (UE-FMA {}), target {target:.2}: within {:.0}% (on {:.0}%, off {:.0}%), mean level {:.2}</text>
 <text x="{}" y="{}">0</text><text x="{}" y="{}">1</text><text x="{}" y="{}">{dur:.0} s</text>
 "##,
             py(target + BAND),
@@ -275,7 +316,7 @@ fn timelines_svg(trials: &[Trial], f0: f64, target: f64) -> String {
 
 /// Per trial: share of time within the band (bars per participant, three conditions) and the
 /// mean assistance (assist-as-needed against on), one panel per frequency.
-fn summary_svg(trials: &[Trial], targets: [f64; 2]) -> String {
+fn summary_svg(trials: &[Trial]) -> String {
     let (pw, ph, pad) = (560.0, 170.0, 50.0);
     let (w, h) = (2.0 * (pw + pad) + pad, 2.0 * (ph + pad) + 60.0);
     let mut s = String::new();
@@ -283,9 +324,8 @@ fn summary_svg(trials: &[Trial], targets: [f64; 2]) -> String {
         s,
         r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" font-family="sans-serif" font-size="11">
 <rect width="100%" height="100%" fill="white"/>
-<text x="{pad}" y="18" font-size="14">Per trial: share of time with energy@resonance within {BAND} of the target ({} at 1.5 Hz, {} at 2.5 Hz; top) and mean assistance (bottom); blue assist-as-needed, grey always on, green always off</text>
-"#,
-        targets[0], targets[1]
+<text x="{pad}" y="18" font-size="14">Per trial: share of time with energy@resonance within {BAND} of the person's target (top) and mean assistance (bottom); blue assist-as-needed, grey always on, green always off</text>
+"#
     );
     for (col, f0) in [1.5, 2.5].into_iter().enumerate() {
         let cx = pad + col as f64 * (pw + pad);
@@ -353,25 +393,68 @@ fn summary_svg(trials: &[Trial], targets: [f64; 2]) -> String {
     s
 }
 
+/// Mean of the windows' energy@resonance of a recording (excluded windows left out).
+fn mean_metric(rec: &Recording, cfg: &AssistConfig, f0: f64) -> f64 {
+    measure(rec, cfg, f0, Mode::On, "", 0).mean_metric
+}
+
+/// Length of each calibration trial, s (as long as a study trial: a 30 s trial gives only 10 s
+/// of 20 s windows, whose mean still carries the first kick).
+const CALIBRATION_S: f64 = 60.0;
+
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
+    let arg = |i: usize, default: f64| -> anyhow::Result<f64> {
+        Ok(args.get(i).map_or(Ok(default), |a| a.parse())?)
+    };
     let out = PathBuf::from(args.first().map_or("docs", String::as_str));
-    let target_15: f64 = args.get(1).map_or(Ok(0.5), |a| a.parse())?;
-    let target_25: f64 = args.get(2).map_or(Ok(target_15), |a| a.parse())?;
-    let duration_s: f64 = args.get(3).map_or(Ok(60.0), |a| a.parse())?;
-    let config = |f0: f64| AssistConfig {
-        target: if f0 == 1.5 { target_15 } else { target_25 },
+    let nominal = [arg(1, 0.5)?, arg(2, 0.25)?];
+    let duration_s = arg(3, 60.0)?;
+    let window_s = arg(4, 20.0)?;
+    let fraction = arg(5, 0.75)?;
+    let ki = arg(6, 2.0)?;
+    let kp = arg(7, 0.0)?;
+    let cohort = arg(8, 0.0)? as u64;
+    anyhow::ensure!(
+        fraction > 0.0 && fraction < 1.0,
+        "FRACTION = {fraction}: must be in (0, 1)"
+    );
+    let base = AssistConfig {
+        window_s,
+        gain_per_s: ki,
+        proportional_gain: kp,
         ..AssistConfig::default()
     };
-    let cfg = config(1.5);
     std::fs::create_dir_all(out.join("img"))?;
     let started = std::time::Instant::now();
     let mut trials = Vec::new();
-    for f0 in [1.5, 2.5] {
-        let cfg = config(f0);
+    // (f0, code, nominal target, map, target) per participant and frequency.
+    let mut maps = Vec::new();
+    for (fi, f0) in [1.5, 2.5].into_iter().enumerate() {
         for (i, fma) in UE_FMA.iter().enumerate() {
             let code = format!("P{}", i + 1);
-            let seed = i as u64;
+            let seed = i as u64 + 1000 * cohort;
+            // The calibration block: level 0 and level 1, each on its own trial seed.
+            let probe = AssistConfig {
+                target: 0.5,
+                ..base
+            };
+            let cal = |level: f64, trial_seed: u64| -> anyhow::Result<f64> {
+                let sp = spec_seeded(f0, *fma, true, seed, trial_seed, CALIBRATION_S);
+                Ok(mean_metric(&run_at_level(&sp, level)?, &probe, f0))
+            };
+            let map = StaticMap {
+                metric_at_min: cal(0.0, 8000 + seed)?,
+                metric_at_max: cal(1.0, 8500 + seed)?,
+            };
+            let target = (map.metric_at_min + fraction * (map.metric_at_max - map.metric_at_min))
+                .clamp(0.01, 0.99);
+            maps.push((f0, code.clone(), nominal[fi], map, target));
+            let cfg = AssistConfig {
+                target,
+                feedforward: Some(map),
+                ..base
+            };
             for mode in [Mode::Assist, Mode::On, Mode::Off] {
                 let sp = spec(f0, *fma, mode != Mode::Off, seed, duration_s);
                 let rec = match mode {
@@ -382,30 +465,51 @@ fn main() -> anyhow::Result<()> {
             }
         }
     }
+    let cfg = base;
     let elapsed = started.elapsed().as_secs_f64();
     std::fs::write(
         out.join("img/assist-timelines-1.5hz.svg"),
-        timelines_svg(&trials, 1.5, target_15),
+        timelines_svg(&trials, 1.5),
     )?;
     std::fs::write(
         out.join("img/assist-timelines-2.5hz.svg"),
-        timelines_svg(&trials, 2.5, target_25),
+        timelines_svg(&trials, 2.5),
     )?;
-    std::fs::write(
-        out.join("img/assist-summary.svg"),
-        summary_svg(&trials, [target_15, target_25]),
-    )?;
+    std::fs::write(out.join("img/assist-summary.svg"), summary_svg(&trials))?;
 
     println!(
-        "assist_study: {} trials of {duration_s} s in {elapsed:.1} s; config at 1.5 Hz {}; target at 2.5 Hz {target_25}",
+        "assist_study: {} trials of {duration_s} s and {} calibration trials of {CALIBRATION_S} s in {elapsed:.1} s; controller {} (target and feed-forward per person); target fraction {fraction}; cohort {cohort}",
         trials.len(),
+        2 * maps.len(),
         serde_json::to_string(&cfg)?
     );
     println!();
     println!(
-        "| participant | UE-FMA | f0 (Hz) | within 0.05, assist | on | off | excluded windows, assist | mean metric assist / on / off | mean assistance, assist | changes |"
+        "| participant | UE-FMA | f0 (Hz) | calibration: level 0 | level 1 | range | target | nominal target | nominal reachable (level 1 >= nominal - 0.05) |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|");
+    let mut calib = Vec::new();
+    for (i, (f0, code, nom, map, target)) in maps.iter().enumerate() {
+        let reach = map.metric_at_max >= nom - BAND;
+        println!(
+            "| {code} | {} | {f0} | {:.3} | {:.3} | {:+.3} | {target:.3} | {nom} | {} |",
+            UE_FMA[i % UE_FMA.len()],
+            map.metric_at_min,
+            map.metric_at_max,
+            map.metric_at_max - map.metric_at_min,
+            if reach { "yes" } else { "no" }
+        );
+        calib.push(
+            json!({"participant": code, "f0_hz": f0, "metric_at_0": map.metric_at_min,
+            "metric_at_1": map.metric_at_max, "target": target, "nominal": nom,
+            "nominal_reachable": reach}),
+        );
+    }
+    println!();
+    println!(
+        "| participant | UE-FMA | f0 (Hz) | target | within 0.05, assist | on | off | excluded windows, assist | mean metric assist / on / off | mean assistance, assist | changes |"
+    );
+    println!("|---|---|---|---|---|---|---|---|---|---|---|");
     let mut per = Vec::new();
     for a in trials.iter().filter(|t| t.mode == Mode::Assist) {
         let get = |m: Mode| {
@@ -416,10 +520,11 @@ fn main() -> anyhow::Result<()> {
         };
         let (on, off) = (get(Mode::On), get(Mode::Off));
         println!(
-            "| {} | {} | {} | {:.0}% | {:.0}% | {:.0}% | {:.0}% | {:.2} / {:.2} / {:.2} | {:.2} | {} |",
+            "| {} | {} | {} | {:.3} | {:.0}% | {:.0}% | {:.0}% | {:.0}% | {:.3} / {:.3} / {:.3} | {:.2} | {} |",
             a.code,
             a.fma,
             a.f0,
+            a.target,
             100.0 * a.share_within,
             100.0 * on.share_within,
             100.0 * off.share_within,
@@ -431,7 +536,7 @@ fn main() -> anyhow::Result<()> {
             a.changes
         );
         per.push(json!({
-            "participant": a.code, "ue_fma": a.fma, "f0_hz": a.f0,
+            "participant": a.code, "ue_fma": a.fma, "f0_hz": a.f0, "target": a.target,
             "share_within": {"assist": a.share_within, "on": on.share_within, "off": off.share_within},
             "share_excluded_assist": a.share_excluded,
             "mean_metric": {"assist": a.mean_metric, "on": on.mean_metric, "off": off.mean_metric},
@@ -479,7 +584,9 @@ fn main() -> anyhow::Result<()> {
     println!(
         "{}",
         serde_json::to_string(
-            &json!({"config": cfg, "duration_s": duration_s, "per_trial": per, "summary": summary})
+            &json!({"config": cfg, "cohort": cohort, "target_fraction": fraction, "duration_s": duration_s,
+                "calibration_s": CALIBRATION_S, "calibration": calib, "per_trial": per,
+                "summary": summary})
         )?
     );
     Ok(())

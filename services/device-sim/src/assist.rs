@@ -1,16 +1,23 @@
 //! Assist-as-needed (thesis §3.6.3, Fig. 3.12): a controller that sets the ball-in-bowl haptic
 //! assistance from the streaming energy@resonance of the participant's own force.
 //!
-//! The assistance is a level in [0, 1] that scales the rendered haptic guidance (the 0.5 N
-//! force towards the ball's side, [`crate::ball_in_bowl::Ball::haptic_force`]); 1 is the
-//! lab's "haptics on", 0 renders nothing. Every recording period the controller feeds the
-//! period's sample (participant force fx, fy; valid when the arm is lifted and the ball not
-//! green, the standard method's masks) to the streaming QADR estimator
-//! ([`dyad_assessment::stream`], equal to the batch method on each window). On each update
-//! with a metric (excluded windows hold the level):
+//! The assistance is a level in [0, 1] that scales the rendered haptic cue (the 0.5 N force
+//! towards the ball's side, [`crate::ball_in_bowl::Ball::haptic_force`]: what the person feels
+//! of the ball, not a guiding force); 1 is the lab's "haptics on", 0 renders nothing. Every
+//! recording period the controller feeds the period's sample (participant force fx, fy; valid
+//! when the arm is lifted and the ball not green, the standard method's masks) to the
+//! streaming QADR estimator ([`dyad_assessment::stream`], equal to the batch method on each
+//! window). On each update with a metric `m` (excluded windows hold the level), with the
+//! error `e = target - m` and the hop `dt`:
 //!
-//! `level += clamp(gain * (target - metric) * hop_s, -max_rate * hop_s, max_rate * hop_s)`,
-//! then clamped to `[min_level, max_level]`, unchanged within `deadband` of the target.
+//! `u = ff + kp e + I`, the level is `u` clamped to `[min_level, max_level]` and moved at most
+//! `max_rate dt` from the last level; the integral `I` grows by `ki e dt` unless the level is
+//! saturated in the direction of `e` (anti-windup by conditional integration), and is then
+//! re-based so that `ff + kp e + I` equals the level applied (so neither the bounds nor the
+//! rate limit wind it up). `ff` is the feed-forward: the level at which the person's static
+//! map (energy@resonance at `min_level` and at `max_level`, measured in a calibration block,
+//! [`StaticMap`]) reaches the target, by linear interpolation; without a map it is 0 and the
+//! controller is the integral one of the first cut. No change within `deadband` of the target.
 //!
 //! So the assistance rises while energy@resonance is below the target and falls while above
 //! it, bounded and rate-limited; every change is logged with its time, old and new level and
@@ -32,8 +39,13 @@ pub struct AssistConfig {
     pub hop_samples: usize,
     /// QADR window width w_f around the resonance, Hz (0.6 in the stroke study).
     pub window_hz: f64,
-    /// Level change per second per unit of metric error.
+    /// Integral gain `ki`: level change per second per unit of metric error.
     pub gain_per_s: f64,
+    /// Proportional gain `kp`: level per unit of metric error (0: integral only).
+    pub proportional_gain: f64,
+    /// The person's static map from a calibration block, for the feed-forward (and the first
+    /// level, which is then the feed-forward's instead of `initial_level`).
+    pub feedforward: Option<StaticMap>,
     /// Largest level change per second (the rate limit).
     pub max_rate_per_s: f64,
     /// Bounds of the level, within [0, 1].
@@ -53,12 +65,35 @@ impl Default for AssistConfig {
             hop_samples: 1,
             window_hz: 0.6,
             gain_per_s: 2.0,
+            proportional_gain: 0.0,
+            feedforward: None,
             max_rate_per_s: 0.5,
             min_level: 0.0,
             max_level: 1.0,
             initial_level: 0.5,
             deadband: 0.0,
         }
+    }
+}
+
+/// A person's energy@resonance at the lowest and highest assistance level (`min_level`,
+/// `max_level`), measured over the controller's window in a calibration block: the static map
+/// the feed-forward interpolates.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct StaticMap {
+    pub metric_at_min: f64,
+    pub metric_at_max: f64,
+}
+
+impl StaticMap {
+    /// The level in `[lo, hi]` at which the linear map reaches `target`: `hi` when the target
+    /// is above both ends' metric (or the map is flat and below it), `lo` when below both.
+    pub fn level_for(&self, target: f64, lo: f64, hi: f64) -> f64 {
+        let (a, b) = (self.metric_at_min, self.metric_at_max);
+        if (b - a).abs() < 1e-9 {
+            return if target > a { hi } else { lo };
+        }
+        (lo + (target - a) / (b - a) * (hi - lo)).clamp(lo, hi)
     }
 }
 
@@ -80,6 +115,27 @@ impl AssistConfig {
         }
         if !(self.gain_per_s.is_finite() && self.gain_per_s > 0.0) {
             return bad("gain_per_s", self.gain_per_s, "must be finite and > 0");
+        }
+        if !(self.proportional_gain.is_finite() && self.proportional_gain >= 0.0) {
+            return bad(
+                "proportional_gain",
+                self.proportional_gain,
+                "must be finite and >= 0",
+            );
+        }
+        if let Some(m) = self.feedforward {
+            for (field, v) in [
+                ("feedforward.metric_at_min", m.metric_at_min),
+                ("feedforward.metric_at_max", m.metric_at_max),
+            ] {
+                if !(0.0..=1.0).contains(&v) {
+                    return bad(
+                        field,
+                        v,
+                        "must be in [0, 1]: energy@resonance lies in [0, 1]",
+                    );
+                }
+            }
         }
         if !(self.max_rate_per_s.is_finite() && self.max_rate_per_s > 0.0) {
             return bad(
@@ -147,6 +203,10 @@ pub struct Controller {
     estimator: Estimator,
     fs: f64,
     level: f64,
+    /// The integral term `I`.
+    integral: f64,
+    /// The feed-forward level `ff`.
+    feedforward: f64,
     changes: Vec<Change>,
     /// (time s, energy@resonance) of every update with a metric.
     metrics: Vec<(f64, f64)>,
@@ -175,8 +235,18 @@ impl Controller {
             Error::InvalidArgument(m) => Error::InvalidArgument(format!("assist.{m}")),
             other => other,
         })?;
+        let feedforward = cfg.feedforward.map_or(0.0, |m| {
+            m.level_for(cfg.target, cfg.min_level, cfg.max_level)
+        });
+        let level = if cfg.feedforward.is_some() {
+            feedforward
+        } else {
+            cfg.initial_level
+        };
         Ok(Controller {
-            level: cfg.initial_level,
+            level,
+            integral: level - feedforward,
+            feedforward,
             cfg,
             estimator,
             fs: sample_rate_hz,
@@ -208,9 +278,23 @@ impl Controller {
             return None;
         }
         let hop_s = self.cfg.hop_samples as f64 / self.fs;
+        let (lo, hi) = (self.cfg.min_level, self.cfg.max_level);
+        let pd = self.feedforward + self.cfg.proportional_gain * err;
+        // Conditional integration: not while the output is pinned at a bound that the error
+        // pushes against.
+        let pinned = (self.level >= hi && err > 0.0) || (self.level <= lo && err < 0.0);
+        let integral = if pinned {
+            self.integral
+        } else {
+            self.integral + self.cfg.gain_per_s * err * hop_s
+        };
         let limit = self.cfg.max_rate_per_s * hop_s;
-        let step = (self.cfg.gain_per_s * err * hop_s).clamp(-limit, limit);
-        let new = (self.level + step).clamp(self.cfg.min_level, self.cfg.max_level);
+        let new = (pd + integral)
+            .clamp(lo, hi)
+            .clamp(self.level - limit, self.level + limit);
+        // Re-base the integral on the level applied (back-calculation), so that the bounds
+        // and the rate limit do not wind it up.
+        self.integral = new - pd;
         if new == self.level {
             return None;
         }
@@ -314,6 +398,58 @@ mod tests {
     }
 
     #[test]
+    fn feed_forward_starts_at_the_map_and_the_bounds_do_not_wind_up() {
+        let fs = 20.0;
+        // The map: 0.2 at level 0, 0.6 at level 1; target 0.5 is three quarters of the way.
+        let map = StaticMap {
+            metric_at_min: 0.2,
+            metric_at_max: 0.6,
+        };
+        assert_eq!(map.level_for(0.5, 0.0, 1.0), 0.75);
+        assert_eq!(map.level_for(0.9, 0.0, 1.0), 1.0);
+        assert_eq!(map.level_for(0.1, 0.2, 0.8), 0.2);
+        let cfg = AssistConfig {
+            target: 0.5,
+            feedforward: Some(map),
+            ..AssistConfig::default()
+        };
+        let mut c = Controller::new(cfg, fs, 2.5).unwrap();
+        assert_eq!(c.level(), 0.75, "the feed-forward, not initial_level");
+        let with_kp = AssistConfig {
+            proportional_gain: 1.0,
+            ..cfg
+        };
+        assert_eq!(Controller::new(with_kp, fs, 2.5).unwrap().level(), 0.75);
+        // 20 s off resonance (metric ~0): the level rises to the bound and stays pinned there.
+        let mut i = 0;
+        while i < 400 {
+            i += 1;
+            let t = i as f64 / fs;
+            c.observe(t, tone(t, 1.0), 0.3 * tone(t, 1.0), true);
+        }
+        assert_eq!(c.level(), 1.0);
+        // Then at resonance: the level leaves the bound at the first update whose metric is
+        // above the target (an integrator wound up over 15 s pinned would hold it at 1 for
+        // a while longer).
+        let pinned_changes = c.changes().len();
+        let mut first_above = None;
+        while i < 800 {
+            i += 1;
+            let t = i as f64 / fs;
+            let change = c.observe(t, tone(t, 2.5), tone(t, 2.5), true);
+            let &(_, m) = c.metrics().last().unwrap();
+            if m > 0.5 && first_above.is_none() {
+                first_above = Some(t);
+                let ch = change.expect("a change at the first metric above the target");
+                assert!(ch.new < 1.0 && ch.old == 1.0, "{ch:?}");
+            }
+        }
+        assert!(first_above.is_some());
+        assert!(c.changes().len() > pinned_changes);
+        assert_eq!(c.level(), 0.0);
+    }
+
+    #[test]
     fn bad_settings_are_refused_by_name() {
         let cases = [
             (
@@ -358,6 +494,23 @@ mod tests {
                     ..Default::default()
                 },
                 "assist.max_rate_per_s = 0",
+            ),
+            (
+                AssistConfig {
+                    proportional_gain: -1.0,
+                    ..Default::default()
+                },
+                "assist.proportional_gain = -1",
+            ),
+            (
+                AssistConfig {
+                    feedforward: Some(StaticMap {
+                        metric_at_min: 0.2,
+                        metric_at_max: f64::NAN,
+                    }),
+                    ..Default::default()
+                },
+                "assist.feedforward.metric_at_max = NaN",
             ),
             (
                 AssistConfig {

@@ -2,13 +2,16 @@
 //! - the estimator equals the batch method (the assessment library's `score`) on every window
 //!   of recorded moderate-severe stroke trials at 1.5 and 2.5 Hz;
 //! - the controller runs in the trial loop: the rendered haptic force follows the logged level;
+//! - it regulates the simulated participant: started away from the target, its metric error
+//!   shrinks over the trial, while a fixed level's does not;
 //! - `Interact` takes a per-period level and the controller's settings, and refuses bad ones
 //!   by name.
 
 use dyad_assessment::stream::{Estimator, StreamConfig};
 use dyad_assessment::{Input, Method, Params, score};
+use dyad_device_sim::Participant;
 use dyad_device_sim::assist::AssistConfig;
-use dyad_device_sim::trial::run_trial_with_assist;
+use dyad_device_sim::trial::{TrialRun, run_trial_with_assist, simulated_setup};
 use dyad_device_sim::{
     ArmRole, BallMotion, Conditions, Group, ParticipantSpec, Recording, Side, TaskKind, TrialSpec,
     run_trial,
@@ -98,6 +101,114 @@ fn the_estimator_equals_the_batch_method_on_every_window_of_simulated_trials() {
         }
     }
     assert!(windows > 2000, "{windows}");
+}
+
+/// The streaming energy@resonance (window `window_s`, hop 1) of a recording: (end time s,
+/// metric) of every window that carries one.
+fn streaming_metric(rec: &Recording, f0: f64, window_s: f64) -> Vec<(f64, f64)> {
+    let fs = rec.sample_rate_hz;
+    let (fx, fy) = (channel(rec, "fx"), channel(rec, "fy"));
+    let (lifted, green) = (channel(rec, "lifted"), channel(rec, "green"));
+    let mut e = Estimator::new(StreamConfig {
+        sample_rate_hz: fs,
+        window_samples: (window_s * fs).round() as usize,
+        hop_samples: 1,
+        params: Params::resonant(f0, 0.6),
+    })
+    .unwrap();
+    let mut out = Vec::new();
+    for i in 0..fx.len() {
+        if let Some(u) = e.push(fx[i], fy[i], lifted[i] == 1.0 && green[i] == 0.0)
+            && u.excluded.is_none()
+            && let Some(m) = u.energy_at_resonance
+        {
+            out.push(((i + 1) as f64 / fs, m));
+        }
+    }
+    out
+}
+
+/// Mean |target - metric| over the windows ending in [from, to) s.
+fn mean_error(m: &[(f64, f64)], target: f64, from: f64, to: f64) -> f64 {
+    let e: Vec<f64> = m
+        .iter()
+        .filter(|(t, _)| *t >= from && *t < to)
+        .map(|(_, v)| (target - v).abs())
+        .collect();
+    assert!(!e.is_empty(), "no window in [{from}, {to})");
+    e.iter().sum::<f64>() / e.len() as f64
+}
+
+#[test]
+fn the_controller_regulates_the_simulated_participant_where_a_fixed_level_does_not() {
+    // A moderate-severe participant (UE-FMA 31) at 1.5 Hz, 60 s trials, one trial seed for
+    // every run (common random numbers), the study's controller: 20 s window, integral gain
+    // 2 per s, rate limit 0.5 per s, no feed-forward, so it starts where it is told to.
+    let (f0, window_s) = (1.5, 20.0);
+    let mut sp = paretic(f0, 31, true, 7000);
+    sp.participant.person_seed = Some(9100);
+    sp.conditions.duration_s = 60.0;
+    let fixed = |level: f64| {
+        let (mut participant, setup) = simulated_setup(&sp).unwrap();
+        let mut run = TrialRun::new(&sp, setup, participant.describe()).unwrap();
+        run.set_assistance(level).unwrap();
+        while !run.is_done() {
+            run.advance(&mut participant, None).unwrap();
+        }
+        streaming_metric(&run.finish(None).unwrap(), f0, window_s)
+    };
+    let (at0, at1) = (fixed(0.0), fixed(1.0));
+    // The person's static map over the last 20 s (three full windows' worth of the trial).
+    let (m0, m1) = (
+        at0.iter()
+            .filter(|(t, _)| *t >= 40.0)
+            .map(|x| x.1)
+            .sum::<f64>()
+            / at0.iter().filter(|(t, _)| *t >= 40.0).count() as f64,
+        at1.iter()
+            .filter(|(t, _)| *t >= 40.0)
+            .map(|x| x.1)
+            .sum::<f64>()
+            / at1.iter().filter(|(t, _)| *t >= 40.0).count() as f64,
+    );
+    assert!(
+        m1 - m0 > 0.1,
+        "the haptic cue must move this person's metric for the test to mean anything: \
+         {m0:.3} at level 0, {m1:.3} at level 1"
+    );
+    // Up: a target a quarter of the range below full help, from level 0; down: midway, from
+    // level 1 (a target near no help is held only by keeping the cue off: any level above 0
+    // gives this simulated person the whole benefit, docs/assist-results.md). Each against
+    // the fixed level it started from.
+    for (target, start, fixed_run) in [
+        (m1 - 0.25 * (m1 - m0), 0.0, &at0),
+        (m0 + 0.5 * (m1 - m0), 1.0, &at1),
+    ] {
+        let cfg = AssistConfig {
+            target,
+            window_s,
+            initial_level: start,
+            gain_per_s: 2.0,
+            ..AssistConfig::default()
+        };
+        let rec = run_trial_with_assist(&sp, cfg).unwrap();
+        let m = streaming_metric(&rec, f0, window_s);
+        let first = mean_error(&m, target, 20.0, 25.0);
+        let late = mean_error(&m, target, 45.0, 60.1);
+        let fixed_late = mean_error(fixed_run, target, 45.0, 60.1);
+        let log = rec.summary.assist.expect("the controller's log");
+        let moved = log
+            .changes
+            .iter()
+            .map(|c| (c.new - start).abs())
+            .fold(0.0, f64::max);
+        assert!(
+            late < 0.5 * first && late < 0.5 * fixed_late,
+            "target {target:.3} from level {start}: error {first:.3} in the first windows, \
+             {late:.3} in the last 15 s; fixed level {start}: {fixed_late:.3}"
+        );
+        assert!(moved > 0.5, "the level moved by {moved}");
+    }
 }
 
 #[test]
