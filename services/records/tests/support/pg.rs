@@ -42,7 +42,12 @@ pub fn server() -> Result<&'static str, &'static str> {
                      /usr/lib/postgresql/*/bin"
                 ));
             }
-            let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../../scripts/pg-test.sh");
+            // The workspace's script, found from whichever crate includes this file.
+            let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+                .ancestors()
+                .map(|d| d.join("scripts/pg-test.sh"))
+                .find(|p| p.is_file())
+                .expect("scripts/pg-test.sh above the crate");
             let mut child = std::process::Command::new(script)
                 .arg("--watch")
                 .arg(std::process::id().to_string())
