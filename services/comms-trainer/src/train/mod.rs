@@ -275,6 +275,14 @@ impl Trainer {
         argmax(&self.listener.q_values(&obs, &[], 1))
     }
 
+    /// The listener's Q values (up, down, right, left, stay) in `env` given the message it
+    /// receives: the diagnostic `examples/listener_probe.rs` prints them along the maze.
+    pub fn listener_q(&mut self, env: &crate::env::Env, message: Option<usize>) -> Vec<f32> {
+        let mut obs = Vec::new();
+        listener_input(&self.cfg, env, message, &mut obs);
+        self.listener.q_values(&obs, &[], 1)
+    }
+
     /// Runs until `cfg.steps`, calling `hook` after each update; stops early when the hook
     /// returns `Ok(false)` (cancel) or an error (returned).
     pub fn run(
@@ -428,7 +436,12 @@ impl Trainer {
             let mut l_obs = Vec::new();
             let mut delivered = vec![None; n];
             for (i, d) in delivered.iter_mut().enumerate() {
-                let m = argmax(&q[i * sa..(i + 1) * sa]);
+                // An oracle speaker plays as it does in training, not the untrained network.
+                let m = if self.cfg.oracle_speaker {
+                    1 + self.venv.envs[i].optimal_action()
+                } else {
+                    argmax(&q[i * sa..(i + 1) * sa])
+                };
                 ev.symbols[m % N_SYMBOLS] += 1;
                 *d = match self.cfg.regime {
                     Regime::Situated => self.slots[i].asked.then_some(m),
@@ -439,7 +452,11 @@ impl Trainer {
             }
             let ql = self.listener.q_values(&l_obs, &[], n);
             for i in 0..n {
-                let a = argmax(&ql[i * N_ACTIONS..(i + 1) * N_ACTIONS]);
+                let a = if self.cfg.oracle_listener {
+                    delivered[i].map_or(0, |m| if m == 0 { 0 } else { (m - 1) % N_ACTIONS })
+                } else {
+                    argmax(&ql[i * N_ACTIONS..(i + 1) * N_ACTIONS])
+                };
                 ev.actions[a] += 1;
                 let out = self.venv.envs[i].step(a);
                 self.slots[i].asked = a == STAY;
@@ -917,6 +934,20 @@ mod tests {
         assert_eq!(a, s);
         assert!(a as f64 >= 3.0 * ev.mean_steps);
         assert_eq!(t.checkpoint(), before);
+    }
+
+    #[test]
+    fn greedy_evaluation_plays_the_oracles_not_the_untrained_networks() {
+        // An oracle speaker (1 + a shortest-path action) and an obeying listener solve the
+        // T-maze in the optimum of 9 steps; the untrained networks in their place do not.
+        let mut c = Config::new(EnvKind::TMaze, Regime::CheapTalk, Visibility::Partial, 3);
+        c.n_envs = 4;
+        c.oracle_speaker = true;
+        c.oracle_listener = true;
+        let ev = Trainer::new(c).unwrap().evaluate_greedy(8, 5);
+        assert_eq!(ev.success, 1.0, "{ev:?}");
+        assert_eq!(ev.mean_steps, 9.0, "{ev:?}");
+        assert_eq!(ev.symbols[0], 0, "the oracle never sends null: {ev:?}");
     }
 
     #[test]
