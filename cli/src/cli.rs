@@ -257,12 +257,10 @@ async fn run(cmd: Command) -> anyhow::Result<()> {
                 down: clinic::Downstream::new(
                     resolve("--device-addr", &device_addr)?,
                     resolve("--records-addr", &records_addr)?,
-                    dyad_kit::client::Replicas::new(
-                        &assessment_addr
-                            .iter()
-                            .map(|a| resolve("--assessment-addr", a.trim()))
-                            .collect::<anyhow::Result<Vec<_>>>()?,
-                    )
+                    dyad_kit::client::Replicas::new(&resolve_all(
+                        "--assessment-addr",
+                        &assessment_addr,
+                    )?)
                     .map_err(|e| anyhow::anyhow!("--assessment-addr: {e}"))?,
                 ),
                 records_database_url_file: database_url_file,
@@ -394,6 +392,30 @@ fn resolve(flag: &str, host_port: &str) -> anyhow::Result<SocketAddr> {
         .map_err(|e| anyhow::anyhow!("{flag} {host_port}: {e}"))?
         .next()
         .ok_or_else(|| anyhow::anyhow!("{flag} {host_port}: no address"))
+}
+
+/// Every address of every HOST:PORT in `list`, each once, in order: a name with several
+/// addresses (a scaled compose service) gives them all.
+fn resolve_all(flag: &str, list: &[String]) -> anyhow::Result<Vec<SocketAddr>> {
+    use std::net::ToSocketAddrs;
+    let mut out: Vec<SocketAddr> = Vec::new();
+    for host_port in list {
+        let host_port = host_port.trim();
+        let addrs = host_port
+            .to_socket_addrs()
+            .map_err(|e| anyhow::anyhow!("{flag} {host_port}: {e}"))?;
+        let mut any = false;
+        for a in addrs {
+            any = true;
+            if !out.contains(&a) {
+                out.push(a);
+            }
+        }
+        if !any {
+            anyhow::bail!("{flag} {host_port}: no address");
+        }
+    }
+    Ok(out)
 }
 
 fn print_json(v: &serde_json::Value) -> anyhow::Result<()> {

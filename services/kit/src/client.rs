@@ -218,6 +218,59 @@ mod tests {
         );
     }
 
+    /// A health server on 127.0.0.1:0 until `stop` is sent.
+    async fn health_server() -> (SocketAddr, tokio::sync::oneshot::Sender<()>) {
+        let l = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let addr = l.local_addr().unwrap();
+        let (_reporter, svc) = tonic_health::server::health_reporter();
+        let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+        tokio::spawn(
+            tonic::transport::Server::builder()
+                .add_service(svc)
+                .serve_with_incoming_shutdown(
+                    tokio_stream::wrappers::TcpListenerStream::new(l),
+                    async {
+                        let _ = rx.await;
+                    },
+                ),
+        );
+        (addr, tx)
+    }
+
+    async fn check(ch: &Channel) -> Result<(), tonic::Status> {
+        tonic_health::pb::health_client::HealthClient::new(ch.clone())
+            .check(tonic_health::pb::HealthCheckRequest {
+                service: String::new(),
+            })
+            .await
+            .map(|_| ())
+    }
+
+    #[tokio::test]
+    async fn balanced_channel_drops_a_dead_replica_and_fails_fast_when_all_are() {
+        let (a, stop_a) = health_server().await;
+        let (b, stop_b) = health_server().await;
+        let ch = balanced_channel(Replicas::new(&[a, b]).unwrap(), Duration::from_secs(5));
+        for _ in 0..20 {
+            check(&ch).await.unwrap();
+        }
+        // B goes: once the probe has seen it, every call lands on A.
+        stop_b.send(()).unwrap();
+        tokio::time::sleep(PROBE_INTERVAL * 4).await;
+        for i in 0..50 {
+            check(&ch)
+                .await
+                .unwrap_or_else(|e| panic!("call {i} after B stopped: {e:?}"));
+        }
+        // Both gone: calls fail with UNAVAILABLE, promptly, instead of waiting for a replica.
+        stop_a.send(()).unwrap();
+        tokio::time::sleep(PROBE_INTERVAL * 4).await;
+        let t = std::time::Instant::now();
+        let e = check(&ch).await.unwrap_err();
+        assert_eq!(e.code(), tonic::Code::Unavailable, "{e:?}");
+        assert!(t.elapsed() < Duration::from_secs(3), "{:?}", t.elapsed());
+    }
+
     #[tokio::test]
     async fn connects_lazily_and_fails_per_request() {
         // A closed port: building the channel succeeds; only a request fails.
