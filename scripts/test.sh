@@ -23,6 +23,9 @@ timeout --kill-after=30s 40m cargo test --workspace --locked
 echo "== the records suite again, on PostgreSQL (a throwaway cluster; Debian's postgresql installed when missing)"
 timeout --kill-after=30s 15m scripts/pg-test.sh cargo test --locked -p dyad-records
 
+echo "== the end-to-end suite again, with records on PostgreSQL (a fresh database per harness)"
+timeout --kill-after=30s 20m scripts/pg-test.sh cargo test --locked -p dyad-tests
+
 echo "== outside-client tests (Python grpcio against dyad up)"
 work=$(mktemp -d)
 target/debug/dyad up --data-dir "$work/data" --addr-file "$work/addrs.json" >"$work/up.log" 2>&1 &
