@@ -18,38 +18,14 @@ use dyad_assessment::stats::lmm::{Contrasts, LmmOptions, fit_csv};
 use dyad_assessment::stats::table::parse_csv;
 use serde_json::Value;
 
+#[path = "../tests/support/lmm_fixture.rs"]
+mod lmm_fixture;
+use lmm_fixture::csv_text;
+
 fn loadavg() -> String {
     std::fs::read_to_string("/proc/loadavg")
         .map(|s| s.split_whitespace().take(3).collect::<Vec<_>>().join(" "))
         .unwrap_or_else(|_| "?".into())
-}
-
-fn csv_text(case: &Value) -> String {
-    let cols = case["columns"].as_object().expect("columns");
-    let names: Vec<&String> = cols.keys().collect();
-    let n = cols
-        .values()
-        .next()
-        .and_then(Value::as_array)
-        .map_or(0, Vec::len);
-    let mut s = names
-        .iter()
-        .map(|k| k.as_str())
-        .collect::<Vec<_>>()
-        .join(",");
-    s.push('\n');
-    for i in 0..n {
-        let row: Vec<String> = names
-            .iter()
-            .map(|k| match &cols[k.as_str()][i] {
-                Value::String(t) => t.clone(),
-                v => v.to_string(),
-            })
-            .collect();
-        s.push_str(&row.join(","));
-        s.push('\n');
-    }
-    s
 }
 
 fn best_median(mut t: Vec<f64>) -> (f64, f64) {
@@ -59,7 +35,7 @@ fn best_median(mut t: Vec<f64>) -> (f64, f64) {
 
 fn main() {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
-    let fixture = root.join("tests/fixtures/lmm_r.json");
+    let fixture = lmm_fixture::path();
     let runs: usize = std::env::var("LMM_BENCH_RUNS")
         .ok()
         .and_then(|v| v.parse().ok())

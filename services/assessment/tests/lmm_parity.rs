@@ -16,6 +16,10 @@ use dyad_assessment::stats::lmm::{Contrasts, LmmFit, LmmOptions, fit_csv, fit_ta
 use dyad_assessment::stats::table::{LongTable, Row, parse_csv};
 use serde_json::Value;
 
+#[path = "support/lmm_fixture.rs"]
+mod lmm_fixture;
+use lmm_fixture::csv_text;
+
 const REL: f64 = 1e-4;
 
 fn fixtures() -> PathBuf {
@@ -23,41 +27,12 @@ fn fixtures() -> PathBuf {
 }
 
 fn load() -> Value {
-    let text = std::fs::read_to_string(fixtures().join("lmm_r.json")).expect("fixture lmm_r.json");
+    let text = std::fs::read_to_string(lmm_fixture::path()).expect("fixture lmm_r.json");
     serde_json::from_str(&text).expect("fixture is JSON")
 }
 
 fn num(v: &Value) -> f64 {
     v.as_f64().unwrap_or_else(|| panic!("not a number: {v}"))
-}
-
-/// The case's columns as CSV text (the order of the fixture's columns).
-fn csv_text(case: &Value) -> String {
-    let cols = case["columns"].as_object().expect("columns");
-    let names: Vec<&String> = cols.keys().collect();
-    let n = cols
-        .values()
-        .next()
-        .and_then(Value::as_array)
-        .map_or(0, Vec::len);
-    let mut s = names
-        .iter()
-        .map(|k| k.as_str())
-        .collect::<Vec<_>>()
-        .join(",");
-    s.push('\n');
-    for i in 0..n {
-        let row: Vec<String> = names
-            .iter()
-            .map(|k| match &cols[k.as_str()][i] {
-                Value::String(t) => t.clone(),
-                v => v.to_string(),
-            })
-            .collect();
-        s.push_str(&row.join(","));
-        s.push('\n');
-    }
-    s
 }
 
 fn fit_case(case: &Value) -> LmmFit {

@@ -176,20 +176,46 @@ async fn write_batch(
 ) -> Result<()> {
     let _turn = write_lock.lock().await;
     let mut tx = begin_immediate(pool, backend).await?;
-    for p in batch {
-        let a = &p.access;
-        insert(
-            &mut tx,
-            &p.actor,
-            p.role,
-            a.action,
-            a.entity,
-            &a.entity_id,
-            "",
-        )
-        .await?;
+    for rows in batch.chunks(READ_ROWS_PER_INSERT) {
+        insert_reads(&mut tx, rows).await?;
     }
     tx.commit().await.map_err(db)
+}
+
+/// Read audit rows written by one multi-row INSERT (5 bound values each, far under
+/// SQLite's and PostgreSQL's limits on bound values per statement).
+const READ_ROWS_PER_INSERT: usize = 128;
+
+/// The audit rows of `rows` in one statement: a statement per row cost the read path most
+/// of its time under load (each is a round trip to the database's worker).
+async fn insert_reads(conn: &mut AnyConnection, rows: &[Pending]) -> Result<()> {
+    let mut sql = String::from(
+        "INSERT INTO audit_log (actor, role, action, entity, entity_id, details_json) VALUES ",
+    );
+    for i in 0..rows.len() {
+        let n = i * 5;
+        if i > 0 {
+            sql.push_str(", ");
+        }
+        sql.push_str(&format!(
+            "(${}, ${}, ${}, ${}, ${}, '')",
+            n + 1,
+            n + 2,
+            n + 3,
+            n + 4,
+            n + 5
+        ));
+    }
+    let mut q = sqlx::query(&sql);
+    for p in rows {
+        q = q
+            .bind(p.actor.as_str())
+            .bind(p.role)
+            .bind(p.access.action)
+            .bind(p.access.entity)
+            .bind(p.access.entity_id.as_str());
+    }
+    q.execute(conn).await.map(drop).map_err(db)
 }
 
 impl Store {
