@@ -580,7 +580,61 @@ async fn run_trial_runs_the_controller_and_refuses_bad_settings_by_name() {
     assert!(!log["changes"].as_array().unwrap().is_empty());
     assert_eq!(log["mean_level"].as_f64().unwrap(), summary.mean_assistance);
     assert!(summary.mean_assistance > 0.0 && summary.mean_assistance < 1.0);
+    // The proportional term and the feed-forward from a calibration map reach the controller:
+    // the first level is the map's for the target, and both are in the log.
+    let pi = pb::AssistConfig {
+        target: 0.3,
+        window_s: 20.0,
+        proportional_gain: 1.0,
+        feedforward: Some(pb::AssistStaticMap {
+            metric_at_min: 0.2,
+            metric_at_max: 0.4,
+        }),
+        ..Default::default()
+    };
+    let mut out = d
+        .run_trial(run_trial_request(true, Some(pi)))
+        .await
+        .unwrap()
+        .into_inner();
+    let mut summary = None;
+    while let Some(c) = out.next().await {
+        summary = c.unwrap().summary.or(summary);
+    }
+    let log: serde_json::Value =
+        serde_json::from_str(&summary.expect("a summary").assist_json).unwrap();
+    assert_eq!(log["config"]["proportional_gain"], 1.0);
+    assert_eq!(log["config"]["feedforward"]["metric_at_max"], 0.4);
+    assert_eq!(log["config"]["window_s"], 20.0);
+    let first = log["changes"][0]["old"].as_f64().expect("a level change");
+    assert!(
+        (first - 0.5).abs() < 1e-9,
+        "starts at the map's level: {log}"
+    );
     let cases = [
+        (
+            run_trial_request(
+                true,
+                Some(pb::AssistConfig {
+                    feedforward: Some(pb::AssistStaticMap {
+                        metric_at_min: f64::NAN,
+                        metric_at_max: 0.4,
+                    }),
+                    ..pi
+                }),
+            ),
+            "feedforward.metric_at_min",
+        ),
+        (
+            run_trial_request(
+                true,
+                Some(pb::AssistConfig {
+                    proportional_gain: -1.0,
+                    ..pi
+                }),
+            ),
+            "proportional_gain",
+        ),
         (
             run_trial_request(
                 true,

@@ -319,9 +319,11 @@ pub fn assist_from_proto(a: &pb::AssistConfig) -> crate::assist::AssistConfig {
         },
         window_hz: or(a.window_hz, d.window_hz),
         gain_per_s: or(a.gain_per_s, d.gain_per_s),
-        // Not on the wire yet: integral-only, no feed-forward, as the proto describes.
-        proportional_gain: d.proportional_gain,
-        feedforward: d.feedforward,
+        proportional_gain: a.proportional_gain,
+        feedforward: a.feedforward.as_ref().map(|m| crate::assist::StaticMap {
+            metric_at_min: m.metric_at_min,
+            metric_at_max: m.metric_at_max,
+        }),
         max_rate_per_s: or(a.max_rate_per_s, d.max_rate_per_s),
         min_level: a.min_level.unwrap_or(d.min_level),
         max_level: a.max_level.unwrap_or(d.max_level),
