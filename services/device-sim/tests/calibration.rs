@@ -14,7 +14,7 @@
 
 mod support;
 
-use support::cohort_eval::{check, check_mild_nail, check_trends, run_cohort};
+use support::cohort_eval::{check, check_mild_nail, check_trends, margins, run_cohort};
 
 /// Seeds the tuning never used (each is a whole cohort, about 455 trials).
 const HELD_OUT_SEEDS: [u64; 3] = [101, 102, 103];
@@ -42,8 +42,20 @@ fn the_simulated_cohort_shows_the_thesis_trends_on_seeds_the_tuning_never_used()
 #[ignore = "thirty whole cohorts: run in release"]
 fn sweep_thirty_seeds() {
     let (mut trend_misses, mut mild_nail_misses) = (Vec::new(), Vec::new());
+    // Per trend: the smallest margin over the seeds and its seed (reported, not asserted).
+    let mut worst: Vec<(&'static str, f64, u64)> = Vec::new();
     for seed in 1..=30 {
         let report = run_cohort(seed);
+        let m = margins(&report);
+        if worst.is_empty() {
+            worst = m.iter().map(|(n, _)| (*n, f64::INFINITY, 0)).collect();
+        }
+        for (w, (_, v)) in worst.iter_mut().zip(&m) {
+            if v.is_nan() || *v < w.1 {
+                w.1 = *v;
+                w.2 = seed;
+            }
+        }
         let trends = check_trends(&report);
         let mild_nail = check_mild_nail(&report);
         if !trends.is_empty() || !mild_nail.is_empty() {
@@ -55,6 +67,10 @@ fn sweep_thirty_seeds() {
         if !mild_nail.is_empty() {
             mild_nail_misses.push((seed, mild_nail));
         }
+    }
+    println!("smallest margin per trend over seeds 1-30 (negative: missed):");
+    for (name, m, seed) in &worst {
+        println!("  {m:>8.3}  seed {seed:>4}  {name}");
     }
     assert!(trend_misses.len() <= 1, "{trend_misses:#?}");
     assert!(mild_nail_misses.len() <= 5, "{mild_nail_misses:#?}");

@@ -10,6 +10,7 @@ use dyad_assessment::spectrum::combine;
 use dyad_assessment::stats::ttest::{TTestKind, t_test};
 use dyad_assessment::{Input, Method, Params, Score, Spectrum};
 use dyad_device_sim::cohort::{Member, thesis_cohort};
+use dyad_device_sim::human::Population;
 use dyad_device_sim::trial::{
     ArmRole, BallMotion, Conditions, Group, ParticipantSpec, Recording, Side, TaskKind, TrialSpec,
     run_trial,
@@ -33,6 +34,7 @@ fn spec(
     role: ArmRole,
     loading: f64,
     seed: u64,
+    population: &Population,
 ) -> TrialSpec {
     let side = match (role, m.paretic_side) {
         (ArmRole::Paretic, Some(s)) => s,
@@ -40,7 +42,7 @@ fn spec(
         (ArmRole::Nonparetic, Some(Side::Right)) => Side::Left,
         _ => Side::Right,
     };
-    TrialSpec::new(
+    let mut spec = TrialSpec::new(
         Conditions {
             task,
             resonance_hz: f0,
@@ -57,7 +59,9 @@ fn spec(
             seed,
             person_seed: Some(m.person_seed),
         },
-    )
+    );
+    spec.population = population.clone();
+    spec
 }
 
 pub fn score(rec: &Recording, f0: f64, w: f64) -> Score {
@@ -219,7 +223,13 @@ enum Job {
     },
 }
 
+/// [`run_cohort_with`] with the shipped default population.
 pub fn run_cohort(seed: u64) -> CohortReport {
+    run_cohort_with(seed, &Population::default())
+}
+
+/// One whole simulated study of `seed` with the participants drawn from `population`.
+pub fn run_cohort_with(seed: u64, population: &Population) -> CohortReport {
     let cohort = thesis_cohort(seed);
     let able: Vec<Member> = cohort
         .iter()
@@ -295,6 +305,7 @@ pub fn run_cohort(seed: u64) -> CohortReport {
                 ArmRole::Unaffected,
                 0.0,
                 s,
+                population,
             ))
             .expect("trial");
             (job, Some(score(&rec, FREQS[f], W_VALIDATION)), 0.0)
@@ -314,6 +325,7 @@ pub fn run_cohort(seed: u64) -> CohortReport {
                 role,
                 loadings[loading],
                 s,
+                population,
             ))
             .expect("trial");
             (job, Some(score(&rec, stroke_freqs[f], W_STROKE)), 0.0)
@@ -328,6 +340,7 @@ pub fn run_cohort(seed: u64) -> CohortReport {
                 role,
                 loadings[loading],
                 s,
+                population,
             ))
             .expect("trial");
             let sc = score(&rec, 2.0, W_STROKE);
@@ -344,6 +357,7 @@ pub fn run_cohort(seed: u64) -> CohortReport {
                 ArmRole::Unaffected,
                 0.0,
                 s,
+                population,
             ))
             .expect("trial");
             (job, None, peak_frequency(&rec))
@@ -599,4 +613,77 @@ pub fn check_trends(r: &CohortReport) -> Vec<String> {
         }
     }
     bad
+}
+
+/// How far each checked trend is from failing, one entry per trend (the same checks as
+/// [`check_trends`] and [`check_mild_nail`], none loosened): the smallest distance over the
+/// trend's instances to its threshold, in the trend's unit, positive when it holds and
+/// negative when it misses (NaN when a number is not finite). The names say the unit.
+pub fn margins(r: &CohortReport) -> Vec<(&'static str, f64)> {
+    let min = |v: &[f64]| {
+        if v.iter().any(|x| !x.is_finite()) {
+            f64::NAN
+        } else {
+            v.iter().copied().fold(f64::INFINITY, f64::min)
+        }
+    };
+    let band = |x: f64, lo: f64, hi: f64| (x - lo).min(hi - x);
+    let mut peaked = Vec::new();
+    for h in 0..2 {
+        for f in 0..4 {
+            let e = r.energy_at_frequency[h][f];
+            for k in 0..4 {
+                if k != f {
+                    peaked.push(e[f] - e[k]);
+                }
+            }
+        }
+    }
+    let haptics: Vec<f64> = (0..3)
+        .map(|f| r.able_e_at_r[1][f] - r.able_e_at_r[0][f])
+        .collect();
+    let still: Vec<f64> = (0..4)
+        .map(|f| r.able_e_at_r[1][f] - r.able_still_e_at_r[f])
+        .collect();
+    let ms = r.loss_moderate_severe;
+    let mild: Vec<f64> = r.loss_mild.iter().map(|l| 15.0 - l.abs()).collect();
+    let open: Vec<f64> = r
+        .open_loop_peaks_hz
+        .iter()
+        .map(|p| band(*p, 3.0, 5.0))
+        .collect();
+    let welch = if r.nail_mild_minus_moderate_severe_hz > 0.0 {
+        0.05 - r.nail_mild_vs_moderate_severe_p
+    } else {
+        -r.nail_mild_vs_moderate_severe_p.max(0.0) - f64::MIN_POSITIVE
+    };
+    vec![
+        ("E@F peaked at resonance (E@F)", min(&peaked)),
+        ("haptics raise E@R, 0.5-1.5 Hz (E@R)", min(&haptics)),
+        ("still ball below moving (E@R)", min(&still)),
+        (
+            "mod-sev loss 1 Hz in [-10, 10] (%)",
+            band(ms[0], -10.0, 10.0),
+        ),
+        ("mod-sev loss 1.5 Hz in [0, 25] (%)", band(ms[1], 0.0, 25.0)),
+        (
+            "mod-sev loss 2.5 Hz in [25, 60] (%)",
+            band(ms[2], 25.0, 60.0),
+        ),
+        ("mild loss |x| <= 15 (%)", min(&mild)),
+        (
+            "nail nonparetic in [1.8, 2.3] (Hz)",
+            band(r.nail_nonparetic_hz, 1.8, 2.3),
+        ),
+        (
+            "nail mod-sev paretic 0.2 Hz below nonparetic (Hz)",
+            r.nail_nonparetic_hz - 0.2 - r.nail_moderate_severe_paretic_hz,
+        ),
+        ("open-loop peak in [3, 5] (Hz)", min(&open)),
+        ("mild nail above mod-sev, Welch p < 0.05 (p)", welch),
+        (
+            "mild nail paretic = nonparetic, paired p >= 0.05 (p)",
+            r.nail_mild_paired_p - 0.05,
+        ),
+    ]
 }
