@@ -333,6 +333,7 @@ struct RawAssist {
     hop_samples: Option<Spanned<i64>>,
     window_hz: Option<Spanned<f64>>,
     gain_per_s: Option<Spanned<f64>>,
+    proportional_gain: Option<Spanned<f64>>,
     max_rate_per_s: Option<Spanned<f64>>,
     min_level: Option<Spanned<f64>>,
     max_level: Option<Spanned<f64>>,
@@ -765,6 +766,7 @@ impl Validator<'_> {
         let window_s = opt(&a.window_s, "window_s", 60.0);
         let window_hz = opt(&a.window_hz, "window_hz", MAX_RESONANCE_HZ);
         let gain_per_s = opt(&a.gain_per_s, "gain_per_s", 100.0);
+        let proportional_gain = opt(&a.proportional_gain, "proportional_gain", 100.0);
         let max_rate_per_s = opt(&a.max_rate_per_s, "max_rate_per_s", 10.0);
         let deadband = opt(&a.deadband, "deadband", 0.5);
         let mut level = |v: &Option<Spanned<f64>>, field: &str| {
@@ -792,6 +794,7 @@ impl Validator<'_> {
             hop_samples,
             window_hz,
             gain_per_s,
+            proportional_gain,
             max_rate_per_s,
             min_level,
             max_level,

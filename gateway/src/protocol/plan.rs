@@ -52,6 +52,9 @@ pub struct Assist {
     pub hop_samples: u32,
     pub window_hz: f64,
     pub gain_per_s: f64,
+    /// 0 (integral only) in plans stored before the field existed.
+    #[serde(default)]
+    pub proportional_gain: f64,
     pub max_rate_per_s: f64,
     pub min_level: Option<f64>,
     pub max_level: Option<f64>,
@@ -67,6 +70,9 @@ impl Assist {
             hop_samples: self.hop_samples,
             window_hz: self.window_hz,
             gain_per_s: self.gain_per_s,
+            proportional_gain: self.proportional_gain,
+            // A protocol cannot know a person's calibration map.
+            feedforward: None,
             max_rate_per_s: self.max_rate_per_s,
             min_level: self.min_level,
             max_level: self.max_level,
