@@ -388,4 +388,31 @@ async fn tokens_are_checked_like_the_grpc_gate() {
         "{}",
         report.body
     );
+
+    // Erasure over HTTP: an admin's alone; afterwards the session and its report are gone.
+    for who in [&clin, &res] {
+        let r = http(p.http, "DELETE", "/api/v1/participants/P-web-1", who, None).await;
+        assert_eq!(r.status, 403, "{}", r.body);
+    }
+    let (admin, _) =
+        dyad_kit::tokens::create(p.dir.path(), dyad_kit::auth::Role::Admin, "web-admin").unwrap();
+    let adm = bearer(admin.expose());
+    let r = http(p.http, "DELETE", "/api/v1/participants/P-web-1", &adm, None).await;
+    assert_eq!(r.status, 200, "{}", r.body);
+    let erased = r.json();
+    assert_eq!(erased["participant_id"], "P-web-1", "{erased}");
+    assert_eq!(erased["gateway_sessions"], 1, "{erased}");
+    assert!(
+        erased["records_rows_erased"]["trials"].as_u64() > Some(0),
+        "{erased}"
+    );
+    for path in [
+        "/api/v1/sessions/S-web-tok",
+        "/api/v1/sessions/S-web-tok/report.json",
+    ] {
+        let r = http(p.http, "GET", path, &clin, None).await;
+        assert_eq!(r.status, 404, "{path}: {}", r.body);
+    }
+    let r = http(p.http, "DELETE", "/api/v1/participants/P-web-1", &adm, None).await;
+    assert_eq!(r.status, 404, "erased twice: {}", r.body);
 }

@@ -215,3 +215,115 @@ async fn a_finished_sessions_report_is_served_as_stored_audited_by_view_and_gone
         "stored report deleted"
     );
 }
+
+async fn erase(
+    h: &Harness,
+    who: Caller,
+    participant: &str,
+) -> Result<pb::EraseParticipantResponse, tonic::Status> {
+    h.clinic()
+        .await
+        .unwrap()
+        .erase_participant(who.request(pb::EraseParticipantRequest {
+            participant_id: participant.into(),
+        }))
+        .await
+        .map(tonic::Response::into_inner)
+}
+
+#[tokio::test]
+async fn erasing_through_the_gateway_leaves_nothing_of_the_participant_in_records_or_the_gateway() {
+    let h = Harness::start().await.unwrap();
+    finished_session(&h, "ER01", "S-ER01").await;
+    let html_path = report_path(h.dir.path(), "S-ER01");
+    assert!(html_path.exists());
+
+    // Only an admin may erase; an unknown participant is named.
+    let e = erase(&h, clinician(), "ER01").await.unwrap_err();
+    assert_eq!(e.code(), Code::PermissionDenied, "{e:?}");
+    let e = erase(&h, admin(), "NOBODY").await.unwrap_err();
+    assert_eq!(e.code(), Code::NotFound, "{e:?}");
+
+    // A session under way is not erased from under its runner.
+    let mut clinic = h.clinic().await.unwrap();
+    clinic
+        .enrol_participant(clinician().request(pb::EnrolParticipantRequest {
+            participant_id: "ER02".into(),
+            code: "CODE-ER02".into(),
+            group: Group::AbleBodied as i32,
+            dominant_hand: Side::Right as i32,
+            ..Default::default()
+        }))
+        .await
+        .unwrap();
+    clinic
+        .start_session(clinician().request(pb::RunSessionRequest {
+            session_id: "S-ER02".into(),
+            participant_id: "ER02".into(),
+            seed: 5,
+            protocol: "able-bodied-validation".into(),
+            ..Default::default()
+        }))
+        .await
+        .unwrap();
+    let e = erase(&h, admin(), "ER02").await.unwrap_err();
+    assert_eq!(e.code(), Code::FailedPrecondition, "{e:?}");
+    assert!(e.message().contains("S-ER02"), "{}", e.message());
+    clinic
+        .abort_session(clinician().request(pb::SessionControlRequest {
+            session_id: "S-ER02".into(),
+            reason: "test".into(),
+        }))
+        .await
+        .unwrap();
+
+    // The finished one: erased in records and in the gateway, with what was removed.
+    let done = erase(&h, admin(), "ER01").await.unwrap();
+    let rows = &done.records.as_ref().expect("records' report").rows_erased;
+    assert_eq!(rows.get("trials"), Some(&4), "{rows:?}");
+    assert_eq!(
+        (done.gateway_sessions, done.gateway_steps, done.report_files),
+        (1, 4, 2)
+    );
+    assert!(!html_path.exists() && !html_path.with_extension("json").exists());
+    let e = clinic
+        .get_session_summary(clinician().request(pb::GetSessionSummaryRequest {
+            session_id: "S-ER01".into(),
+            include_plan: true,
+        }))
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::NotFound, "{e:?}");
+    let mut records = h.records().await.unwrap();
+    let e = records
+        .list_trials(clinician().request(rpb::ListTrialsRequest {
+            session_id: "S-ER01".into(),
+        }))
+        .await;
+    assert!(
+        e.as_ref().map_or(true, |r| r.get_ref().trials.is_empty()),
+        "{e:?}"
+    );
+    // The erasure is in the audit log, with who did it.
+    assert!(
+        read_audit(&h)
+            .await
+            .iter()
+            .any(|e| e.action == "erase_participant"
+                && e.entity_id == "ER01"
+                && e.actor == "test-admin")
+    );
+
+    // Once the aborted session has stopped, its participant can be erased too.
+    let t0 = std::time::Instant::now();
+    let erased = loop {
+        match erase(&h, admin(), "ER02").await {
+            Ok(r) => break r,
+            Err(e) if e.code() == Code::FailedPrecondition && t0.elapsed().as_secs() < 120 => {
+                tokio::time::sleep(std::time::Duration::from_millis(100)).await
+            }
+            Err(e) => panic!("{e:?}"),
+        }
+    };
+    assert_eq!(erased.gateway_sessions, 1);
+}

@@ -35,6 +35,58 @@ impl Clinic {
         Ok((Who { group, ue_fma }, affected))
     }
 
+    /// Erases a participant in records, then what the gateway keeps of their sessions. No
+    /// session can start meanwhile (the start lock is held), and none may be under way.
+    async fn erase(
+        &self,
+        caller: &Caller,
+        deadline: Option<Instant>,
+        participant_id: &str,
+    ) -> Result<pb::EraseParticipantResponse, Error> {
+        let _no_starts = self.start_lock.lock().await;
+        let theirs: Vec<Arc<Live>> = self
+            .registry
+            .all()
+            .into_iter()
+            .filter(|l| l.row.participant_id == participant_id)
+            .collect();
+        if let Some(l) = theirs
+            .iter()
+            .find(|l| l.state().is_active() || l.lock().running)
+        {
+            return Err(Error::FailedPrecondition(format!(
+                "session {} of participant {participant_id} is {}: pause or abort it before \
+                 erasing",
+                l.row.session_id,
+                l.state().as_str()
+            )));
+        }
+        let records = self
+            .records
+            .erase_participant(
+                caller,
+                deadline,
+                rpb::EraseParticipantRequest {
+                    participant_id: participant_id.into(),
+                },
+            )
+            .await?;
+        let (sessions, steps) = self.store.delete_participant(participant_id).await?;
+        let mut report_files = 0;
+        for l in &theirs {
+            self.registry.remove(&l.row.session_id);
+            report_files += self.reports.forget(&l.row.session_id).await;
+        }
+        tracing::info!(participant_id, sessions, steps, report_files, actor = %caller.actor,
+            "participant erased from the gateway");
+        Ok(pb::EraseParticipantResponse {
+            records: Some(records),
+            gateway_sessions: sessions as u32,
+            gateway_steps: steps as u32,
+            report_files,
+        })
+    }
+
     /// Starts a new session, or resumes the stored one with this id.
     async fn start(
         &self,
@@ -503,6 +555,20 @@ impl pb::clinic_server::Clinic for Clinic {
                 })?;
         }
         Ok(Response::new((*live.summary()).clone()))
+    }
+
+    async fn erase_participant(
+        &self,
+        req: Request<pb::EraseParticipantRequest>,
+    ) -> Result<Response<pb::EraseParticipantResponse>, Status> {
+        let caller = Caller::from_metadata(req.metadata())?;
+        caller.require(&[Role::Admin], "erase a participant")?;
+        let deadline = dyad_kit::deadline::from_metadata(req.metadata());
+        let r = req.into_inner();
+        dyad_kit::validate::client_id("participant_id", &r.participant_id)?;
+        Ok(Response::new(
+            self.erase(&caller, deadline, &r.participant_id).await?,
+        ))
     }
 
     async fn get_session_summary(

@@ -340,6 +340,13 @@ impl Registry {
             .collect()
     }
 
+    pub(super) fn remove(&self, id: &str) {
+        self.sessions
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .remove(id);
+    }
+
     /// Adds a session unless one with its id is there; returns the one kept.
     pub(super) fn insert(&self, live: Arc<Live>) -> Arc<Live> {
         self.sessions

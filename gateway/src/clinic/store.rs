@@ -169,6 +169,29 @@ impl Store {
         Ok(r.rows_affected() == 1)
     }
 
+    /// Deletes every session of `participant_id` with its steps, in one transaction;
+    /// returns (sessions, steps) deleted.
+    pub async fn delete_participant(&self, participant_id: &str) -> Result<(u64, u64), Error> {
+        let mut tx = self.pool.begin().await.map_err(db)?;
+        let steps = sqlx::query(
+            "DELETE FROM session_steps WHERE session_id IN
+                 (SELECT session_id FROM sessions WHERE participant_id = ?)",
+        )
+        .bind(participant_id)
+        .execute(&mut *tx)
+        .await
+        .map_err(db)?
+        .rows_affected();
+        let sessions = sqlx::query("DELETE FROM sessions WHERE participant_id = ?")
+            .bind(participant_id)
+            .execute(&mut *tx)
+            .await
+            .map_err(db)?
+            .rows_affected();
+        tx.commit().await.map_err(db)?;
+        Ok((sessions, steps))
+    }
+
     /// Every stored session, oldest first.
     pub async fn sessions(&self) -> Result<Vec<SessionRow>, Error> {
         let rows = sqlx::query(

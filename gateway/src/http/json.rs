@@ -185,6 +185,18 @@ pub fn plan_step(s: &pb::PlanStep) -> Value {
     })
 }
 
+pub fn erasure(r: &pb::EraseParticipantResponse) -> Value {
+    let records = r.records.as_ref();
+    json!({
+        "participant_id": records.map_or("", |x| x.participant_id.as_str()),
+        "erased_at": records.map_or("", |x| x.erased_at.as_str()),
+        "records_rows_erased": records.map(|x| x.rows_erased.clone()).unwrap_or_default(),
+        "gateway_sessions": r.gateway_sessions,
+        "gateway_steps": r.gateway_steps,
+        "report_files": r.report_files,
+    })
+}
+
 pub fn summary(s: &pb::SessionSummary) -> Value {
     json!({
         "session_id": s.session_id,

@@ -227,6 +227,10 @@ pub fn router<C: Clinic, R: Reports>(clinic: C, reports: R, auth: Auth) -> Route
             get(participants::<C, R>).post(enrol::<C, R>),
         )
         .route(
+            "/api/v1/participants/{id}",
+            axum::routing::delete(erase::<C, R>),
+        )
+        .route(
             "/api/v1/participants/{id}/report",
             get(participant_report_html::<C, R>),
         )
@@ -471,6 +475,25 @@ async fn summary<C: Clinic, R: Reports>(
         .await?
         .into_inner();
     ok(json::summary(&s))
+}
+
+/// `DELETE /api/v1/participants/{id}`: the participant erased everywhere (admin only), with
+/// what was removed.
+async fn erase<C: Clinic, R: Reports>(
+    State(api): State<Shared<C, R>>,
+    Path(id): Path<String>,
+    headers: HeaderMap,
+) -> Result<Response, ApiError> {
+    let r = api
+        .clinic
+        .erase_participant(api.request(
+            CLINIC,
+            &headers,
+            pb::EraseParticipantRequest { participant_id: id },
+        )?)
+        .await?
+        .into_inner();
+    ok(json::erasure(&r))
 }
 
 /// Which control a POST asks for.

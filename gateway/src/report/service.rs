@@ -546,21 +546,28 @@ impl Reports {
         self.cache.lock().unwrap_or_else(|e| e.into_inner())
     }
 
-    /// Deletes what is kept of a session records no longer has.
-    async fn forget(&self, session_id: &str) {
+    /// Deletes what is kept of a session records no longer has (its copies in memory and
+    /// its stored files); returns how many files were deleted.
+    pub(crate) async fn forget(&self, session_id: &str) -> u32 {
         self.lock().forget(session_id);
-        if let Some(path) = self.stored_path(session_id) {
-            let _ = tokio::task::spawn_blocking(move || {
-                for p in [path.with_extension("json"), path] {
-                    match std::fs::remove_file(&p) {
-                        Ok(()) => tracing::info!(path = %p.display(), "stored report of an erased session deleted"),
-                        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
-                        Err(e) => tracing::warn!(path = %p.display(), error = %e, "cannot delete stored report"),
+        let Some(path) = self.stored_path(session_id) else {
+            return 0;
+        };
+        tokio::task::spawn_blocking(move || {
+            let mut deleted = 0;
+            for p in [path.with_extension("json"), path] {
+                match std::fs::remove_file(&p) {
+                    Ok(()) => deleted += 1,
+                    Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+                    Err(e) => {
+                        tracing::warn!(path = %p.display(), error = %e, "cannot delete stored report")
                     }
                 }
-            })
-            .await;
-        }
+            }
+            deleted
+        })
+        .await
+        .unwrap_or(0)
     }
 
     /// The report of one session as `caller` may read it.
