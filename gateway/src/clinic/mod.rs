@@ -134,9 +134,15 @@ impl Clinic {
             registry,
             devices: Arc::new(device::Devices::default()),
             start_lock: Arc::new(tokio::sync::Mutex::new(())),
-            reports: crate::report::Reports::connect(
-                down.records,
-                down.assessment,
+            // Reports recompute spectra on the same assessment replicas the sessions use.
+            reports: crate::report::Reports::new(
+                crate::report::Sources::over(
+                    down.records,
+                    dyad_kit::client::balanced_channel(
+                        down.assessment_replicas,
+                        crate::report::ASSESSMENT_TIMEOUT,
+                    ),
+                ),
                 Some(db.parent().unwrap_or(Path::new(".")).to_path_buf()),
             ),
         })

@@ -14,7 +14,7 @@ pub mod model;
 mod service;
 pub mod spectrum;
 
-pub use service::{Reports, Sources, report_path};
+pub use service::{ASSESSMENT_TIMEOUT, Reports, Sources, report_path};
 
 use std::future::Future;
 use std::net::SocketAddr;

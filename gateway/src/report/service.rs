@@ -23,6 +23,10 @@ use super::spectrum::Spectrum;
 
 type AssessmentClient = apb::assessment_client::AssessmentClient<Channel>;
 
+/// How long one call to assessment may take: scoring a whole session's trials again for
+/// their spectra is the slowest call a report makes.
+pub const ASSESSMENT_TIMEOUT: Duration = Duration::from_secs(300);
+
 /// Where reports come from: records (trials and scores) and assessment (the spectra of
 /// included trials, recomputed from the stored samples: records keeps metrics, not spectra).
 #[derive(Clone)]
@@ -34,13 +38,18 @@ pub struct Sources {
 impl Sources {
     /// Connects lazily to records and assessment at these addresses.
     pub fn connect(records: SocketAddr, assessment: SocketAddr) -> Self {
-        // Scoring a whole session's trials again for their spectra is the slowest call.
-        let timeout = Duration::from_secs(300);
+        Sources::over(
+            records,
+            dyad_kit::client::lazy_channel(assessment, ASSESSMENT_TIMEOUT),
+        )
+    }
+
+    /// Records at this address, assessment over `assessment` (e.g. a channel balanced over
+    /// its replicas, with [`ASSESSMENT_TIMEOUT`] per request).
+    pub fn over(records: SocketAddr, assessment: Channel) -> Self {
         Sources {
             records: Records::connect(records),
-            assessment: dyad_kit::with_message_limits!(AssessmentClient::new(
-                dyad_kit::client::lazy_channel(assessment, timeout)
-            )),
+            assessment: dyad_kit::with_message_limits!(AssessmentClient::new(assessment)),
         }
     }
 
