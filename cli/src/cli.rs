@@ -73,9 +73,10 @@ pub enum Command {
             value_delimiter = ','
         )]
         assessment_addr: Vec<String>,
-        /// Records only: a file whose first line is the database URL (`postgres://...` or a
-        /// SQLite path). Without it, DYAD_RECORDS_DATABASE_URL; without that, DIR/records.db.
-        /// The URL is never a flag: it can hold a password.
+        /// Records and comms-trainer: a file whose first line is the served service's database
+        /// URL (`postgres://...` or a SQLite path). Without it, DYAD_RECORDS_DATABASE_URL
+        /// (DYAD_COMMS_DATABASE_URL); without that, DIR/records.db (DIR/comms.db). The URL is
+        /// never a flag: it can hold a password.
         #[arg(long, value_name = "FILE")]
         database_url_file: Option<PathBuf>,
         #[command(flatten)]

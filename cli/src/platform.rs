@@ -118,7 +118,12 @@ impl Service {
                 dyad_assessment::serve(listener, &cfg, limits, shutdown).await
             }
             Service::CommsTrainer => {
-                dyad_comms_trainer::serve(listener, dir, limits, shutdown).await
+                // The job store: SQLite in the data dir unless the URL file (the same
+                // `--database-url-file` flag, naming the served service's database) or
+                // DYAD_COMMS_DATABASE_URL names another (PostgreSQL, for workers on several
+                // machines).
+                let url_file = ctx.records_database_url_file.as_deref();
+                dyad_comms_trainer::serve_url(listener, dir, url_file, limits, shutdown).await
             }
             Service::TaskLibrary => dyad_task_library::serve(listener, dir, limits, shutdown).await,
             Service::Gait => dyad_gait::serve(listener, dir, limits, shutdown).await,
@@ -173,8 +178,8 @@ pub const RECORDS_DB: &str = "records.db";
 pub struct Context {
     pub data_dir: PathBuf,
     pub down: Downstream,
-    /// Records only: a file holding the database URL (`dyad serve records
-    /// --database-url-file`).
+    /// A file holding the served service's database URL (`dyad serve records|comms-trainer
+    /// --database-url-file`); records and the comms trainer read it.
     pub records_database_url_file: Option<PathBuf>,
     /// Records only: the database URL itself (the in-process platform's
     /// [`Config::records_database_url`]); wins over the file.
