@@ -166,6 +166,13 @@ pub enum Command {
         #[command(subcommand)]
         command: dyad_comms_trainer::cli::Command,
     },
+    /// The records of a local data directory: CSV export of trials or scores, and erasure of
+    /// one participant (from records and from what the gateway keeps; run it while the
+    /// platform is stopped, or use the gateway's EraseParticipant while it runs).
+    Records {
+        #[command(subcommand)]
+        command: dyad_records::cli::Command,
+    },
     /// Bearer tokens: `create` prints a new one once; every call to a service needs one.
     Token {
         #[command(subcommand)]
@@ -358,6 +365,7 @@ async fn run(cmd: Command) -> anyhow::Result<()> {
         .await
         .map(|_| ()),
         Command::Session { command } => session::run(command).await,
+        Command::Records { command } => records(command).await,
         Command::Simulate(_)
         | Command::Score(_)
         | Command::Stats { .. }
@@ -450,5 +458,22 @@ pub async fn healthcheck(addr: SocketAddr, service: &str, timeout: Duration) -> 
                 .map(|s| s.as_str_name())
                 .unwrap_or("unknown")
         )
+    }
+}
+
+/// `dyad records`: export as records does it; erasure also removes what the gateway keeps of
+/// the participant in the same data directory, and prints one JSON object for both.
+async fn records(command: dyad_records::cli::Command) -> anyhow::Result<()> {
+    match command {
+        dyad_records::cli::Command::Erase(a) => {
+            let mut erased = dyad_records::cli::erase_json(&a).await?;
+            let g = clinic::erase_offline(&a.data_dir, &a.participant).await?;
+            erased["gateway_sessions"] = g.sessions.into();
+            erased["gateway_steps"] = g.steps.into();
+            erased["report_files"] = g.report_files.into();
+            println!("{erased}");
+            Ok(())
+        }
+        other => dyad_records::cli::run(other).await,
     }
 }

@@ -531,3 +531,94 @@ fn stats_commands_print_their_contract_keys() {
     assert!(v["pearson"]["r"].is_number() && v["pearson"]["p"].is_number());
     assert!(v["spearman"]["rho"].is_number() && v["spearman"]["p"].is_number());
 }
+
+/// `dyad records erase` on a stopped platform: the participant goes from records and from
+/// what the gateway keeps (its sessions, their steps with the trial rows, the stored reports),
+/// and the one JSON object says how much of each was removed.
+#[tokio::test]
+async fn records_erase_removes_the_participant_from_records_and_the_gateway() {
+    use sqlx::{Connection, Row};
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().to_str().unwrap();
+    let protocol = dir.path().join("short.toml");
+    std::fs::write(
+        &protocol,
+        r#"name = "short-block"
+title = "Four ball-in-bowl trials (tests)"
+window_hz = 0.4
+[[visit]]
+max_minutes = 30
+arms = "one-random"
+[[visit.step]]
+kind = "trials"
+task = "ball-in-bowl"
+duration_s = 30
+resonances_hz = [0.5, 1.0, 1.5, 2.5]
+sets = 1
+per_set = 1
+conditions = [ { ball = "moving", haptics = true } ]
+"#,
+    )
+    .unwrap();
+    let run = json_of(&[
+        "session",
+        "run",
+        "--data-dir",
+        data,
+        "--protocol",
+        protocol.to_str().unwrap(),
+        "--participant",
+        "ER9",
+        "--group",
+        "stroke",
+        "--fma",
+        "30",
+        "--session",
+        "S-ER9",
+    ]);
+    assert_eq!(run["stored"], 4, "{run}");
+    let html = std::path::PathBuf::from(run["report_html"].as_str().unwrap());
+    assert!(html.exists());
+
+    let erased = json_of(&[
+        "records",
+        "erase",
+        "--data-dir",
+        data,
+        "--participant",
+        "ER9",
+    ]);
+    assert_eq!(erased["participant_id"], "ER9", "{erased}");
+    assert_eq!(erased["rows_erased"]["trials"], 4, "{erased}");
+    assert_eq!(erased["rows_erased"]["scores"], 4, "{erased}");
+    assert_eq!(erased["gateway_sessions"], 1, "{erased}");
+    assert_eq!(erased["gateway_steps"], 4, "{erased}");
+    assert_eq!(erased["report_files"], 2, "{erased}");
+    assert!(!html.exists() && !html.with_extension("json").exists());
+
+    // Nothing of theirs is left in the gateway's store.
+    let url = format!("sqlite://{}", dir.path().join("gateway.db").display());
+    let mut conn = sqlx::SqliteConnection::connect(&url).await.unwrap();
+    for table in ["sessions", "session_steps"] {
+        let n: i64 = sqlx::query(&format!("SELECT count(*) AS n FROM {table}"))
+            .fetch_one(&mut conn)
+            .await
+            .unwrap()
+            .get("n");
+        assert_eq!(n, 0, "{table}");
+    }
+    // Erasing again names the unknown participant.
+    let out = Command::new(DYAD)
+        .args([
+            "records",
+            "erase",
+            "--data-dir",
+            data,
+            "--participant",
+            "ER9",
+        ])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("ER9"));
+}

@@ -191,3 +191,53 @@ fn caller_of<T>(req: &Request<T>) -> Result<(Caller, Option<Instant>), Status> {
 }
 
 pub use api::serve;
+
+/// What [`erase_offline`] removed: the gateway's sessions of the participant, their done
+/// steps, and their stored report files.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct OfflineErasure {
+    pub sessions: u64,
+    pub steps: u64,
+    pub report_files: u32,
+}
+
+/// Erases what the gateway keeps of a participant in the data directory `data_dir` (its
+/// store's sessions of them with their steps, and those sessions' stored reports), for
+/// `dyad records erase` on a platform that is not running. A running gateway erases through
+/// `Clinic/EraseParticipant` instead. Nothing to do without a gateway store.
+pub async fn erase_offline(
+    data_dir: &Path,
+    participant_id: &str,
+) -> anyhow::Result<OfflineErasure> {
+    let db = data_dir.join(store::DB_FILE);
+    if !db.exists() {
+        return Ok(OfflineErasure::default());
+    }
+    let store = Store::open(&db).await?;
+    let theirs: Vec<String> = store
+        .sessions()
+        .await?
+        .into_iter()
+        .filter(|s| s.participant_id == participant_id)
+        .map(|s| s.session_id)
+        .collect();
+    let deleted = store.delete_participant(participant_id).await;
+    store.close().await;
+    let (sessions, steps) = deleted?;
+    let mut report_files = 0;
+    for id in &theirs {
+        let html = crate::report::report_path(data_dir, id);
+        for p in [html.with_extension("json"), html] {
+            match std::fs::remove_file(&p) {
+                Ok(()) => report_files += 1,
+                Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+                Err(e) => anyhow::bail!("cannot delete {}: {e}", p.display()),
+            }
+        }
+    }
+    Ok(OfflineErasure {
+        sessions,
+        steps,
+        report_files,
+    })
+}

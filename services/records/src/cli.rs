@@ -155,9 +155,16 @@ async fn export(a: ExportArgs) -> anyhow::Result<()> {
 }
 
 async fn erase(a: EraseArgs) -> anyhow::Result<()> {
+    println!("{}", erase_json(&a).await?);
+    Ok(())
+}
+
+/// Erases the participant from the records database in the data directory; what was erased
+/// as one JSON object (`participant_id`, `erased_at`, `rows_erased` per table).
+pub async fn erase_json(a: &EraseArgs) -> anyhow::Result<serde_json::Value> {
     let store = open(&a.data_dir).await?;
     let caller = Caller {
-        actor: a.actor,
+        actor: a.actor.clone(),
         role: Role::Admin,
     };
     dyad_kit::validate::client_id("--actor", &caller.actor)?;
@@ -169,13 +176,9 @@ async fn erase(a: EraseArgs) -> anyhow::Result<()> {
         .iter()
         .map(|(t, n)| ((*t).to_string(), (*n).into()))
         .collect();
-    println!(
-        "{}",
-        serde_json::json!({
-            "participant_id": erased.participant_id,
-            "erased_at": erased.erased_at,
-            "rows_erased": rows,
-        })
-    );
-    Ok(())
+    Ok(serde_json::json!({
+        "participant_id": erased.participant_id,
+        "erased_at": erased.erased_at,
+        "rows_erased": rows,
+    }))
 }
