@@ -31,14 +31,27 @@ use std::future::Future;
 use tokio::net::TcpListener;
 
 /// Serves the task library on `listener` until `shutdown` resolves; the store is
-/// `data_dir/tasks.db`, created and migrated at startup.
+/// `data_dir/tasks.db` (or the database of `DYAD_TASKS_DATABASE_URL`), created and migrated at
+/// startup.
 pub async fn serve(
     listener: TcpListener,
     data_dir: &std::path::Path,
     limits: &Limits,
     shutdown: impl Future<Output = ()> + Send,
 ) -> anyhow::Result<()> {
-    let store = store::Store::open(&data_dir.join("tasks.db")).await?;
+    serve_url(listener, data_dir, None, limits, shutdown).await
+}
+
+/// Like [`serve`], with the database URL read from `database_url_file` when given.
+pub async fn serve_url(
+    listener: TcpListener,
+    data_dir: &std::path::Path,
+    database_url_file: Option<&std::path::Path>,
+    limits: &Limits,
+    shutdown: impl Future<Output = ()> + Send,
+) -> anyhow::Result<()> {
+    let url = store::database_url(database_url_file, &data_dir.join("tasks.db"))?;
+    let store = store::Store::connect(&url).await?;
     dyad_kit::serve_service!(
         listener,
         dyad_proto::service_names::TASKS,

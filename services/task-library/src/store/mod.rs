@@ -1,17 +1,25 @@
-//! The task library's store: one SQLite file (`data_dir/tasks.db`) through sqlx.
+//! The task library's store: one SQLite file (`data_dir/tasks.db`, the default) or a
+//! PostgreSQL database, chosen by the database URL, through sqlx's `Any` driver (the same
+//! queries with `$1, $2, ...` placeholders, the same tables and columns in
+//! `migrations/task-library/` and `migrations/task-library-postgres/`).
 //!
-//! WAL (readers never block the one writer), `synchronous = FULL` (demonstrations come from
-//! people and cannot be recorded again, writes are few, so an fsync per commit is cheap
-//! insurance), a busy timeout, foreign keys on, and every write in one `BEGIN IMMEDIATE`
-//! transaction opened only after the request is validated and its coefficients computed, so a
-//! refused request writes nothing and a failure mid-way leaves nothing half-stored.
+//! SQLite: WAL (readers never block the one writer), `synchronous = FULL` (demonstrations come
+//! from people and cannot be recorded again, writes are few, so an fsync per commit is cheap
+//! insurance), a busy timeout and foreign keys on. Every write is one transaction (SQLite's
+//! `BEGIN IMMEDIATE`; on PostgreSQL one holding a transaction-scoped advisory lock, so writers
+//! in several processes queue as they do on one file) opened only after the request is
+//! validated and its coefficients computed, so a refused request writes nothing and a failure
+//! mid-way leaves nothing half-stored.
+
+pub mod postgres;
 
 use std::path::Path;
 use std::sync::Arc;
 
+use anyhow::Context as _;
 use dyad_kit::{Error, Result};
-use sqlx::sqlite::{SqlitePool, SqliteRow};
-use sqlx::{Row, Sqlite, Transaction};
+use sqlx::any::{AnyPoolOptions, AnyRow};
+use sqlx::{Any, AnyPool, Executor as _, Row, Transaction};
 use tokio::sync::{Mutex, OwnedMutexGuard};
 use tracing::info;
 
@@ -22,6 +30,12 @@ use crate::definition::{Label, Summary, combine};
 const MAX_CONNECTIONS: u32 = 4;
 /// Largest demonstration: 2^22 values (32 MiB of f64), e.g. 10 minutes at 1 kHz in 6-D.
 pub const MAX_VALUES: usize = 1 << 22;
+
+/// The environment variable holding the task library's database URL.
+pub const URL_VAR: &str = "DYAD_TASKS_DATABASE_URL";
+
+/// The advisory lock key PostgreSQL writers take for their transaction ("dyadtask").
+const PG_WRITE_LOCK: i64 = 0x6479_6164_7461_736b;
 
 /// The migrations of `migrations/task-library/`, embedded and applied by
 /// [`dyad_kit::sqlite::open`].
@@ -135,14 +149,24 @@ pub struct Stored<T> {
     pub created: bool,
 }
 
+/// The database engine a store runs on, chosen by its URL.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Backend {
+    /// One file on this machine (`sqlite://PATH`, or a plain path).
+    Sqlite,
+    /// A shared server (`postgres://...`).
+    Postgres,
+}
+
 #[derive(Debug, Clone)]
 pub struct Store {
-    pool: SqlitePool,
+    pool: AnyPool,
+    backend: Backend,
     write_lock: Arc<Mutex<()>>,
 }
 
 struct WriteTx {
-    tx: Transaction<'static, Sqlite>,
+    tx: Transaction<'static, Any>,
     _queue: OwnedMutexGuard<()>,
 }
 
@@ -185,15 +209,129 @@ pub fn digest(parts: &[&[u8]]) -> String {
     format!("{:016x}{:016x}", h[0], h[1])
 }
 
+/// Where a database URL points.
+#[derive(Debug, Clone, PartialEq, Eq)]
+enum Target {
+    Sqlite(std::path::PathBuf),
+    Postgres(String),
+}
+
+fn parse_url(url: &str) -> anyhow::Result<Target> {
+    if let Some(rest) = url
+        .strip_prefix("sqlite://")
+        .or_else(|| url.strip_prefix("sqlite:"))
+    {
+        anyhow::ensure!(!rest.is_empty(), "database URL {url:?} names no file");
+        anyhow::ensure!(
+            !rest.contains('?'),
+            "database URL {url:?}: SQLite options are set by the store, not the URL"
+        );
+        Ok(Target::Sqlite(rest.into()))
+    } else if url.starts_with("postgres://") || url.starts_with("postgresql://") {
+        Ok(Target::Postgres(url.to_string()))
+    } else if url.contains("://") {
+        anyhow::bail!(
+            "database URL {:?}: the task store runs on sqlite:// or postgres://",
+            url.split("://").next().unwrap_or_default()
+        )
+    } else {
+        Ok(Target::Sqlite(url.into()))
+    }
+}
+
+/// The `Any` driver's URL of a SQLite file (the path percent-encoded except for the
+/// characters a path needs).
+fn sqlite_url(path: &Path) -> String {
+    let mut url = String::from("sqlite://");
+    for b in path.to_string_lossy().bytes() {
+        if b.is_ascii_alphanumeric() || b"/._-~".contains(&b) {
+            url.push(char::from(b));
+        } else {
+            url.push_str(&format!("%{b:02X}"));
+        }
+    }
+    url
+}
+
+/// The database URL the task library uses: the first line of `file` when given, else
+/// `DYAD_TASKS_DATABASE_URL`, else the SQLite file `default` (the URL is never a flag: it
+/// can hold a password).
+pub fn database_url(file: Option<&Path>, default: &Path) -> anyhow::Result<String> {
+    if let Some(f) = file {
+        let text = std::fs::read_to_string(f)
+            .with_context(|| format!("cannot read the database URL file {}", f.display()))?;
+        let line = text.lines().next().unwrap_or_default().trim();
+        anyhow::ensure!(
+            !line.is_empty(),
+            "the database URL file {} is empty",
+            f.display()
+        );
+        return Ok(line.to_string());
+    }
+    match std::env::var(URL_VAR) {
+        Ok(u) if !u.trim().is_empty() => Ok(u.trim().to_string()),
+        _ => Ok(default.to_string_lossy().into_owned()),
+    }
+}
+
 impl Store {
-    /// Opens (creating if missing) the database at `path` and migrates it.
+    /// Opens (creating if missing) the SQLite database at `path` and migrates it.
     pub async fn open(path: &Path) -> anyhow::Result<Store> {
-        let pool = dyad_kit::sqlite::open(path, "task", MIGRATIONS, MAX_CONNECTIONS).await?;
+        // The kit's opener creates the file, sets WAL (kept by the file) and migrates.
+        dyad_kit::sqlite::open(path, "task", MIGRATIONS, 1)
+            .await?
+            .close()
+            .await;
+        sqlx::any::install_default_drivers();
+        let pool = AnyPoolOptions::new()
+            .max_connections(MAX_CONNECTIONS)
+            .after_connect(|conn, _meta| {
+                Box::pin(async move {
+                    conn.execute(
+                        format!(
+                            "PRAGMA foreign_keys = ON; PRAGMA synchronous = FULL; \
+                             PRAGMA busy_timeout = {};",
+                            dyad_kit::sqlite::BUSY_TIMEOUT.as_millis()
+                        )
+                        .as_str(),
+                    )
+                    .await
+                    .map(drop)
+                })
+            })
+            .connect(&sqlite_url(&std::fs::canonicalize(path).with_context(
+                || format!("cannot resolve task database {}", path.display()),
+            )?))
+            .await
+            .with_context(|| format!("cannot open task database {}", path.display()))?;
         info!(path = %path.display(), "task database open");
         Ok(Store {
             pool,
+            backend: Backend::Sqlite,
             write_lock: Arc::new(Mutex::new(())),
         })
+    }
+
+    /// Opens the database a URL names (`sqlite://PATH` or a plain path, or
+    /// `postgres://USER@HOST/DB`) and brings its schema up to date.
+    pub async fn connect(url: &str) -> anyhow::Result<Store> {
+        match parse_url(url)? {
+            Target::Sqlite(path) => Store::open(&path).await,
+            Target::Postgres(url) => {
+                let pool = postgres::open(&url, MAX_CONNECTIONS).await?;
+                info!(url = %postgres::redacted(&url), "task database open (PostgreSQL)");
+                Ok(Store {
+                    pool,
+                    backend: Backend::Postgres,
+                    write_lock: Arc::new(Mutex::new(())),
+                })
+            }
+        }
+    }
+
+    /// The engine this store runs on.
+    pub fn backend(&self) -> Backend {
+        self.backend
     }
 
     pub async fn close(&self) {
@@ -202,7 +340,18 @@ impl Store {
 
     async fn begin_write(&self) -> Result<WriteTx> {
         let queue = self.write_lock.clone().lock_owned().await;
-        let tx = self.pool.begin_with("BEGIN IMMEDIATE").await.map_err(db)?;
+        let tx = match self.backend {
+            Backend::Sqlite => self.pool.begin_with("BEGIN IMMEDIATE").await.map_err(db)?,
+            Backend::Postgres => {
+                let mut tx = self.pool.begin().await.map_err(db)?;
+                sqlx::query("SELECT 1 FROM pg_advisory_xact_lock($1)")
+                    .bind(PG_WRITE_LOCK)
+                    .execute(&mut *tx)
+                    .await
+                    .map_err(db)?;
+                tx
+            }
+        };
         Ok(WriteTx { tx, _queue: queue })
     }
 
@@ -220,7 +369,7 @@ impl Store {
         ]);
         let mut w = self.begin_write().await?;
         let existing: Option<String> =
-            sqlx::query_scalar("SELECT digest FROM tasks WHERE task_id = ?")
+            sqlx::query_scalar("SELECT digest FROM tasks WHERE task_id = $1")
                 .bind(&task.task_id)
                 .fetch_optional(&mut *w.tx)
                 .await
@@ -239,7 +388,7 @@ impl Store {
             )));
         }
         let created_at: String = sqlx::query_scalar(
-            "INSERT INTO tasks (task_id, name, order_k, dimensions, digest) VALUES (?, ?, ?, ?, ?)
+            "INSERT INTO tasks (task_id, name, order_k, dimensions, digest) VALUES ($1, $2, $3, $4, $5)
              RETURNING created_at",
         )
         .bind(&task.task_id)
@@ -261,7 +410,7 @@ impl Store {
         })
     }
 
-    fn task_row(row: &SqliteRow) -> Result<Task> {
+    fn task_row(row: &AnyRow) -> Result<Task> {
         let dims: String = row.get("dimensions");
         Ok(Task {
             task_id: row.get("task_id"),
@@ -274,7 +423,7 @@ impl Store {
 
     pub async fn get_task(&self, task_id: &str) -> Result<Task> {
         dyad_kit::validate::client_id("task_id", task_id)?;
-        let row = sqlx::query("SELECT * FROM tasks WHERE task_id = ?")
+        let row = sqlx::query("SELECT * FROM tasks WHERE task_id = $1")
             .bind(task_id)
             .fetch_optional(&self.pool)
             .await
@@ -334,12 +483,13 @@ impl Store {
             &sb,
         ]);
         let mut w = self.begin_write().await?;
-        let exists: Option<i64> =
-            sqlx::query_scalar("SELECT 1 FROM demonstrations WHERE demonstration_id = ?")
-                .bind(&id)
-                .fetch_optional(&mut *w.tx)
-                .await
-                .map_err(db)?;
+        let exists: Option<String> = sqlx::query_scalar(
+            "SELECT demonstration_id FROM demonstrations WHERE demonstration_id = $1",
+        )
+        .bind(&id)
+        .fetch_optional(&mut *w.tx)
+        .await
+        .map_err(db)?;
         if exists.is_some() {
             drop(w);
             return Ok(Stored {
@@ -350,7 +500,7 @@ impl Store {
         let created_at: String = sqlx::query_scalar(
             "INSERT INTO demonstrations (demonstration_id, task_id, label, weight, demonstrator,
                  device, recorded_at, duration_s, samples, times, states, coefficients)
-             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?) RETURNING created_at",
+             VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12) RETURNING created_at",
         )
         .bind(&id)
         .bind(&d.task_id)
@@ -388,11 +538,11 @@ impl Store {
         })
     }
 
-    fn demo_row(row: &SqliteRow, dims: usize, with_samples: bool) -> Result<Demonstration> {
+    fn demo_row(row: &AnyRow, dims: usize, with_samples: bool) -> Result<Demonstration> {
         let label: String = row.get("label");
         let trajectory = if with_samples {
-            let times = from_blob(row.get::<&[u8], _>("times"));
-            let states = from_blob(row.get::<&[u8], _>("states"));
+            let times = from_blob(&row.get::<Vec<u8>, _>("times"));
+            let states = from_blob(&row.get::<Vec<u8>, _>("states"));
             Some(Trajectory {
                 dims,
                 times,
@@ -413,7 +563,7 @@ impl Store {
             duration_s: row.get("duration_s"),
             samples: row.get::<i64, _>("samples") as usize,
             trajectory,
-            coefficients: from_blob(row.get::<&[u8], _>("coefficients")),
+            coefficients: from_blob(&row.get::<Vec<u8>, _>("coefficients")),
             created_at: row.get("created_at"),
         })
     }
@@ -428,7 +578,7 @@ impl Store {
         }
         let row = sqlx::query(
             "SELECT d.*, t.dimensions AS task_dims FROM demonstrations d
-             JOIN tasks t USING (task_id) WHERE demonstration_id = ?",
+             JOIN tasks t USING (task_id) WHERE demonstration_id = $1",
         )
         .bind(id)
         .fetch_optional(&self.pool)
@@ -443,7 +593,7 @@ impl Store {
     pub async fn list_demonstrations(&self, task_id: &str) -> Result<Vec<Demonstration>> {
         let task = self.get_task(task_id).await?;
         let rows = sqlx::query(
-            "SELECT * FROM demonstrations WHERE task_id = ? ORDER BY created_at, demonstration_id",
+            "SELECT * FROM demonstrations WHERE task_id = $1 ORDER BY created_at, demonstration_id",
         )
         .bind(task_id)
         .fetch_all(&self.pool)
@@ -503,7 +653,7 @@ impl Store {
 
         let mut w = self.begin_write().await?;
         let existing: Option<i64> = sqlx::query_scalar(
-            "SELECT version FROM definitions WHERE task_id = ? AND content_key = ?",
+            "SELECT version FROM definitions WHERE task_id = $1 AND content_key = $2",
         )
         .bind(task_id)
         .bind(&key)
@@ -515,7 +665,7 @@ impl Store {
             return self.get_definition(task_id, v as u32).await;
         }
         let version: i64 = sqlx::query_scalar(
-            "SELECT COALESCE(MAX(version), 0) + 1 FROM definitions WHERE task_id = ?",
+            "SELECT COALESCE(MAX(version), 0) + 1 FROM definitions WHERE task_id = $1",
         )
         .bind(task_id)
         .fetch_one(&mut *w.tx)
@@ -524,7 +674,7 @@ impl Store {
         let created_at: String = sqlx::query_scalar(
             "INSERT INTO definitions (task_id, version, content_key, kind, beta,
                  demonstration_ids, weights, coefficients)
-             VALUES (?, ?, ?, ?, ?, ?, ?, ?) RETURNING created_at",
+             VALUES ($1, $2, $3, $4, $5, $6, $7, $8) RETURNING created_at",
         )
         .bind(task_id)
         .bind(version)
@@ -539,7 +689,7 @@ impl Store {
         .map_err(db)?;
         for id in &demo_ids {
             sqlx::query(
-                "INSERT INTO definition_members (task_id, version, demonstration_id) VALUES (?, ?, ?)",
+                "INSERT INTO definition_members (task_id, version, demonstration_id) VALUES ($1, $2, $3)",
             )
             .bind(task_id)
             .bind(version)
@@ -572,12 +722,14 @@ impl Store {
     pub async fn get_definition(&self, task_id: &str, version: u32) -> Result<Definition> {
         self.get_task(task_id).await?;
         let row = if version == 0 {
-            sqlx::query("SELECT * FROM definitions WHERE task_id = ? ORDER BY version DESC LIMIT 1")
-                .bind(task_id)
-                .fetch_optional(&self.pool)
-                .await
+            sqlx::query(
+                "SELECT * FROM definitions WHERE task_id = $1 ORDER BY version DESC LIMIT 1",
+            )
+            .bind(task_id)
+            .fetch_optional(&self.pool)
+            .await
         } else {
-            sqlx::query("SELECT * FROM definitions WHERE task_id = ? AND version = ?")
+            sqlx::query("SELECT * FROM definitions WHERE task_id = $1 AND version = $2")
                 .bind(task_id)
                 .bind(i64::from(version))
                 .fetch_optional(&self.pool)
@@ -601,65 +753,11 @@ impl Store {
             demonstration_ids: serde_json::from_str(row.get("demonstration_ids"))
                 .map_err(Error::internal)?,
             weights: serde_json::from_str(row.get("weights")).map_err(Error::internal)?,
-            coefficients: from_blob(row.get::<&[u8], _>("coefficients")),
+            coefficients: from_blob(&row.get::<Vec<u8>, _>("coefficients")),
             created_at: row.get("created_at"),
         })
     }
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn embedded_migrations_match_the_directory() {
-        let dir =
-            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../migrations/task-library");
-        dyad_kit::sqlite::check_directory(&dir, MIGRATIONS).unwrap();
-    }
-
-    #[tokio::test]
-    async fn a_reopened_store_keeps_its_records() {
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("tasks.db");
-        let task = Task {
-            task_id: "t1".into(),
-            name: "line".into(),
-            dimensions: vec![Dimension {
-                name: "x".into(),
-                unit: "m".into(),
-                lo: 0.0,
-                hi: 1.0,
-                wraps: false,
-            }],
-            order: 4,
-            created_at: String::new(),
-        };
-        let s = Store::open(&path).await.unwrap();
-        s.create_task(&task).await.unwrap();
-        let traj = Trajectory::new(1, vec![0.0, 0.5, 1.0], vec![0.1, 0.5, 0.9]).unwrap();
-        let d = s
-            .add_demonstration(&NewDemonstration {
-                task_id: "t1".into(),
-                label: Label::Positive,
-                weight: 1.0,
-                demonstrator: "a".into(),
-                device: "b".into(),
-                recorded_at: "c".into(),
-                trajectory: traj.clone(),
-            })
-            .await
-            .unwrap();
-        assert!(d.created);
-        s.close().await;
-        let s = Store::open(&path).await.unwrap();
-        let back = s
-            .get_demonstration(&d.record.demonstration_id, true)
-            .await
-            .unwrap();
-        assert_eq!(back.trajectory, Some(traj));
-        assert_eq!(back.coefficients, d.record.coefficients);
-        let def = s.definition("t1", &[], 0.5).await.unwrap();
-        assert_eq!((def.version, def.kind.as_str()), (1, "posonly"));
-    }
-}
+mod tests;
