@@ -1,4 +1,9 @@
-//! The gRPC service against a real server on 127.0.0.1:0 with its store in a temp dir.
+//! The gRPC service against a real server on 127.0.0.1:0 with its store in a temp dir, or,
+//! when `DYAD_TEST_PG_URL` is set (`scripts/pg-test.sh cargo test -p dyad-task-library`), in
+//! a fresh PostgreSQL database named by a database URL file.
+
+#[path = "../../records/tests/support/pg.rs"]
+mod pg;
 
 use dyad_proto::tasks::v1 as pb;
 use pb::task_library_client::TaskLibraryClient;
@@ -17,9 +22,17 @@ async fn start() -> Server {
     let addr = listener.local_addr().unwrap();
     let (stop, rx) = tokio::sync::oneshot::channel::<()>();
     let path = dir.path().to_path_buf();
+    let url_file = if pg::suite_on_postgres() {
+        let url = pg::fresh_database("service").await.unwrap();
+        let f = dir.path().join("database-url");
+        std::fs::write(&f, format!("{url}\n")).unwrap();
+        Some(f)
+    } else {
+        None
+    };
     tokio::spawn(async move {
         let limits = dyad_kit::server::Limits::default();
-        dyad_task_library::serve(listener, &path, &limits, async {
+        dyad_task_library::serve_url(listener, &path, url_file.as_deref(), &limits, async {
             let _ = rx.await;
         })
         .await
