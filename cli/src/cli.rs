@@ -73,10 +73,11 @@ pub enum Command {
             value_delimiter = ','
         )]
         assessment_addr: Vec<String>,
-        /// Records and comms-trainer: a file whose first line is the served service's database
-        /// URL (`postgres://...` or a SQLite path). Without it, DYAD_RECORDS_DATABASE_URL
-        /// (DYAD_COMMS_DATABASE_URL); without that, DIR/records.db (DIR/comms.db). The URL is
-        /// never a flag: it can hold a password.
+        /// Records, comms-trainer and task-library: a file whose first line is the served
+        /// service's database URL (`postgres://...` or a SQLite path). Without it,
+        /// DYAD_RECORDS_DATABASE_URL (DYAD_COMMS_DATABASE_URL, DYAD_TASKS_DATABASE_URL);
+        /// without that, the SQLite file in DIR. The URL is never a flag: it can hold a
+        /// password.
         #[arg(long, value_name = "FILE")]
         database_url_file: Option<PathBuf>,
         #[command(flatten)]

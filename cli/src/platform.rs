@@ -125,7 +125,12 @@ impl Service {
                 let url_file = ctx.records_database_url_file.as_deref();
                 dyad_comms_trainer::serve_url(listener, dir, url_file, limits, shutdown).await
             }
-            Service::TaskLibrary => dyad_task_library::serve(listener, dir, limits, shutdown).await,
+            Service::TaskLibrary => {
+                // SQLite in the data dir unless the URL file or DYAD_TASKS_DATABASE_URL names
+                // another database.
+                let url_file = ctx.records_database_url_file.as_deref();
+                dyad_task_library::serve_url(listener, dir, url_file, limits, shutdown).await
+            }
             Service::Gait => dyad_gait::serve(listener, dir, limits, shutdown).await,
             Service::Gateway => {
                 // The gateway's own store of sessions (created with its directory if missing);
@@ -178,8 +183,8 @@ pub const RECORDS_DB: &str = "records.db";
 pub struct Context {
     pub data_dir: PathBuf,
     pub down: Downstream,
-    /// A file holding the served service's database URL (`dyad serve records|comms-trainer
-    /// --database-url-file`); records and the comms trainer read it.
+    /// A file holding the served service's database URL (`dyad serve
+    /// records|comms-trainer|task-library --database-url-file`); those three read it.
     pub records_database_url_file: Option<PathBuf>,
     /// Records only: the database URL itself (the in-process platform's
     /// [`Config::records_database_url`]); wins over the file.
