@@ -14,6 +14,7 @@
 
 pub mod auth;
 pub mod client;
+pub mod db_url;
 pub mod deadline;
 pub mod error;
 pub mod progress;

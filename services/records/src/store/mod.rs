@@ -91,49 +91,10 @@ pub struct Store {
     read_audit: audit::ReadAudit,
 }
 
-/// Where a database URL points.
-#[derive(Debug, Clone, PartialEq, Eq)]
-enum Target {
-    Sqlite(std::path::PathBuf),
-    Postgres(String),
-}
+use dyad_kit::db_url::{Target, sqlite_url};
 
 fn parse_url(url: &str) -> anyhow::Result<Target> {
-    if let Some(rest) = url
-        .strip_prefix("sqlite://")
-        .or_else(|| url.strip_prefix("sqlite:"))
-    {
-        anyhow::ensure!(!rest.is_empty(), "database URL {url:?} names no file");
-        anyhow::ensure!(
-            !rest.contains('?'),
-            "database URL {url:?}: SQLite options are set by the store, not the URL"
-        );
-        Ok(Target::Sqlite(rest.into()))
-    } else if url.starts_with("postgres://") || url.starts_with("postgresql://") {
-        Ok(Target::Postgres(url.to_string()))
-    } else if url.contains("://") {
-        anyhow::bail!(
-            "database URL {:?}: the records store runs on sqlite:// or postgres://",
-            url.split("://").next().unwrap_or_default()
-        )
-    } else {
-        // A plain path, as `dyad up --data-dir` lays the file out.
-        Ok(Target::Sqlite(url.into()))
-    }
-}
-
-/// The `Any` driver's URL of a SQLite file: the path percent-encoded except for the
-/// characters a path needs, so `?`, `#` and `%` in a directory name stay part of it.
-fn sqlite_url(path: &Path) -> String {
-    let mut url = String::from("sqlite://");
-    for b in path.to_string_lossy().bytes() {
-        if b.is_ascii_alphanumeric() || b"/._-~".contains(&b) {
-            url.push(char::from(b));
-        } else {
-            url.push_str(&format!("%{b:02X}"));
-        }
-    }
-    url
+    dyad_kit::db_url::parse(url, "records")
 }
 
 /// Opens a write transaction that holds the database's write lock from its first statement,

@@ -209,48 +209,10 @@ pub fn digest(parts: &[&[u8]]) -> String {
     format!("{:016x}{:016x}", h[0], h[1])
 }
 
-/// Where a database URL points.
-#[derive(Debug, Clone, PartialEq, Eq)]
-enum Target {
-    Sqlite(std::path::PathBuf),
-    Postgres(String),
-}
+use dyad_kit::db_url::{Target, sqlite_url};
 
 fn parse_url(url: &str) -> anyhow::Result<Target> {
-    if let Some(rest) = url
-        .strip_prefix("sqlite://")
-        .or_else(|| url.strip_prefix("sqlite:"))
-    {
-        anyhow::ensure!(!rest.is_empty(), "database URL {url:?} names no file");
-        anyhow::ensure!(
-            !rest.contains('?'),
-            "database URL {url:?}: SQLite options are set by the store, not the URL"
-        );
-        Ok(Target::Sqlite(rest.into()))
-    } else if url.starts_with("postgres://") || url.starts_with("postgresql://") {
-        Ok(Target::Postgres(url.to_string()))
-    } else if url.contains("://") {
-        anyhow::bail!(
-            "database URL {:?}: the task store runs on sqlite:// or postgres://",
-            url.split("://").next().unwrap_or_default()
-        )
-    } else {
-        Ok(Target::Sqlite(url.into()))
-    }
-}
-
-/// The `Any` driver's URL of a SQLite file (the path percent-encoded except for the
-/// characters a path needs).
-fn sqlite_url(path: &Path) -> String {
-    let mut url = String::from("sqlite://");
-    for b in path.to_string_lossy().bytes() {
-        if b.is_ascii_alphanumeric() || b"/._-~".contains(&b) {
-            url.push(char::from(b));
-        } else {
-            url.push_str(&format!("%{b:02X}"));
-        }
-    }
-    url
+    dyad_kit::db_url::parse(url, "task")
 }
 
 /// The database URL the task library uses: the first line of `file` when given, else

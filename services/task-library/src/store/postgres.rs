@@ -43,21 +43,7 @@ impl MigrationSource<'static> for Embedded {
     }
 }
 
-/// `url` with any password replaced, for logs and errors.
-pub fn redacted(url: &str) -> String {
-    let Some((scheme, rest)) = url.split_once("://") else {
-        return url.to_string();
-    };
-    let (authority, tail) = rest.split_at(rest.find(['/', '?']).unwrap_or(rest.len()));
-    match authority.rsplit_once('@') {
-        Some((userinfo, host)) => {
-            let user = userinfo.split(':').next().unwrap_or_default();
-            let hidden = if userinfo.contains(':') { ":***" } else { "" };
-            format!("{scheme}://{user}{hidden}@{host}{tail}")
-        }
-        None => url.to_string(),
-    }
-}
+pub use dyad_kit::db_url::redacted;
 
 /// Brings the schema at `url` up to date, then opens the store's pool on it.
 pub(super) async fn open(url: &str, max_connections: u32) -> anyhow::Result<AnyPool> {
