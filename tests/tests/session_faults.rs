@@ -143,33 +143,51 @@ impl Backends {
             .max_decoding_message_size(dyad_kit::server::MAX_MESSAGE_BYTES)
     }
 
-    /// The session's trials in records and how many scores each has.
+    /// The session's trials in records and how many scores each has. Records answers
+    /// UNAVAILABLE while its database is busy (as it can be just after the gateway's
+    /// restart); clients are told to retry then, and so does this check.
     async fn stored(&self, session: &str) -> Vec<(u32, usize)> {
         let mut rec = self.records().await;
+        let mut attempt = 0;
+        loop {
+            attempt += 1;
+            match Self::stored_once(&mut rec, &self.clinician, session).await {
+                Ok(stored) => return stored,
+                Err(s) if s.code() == tonic::Code::Unavailable && attempt < 20 => {
+                    tokio::time::sleep(Duration::from_millis(250)).await;
+                }
+                Err(s) => panic!("reading session {session} from records: {s}"),
+            }
+        }
+    }
+
+    async fn stored_once(
+        rec: &mut rpb::records_client::RecordsClient<Channel>,
+        clinician: &Secret,
+        session: &str,
+    ) -> Result<Vec<(u32, usize)>, tonic::Status> {
         let trials = rec
             .list_trials(bearer_request(
-                &self.clinician,
+                clinician,
                 rpb::ListTrialsRequest {
                     session_id: session.into(),
                 },
             ))
-            .await
-            .unwrap()
+            .await?
             .into_inner()
             .trials;
         let scores = rec
             .list_scores(bearer_request(
-                &self.clinician,
+                clinician,
                 rpb::ListScoresRequest {
                     trial_id: String::new(),
                     session_id: session.into(),
                 },
             ))
-            .await
-            .unwrap()
+            .await?
             .into_inner()
             .scores;
-        trials
+        Ok(trials
             .iter()
             .map(|t| {
                 (
@@ -177,7 +195,7 @@ impl Backends {
                     scores.iter().filter(|s| s.trial_id == t.trial_id).count(),
                 )
             })
-            .collect()
+            .collect())
     }
 
     fn assert_each_once(&self, stored: &[(u32, usize)]) {

@@ -157,7 +157,17 @@ async fn run(
 ) {
     let mut batch = Vec::with_capacity(READ_BATCH);
     while rx.recv_many(&mut batch, READ_BATCH).await > 0 {
-        let written = write_batch(&pool, backend, &write_lock, &batch).await;
+        let mut written = write_batch(&pool, backend, &write_lock, &batch).await;
+        // A busy database (a lock held past the busy timeout, a pool that timed out) is
+        // retried a few times before the reads are failed: each read's caller would only
+        // retry the same write.
+        for backoff_ms in READ_RETRY_BACKOFF_MS {
+            if !matches!(written, Err(Error::Unavailable(_))) {
+                break;
+            }
+            tokio::time::sleep(std::time::Duration::from_millis(backoff_ms)).await;
+            written = write_batch(&pool, backend, &write_lock, &batch).await;
+        }
         if let Err(e) = &written {
             tracing::error!(error = %e, reads = batch.len(), "could not audit reads");
         }
@@ -167,6 +177,9 @@ async fn run(
         }
     }
 }
+
+/// Pauses before the retries of a batch whose database was busy (about 1 s in all).
+const READ_RETRY_BACKOFF_MS: [u64; 3] = [50, 250, 700];
 
 async fn write_batch(
     pool: &sqlx::AnyPool,
