@@ -132,6 +132,21 @@ impl Records for RecordsService {
         reply(s.map(Into::into))
     }
 
+    async fn get_sessions(
+        &self,
+        req: Request<pb::GetSessionsRequest>,
+    ) -> std::result::Result<Response<pb::GetSessionsResponse>, Status> {
+        let caller = authorize(&req, None, "read sessions")?;
+        let found = self
+            .store
+            .get_sessions(&caller, &req.get_ref().session_ids)
+            .await;
+        reply(found.map(|(sessions, not_found)| pb::GetSessionsResponse {
+            sessions: encode_all(sessions),
+            not_found,
+        }))
+    }
+
     async fn list_sessions(
         &self,
         req: Request<pb::ListSessionsRequest>,

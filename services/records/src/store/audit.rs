@@ -235,26 +235,41 @@ impl Store {
     /// Audits a read of participant data by `caller`, returning once the row is durable.
     /// The entity id must be a client id (or [`ALL`]), so nothing else reaches the log.
     pub async fn audit_read(&self, caller: &Caller, access: Access) -> Result<()> {
-        if access.entity_id != ALL {
-            dyad_kit::validate::client_id(&format!("{}_id", access.entity), &access.entity_id)?;
+        self.audit_reads(caller, vec![access]).await
+    }
+
+    /// Audits several reads by `caller` (one row each), returning once every row is
+    /// durable. The rows are queued together, so they are written in the same batch.
+    pub async fn audit_reads(&self, caller: &Caller, accesses: Vec<Access>) -> Result<()> {
+        for access in &accesses {
+            if access.entity_id != ALL {
+                dyad_kit::validate::client_id(&format!("{}_id", access.entity), &access.entity_id)?;
+            }
         }
         let unavailable =
             || Error::Unavailable("could not write the audit row of this read; retry".into());
-        let (done, written) = oneshot::channel();
-        self.read_audit
-            .queue
-            .send(Pending {
-                actor: caller.actor.clone(),
-                role: caller.role.as_str(),
-                access,
-                done,
-            })
-            .await
-            .map_err(|_| unavailable())?;
-        match written.await {
-            Ok(Ok(())) => Ok(()),
-            _ => Err(unavailable()),
+        let mut written = Vec::with_capacity(accesses.len());
+        for access in accesses {
+            let (done, rx) = oneshot::channel();
+            self.read_audit
+                .queue
+                .send(Pending {
+                    actor: caller.actor.clone(),
+                    role: caller.role.as_str(),
+                    access,
+                    done,
+                })
+                .await
+                .map_err(|_| unavailable())?;
+            written.push(rx);
         }
+        for rx in written {
+            match rx.await {
+                Ok(Ok(())) => {}
+                _ => return Err(unavailable()),
+            }
+        }
+        Ok(())
     }
 
     /// The newest audit entries first; `limit` 0 means 100, and more than 10000 is capped.

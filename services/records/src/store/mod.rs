@@ -41,6 +41,7 @@ pub use audit::{ALL, Access};
 pub use calibrations::CalibrationScope;
 pub use export::{ExportScope, ExportWhat};
 pub use scores::ScoreScope;
+pub use sessions::MAX_SESSIONS_PER_READ;
 
 use rows::db;
 

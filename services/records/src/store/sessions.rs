@@ -1,8 +1,8 @@
 //! Sessions: opening one for an enrolled participant, reading and listing them, and the
 //! status changes (open -> completed / aborted).
 
-use dyad_kit::Result;
 use dyad_kit::auth::Caller;
+use dyad_kit::{Error, Result};
 use sqlx::AnyConnection;
 use sqlx::any::AnyRow;
 use tracing::info;
@@ -23,6 +23,12 @@ const SELECT_SESSION: &str = concat!(
     session_columns!(),
     " FROM sessions WHERE session_id = $1"
 );
+
+/// Most ids one [`Store::get_sessions`] call reads.
+pub const MAX_SESSIONS_PER_READ: usize = 1024;
+
+/// Ids bound in one `IN (...)` list (far under SQLite's and PostgreSQL's limits).
+const SESSIONS_PER_SELECT: usize = 256;
 
 fn session_from_row(row: &AnyRow) -> Result<Session> {
     Ok(Session {
@@ -90,6 +96,75 @@ impl Store {
         self.audit_read(caller, Access::new("read_session", "session", id))
             .await?;
         require_by_key(&self.pool, SELECT_SESSION, "session", id, session_from_row).await
+    }
+
+    /// Reads several sessions, each id audited as one read (an id given twice is two
+    /// reads): the sessions found, each once in the order of its first id, and the ids that
+    /// name no session, each once.
+    pub async fn get_sessions(
+        &self,
+        caller: &Caller,
+        ids: &[String],
+    ) -> Result<(Vec<Session>, Vec<String>)> {
+        if ids.is_empty() {
+            return Err(Error::invalid(
+                "session_ids",
+                "[]",
+                "must name at least one session",
+            ));
+        }
+        if ids.len() > MAX_SESSIONS_PER_READ {
+            return Err(Error::invalid(
+                "session_ids",
+                format!("{} ids", ids.len()),
+                &format!("at most {MAX_SESSIONS_PER_READ} per call"),
+            ));
+        }
+        for id in ids {
+            dyad_kit::validate::client_id("session_ids", id)?;
+        }
+        self.audit_reads(
+            caller,
+            ids.iter()
+                .map(|id| Access::new("read_session", "session", id))
+                .collect(),
+        )
+        .await?;
+        let mut seen = std::collections::HashSet::new();
+        let unique: Vec<&str> = ids
+            .iter()
+            .map(String::as_str)
+            .filter(|id| seen.insert(*id))
+            .collect();
+        let mut found = std::collections::HashMap::new();
+        for chunk in unique.chunks(SESSIONS_PER_SELECT) {
+            let marks: Vec<String> = (1..=chunk.len()).map(|i| format!("${i}")).collect();
+            let sql = format!(
+                concat!(
+                    "SELECT ",
+                    session_columns!(),
+                    " FROM sessions WHERE session_id IN ({})"
+                ),
+                marks.join(", ")
+            );
+            let mut q = sqlx::query(&sql);
+            for id in chunk {
+                q = q.bind(*id);
+            }
+            for row in q.fetch_all(&self.pool).await.map_err(db)? {
+                let s = session_from_row(&row)?;
+                found.insert(s.session_id.clone(), s);
+            }
+        }
+        let mut sessions = Vec::with_capacity(found.len());
+        let mut missing = Vec::new();
+        for id in unique {
+            match found.remove(id) {
+                Some(s) => sessions.push(s),
+                None => missing.push(id.to_string()),
+            }
+        }
+        Ok((sessions, missing))
     }
 
     /// Every session, or those of one participant, oldest first (audited).

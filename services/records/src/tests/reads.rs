@@ -242,3 +242,69 @@ async fn a_read_that_cannot_be_audited_is_refused() {
     assert_eq!(e.code(), Code::Unavailable, "{e:?}");
     assert!(e.message().contains("audit"), "{}", e.message());
 }
+
+#[tokio::test]
+async fn get_sessions_reads_many_sessions_in_one_call_and_audits_each_read() {
+    let f = fixture().await;
+    let svc = &f.svc;
+    seed_p1_s1_t1(svc).await;
+    let start = last_audit_id(svc).await;
+    let r = researcher();
+    let got = svc
+        .get_sessions(r.request(pb::GetSessionsRequest {
+            session_ids: vec!["S1".into(), "S404".into(), "S1".into()],
+        }))
+        .await
+        .unwrap()
+        .into_inner();
+    // Each session once, each unknown id once ...
+    assert_eq!(got.sessions.len(), 1);
+    assert_eq!(got.sessions[0].session_id, "S1");
+    assert_eq!(got.sessions[0].participant_id, "P1");
+    assert_eq!(got.not_found, ["S404"]);
+    // ... and the same session as GetSession answers.
+    let one = svc
+        .get_session(r.request(pb::GetSessionRequest {
+            session_id: "S1".into(),
+        }))
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(got.sessions[0], one);
+    // Every id given is one audited read, the repeated and the unknown ones too.
+    let read = |id: &str| {
+        (
+            r.actor.clone(),
+            "researcher".to_string(),
+            "read_session".to_string(),
+            "session".to_string(),
+            id.to_string(),
+        )
+    };
+    assert_eq!(
+        audit_since(svc, start).await,
+        [read("S1"), read("S404"), read("S1"), read("S1")]
+    );
+}
+
+#[tokio::test]
+async fn get_sessions_refuses_no_ids_too_many_ids_and_a_malformed_id_and_audits_nothing() {
+    let f = fixture().await;
+    let svc = &f.svc;
+    seed_p1_s1_t1(svc).await;
+    let start = last_audit_id(svc).await;
+    let too_many = vec!["S1".to_string(); crate::store::MAX_SESSIONS_PER_READ + 1];
+    for (ids, says) in [
+        (vec![], "session_ids = []"),
+        (too_many, "session_ids = 1025 ids"),
+        (vec!["S1".into(), "no spaces".into()], "session_ids"),
+    ] {
+        let e = svc
+            .get_sessions(clinician().request(pb::GetSessionsRequest { session_ids: ids }))
+            .await
+            .unwrap_err();
+        assert_eq!(e.code(), Code::InvalidArgument, "{e:?}");
+        assert!(e.message().contains(says), "{e:?}");
+    }
+    assert!(audit_since(svc, start).await.is_empty());
+}
