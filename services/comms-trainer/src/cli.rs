@@ -22,6 +22,9 @@ pub enum Command {
     /// A trainer worker: claims runs from the jobs service's store (SQLite, or PostgreSQL
     /// shared by several machines) and trains them, until SIGINT or SIGTERM.
     Worker(crate::worker::WorkerArgs),
+    /// The sip-and-puff symbol learner's study (thesis 4.8): per simulated user, a 1D CNN
+    /// and the DTW baseline on held-out trials and streaming detection; one JSON line.
+    SipStudy(crate::sip::cli::SipStudyArgs),
 }
 
 /// Arguments of `dyad comms play`.
@@ -225,6 +228,7 @@ pub fn run(cmd: &Command) -> anyhow::Result<()> {
             Ok(())
         }
         Command::Worker(args) => crate::worker::main(args),
+        Command::SipStudy(args) => crate::sip::cli::main(args),
     }
 }
 

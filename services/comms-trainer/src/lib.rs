@@ -13,6 +13,7 @@ pub mod nn;
 pub mod play;
 pub mod qlambda;
 pub mod rng;
+pub mod sip;
 pub mod train;
 
 pub mod server;
