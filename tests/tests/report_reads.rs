@@ -28,6 +28,9 @@ per_set = 1
 conditions = [ { ball = "moving", haptics = true } ]
 "#;
 
+/// Concurrent report reads in the burst check (under the 64 a connection may have in flight).
+const BURST: usize = 60;
+
 fn researcher() -> Caller {
     Caller {
         actor: "test-researcher".into(),
@@ -178,6 +181,30 @@ async fn a_finished_sessions_report_is_served_as_stored_audited_by_view_and_gone
     };
     assert!(reads_by("test-researcher") >= 2, "{audit:#?}");
     assert!(reads_by("test-clinician") >= 5, "{audit:#?}");
+
+    // Many reads at once share records calls (GetSessions), and each is still audited once.
+    let burst = Caller {
+        actor: "burst-reader".into(),
+        role: Role::Clinician,
+    };
+    let reads: Vec<_> = (0..BURST)
+        .map(|_| {
+            let mut c = client.clone();
+            let req = burst.request(ask("S-RR01", pb::ReportFormat::Json, false));
+            tokio::spawn(async move { c.get_session_report(req).await })
+        })
+        .collect();
+    for read in reads {
+        let r = read.await.unwrap().unwrap().into_inner();
+        assert_eq!((r.trials, r.included), (4, 4));
+        assert_eq!(seen_by(&r), "CODE-RR01");
+    }
+    let audit = read_audit(&h).await;
+    let burst_reads = audit
+        .iter()
+        .filter(|e| e.actor == "burst-reader" && e.action == "read_session")
+        .count();
+    assert_eq!(burst_reads, BURST, "one audit row per read");
 
     // Bad input and unknown ids.
     let e = client

@@ -11,6 +11,7 @@
 
 pub mod html;
 pub mod model;
+mod reads;
 mod service;
 pub mod spectrum;
 

@@ -19,6 +19,7 @@ use tonic::{Request, Response, Status};
 
 use super::html;
 use super::model::{self, METHOD, Report, ReportInput, Scope, SessionInput, TrialInput};
+use super::reads::SessionReads;
 use super::spectrum::Spectrum;
 
 type AssessmentClient = apb::assessment_client::AssessmentClient<Channel>;
@@ -32,6 +33,8 @@ pub const ASSESSMENT_TIMEOUT: Duration = Duration::from_secs(300);
 #[derive(Clone)]
 pub struct Sources {
     records: Records,
+    /// Session reads, coalesced per caller into records' GetSessions.
+    reads: SessionReads,
     assessment: AssessmentClient,
 }
 
@@ -49,6 +52,7 @@ impl Sources {
     pub fn over(records: SocketAddr, assessment: Channel) -> Self {
         Sources {
             records: Records::connect(records),
+            reads: SessionReads::connect(records),
             assessment: dyad_kit::with_message_limits!(AssessmentClient::new(assessment)),
         }
     }
@@ -157,22 +161,15 @@ impl Sources {
     }
 
     /// A session as records has it (an audited read: records checks the caller's role and
-    /// answers NOT_FOUND for an unknown or erased session).
+    /// answers NOT_FOUND for an unknown or erased session). Concurrent reads of one caller
+    /// share a records call ([`SessionReads`]), still one audit row each.
     async fn get_session(
         &self,
         caller: &Caller,
         deadline: Option<Instant>,
         session_id: &str,
     ) -> Result<rpb::Session, Error> {
-        self.records
-            .get_session(
-                caller,
-                deadline,
-                rpb::GetSessionRequest {
-                    session_id: session_id.into(),
-                },
-            )
-            .await
+        self.reads.get(caller, deadline, session_id).await
     }
 
     /// The input of one session's report.
