@@ -327,8 +327,9 @@ fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), Error> {
         .map_err(|e| Error::internal(format!("cannot write {}: {e}", path.display())))
 }
 
+/// A report as compact JSON (pretty-printing made it half as large again; `jq .` shows it).
 fn to_json(r: &Report) -> Result<String, Error> {
-    serde_json::to_string_pretty(r).map_err(|e| Error::internal(format!("report JSON: {e}")))
+    serde_json::to_string(r).map_err(|e| Error::internal(format!("report JSON: {e}")))
 }
 
 /// A report rendered in both formats, with the counts a reply carries.

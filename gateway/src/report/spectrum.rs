@@ -18,12 +18,33 @@ pub const INCLUSION_SEARCH_WIDTH_FACTOR: f64 = 2.0;
 /// spectrum has no peak (the assessment service's default criteria).
 pub const INCLUSION_MIN_PEAK_RATIO: f64 = 2.0;
 
-/// A unit-energy amplitude spectrum: `A_k` at `f_k`, bins `df` wide.
+/// A unit-energy amplitude spectrum: `A_k` at `f_k`, bins `df` wide. In a report's JSON the
+/// frequencies and amplitudes are written to [`SPECTRUM_DIGITS`] significant digits (a plot's
+/// precision; the scores beside them keep every digit): they were most of a report's bytes.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Spectrum {
+    #[serde(serialize_with = "significant")]
     pub frequencies: Vec<f64>,
+    #[serde(serialize_with = "significant")]
     pub amplitude: Vec<f64>,
     pub bin_width_hz: f64,
+}
+
+/// Significant digits of a report's spectrum values.
+pub const SPECTRUM_DIGITS: usize = 6;
+
+/// `x` rounded to [`SPECTRUM_DIGITS`] significant digits (non-finite values unchanged).
+pub fn round_significant(x: f64) -> f64 {
+    if !x.is_finite() || x == 0.0 {
+        return x;
+    }
+    format!("{:.*e}", SPECTRUM_DIGITS - 1, x)
+        .parse()
+        .unwrap_or(x)
+}
+
+fn significant<S: serde::Serializer>(v: &[f64], s: S) -> Result<S::Ok, S::Error> {
+    s.collect_seq(v.iter().map(|&x| round_significant(x)))
 }
 
 impl Spectrum {
@@ -178,6 +199,24 @@ pub fn inclusion(reference: &Spectrum, f0: f64, w: f64) -> Inclusion {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn spectra_are_written_to_six_significant_digits() {
+        assert_eq!(round_significant(1.0 / 30.0), 0.0333333);
+        assert_eq!(round_significant(2.0333333333333332), 2.03333);
+        assert_eq!(round_significant(-0.000123456789), -0.000123457);
+        assert_eq!(round_significant(0.0), 0.0);
+        assert!(round_significant(f64::NAN).is_nan());
+        let s = Spectrum {
+            frequencies: vec![1.0 / 30.0, 0.5],
+            amplitude: vec![0.123456789, 1e-12],
+            bin_width_hz: 1.0 / 30.0,
+        };
+        assert_eq!(
+            serde_json::to_string(&s).unwrap(),
+            r#"{"frequencies":[0.0333333,0.5],"amplitude":[0.123457,1e-12],"bin_width_hz":0.03333333333333333}"#
+        );
+    }
 
     /// A spectrum on the 30 s grid (df = 1/30 Hz, 0 < f <= 4) with energy only in `bins`,
     /// given as (bin index from 1, A^2 weight), normalized.
