@@ -17,9 +17,9 @@ fn small() -> StudyConfig {
         test_trials: 15,
         stream_commands: 8,
         train: TrainConfig {
-            augment: 60,
-            displaced: 15,
-            epochs: 4,
+            augment: 100,
+            displaced: 25,
+            epochs: 3,
             channels: (4, 8),
             hidden: 16,
             lr: 3e-3,
@@ -39,9 +39,9 @@ fn one_user_learns_their_symbols_from_five_demos_and_streams_them() {
     })
     .unwrap();
     assert_eq!(last, 1.0);
-    // 25 demos, 60 distortions each plus the demo, 15 displaced copies of each of the 20
+    // 25 demos, 100 distortions each plus the demo, 25 displaced copies of each of the 20
     // command demos.
-    assert_eq!(r.train_size, 25 * 61 + 20 * 15);
+    assert_eq!(r.train_size, 25 * 101 + 20 * 25);
     let n: usize = r.cnn_confusion.iter().flatten().sum();
     assert_eq!(n, 5 * 15);
     eprintln!(
@@ -53,7 +53,7 @@ fn one_user_learns_their_symbols_from_five_demos_and_streams_them() {
         r.stream,
         r.final_loss
     );
-    // The bar for this reduced setting (60 distortions instead of 1000, a quarter-size
+    // The bar for this reduced setting (100 distortions instead of 1000, a quarter-size
     // network): 80 % of the 60 held-out commands; the study's target is 90 % at full size.
     assert!(r.cnn_accuracy >= 0.8, "CNN accuracy {}", r.cnn_accuracy);
     assert!(r.dtw_accuracy >= 0.5, "DTW accuracy {}", r.dtw_accuracy);
@@ -115,4 +115,86 @@ fn streaming_refuses_bad_signals() {
     let truth = user.stream(3, &mut rng).unwrap().1;
     let m = match_detections(&truth, &[], 1.0);
     assert_eq!((m.misses, m.hits, m.false_alarms), (3, 0, 0));
+}
+
+#[derive(clap::Parser)]
+struct Cli {
+    #[command(subcommand)]
+    cmd: dyad_comms_trainer::cli::Command,
+}
+
+fn sip_args(extra: &[&str]) -> dyad_comms_trainer::sip::cli::SipStudyArgs {
+    use clap::Parser;
+    let mut argv = vec!["comms", "sip-study"];
+    argv.extend_from_slice(extra);
+    match Cli::try_parse_from(argv).unwrap().cmd {
+        dyad_comms_trainer::cli::Command::SipStudy(a) => a,
+        other => panic!("parsed as {other:?}"),
+    }
+}
+
+#[test]
+fn sip_study_subcommand_prints_the_contracted_json_and_writes_plots() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("study");
+    let args = sip_args(&[
+        "--users",
+        "2",
+        "--demos",
+        "2",
+        "--seed",
+        "4",
+        "--augment",
+        "3",
+        "--epochs",
+        "1",
+        "--test-trials",
+        "2",
+        "--stream-commands",
+        "2",
+        "--output",
+        out.to_str().unwrap(),
+    ]);
+    let j = dyad_comms_trainer::sip::cli::study(&args).unwrap();
+    let users = j["users"].as_array().unwrap();
+    assert_eq!(users.len(), 2);
+    assert_eq!(users[1]["user"], "sim-02");
+    for u in users {
+        for k in ["cnn_accuracy", "dtw_accuracy"] {
+            let a = u[k].as_f64().unwrap();
+            assert!((0.0..=1.0).contains(&a), "{k} {a}");
+        }
+        let s = &u["stream"];
+        let n = ["hits", "misses", "wrong"]
+            .iter()
+            .map(|k| s[*k].as_u64().unwrap())
+            .sum::<u64>();
+        assert_eq!(n, 2, "{s}");
+        assert!(s["false_alarms"].as_u64().is_some());
+    }
+    assert_eq!(j["demos"], 2);
+    for f in ["sip-symbols.svg", "sip-accuracy.svg", "sip-stream.svg"] {
+        let svg = std::fs::read_to_string(out.join(f)).unwrap();
+        assert!(svg.starts_with("<svg") && svg.ends_with("</svg>\n"), "{f}");
+    }
+    let full: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("sip-study.json")).unwrap())
+            .unwrap();
+    assert_eq!(
+        full["results"]["users"][0]["cnn_confusion"][4]
+            .as_array()
+            .unwrap()
+            .len(),
+        5
+    );
+
+    for (flag, want) in [
+        ("--users", "users = 0"),
+        ("--demos", "demos = 0"),
+        ("--augment", "augment = 0"),
+    ] {
+        let a = sip_args(&[flag, "0", "--test-trials", "1", "--stream-commands", "1"]);
+        let e = dyad_comms_trainer::sip::cli::study(&a).unwrap_err();
+        assert!(e.to_string().contains(want), "{flag}: {e}");
+    }
 }

@@ -30,8 +30,12 @@ impl Default for Ranges {
         Ranges {
             stretch: 1.3,
             amplitude: 1.4,
-            shift: 12,
-            displaced: (55, 110),
+            // 0.2 s either way for a command, and from 0.32 s on for "none": the narrow
+            // band between them is where a symbol that is not yet centred in the streaming
+            // window was taken for another one (with 0.12 and 0.55 s, 18 of 150 streamed
+            // commands came out as the wrong one; docs/sip-and-puff.md).
+            shift: 20,
+            displaced: (32, 110),
             noise: 0.05,
         }
     }
