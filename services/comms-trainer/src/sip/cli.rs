@@ -37,6 +37,9 @@ pub struct SipStudyArgs {
     /// Commands in each user's continuous recording.
     #[arg(long, value_name = "N", default_value_t = 30)]
     pub stream_commands: usize,
+    /// Scales the users' trial-to-trial variability and sensor noise (0-3; 1 as drawn).
+    #[arg(long, value_name = "X", default_value_t = 1.0)]
+    pub variability: f32,
 }
 
 impl SipStudyArgs {
@@ -47,6 +50,7 @@ impl SipStudyArgs {
             seed: self.seed,
             test_trials: self.test_trials,
             stream_commands: self.stream_commands,
+            variability: self.variability,
             ..StudyConfig::default()
         };
         c.train.augment = self.augment;
@@ -91,6 +95,7 @@ pub fn summary(cfg: &StudyConfig, r: &StudyResult) -> serde_json::Value {
         "demos": cfg.demos,
         "augment": cfg.train.augment,
         "seed": cfg.seed,
+        "variability": cfg.variability,
         "seconds": r.seconds,
     })
 }

@@ -30,6 +30,8 @@ pub struct StudyConfig {
     pub tolerance_s: f32,
     /// Sakoe-Chiba band of the DTW baseline (samples at the network's rate).
     pub dtw_band: Option<usize>,
+    /// Scales every user's trial-to-trial variability and noise ([`User::with_variability`]).
+    pub variability: f32,
     pub train: TrainConfig,
     pub rule: Rule,
 }
@@ -44,6 +46,7 @@ impl Default for StudyConfig {
             stream_commands: 30,
             tolerance_s: 1.5,
             dtw_band: Some(NET_LEN / 5),
+            variability: 1.0,
             train: TrainConfig::default(),
             rule: Rule::default(),
         }
@@ -63,6 +66,9 @@ impl StudyConfig {
         }
         if self.test_trials == 0 {
             bail!("test_trials = 0: at least one held-out trial per class is needed");
+        }
+        if !(self.variability.is_finite() && (0.0..=3.0).contains(&self.variability)) {
+            bail!("variability = {}: must be in [0, 3]", self.variability);
         }
         if self.stream_commands == 0 {
             bail!("stream_commands = 0: the streaming test needs at least one command");
@@ -137,7 +143,7 @@ pub fn run_user(
     index: usize,
     progress: &mut dyn FnMut(f32),
 ) -> Result<(UserResult, UserTrace), SipError> {
-    let user = User::new(cfg.seed, index);
+    let user = User::new(cfg.seed, index).with_variability(cfg.variability)?;
     let mut rng = Rng::new(cfg.seed.wrapping_mul(1_000_003) ^ (index as u64 + 1));
     let demos = trials(&user, cfg.demos, &mut rng);
     let test = trials(&user, cfg.test_trials, &mut rng);

@@ -86,8 +86,10 @@ pub struct User {
     /// Amplitude of the breathing at rest (kPa) and its rate (Hz).
     pub breath_amp: f32,
     pub breath_hz: f32,
-    /// Amplitude of the slow drift (kPa, a 0.02-0.05 Hz sine).
+    /// Amplitude of the slow drift (kPa, a 0.03 Hz sine).
     pub drift_amp: f32,
+    /// The factor [`User::with_variability`] applied (1 as drawn).
+    pub variability: f32,
 }
 
 fn uniform(rng: &mut Rng, (lo, hi): (f32, f32)) -> f32 {
@@ -146,27 +148,58 @@ impl User {
             breath_amp: strength * uniform(&mut rng, (0.02, 0.06)),
             breath_hz: uniform(&mut rng, (0.2, 0.35)),
             drift_amp: strength * uniform(&mut rng, (0.01, 0.04)),
+            variability: 1.0,
         }
+    }
+
+    /// The same user with `k` times their trial-to-trial variability (tempo, amplitude,
+    /// durations, onset) and sensor noise, breathing and drift: a less practised or less
+    /// steady user (k in [0, 3]; the symbols themselves are unchanged).
+    pub fn with_variability(mut self, k: f32) -> Result<Self, SipError> {
+        if !(k.is_finite() && (0.0..=3.0).contains(&k)) {
+            bail!("variability = {k}: must be in [0, 3]");
+        }
+        self.tempo_sd *= k;
+        self.amp_sd *= k;
+        self.dur_jitter *= k;
+        self.onset_sd_s *= k;
+        self.noise_sd *= k;
+        self.breath_amp *= k;
+        self.drift_amp *= k;
+        self.variability = k;
+        Ok(self)
+    }
+
+    /// The range a draw `1 + sd * normal` is clamped to, `base` either way at variability 1
+    /// and widening with it.
+    fn bounds(&self, base: f32) -> (f32, f32) {
+        let w = base * self.variability.max(1.0);
+        ((1.0 - w).max(0.4), (1.0 + w).min(1.6))
     }
 
     /// One performance of symbol `cmd` as (start sample, end sample, sign, peak kPa) pulses
     /// relative to its onset, with this trial's tempo, durations and amplitudes.
     fn perform(&self, cmd: usize, rng: &mut Rng) -> Vec<(f32, f32, f32, f32)> {
-        let tempo = (1.0 + self.tempo_sd * rng.normal()).clamp(0.8, 1.25);
-        let amp = (1.0 + self.amp_sd * rng.normal()).clamp(0.7, 1.35);
+        let (tl, th) = self.bounds(0.2);
+        // At most 1.45 times as slow: the longest symbol still leaves rest in the window.
+        let tempo = (1.0 + self.tempo_sd * rng.normal()).clamp(tl, th.min(1.45));
+        let (al, ah) = self.bounds(0.3);
+        let amp = (1.0 + self.amp_sd * rng.normal()).clamp(al, ah);
+        let (dl, dh) = self.bounds(0.2);
         let mut t = 0.0;
         let sym = &self.symbols[cmd];
         let mut out = Vec::with_capacity(sym.pulses.len());
         for p in &sym.pulses {
-            let d = p.dur_s * tempo * (1.0 + self.dur_jitter * rng.normal()).clamp(0.8, 1.2);
-            let level = p.level * amp * (1.0 + 0.5 * self.amp_sd * rng.normal()).clamp(0.8, 1.2);
+            let d = p.dur_s * tempo * (1.0 + self.dur_jitter * rng.normal()).clamp(dl, dh);
+            let level = p.level * amp * (1.0 + 0.5 * self.amp_sd * rng.normal()).clamp(dl, dh);
             out.push((
                 t * SAMPLE_RATE_HZ,
                 (t + d) * SAMPLE_RATE_HZ,
                 p.sign,
                 level * self.strength,
             ));
-            t += d + p.gap_s * tempo * (1.0 + 2.0 * self.dur_jitter * rng.normal()).clamp(0.6, 1.4);
+            let (gl, gh) = self.bounds(0.4);
+            t += d + p.gap_s * tempo * (1.0 + 2.0 * self.dur_jitter * rng.normal()).clamp(gl, gh);
         }
         out
     }
@@ -316,6 +349,13 @@ mod tests {
         }
         // The same seed gives the same user.
         assert_eq!(User::new(7, 2), users[2]);
+        let shaky = User::new(7, 2).with_variability(2.0).unwrap();
+        assert_eq!(shaky.symbols, users[2].symbols);
+        assert_eq!(shaky.noise_sd, 2.0 * users[2].noise_sd);
+        for k in [-1.0, 3.5, f32::NAN] {
+            let e = User::new(7, 2).with_variability(k).unwrap_err();
+            assert!(e.0.contains("variability"), "{e}");
+        }
     }
 
     #[test]
