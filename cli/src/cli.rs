@@ -57,9 +57,16 @@ pub enum Command {
         #[arg(long, env = "DYAD_DATA_DIR", default_value = "dyad-data")]
         data_dir: PathBuf,
         /// Gateway only: the device simulator's address (HOST:PORT; a name is resolved once at
-        /// start-up).
-        #[arg(long, env = "DYAD_DEVICE_ADDR", default_value = "127.0.0.1:50052")]
-        device_addr: String,
+        /// start-up, to every address it has); several replicas as the flag repeated or a
+        /// comma-separated list (trials are balanced over those that pass their health
+        /// check, and a recording cut by a dying replica is made again on another).
+        #[arg(
+            long,
+            env = "DYAD_DEVICE_ADDR",
+            default_value = "127.0.0.1:50052",
+            value_delimiter = ','
+        )]
+        device_addr: Vec<String>,
         /// Gateway and assessment: the records service's address.
         #[arg(long, env = "DYAD_RECORDS_ADDR", default_value = "127.0.0.1:50053")]
         records_addr: String,
@@ -105,6 +112,10 @@ pub enum Command {
         #[arg(long, env = "DYAD_ASSESSMENT_REPLICAS", default_value_t = 1,
             value_parser = clap::value_parser!(u16).range(1..=16))]
         assessment_replicas: u16,
+        /// Device simulator replicas to run (1 to 16); the gateway balances trials over them.
+        #[arg(long, env = "DYAD_DEVICE_REPLICAS", default_value_t = 1,
+            value_parser = clap::value_parser!(u16).range(1..=16))]
+        device_replicas: u16,
         /// Records' database: a file whose first line is the URL (`postgres://...` or a
         /// SQLite path). Without it, DYAD_RECORDS_DATABASE_URL; without that,
         /// DIR/records.db.
@@ -264,13 +275,17 @@ async fn run(cmd: Command) -> anyhow::Result<()> {
             let ctx = platform::Context {
                 data_dir,
                 down: clinic::Downstream::new(
-                    resolve("--device-addr", &device_addr)?,
+                    SocketAddr::from(([127, 0, 0, 1], 0)),
                     resolve("--records-addr", &records_addr)?,
                     dyad_kit::client::Replicas::new(&resolve_all(
                         "--assessment-addr",
                         &assessment_addr,
                     )?)
                     .map_err(|e| anyhow::anyhow!("--assessment-addr: {e}"))?,
+                )
+                .with_device_replicas(
+                    dyad_kit::client::Replicas::new(&resolve_all("--device-addr", &device_addr)?)
+                        .map_err(|e| anyhow::anyhow!("--device-addr: {e}"))?,
                 ),
                 records_database_url_file: database_url_file,
                 records_database_url: None,
@@ -292,6 +307,7 @@ async fn run(cmd: Command) -> anyhow::Result<()> {
             http_addr,
             addr_file,
             assessment_replicas,
+            device_replicas,
             database_url_file,
             limits,
         } => {
@@ -309,6 +325,7 @@ async fn run(cmd: Command) -> anyhow::Result<()> {
                     limits,
                     records_database_url: Some(records_database_url),
                     assessment_replicas: usize::from(assessment_replicas),
+                    device_replicas: usize::from(device_replicas),
                 }
                 .with_tokens()?,
             )
@@ -323,6 +340,9 @@ async fn run(cmd: Command) -> anyhow::Result<()> {
             }
             for (i, a) in p.assessment_replicas.iter().enumerate().skip(1) {
                 println!("{:<14} {a}", format!("assessment-{}", i + 1));
+            }
+            for (i, a) in p.device_replicas.iter().enumerate().skip(1) {
+                println!("{:<14} {a}", format!("device-sim-{}", i + 1));
             }
             eprintln!("clinic page    {} (use a token)", p.page_url());
             println!(

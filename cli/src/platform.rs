@@ -211,6 +211,10 @@ pub struct Config {
     /// [`dyad_kit::client::MAX_REPLICAS`]); the gateway balances its scoring over them. With
     /// `base_port` set, replicas after the first take ports after the gateway's HTTP port.
     pub assessment_replicas: usize,
+    /// How many device simulator replicas to run (default 1, at most
+    /// [`dyad_kit::client::MAX_REPLICAS`]); the gateway balances trials over them. With
+    /// `base_port` set, replicas after the first take ports after the assessment replicas'.
+    pub device_replicas: usize,
 }
 
 impl Config {
@@ -225,6 +229,7 @@ impl Config {
             limits: Limits::default(),
             records_database_url: None,
             assessment_replicas: 1,
+            device_replicas: 1,
         }
     }
 
@@ -273,6 +278,8 @@ pub struct Platform {
     pub records_url: String,
     /// Every assessment replica, the first being `addrs["assessment"]`.
     pub assessment_replicas: Vec<SocketAddr>,
+    /// Every device simulator replica, the first being `addrs["device-sim"]`.
+    pub device_replicas: Vec<SocketAddr>,
     stop: watch::Sender<bool>,
     tasks: Vec<(&'static str, JoinHandle<anyhow::Result<()>>)>,
 }
@@ -332,6 +339,38 @@ impl Drop for Platform {
     }
 }
 
+/// Binds the listeners of `service`'s replicas after the first (at `first`): `n` in all, from
+/// 1 to [`dyad_kit::client::MAX_REPLICAS`]; with a base port, replica i + 1 listens on
+/// `base_port + offset + i`. Returns every replica's address and the new listeners.
+async fn bind_replicas(
+    cfg: &Config,
+    service: Service,
+    first: SocketAddr,
+    n: usize,
+    offset: u16,
+) -> anyhow::Result<(Vec<SocketAddr>, Vec<(Service, TcpListener)>)> {
+    if n == 0 || n > dyad_kit::client::MAX_REPLICAS {
+        anyhow::bail!(
+            "{} replicas: {n} (from 1 to {})",
+            service.name(),
+            dyad_kit::client::MAX_REPLICAS
+        );
+    }
+    let mut all = vec![first];
+    let mut bound = Vec::new();
+    for i in 0..n - 1 {
+        let port = if cfg.base_port == 0 {
+            0
+        } else {
+            cfg.base_port + offset + i as u16
+        };
+        let l = dyad_kit::server::bind(SocketAddr::new(cfg.host, port)).await?;
+        all.push(l.local_addr()?);
+        bound.push((service, l));
+    }
+    Ok((all, bound))
+}
+
 /// Starts every service. Listeners are bound before any server runs, so clients may
 /// connect as soon as this returns.
 pub async fn start(cfg: Config) -> anyhow::Result<Platform> {
@@ -361,24 +400,27 @@ pub async fn start(cfg: Config) -> anyhow::Result<Platform> {
     if let Some(l) = &http {
         addrs.insert(GATEWAY_HTTP, l.local_addr()?);
     }
-    if cfg.assessment_replicas == 0 || cfg.assessment_replicas > dyad_kit::client::MAX_REPLICAS {
-        anyhow::bail!(
-            "assessment replicas: {} (from 1 to {})",
-            cfg.assessment_replicas,
-            dyad_kit::client::MAX_REPLICAS
-        );
-    }
-    let mut assessment_replicas = vec![addrs[Service::Assessment.name()]];
-    for i in 1..cfg.assessment_replicas {
-        let port = if cfg.base_port == 0 {
-            0
-        } else {
-            cfg.base_port + (Service::ALL.len() + i) as u16
-        };
-        let l = dyad_kit::server::bind(SocketAddr::new(cfg.host, port)).await?;
-        assessment_replicas.push(l.local_addr()?);
-        listeners.push((Service::Assessment, l));
-    }
+    // Replicas after the first: with a base port, on the ports after the gateway's HTTP port
+    // (assessment's first, then the device simulator's).
+    let after_http = Service::ALL.len() as u16 + 1;
+    let (assessment_replicas, bound) = bind_replicas(
+        &cfg,
+        Service::Assessment,
+        addrs[Service::Assessment.name()],
+        cfg.assessment_replicas,
+        after_http,
+    )
+    .await?;
+    listeners.extend(bound);
+    let (device_replicas, bound) = bind_replicas(
+        &cfg,
+        Service::DeviceSim,
+        addrs[Service::DeviceSim.name()],
+        cfg.device_replicas,
+        after_http + cfg.assessment_replicas as u16 - 1,
+    )
+    .await?;
+    listeners.extend(bound);
     let (stop, rx) = watch::channel(false);
     let records_db = cfg.data_dir.join(RECORDS_DB);
     let records_url = match &cfg.records_database_url {
@@ -397,7 +439,8 @@ pub async fn start(cfg: Config) -> anyhow::Result<Platform> {
             addrs[Service::DeviceSim.name()],
             addrs[Service::Records.name()],
             dyad_kit::client::Replicas::new(&assessment_replicas)?,
-        ),
+        )
+        .with_device_replicas(dyad_kit::client::Replicas::new(&device_replicas)?),
         records_database_url_file: None,
         records_database_url: cfg.records_database_url.clone(),
     };
@@ -426,6 +469,7 @@ pub async fn start(cfg: Config) -> anyhow::Result<Platform> {
         records_db,
         records_url,
         assessment_replicas,
+        device_replicas,
         stop,
         tasks,
     })

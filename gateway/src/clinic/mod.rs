@@ -65,7 +65,15 @@ pub const PROTOCOL: &str = "demo-block";
 /// Where the gateway finds the services it orchestrates.
 #[derive(Debug, Clone, Copy)]
 pub struct Downstream {
+    /// The first of `device_replicas`.
     pub device: SocketAddr,
+    /// Every device simulator replica: the clinic balances its trials over them (health
+    /// checked, as assessment's). A recording or calibration that failed because its replica
+    /// was unreachable or died mid-call is run again (on a replica that serves): both are
+    /// deterministic given the trial's seed and change nothing on the simulator, and only a
+    /// complete recording is stored. A half-played Interact (an attached device's trial) is
+    /// not moved: the session pauses, since a person played that half.
+    pub device_replicas: dyad_kit::client::Replicas,
     pub records: SocketAddr,
     /// The first of `assessment_replicas` (what the report sources call).
     pub assessment: SocketAddr,
@@ -84,17 +92,25 @@ impl Downstream {
     ) -> Self {
         Downstream {
             device,
+            device_replicas: dyad_kit::client::Replicas::one(device),
             records,
             assessment: assessment.first(),
             assessment_replicas: assessment,
         }
     }
+
+    /// The same services with these device simulator replicas (the first becomes `device`).
+    pub fn with_device_replicas(mut self, device: dyad_kit::client::Replicas) -> Self {
+        self.device = device.first();
+        self.device_replicas = device;
+        self
+    }
 }
 
-fn channel(addr: SocketAddr) -> Channel {
-    // A trial's simulation, storage or scoring: bounded well above the slowest of them.
-    dyad_kit::client::lazy_channel(addr, Duration::from_secs(300))
-}
+/// The clinic's own bound on one call to the device simulator or assessment: a trial's
+/// simulation or scoring, well above the slowest of them. A downstream call gets what remains
+/// of its deadline (the client's, or the session's), never more than this.
+pub const DOWNSTREAM_TIMEOUT: Duration = Duration::from_secs(300);
 
 /// The clinic service.
 #[derive(Clone)]
@@ -122,13 +138,12 @@ impl Clinic {
             registry.insert(Arc::new(Live::new(row, &steps)));
         }
         Ok(Clinic {
-            device: dyad_kit::with_message_limits!(DeviceClient::new(channel(down.device))),
+            device: dyad_kit::with_message_limits!(DeviceClient::new(
+                dyad_kit::client::balanced_channel(down.device_replicas, DOWNSTREAM_TIMEOUT)
+            )),
             records: Records::connect(down.records),
             assessment: dyad_kit::with_message_limits!(AssessmentClient::new(
-                dyad_kit::client::balanced_channel(
-                    down.assessment_replicas,
-                    Duration::from_secs(300)
-                )
+                dyad_kit::client::balanced_channel(down.assessment_replicas, DOWNSTREAM_TIMEOUT)
             )),
             store,
             registry,
@@ -175,10 +190,11 @@ impl Clinic {
     }
 }
 
-use dyad_kit::client::request as down;
-
-fn from_status(service: &str) -> impl Fn(Status) -> Error + '_ {
-    move |s| Error::from_status(service, &s)
+/// A call to the device simulator or assessment on behalf of `caller`: the remaining
+/// budget of `deadline` as its timeout (the downstream server sees it as `grpc-timeout`),
+/// never more than [`DOWNSTREAM_TIMEOUT`].
+fn down<T>(caller: &Caller, deadline: Option<Instant>, msg: T) -> Request<T> {
+    dyad_kit::client::request_within(caller, deadline, DOWNSTREAM_TIMEOUT, msg)
 }
 
 fn caller_of<T>(req: &Request<T>) -> Result<(Caller, Option<Instant>), Status> {

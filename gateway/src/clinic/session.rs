@@ -51,8 +51,10 @@ pub(super) fn caller_of_session(live: &Live) -> Caller {
 }
 
 impl Clinic {
-    /// Runs `f` until it succeeds; retries only what is retryable (UNAVAILABLE and the like),
-    /// with backoff, while `deadline` allows; wakes early for a pause or abort request.
+    /// Runs `f` until it succeeds; retries only what is retryable (UNAVAILABLE and the like,
+    /// and a call that ran out of its own bound), with backoff, while `deadline` (the
+    /// session's) allows: each try is given what remains of it, and no try starts after it;
+    /// wakes early for a pause or abort request.
     pub(super) async fn retrying<T, F, Fut>(
         &self,
         live: &Live,
@@ -72,7 +74,7 @@ impl Clinic {
                 Err(e) => e,
             };
             tries += 1;
-            let retryable = matches!(e, Error::Unavailable(_));
+            let retryable = matches!(e, Error::Unavailable(_) | Error::DeadlineExceeded(_));
             if !retryable || Instant::now() + backoff >= deadline {
                 let why = if retryable {
                     format!("{what} still failing after {tries} tries: {e}")
@@ -366,7 +368,9 @@ impl Clinic {
                         .calibrate(down(caller, Some(deadline), req))
                         .await
                         .map(Response::into_inner)
-                        .map_err(from_status("device simulator"))
+                        // Calibration is deterministic given the person's seed and stores
+                        // nothing: a call cut by a dying replica is run again.
+                        .map_err(|s| dyad_kit::client::idempotent_error("device simulator", &s))
                 }
             })
             .await?

@@ -139,8 +139,17 @@ pub(super) fn trial_row(
     }
 }
 
+/// Maps a failed idempotent call (see [`dyad_kit::client::idempotent_error`]): RunTrial on the
+/// simulator is deterministic given its seed and stores nothing, ScoreTrial a pure
+/// computation, so a call cut by a dying replica is run again.
+fn idempotent(service: &str) -> impl Fn(Status) -> Error + '_ {
+    move |s| dyad_kit::client::idempotent_error(service, &s)
+}
+
 impl Clinic {
-    /// Records a trial on the simulated participant.
+    /// Records a trial on the simulated participant. A recording cut mid-stream (its replica
+    /// died) is UNAVAILABLE, and the whole recording is made again from its seed; the part
+    /// received is dropped, so nothing of it is stored.
     pub(super) async fn record_simulated(
         &self,
         caller: &Caller,
@@ -165,13 +174,13 @@ impl Clinic {
             .clone()
             .run_trial(down(caller, deadline, req))
             .await
-            .map_err(from_status("device simulator"))?
+            .map_err(idempotent("device simulator"))?
             .into_inner();
         let (mut header, mut summary, mut series) = (None, None, TimeSeries::default());
         while let Some(chunk) = stream
             .message()
             .await
-            .map_err(from_status("device simulator"))?
+            .map_err(idempotent("device simulator"))?
         {
             if let Some(h) = chunk.header {
                 header = Some(h);
@@ -267,7 +276,7 @@ impl Clinic {
                 },
             ))
             .await
-            .map_err(from_status("assessment"))
+            .map_err(idempotent("assessment"))
             .map(Response::into_inner)
     }
 

@@ -177,6 +177,47 @@ async fn watch_replicas(addrs: Vec<SocketAddr>, tx: ChangeTx, request_timeout: D
     }
 }
 
+/// Whether `s` says the call was cut by its transport (the replica died mid-call: its
+/// connection reset or closed without a gRPC status) rather than answered by the service.
+/// tonic reports those as UNKNOWN, or as INTERNAL "h2 protocol error"; a Dyad service never
+/// answers UNKNOWN itself, and its INTERNAL says only "internal error".
+pub fn cut_by_transport(s: &tonic::Status) -> bool {
+    match s.code() {
+        tonic::Code::Unknown => true,
+        tonic::Code::Internal => s.message().starts_with("h2 protocol error"),
+        _ => false,
+    }
+}
+
+/// The error of a failed call to `service` that is safe to repeat (an idempotent call: a
+/// pure computation, or a write by a derived id): as [`crate::Error::from_status`], except
+/// that a call cut by its transport ([`cut_by_transport`]) is UNAVAILABLE, so a caller's
+/// retry runs it again on a replica that serves. Never use it for a call whose repeat would
+/// do something twice.
+pub fn idempotent_error(service: &str, s: &tonic::Status) -> crate::Error {
+    if cut_by_transport(s) {
+        return crate::Error::Unavailable(format!(
+            "{service}: the call was cut ({}); it is safe to run again",
+            s.message()
+        ));
+    }
+    crate::Error::from_status(service, s)
+}
+
+/// A downstream request on behalf of `caller` (its identity in the metadata), with what
+/// remains of `deadline` as its timeout, never more than `cap` (the downstream service's own
+/// default bound, usually the channel's request timeout); `cap` without a deadline.
+pub fn request_within<T>(
+    caller: &Caller,
+    deadline: Option<std::time::Instant>,
+    cap: Duration,
+    msg: T,
+) -> tonic::Request<T> {
+    let mut r = caller.request(msg);
+    crate::deadline::apply_within(&mut r, deadline, cap);
+    r
+}
+
 /// A downstream request on behalf of `caller` (its identity in the metadata), with what
 /// remains of `deadline` as its timeout.
 pub fn request<T>(
@@ -269,6 +310,27 @@ mod tests {
         let e = check(&ch).await.unwrap_err();
         assert_eq!(e.code(), tonic::Code::Unavailable, "{e:?}");
         assert!(t.elapsed() < Duration::from_secs(3), "{:?}", t.elapsed());
+    }
+
+    #[test]
+    fn only_transport_cuts_become_unavailable() {
+        let cut = tonic::Status::unknown("transport error");
+        assert!(cut_by_transport(&cut));
+        assert_eq!(
+            idempotent_error("device simulator", &cut).code(),
+            tonic::Code::Unavailable
+        );
+        let h2 = tonic::Status::internal("h2 protocol error: error reading a body");
+        assert_eq!(idempotent_error("x", &h2).code(), tonic::Code::Unavailable);
+        // What a service answers keeps its code.
+        for s in [
+            tonic::Status::internal("internal error"),
+            tonic::Status::invalid_argument("seed = 0: bad"),
+            tonic::Status::not_found("x"),
+        ] {
+            assert!(!cut_by_transport(&s));
+            assert_eq!(idempotent_error("x", &s).code(), s.code());
+        }
     }
 
     #[tokio::test]

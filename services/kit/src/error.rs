@@ -30,6 +30,10 @@ pub enum Error {
     /// The operation is not built yet.
     #[error("{0}")]
     Unimplemented(String),
+    /// The request's deadline (its own, or the session's) passed before a downstream call
+    /// answered; retryable only while a deadline allows.
+    #[error("{0}")]
+    DeadlineExceeded(String),
     /// Over a bound (a token's call rate): shed, to be tried again later.
     #[error("{0}")]
     ResourceExhausted(String),
@@ -69,6 +73,7 @@ impl Error {
             Error::Unavailable(_) => tonic::Code::Unavailable,
             Error::Unimplemented(_) => tonic::Code::Unimplemented,
             Error::ResourceExhausted(_) => tonic::Code::ResourceExhausted,
+            Error::DeadlineExceeded(_) => tonic::Code::DeadlineExceeded,
             Error::Internal(_) => tonic::Code::Internal,
         }
     }
@@ -77,6 +82,9 @@ impl Error {
     /// orchestrator can pass a downstream refusal on with its original code.
     pub fn from_status(context: &str, s: &tonic::Status) -> Self {
         let msg = format!("{context}: {}", s.message());
+        if crate::deadline::is_expired(s) {
+            return Error::DeadlineExceeded(msg);
+        }
         match s.code() {
             tonic::Code::InvalidArgument | tonic::Code::OutOfRange => Error::InvalidArgument(msg),
             tonic::Code::NotFound => Error::NotFound(msg),
@@ -84,9 +92,7 @@ impl Error {
             tonic::Code::FailedPrecondition => Error::FailedPrecondition(msg),
             tonic::Code::Unauthenticated => Error::Unauthenticated(msg),
             tonic::Code::PermissionDenied => Error::PermissionDenied(msg),
-            tonic::Code::Unavailable
-            | tonic::Code::DeadlineExceeded
-            | tonic::Code::ResourceExhausted => Error::Unavailable(msg),
+            tonic::Code::Unavailable | tonic::Code::ResourceExhausted => Error::Unavailable(msg),
             tonic::Code::Unimplemented => Error::Unimplemented(msg),
             _ => Error::Internal(msg),
         }
@@ -132,6 +138,7 @@ mod tests {
             Error::FailedPrecondition("d".into()),
             Error::PermissionDenied("e".into()),
             Error::Unavailable("f".into()),
+            Error::DeadlineExceeded("g".into()),
         ] {
             let s: tonic::Status = e.clone().into();
             assert_eq!(Error::from_status("x", &s).code(), e.code());

@@ -11,7 +11,7 @@ use tonic::transport::Channel;
 
 use crate::Error;
 use crate::auth::Caller;
-use crate::client::request;
+use crate::client::request_within;
 
 /// How long one call to records may take: storing a trial with its samples is the slowest.
 pub const REQUEST_TIMEOUT: Duration = Duration::from_secs(120);
@@ -32,10 +32,10 @@ macro_rules! unary {
             deadline: Option<Instant>,
             msg: $req,
         ) -> Result<$resp, Error> {
-            self.inner
-                .clone()
-                .$name(request(caller, deadline, msg))
-                .await
+            let mut client = self.inner.clone();
+            let call = client.$name(request_within(caller, deadline, REQUEST_TIMEOUT, msg));
+            crate::deadline::bounded("records", deadline, REQUEST_TIMEOUT, call)
+                .await?
                 .map(tonic::Response::into_inner)
                 .map_err(|s| Error::from_status("records", &s))
         }
@@ -132,7 +132,7 @@ impl Records {
         let mut stream = self
             .inner
             .clone()
-            .export_csv(request(caller, deadline, msg))
+            .export_csv(request_within(caller, deadline, REQUEST_TIMEOUT, msg))
             .await
             .map_err(named)?
             .into_inner();
