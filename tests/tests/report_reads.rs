@@ -206,6 +206,43 @@ async fn a_finished_sessions_report_is_served_as_stored_audited_by_view_and_gone
         .count();
     assert_eq!(burst_reads, BURST, "one audit row per read");
 
+    // The clinic API's reads served from the gateway's memory are audited by records too.
+    let summary_reader = Caller {
+        actor: "summary-reader".into(),
+        role: Role::Researcher,
+    };
+    let mut clinic = h.clinic().await.unwrap();
+    for _ in 0..3 {
+        let s = clinic
+            .get_session_summary(summary_reader.request(pb::GetSessionSummaryRequest {
+                session_id: "S-RR01".into(),
+                include_plan: false,
+            }))
+            .await
+            .unwrap()
+            .into_inner();
+        assert_eq!(s.stored, 4);
+    }
+    let mut watch = clinic
+        .watch_session(summary_reader.request(pb::WatchSessionRequest {
+            session_id: "S-RR01".into(),
+        }))
+        .await
+        .unwrap()
+        .into_inner();
+    while watch.message().await.unwrap().is_some() {}
+    let audit = read_audit(&h).await;
+    let summary_reads = audit
+        .iter()
+        .filter(|e| {
+            e.actor == "summary-reader" && e.action == "read_session" && e.entity_id == "S-RR01"
+        })
+        .count();
+    assert_eq!(
+        summary_reads, 4,
+        "three summaries and a watch, one row each"
+    );
+
     // Bad input and unknown ids.
     let e = client
         .get_session_report(clinician().request(pb::GetSessionReportRequest {

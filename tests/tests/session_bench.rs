@@ -19,6 +19,15 @@ use dyad_proto::clinic::v1 as pb;
 use dyad_proto::common::v1::{Group, Side};
 
 const SESSIONS: usize = 20;
+
+/// [`SESSIONS`], or `DYAD_BENCH_SESSIONS` when set (e.g. 1 to measure the reads alone).
+fn sessions() -> usize {
+    std::env::var("DYAD_BENCH_SESSIONS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .filter(|&n: &usize| n > 0)
+        .unwrap_or(SESSIONS)
+}
 const STREAMS: (u32, u32) = (4, 16);
 /// Requests per h2load run.
 const REQUESTS: u32 = 20_000;
@@ -134,7 +143,8 @@ async fn bench_clinic_sessions() {
     let clinic = pb::clinic_client::ClinicClient::new(ch.clone());
     let t0 = Instant::now();
     let mut tasks = Vec::new();
-    for i in 0..SESSIONS {
+    let n_sessions = sessions();
+    for i in 0..n_sessions {
         let mut c = clinic.clone();
         let token = token.clone();
         tasks.push(tokio::spawn(async move {
@@ -189,12 +199,12 @@ async fn bench_clinic_sessions() {
     times.sort();
     let secs: Vec<f64> = times.iter().map(Duration::as_secs_f64).collect();
     println!(
-        "sessions: {SESSIONS} x stroke-assessment visit 1 (80 trials of 30 s, 10 training attempts, 2 calibrations) concurrently: wall {:.1} s; per session min {:.1} s, median {:.1} s, max {:.1} s; {:.2} s of wall time per session",
+        "sessions: {n_sessions} x stroke-assessment visit 1 (80 trials of 30 s, 10 training attempts, 2 calibrations) concurrently: wall {:.1} s; per session min {:.1} s, median {:.1} s, max {:.1} s; {:.2} s of wall time per session",
         wall.as_secs_f64(),
         secs[0],
-        secs[SESSIONS / 2],
-        secs[SESSIONS - 1],
-        wall.as_secs_f64() / SESSIONS as f64
+        secs[n_sessions / 2],
+        secs[n_sessions - 1],
+        wall.as_secs_f64() / n_sessions as f64
     );
     // The read calls under load, beside the health check, on the gateway above.
     let url = p.url("gateway");
@@ -202,6 +212,7 @@ async fn bench_clinic_sessions() {
     let summary = frame("S-B00");
     let report = frame("S-B00");
     let report_json = frame_with("S-B00", pb::ReportFormat::Json as u8);
+    let report_html = frame_with("S-B00", pb::ReportFormat::Html as u8);
     let health = frame("");
     // The audited read of records that every report read makes first, on its own.
     let records_url = p.url("records");
@@ -229,6 +240,11 @@ async fn bench_clinic_sessions() {
                 "dyad.clinic.v1.Reports/GetSessionReport (80 trials, JSON only)",
                 "/dyad.clinic.v1.Reports/GetSessionReport",
                 report_json,
+            ),
+            (
+                "dyad.clinic.v1.Reports/GetSessionReport (80 trials, HTML only)",
+                "/dyad.clinic.v1.Reports/GetSessionReport",
+                report_html,
             ),
             (
                 "dyad.records.v1.Records/GetSession (the audited read behind a report read)",

@@ -310,6 +310,28 @@ impl Clinic {
     }
 
     /// A session the gateway does not run (created before its store): read from records.
+    /// A read of a session that the gateway serves from memory (its summary, a watch) is
+    /// still a read of participant data: records audits and role-checks it, one row per read,
+    /// through the report reads' coalesced `GetSessions`. Records not knowing the session
+    /// means it was erased, unless the session is yet to be opened there (scheduled, its
+    /// runner not yet started): NOT_FOUND then only for a session that had ended.
+    async fn audit_live_read(
+        &self,
+        caller: &Caller,
+        deadline: Option<Instant>,
+        live: &Live,
+    ) -> Result<(), Error> {
+        match self
+            .reports
+            .read_session(caller, deadline, &live.row.session_id)
+            .await
+        {
+            Ok(_) => Ok(()),
+            Err(Error::NotFound(_)) if !live.state().is_terminal() => Ok(()),
+            Err(e) => Err(e),
+        }
+    }
+
     async fn summary_from_records(
         &self,
         caller: &Caller,
@@ -465,8 +487,9 @@ impl pb::clinic_server::Clinic for Clinic {
         &self,
         req: Request<pb::WatchSessionRequest>,
     ) -> Result<Response<Self::WatchSessionStream>, Status> {
-        caller_of(&req)?;
+        let (caller, deadline) = caller_of(&req)?;
         let live = self.session(&req.get_ref().session_id)?;
+        self.audit_live_read(&caller, deadline, &live).await?;
         Ok(Response::new(self.watch(live, false)))
     }
 
@@ -579,8 +602,14 @@ impl pb::clinic_server::Clinic for Clinic {
         let r = req.into_inner();
         dyad_kit::validate::client_id("session_id", &r.session_id)?;
         let summary = match self.registry.get(&r.session_id) {
-            Some(live) if r.include_plan => live.summary_with_plan(),
-            Some(live) => (*live.summary()).clone(),
+            Some(live) => {
+                self.audit_live_read(&caller, deadline, &live).await?;
+                if r.include_plan {
+                    live.summary_with_plan()
+                } else {
+                    (*live.summary()).clone()
+                }
+            }
             None => {
                 self.summary_from_records(&caller, deadline, &r.session_id)
                     .await?

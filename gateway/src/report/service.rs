@@ -577,6 +577,17 @@ impl Reports {
         .unwrap_or(0)
     }
 
+    /// One audited read of a session in records (coalesced with the caller's other reads),
+    /// for the clinic API's reads served from memory.
+    pub(crate) async fn read_session(
+        &self,
+        caller: &Caller,
+        deadline: Option<Instant>,
+        session_id: &str,
+    ) -> Result<rpb::Session, Error> {
+        self.sources.get_session(caller, deadline, session_id).await
+    }
+
     /// The report of one session as `caller` may read it.
     async fn session_report(
         &self,
