@@ -46,6 +46,12 @@ pub struct HandNet {
     adam: Adam,
     grad_clip: f32,
     joined: Vec<f32>,
+    /// Message-gated head (listener): the last `gate` inputs are the message's one-hot, and
+    /// the head sees the outer product of (s, 1) with (message one-hot, nothing-received),
+    /// so each message has its own head weights over the view's representation. 0: off.
+    gate: usize,
+    gates: Vec<f32>,
+    view: Vec<f32>,
 }
 
 impl HandNet {
@@ -66,7 +72,16 @@ impl HandNet {
             Box::new(Dense::new(5 * 5 * c, features, 1.0, rng)),
             Box::new(Relu::new(features)),
         ]);
-        Self::build(encoder, 9 * 9 * 3, features, hidden, extra, n_actions, rng)
+        Self::build(
+            encoder,
+            9 * 9 * 3,
+            features,
+            hidden,
+            extra,
+            n_actions,
+            0.0,
+            rng,
+        )
     }
 
     /// The listener's network: dense encoder over its inputs, head to `n_actions`.
@@ -77,13 +92,37 @@ impl HandNet {
         n_actions: usize,
         rng: &mut Rng,
     ) -> Self {
-        let encoder = Sequential::new(vec![
-            Box::new(Dense::new(inputs, features, 1.0, rng)),
-            Box::new(Relu::new(features)),
-        ]);
-        Self::build(encoder, inputs, features, hidden, 0, n_actions, rng)
+        Self::listener_with(inputs, 0, features, hidden, n_actions, 0.0, rng)
     }
 
+    /// The listener's network with ReLUs of slope `leak` below 0 (0: plain ReLU) and, if
+    /// `gate` > 0, a message-gated head over the last `gate` inputs (see [`HandNet`]'s
+    /// `gate`); the encoder then sees the view only.
+    pub fn listener_with(
+        inputs: usize,
+        gate: usize,
+        features: usize,
+        hidden: usize,
+        n_actions: usize,
+        leak: f32,
+        rng: &mut Rng,
+    ) -> Self {
+        assert!(gate <= inputs, "gate {gate} > inputs {inputs}");
+        let encoder = Sequential::new(vec![
+            Box::new(Dense::new(inputs - gate, features, 1.0, rng)),
+            Box::new(Relu::leaky(features, leak)),
+        ]);
+        let head_in = if gate > 0 {
+            (features + 1) * (gate + 1)
+        } else {
+            features
+        };
+        let mut net = Self::build(encoder, inputs, head_in, hidden, 0, n_actions, leak, rng);
+        net.gate = gate;
+        net
+    }
+
+    #[allow(clippy::too_many_arguments)]
     fn build(
         encoder: Sequential,
         obs_size: usize,
@@ -91,11 +130,12 @@ impl HandNet {
         hidden: usize,
         extra: usize,
         n_actions: usize,
+        leak: f32,
         rng: &mut Rng,
     ) -> Self {
         let head = Sequential::new(vec![
             Box::new(Dense::new(features + extra, hidden, 1.0, rng)),
-            Box::new(Relu::new(hidden)),
+            Box::new(Relu::leaky(hidden, leak)),
             // A small last layer: Q starts near 0 everywhere, below the reward of 1.
             Box::new(Dense::new(hidden, n_actions, 0.1, rng)),
         ]);
@@ -109,19 +149,67 @@ impl HandNet {
             adam: Adam::new(n),
             grad_clip: 10.0,
             joined: Vec::new(),
+            gate: 0,
+            gates: Vec::new(),
+            view: Vec::new(),
+        }
+    }
+
+    /// The width of the head's input that comes from the encoder (s, or its outer
+    /// product with the message gates).
+    fn joined_width(&self) -> usize {
+        let f = self.encoder.out_size();
+        if self.gate > 0 {
+            (f + 1) * (self.gate + 1)
+        } else {
+            f
         }
     }
 
     fn forward(&mut self, obs: &[f32], extra: &[f32], batch: usize) -> Vec<f32> {
         let f = self.encoder.out_size();
         let e = self.extra_size;
-        let s = self.encoder.forward(&obs[..batch * self.obs_size], batch);
+        let o = self.obs_size;
+        if self.gate == 0 {
+            let s = self.encoder.forward(&obs[..batch * o], batch);
+            self.joined.clear();
+            for b in 0..batch {
+                self.joined.extend_from_slice(&s[b * f..(b + 1) * f]);
+                self.joined.extend_from_slice(&extra[b * e..(b + 1) * e]);
+            }
+            return self.head.forward(&self.joined, batch).to_vec();
+        }
+        let (g, vw) = (self.gate, o - self.gate);
+        let k = g + 1;
+        self.view.clear();
+        self.gates.clear();
+        for b in 0..batch {
+            let row = &obs[b * o..(b + 1) * o];
+            self.view.extend_from_slice(&row[..vw]);
+            let start = self.gates.len();
+            self.gates
+                .extend(row[vw..].iter().map(|&x| f32::from(u8::from(x > 0.5))));
+            let none = self.gates[start..].iter().all(|&x| x == 0.0);
+            self.gates.push(f32::from(u8::from(none)));
+        }
+        let s = self.encoder.forward(&self.view, batch);
         self.joined.clear();
         for b in 0..batch {
-            self.joined.extend_from_slice(&s[b * f..(b + 1) * f]);
+            let gb = &self.gates[b * k..(b + 1) * k];
+            for fi in 0..=f {
+                let sv = if fi < f { s[b * f + fi] } else { 1.0 };
+                self.joined.extend(gb.iter().map(|&x| sv * x));
+            }
             self.joined.extend_from_slice(&extra[b * e..(b + 1) * e]);
         }
         self.head.forward(&self.joined, batch).to_vec()
+    }
+
+    /// Adam's epsilon (1e-8 by default): a larger one damps the steps of parameters whose
+    /// gradients are small and noisy, below it Adam moves like momentum SGD at lr / eps.
+    pub fn with_adam_eps(mut self, eps: f32) -> Self {
+        self.adam.eps = eps;
+        self
     }
 
     fn layers_mut(&mut self) -> impl Iterator<Item = &mut Box<dyn Layer>> {
@@ -163,10 +251,20 @@ impl QNetwork for HandNet {
         self.head.zero_grads();
         let dj = self.head.backward(&dq, batch).to_vec();
         let f = self.encoder.out_size();
-        let w = f + self.extra_size;
+        let w = self.joined_width() + self.extra_size;
         let mut ds = Vec::with_capacity(batch * f);
         for b in 0..batch {
-            ds.extend_from_slice(&dj[b * w..b * w + f]);
+            if self.gate == 0 {
+                ds.extend_from_slice(&dj[b * w..b * w + f]);
+            } else {
+                // d s_i = sum_j d joined_(i, j) gate_j.
+                let k = self.gate + 1;
+                let gb = &self.gates[b * k..(b + 1) * k];
+                for fi in 0..f {
+                    let d = &dj[b * w + fi * k..b * w + (fi + 1) * k];
+                    ds.push(d.iter().zip(gb).map(|(x, y)| x * y).sum());
+                }
+            }
         }
         self.encoder.backward(&ds, batch);
         // Clip the global gradient norm (a guard against rare large TD errors).
@@ -324,6 +422,85 @@ impl QNetwork for TableNet {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Central differences of the mean squared TD loss through the gated listener: the
+    /// backward pass through the outer product matches them, for every parameter.
+    #[test]
+    fn gated_listener_gradients_match_finite_differences() {
+        let mut rng = Rng::new(3);
+        let (vw, g) = (9, 5);
+        let mut net = HandNet::listener_with(vw + g, g, 6, 8, 5, 0.0, &mut rng);
+        let batch = 3;
+        let mut obs = vec![0.0f32; batch * (vw + g)];
+        for (b, row) in obs.chunks_mut(vw + g).enumerate() {
+            for (i, x) in row[..vw].iter_mut().enumerate() {
+                *x = ((i + b) % 3 == 0) as u8 as f32;
+            }
+            if b > 0 {
+                row[vw + b] = 1.0; // row 0: nothing received
+            }
+        }
+        let actions = [0, 2, 4];
+        let targets = [0.7f32, -0.3, 0.2];
+        let loss = |net: &mut HandNet| -> f64 {
+            let q = net.q_values(&obs, &[], batch);
+            (0..batch)
+                .map(|b| 0.5 * f64::from(q[b * 5 + actions[b]] - targets[b]).powi(2))
+                .sum::<f64>()
+                / batch as f64
+        };
+        // Analytic gradients: one step of plain gradient descent would need access to
+        // them, so recompute them by the layers' backward pass as train_batch does.
+        let q = net.forward(&obs, &[], batch);
+        let mut dq = vec![0.0; batch * 5];
+        for b in 0..batch {
+            dq[b * 5 + actions[b]] = (q[b * 5 + actions[b]] - targets[b]) / batch as f32;
+        }
+        net.encoder.zero_grads();
+        net.head.zero_grads();
+        let dj = net.head.backward(&dq, batch).to_vec();
+        let (f, k) = (6, g + 1);
+        let w = net.joined_width();
+        let mut ds = Vec::new();
+        for b in 0..batch {
+            let gb = net.gates[b * k..(b + 1) * k].to_vec();
+            for fi in 0..f {
+                ds.push((0..k).map(|j| dj[b * w + fi * k + j] * gb[j]).sum::<f32>());
+            }
+        }
+        net.encoder.backward(&ds, batch);
+        let mut analytic = Vec::new();
+        for l in net.layers_mut() {
+            analytic.extend_from_slice(l.params_and_grads().1);
+        }
+        let mut idx = 0;
+        let n_layers = net.encoder.layers.len() + net.head.layers.len();
+        let mut checked = 0;
+        for li in 0..n_layers {
+            let n = net.layers_mut().nth(li).unwrap().params().len();
+            for pi in 0..n {
+                let h = 1e-3f32;
+                let orig = net.layers_mut().nth(li).unwrap().params()[pi];
+                net.layers_mut().nth(li).unwrap().params_and_grads().0[pi] = orig + h;
+                let up = loss(&mut net);
+                net.layers_mut().nth(li).unwrap().params_and_grads().0[pi] = orig - h;
+                let down = loss(&mut net);
+                net.layers_mut().nth(li).unwrap().params_and_grads().0[pi] = orig;
+                let numeric = (up - down) / (2.0 * f64::from(h));
+                let a = f64::from(analytic[idx]);
+                assert!(
+                    (a - numeric).abs() < 2e-3 * (1.0 + numeric.abs()),
+                    "layer {li} param {pi}: analytic {a} numeric {numeric}"
+                );
+                idx += 1;
+                checked += 1;
+            }
+        }
+        assert_eq!(checked, analytic.len());
+        // Each message has its own head weights: changing only the message changes Q.
+        let q = net.q_values(&obs, &[], batch);
+        assert_ne!(q[5..10], q[10..15]);
+    }
 
     #[test]
     fn speaker_gradients_reach_the_encoder_and_fit_targets() {

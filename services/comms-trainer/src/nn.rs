@@ -270,12 +270,22 @@ impl Layer for Conv3x3 {
 #[derive(Debug, Clone)]
 pub struct Relu {
     pub n: usize,
+    /// The slope below 0: 0 for the plain ReLU, a small positive value for the leaky one
+    /// (a unit whose input is negative for every sample still gets a gradient).
+    pub slope: f32,
     x: Vec<f32>,
 }
 
 impl Relu {
     pub fn new(n: usize) -> Self {
-        Relu { n, x: Vec::new() }
+        Self::leaky(n, 0.0)
+    }
+    pub fn leaky(n: usize, slope: f32) -> Self {
+        Relu {
+            n,
+            slope,
+            x: Vec::new(),
+        }
     }
 }
 
@@ -291,7 +301,8 @@ impl Layer for Relu {
         self.x.clear();
         self.x.extend_from_slice(&x[..n]);
         y.clear();
-        y.extend(x[..n].iter().map(|&v| v.max(0.0)));
+        let a = self.slope;
+        y.extend(x[..n].iter().map(|&v| if v > 0.0 { v } else { a * v }));
     }
     fn backward(&mut self, dy: &[f32], batch: usize, dx: &mut Vec<f32>) {
         let n = batch * self.n;
@@ -300,7 +311,7 @@ impl Layer for Relu {
             dy[..n]
                 .iter()
                 .zip(&self.x)
-                .map(|(&g, &x)| if x > 0.0 { g } else { 0.0 }),
+                .map(|(&g, &x)| if x > 0.0 { g } else { self.slope * g }),
         );
     }
 }
@@ -528,6 +539,15 @@ pub(crate) mod tests {
             .map(|v| if v.abs() < 0.1 { v.signum() * 0.5 } else { v })
             .collect();
         grad_check(&mut l, 2, &x, &mut rng);
+        let mut leaky = Relu::leaky(11, 0.05);
+        grad_check(&mut leaky, 2, &x, &mut rng);
+        // Below 0 the leaky unit passes slope x, and its gradient is not zero there.
+        let mut y = Vec::new();
+        leaky.forward(&[-2.0; 11], 1, &mut y);
+        assert!(y.iter().all(|&v| (v + 0.1).abs() < 1e-7), "{y:?}");
+        let mut dx = Vec::new();
+        leaky.backward(&[1.0; 11], 1, &mut dx);
+        assert!(dx.iter().all(|&g| (g - 0.05).abs() < 1e-7), "{dx:?}");
     }
 
     #[test]

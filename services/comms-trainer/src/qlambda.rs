@@ -22,13 +22,29 @@ pub fn lambda_returns(
     discounts: &[f32],
     lambda: f32,
 ) -> Vec<f32> {
+    lambda_returns_cut(rewards, dones, next_max_q, discounts, lambda, None)
+}
+
+/// Watkins's Q(lambda): as [`lambda_returns`], but the trace is cut after step t when the
+/// action at step t + 1 was exploratory (`next_greedy[t]` false), i.e. G_t bootstraps fully
+/// on max_a Q(s_{t+1}, a) there. The targets are then returns of the greedy policy, not of
+/// the exploring one; `None` cuts nowhere (Peng's Q(lambda), [`lambda_returns`]).
+pub fn lambda_returns_cut(
+    rewards: &[f32],
+    dones: &[bool],
+    next_max_q: &[f32],
+    discounts: &[f32],
+    lambda: f32,
+    next_greedy: Option<&[bool]>,
+) -> Vec<f32> {
     let n = rewards.len();
     let mut g = vec![0.0; n];
     let mut next: Option<f32> = None;
     for t in (0..n).rev() {
+        let cut = next_greedy.is_some_and(|ng| !ng[t]);
         let boot = match next {
-            Some(g_next) => (1.0 - lambda) * next_max_q[t] + lambda * g_next,
-            None => next_max_q[t],
+            Some(g_next) if !cut => (1.0 - lambda) * next_max_q[t] + lambda * g_next,
+            _ => next_max_q[t],
         };
         let cont = if dones[t] { 0.0 } else { discounts[t] };
         g[t] = rewards[t] + cont * boot;
@@ -160,6 +176,26 @@ mod tests {
         assert!((ended[2] - g * 0.4).abs() < 1e-6);
         assert!((ended[1] - 1.0).abs() < 1e-6);
         assert!((ended[0] - g * ((1.0 - l) * 0.3 + l * 1.0)).abs() < 1e-6);
+    }
+
+    #[test]
+    fn watkins_targets_cut_the_trace_after_an_exploratory_action() {
+        // The episode of the test above; the action at step 1 was exploratory, so G_0
+        // bootstraps fully on max Q after step 0 (0.5) and G_1 is as before.
+        let (l, g) = (0.9f32, 0.99f32);
+        let r = [0.0, 0.0, 1.0];
+        let d = [false, false, true];
+        let nm = [0.5, 0.8, 123.0];
+        let got = lambda_returns_cut(&r, &d, &nm, &[g; 3], l, Some(&[false, true, true]));
+        assert!((got[2] - 1.0).abs() < 1e-6);
+        assert!((got[1] - 0.9702).abs() < 1e-5, "{got:?}");
+        assert!((got[0] - g * 0.5).abs() < 1e-6, "{got:?}");
+        // All greedy: Peng's targets exactly.
+        let all = lambda_returns_cut(&r, &d, &nm, &[g; 3], l, Some(&[true; 3]));
+        assert_eq!(all, lambda_returns(&r, &d, &nm, &[g; 3], l));
+        // A cut where the episode ended changes nothing (no bootstrap there).
+        let end = lambda_returns_cut(&r, &d, &nm, &[g; 3], l, Some(&[true, true, false]));
+        assert_eq!(end, all);
     }
 
     #[test]

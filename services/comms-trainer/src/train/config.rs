@@ -126,6 +126,36 @@ pub struct Config {
     pub listener_table: bool,
     #[serde(default = "default_table_lr")]
     pub table_lr: f32,
+    /// Watkins's Q(lambda): cut the trace after an exploratory action, so the targets are
+    /// the greedy policy's returns (false: Peng's, never cut; runs stored before it).
+    #[serde(default)]
+    pub watkins: bool,
+    /// Slope below 0 of the listener network's ReLUs (0: plain ReLU; runs stored before it).
+    #[serde(default)]
+    pub listener_leak: f32,
+    /// The value of the received symbol's one-hot input (1: runs stored before it).
+    #[serde(default = "one")]
+    pub message_scale: f32,
+    /// The listener's head gated by the message (per-message head weights over the view's
+    /// representation) instead of the message concatenated to it (false: runs stored
+    /// before it).
+    #[serde(default)]
+    pub listener_gate: bool,
+    /// Adam's epsilon of both networks (1e-8: runs stored before it).
+    #[serde(default = "adam_eps")]
+    pub adam_eps: f32,
+    /// Target networks for the bootstrap values, copied from the agents' networks every
+    /// this many steps (0: none, the acting networks bootstrap; runs stored before it).
+    #[serde(default)]
+    pub target_every: u64,
+}
+
+fn adam_eps() -> f32 {
+    1e-8
+}
+
+fn one() -> f32 {
+    1.0
 }
 
 fn default_table_lr() -> f32 {
@@ -171,6 +201,12 @@ impl Config {
             speaker_table: false,
             listener_table: false,
             table_lr: default_table_lr(),
+            watkins: false,
+            listener_leak: 0.0,
+            message_scale: 1.0,
+            listener_gate: false,
+            adam_eps: adam_eps(),
+            target_every: 0,
         }
     }
 

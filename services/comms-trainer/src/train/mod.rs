@@ -19,7 +19,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::agent::{HandNet, QNetwork, TableNet};
 use crate::env::{N_ACTIONS, SIZE, SPEAKER_VIEW, STAY, VecEnv};
-use crate::qlambda::lambda_returns;
+use crate::qlambda::lambda_returns_cut;
 use crate::rng::Rng;
 
 // 2: an undelivered message is all zeros in the listener's input (1: the null symbol).
@@ -43,6 +43,11 @@ pub struct Checkpoint {
     curve: Vec<CurvePoint>,
     next_log: u64,
     upfront: (Vec<u32>, Vec<usize>, Vec<u32>),
+    /// The target networks' parameters (empty without target networks).
+    #[serde(default)]
+    speaker_target: Vec<u32>,
+    #[serde(default)]
+    listener_target: Vec<u32>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -82,6 +87,13 @@ struct Ask {
     /// max over symbols of the speaker's Q for `obs` when it spoke (the bootstrap of the
     /// previous decision).
     max_q: f32,
+    /// The symbol was the greedy one (not an exploratory pick): Watkins's trace cut.
+    #[serde(default = "yes")]
+    greedy: bool,
+}
+
+fn yes() -> bool {
+    true
 }
 
 fn argmax(q: &[f32]) -> usize {
@@ -103,6 +115,11 @@ pub struct Trainer {
     venv: VecEnv,
     speaker: Box<dyn QNetwork>,
     listener: Box<dyn QNetwork>,
+    /// Target networks (with `cfg.target_every` > 0): copies of the agents' networks,
+    /// refreshed every `target_every` steps, that give the bootstrap values max_a Q(s', a)
+    /// of the targets; the networks themselves still choose the actions.
+    speaker_target: Option<Box<dyn QNetwork>>,
+    listener_target: Option<Box<dyn QNetwork>>,
     rng: Rng,
     slots: Vec<Slot>,
     history: VecDeque<Episode>,
@@ -142,32 +159,14 @@ impl Trainer {
     pub fn new(cfg: Config) -> Result<Self, String> {
         cfg.validate()?;
         let mut init = Rng::new(dyad_kit::rng::derive_seed(cfg.seed, 1));
-        let speaker: Box<dyn QNetwork> = if cfg.speaker_table {
-            Box::new(TableNet::new(
-                SPEAKER_VIEW,
-                cfg.speaker_extra(),
-                cfg.speaker_actions(),
-            ))
+        let (speaker, listener) = Self::networks(&cfg, &mut init);
+        let (speaker_target, listener_target) = if cfg.target_every > 0 {
+            let (mut s, mut l) = Self::networks(&cfg, &mut Rng::new(0));
+            s.load(&speaker.save()).map_err(|e| e.to_string())?;
+            l.load(&listener.save()).map_err(|e| e.to_string())?;
+            (Some(s), Some(l))
         } else {
-            Box::new(HandNet::speaker(
-                cfg.features,
-                cfg.hidden,
-                cfg.speaker_extra(),
-                cfg.speaker_actions(),
-                &mut init,
-            ))
-        };
-        let listener_inputs = cfg.view_width() + cfg.message_width();
-        let listener: Box<dyn QNetwork> = if cfg.listener_table {
-            Box::new(TableNet::new(listener_inputs, 0, N_ACTIONS))
-        } else {
-            Box::new(HandNet::listener(
-                listener_inputs,
-                cfg.features,
-                cfg.hidden,
-                N_ACTIONS,
-                &mut init,
-            ))
+            (None, None)
         };
         let venv = VecEnv::new(cfg.env, cfg.n_envs, dyad_kit::rng::derive_seed(cfg.seed, 2));
         Ok(Trainer {
@@ -178,6 +177,8 @@ impl Trainer {
             venv,
             speaker,
             listener,
+            speaker_target,
+            listener_target,
             history: VecDeque::new(),
             steps_done: 0,
             stage: 0,
@@ -186,6 +187,50 @@ impl Trainer {
             upfront_buf: (Vec::new(), Vec::new(), Vec::new()),
             trace: None,
         })
+    }
+
+    /// The speaker's and the listener's networks (or tables) as `cfg` asks.
+    fn networks(cfg: &Config, init: &mut Rng) -> (Box<dyn QNetwork>, Box<dyn QNetwork>) {
+        let speaker: Box<dyn QNetwork> = if cfg.speaker_table {
+            Box::new(TableNet::new(
+                SPEAKER_VIEW,
+                cfg.speaker_extra(),
+                cfg.speaker_actions(),
+            ))
+        } else {
+            Box::new(
+                HandNet::speaker(
+                    cfg.features,
+                    cfg.hidden,
+                    cfg.speaker_extra(),
+                    cfg.speaker_actions(),
+                    init,
+                )
+                .with_adam_eps(cfg.adam_eps),
+            )
+        };
+        let listener_inputs = cfg.view_width() + cfg.message_width();
+        let listener: Box<dyn QNetwork> = if cfg.listener_table {
+            Box::new(TableNet::new(listener_inputs, 0, N_ACTIONS))
+        } else {
+            Box::new(
+                HandNet::listener_with(
+                    listener_inputs,
+                    if cfg.listener_gate {
+                        cfg.message_width()
+                    } else {
+                        0
+                    },
+                    cfg.features,
+                    cfg.hidden,
+                    N_ACTIONS,
+                    cfg.listener_leak,
+                    init,
+                )
+                .with_adam_eps(cfg.adam_eps),
+            )
+        };
+        (speaker, listener)
     }
 
     fn epsilon_from(&self, start: f32) -> f32 {
@@ -351,6 +396,14 @@ impl Trainer {
                 self.upfront_buf.1.clone(),
                 self.upfront_buf.2.iter().map(|x| x.to_bits()).collect(),
             ),
+            speaker_target: self
+                .speaker_target
+                .as_ref()
+                .map_or_else(Vec::new, |n| bits(n.save())),
+            listener_target: self
+                .listener_target
+                .as_ref()
+                .map_or_else(Vec::new, |n| bits(n.save())),
         }
     }
 
@@ -365,6 +418,10 @@ impl Trainer {
         let floats = |v: &[u32]| v.iter().map(|&b| f32::from_bits(b)).collect::<Vec<f32>>();
         t.speaker.load(&floats(&ck.speaker))?;
         t.listener.load(&floats(&ck.listener))?;
+        if let (Some(s), Some(l)) = (&mut t.speaker_target, &mut t.listener_target) {
+            s.load(&floats(&ck.speaker_target))?;
+            l.load(&floats(&ck.listener_target))?;
+        }
         anyhow::ensure!(
             ck.envs.len() == t.venv.len() && ck.slots.len() == t.venv.len(),
             "checkpoint holds {} environments, its config {}",
@@ -496,7 +553,9 @@ impl Trainer {
         // Buffers over the rollout, step-major: [t][env].
         let mut s_obs = Vec::with_capacity((t_len + 1) * n * SPEAKER_VIEW);
         let mut s_extra = Vec::new();
-        let mut s_q = Vec::new();
+        // The bootstrap values' Q: the target networks' if any, else the acting ones'.
+        let mut s_qt = Vec::new();
+        let mut l_qt = Vec::new();
         let mut s_act = Vec::new();
         let mut s_rew = Vec::new();
         let mut l_obs = Vec::new();
@@ -504,6 +563,9 @@ impl Trainer {
         let mut l_act = Vec::new();
         let mut l_rew = Vec::new();
         let mut dones = Vec::new();
+        // Whether each step's action (symbol) was the greedy one, for Watkins's cut.
+        let mut l_greedy = Vec::new();
+        let mut s_greedy = Vec::new();
 
         let mut obs = Vec::new();
         let mut extra = Vec::new();
@@ -534,7 +596,11 @@ impl Trainer {
                     _ => Some(a),
                 };
             }
-            s_q.extend_from_slice(&q);
+            let qt = match &mut self.speaker_target {
+                Some(tn) => tn.q_values(&obs, &extra, n),
+                None => q.clone(),
+            };
+            s_qt.extend_from_slice(&qt);
             // The listener's turn.
             let start = l_obs.len();
             for (i, &d) in delivered.iter().enumerate() {
@@ -542,6 +608,10 @@ impl Trainer {
             }
             let ql = self.listener.q_values(&l_obs[start..], &[], n);
             l_q.extend_from_slice(&ql);
+            match &mut self.listener_target {
+                Some(tn) => l_qt.extend(tn.q_values(&l_obs[start..], &[], n)),
+                None => l_qt.extend_from_slice(&ql),
+            }
             if t == t_len {
                 break;
             }
@@ -553,6 +623,11 @@ impl Trainer {
                 } else {
                     epsilon_greedy(&ql[i * N_ACTIONS..(i + 1) * N_ACTIONS], eps, &mut self.rng)
                 };
+                let qi = &ql[i * N_ACTIONS..(i + 1) * N_ACTIONS];
+                l_greedy.push(self.cfg.oracle_listener || qi[a] >= qi[argmax(qi)]);
+                let qs = &q[i * sa..(i + 1) * sa];
+                let s_is_greedy = self.cfg.oracle_speaker || qs[chosen[i]] >= qs[argmax(qs)];
+                s_greedy.push(s_is_greedy);
                 let env = &mut self.venv.envs[i];
                 let cell = (env.pos.0 * SIZE + env.pos.1) as u8;
                 let out = env.step(a);
@@ -589,12 +664,13 @@ impl Trainer {
                     }
                 }
                 if regime == Regime::Situated && delivered[i].is_some() {
-                    let qi = &q[i * sa..(i + 1) * sa];
+                    let qi = &qt[i * sa..(i + 1) * sa];
                     slot.asks.push(Ask {
                         obs: obs[i * SPEAKER_VIEW..(i + 1) * SPEAKER_VIEW].to_vec(),
                         symbol: chosen[i],
                         step: env.steps - 1,
                         max_q: qi.iter().copied().fold(f32::MIN, f32::max),
+                        greedy: s_is_greedy,
                     });
                 }
                 s_act.push(chosen[i]);
@@ -640,7 +716,10 @@ impl Trainer {
                                 }
                             }
                         }
-                        let g = lambda_returns(&rew, &dn, &nm, &disc, self.cfg.lambda);
+                        let ng: Vec<bool> =
+                            (0..k).map(|j| j + 1 >= k || asks[j + 1].greedy).collect();
+                        let cut = self.cfg.watkins.then_some(&ng[..]);
+                        let g = lambda_returns_cut(&rew, &dn, &nm, &disc, self.cfg.lambda, cut);
                         for (a, g) in asks.into_iter().zip(g) {
                             self.upfront_buf.0.extend_from_slice(&a.obs);
                             self.upfront_buf.1.push(a.symbol);
@@ -660,7 +739,7 @@ impl Trainer {
         self.stage_steps += (t_len * n) as u64;
 
         // Lambda-returns per environment, then minibatch training.
-        let targets = |q: &[f32], acts: usize, rew: &[f32]| -> Vec<f32> {
+        let targets = |q: &[f32], acts: usize, rew: &[f32], greedy: &[bool]| -> Vec<f32> {
             let mut out = vec![0.0; t_len * n];
             for i in 0..n {
                 let r: Vec<f32> = (0..t_len).map(|t| rew[t * n + i]).collect();
@@ -671,14 +750,21 @@ impl Trainer {
                         q[o..o + acts].iter().copied().fold(f32::MIN, f32::max)
                     })
                     .collect();
-                let g = lambda_returns(&r, &d, &nm, &vec![self.cfg.gamma; t_len], self.cfg.lambda);
+                // The action at step t + 1 (none after the rollout's last step).
+                let ng: Vec<bool> = (0..t_len)
+                    .map(|t| t + 1 >= t_len || greedy[(t + 1) * n + i])
+                    .collect();
+                let cut = self.cfg.watkins.then_some(&ng[..]);
+                let disc = vec![self.cfg.gamma; t_len];
+                let g = lambda_returns_cut(&r, &d, &nm, &disc, self.cfg.lambda, cut);
                 for t in 0..t_len {
                     out[t * n + i] = g[t];
                 }
             }
             out
         };
-        let l_targets = targets(&l_q, N_ACTIONS, &l_rew);
+        drop(l_q);
+        let l_targets = targets(&l_qt, N_ACTIONS, &l_rew, &l_greedy);
         let lr_l = if self.cfg.listener_table {
             self.cfg.table_lr
         } else {
@@ -731,7 +817,7 @@ impl Trainer {
                 }
             }
         } else {
-            let s_targets = targets(&s_q, sa, &s_rew);
+            let s_targets = targets(&s_qt, sa, &s_rew, &s_greedy);
             for _ in 0..self.cfg.epochs {
                 shuffle(&mut order, &mut self.rng);
                 train_minibatches(
@@ -746,6 +832,17 @@ impl Trainer {
                     &s_targets,
                     lr_s,
                 );
+            }
+        }
+
+        // Refresh the target networks every `target_every` steps.
+        let te = self.cfg.target_every;
+        if te > 0 && self.steps_done / te != (self.steps_done - (t_len * n) as u64) / te {
+            if let Some(tn) = &mut self.speaker_target {
+                tn.load(&self.speaker.save()).expect("same shape");
+            }
+            if let Some(tn) = &mut self.listener_target {
+                tn.load(&self.listener.save()).expect("same shape");
             }
         }
 
@@ -789,7 +886,7 @@ fn listener_input(cfg: &Config, env: &crate::env::Env, message: Option<usize>, o
     };
     if let Some(mut m) = message {
         for k in 0..tokens {
-            out[start + vw + k * N_SYMBOLS + m % N_SYMBOLS] = 1.0;
+            out[start + vw + k * N_SYMBOLS + m % N_SYMBOLS] = cfg.message_scale;
             m /= N_SYMBOLS;
         }
     }
@@ -956,6 +1053,44 @@ mod tests {
         let b = situated_pair_trainer(7).run(|_| Ok(true)).unwrap();
         assert_eq!(a.metrics, b.metrics);
         assert_eq!(a.curve, b.curve);
+    }
+
+    #[test]
+    fn target_networks_change_the_targets_and_survive_a_resume() {
+        let with_target = |seed| {
+            let mut c = situated_pair_trainer(seed).cfg.clone();
+            c.target_every = 64;
+            Trainer::new(c).unwrap()
+        };
+        let mut t = with_target(9);
+        let full = t.run(|_| Ok(true)).unwrap();
+        // The bootstrap values come from the copy, so the networks learn differently.
+        let mut p = situated_pair_trainer(9);
+        p.run(|_| Ok(true)).unwrap();
+        assert_ne!(p.checkpoint().listener, t.checkpoint().listener);
+        // The copy is in the checkpoint: stopped after the 3rd update (between two
+        // refreshes) and resumed, the run ends as the uninterrupted one.
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("ck.json");
+        let mut t = with_target(9);
+        let mut updates = 0;
+        t.run(|tr| {
+            updates += 1;
+            if updates == 3 {
+                tr.save_checkpoint(&path)?;
+                return Ok(false);
+            }
+            Ok(true)
+        })
+        .unwrap();
+        assert!(!t.checkpoint().listener_target.is_empty());
+        assert_ne!(t.checkpoint().listener_target, t.checkpoint().listener);
+        let rest = Trainer::load_checkpoint(&path)
+            .unwrap()
+            .run(|_| Ok(true))
+            .unwrap();
+        assert_eq!(rest.metrics, full.metrics);
+        assert_eq!(rest.curve, full.curve);
     }
 
     #[test]
