@@ -26,13 +26,13 @@ def blobs(rng, centres, spreads, counts, dim, noise):
     return np.vstack(pts)
 
 
-def case(name, x, min_cluster_size, min_samples):
+def case(name, x, min_cluster_size, min_samples, method="eom"):
     d = np.sqrt(((x[:, None, :] - x[None, :, :]) ** 2).sum(-1))
     labels = hdbscan.HDBSCAN(
         metric="precomputed",
         min_cluster_size=min_cluster_size,
         min_samples=min_samples,
-        cluster_selection_method="eom",
+        cluster_selection_method=method,
     ).fit_predict(d)
     OUT.mkdir(parents=True, exist_ok=True)
     doc = {
@@ -40,6 +40,7 @@ def case(name, x, min_cluster_size, min_samples):
         "hdbscan_version": hdbscan.__version__ if hasattr(hdbscan, "__version__") else "unknown",
         "min_cluster_size": min_cluster_size,
         "min_samples": min_samples,
+        "cluster_selection_method": method,
         "points": [[round(float(v), 6) for v in row] for row in x],
         "labels": [int(v) for v in labels],
     }
@@ -47,7 +48,8 @@ def case(name, x, min_cluster_size, min_samples):
     xr = np.array(doc["points"])
     dr = np.sqrt(((xr[:, None, :] - xr[None, :, :]) ** 2).sum(-1))
     again = hdbscan.HDBSCAN(metric="precomputed", min_cluster_size=min_cluster_size,
-                            min_samples=min_samples).fit_predict(dr)
+                            min_samples=min_samples,
+                            cluster_selection_method=method).fit_predict(dr)
     assert adjusted_rand_score(labels, again) == 1.0
     (OUT / f"hdbscan_{name}.json").write_text(json.dumps(doc))
     print(name, "clusters", len(set(labels) - {-1}), "noise", int((labels < 0).sum()))
@@ -65,6 +67,14 @@ def main():
     a = rng.normal(0, 1, size=(200, 40)) * np.linspace(2.0, 0.1, 40)
     b = rng.normal(0, 1, size=(200, 40)) * np.linspace(2.0, 0.1, 40) + 6.0
     case("elongated", np.vstack([a, b]), 15, 3)
+    # Nested clusters: two groups of three tight blobs each. Excess of mass keeps the two
+    # groups; leaf selection splits them into the six blobs.
+    centres = [0.0, 0.7, 1.4, 12.0, 12.7, 13.4]
+    x = blobs(rng, centres, [0.2] * 6, [40, 45, 50, 40, 45, 50], 2, 10)
+    case("nested_eom", x, 10, 5, "eom")
+    case("nested_leaf", x, 10, 5, "leaf")
+    case("density_leaf", blobs(rng, [0.0, 4.0, 9.0], [0.4, 0.8, 1.2], [120, 90, 70], 6, 20),
+         10, 5, "leaf")
 
 
 if __name__ == "__main__":

@@ -16,6 +16,41 @@ pub struct ClusterParams {
     pub min_samples: Option<usize>,
     /// Whether the whole set may come back as one cluster.
     pub allow_single_cluster: bool,
+    /// How clusters are chosen from the condensed tree.
+    pub selection: Selection,
+}
+
+/// HDBSCAN's cluster selection method (`cluster_selection_method` of the Python package).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Selection {
+    /// Excess of mass: the most stable clusters (the package's default).
+    #[default]
+    ExcessOfMass,
+    /// The leaves of the condensed tree: many small, homogeneous clusters.
+    Leaf,
+}
+
+impl Selection {
+    /// Parses `eom` or `leaf`.
+    pub fn parse(name: &str) -> Result<Selection, Error> {
+        match name.trim().to_ascii_lowercase().as_str() {
+            "" | "eom" | "excess_of_mass" => Ok(Selection::ExcessOfMass),
+            "leaf" => Ok(Selection::Leaf),
+            _ => Err(Error::invalid(
+                "cluster_selection",
+                format!("{name:?}"),
+                "expected eom or leaf",
+            )),
+        }
+    }
+
+    /// The name `parse` reads back.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Selection::ExcessOfMass => "eom",
+            Selection::Leaf => "leaf",
+        }
+    }
 }
 
 /// Standardizes each feature column to zero mean and unit variance (constant columns become
@@ -85,7 +120,22 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
     acc[0] + acc[1] + acc[2] + acc[3] + tail
 }
 
-/// HDBSCAN labels (0.. for clusters, -1 for noise) of the points whose distances are `d`.
+/// HDBSCAN labels (0.. for clusters, -1 for noise) of the points whose distances are `d`
+/// (a symmetric matrix with a zero diagonal), with the algorithm and the meanings of the
+/// Python `hdbscan` package (Campello, Moulavi and Sander 2013; McInnes and Healy 2017):
+///
+/// 1. core distance of each point: the distance to its `min_samples`-th nearest other
+///    point, by partial selection of its row;
+/// 2. a minimum spanning tree of the mutual-reachability graph
+///    (max(core_i, core_j, d_ij)) by Prim's algorithm in O(n²), never storing the graph;
+/// 3. the single-linkage tree from the tree's edges in order of weight (union-find);
+/// 4. the condensed tree: splits into two parts of at least `min_cluster_size` points are
+///    clusters, smaller parts are points falling out of their cluster at λ = 1/distance;
+/// 5. cluster selection by excess of mass (or the leaves), from the clusters' stabilities;
+/// 6. each point takes the selected cluster it belongs to, or noise.
+///
+/// Written here because the `hdbscan` crate took 0.6 s of a 1.4 s fit on 2133 windows;
+/// this takes milliseconds on the same matrix.
 pub fn hdbscan_precomputed(d: &[Vec<f32>], params: &ClusterParams) -> Result<Vec<i32>, Error> {
     if params.min_cluster_size < 2 {
         return Err(Error::invalid(
@@ -112,15 +162,312 @@ pub fn hdbscan_precomputed(d: &[Vec<f32>], params: &ClusterParams) -> Result<Vec
             ),
         ));
     }
-    let hp = hdbscan::HdbscanHyperParams::builder()
-        .min_cluster_size(params.min_cluster_size)
-        .min_samples(min_samples)
-        .allow_single_cluster(params.allow_single_cluster)
-        .dist_metric(hdbscan::DistanceMetric::Precalculated)
-        .build();
-    hdbscan::Hdbscan::new(d, hp)
-        .cluster()
-        .map_err(|e| Error::internal(format!("hdbscan: {e}")))
+    let n = d.len();
+    if let Some(i) = d.iter().position(|r| r.len() != n) {
+        return Err(Error::internal(format!(
+            "distance matrix row {i} has {} entries, not {n}",
+            d[i].len()
+        )));
+    }
+    let core = core_distances(d, min_samples);
+    let mst = prim_mst(d, &core);
+    let linkage = single_linkage(n, mst);
+    let condensed = condense(n, &linkage, params.min_cluster_size);
+    Ok(label_points(n, &condensed, params))
+}
+
+/// The distance from each point to its `k`-th nearest other point (the point itself is at
+/// rank 0 with distance 0, as in the Python package).
+fn core_distances(d: &[Vec<f32>], k: usize) -> Vec<f32> {
+    let mut scratch = Vec::with_capacity(d.len());
+    d.iter()
+        .map(|row| {
+            scratch.clear();
+            scratch.extend_from_slice(row);
+            let (_, v, _) = scratch.select_nth_unstable_by(k, |a, b| a.total_cmp(b));
+            *v
+        })
+        .collect()
+}
+
+/// Prim's algorithm on the mutual-reachability graph: n-1 edges (a, b, weight), starting
+/// from point 0, each row of `d` read once.
+fn prim_mst(d: &[Vec<f32>], core: &[f32]) -> Vec<(usize, usize, f32)> {
+    let n = d.len();
+    let mut in_tree = vec![false; n];
+    let mut best = vec![f32::INFINITY; n];
+    let mut from = vec![0usize; n];
+    let mut edges = Vec::with_capacity(n.saturating_sub(1));
+    let mut current = 0;
+    in_tree[0] = true;
+    for _ in 1..n {
+        let row = &d[current];
+        let cc = core[current];
+        let mut next = usize::MAX;
+        let mut next_w = f32::INFINITY;
+        for j in 0..n {
+            if in_tree[j] {
+                continue;
+            }
+            let w = row[j].max(cc).max(core[j]);
+            if w < best[j] {
+                best[j] = w;
+                from[j] = current;
+            }
+            if best[j] < next_w || next == usize::MAX {
+                next_w = best[j];
+                next = j;
+            }
+        }
+        in_tree[next] = true;
+        edges.push((from[next], next, next_w));
+        current = next;
+    }
+    edges
+}
+
+/// One merge of the single-linkage tree: nodes `a` and `b` (points are 0..n, merges n..)
+/// join at `distance` into a node of `size` points.
+#[derive(Debug, Clone, Copy)]
+struct Merge {
+    a: usize,
+    b: usize,
+    distance: f32,
+    size: usize,
+}
+
+fn single_linkage(n: usize, mut mst: Vec<(usize, usize, f32)>) -> Vec<Merge> {
+    mst.sort_by(|x, y| x.2.total_cmp(&y.2));
+    // Union-find over points and merge nodes; `node` maps a set's root to its tree node.
+    let mut parent: Vec<usize> = (0..n).collect();
+    let mut node: Vec<usize> = (0..n).collect();
+    let mut size = vec![1usize; n];
+    fn find(parent: &mut [usize], mut x: usize) -> usize {
+        while parent[x] != x {
+            parent[x] = parent[parent[x]];
+            x = parent[x];
+        }
+        x
+    }
+    let mut merges = Vec::with_capacity(mst.len());
+    for (a, b, w) in mst {
+        let (ra, rb) = (find(&mut parent, a), find(&mut parent, b));
+        let merged = size[ra] + size[rb];
+        merges.push(Merge {
+            a: node[ra],
+            b: node[rb],
+            distance: w,
+            size: merged,
+        });
+        let (big, small) = if size[ra] >= size[rb] {
+            (ra, rb)
+        } else {
+            (rb, ra)
+        };
+        parent[small] = big;
+        size[big] = merged;
+        node[big] = n + merges.len() - 1;
+    }
+    merges
+}
+
+/// A row of the condensed tree: `child` (a point < n, or a cluster >= n) leaves `parent`
+/// (a cluster) at `lambda` = 1/distance.
+#[derive(Debug, Clone, Copy)]
+struct Condensed {
+    parent: usize,
+    child: usize,
+    lambda: f64,
+    size: usize,
+}
+
+fn condense(n: usize, merges: &[Merge], min_cluster_size: usize) -> Vec<Condensed> {
+    let size_of = |x: usize| if x < n { 1 } else { merges[x - n].size };
+    let root = n + merges.len() - 1;
+    let mut relabel = vec![0usize; root + 1];
+    relabel[root] = n;
+    let mut next_label = n + 1;
+    let mut out = Vec::with_capacity(2 * n);
+    // Breadth first from the root, as the Python package does (cluster labels in order).
+    let mut queue = std::collections::VecDeque::from([root]);
+    let mut leaves = Vec::new();
+    let points_under = |x: usize, out: &mut Vec<usize>| {
+        out.clear();
+        let mut stack = vec![x];
+        while let Some(v) = stack.pop() {
+            if v < n {
+                out.push(v);
+            } else {
+                stack.push(merges[v - n].a);
+                stack.push(merges[v - n].b);
+            }
+        }
+    };
+    while let Some(v) = queue.pop_front() {
+        if v < n {
+            continue;
+        }
+        let m = merges[v - n];
+        let lambda = if m.distance > 0.0 {
+            1.0 / f64::from(m.distance)
+        } else {
+            f64::INFINITY
+        };
+        let (lc, rc) = (size_of(m.a), size_of(m.b));
+        let here = relabel[v];
+        let big = |c: usize| c >= min_cluster_size;
+        match (big(lc), big(rc)) {
+            (true, true) => {
+                for (child, count) in [(m.a, lc), (m.b, rc)] {
+                    relabel[child] = next_label;
+                    out.push(Condensed {
+                        parent: here,
+                        child: next_label,
+                        lambda,
+                        size: count,
+                    });
+                    next_label += 1;
+                    queue.push_back(child);
+                }
+            }
+            (false, false) => {
+                for child in [m.a, m.b] {
+                    points_under(child, &mut leaves);
+                    for &p in &leaves {
+                        out.push(Condensed {
+                            parent: here,
+                            child: p,
+                            lambda,
+                            size: 1,
+                        });
+                    }
+                }
+            }
+            (false, true) | (true, false) => {
+                let (small, kept) = if lc < min_cluster_size {
+                    (m.a, m.b)
+                } else {
+                    (m.b, m.a)
+                };
+                relabel[kept] = here;
+                points_under(small, &mut leaves);
+                for &p in &leaves {
+                    out.push(Condensed {
+                        parent: here,
+                        child: p,
+                        lambda,
+                        size: 1,
+                    });
+                }
+                queue.push_back(kept);
+            }
+        }
+    }
+    out
+}
+
+/// Stability of each cluster, cluster selection and point labels.
+fn label_points(n: usize, tree: &[Condensed], params: &ClusterParams) -> Vec<i32> {
+    let clusters = tree
+        .iter()
+        .map(|r| r.child + 1)
+        .max()
+        .unwrap_or(n + 1)
+        .max(n + 1)
+        - n;
+    // Birth λ of each cluster (the root's is 0) and its stability Σ (λ_child − λ_birth)·size.
+    let mut birth = vec![0.0f64; clusters];
+    let mut cluster_parent = vec![usize::MAX; clusters];
+    let mut children: Vec<Vec<usize>> = vec![Vec::new(); clusters];
+    for r in tree.iter().filter(|r| r.child >= n) {
+        birth[r.child - n] = r.lambda;
+        cluster_parent[r.child - n] = r.parent - n;
+        children[r.parent - n].push(r.child - n);
+    }
+    let mut stability = vec![0.0f64; clusters];
+    for r in tree {
+        let c = r.parent - n;
+        let l = if r.lambda.is_finite() {
+            r.lambda
+        } else {
+            // A zero distance: every finite λ of the tree is below it; use the largest.
+            tree.iter()
+                .map(|t| t.lambda)
+                .filter(|l| l.is_finite())
+                .fold(0.0, f64::max)
+        };
+        stability[c] += (l - birth[c]) * r.size as f64;
+    }
+    let mut selected = vec![false; clusters];
+    let first = usize::from(!params.allow_single_cluster);
+    match params.selection {
+        Selection::ExcessOfMass => {
+            // Bottom-up (children have larger labels than their parents).
+            for c in (first..clusters).rev() {
+                let sub: f64 = children[c].iter().map(|&k| stability[k]).sum();
+                if sub > stability[c] {
+                    selected[c] = false;
+                    stability[c] = sub;
+                } else {
+                    selected[c] = true;
+                    // Deselect every descendant.
+                    let mut stack = children[c].clone();
+                    while let Some(k) = stack.pop() {
+                        selected[k] = false;
+                        stack.extend_from_slice(&children[k]);
+                    }
+                }
+            }
+        }
+        Selection::Leaf => {
+            for c in first..clusters {
+                selected[c] = children[c].is_empty();
+            }
+            if !selected.iter().any(|s| *s) && params.allow_single_cluster {
+                selected[0] = true;
+            }
+        }
+    }
+    // Label map in cluster order; each point takes its nearest selected ancestor.
+    let mut label = vec![-1i32; clusters];
+    let mut next = 0;
+    for c in 0..clusters {
+        if selected[c] {
+            label[c] = next;
+            next += 1;
+        }
+    }
+    // The nearest selected ancestor of each cluster (itself included).
+    let mut owner = vec![-1i32; clusters];
+    for c in 0..clusters {
+        owner[c] = if selected[c] {
+            label[c]
+        } else if cluster_parent[c] != usize::MAX {
+            owner[cluster_parent[c]]
+        } else {
+            -1
+        };
+    }
+    let max_root_lambda = tree
+        .iter()
+        .filter(|r| r.parent == n)
+        .map(|r| r.lambda)
+        .fold(f64::NEG_INFINITY, f64::max);
+    let mut out = vec![-1i32; n];
+    for r in tree.iter().filter(|r| r.child < n) {
+        let c = r.parent - n;
+        out[r.child] = if c == 0 && selected[0] {
+            // The root as the single cluster: only the points that stay to its densest level.
+            if r.lambda >= max_root_lambda {
+                label[0]
+            } else {
+                -1
+            }
+        } else {
+            owner[c]
+        };
+    }
+    out
 }
 
 /// Renumbers cluster labels by first appearance (noise stays -1), so mode 0 is the first
@@ -201,6 +548,7 @@ mod tests {
             min_cluster_size: 5,
             min_samples: None,
             allow_single_cluster: false,
+            selection: Selection::ExcessOfMass,
         };
         let e = hdbscan_precomputed(&d, &p).unwrap_err();
         assert!(e.to_string().contains("only 3 windows"), "{e}");

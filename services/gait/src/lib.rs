@@ -19,6 +19,7 @@ pub mod plot;
 pub mod rng;
 pub mod server;
 pub mod slip;
+pub mod slip_mpc;
 pub mod store;
 pub mod svm;
 pub mod walking;

@@ -7,7 +7,7 @@ use dyad_kit::Error;
 use nalgebra::DMatrix;
 
 use crate::basis::{Basis, Scaler};
-use crate::cluster::{self, ClusterParams};
+use crate::cluster::{self, ClusterParams, Selection};
 use crate::edmd::{self, PairStats};
 use crate::svm::{LinearSvm, SvmParams};
 use crate::windows::Windows;
@@ -131,6 +131,8 @@ pub struct NcdConfig {
     pub min_samples: Option<usize>,
     /// Whether HDBSCAN may return a single cluster.
     pub allow_single_cluster: bool,
+    /// HDBSCAN's cluster selection (excess of mass or leaf).
+    pub cluster_selection: Selection,
     /// Label filter: a mode must last this many samples to count (1 = no filter); default
     /// 20 ms.
     pub min_dwell: Option<usize>,
@@ -148,6 +150,7 @@ impl Default for NcdConfig {
             min_cluster_size: None,
             min_samples: None,
             allow_single_cluster: false,
+            cluster_selection: Selection::ExcessOfMass,
             min_dwell: None,
             svm_c: 1.0,
         }
@@ -237,6 +240,7 @@ impl NcdConfig {
                 min_cluster_size,
                 min_samples: self.min_samples,
                 allow_single_cluster: self.allow_single_cluster,
+                selection: self.cluster_selection,
             },
             min_dwell,
         })
@@ -350,28 +354,25 @@ fn lifted(series: &Series, scaler: &Scaler, basis: Basis) -> DMatrix<f64> {
     psi
 }
 
-/// Fits NCD to `series`.
-pub fn fit(series: &Series, config: &NcdConfig) -> Result<Fit, Error> {
-    series.validate()?;
-    let n = series.len();
-    let c = series.channels.len();
-    let resolved = config.resolve(n, c, series.rate_hz)?;
-    let scaler = Scaler::fit(&series.channels);
-    let psi = lifted(series, &scaler, config.basis);
+/// Steps 1-3 of Algorithm 2: one EDMD operator per window of the lifted series `psi`
+/// (samples by basis functions), flattened without its constant row into one feature row
+/// per window.
+pub fn window_features(
+    psi: &DMatrix<f64>,
+    bounds: &[(usize, usize)],
+    regularization: f64,
+) -> Result<DMatrix<f64>, Error> {
     let nb = psi.ncols();
-
-    // Steps 1-3: one operator per window, flattened into a feature row.
-    let bounds = resolved.windows.bounds(n);
     let per = (nb - 1) * nb;
     let mut features = DMatrix::zeros(bounds.len(), per);
     let mut row = Vec::with_capacity(per);
     for (w, &(start, end)) in bounds.iter().enumerate() {
-        let k = PairStats::of_run(&psi, start, end - start)
-            .operator(config.regularization)
+        let k = PairStats::of_run(psi, start, end - start)
+            .operator(regularization)
             .ok_or_else(|| {
                 Error::invalid(
                     "regularization",
-                    config.regularization,
+                    regularization,
                     &format!(
                         "window {w} (samples {start}..{end}) has a singular G; use a ridge > 0"
                     ),
@@ -383,6 +384,37 @@ pub fn fit(series: &Series, config: &NcdConfig) -> Result<Fit, Error> {
             features[(w, j)] = *v;
         }
     }
+    Ok(features)
+}
+
+/// The standardized window-operator features of `series` under `config` (what a fit
+/// clusters), with the window bounds.
+pub fn clustering_features(
+    series: &Series,
+    config: &NcdConfig,
+) -> Result<(DMatrix<f64>, Vec<(usize, usize)>), Error> {
+    series.validate()?;
+    let n = series.len();
+    let resolved = config.resolve(n, series.channels.len(), series.rate_hz)?;
+    let scaler = Scaler::fit(&series.channels);
+    let psi = lifted(series, &scaler, config.basis);
+    let bounds = resolved.windows.bounds(n);
+    let mut f = window_features(&psi, &bounds, config.regularization)?;
+    cluster::standardize_columns(&mut f);
+    Ok((f, bounds))
+}
+
+/// Fits NCD to `series`.
+pub fn fit(series: &Series, config: &NcdConfig) -> Result<Fit, Error> {
+    series.validate()?;
+    let n = series.len();
+    let c = series.channels.len();
+    let resolved = config.resolve(n, c, series.rate_hz)?;
+    let scaler = Scaler::fit(&series.channels);
+    let psi = lifted(series, &scaler, config.basis);
+
+    let bounds = resolved.windows.bounds(n);
+    let mut features = window_features(&psi, &bounds, config.regularization)?;
     // Step 4: cluster the operators.
     cluster::standardize_columns(&mut features);
     let d = cluster::distance_matrix(&features);

@@ -8,7 +8,8 @@
 //! Training data come from a Raibert-style hopping controller (foot placement for speed,
 //! thrust for apex energy) with a changing commanded speed; NCD on the sampled states is
 //! then checked against the guard's mode, sample by sample. Built here: the simulation, the
-//! controller and the comparison. Not built: the MPC on the learned per-mode models.
+//! controller and the comparison; the MPC on the learned per-mode models is in
+//! [`crate::slip_mpc`].
 
 use crate::ncd::Series;
 

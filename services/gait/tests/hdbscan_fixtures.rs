@@ -1,5 +1,5 @@
 //! HDBSCAN on precomputed distances agrees with the Python `hdbscan` package
-//! (fixtures from scripts/reference/gait_hdbscan.py).
+//! (fixtures from scripts/reference/gait_hdbscan.py), with excess-of-mass and leaf selection.
 
 use dyad_gait::cluster::{self, ClusterParams};
 use nalgebra::DMatrix;
@@ -20,6 +20,10 @@ fn check(name: &str) {
         min_cluster_size: doc["min_cluster_size"].as_u64().unwrap() as usize,
         min_samples: doc["min_samples"].as_u64().map(|v| v as usize),
         allow_single_cluster: false,
+        selection: cluster::Selection::parse(
+            doc["cluster_selection_method"].as_str().unwrap_or("eom"),
+        )
+        .unwrap(),
     };
     let got = cluster::hdbscan_precomputed(&d, &params).unwrap();
     let ari = cluster::adjusted_rand_index(&got, &want);
@@ -50,4 +54,19 @@ fn five_clusters_fixture() {
 #[test]
 fn elongated_fixture() {
     check("elongated");
+}
+
+#[test]
+fn nested_fixture_excess_of_mass() {
+    check("nested_eom");
+}
+
+#[test]
+fn nested_fixture_leaf() {
+    check("nested_leaf");
+}
+
+#[test]
+fn density_fixture_leaf() {
+    check("density_leaf");
 }
