@@ -58,8 +58,12 @@ pub struct Observation<'a> {
     pub lifted: bool,
     /// Haptic force the robot renders on the hand now, N (x, y).
     pub haptic_force: [f64; 2],
-    /// Whether haptic rendering is on in this trial.
+    /// Whether the haptic cue is rendered now (haptics on in this trial and an assistance
+    /// level above 0).
     pub haptics_on: bool,
+    /// Strength of the rendered haptic cue relative to the task's full haptics: the
+    /// assistance level in [0, 1] while `haptics_on` (1: the lab's 0.5 N cue), else 0.
+    pub haptic_level: f64,
     /// Downward loading force on the arm, N.
     pub loading_force_n: f64,
     /// The other hand (object hit only; zeros elsewhere): position, velocity, haptic force.

@@ -31,8 +31,10 @@ fn the_simulated_cohort_shows_the_thesis_trends_on_seeds_the_tuning_never_used()
 /// The sweep of the seeds seen while tuning (`cargo test -p dyad-device-sim --release --test
 /// calibration -- --ignored --nocapture`): prints every trend that misses, per seed.
 ///
-/// The trends checked before issue 8 held for 29 of seeds 1-30 (seed 29 missed two bands
-/// narrowly; docs/benchmarks.md), so those may miss on at most one seed. The mild survivors'
+/// The trends checked before issue 8 held for 29 of seeds 1-30 (v4: seed 29 missed two bands
+/// narrowly; v5, whose haptic benefit fades with the ball's rhythm: seed 29 misses the
+/// nail-and-hammer gap only, by 0.001 Hz; docs/benchmarks.md), so those may miss on at most
+/// one seed. The mild survivors'
 /// nail-and-hammer comparisons, checked since issue 8 on a model tuned before, miss on 5 of
 /// seeds 1-30 (2026-12-14: seeds 3, 7, 12, 16 and 24, where the mild paretic median frequency
 /// is not significantly above the moderate-severe one at 5 %, and seed 12 also paired

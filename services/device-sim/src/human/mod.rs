@@ -2,9 +2,8 @@
 //!
 //! One model plays every task. Its parts, each a documented field of [`ArmParams`]:
 //! - **Delays.** The ball is seen 0.2 s late (vision) or felt 0.1 s late (touch, with haptics
-//!   on and the ball slow enough for haptic timing, below `haptic_bandwidth_hz`: thesis §2.3.3
-//!   finds the haptic benefit fading between 1.5 and 2.5 Hz). An internal model, learned in
-//!   training, predicts most of the delay away (`prediction_fraction`).
+//!   on). An internal model, learned in training, predicts most of the delay away
+//!   (`prediction_fraction`).
 //! - **A rhythm generator with a bandwidth limit.** Periodic motion (settling the ball,
 //!   hammering, the open-loop test) comes from an internal oscillator. On the ball it is
 //!   phase-locked to the predicted ball phase (Adler coupling `lock_gain_per_s`); its rate is
@@ -16,7 +15,15 @@
 //!   open-loop ceiling, 3-5 Hz for able-bodied people (thesis Fig. 2.4).
 //! - **Timing noise.** The oscillator's phase diffuses (`phase_diffusion_*`); vision gives a
 //!   noisier phase than touch, which is how haptics sharpen the peak at resonance (thesis
-//!   §2.3.3: "haptic stimuli help guide timing").
+//!   §2.3.3: "haptic stimuli help guide timing"). With haptics on the two channels are
+//!   combined by their precision (inverse phase diffusion, as in optimal cue combination),
+//!   and the felt cue's share fades with the ball's rhythm and with the cue's strength
+//!   ([`haptic_share`]): its extra precision over vision is scaled by a roll-off of order
+//!   `haptic_rolloff_order` around the person's haptic tracking bandwidth
+//!   `haptic_bandwidth_hz` (thesis §2.3.3: the benefit fades between 1.5 and 2.5 Hz, "a
+//!   limited perception bandwidth for haptic feedback") and by the square of the rendered
+//!   level (the information a cue of amplitude a carries in fixed sensory noise grows as
+//!   a^2). The delay moves from the visual to the haptic one with the share.
 //! - **Target reaching** at a rhythm near 1 Hz (a PD with natural frequency
 //!   `reach_frequency_hz`; thesis Fig. 2.4: with a still ball motion "largely centers around
 //!   1 Hz").
@@ -48,6 +55,46 @@ use senses::{DelayLine, Motor, Percept, wrap};
 
 pub use params::{ArmParams, PersonTraits, Profile, soft_cap};
 pub use population::{MODEL_VERSION, Population, PopulationParams};
+
+/// The share of the ball's timing the felt cue carries at ball rhythm `f0_hz` with the cue
+/// rendered at `level` (0 to 1, the lab's haptics at 1): the roll-off
+/// `1 / (1 + (f0 / haptic_bandwidth_hz)^(2 haptic_rolloff_order))` times `level^2` (module
+/// docs). 1 is full haptic timing, 0 vision only.
+pub fn haptic_share(p: &ArmParams, f0_hz: f64, level: f64) -> f64 {
+    if level <= 0.0 || !level.is_finite() {
+        return 0.0;
+    }
+    let rolloff = 1.0 / (1.0 + (f0_hz / p.haptic_bandwidth_hz).powf(2.0 * p.haptic_rolloff_order));
+    let cue = level.min(1.0);
+    rolloff * cue * cue
+}
+
+/// The timing the settling oscillator runs on: the haptic share, the combined delay, s, and
+/// the phase diffusion, rad^2/s per Hz of the rhythm.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TimingChannel {
+    pub haptic_share: f64,
+    pub delay_s: f64,
+    pub diffusion: f64,
+}
+
+/// Vision and the felt cue combined by precision (the inverse phase diffusion): the
+/// combination's precision is vision's plus `haptic_share` of what full haptic timing adds
+/// over vision, so share 1 gives `phase_diffusion_haptic` and share 0 `phase_diffusion_visual`;
+/// the delay moves from the visual to the haptic one in proportion to the share.
+pub fn timing_channel(p: &ArmParams, f0_hz: f64, level: f64) -> TimingChannel {
+    let share = haptic_share(p, f0_hz, level);
+    let visual = 1.0 / p.phase_diffusion_visual;
+    let full = 1.0 / p.phase_diffusion_haptic;
+    // The felt cue's own precision: what full haptic timing adds to vision (never negative).
+    let felt = share * (full - visual).max(0.0);
+    let precision = visual + felt;
+    TimingChannel {
+        haptic_share: share,
+        delay_s: share * p.haptic_delay_s + (1.0 - share) * p.visual_delay_s,
+        diffusion: 1.0 / precision,
+    }
+}
 
 /// Ball-in-bowl behaviour state.
 #[derive(Debug, Clone, Default)]
@@ -89,8 +136,6 @@ pub struct SimulatedParticipant {
     seed: u64,
     rng: Rng,
     physics_rate_hz: f64,
-    visual_delay_steps: usize,
-    haptic_delay_steps: usize,
     percepts: DelayLine,
     motor: Motor,
     other_motor: Motor,
@@ -128,8 +173,6 @@ impl SimulatedParticipant {
             seed,
             rng: Rng::new(seed, Stream::Participant),
             physics_rate_hz,
-            visual_delay_steps,
-            haptic_delay_steps,
             ball: BallState::default(),
             nail: NailState::default(),
             rhythm_phase: 0.0,
@@ -188,20 +231,15 @@ impl SimulatedParticipant {
             self.ball.last_targets = b.targets.to_vec();
             self.ball.targets_changed_at = obs.t;
         }
-        let haptic_timing = obs.haptics_on && b.resonance_hz <= p.haptic_bandwidth_hz;
-        let (delay_steps, delay_s, diffusion) = if haptic_timing {
-            (
-                self.haptic_delay_steps,
-                p.haptic_delay_s,
-                p.phase_diffusion_haptic * b.resonance_hz,
-            )
+        let level = if obs.haptics_on {
+            obs.haptic_level
         } else {
-            (
-                self.visual_delay_steps,
-                p.visual_delay_s,
-                p.phase_diffusion_visual * b.resonance_hz,
-            )
+            0.0
         };
+        let timing = timing_channel(&p, b.resonance_hz, level);
+        let (delay_s, diffusion) = (timing.delay_s, timing.diffusion * b.resonance_hz);
+        // Rounded as the two channels' own delays are (share 1 and 0 give exactly those).
+        let delay_steps = (delay_s * self.physics_rate_hz).round().max(0.0) as usize;
         let seen = self.percepts.delayed(delay_steps);
         self.ball.green_since = match (seen.green, self.ball.green_since) {
             (true, Some(since)) => Some(since),
@@ -478,5 +516,84 @@ impl SimulatedParticipant {
             }
         };
         (planar, other)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::domain::{ArmRole, Group};
+
+    fn arm() -> ArmParams {
+        ArmParams::derive_with(
+            &Profile {
+                group: Group::AbleBodied,
+                ue_fma: 66,
+                arm_role: ArmRole::Unaffected,
+                loading_fraction: 0.0,
+                traits: PersonTraits::typical(),
+            },
+            &Population::default().params,
+        )
+    }
+
+    #[test]
+    fn the_haptic_share_fades_with_the_rhythm_around_the_bandwidth() {
+        let p = arm();
+        let (fc, n) = (p.haptic_bandwidth_hz, p.haptic_rolloff_order);
+        // Half the benefit's precision at the corner, whatever the order.
+        assert!((haptic_share(&p, fc, 1.0) - 0.5).abs() < 1e-12);
+        // The roll-off against its closed form at the study's resonances.
+        for f in [0.5, 1.0, 1.5, 2.0, 2.5] {
+            let want = 1.0 / (1.0 + (f / fc).powf(2.0 * n));
+            assert!((haptic_share(&p, f, 1.0) - want).abs() < 1e-12, "{f} Hz");
+        }
+        // Strictly falling with the rhythm; near full at the slow bowls, small at 2.5 Hz
+        // for the default (corner 2 Hz, order 4: 0.9999, 0.996, 0.909, 0.144).
+        let s: Vec<f64> = [0.5, 1.0, 1.5, 2.5]
+            .iter()
+            .map(|f| haptic_share(&p, *f, 1.0))
+            .collect();
+        assert!(s.windows(2).all(|w| w[1] < w[0]), "{s:?}");
+        assert!(s[0] > 0.999 && s[1] > 0.99, "{s:?}");
+        assert!((s[2] - 1.0 / (1.0 + 0.75f64.powi(8))).abs() < 1e-12);
+        assert!((s[3] - 1.0 / (1.0 + 1.25f64.powi(8))).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_haptic_share_grows_with_the_square_of_the_rendered_level() {
+        let p = arm();
+        let full = haptic_share(&p, 1.5, 1.0);
+        assert_eq!(haptic_share(&p, 1.5, 0.0), 0.0);
+        assert_eq!(haptic_share(&p, 1.5, -0.5), 0.0);
+        assert_eq!(haptic_share(&p, 1.5, f64::NAN), 0.0);
+        assert!((haptic_share(&p, 1.5, 0.5) - 0.25 * full).abs() < 1e-12);
+        // Saturates at the lab's cue.
+        assert_eq!(haptic_share(&p, 1.5, 2.0), full);
+    }
+
+    #[test]
+    fn the_channels_combine_by_precision_between_vision_and_full_haptic_timing() {
+        let mut p = arm();
+        // Vision only: the visual noise and delay, exactly.
+        let v = timing_channel(&p, 1.5, 0.0);
+        assert_eq!(v.haptic_share, 0.0);
+        assert_eq!(v.diffusion, p.phase_diffusion_visual);
+        assert_eq!(v.delay_s, p.visual_delay_s);
+        // Full haptic timing (a very slow ball, the corner far above it): the haptic values.
+        p.haptic_bandwidth_hz = 1e6;
+        let h = timing_channel(&p, 1.5, 1.0);
+        assert!((h.diffusion - p.phase_diffusion_haptic).abs() < 1e-9);
+        assert!((h.delay_s - p.haptic_delay_s).abs() < 1e-9);
+        // In between, precisions add: 1/D = 1/Dv + share (1/Dh - 1/Dv).
+        p.haptic_bandwidth_hz = 2.0;
+        let m = timing_channel(&p, 2.5, 1.0);
+        let want = 1.0
+            / (1.0 / p.phase_diffusion_visual
+                + m.haptic_share
+                    * (1.0 / p.phase_diffusion_haptic - 1.0 / p.phase_diffusion_visual));
+        assert!((m.diffusion - want).abs() < 1e-12);
+        assert!(m.diffusion < p.phase_diffusion_visual && m.diffusion > p.phase_diffusion_haptic);
+        assert!(m.delay_s < p.visual_delay_s && m.delay_s > p.haptic_delay_s);
     }
 }

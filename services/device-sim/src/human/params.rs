@@ -104,8 +104,11 @@ pub struct ArmParams {
     pub visual_delay_s: f64,
     /// Haptic delay, s (SPEC §1: shorter than the visual one).
     pub haptic_delay_s: f64,
-    /// Haptic timing cues are used only for ball rhythms up to this, Hz.
+    /// Haptic tracking bandwidth, Hz: the corner of the roll-off of the felt cue's timing
+    /// precision with the ball's rhythm (see `PopulationParams::haptic_bandwidth_hz`).
     pub haptic_bandwidth_hz: f64,
+    /// Order of that roll-off.
+    pub haptic_rolloff_order: f64,
     /// Fraction of the feedback delay the internal model predicts away.
     pub prediction_fraction: f64,
     /// How far the settling oscillator's own rate sits below the bowl's resonance, as a
@@ -189,6 +192,7 @@ impl ArmParams {
             visual_delay_s: pop.visual_delay_s * t.delay_scale,
             haptic_delay_s: pop.haptic_delay_s * t.delay_scale,
             haptic_bandwidth_hz: pop.haptic_bandwidth_hz,
+            haptic_rolloff_order: pop.haptic_rolloff_order,
             prediction_fraction: pop.prediction_fraction,
             tempo_bias: pop.tempo_bias,
             phase_diffusion_visual: pop.phase_diffusion_visual * t.timing_noise_scale,

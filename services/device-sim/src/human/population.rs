@@ -15,7 +15,10 @@ use serde::{Deserialize, Serialize};
 
 /// The operator model the parameters belong to. A population file written for another model
 /// version is refused: its parameters would mean something else.
-pub const MODEL_VERSION: &str = "human_operator_v4";
+/// v5: the haptic timing benefit fades with the ball's rhythm (`haptic_bandwidth_hz` is the
+/// corner of a roll-off of order `haptic_rolloff_order`, no longer a switch) and grows with the
+/// rendered cue's strength; the two timing channels are combined by their precision.
+pub const MODEL_VERSION: &str = "human_operator_v5";
 
 /// The shipped default population (hand-tuned; docs/sim-fidelity.md says why the fit is not).
 const DEFAULT_TOML: &str = include_str!("../../populations/default.toml");
@@ -51,8 +54,14 @@ pub struct PopulationParams {
     /// How much impairment adds to the signal-dependent noise: `x (1 + this impairment)`.
     pub noise_impairment_gain: f64,
     // Bandwidth.
-    /// Haptic timing cues are used only for ball rhythms up to this, Hz.
+    /// The person's haptic (proprioceptive) tracking bandwidth, Hz: the corner of the roll-off
+    /// of the timing precision the felt cue carries, `1 / (1 + (f / this)^(2 n))` of its
+    /// low-frequency value at ball rhythm f, with n = `haptic_rolloff_order` (thesis §2.3.3:
+    /// the haptic benefit fades between 1.5 and 2.5 Hz). Half the benefit's precision at it.
     pub haptic_bandwidth_hz: f64,
+    /// Order n of that roll-off (the precision falls as f^(-2n) above the corner; a large n
+    /// is v4's switch at the bandwidth).
+    pub haptic_rolloff_order: f64,
     /// Fraction of the rhythm cap stroke takes at full impairment, times
     /// `impairment ^ cap_loss_exponent`.
     pub cap_loss_at_full_impairment: f64,
@@ -102,6 +111,7 @@ impl PopulationParams {
             noise_signal_fraction: 0.05,
             noise_impairment_gain: 1.0,
             haptic_bandwidth_hz: 2.0,
+            haptic_rolloff_order: 4.0,
             cap_loss_at_full_impairment: 1.2,
             cap_loss_exponent: 1.5,
             load_base: 0.05,
@@ -134,6 +144,7 @@ impl PopulationParams {
             ("noise_signal_fraction", p.noise_signal_fraction),
             ("noise_impairment_gain", p.noise_impairment_gain),
             ("haptic_bandwidth_hz", p.haptic_bandwidth_hz),
+            ("haptic_rolloff_order", p.haptic_rolloff_order),
             ("cap_loss_at_full_impairment", p.cap_loss_at_full_impairment),
             ("cap_loss_exponent", p.cap_loss_exponent),
             ("load_base", p.load_base),
@@ -155,9 +166,8 @@ impl PopulationParams {
     pub fn check(&self) -> Result<(), String> {
         let unit = |v: f64| (0.0..=1.0).contains(&v);
         let positive = |v: f64| v > 0.0;
-        let non_negative = |v: f64| v >= 0.0;
         type Rule<'a> = (&'a str, f64, fn(f64) -> bool, &'a str);
-        let rules: [Rule; 11] = [
+        let rules: [Rule; 12] = [
             (
                 "motor_cutoff_ratio",
                 self.motor_cutoff_ratio,
@@ -193,8 +203,14 @@ impl PopulationParams {
             (
                 "haptic_bandwidth_hz",
                 self.haptic_bandwidth_hz,
-                non_negative,
-                ">= 0",
+                positive,
+                "> 0",
+            ),
+            (
+                "haptic_rolloff_order",
+                self.haptic_rolloff_order,
+                |v| (0.5..=100.0).contains(&v),
+                "in [0.5, 100]",
             ),
             ("min_rhythm_cap_hz", self.min_rhythm_cap_hz, positive, "> 0"),
             (
@@ -379,6 +395,26 @@ mod tests {
             e.contains("human_operator_v2") && e.contains(MODEL_VERSION),
             "{e}"
         );
+        // v4's haptic bandwidth was a switch; v5's is a roll-off's corner: a v4 file is refused.
+        let v4 = good
+            .replace(MODEL_VERSION, "human_operator_v4")
+            .replace("haptic_rolloff_order = 4.0\n", "");
+        let e = Population::from_toml(&v4).unwrap_err();
+        assert!(
+            e.contains("human_operator_v4") && e.contains(MODEL_VERSION),
+            "{e}"
+        );
+        for bad in ["0.0", "0.4", "101.0"] {
+            let text = good.replace(
+                "haptic_rolloff_order = 4.0",
+                &format!("haptic_rolloff_order = {bad}"),
+            );
+            let e = Population::from_toml(&text).unwrap_err();
+            assert!(
+                e.contains("haptic_rolloff_order") && e.contains("[0.5, 100]"),
+                "{bad}: {e}"
+            );
+        }
         let e = Population::from_toml(&good.replace("model = ", "modell = ")).unwrap_err();
         assert!(e.contains("model"), "{e}");
         let e = Population::from_toml(&good.replace("tempo_bias = 0.0\n", "")).unwrap_err();

@@ -168,6 +168,7 @@ impl Engine {
         dt: f64,
         t: f64,
         haptics_on: bool,
+        haptic_level: f64,
         load: f64,
     ) -> Observation<'_> {
         let s = self.robot().state();
@@ -193,6 +194,7 @@ impl Engine {
             lifted: self.robot().lifted(),
             haptic_force: self.haptic_force(),
             haptics_on,
+            haptic_level: if haptics_on { haptic_level } else { 0.0 },
             loading_force_n: load,
             other_position,
             other_velocity,

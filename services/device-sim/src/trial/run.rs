@@ -216,6 +216,7 @@ impl TrialRun {
             self.time(),
             // The participant feels the haptic cue only while some of it is rendered.
             self.spec.conditions.haptics && self.engine.assistance() > 0.0,
+            self.engine.assistance(),
             self.setup.loading_force_n,
         )
     }
