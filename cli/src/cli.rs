@@ -80,9 +80,10 @@ pub enum Command {
             value_delimiter = ','
         )]
         assessment_addr: Vec<String>,
-        /// Records, comms-trainer and task-library: a file whose first line is the served
-        /// service's database URL (`postgres://...` or a SQLite path). Without it,
-        /// DYAD_RECORDS_DATABASE_URL (DYAD_COMMS_DATABASE_URL, DYAD_TASKS_DATABASE_URL);
+        /// Records, comms-trainer, task-library and gait: a file whose first line is the
+        /// served service's database URL (`postgres://...` or a SQLite path). Without it,
+        /// DYAD_RECORDS_DATABASE_URL (DYAD_COMMS_DATABASE_URL, DYAD_TASKS_DATABASE_URL,
+        /// DYAD_GAIT_DATABASE_URL);
         /// without that, the SQLite file in DIR. The URL is never a flag: it can hold a
         /// password.
         #[arg(long, value_name = "FILE")]
@@ -326,6 +327,9 @@ async fn run(cmd: Command) -> anyhow::Result<()> {
                     records_database_url: Some(records_database_url),
                     assessment_replicas: usize::from(assessment_replicas),
                     device_replicas: usize::from(device_replicas),
+                    // DYAD_TASKS_DATABASE_URL / DYAD_GAIT_DATABASE_URL, else SQLite in DIR.
+                    tasks_database_url: None,
+                    gait_database_url: None,
                 }
                 .with_tokens()?,
             )

@@ -131,7 +131,12 @@ impl Service {
                 let url_file = ctx.records_database_url_file.as_deref();
                 dyad_task_library::serve_url(listener, dir, url_file, limits, shutdown).await
             }
-            Service::Gait => dyad_gait::serve(listener, dir, limits, shutdown).await,
+            Service::Gait => {
+                // SQLite in the data dir unless the URL file or DYAD_GAIT_DATABASE_URL names
+                // another database.
+                let url_file = ctx.records_database_url_file.as_deref();
+                dyad_gait::serve_url(listener, dir, url_file, limits, shutdown).await
+            }
             Service::Gateway => {
                 // The gateway's own store of sessions (created with its directory if missing);
                 // gRPC (clinic and reports) on `listener`, the clinic page and HTTP API on
@@ -215,6 +220,11 @@ pub struct Config {
     /// [`dyad_kit::client::MAX_REPLICAS`]); the gateway balances trials over them. With
     /// `base_port` set, replicas after the first take ports after the assessment replicas'.
     pub device_replicas: usize,
+    /// The task library's database (`postgres://...` or a SQLite path); `None` (the
+    /// default): `DYAD_TASKS_DATABASE_URL`, else SQLite in `data_dir`.
+    pub tasks_database_url: Option<String>,
+    /// Gait's database, as `tasks_database_url` (`DYAD_GAIT_DATABASE_URL`).
+    pub gait_database_url: Option<String>,
 }
 
 impl Config {
@@ -230,6 +240,8 @@ impl Config {
             records_database_url: None,
             assessment_replicas: 1,
             device_replicas: 1,
+            tasks_database_url: None,
+            gait_database_url: None,
         }
     }
 
@@ -454,13 +466,29 @@ pub async fn start(cfg: Config) -> anyhow::Result<Platform> {
         } else {
             None
         };
+        // A configured task or gait database is served directly (the URL stays in memory).
+        let url = match service {
+            Service::TaskLibrary => cfg.tasks_database_url.clone(),
+            Service::Gait => cfg.gait_database_url.clone(),
+            _ => None,
+        };
         let task = tokio::spawn(async move {
             let shutdown = async move {
                 let _ = rx.wait_for(|s| *s).await;
             };
-            service
-                .serve_with_http(listener, http, &ctx, &limits, shutdown)
-                .await
+            match (service, url) {
+                (Service::TaskLibrary, Some(url)) => {
+                    dyad_task_library::serve_database(listener, &url, &limits, shutdown).await
+                }
+                (Service::Gait, Some(url)) => {
+                    dyad_gait::serve_database(listener, &url, &limits, shutdown).await
+                }
+                _ => {
+                    service
+                        .serve_with_http(listener, http, &ctx, &limits, shutdown)
+                        .await
+                }
+            }
         });
         tasks.push((service.name(), task));
     }

@@ -2,10 +2,10 @@
 //! each on its own port and speaking real gRPC, over a real SQLite file in a temporary
 //! directory. Nothing of ours is mocked.
 //!
-//! With `DYAD_TEST_PG_URL` set (`scripts/pg-test.sh cargo test -p dyad-tests`), records run
-//! on PostgreSQL instead: every harness creates a fresh database on that server
-//! (`CREATE DATABASE t_<pid>_<n>` over an admin connection) and drops it when stopped or
-//! dropped, so tests stay independent.
+//! With `DYAD_TEST_PG_URL` set (`scripts/pg-test.sh cargo test -p dyad-tests`), records, the
+//! task library and gait run on PostgreSQL instead: every harness creates fresh databases on
+//! that server, one per store (`CREATE DATABASE t_<pid>_<n>` over an admin connection), and
+//! drops them when stopped or dropped, so tests stay independent.
 
 use dyad_cli::platform::{self, Platform};
 use dyad_kit::auth::{Caller, Role};
@@ -21,6 +21,8 @@ pub struct Harness {
     pub dir: tempfile::TempDir,
     /// The harness's own PostgreSQL database, when records run there; dropped with it.
     pub pg: Option<PgDatabase>,
+    /// The task library's and gait's databases beside it (same server); dropped with it.
+    pub pg_stores: Vec<PgDatabase>,
 }
 
 /// The server that `DYAD_TEST_PG_URL` names, when set and not empty.
@@ -155,14 +157,26 @@ impl Harness {
         dyad_kit::telemetry::init();
         let dir = tempfile::tempdir()?;
         let mut cfg = platform::Config::loopback(dir.path());
-        let pg = match pg_server() {
-            Some(server) => Some(PgDatabase::create(&server).await?),
-            None => None,
+        let (pg, pg_stores) = match pg_server() {
+            Some(server) => {
+                let records = PgDatabase::create(&server).await?;
+                let tasks = PgDatabase::create(&server).await?;
+                let gait = PgDatabase::create(&server).await?;
+                cfg.tasks_database_url = Some(tasks.url.clone());
+                cfg.gait_database_url = Some(gait.url.clone());
+                (Some(records), vec![tasks, gait])
+            }
+            None => (None, Vec::new()),
         };
         cfg.records_database_url = pg.as_ref().map(|d| d.url.clone());
         f(&mut cfg);
         let platform = platform::start(cfg).await?;
-        Ok(Harness { platform, dir, pg })
+        Ok(Harness {
+            platform,
+            dir,
+            pg,
+            pg_stores,
+        })
     }
 
     /// Whether records run on PostgreSQL.
@@ -213,6 +227,9 @@ impl Harness {
     pub async fn stop(self) -> anyhow::Result<()> {
         let r = self.platform.stop().await;
         if let Some(db) = self.pg {
+            db.drop_now().await?;
+        }
+        for db in self.pg_stores {
             db.drop_now().await?;
         }
         r

@@ -33,14 +33,40 @@ use std::future::Future;
 use tokio::net::TcpListener;
 
 /// Serves the Gait service on `listener` until `shutdown` resolves; models live in
-/// `data_dir/gait.db` (created and migrated at startup).
+/// `data_dir/gait.db` (created and migrated at startup) unless `DYAD_GAIT_DATABASE_URL`
+/// names another database.
 pub async fn serve(
     listener: TcpListener,
     data_dir: &std::path::Path,
     limits: &Limits,
     shutdown: impl Future<Output = ()> + Send,
 ) -> anyhow::Result<()> {
-    let store = store::Store::open(&data_dir.join("gait.db")).await?;
+    serve_url(listener, data_dir, None, limits, shutdown).await
+}
+
+/// Like [`serve`], with the database URL read from `database_url_file` when given (then
+/// `DYAD_GAIT_DATABASE_URL`, then `data_dir/gait.db`): SQLite or PostgreSQL.
+pub async fn serve_url(
+    listener: TcpListener,
+    data_dir: &std::path::Path,
+    database_url_file: Option<&std::path::Path>,
+    limits: &Limits,
+    shutdown: impl Future<Output = ()> + Send,
+) -> anyhow::Result<()> {
+    let url = store::database_url(database_url_file, &data_dir.join("gait.db"))?;
+    serve_database(listener, &url, limits, shutdown).await
+}
+
+/// Serves gait over the database `url` names (a SQLite path or `postgres://...`), created or
+/// migrated at startup: what the in-process platform runs when its configuration names the
+/// database.
+pub async fn serve_database(
+    listener: TcpListener,
+    url: &str,
+    limits: &Limits,
+    shutdown: impl Future<Output = ()> + Send,
+) -> anyhow::Result<()> {
+    let store = store::Store::connect(url).await?;
     dyad_kit::serve_service!(
         listener,
         dyad_proto::service_names::GAIT,

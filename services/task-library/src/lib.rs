@@ -51,7 +51,19 @@ pub async fn serve_url(
     shutdown: impl Future<Output = ()> + Send,
 ) -> anyhow::Result<()> {
     let url = store::database_url(database_url_file, &data_dir.join("tasks.db"))?;
-    let store = store::Store::connect(&url).await?;
+    serve_database(listener, &url, limits, shutdown).await
+}
+
+/// Serves the task library over the database `url` names (a SQLite path or
+/// `postgres://...`), created or migrated at startup: what the in-process platform runs when
+/// its configuration names the database.
+pub async fn serve_database(
+    listener: TcpListener,
+    url: &str,
+    limits: &Limits,
+    shutdown: impl Future<Output = ()> + Send,
+) -> anyhow::Result<()> {
+    let store = store::Store::connect(url).await?;
     dyad_kit::serve_service!(
         listener,
         dyad_proto::service_names::TASKS,

@@ -1,14 +1,25 @@
-//! Fitted models in SQLite (`data_dir/gait.db`), versioned by name: each fit of a name adds
-//! version n + 1. WAL with `synchronous=FULL`: a fit is expensive to redo and rare, so every
-//! committed model survives a power cut; busy timeout 5 s; writes in `BEGIN IMMEDIATE`.
+//! Fitted models, versioned by name: each fit of a name adds version n + 1. In one SQLite
+//! file (`data_dir/gait.db`, the default) or a PostgreSQL database, chosen by the database
+//! URL, through sqlx's `Any` driver (the same queries with `$1, $2, ...` placeholders, the same
+//! table in `migrations/gait/` and `migrations/gait-postgres/`).
+//!
+//! SQLite: WAL with `synchronous=FULL` (a fit is expensive to redo and rare, so every
+//! committed model survives a power cut), busy timeout 5 s, writes in `BEGIN IMMEDIATE`.
+//! PostgreSQL: a write holds a transaction-scoped advisory lock, so two gait services on one
+//! database (replicas) number the versions of a name without a gap or a clash, as writers of
+//! one SQLite file do.
 
 mod migrations;
+pub mod postgres;
 
 use std::path::Path;
 
+use anyhow::Context as _;
 use dyad_kit::Error;
-use sqlx::Row;
-use sqlx::sqlite::SqlitePool;
+use dyad_kit::db_url::{Target, sqlite_url};
+use sqlx::any::AnyPoolOptions;
+use sqlx::{AnyPool, Executor as _, Row};
+use tracing::info;
 
 use crate::codec;
 use crate::ncd::Model;
@@ -26,14 +37,62 @@ pub struct Stored {
     pub model: Model,
 }
 
+/// The environment variable holding gait's database URL.
+pub const URL_VAR: &str = "DYAD_GAIT_DATABASE_URL";
+
+/// Most connections of the store's pool.
+const MAX_CONNECTIONS: u32 = 4;
+
+/// The advisory lock key PostgreSQL writers take for their transaction ("dyadgait").
+const PG_WRITE_LOCK: i64 = 0x6479_6164_6761_6974;
+
+/// The database engine a store runs on, chosen by its URL.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Backend {
+    /// One file on this machine (`sqlite://PATH`, or a plain path).
+    Sqlite,
+    /// A shared server (`postgres://...`).
+    Postgres,
+}
+
 /// The model store.
 #[derive(Debug, Clone)]
 pub struct Store {
-    pool: SqlitePool,
+    pool: AnyPool,
+    backend: Backend,
 }
 
 fn db(e: sqlx::Error) -> Error {
-    Error::internal(format!("gait store: {e}"))
+    match &e {
+        sqlx::Error::Database(d) if d.message().contains("database is locked") => {
+            Error::Unavailable("the gait store is busy; retry".into())
+        }
+        sqlx::Error::PoolTimedOut | sqlx::Error::Io(_) => {
+            Error::Unavailable("the gait database is busy or unreachable; retry".into())
+        }
+        _ => Error::internal(format!("gait store: {e}")),
+    }
+}
+
+/// The database URL gait uses: the first line of `file` when given, else
+/// `DYAD_GAIT_DATABASE_URL`, else the SQLite file `default` (the URL is never a flag: it can
+/// hold a password).
+pub fn database_url(file: Option<&Path>, default: &Path) -> anyhow::Result<String> {
+    if let Some(f) = file {
+        let text = std::fs::read_to_string(f)
+            .with_context(|| format!("cannot read the database URL file {}", f.display()))?;
+        let line = text.lines().next().unwrap_or_default().trim();
+        anyhow::ensure!(
+            !line.is_empty(),
+            "the database URL file {} is empty",
+            f.display()
+        );
+        return Ok(line.to_string());
+    }
+    match std::env::var(URL_VAR) {
+        Ok(u) if !u.trim().is_empty() => Ok(u.trim().to_string()),
+        _ => Ok(default.to_string_lossy().into_owned()),
+    }
 }
 
 /// Checks a model name: 1-128 of letters, digits, '-', '_', '.'.
@@ -80,19 +139,86 @@ pub fn parse_id(id: &str) -> Result<(String, Option<u32>), Error> {
 }
 
 impl Store {
-    /// Opens (creating) the database at `path` and runs the migrations.
+    /// Opens (creating) the SQLite database at `path` and runs the migrations.
     pub async fn open(path: &Path) -> anyhow::Result<Store> {
-        let pool = dyad_kit::sqlite::open(path, "gait", migrations::MIGRATIONS, 4).await?;
-        Ok(Store { pool })
+        // The kit's opener creates the file, sets WAL (kept by the file) and migrates.
+        dyad_kit::sqlite::open(path, "gait", migrations::MIGRATIONS, 1)
+            .await?
+            .close()
+            .await;
+        sqlx::any::install_default_drivers();
+        let pool = AnyPoolOptions::new()
+            .max_connections(MAX_CONNECTIONS)
+            .after_connect(|conn, _meta| {
+                Box::pin(async move {
+                    conn.execute(
+                        format!(
+                            "PRAGMA foreign_keys = ON; PRAGMA synchronous = FULL; \
+                             PRAGMA busy_timeout = {};",
+                            dyad_kit::sqlite::BUSY_TIMEOUT.as_millis()
+                        )
+                        .as_str(),
+                    )
+                    .await
+                    .map(drop)
+                })
+            })
+            .connect(&sqlite_url(&std::fs::canonicalize(path).with_context(
+                || format!("cannot resolve gait database {}", path.display()),
+            )?))
+            .await
+            .with_context(|| format!("cannot open gait database {}", path.display()))?;
+        info!(path = %path.display(), "gait database open");
+        Ok(Store {
+            pool,
+            backend: Backend::Sqlite,
+        })
+    }
+
+    /// Opens the database a URL names (`sqlite://PATH` or a plain path, or
+    /// `postgres://USER@HOST/DB`) and brings its schema up to date.
+    pub async fn connect(url: &str) -> anyhow::Result<Store> {
+        match dyad_kit::db_url::parse(url, "gait")? {
+            Target::Sqlite(path) => Store::open(&path).await,
+            Target::Postgres(url) => {
+                let pool = postgres::open(&url, MAX_CONNECTIONS).await?;
+                info!(url = %dyad_kit::db_url::redacted(&url), "gait database open (PostgreSQL)");
+                Ok(Store {
+                    pool,
+                    backend: Backend::Postgres,
+                })
+            }
+        }
+    }
+
+    /// The engine this store runs on.
+    pub fn backend(&self) -> Backend {
+        self.backend
+    }
+
+    /// Closes the pool.
+    pub async fn close(&self) {
+        self.pool.close().await;
     }
 
     /// Stores `model` as the next version of `name`; returns the version.
     pub async fn put(&self, name: &str, model: &Model) -> Result<u32, Error> {
         check_name(name)?;
         let bytes = codec::encode(model);
-        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await.map_err(db)?;
+        let mut tx = match self.backend {
+            Backend::Sqlite => self.pool.begin_with("BEGIN IMMEDIATE").await.map_err(db)?,
+            Backend::Postgres => {
+                let mut tx = self.pool.begin().await.map_err(db)?;
+                sqlx::query("SELECT 1 FROM pg_advisory_xact_lock($1)")
+                    .bind(PG_WRITE_LOCK)
+                    .execute(&mut *tx)
+                    .await
+                    .map_err(db)?;
+                tx
+            }
+        };
         let last: Option<i64> =
-            sqlx::query_scalar("SELECT MAX(version) FROM models WHERE name = ?")
+            sqlx::query_scalar("SELECT MAX(version) FROM models WHERE name = $1")
                 .bind(name)
                 .fetch_one(&mut *tx)
                 .await
@@ -103,7 +229,7 @@ impl Store {
             .map(|d| d.as_secs())
             .unwrap_or(0);
         sqlx::query(
-            "INSERT INTO models (name, version, created_at, channels, mode_count, basis, bytes) VALUES (?, ?, ?, ?, ?, ?, ?)",
+            "INSERT INTO models (name, version, created_at, channels, mode_count, basis, bytes) VALUES ($1, $2, $3, $4, $5, $6, $7)",
         )
         .bind(name)
         .bind(version)
@@ -123,7 +249,7 @@ impl Store {
     pub async fn get(&self, name: &str, version: Option<u32>) -> Result<Stored, Error> {
         let row = match version {
             Some(v) => {
-                sqlx::query("SELECT version, bytes FROM models WHERE name = ? AND version = ?")
+                sqlx::query("SELECT version, bytes FROM models WHERE name = $1 AND version = $2")
                     .bind(name)
                     .bind(i64::from(v))
                     .fetch_optional(&self.pool)
@@ -131,7 +257,7 @@ impl Store {
                     .map_err(db)?
             }
             None => sqlx::query(
-                "SELECT version, bytes FROM models WHERE name = ? ORDER BY version DESC LIMIT 1",
+                "SELECT version, bytes FROM models WHERE name = $1 ORDER BY version DESC LIMIT 1",
             )
             .bind(name)
             .fetch_optional(&self.pool)
@@ -155,3 +281,6 @@ impl Store {
         })
     }
 }
+
+#[cfg(test)]
+mod tests;
