@@ -13,6 +13,7 @@ over seeds, on the 9 x 9 board).
 import csv
 import glob
 import math
+import os
 import sys
 
 import matplotlib
@@ -56,7 +57,7 @@ def main():
     groups = []
     for arg in sys.argv[2:]:
         name, pattern = arg.split("=", 1)
-        dirs = sorted(glob.glob(pattern))
+        dirs = sorted(d for d in glob.glob(pattern) if os.path.isdir(d))
         if not dirs:
             sys.exit(f"{name}: no directory matches {pattern}")
         groups.append((name, dirs))
