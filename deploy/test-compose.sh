@@ -29,8 +29,9 @@ if [ ${#need[@]} -gt 0 ]; then
         || { apt-get update -qq >/dev/null && apt-get install -y -qq "${need[@]}" >/dev/null; }
 fi
 
-echo "-- docker-compose config validates the stack and the test override"
+echo "-- docker-compose config validates the stack, the PostgreSQL override and the test override"
 docker-compose -f deploy/docker-compose.yml config -q
+docker-compose -f deploy/docker-compose.yml -f deploy/postgres.yml config -q
 DYAD_IMAGE=dyad:test docker-compose "${layers[@]}" config -q
 work=$(mktemp -d)
 # Compose merges port lists, so an override cannot take the gateway's published port away,
