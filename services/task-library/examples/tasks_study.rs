@@ -70,6 +70,108 @@ fn median(v: &[f64]) -> f64 {
     }
 }
 
+/// `ln Gamma(x)` for `x > 0` (Lanczos, g = 7, nine terms; about 1e-15 relative).
+#[allow(clippy::excessive_precision)]
+fn ln_gamma(x: f64) -> f64 {
+    const C: [f64; 9] = [
+        0.999_999_999_999_809_9,
+        676.520_368_121_885_1,
+        -1_259.139_216_722_402_8,
+        771.323_428_777_653_1,
+        -176.615_029_162_140_6,
+        12.507_343_278_686_905,
+        -0.138_571_095_265_720_12,
+        9.984_369_578_019_572e-6,
+        1.505_632_735_149_311_6e-7,
+    ];
+    if x < 0.5 {
+        // Reflection.
+        return (PI / (PI * x).sin()).ln() - ln_gamma(1.0 - x);
+    }
+    let x = x - 1.0;
+    let mut a = C[0];
+    let t = x + 7.5;
+    for (i, c) in C.iter().enumerate().skip(1) {
+        a += c / (x + i as f64);
+    }
+    0.5 * (2.0 * PI).ln() + (x + 0.5) * t.ln() - t + a.ln()
+}
+
+/// The regularized incomplete beta function `I_x(a, b)`, by its continued fraction (modified
+/// Lentz), on the side of `x` where it converges fast.
+fn beta_inc(a: f64, b: f64, x: f64) -> f64 {
+    if x <= 0.0 {
+        return 0.0;
+    }
+    if x >= 1.0 {
+        return 1.0;
+    }
+    if x > (a + 1.0) / (a + b + 2.0) {
+        return 1.0 - beta_inc(b, a, 1.0 - x);
+    }
+    let front =
+        (a * x.ln() + b * (1.0 - x).ln() - (ln_gamma(a) + ln_gamma(b) - ln_gamma(a + b))).exp() / a;
+    let tiny = 1e-300;
+    let fix = |v: f64| if v.abs() < tiny { tiny } else { v };
+    let (mut c, mut d) = (1.0, 1.0 / fix(1.0 - (a + b) * x / (a + 1.0)));
+    let mut h = d;
+    for m in 1..500 {
+        let m = m as f64;
+        let num = m * (b - m) * x / ((a + 2.0 * m - 1.0) * (a + 2.0 * m));
+        d = 1.0 / fix(1.0 + num * d);
+        c = fix(1.0 + num / c);
+        h *= d * c;
+        let num = -(a + m) * (a + b + m) * x / ((a + 2.0 * m) * (a + 2.0 * m + 1.0));
+        d = 1.0 / fix(1.0 + num * d);
+        c = fix(1.0 + num / c);
+        let step = d * c;
+        h *= step;
+        if (step - 1.0).abs() < 1e-16 {
+            break;
+        }
+    }
+    front * h
+}
+
+/// Two-sided p of Student's t with `df` degrees of freedom.
+fn t_p_two_sided(t: f64, df: f64) -> f64 {
+    beta_inc(0.5 * df, 0.5, df / (df + t * t))
+}
+
+fn variance(v: &[f64]) -> f64 {
+    let m = mean(v);
+    v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (v.len() as f64 - 1.0)
+}
+
+/// A t-test's statistic, degrees of freedom and two-sided p, with the two means; `null`
+/// statistics when the differences have no spread.
+fn t_json(t: f64, df: f64, a: &[f64], b: &[f64], test: &str) -> serde_json::Value {
+    let ok = t.is_finite() && df.is_finite() && df > 0.0;
+    json!({
+        "test": test, "n_a": a.len(), "n_b": b.len(), "mean_a": mean(a), "mean_b": mean(b),
+        "t": if ok { json!(t) } else { json!(null) },
+        "df": if ok { json!(df) } else { json!(null) },
+        "p_two_sided": if ok { json!(t_p_two_sided(t, df)) } else { json!(null) },
+    })
+}
+
+/// Paired t-test of `a - b` (scipy.stats.ttest_rel).
+fn paired_t(a: &[f64], b: &[f64]) -> serde_json::Value {
+    let d: Vec<f64> = a.iter().zip(b).map(|(x, y)| x - y).collect();
+    let n = d.len() as f64;
+    let t = mean(&d) / (variance(&d) / n).sqrt();
+    t_json(t, n - 1.0, a, b, "paired")
+}
+
+/// Welch's t-test (scipy.stats.ttest_ind with equal_var=False).
+fn welch_t(a: &[f64], b: &[f64]) -> serde_json::Value {
+    let (na, nb) = (a.len() as f64, b.len() as f64);
+    let (va, vb) = (variance(a) / na, variance(b) / nb);
+    let t = (mean(a) - mean(b)) / (va + vb).sqrt();
+    let df = (va + vb).powi(2) / (va * va / (na - 1.0) + vb * vb / (nb - 1.0));
+    t_json(t, df, a, b, "welch")
+}
+
 /// Runs `f` over `0..n` on all cores, results in index order.
 fn par<T: Send>(n: usize, f: impl Fn(usize) -> T + Sync) -> Vec<T> {
     let threads = std::thread::available_parallelism()
@@ -162,8 +264,15 @@ fn main() {
                 .unwrap()
             })
             .collect();
+        // Failed attempts that swung the pole over the top (|theta| < 0.4 at some point)
+        // rather than never getting high.
+        let over_top = demos
+            .negatives
+            .iter()
+            .filter(|t| t.states.chunks(4).any(|x| x[0].abs() < 0.4))
+            .count();
         let mut row = json!({
-            "participant": i, "candidate": c, "skill": skill,
+            "participant": i, "candidate": c, "skill": skill, "negatives_over_the_top": over_top,
             "positives": demos.positives.len(), "negatives": demos.negatives.len(),
             "demo_time_inverted_s": demo_up, "demo_ergodic_metric_vs_truth": demo_metric,
         });
@@ -188,7 +297,30 @@ fn main() {
                 &truth,
             )
             .unwrap();
+            // The share of the definition's mass in the inverted region: the time an ergodic
+            // trajectory of the definition would spend inverted, as a fraction of the run.
+            let cells = 40;
+            let mut mass_inverted = 0.0;
+            for i in 0..cells {
+                for j in 0..cells {
+                    let x = [
+                        -0.4 + 0.8 * (i as f64 + 0.5) / cells as f64,
+                        -0.75 + 1.5 * (j as f64 + 0.5) / cells as f64,
+                    ];
+                    let f: f64 = cp_basis
+                        .evaluate(&x)
+                        .iter()
+                        .zip(&phi)
+                        .map(|(a, b)| a * b)
+                        .sum();
+                    mass_inverted += f * 0.8 * 1.5 / (cells * cells) as f64;
+                }
+            }
+            let reached =
+                (0..r.times.len()).any(|j| inverted(r.states[j * 4], r.states[j * 4 + 1]));
             row[which] = json!({
+                "reached_inverted": reached,
+                "definition_mass_inverted": mass_inverted,
                 "time_inverted_s": time_inverted(&r.times, &r.states),
                 "ergodic_metric_vs_truth": metric,
                 "fallbacks": r.fallbacks,
@@ -245,6 +377,43 @@ fn main() {
             })
             .count()
     };
+    let reached = |which: &str| -> usize {
+        people
+            .iter()
+            .filter(|p| p.0[which]["reached_inverted"].as_bool() == Some(true))
+            .count()
+    };
+    let metric = |which: &str| -> Vec<f64> {
+        people
+            .iter()
+            .filter_map(|p| p.0[which]["ergodic_metric_vs_truth"].as_f64())
+            .collect()
+    };
+    let negonly_mass: Vec<f64> = people
+        .iter()
+        .filter_map(|p| p.0["negonly"]["definition_mass_inverted"].as_f64())
+        .collect();
+    // The demonstration whose time inverted is a person's best, and its metric.
+    let demo_best_metric: Vec<f64> = people
+        .iter()
+        .map(|p| {
+            let up = p.0["demo_time_inverted_s"].as_array().unwrap();
+            let m = p.0["demo_ergodic_metric_vs_truth"].as_array().unwrap();
+            // The first of equal bests (numpy's argmax in scripts/reference/tasks_stats.py).
+            let best = (0..up.len()).fold(0, |b, i| {
+                if up[i].as_f64() > up[b].as_f64() {
+                    i
+                } else {
+                    b
+                }
+            });
+            m[best].as_f64().unwrap()
+        })
+        .collect();
+    let negatives_over_top: usize = people
+        .iter()
+        .map(|p| p.0["negatives_over_the_top"].as_u64().unwrap_or(0) as usize)
+        .sum();
     let posneg_beats_best_demo = people
         .iter()
         .zip(&demo_best)
@@ -272,7 +441,22 @@ fn main() {
             "participants_where_posonly_beats_posneg": paired("posonly", "posneg"),
             "participants_where_posneg_beats_best_demo": posneg_beats_best_demo,
             "negonly_runs_that_invert": negonly.iter().filter(|v| **v > 0.0).count(),
+            "negonly_runs_that_reach_inverted": reached("negonly"),
+            "posonly_runs_that_reach_inverted": reached("posonly"),
+            "posneg_runs_that_reach_inverted": reached("posneg"),
             "negonly_runs": negonly.len(),
+            "negonly_definition_seconds_inverted_mean": mean(&negonly_mass) * seconds,
+            "negonly_definition_seconds_inverted_max": negonly_mass.iter().cloned().fold(0.0, f64::max) * seconds,
+            "negonly_time_inverted_max_s": negonly.iter().cloned().fold(0.0, f64::max),
+            "negonly_demonstrations_over_the_top": negatives_over_top,
+            "t_tests": {
+                "time_inverted_posneg_vs_posonly": paired_t(&posneg, &posonly),
+                "time_inverted_posneg_vs_best_demo": paired_t(&posneg, &demo_best),
+                "time_inverted_posonly_vs_best_demo": paired_t(&posonly, &demo_best),
+                "ergodic_metric_posneg_vs_posonly": paired_t(&metric("posneg"), &metric("posonly")),
+                "ergodic_metric_posneg_vs_best_demo": paired_t(&metric("posneg"), &demo_best_metric),
+                "ergodic_metric_posonly_vs_best_demo": paired_t(&metric("posonly"), &demo_best_metric),
+            },
         }),
     );
     std::fs::write(
@@ -436,8 +620,23 @@ fn main() {
     let pos: Vec<Summary> = (0..5)
         .map(|_| summary(&plane, Label::Positive, &clean_positive(&clean, &mut noise)))
         .collect();
-    let neg: Vec<Summary> = (0..2)
-        .map(|_| summary(&plane, Label::Negative, &clean_negative(&clean, &mut noise)))
+    let neg_demos: Vec<Trajectory> = (0..2).map(|_| clean_negative(&clean, &mut noise)).collect();
+    let neg_away: Vec<f64> = neg_demos
+        .iter()
+        .map(|t| {
+            t.states
+                .chunks(2)
+                .filter(|p| {
+                    (p[0] - clean.object[0]).hypot(p[1] - clean.object[1])
+                        > 2.0 * clean.object_radius
+                })
+                .count() as f64
+                / t.len() as f64
+        })
+        .collect();
+    let neg: Vec<Summary> = neg_demos
+        .iter()
+        .map(|t| summary(&plane, Label::Negative, t))
         .collect();
     // The thesis's sets: posonly from 5 positives, negonly from 2 negatives, posneg from 3 + 2.
     let sets: [(&str, Vec<Summary>); 3] = [
@@ -521,6 +720,25 @@ fn main() {
         ),
     )
     .unwrap();
+    let score = |w: &str| -> Vec<f64> {
+        groups
+            .iter()
+            .find(|g| g.0 == w)
+            .map(|g| g.1.clone())
+            .unwrap()
+    };
+    cleaning.insert(
+        "t_tests".into(),
+        json!({
+            "posneg_vs_negonly": welch_t(&score("posneg"), &score("negonly")),
+            "posneg_vs_posonly": welch_t(&score("posneg"), &score("posonly")),
+        }),
+    );
+    // How much of each negative lies away from the object (beyond twice its radius).
+    cleaning.insert(
+        "negatives_fraction_away_from_object".into(),
+        json!(neg_away),
+    );
     results.insert("cleaning".into(), serde_json::Value::Object(cleaning));
     results.insert(
         "wall_seconds".into(),

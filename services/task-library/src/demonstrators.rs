@@ -58,9 +58,12 @@ pub struct CartPoleUser {
     pub delay: f64,
     /// Standard deviation of the motor noise on the commanded acceleration, m/s^2.
     pub motor_noise: f64,
-    /// Energy the user pumps to, relative to the upright's (J/kg per m of length): 0 is just
-    /// enough; errors over- or under-pump.
+    /// The user's habitual misjudgment of the energy to pump to, relative to the upright's
+    /// (in units of `g l`): 0 is just enough, > 0 over-pumps, < 0 under-pumps.
     pub energy_error: f64,
+    /// How much the misjudgment varies from attempt to attempt (same units): a novice's
+    /// attempts fail both ways, some never getting high and some swinging over the top.
+    pub energy_spread: f64,
     /// Balancing gains (1/s^2, 1/s) and how much they vary from attempt to attempt.
     pub kp: f64,
     pub kd: f64,
@@ -74,7 +77,8 @@ impl CartPoleUser {
         CartPoleUser {
             delay: 0.30 - 0.12 * s + 0.03 * noise.gauss(),
             motor_noise: 3.0 - 1.5 * s,
-            energy_error: (0.5 - 0.3 * s) * noise.gauss(),
+            energy_error: 0.5 * (0.5 - 0.3 * s) * noise.gauss(),
+            energy_spread: 0.5 - 0.3 * s,
             kp: 5.0 + 2.0 * noise.gauss(),
             kd: 2.5 + 0.8 * noise.gauss(),
             gain_spread: 0.6 - 0.3 * s,
@@ -87,6 +91,7 @@ impl CartPoleUser {
             delay: 0.04,
             motor_noise: 0.1,
             energy_error: 0.0,
+            energy_spread: 0.0,
             kp: 8.0,
             kd: 4.0,
             gain_spread: 0.05,
@@ -109,7 +114,9 @@ impl CartPoleUser {
         let fatigue = 1.0 + 0.8 * (1.0 - practice.clamp(0.0, 1.0));
         let kp = self.kp * (1.0 + self.gain_spread * fatigue * noise.gauss()).max(0.2);
         let kd = self.kd * (1.0 + self.gain_spread * fatigue * noise.gauss()).max(0.2);
-        let target = self.energy_error * fatigue * noise.gauss().abs().max(0.3) * G * model.length;
+        // This attempt's misjudgment: the habit plus an error of either sign, larger early.
+        let target =
+            (self.energy_error + self.energy_spread * fatigue * noise.gauss()) * G * model.length;
         let l = model.length;
         let mut x = vec![std::f64::consts::PI - 0.05 * noise.gauss(), 0.0, 0.0, 0.0];
         let mut times = Vec::with_capacity(steps + 1);
@@ -388,23 +395,48 @@ pub fn clean_positive(scene: &CleanScene, noise: &mut Noise) -> Trajectory {
     }
 }
 
-/// A negative cleaning demonstration (18-25 s): wiping over and around the object.
+/// A negative cleaning demonstration (18-25 s): what not to do, wiping over and around the
+/// object. A keyboard user shows it as they would wipe the table carelessly: strokes across the
+/// table straight through the object, in a new direction each time, now and then a loop
+/// around it. The strokes carry the negative's mass out over the table along their lines, as
+/// a real careless wipe does, not only onto the object.
 pub fn clean_negative(scene: &CleanScene, noise: &mut Noise) -> Trajectory {
     let seconds = noise.uniform(18.0, 25.0);
     let mut kb = Keyboard::new();
     let o = scene.object;
+    let on_table = |v: f64| v.clamp(TABLE.0 + 0.05, TABLE.1 - 0.05);
+    let mut waypoints = Vec::new();
+    let mut angle = noise.uniform(0.0, std::f64::consts::PI);
+    for _ in 0..12 {
+        // A stroke through the object: from one side of it to the other.
+        let reach = noise.uniform(0.25, 0.4);
+        let (dx, dy) = (reach * angle.cos(), reach * angle.sin());
+        waypoints.push([on_table(o[0] - dx), on_table(o[1] - dy)]);
+        waypoints.push([on_table(o[0] + dx), on_table(o[1] + dy)]);
+        if noise.unit() < 0.4 {
+            // A loop around the object.
+            let r = scene.object_radius * noise.uniform(0.8, 1.3);
+            let a0 = angle;
+            for q in 1..=8 {
+                let a = a0 + std::f64::consts::TAU * q as f64 / 8.0;
+                waypoints.push([o[0] + r * a.cos(), o[1] + r * a.sin()]);
+            }
+        }
+        angle += noise.uniform(0.5, 1.3);
+    }
     let mut p = [
         o[0] + noise.uniform(-0.15, 0.15),
         o[1] + noise.uniform(-0.15, 0.15),
     ];
     let (mut times, mut states) = (Vec::new(), Vec::new());
     let mut t = 0.0;
-    let mut angle = noise.uniform(0.0, std::f64::consts::TAU);
+    let mut w = 0;
     while t <= seconds {
         record(&mut times, &mut states, t, p);
-        angle += 0.9 * kb.dt;
-        let r = scene.object_radius * (0.3 + 0.9 * (0.5 + 0.5 * (0.37 * t).sin()));
-        let goal = [o[0] + r * angle.cos(), o[1] + r * angle.sin()];
+        let goal = waypoints[w % waypoints.len()];
+        if (p[0] - goal[0]).hypot(p[1] - goal[1]) < 0.04 {
+            w += 1;
+        }
         kb.step(&mut p, goal, 0.02, noise);
         t += kb.dt;
     }
@@ -450,6 +482,60 @@ mod tests {
         let b = cartpole_participant(0.5, 3, 7);
         assert_eq!(a.positives, b.positives);
         assert_eq!(a.negatives, b.negatives);
+    }
+
+    #[test]
+    fn a_novices_energy_misjudgment_goes_both_ways() {
+        // Thesis section 5.3.2: a novice's attempts misjudge the energy both ways: some pump
+        // more than the upright needs (the pole has the energy to pass over the top), some
+        // fail by too little (the pole never gets near the top). A fixed sign per person
+        // (the demonstrators before 2026-12-15) gave only one of the two per person.
+        let model = CartPole::default();
+        let l = model.length;
+        let mut noise = Noise::new(11);
+        let user = CartPoleUser::novice(0.3, &mut noise);
+        let (mut too_much, mut too_little) = (0, 0);
+        for _ in 0..ATTEMPTS_PER_SET {
+            let t = user.attempt(&model, 30.0, 0.0, &mut noise);
+            let peak = t
+                .states
+                .chunks(4)
+                .map(|x| 0.5 * l * l * x[1] * x[1] - G * l * (1.0 - x[0].cos()))
+                .fold(f64::MIN, f64::max);
+            if peak > 0.2 * G * l {
+                too_much += 1;
+            }
+            if t.states.chunks(4).all(|x| x[0].abs() > 0.4) {
+                too_little += 1;
+            }
+        }
+        assert!(
+            too_much >= 3 && too_little >= 3,
+            "over-pumped {too_much}, never near the top {too_little}"
+        );
+    }
+
+    #[test]
+    fn a_careless_wipe_crosses_the_object_and_the_table() {
+        let s = CleanScene::default();
+        let mut noise = Noise::new(5);
+        for _ in 0..4 {
+            let t = clean_negative(&s, &mut noise);
+            assert!((18.0..=25.1).contains(&t.duration()));
+            let d: Vec<f64> = t
+                .states
+                .chunks(2)
+                .map(|p| (p[0] - s.object[0]).hypot(p[1] - s.object[1]))
+                .collect();
+            let on = d.iter().filter(|d| **d < s.object_radius).count();
+            let away = d.iter().filter(|d| **d > 2.0 * s.object_radius).count();
+            assert!(on > 0, "wipes over the object");
+            assert!(
+                away as f64 > 0.2 * d.len() as f64,
+                "{away} of {} samples away from the object",
+                d.len()
+            );
+        }
     }
 
     #[test]
