@@ -203,7 +203,7 @@ mod tests {
     #[test]
     fn spectra_are_written_to_six_significant_digits() {
         assert_eq!(round_significant(1.0 / 30.0), 0.0333333);
-        assert_eq!(round_significant(2.0333333333333332), 2.03333);
+        assert_eq!(round_significant(61.0 / 30.0), 2.03333);
         assert_eq!(round_significant(-0.000123456789), -0.000123457);
         assert_eq!(round_significant(0.0), 0.0);
         assert!(round_significant(f64::NAN).is_nan());
