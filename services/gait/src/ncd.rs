@@ -387,12 +387,12 @@ pub fn window_features(
     Ok(features)
 }
 
+/// Standardized window-operator features (one row per window) and the window bounds.
+pub type WindowFeatures = (DMatrix<f64>, Vec<(usize, usize)>);
+
 /// The standardized window-operator features of `series` under `config` (what a fit
 /// clusters), with the window bounds.
-pub fn clustering_features(
-    series: &Series,
-    config: &NcdConfig,
-) -> Result<(DMatrix<f64>, Vec<(usize, usize)>), Error> {
+pub fn clustering_features(series: &Series, config: &NcdConfig) -> Result<WindowFeatures, Error> {
     series.validate()?;
     let n = series.len();
     let resolved = config.resolve(n, series.channels.len(), series.rate_hz)?;

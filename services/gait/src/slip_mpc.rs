@@ -178,11 +178,8 @@ pub fn simulate_perturbed(
 /// i ≤ j ≤ k) into `out`.
 pub fn dictionary(x: &[f64; 4], out: &mut [f64; DICTIONARY]) {
     out[0] = 1.0;
-    let mut at = 1;
-    for i in 0..4 {
-        out[at] = x[i];
-        at += 1;
-    }
+    out[1..5].copy_from_slice(x);
+    let mut at = 5;
     for i in 0..4 {
         for j in i..4 {
             out[at] = x[i] * x[j];
