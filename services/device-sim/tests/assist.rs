@@ -177,9 +177,8 @@ fn the_controller_regulates_the_simulated_participant_where_a_fixed_level_does_n
          {m0:.3} at level 0, {m1:.3} at level 1"
     );
     // Up: a target a quarter of the range below full help, from level 0; down: midway, from
-    // level 1 (a target near no help is held only by keeping the cue off: any level above 0
-    // gives this simulated person the whole benefit, docs/assist-results.md). Each against
-    // the fixed level it started from.
+    // level 1. Each against the fixed level it started from. (Human model v4 gave the whole
+    // benefit at any level above 0; since v5 the felt cue's share grows with the level.)
     for (target, start, fixed_run) in [
         (m1 - 0.25 * (m1 - m0), 0.0, &at0),
         (m0 + 0.5 * (m1 - m0), 1.0, &at1),

@@ -21,9 +21,9 @@
 //!   ([`haptic_share`]): its extra precision over vision is scaled by a roll-off of order
 //!   `haptic_rolloff_order` around the person's haptic tracking bandwidth
 //!   `haptic_bandwidth_hz` (thesis §2.3.3: the benefit fades between 1.5 and 2.5 Hz, "a
-//!   limited perception bandwidth for haptic feedback") and by the square of the rendered
-//!   level (the information a cue of amplitude a carries in fixed sensory noise grows as
-//!   a^2). The delay moves from the visual to the haptic one with the share.
+//!   limited perception bandwidth for haptic feedback") and in proportion to the rendered
+//!   level (a modelling choice: no data here says how people use a partial cue). The delay
+//!   moves from the visual to the haptic one with the share.
 //! - **Target reaching** at a rhythm near 1 Hz (a PD with natural frequency
 //!   `reach_frequency_hz`; thesis Fig. 2.4: with a still ball motion "largely centers around
 //!   1 Hz").
@@ -58,7 +58,7 @@ pub use population::{MODEL_VERSION, Population, PopulationParams};
 
 /// The share of the ball's timing the felt cue carries at ball rhythm `f0_hz` with the cue
 /// rendered at `level` (0 to 1, the lab's haptics at 1): the roll-off
-/// `1 / (1 + (f0 / haptic_bandwidth_hz)^(2 haptic_rolloff_order))` times `level^2` (module
+/// `1 / (1 + (f0 / haptic_bandwidth_hz)^(2 haptic_rolloff_order))` times `level` (module
 /// docs). 1 is full haptic timing, 0 vision only.
 pub fn haptic_share(p: &ArmParams, f0_hz: f64, level: f64) -> f64 {
     if level <= 0.0 || !level.is_finite() {
@@ -66,7 +66,7 @@ pub fn haptic_share(p: &ArmParams, f0_hz: f64, level: f64) -> f64 {
     }
     let rolloff = 1.0 / (1.0 + (f0_hz / p.haptic_bandwidth_hz).powf(2.0 * p.haptic_rolloff_order));
     let cue = level.min(1.0);
-    rolloff * cue * cue
+    rolloff * cue
 }
 
 /// The timing the settling oscillator runs on: the haptic share, the combined delay, s, and
@@ -561,13 +561,13 @@ mod tests {
     }
 
     #[test]
-    fn the_haptic_share_grows_with_the_square_of_the_rendered_level() {
+    fn the_haptic_share_grows_in_proportion_to_the_rendered_level() {
         let p = arm();
         let full = haptic_share(&p, 1.5, 1.0);
         assert_eq!(haptic_share(&p, 1.5, 0.0), 0.0);
         assert_eq!(haptic_share(&p, 1.5, -0.5), 0.0);
         assert_eq!(haptic_share(&p, 1.5, f64::NAN), 0.0);
-        assert!((haptic_share(&p, 1.5, 0.5) - 0.25 * full).abs() < 1e-12);
+        assert!((haptic_share(&p, 1.5, 0.5) - 0.5 * full).abs() < 1e-12);
         // Saturates at the lab's cue.
         assert_eq!(haptic_share(&p, 1.5, 2.0), full);
     }
