@@ -402,13 +402,12 @@ impl LearnedSlip {
             }
             let mut next: Vec<usize> = (0..n - 1)
                 .map(|k| {
-                    (0..count)
-                        .filter(|&l| models[l].is_some())
-                        .min_by(|&a, &b| {
-                            let (wa, wb) = (models[a].as_ref(), models[b].as_ref());
-                            residual(wa.unwrap(), k).total_cmp(&residual(wb.unwrap(), k))
-                        })
-                        .unwrap_or(labels[k])
+                    models
+                        .iter()
+                        .enumerate()
+                        .filter_map(|(l, w)| Some((l, residual(w.as_ref()?, k))))
+                        .min_by(|a, b| a.1.total_cmp(&b.1))
+                        .map_or(labels[k], |(l, _)| l)
                 })
                 .collect();
             ncd::dwell_filter(&mut next, fit.resolved.min_dwell);

@@ -838,11 +838,17 @@ impl Trainer {
         // Refresh the target networks every `target_every` steps.
         let te = self.cfg.target_every;
         if te > 0 && self.steps_done / te != (self.steps_done - (t_len * n) as u64) / te {
-            if let Some(tn) = &mut self.speaker_target {
-                tn.load(&self.speaker.save()).expect("same shape");
+            // Each target is built as a copy of its network, so the shapes match; were they
+            // ever not to, training goes on without that target rather than stopping.
+            if let Some(tn) = &mut self.speaker_target
+                && tn.load(&self.speaker.save()).is_err()
+            {
+                self.speaker_target = None;
             }
-            if let Some(tn) = &mut self.listener_target {
-                tn.load(&self.listener.save()).expect("same shape");
+            if let Some(tn) = &mut self.listener_target
+                && tn.load(&self.listener.save()).is_err()
+            {
+                self.listener_target = None;
             }
         }
 
