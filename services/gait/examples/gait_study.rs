@@ -227,6 +227,8 @@ fn main() {
                 window: None,
                 overlap: 0.9,
                 min_cluster_size: None,
+                min_samples: None,
+                cluster_selection: "eom".into(),
                 plot: None,
             };
             let t0 = std::time::Instant::now();

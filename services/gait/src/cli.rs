@@ -48,6 +48,17 @@ pub struct SegmentArgs {
     /// HDBSCAN's smallest cluster in windows (default: 1 % of the windows, at least 5).
     #[arg(long = "min-cluster-size", value_name = "N")]
     pub min_cluster_size: Option<usize>,
+    /// HDBSCAN's min_samples (default: equal to the smallest cluster).
+    #[arg(long = "min-samples", value_name = "N")]
+    pub min_samples: Option<usize>,
+    /// HDBSCAN's cluster selection: eom (excess of mass) or leaf (finer phases; with
+    /// --window 40 at 500 Hz it gave the 4-phase decomposition of docs/gait-results.md).
+    #[arg(
+        long = "cluster-selection",
+        value_name = "eom|leaf",
+        default_value = "eom"
+    )]
+    pub cluster_selection: String,
     /// Also draw the channels with the phases shaded to this SVG file.
     #[arg(long, value_name = "FILE.svg")]
     pub plot: Option<PathBuf>,
@@ -172,6 +183,15 @@ pub fn segment(a: &SegmentArgs) -> anyhow::Result<Value> {
         window: a.window,
         overlap: a.overlap,
         min_cluster_size: a.min_cluster_size,
+        min_samples: a.min_samples,
+        cluster_selection: crate::cluster::Selection::parse(&a.cluster_selection).map_err(
+            |_| {
+                anyhow::anyhow!(
+                    "--cluster-selection {:?}: expected eom or leaf",
+                    a.cluster_selection
+                )
+            },
+        )?,
         ..NcdConfig::default()
     };
     let fit = ncd::fit(&series, &config).map_err(|e| anyhow::anyhow!("{e}"))?;
@@ -199,6 +219,8 @@ pub fn segment(a: &SegmentArgs) -> anyhow::Result<Value> {
         "window": fit.resolved.windows.len,
         "step": fit.resolved.windows.step,
         "min_cluster_size": fit.resolved.cluster.min_cluster_size,
+        "min_samples": fit.resolved.cluster.min_samples,
+        "cluster_selection": config.cluster_selection.name(),
         "windows": fit.window_labels.len(),
         "noise_windows": fit.window_labels.iter().filter(|&&l| l < 0).count(),
         "min_dwell": fit.resolved.min_dwell,

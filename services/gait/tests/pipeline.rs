@@ -128,6 +128,48 @@ fn cli_segment_and_generate() {
 }
 
 #[test]
+fn segment_takes_the_cluster_selection_and_min_samples() {
+    let cli = Cli::parse_from([
+        "dyad-gait",
+        "segment",
+        "--input",
+        "x.csv",
+        "--rate",
+        "500",
+        "--cluster-selection",
+        "leaf",
+        "--min-samples",
+        "4",
+    ]);
+    let dyad_gait::cli::Command::Segment(a) = cli.cmd else {
+        panic!()
+    };
+    assert_eq!(
+        (a.cluster_selection.as_str(), a.min_samples),
+        ("leaf", Some(4))
+    );
+    // A selection that is neither eom nor leaf is refused before anything is fitted.
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("walk.csv");
+    std::fs::write(&csv, "t,a\n0,1\n").unwrap();
+    let cli = Cli::parse_from([
+        "dyad-gait",
+        "segment",
+        "--input",
+        csv.to_str().unwrap(),
+        "--rate",
+        "500",
+        "--cluster-selection",
+        "biggest",
+    ]);
+    let e = dyad_gait::cli::run(&cli.cmd).unwrap_err();
+    assert!(
+        e.to_string().contains("--cluster-selection \"biggest\""),
+        "{e}"
+    );
+}
+
+#[test]
 fn cli_refuses_bad_csv() {
     let e = dyad_gait::cli::read_csv("t,label\n0,a\n1,b\n", 100.0).unwrap_err();
     assert!(e.to_string().contains("no numeric column"), "{e}");
@@ -332,6 +374,21 @@ mod grpc {
             "{same} of {} offline transitions reproduced online",
             offline.len()
         );
+
+        // An unknown cluster selection.
+        let e = c
+            .fit(pb::FitRequest {
+                name: "walker".into(),
+                series: Some(kin.clone()),
+                params: Some(pb::FitParams {
+                    cluster_selection: "biggest".into(),
+                    ..Default::default()
+                }),
+            })
+            .await
+            .unwrap_err();
+        assert_eq!(e.code(), tonic::Code::InvalidArgument);
+        assert!(e.message().contains("cluster_selection"), "{}", e.message());
 
         // A model fitted on 12 channels fed 10.
         let reqs = vec![

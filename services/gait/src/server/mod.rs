@@ -59,7 +59,7 @@ fn config_from_proto(p: Option<pb::FitParams>) -> Result<NcdConfig, Error> {
         min_cluster_size: nz(p.min_cluster_size),
         min_samples: nz(p.min_samples),
         allow_single_cluster: p.allow_single_cluster,
-        cluster_selection: d.cluster_selection,
+        cluster_selection: crate::cluster::Selection::parse(&p.cluster_selection)?,
         min_dwell: nz(p.min_dwell),
         svm_c: p.svm_c.unwrap_or(d.svm_c),
     })
