@@ -308,29 +308,50 @@ pub fn transitions(modes: &[usize]) -> Vec<Transition> {
         .collect()
 }
 
-/// Offline dwell filter: a run shorter than `min_dwell` samples takes the mode of the run
-/// before it (the first run is kept), so transitions stay at the first sample of each
-/// lasting run.
+/// Offline dwell filter. A run of at least `min_dwell` samples lasts (so does the first run,
+/// whatever its length); the shorter runs between two lasting runs are flicker. Flicker
+/// between two lasting runs of the same mode takes that mode; flicker between lasting runs of
+/// modes `a` and `b` is split at its midpoint, the first half to `a` and the rest to `b`, so
+/// the transition falls at the centre of the ambiguous stretch rather than at its end (giving
+/// the whole stretch to the old mode delayed every transition by half the flicker). Flicker
+/// after the last lasting run takes its mode. The streaming [`Classifier`] dates its
+/// confirmed transitions the same way.
 pub fn dwell_filter(modes: &mut [usize], min_dwell: usize) {
     if min_dwell <= 1 || modes.is_empty() {
         return;
     }
+    // (start, end, mode) of every lasting run, in order.
+    let mut lasting: Vec<(usize, usize, usize)> = Vec::new();
     let mut i = 0;
-    let mut current = modes[0];
     while i < modes.len() {
         let mut j = i;
         while j < modes.len() && modes[j] == modes[i] {
             j += 1;
         }
         if j - i >= min_dwell || i == 0 {
-            current = modes[i];
-        } else {
-            for m in &mut modes[i..j] {
-                *m = current;
-            }
+            lasting.push((i, j, modes[i]));
         }
         i = j;
     }
+    for pair in lasting.windows(2) {
+        let ((_, end, a), (start, _, b)) = (pair[0], pair[1]);
+        let mid = if a == b {
+            start
+        } else {
+            flicker_midpoint(end, start)
+        };
+        modes[end..mid].fill(a);
+        modes[mid..start].fill(b);
+    }
+    if let Some(&(_, end, a)) = lasting.last() {
+        modes[end..].fill(a);
+    }
+}
+
+/// Where a transition falls when the old mode last lasted until `end` (exclusive) and the
+/// new one lasts from `start`: the midpoint of the flicker between them.
+fn flicker_midpoint(end: usize, start: usize) -> usize {
+    end + (start - end) / 2
 }
 
 /// The lifted, scaled series: samples by basis functions.
@@ -526,6 +547,7 @@ impl Model {
             current: None,
             candidate: 0,
             run: 0,
+            settled_end: 0,
             index: 0,
         }
     }
@@ -573,12 +595,15 @@ pub struct Step {
     pub mode: usize,
     /// The classifier's raw answer for this sample alone.
     pub raw_mode: usize,
-    /// A confirmed transition: the new mode started at `index - min_dwell + 1`.
+    /// A confirmed transition, dated as the offline [`dwell_filter`] dates it: midway between
+    /// the end of the old mode's last lasting run and the start of the new mode's run (the
+    /// new mode's first sample when there was no flicker).
     pub transition: Option<Transition>,
 }
 
 /// Classifies one sample at a time (causal dwell filter: a new mode is confirmed after it has
-/// lasted `min_dwell` samples, and its transition is dated to its first sample).
+/// lasted `min_dwell` samples, and its transition is dated to the midpoint of the flicker
+/// before it, as offline).
 #[derive(Debug, Clone)]
 pub struct Classifier<'m> {
     model: &'m Model,
@@ -587,6 +612,8 @@ pub struct Classifier<'m> {
     current: Option<usize>,
     candidate: usize,
     run: usize,
+    /// One past the last sample of the current mode's last lasting run.
+    settled_end: u64,
     index: u64,
 }
 
@@ -614,25 +641,32 @@ impl Classifier<'_> {
         let mut transition = None;
         match self.current {
             None => {
+                // The first run lasts whatever its length (as offline).
                 self.current = Some(raw);
                 self.candidate = raw;
                 self.run = 1;
+                self.settled_end = index + 1;
             }
             Some(cur) => {
+                let first_run = self.run as u64 == index && raw == self.candidate;
                 if raw == self.candidate {
                     self.run += 1;
                 } else {
                     self.candidate = raw;
                     self.run = 1;
                 }
-                if self.candidate != cur && self.run >= self.model.min_dwell {
+                if self.candidate == cur && (first_run || self.run >= self.model.min_dwell) {
+                    self.settled_end = index + 1;
+                } else if self.candidate != cur && self.run >= self.model.min_dwell {
                     let start = index + 1 - self.run as u64;
+                    let at = flicker_midpoint(self.settled_end as usize, start as usize);
                     transition = Some(Transition {
-                        index: start as usize,
+                        index: at,
                         from: cur,
                         to: self.candidate,
                     });
                     self.current = Some(self.candidate);
+                    self.settled_end = index + 1;
                 }
             }
         }
@@ -651,15 +685,17 @@ mod tests {
 
     #[test]
     fn dwell_filter_merges_short_runs() {
-        let mut m = vec![0, 0, 0, 1, 0, 0, 2, 2, 2, 2, 1, 1, 1];
+        let mut m = vec![0, 0, 0, 1, 0, 0, 2, 2, 2, 2, 1, 1, 1, 0];
         dwell_filter(&mut m, 3);
-        assert_eq!(m, vec![0, 0, 0, 0, 0, 0, 2, 2, 2, 2, 1, 1, 1]);
+        // The flicker 3..6 between the lasting runs of 0 (0..3) and 2 (6..10) is split at
+        // its midpoint 4; the trailing short run takes the last lasting mode.
+        assert_eq!(m, vec![0, 0, 0, 0, 2, 2, 2, 2, 2, 2, 1, 1, 1, 1]);
         let t = transitions(&m);
         assert_eq!(
             t,
             vec![
                 Transition {
-                    index: 6,
+                    index: 4,
                     from: 0,
                     to: 2
                 },
@@ -670,6 +706,89 @@ mod tests {
                 }
             ]
         );
+        // Flicker between two lasting runs of one mode is that mode; a short first run is
+        // kept.
+        let mut m = vec![1, 0, 0, 0, 1, 0, 0, 0];
+        dwell_filter(&mut m, 3);
+        assert_eq!(m, vec![1, 0, 0, 0, 0, 0, 0, 0]);
+    }
+
+    #[test]
+    fn flicker_around_a_switch_is_split_at_its_centre() {
+        // A switch from 0 to 1 at sample 100, read through symmetric flicker: every sample
+        // within 8 of the switch has the other mode every other sample. The old filter
+        // (short runs to the mode before) dated it at the first lasting run of 1 (107);
+        // splitting the flicker at its midpoint dates it at 100.
+        let mut m: Vec<usize> = (0..200).map(|i| usize::from(i >= 100)).collect();
+        for i in 92..108 {
+            if i % 2 == 1 {
+                m[i] = 1 - m[i];
+            }
+        }
+        let mut f = m.clone();
+        dwell_filter(&mut f, 4);
+        assert_eq!(
+            transitions(&f),
+            vec![Transition {
+                index: 100,
+                from: 0,
+                to: 1
+            }]
+        );
+    }
+
+    /// A one-channel model whose classifier answers the nearest integer class of the value
+    /// (scores 2cx - c², the argmax of -(x - c)²).
+    fn integer_model(classes: usize, min_dwell: usize) -> Model {
+        Model {
+            channel_names: vec!["x".into()],
+            rate_hz: 100.0,
+            basis: Basis::LINEAR,
+            scaler: Scaler {
+                mean: vec![0.0],
+                scale: vec![1.0],
+            },
+            svm: LinearSvm {
+                mean: vec![0.0],
+                inv_scale: vec![1.0],
+                weights: (0..classes)
+                    .map(|c| vec![2.0 * c as f64, -((c * c) as f64)])
+                    .collect(),
+            },
+            min_dwell,
+            mode_operators: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn streaming_transitions_match_the_offline_filter() {
+        let mut rng = crate::rng::Rng::new(11);
+        for trial in 0..40 {
+            let dwell = 1 + trial % 6;
+            let model = integer_model(3, dwell);
+            // Runs of random modes and lengths 1-12, so both flicker and lasting runs occur.
+            let mut raw = Vec::new();
+            while raw.len() < 400 {
+                let mode = rng.below(3);
+                let len = 1 + rng.below(12);
+                raw.extend(std::iter::repeat_n(mode, len));
+            }
+            let series = Series {
+                rate_hz: 100.0,
+                names: vec!["x".into()],
+                channels: vec![raw.iter().map(|&m| m as f64).collect()],
+            };
+            let offline = model.classify_series(&series).unwrap();
+            let mut cl = model.classifier();
+            let mut online = Vec::new();
+            for &m in &raw {
+                let step = cl.push(&[m as f64]).unwrap();
+                assert_eq!(step.raw_mode, m);
+                online.extend(step.transition);
+            }
+            assert_eq!(online, transitions(&offline), "dwell {dwell}");
+            assert!(dwell == 1 || online.len() < transitions(&raw).len());
+        }
     }
 
     #[test]
