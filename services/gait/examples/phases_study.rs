@@ -30,8 +30,8 @@ fn main() {
         "| basis | window | selection | min_cluster_size | min_samples | modes | noise windows | heel strikes | toe-offs |"
     );
     println!("|---|---|---|---|---|---|---|---|---|");
-    for basis in ["linear", "cubic"] {
-        for window in [40usize, 75] {
+    for basis in ["linear", "quadratic", "cubic"] {
+        for window in [40usize, 60, 75] {
             for selection in [Selection::ExcessOfMass, Selection::Leaf] {
                 for (mcs, ms) in [
                     (None, None),

@@ -39,7 +39,7 @@ pub struct SegmentArgs {
     /// Basis functions: linear, quadratic, cubic, trig or a combination (quadratic+trig).
     #[arg(long, default_value = "linear")]
     pub basis: String,
-    /// Samples per window (default: 0.15 s, at least N + 2 for N basis functions).
+    /// Samples per window (default: 0.12 s, at least N + 2 for N basis functions).
     #[arg(long, value_name = "N")]
     pub window: Option<usize>,
     /// Fraction of a window shared with the next, in [0, 1).

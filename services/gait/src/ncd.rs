@@ -119,7 +119,7 @@ impl Series {
 pub struct NcdConfig {
     /// Basis functions of the lifted state.
     pub basis: Basis,
-    /// Samples per window; default: 0.15 s of data, at least N + 2 samples.
+    /// Samples per window; default: 0.12 s of data, at least N + 2 samples.
     pub window: Option<usize>,
     /// Fraction of a window shared with the next, in [0, 1).
     pub overlap: f64,
@@ -175,10 +175,12 @@ impl NcdConfig {
         let nb = self.basis.len(channels);
         let window = match self.window {
             Some(w) => w,
-            // 0.15 s: short against a ~1.1 s stride, so a window rarely spans two phases,
-            // yet 15 samples at 100 Hz; never fewer than N + 2 (N + 1 pairs for N unknowns
-            // per row of K).
-            None => ((0.15 * rate_hz).round() as usize).max(nb + 2),
+            // 0.12 s: short against a ~1.1 s stride, so a window rarely spans two phases;
+            // never fewer than N + 2 samples (N + 1 pairs for N unknowns per row of K), so
+            // 15 at 100 Hz on the linear basis of 12 channels. examples/defaults_study: with
+            // 0.15 s the linear basis at 500 Hz found 11/27 of a hemiparetic gait's paretic
+            // heel strikes, with 0.12 s all of them, normal gait unchanged.
+            None => ((0.12 * rate_hz).round() as usize).max(nb + 2),
         };
         if window <= nb {
             return Err(Error::invalid(
