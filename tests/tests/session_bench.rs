@@ -58,9 +58,37 @@ fn frame_with(field_1: &str, field_2: u8) -> Vec<u8> {
     f
 }
 
+/// The audit rows of session reads in the records database of `dir`: every answered
+/// summary, report or records read writes one, a refused or shed one none. h2load counts HTTP
+/// statuses, and a gRPC error travels in an HTTP 200's trailers, so this is what shows that
+/// every request of a run was served.
+fn audited_session_reads(dir: &Path) -> i64 {
+    let url = dyad_kit::db_url::sqlite_url(&dir.join(dyad_cli::platform::RECORDS_DB));
+    tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap()
+        .block_on(async move {
+            use sqlx::ConnectOptions as _;
+            let mut c = url
+                .parse::<sqlx::sqlite::SqliteConnectOptions>()
+                .unwrap()
+                .read_only(true)
+                .connect()
+                .await
+                .unwrap();
+            sqlx::query_scalar("SELECT count(*) FROM audit_log WHERE action = 'read_session'")
+                .fetch_one(&mut c)
+                .await
+                .unwrap()
+        })
+}
+
 struct H2 {
     rps: f64,
     ok: u64,
+    /// Requests answered with gRPC OK (counted in the audit log; the health check: all).
+    served: u64,
     p50_ms: f64,
     p99_ms: f64,
     mean_ms: f64,
@@ -116,6 +144,7 @@ fn h2load(dir: &Path, url: &str, path: &str, body: &[u8], token: &str, n: u32) -
     H2 {
         rps,
         ok,
+        served: ok,
         p50_ms: pct(0.50),
         p99_ms: pct(0.99),
         mean_ms: us.iter().sum::<f64>() / us.len() as f64 / 1000.0,
@@ -256,11 +285,16 @@ async fn bench_clinic_sessions() {
         .map(|(label, path, body)| {
             let n = REQUESTS;
             let target = if path.contains("records") { &records_url } else { &url };
-            let r = h2load(&d, target, path, &body, &secret, n);
+            let before = audited_session_reads(&d);
+            let mut r = h2load(&d, target, path, &body, &secret, n);
+            let audited = (audited_session_reads(&d) - before) as u64;
+            if !path.contains("Health") {
+                r.served = audited;
+            }
             // Printed as it comes, so a slow call still leaves the others' numbers.
             println!(
-                "h2load -n {n}: {label}: {:.0} req/s, {} HTTP 200, mean {:.2} ms, p50 {:.2} ms, p99 {:.2} ms",
-                r.rps, r.ok, r.mean_ms, r.p50_ms, r.p99_ms
+                "h2load -n {n}: {label}: {:.0} req/s, {} HTTP 200, {} served (audited), mean {:.2} ms, p50 {:.2} ms, p99 {:.2} ms",
+                r.rps, r.ok, r.served, r.mean_ms, r.p50_ms, r.p99_ms
             );
             (label, r)
         })
@@ -272,12 +306,12 @@ async fn bench_clinic_sessions() {
         "h2load -c {} -m {} (64 concurrent streams), loopback:",
         STREAMS.0, STREAMS.1
     );
-    println!("| call | req/s | HTTP 200 | mean ms | p50 ms | p99 ms |");
-    println!("|---|---:|---:|---:|---:|---:|");
+    println!("| call | req/s | HTTP 200 | served (gRPC OK) | mean ms | p50 ms | p99 ms |");
+    println!("|---|---:|---:|---:|---:|---:|---:|");
     for (label, r) in &rows {
         println!(
-            "| {label} | {:.0} | {} | {:.2} | {:.2} | {:.2} |",
-            r.rps, r.ok, r.mean_ms, r.p50_ms, r.p99_ms
+            "| {label} | {:.0} | {} | {} | {:.2} | {:.2} | {:.2} |",
+            r.rps, r.ok, r.served, r.mean_ms, r.p50_ms, r.p99_ms
         );
     }
     // The same call through tonic answers OK (h2load sees HTTP status, not grpc-status).
