@@ -4,7 +4,17 @@
 # (tokens.tsv, hashes only) and the service token the containers call each other with.
 # `init` creates the service token and a first admin token once, before anything serves.
 # Addresses and limits come from the environment (DYAD_*), never secrets from flags.
+# TLS, optional (deploy/README.md, "TLS"): put ca.pem, service.pem and service.key in
+# deploy/tls/, then uncomment the x-tls block, the second volumes line of x-dyad (and
+# comment out the first), and `<<: *tls` in each service's environment.
 version: "3.9"
+
+# x-tls: &tls
+#   DYAD_TLS_CERT: /etc/dyad/tls/service.pem
+#   DYAD_TLS_KEY: /etc/dyad/tls/service.key
+#   DYAD_TLS_CA: /etc/dyad/tls/ca.pem
+#   DYAD_TLS_SERVER_NAME: dyad.internal
+#   DYAD_TLS_CLIENT_CA: /etc/dyad/tls/ca.pem   # mutual TLS between the services
 
 x-dyad: &dyad
   build:
@@ -13,6 +23,7 @@ x-dyad: &dyad
   image: ${DYAD_IMAGE:-dyad:latest}
   restart: unless-stopped
   volumes: ["dyad-data:/var/lib/dyad"]
+  # volumes: ["dyad-data:/var/lib/dyad", "./tls:/etc/dyad/tls:ro"]
   depends_on:
     init: { condition: service_completed_successfully }
 
@@ -33,6 +44,7 @@ services:
     <<: *dyad
     command: ["serve", "gateway"]
     environment:
+      # <<: *tls
       DYAD_ADDR: 0.0.0.0:50051
       DYAD_DEVICE_ADDR: device-sim:50052
       DYAD_RECORDS_ADDR: records:50053
@@ -51,6 +63,7 @@ services:
     <<: *dyad
     command: ["serve", "device-sim"]
     environment:
+      # <<: *tls
       DYAD_ADDR: 0.0.0.0:50052
     healthcheck:
       <<: *health
@@ -60,6 +73,7 @@ services:
     <<: *dyad
     command: ["serve", "records"]
     environment:
+      # <<: *tls
       DYAD_ADDR: 0.0.0.0:50053
     healthcheck:
       <<: *health
@@ -69,6 +83,7 @@ services:
     <<: *dyad
     command: ["serve", "assessment"]
     environment:
+      # <<: *tls
       DYAD_ADDR: 0.0.0.0:50054
       DYAD_RECORDS_ADDR: records:50053
     depends_on:
@@ -82,6 +97,7 @@ services:
     <<: *dyad
     command: ["serve", "comms-trainer"]
     environment:
+      # <<: *tls
       DYAD_ADDR: 0.0.0.0:50055
     healthcheck:
       <<: *health
@@ -91,6 +107,7 @@ services:
     <<: *dyad
     command: ["serve", "task-library"]
     environment:
+      # <<: *tls
       DYAD_ADDR: 0.0.0.0:50056
     healthcheck:
       <<: *health
@@ -100,6 +117,7 @@ services:
     <<: *dyad
     command: ["serve", "gait"]
     environment:
+      # <<: *tls
       DYAD_ADDR: 0.0.0.0:50057
     healthcheck:
       <<: *health

@@ -200,6 +200,10 @@ pub enum Command {
         service: String,
         #[arg(long, default_value_t = 3000)]
         timeout_ms: u64,
+        /// A TLS listener: --tls-ca (DYAD_TLS_CA) checks it; for mutual TLS the client pair
+        /// (or the --tls-cert pair) is presented. The same settings as the service's own.
+        #[command(flatten)]
+        tls: dyad_kit::tls::TlsArgs,
     },
 }
 
@@ -261,13 +265,20 @@ async fn run(cmd: Command) -> anyhow::Result<()> {
             mut limits,
         } => {
             platform::require_tokens(&mut limits, &data_dir)?;
+            // TLS files are read and checked before anything listens; the calls this service
+            // makes (the gateway's, assessment's to records) take the client side.
+            let tls = limits.tls.load()?;
+            dyad_kit::tls::install_client(tls.client.clone());
             let addr =
                 addr.unwrap_or_else(|| SocketAddr::from(([127, 0, 0, 1], service.default_port())));
             let listener = dyad_kit::server::bind(addr).await?;
             let http = match http_addr {
                 Some(a) if service == Service::Gateway => {
                     let l = dyad_kit::server::bind(a).await?;
-                    eprintln!("clinic page    {}", platform::page_url(l.local_addr()?));
+                    eprintln!(
+                        "clinic page    {}",
+                        platform::page_url_tls(l.local_addr()?, tls.server.is_some())
+                    );
                     Some(l)
                 }
                 Some(_) => anyhow::bail!("--http-addr is for the gateway only"),
@@ -404,13 +415,21 @@ async fn run(cmd: Command) -> anyhow::Result<()> {
             addr,
             service,
             timeout_ms,
-        } => match healthcheck(addr, &service, Duration::from_millis(timeout_ms)).await {
+            tls,
+        } => match healthcheck_tls(
+            addr,
+            &service,
+            Duration::from_millis(timeout_ms),
+            tls.load()?.client.as_deref(),
+        )
+        .await
+        {
             Ok(()) => {
                 println!("SERVING");
                 Ok(())
             }
             Err(e) => {
-                eprintln!("not serving: {e}");
+                eprintln!("not serving: {e:#}");
                 std::process::exit(1);
             }
         },
@@ -457,16 +476,22 @@ fn print_json(v: &serde_json::Value) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Asks `grpc.health.v1.Health/Check` at `addr`.
+/// Asks `grpc.health.v1.Health/Check` at `addr` (plaintext).
 pub async fn healthcheck(addr: SocketAddr, service: &str, timeout: Duration) -> anyhow::Result<()> {
+    healthcheck_tls(addr, service, timeout, None).await
+}
+
+/// Asks `grpc.health.v1.Health/Check` at `addr`, over TLS with `tls`.
+pub async fn healthcheck_tls(
+    addr: SocketAddr,
+    service: &str,
+    timeout: Duration,
+    tls: Option<&dyad_kit::tls::ClientTls>,
+) -> anyhow::Result<()> {
     use tonic_health::pb::{
         HealthCheckRequest, health_check_response::ServingStatus, health_client::HealthClient,
     };
-    let channel = tonic::transport::Endpoint::from_shared(format!("http://{addr}"))?
-        .connect_timeout(timeout)
-        .timeout(timeout)
-        .connect()
-        .await?;
+    let channel = dyad_kit::client::connect(addr, timeout, tls).await?;
     let status = HealthClient::new(channel)
         .check(HealthCheckRequest {
             service: service.to_string(),

@@ -174,9 +174,15 @@ pub const SERVICES: [&str; 7] = {
 /// [`Platform::addrs`] and the addr file of `dyad up`.
 pub const GATEWAY_HTTP: &str = "gateway_http";
 
-/// The URL of the clinic web page served at `addr`.
+/// The URL of the clinic web page served at `addr` (over plaintext).
 pub fn page_url(addr: SocketAddr) -> String {
-    format!("http://{addr}/")
+    page_url_tls(addr, false)
+}
+
+/// The URL of the clinic web page served at `addr`, over TLS when `https`.
+pub fn page_url_tls(addr: SocketAddr, https: bool) -> String {
+    let scheme = if https { "https" } else { "http" };
+    format!("{scheme}://{addr}/")
 }
 
 /// The records database's file name inside the data directory.
@@ -208,6 +214,9 @@ pub struct Config {
     /// The gateway's HTTP API and page; by default on `host`, at `base_port + 7` (after the
     /// gRPC services) when `base_port` is set, else on a port the OS picks.
     pub http_addr: Option<SocketAddr>,
+    /// Bounds, tokens, and TLS (`limits.tls`): every listener serves TLS with its
+    /// certificate when one is given, and the calls between services go over https when a
+    /// CA is (the process's client configuration, installed by [`start`]).
     pub limits: Limits,
     /// The records database: `postgres://...` or a SQLite path; `None` (the default) is
     /// SQLite at `data_dir/records.db`.
@@ -292,6 +301,8 @@ pub struct Platform {
     pub assessment_replicas: Vec<SocketAddr>,
     /// Every device simulator replica, the first being `addrs["device-sim"]`.
     pub device_replicas: Vec<SocketAddr>,
+    /// The TLS the platform serves and calls with (both `None`: plaintext).
+    pub tls: dyad_kit::tls::Tls,
     stop: watch::Sender<bool>,
     tasks: Vec<(&'static str, JoinHandle<anyhow::Result<()>>)>,
 }
@@ -301,14 +312,35 @@ impl Platform {
         self.addrs[service]
     }
 
-    /// `http://host:port` of a service, for clients.
+    /// `http://host:port` of a service, for clients (`https://` when the platform serves
+    /// TLS).
     pub fn url(&self, service: &str) -> String {
-        format!("http://{}", self.addr(service))
+        let scheme = if self.tls.server.is_some() {
+            "https"
+        } else {
+            "http"
+        };
+        format!("{scheme}://{}", self.addr(service))
     }
 
     /// The URL of the clinic web page.
     pub fn page_url(&self) -> String {
-        page_url(self.addr(GATEWAY_HTTP))
+        page_url_tls(self.addr(GATEWAY_HTTP), self.tls.server.is_some())
+    }
+
+    /// A channel to `service`, connected now, with the platform's client TLS (plaintext
+    /// without); each request bounded by `request_timeout`.
+    pub async fn channel(
+        &self,
+        service: &str,
+        request_timeout: std::time::Duration,
+    ) -> anyhow::Result<tonic::transport::Channel> {
+        Ok(dyad_kit::client::connect(
+            self.addr(service),
+            request_timeout,
+            self.tls.client.as_deref(),
+        )
+        .await?)
     }
 
     /// Stops every service gracefully and reports the first failure.
@@ -386,6 +418,16 @@ async fn bind_replicas(
 /// Starts every service. Listeners are bound before any server runs, so clients may
 /// connect as soon as this returns.
 pub async fn start(cfg: Config) -> anyhow::Result<Platform> {
+    // TLS files are read and checked before anything listens; the calls between the
+    // services take the client side from here on.
+    let tls = cfg.limits.tls.load()?;
+    if tls.server.is_some() != tls.client.is_some() {
+        anyhow::bail!(
+            "the platform's services call each other: give TLS both a certificate \
+             (--tls-cert, --tls-key) and the CA that checks it (--tls-ca), or neither"
+        );
+    }
+    dyad_kit::tls::install_client(tls.client.clone());
     std::fs::create_dir_all(&cfg.data_dir)
         .map_err(|e| anyhow::anyhow!("cannot create data dir {}: {e}", cfg.data_dir.display()))?;
     let mut listeners = Vec::new();
@@ -498,6 +540,7 @@ pub async fn start(cfg: Config) -> anyhow::Result<Platform> {
         records_url,
         assessment_replicas,
         device_replicas,
+        tls,
         stop,
         tasks,
     })

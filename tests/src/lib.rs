@@ -6,6 +6,9 @@
 //! task library and gait run on PostgreSQL instead: every harness creates fresh databases on
 //! that server, one per store (`CREATE DATABASE t_<pid>_<n>` over an admin connection), and
 //! drops them when stopped or dropped, so tests stay independent.
+//!
+//! With TLS ([`Harness::start_tls`], certificates from [`pki::TestPki`]), every listener serves
+//! TLS, the services call each other over https, and the harness's clients trust the test CA.
 
 use dyad_cli::platform::{self, Platform};
 use dyad_kit::auth::{Caller, Role};
@@ -184,10 +187,36 @@ impl Harness {
         self.pg.is_some()
     }
 
+    /// Starts every service with TLS on every listener and every call between them, from
+    /// `pki`'s certificates; with `mutual`, every gRPC listener also requires a client
+    /// certificate from the test CA (the harness's clients present one). `f` adjusts the
+    /// configuration further, as for [`Harness::start_with`].
+    ///
+    /// The services' channels take the process's client TLS configuration (see
+    /// [`dyad_kit::tls`]): TLS and plaintext harnesses do not run side by side in one test
+    /// binary.
+    pub async fn start_tls(
+        pki: &pki::TestPki,
+        mutual: bool,
+        f: impl FnOnce(&mut platform::Config),
+    ) -> anyhow::Result<Harness> {
+        let tls = pki.platform_args(mutual);
+        Harness::start_with(move |cfg| {
+            cfg.limits.tls = tls;
+            f(cfg);
+        })
+        .await
+    }
+
+    /// A channel to `service`, connected now: https trusting the platform's CA (and with its
+    /// client certificate) when it serves TLS.
     pub async fn channel(&self, service: &str) -> anyhow::Result<Channel> {
-        Ok(Channel::from_shared(self.platform.url(service))?
-            .connect()
-            .await?)
+        match self.platform.tls.client.as_deref() {
+            None => Ok(Channel::from_shared(self.platform.url(service))?
+                .connect()
+                .await?),
+            Some(tls) => Ok(tls.endpoint(self.platform.addr(service))?.connect().await?),
+        }
     }
 
     pub async fn clinic(&self) -> anyhow::Result<clinic::v1::clinic_client::ClinicClient<Channel>> {
@@ -233,5 +262,141 @@ impl Harness {
             db.drop_now().await?;
         }
         r
+    }
+}
+
+/// A test public key infrastructure made at test time with rcgen: a CA, a certificate for
+/// the services signed by it, and a second CA with a certificate of its own (what a client or
+/// server the platform must not trust holds), as PEM files in a temporary directory.
+pub mod pki {
+    use std::path::PathBuf;
+
+    use dyad_kit::tls::TlsArgs;
+    use rcgen::{
+        BasicConstraints, CertificateParams, CertifiedIssuer, DnType, ExtendedKeyUsagePurpose,
+        IsCa, KeyPair, KeyUsagePurpose,
+    };
+
+    /// DER as PEM with `label` (64 base64 characters a line).
+    fn pem(label: &str, der: &[u8]) -> String {
+        use base64::Engine as _;
+        let b64 = base64::engine::general_purpose::STANDARD.encode(der);
+        let mut out = format!("-----BEGIN {label}-----\n");
+        for line in b64.as_bytes().chunks(64) {
+            out.push_str(&String::from_utf8_lossy(line));
+            out.push('\n');
+        }
+        out.push_str(&format!("-----END {label}-----\n"));
+        out
+    }
+
+    /// The names every test certificate carries (besides 127.0.0.1 and ::1).
+    pub const SERVER_NAME: &str = "dyad.test";
+
+    /// A certificate and its key, as files.
+    #[derive(Debug, Clone)]
+    pub struct Files {
+        pub cert: PathBuf,
+        pub key: PathBuf,
+    }
+
+    /// Two CAs and a certificate from each, in `dir`.
+    pub struct TestPki {
+        pub dir: tempfile::TempDir,
+        /// The platform's CA.
+        pub ca: PathBuf,
+        /// The services' certificate (server and client use), signed by `ca`.
+        pub service: Files,
+        /// Another CA, trusted by nothing of the platform's.
+        pub other_ca: PathBuf,
+        /// A certificate signed by `other_ca` (server and client use).
+        pub other: Files,
+    }
+
+    fn ca(name: &str) -> anyhow::Result<CertifiedIssuer<'static, KeyPair>> {
+        let mut p = CertificateParams::new(Vec::<String>::new())?;
+        p.distinguished_name.push(DnType::CommonName, name);
+        p.is_ca = IsCa::Ca(BasicConstraints::Unconstrained);
+        p.key_usages = vec![
+            KeyUsagePurpose::KeyCertSign,
+            KeyUsagePurpose::CrlSign,
+            KeyUsagePurpose::DigitalSignature,
+        ];
+        Ok(CertifiedIssuer::self_signed(p, KeyPair::generate()?)?)
+    }
+
+    fn leaf(
+        issuer: &CertifiedIssuer<'static, KeyPair>,
+        name: &str,
+    ) -> anyhow::Result<(String, String)> {
+        let mut p = CertificateParams::new(vec![
+            "127.0.0.1".to_string(),
+            "::1".to_string(),
+            "localhost".to_string(),
+            SERVER_NAME.to_string(),
+        ])?;
+        p.distinguished_name.push(DnType::CommonName, name);
+        p.key_usages = vec![KeyUsagePurpose::DigitalSignature];
+        p.extended_key_usages = vec![
+            ExtendedKeyUsagePurpose::ServerAuth,
+            ExtendedKeyUsagePurpose::ClientAuth,
+        ];
+        let key = KeyPair::generate()?;
+        let cert = p.signed_by(&key, issuer)?;
+        Ok((
+            pem("CERTIFICATE", cert.der()),
+            pem("PRIVATE KEY", &key.serialize_der()),
+        ))
+    }
+
+    impl TestPki {
+        /// Makes both CAs and their certificates.
+        pub fn generate() -> anyhow::Result<TestPki> {
+            let dir = tempfile::tempdir()?;
+            let write = |name: &str, pem: &str| -> anyhow::Result<PathBuf> {
+                let p = dir.path().join(name);
+                std::fs::write(&p, pem)?;
+                Ok(p)
+            };
+            let ca1 = ca("Dyad test CA")?;
+            let ca2 = ca("Another CA")?;
+            let (c1, k1) = leaf(&ca1, "dyad services")?;
+            let (c2, k2) = leaf(&ca2, "someone else")?;
+            Ok(TestPki {
+                ca: write("ca.pem", &pem("CERTIFICATE", ca1.der()))?,
+                service: Files {
+                    cert: write("service.pem", &c1)?,
+                    key: write("service.key", &k1)?,
+                },
+                other_ca: write("other-ca.pem", &pem("CERTIFICATE", ca2.der()))?,
+                other: Files {
+                    cert: write("other.pem", &c2)?,
+                    key: write("other.key", &k2)?,
+                },
+                dir,
+            })
+        }
+
+        /// What the platform runs with: the service pair served and presented, the CA
+        /// trusted; with `mutual`, client certificates from the CA required.
+        pub fn platform_args(&self, mutual: bool) -> TlsArgs {
+            TlsArgs {
+                tls_cert: Some(self.service.cert.clone()),
+                tls_key: Some(self.service.key.clone()),
+                tls_client_ca: mutual.then(|| self.ca.clone()),
+                tls_ca: Some(self.ca.clone()),
+                ..TlsArgs::default()
+            }
+        }
+
+        /// A client trusting `ca`, presenting `cert` when given.
+        pub fn client_args(&self, ca: &std::path::Path, cert: Option<&Files>) -> TlsArgs {
+            TlsArgs {
+                tls_ca: Some(ca.to_path_buf()),
+                tls_client_cert: cert.map(|f| f.cert.clone()),
+                tls_client_key: cert.map(|f| f.key.clone()),
+                ..TlsArgs::default()
+            }
+        }
     }
 }

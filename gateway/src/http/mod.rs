@@ -280,11 +280,46 @@ pub async fn serve_http(
     Ok(())
 }
 
+/// A listener whose connections are TLS ones (handshakes done off the accept loop, bounded:
+/// [`dyad_kit::tls::TlsIncoming`]), for `axum::serve`.
+struct HttpsListener(dyad_kit::tls::TlsIncoming);
+
+impl axum::serve::Listener for HttpsListener {
+    type Io = dyad_kit::tls::TlsStream;
+    type Addr = std::net::SocketAddr;
+
+    fn accept(&mut self) -> impl Future<Output = (Self::Io, Self::Addr)> + Send {
+        self.0.accept()
+    }
+
+    fn local_addr(&self) -> std::io::Result<Self::Addr> {
+        Ok(self.0.local_addr())
+    }
+}
+
+/// As [`serve_http`], over TLS with `acceptor` (https): a connection whose handshake fails
+/// (a plaintext client, say) is dropped before any request is read.
+pub async fn serve_https(
+    listener: TcpListener,
+    acceptor: dyad_kit::tls::TlsAcceptor,
+    router: Router,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> anyhow::Result<()> {
+    let addr = listener.local_addr()?;
+    tracing::info!(%addr, tls = "on", "clinic HTTP API and page serving");
+    let listener = HttpsListener(dyad_kit::tls::TlsIncoming::new(listener, acceptor)?);
+    axum::serve(listener, router)
+        .with_graceful_shutdown(shutdown)
+        .await?;
+    Ok(())
+}
+
 /// Serves the gateway: the clinic and reports gRPC services on `grpc` and, when `http` is
 /// given, the HTTP API and page on it over the same clinic (one registry of sessions, so a
 /// session started over HTTP is watched over gRPC and the other way round), until
 /// `shutdown` resolves. The gateway's store is at `db`; sessions a previous gateway left
-/// running resume at once. Both listeners check tokens as `limits.auth` says.
+/// running resume at once. Both listeners check tokens as `limits.auth` says, and both are
+/// TLS ones when `limits.tls` gives a certificate (the HTTP one asks no client certificate).
 pub async fn serve_gateway(
     grpc: TcpListener,
     http: Option<TcpListener>,
@@ -293,6 +328,11 @@ pub async fn serve_gateway(
     limits: &dyad_kit::server::Limits,
     shutdown: impl Future<Output = ()> + Send,
 ) -> anyhow::Result<()> {
+    // A bad TLS configuration fails here, before the clinic resumes anything.
+    let https = match (&http, limits.tls.load()?.server) {
+        (Some(_), Some(t)) => Some(t.http_acceptor()?),
+        _ => None,
+    };
     let clinic = crate::clinic::Clinic::open(down, db).await?;
     clinic.resume_all();
     let reports = clinic.reports();
@@ -300,9 +340,13 @@ pub async fn serve_gateway(
     let http_task = http.map(|l| {
         let router = router(clinic.clone(), reports.clone(), limits.auth.clone());
         let mut rx = rx.clone();
-        tokio::spawn(serve_http(l, router, async move {
+        let stopped = async move {
             let _ = rx.wait_for(|s| *s).await;
-        }))
+        };
+        match https {
+            Some(acceptor) => tokio::spawn(serve_https(l, acceptor, router, stopped)),
+            None => tokio::spawn(serve_http(l, router, stopped)),
+        }
     });
     let routes = tonic::service::Routes::new(dyad_kit::with_message_limits!(
         pb::clinic_server::ClinicServer::new(clinic)

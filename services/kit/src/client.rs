@@ -10,19 +10,23 @@ use crate::auth::Caller;
 /// How long a connection attempt to another service may take.
 pub const CONNECT_TIMEOUT: Duration = Duration::from_secs(5);
 
-/// A lazily connected plaintext channel to the service at `addr`: a caller may start before
-/// the services it calls, and connects on its first request. Every request is bounded by
-/// `request_timeout` (a shorter deadline set on the request itself still wins).
-// Allowed: the URI is built from a socket address, never from caller data (see below).
-#[allow(clippy::expect_used)]
+/// A lazily connected channel to the service at `addr`: a caller may start before the
+/// services it calls, and connects on its first request. Every request is bounded by
+/// `request_timeout` (a shorter deadline set on the request itself still wins). Over https
+/// when the process has a client TLS configuration ([`crate::tls::install_client`]),
+/// plaintext otherwise.
 pub fn lazy_channel(addr: SocketAddr, request_timeout: Duration) -> Channel {
-    // An invariant, not caller data: `http://` and a formatted socket address (IPv6 ones
-    // come bracketed) always form a valid URI.
-    Endpoint::from_shared(format!("http://{addr}"))
-        .expect("http:// and a socket address form a valid URI")
-        .connect_timeout(CONNECT_TIMEOUT)
-        .timeout(request_timeout)
-        .connect_lazy()
+    endpoint(addr, request_timeout).connect_lazy()
+}
+
+/// As [`lazy_channel`], with `tls` (`None`: plaintext) instead of the process's
+/// configuration.
+pub fn lazy_channel_with(
+    addr: SocketAddr,
+    request_timeout: Duration,
+    tls: Option<&crate::tls::ClientTls>,
+) -> Channel {
+    endpoint_with(addr, request_timeout, tls).connect_lazy()
 }
 
 /// Most replicas of one service a caller balances over.
@@ -88,13 +92,42 @@ impl std::fmt::Debug for Replicas {
     }
 }
 
-// Allowed: the URI is built from a socket address, never from caller data.
-#[allow(clippy::expect_used)]
+/// The endpoint of `addr` with the process's client TLS configuration, if any.
 fn endpoint(addr: SocketAddr, request_timeout: Duration) -> Endpoint {
-    Endpoint::from_shared(format!("http://{addr}"))
-        .expect("http:// and a socket address form a valid URI")
-        .connect_timeout(CONNECT_TIMEOUT)
-        .timeout(request_timeout)
+    endpoint_with(addr, request_timeout, crate::tls::client().as_deref())
+}
+
+/// The endpoint of `addr`: https with `tls`, plaintext without.
+// Allowed: invariants, not caller data. The URI is a scheme and a formatted socket address
+// (IPv6 ones come bracketed), always a valid URI; and a client TLS configuration is checked
+// when it is loaded with exactly what tonic checks here (`TlsArgs::load`).
+#[allow(clippy::expect_used)]
+fn endpoint_with(
+    addr: SocketAddr,
+    request_timeout: Duration,
+    tls: Option<&crate::tls::ClientTls>,
+) -> Endpoint {
+    let e = match tls {
+        None => Endpoint::from_shared(format!("http://{addr}"))
+            .expect("http:// and a socket address form a valid URI"),
+        Some(t) => t
+            .endpoint(addr)
+            .expect("a loaded client TLS configuration builds an endpoint"),
+    };
+    e.connect_timeout(CONNECT_TIMEOUT).timeout(request_timeout)
+}
+
+/// Connects now to the service at `addr` (with `tls`, or plaintext), each request bounded
+/// by `request_timeout`: for one-off clients such as `dyad healthcheck`.
+pub async fn connect(
+    addr: SocketAddr,
+    request_timeout: Duration,
+    tls: Option<&crate::tls::ClientTls>,
+) -> Result<Channel, tonic::transport::Error> {
+    endpoint_with(addr, request_timeout, tls)
+        .connect_timeout(request_timeout.min(CONNECT_TIMEOUT))
+        .connect()
+        .await
 }
 
 /// A channel over every replica in `replicas` (lazily connected, as [`lazy_channel`]); one

@@ -8,6 +8,7 @@
 //! - [`progress`]: a progress bar on stderr for long commands;
 //! - [`deadline`]: passing a request's remaining deadline downstream;
 //! - [`client`]: lazily connected, bounded channels between services;
+//! - [`tls`]: TLS (rustls) on listeners and channels, mutual TLS as an option;
 //! - [`records`]: the typed records client the gateway and assessment share;
 //! - `sqlite` (feature `sqlite`): opening a store's SQLite file and running its migrations;
 //! - [`rng`], [`time`]: seeded choices and timestamps without extra crates.
@@ -25,6 +26,7 @@ pub mod server;
 pub mod sqlite;
 pub mod telemetry;
 pub mod time;
+pub mod tls;
 pub mod tokens;
 pub mod validate;
 

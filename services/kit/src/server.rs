@@ -36,6 +36,10 @@ pub struct Limits {
     /// default trusts request metadata (in-process test harnesses only).
     #[arg(skip)]
     pub auth: crate::auth::Auth,
+    /// TLS on the listener (and, for the process, on the calls it makes): certificate and
+    /// key files, mutual TLS, the CA servers are checked against. Off unless given.
+    #[command(flatten)]
+    pub tls: crate::tls::TlsArgs,
 }
 
 /// The default call rate per token: far above what a clinic's staff or a study script
@@ -51,6 +55,7 @@ impl Default for Limits {
             drain_timeout_ms: 10_000,
             rate_per_token: DEFAULT_RATE_PER_TOKEN,
             auth: crate::auth::Auth::TrustMetadata,
+            tls: crate::tls::TlsArgs::default(),
         }
     }
 }
@@ -162,8 +167,21 @@ pub async fn serve_many(
         shutdown.await;
         let _ = asked_tx.send(());
     };
-    tracing::info!(service = %service_name, %addr, "serving");
-    let server = tonic::transport::Server::builder()
+    // TLS when configured (the files are read, and checked, before anything is served).
+    let tls = limits.tls.load()?.server;
+    let mode = match &tls {
+        None => "off",
+        Some(t) if t.mutual() => "mutual",
+        Some(_) => "on",
+    };
+    let mut builder = tonic::transport::Server::builder();
+    if let Some(t) = &tls {
+        builder = builder
+            .tls_config(t.tonic_config())
+            .map_err(|e| anyhow::anyhow!("TLS for {service_name}: {e}"))?;
+    }
+    tracing::info!(service = %service_name, %addr, tls = mode, "serving");
+    let server = builder
         .timeout(Duration::from_millis(limits.request_timeout_ms))
         .concurrency_limit_per_connection(limits.concurrency_per_connection)
         .load_shed(true)
