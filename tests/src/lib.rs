@@ -17,6 +17,9 @@ use tonic::transport::Channel;
 
 pub use dyad_cli::platform::SERVICES;
 
+/// What the kill tests share: in-process services, killable child processes, polling.
+pub mod kill;
+
 /// A running platform and clients for it.
 pub struct Harness {
     pub platform: Platform,

@@ -7,22 +7,19 @@
 //! same `Service::serve`), so it can be killed outright. B prints its address on stdout once
 //! bound. Records run on PostgreSQL when `DYAD_TEST_PG_URL` is set, as every harness does.
 
-use std::collections::BTreeSet;
-use std::io::BufRead as _;
 use std::net::SocketAddr;
 use std::path::PathBuf;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use dyad_cli::platform::{Context, Service};
 use dyad_gateway::clinic::Downstream;
 use dyad_kit::client::Replicas;
 use dyad_kit::server::Limits;
 use dyad_proto::clinic::v1 as pb;
-use dyad_proto::common::v1::{Group, Side};
-use dyad_proto::records::v1 as rpb;
+use dyad_tests::kill::{
+    As, assert_each_trial_once_scored, enrol_and_start, listener, serve, spawn_child, wait_for,
+};
 use dyad_tests::{PgDatabase, clinician, pg_server};
-use tokio::sync::watch;
-use tokio::task::JoinHandle;
 use tonic::transport::Channel;
 
 /// 16 ball-in-bowl trials of one arm.
@@ -45,38 +42,6 @@ const PLANNED: usize = 16;
 const KILL_AFTER: u32 = 4;
 
 const CHILD_ENV: &str = "DYAD_REPLICA_CHILD";
-
-struct Running {
-    stop: watch::Sender<bool>,
-    task: JoinHandle<anyhow::Result<()>>,
-}
-
-impl Running {
-    async fn stop(self) {
-        let _ = self.stop.send(true);
-        self.task.await.unwrap().unwrap();
-    }
-}
-
-fn serve(service: Service, listener: tokio::net::TcpListener, ctx: &Context) -> Running {
-    let (stop, mut rx) = watch::channel(false);
-    let ctx = ctx.clone();
-    let task = tokio::spawn(async move {
-        let shutdown = async move {
-            let _ = rx.wait_for(|s| *s).await;
-        };
-        service
-            .serve(listener, &ctx, &Limits::default(), shutdown)
-            .await
-    });
-    Running { stop, task }
-}
-
-async fn listener() -> tokio::net::TcpListener {
-    dyad_kit::server::bind(SocketAddr::from(([127, 0, 0, 1], 0)))
-        .await
-        .unwrap()
-}
 
 /// Replica B: serves assessment on 127.0.0.1:0 (its address on stdout) until killed.
 #[test]
@@ -109,43 +74,6 @@ fn replica_child() {
         });
 }
 
-async fn summary(
-    c: &mut pb::clinic_client::ClinicClient<Channel>,
-    id: &str,
-) -> Result<pb::SessionSummary, tonic::Status> {
-    c.get_session_summary(clinician().request(pb::GetSessionSummaryRequest {
-        session_id: id.into(),
-        include_plan: false,
-    }))
-    .await
-    .map(tonic::Response::into_inner)
-}
-
-/// Polls the summary until `done` holds (or panics after `within`).
-async fn wait_for(
-    c: &mut pb::clinic_client::ClinicClient<Channel>,
-    id: &str,
-    within: Duration,
-    done: impl Fn(&pb::SessionSummary) -> bool,
-) -> pb::SessionSummary {
-    let until = Instant::now() + within;
-    loop {
-        let s = summary(c, id).await.unwrap();
-        if done(&s) {
-            return s;
-        }
-        assert!(
-            Instant::now() < until,
-            "gave up waiting: {} {} stored {}/{}",
-            s.state,
-            s.reason,
-            s.stored,
-            s.planned
-        );
-        tokio::time::sleep(Duration::from_millis(20)).await;
-    }
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn session_completes_when_an_assessment_replica_is_killed() {
     dyad_kit::telemetry::init();
@@ -162,25 +90,8 @@ async fn session_completes_when_an_assessment_replica_is_killed() {
     );
     let records = lr.local_addr().unwrap();
     // Replica B, in a child process.
-    let mut child = std::process::Command::new(std::env::current_exe().unwrap())
-        .args(["--exact", "replica_child", "--ignored", "--nocapture"])
-        .args(["--test-threads", "1", "-q"])
-        .env(CHILD_ENV, format!("{records} {}", dir.path().display()))
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut out = std::io::BufReader::new(child.stdout.take().unwrap());
-    let b: SocketAddr = loop {
-        let mut line = String::new();
-        assert!(
-            out.read_line(&mut line).unwrap() > 0,
-            "replica B exited before printing its address"
-        );
-        if let Ok(a) = line.trim().parse() {
-            break a;
-        }
-    };
+    let child_args = format!("{records} {}", dir.path().display());
+    let (mut child, b) = spawn_child("replica_child", (CHILD_ENV, &child_args));
     let a = la.local_addr().unwrap();
     let ctx = Context {
         data_dir: dir.path().to_path_buf(),
@@ -194,10 +105,10 @@ async fn session_completes_when_an_assessment_replica_is_killed() {
     };
     let gateway_addr = lg.local_addr().unwrap();
     let services = vec![
-        serve(Service::DeviceSim, ld, &ctx),
-        serve(Service::Records, lr, &ctx),
-        serve(Service::Assessment, la, &ctx),
-        serve(Service::Gateway, lg, &ctx),
+        serve(Service::DeviceSim, ld, &ctx, &Limits::default()),
+        serve(Service::Records, lr, &ctx, &Limits::default()),
+        serve(Service::Assessment, la, &ctx, &Limits::default()),
+        serve(Service::Gateway, lg, &ctx, &Limits::default()),
     ];
     let ch = Channel::from_shared(format!("http://{gateway_addr}"))
         .unwrap()
@@ -205,35 +116,14 @@ async fn session_completes_when_an_assessment_replica_is_killed() {
         .await
         .unwrap();
     let mut c = pb::clinic_client::ClinicClient::new(ch.clone());
-    c.enrol_participant(clinician().request(pb::EnrolParticipantRequest {
-        participant_id: "R01".into(),
-        code: "C-R01".into(),
-        group: Group::AbleBodied as i32,
-        age: 40,
-        sex: String::new(),
-        dominant_hand: Side::Right as i32,
-        affected_side: 0,
-        years_since_stroke: 0.0,
-        ue_fma_total: 0,
-    }))
-    .await
-    .unwrap();
+    let clinician = clinician();
+    let who = As::Caller(&clinician);
     let session = "S-REPLICA";
-    let s = c
-        .start_session(clinician().request(pb::RunSessionRequest {
-            session_id: session.into(),
-            participant_id: "R01".into(),
-            seed: 11,
-            protocol_toml: BLOCK.into(),
-            ..Default::default()
-        }))
-        .await
-        .unwrap()
-        .into_inner();
-    assert_eq!(s.planned as usize, PLANNED);
+    let planned = enrol_and_start(&mut c, &who, "R01", session, BLOCK, 11).await;
+    assert_eq!(planned, PLANNED);
 
     // Mid-session: SIGKILL replica B once a few trials are stored and scored.
-    let mid = wait_for(&mut c, session, Duration::from_secs(120), |s| {
+    let mid = wait_for(&mut c, &who, session, Duration::from_secs(120), |s| {
         s.stored >= KILL_AFTER
     })
     .await;
@@ -244,7 +134,7 @@ async fn session_completes_when_an_assessment_replica_is_killed() {
     child.kill().unwrap();
     child.wait().unwrap();
 
-    let done = wait_for(&mut c, session, Duration::from_secs(240), |s| {
+    let done = wait_for(&mut c, &who, session, Duration::from_secs(240), |s| {
         matches!(s.state.as_str(), "finished" | "aborted" | "paused")
     })
     .await;
@@ -256,39 +146,7 @@ async fn session_completes_when_an_assessment_replica_is_killed() {
     assert_eq!(done.stored as usize, PLANNED);
 
     // Records: every planned trial once, each with exactly one score.
-    let mut rec = rpb::records_client::RecordsClient::new(
-        Channel::from_shared(format!("http://{records}"))
-            .unwrap()
-            .connect()
-            .await
-            .unwrap(),
-    )
-    .max_decoding_message_size(dyad_kit::server::MAX_MESSAGE_BYTES);
-    let trials = rec
-        .list_trials(clinician().request(rpb::ListTrialsRequest {
-            session_id: session.into(),
-        }))
-        .await
-        .unwrap()
-        .into_inner()
-        .trials;
-    let scores = rec
-        .list_scores(clinician().request(rpb::ListScoresRequest {
-            trial_id: String::new(),
-            session_id: session.into(),
-        }))
-        .await
-        .unwrap()
-        .into_inner()
-        .scores;
-    assert_eq!(trials.len(), PLANNED, "every planned trial is in records");
-    let ordinals: BTreeSet<u32> = trials.iter().map(|t| t.ordinal).collect();
-    assert_eq!(ordinals, (0..PLANNED as u32).collect(), "each ordinal once");
-    for t in &trials {
-        let n = scores.iter().filter(|s| s.trial_id == t.trial_id).count();
-        assert_eq!(n, 1, "trial {} has {n} scores", t.trial_id);
-    }
-    assert_eq!(scores.len(), PLANNED);
+    assert_each_trial_once_scored(records, &who, session, PLANNED).await;
 
     drop(ch);
     for s in services {

@@ -18,10 +18,8 @@ use dyad_kit::auth::{Role, bearer_request};
 use dyad_kit::server::Limits;
 use dyad_kit::tokens::Secret;
 use dyad_proto::clinic::v1 as pb;
-use dyad_proto::common::v1::{Group, Side};
 use dyad_proto::records::v1 as rpb;
-use tokio::sync::watch;
-use tokio::task::JoinHandle;
+use dyad_tests::kill::{As, Running, enrol_and_start, listener, serve, summary, wait_for};
 use tonic::transport::Channel;
 
 /// 12 ball-in-bowl trials of one arm.
@@ -42,42 +40,6 @@ conditions = [ { ball = "moving", haptics = true } ]
 const PLANNED: usize = 12;
 
 const CHILD_ENV: &str = "DYAD_FAULT_GATEWAY";
-
-/// One in-process service with its own stop switch.
-struct Running {
-    stop: watch::Sender<bool>,
-    task: JoinHandle<anyhow::Result<()>>,
-}
-
-impl Running {
-    async fn stop(self) {
-        let _ = self.stop.send(true);
-        self.task.await.unwrap().unwrap();
-    }
-}
-
-fn serve(
-    service: Service,
-    listener: tokio::net::TcpListener,
-    ctx: &Context,
-    limits: &Limits,
-) -> Running {
-    let (stop, mut rx) = watch::channel(false);
-    let (ctx, limits) = (ctx.clone(), limits.clone());
-    let task = tokio::spawn(async move {
-        let shutdown = async move {
-            let _ = rx.wait_for(|s| *s).await;
-        };
-        service.serve(listener, &ctx, &limits, shutdown).await
-    });
-    Running { stop, task }
-}
-
-async fn listener() -> tokio::net::TcpListener {
-    dyad_kit::server::bind(SocketAddr::from(([127, 0, 0, 1], 0)))
-        .await
-        .unwrap()
-}
 
 /// Device simulator, records and assessment over `dir`, requiring its tokens.
 struct Backends {
@@ -231,89 +193,6 @@ async fn clinic(addr: SocketAddr) -> pb::clinic_client::ClinicClient<Channel> {
     }
 }
 
-async fn summary(
-    c: &mut pb::clinic_client::ClinicClient<Channel>,
-    token: &Secret,
-    id: &str,
-) -> Result<pb::SessionSummary, tonic::Status> {
-    c.get_session_summary(bearer_request(
-        token,
-        pb::GetSessionSummaryRequest {
-            session_id: id.into(),
-            include_plan: false,
-        },
-    ))
-    .await
-    .map(tonic::Response::into_inner)
-}
-
-/// Polls the summary until `done` holds (or panics after `within`).
-async fn wait_for(
-    c: &mut pb::clinic_client::ClinicClient<Channel>,
-    token: &Secret,
-    id: &str,
-    within: Duration,
-    done: impl Fn(&pb::SessionSummary) -> bool,
-) -> pb::SessionSummary {
-    let until = Instant::now() + within;
-    loop {
-        if let Ok(s) = summary(c, token, id).await {
-            if done(&s) {
-                return s;
-            }
-            assert!(
-                Instant::now() < until,
-                "gave up waiting: {} {} stored {}/{}",
-                s.state,
-                s.reason,
-                s.stored,
-                s.planned
-            );
-        } else {
-            assert!(Instant::now() < until, "gave up waiting for a summary");
-        }
-        tokio::time::sleep(Duration::from_millis(50)).await;
-    }
-}
-
-async fn enrol_and_start(
-    c: &mut pb::clinic_client::ClinicClient<Channel>,
-    token: &Secret,
-    session: &str,
-) {
-    c.enrol_participant(bearer_request(
-        token,
-        pb::EnrolParticipantRequest {
-            participant_id: "F01".into(),
-            code: "C-F01".into(),
-            group: Group::AbleBodied as i32,
-            age: 40,
-            sex: String::new(),
-            dominant_hand: Side::Right as i32,
-            affected_side: 0,
-            years_since_stroke: 0.0,
-            ue_fma_total: 0,
-        },
-    ))
-    .await
-    .unwrap();
-    let s = c
-        .start_session(bearer_request(
-            token,
-            pb::RunSessionRequest {
-                session_id: session.into(),
-                participant_id: "F01".into(),
-                seed: 5,
-                protocol_toml: BLOCK.into(),
-                ..Default::default()
-            },
-        ))
-        .await
-        .unwrap()
-        .into_inner();
-    assert_eq!(s.planned as usize, PLANNED);
-}
-
 /// The gateway as `dyad serve gateway` runs it, in a child process (see the module docs).
 #[test]
 #[ignore = "the child process of gateway_killed_mid_session_resumes_after_restart"]
@@ -388,10 +267,17 @@ async fn gateway_killed_mid_session_resumes_after_restart() {
     let mut child = spawn_gateway(addr, &b);
     let mut c = clinic(addr).await;
     let token = b.clinician.clone();
-    enrol_and_start(&mut c, &token, "S-KILL").await;
-    let before = wait_for(&mut c, &token, "S-KILL", Duration::from_secs(120), |s| {
-        s.stored >= 4
-    })
+    assert_eq!(
+        enrol_and_start(&mut c, &As::Token(&token), "F01", "S-KILL", BLOCK, 5).await,
+        PLANNED
+    );
+    let before = wait_for(
+        &mut c,
+        &As::Token(&token),
+        "S-KILL",
+        Duration::from_secs(120),
+        |s| s.stored >= 4,
+    )
     .await;
     assert!(before.stored < PLANNED as u32, "killed mid-session");
     // SIGKILL: no shutdown, no flush; whatever step was under way is cut.
@@ -401,9 +287,13 @@ async fn gateway_killed_mid_session_resumes_after_restart() {
     assert!(at_kill.len() < PLANNED && at_kill.len() >= 4, "{at_kill:?}");
     let mut child = spawn_gateway(addr, &b);
     let mut c = clinic(addr).await;
-    let after = wait_for(&mut c, &token, "S-KILL", Duration::from_secs(180), |s| {
-        s.state == "finished"
-    })
+    let after = wait_for(
+        &mut c,
+        &As::Token(&token),
+        "S-KILL",
+        Duration::from_secs(180),
+        |s| s.state == "finished",
+    )
     .await;
     assert_eq!(
         (after.stored as usize, after.planned as usize),
@@ -428,17 +318,29 @@ async fn assessment_stopped_mid_session_the_session_completes_once_it_is_back() 
     let gateway = serve(Service::Gateway, gl, &b.ctx, &b.limits);
     let mut c = clinic(addr).await;
     let token = b.clinician.clone();
-    enrol_and_start(&mut c, &token, "S-ASSESS").await;
-    wait_for(&mut c, &token, "S-ASSESS", Duration::from_secs(120), |s| {
-        s.stored >= 3
-    })
+    assert_eq!(
+        enrol_and_start(&mut c, &As::Token(&token), "F01", "S-ASSESS", BLOCK, 5).await,
+        PLANNED
+    );
+    wait_for(
+        &mut c,
+        &As::Token(&token),
+        "S-ASSESS",
+        Duration::from_secs(120),
+        |s| s.stored >= 3,
+    )
     .await;
     let assessment_addr = b.ctx.down.assessment;
     b.assessment.take().unwrap().stop().await;
-    let stopped_at = summary(&mut c, &token, "S-ASSESS").await.unwrap().stored;
+    let stopped_at = summary(&mut c, &As::Token(&token), "S-ASSESS")
+        .await
+        .unwrap()
+        .stored;
     // Down for 4 s: no trial can be scored, so none is reported done; the session retries.
     tokio::time::sleep(Duration::from_secs(4)).await;
-    let during = summary(&mut c, &token, "S-ASSESS").await.unwrap();
+    let during = summary(&mut c, &As::Token(&token), "S-ASSESS")
+        .await
+        .unwrap();
     assert!(
         during.stored <= stopped_at + 1,
         "{} stored while assessment was down",
@@ -452,9 +354,13 @@ async fn assessment_stopped_mid_session_the_session_completes_once_it_is_back() 
     assert_ne!(during.state, "finished");
     let again = dyad_kit::server::bind(assessment_addr).await.unwrap();
     b.assessment = Some(serve(Service::Assessment, again, &b.ctx, &b.limits));
-    let done = wait_for(&mut c, &token, "S-ASSESS", Duration::from_secs(180), |s| {
-        s.state == "finished"
-    })
+    let done = wait_for(
+        &mut c,
+        &As::Token(&token),
+        "S-ASSESS",
+        Duration::from_secs(180),
+        |s| s.state == "finished",
+    )
     .await;
     assert_eq!(
         (done.stored as usize, done.planned as usize),

@@ -1,0 +1,222 @@
+//! What the kill tests share (`session_faults`, `assessment_replicas`, `device_replicas`):
+//! services started in this process with their own stop switch, a service run as a child
+//! process of the test binary so that it can be killed with SIGKILL, polling a session's
+//! summary, and the check that every planned trial is stored and scored exactly once.
+
+use std::collections::BTreeSet;
+use std::io::BufRead as _;
+use std::net::SocketAddr;
+use std::time::{Duration, Instant};
+
+use dyad_cli::platform::{Context, Service};
+use dyad_kit::auth::{Caller, bearer_request};
+use dyad_kit::server::Limits;
+use dyad_kit::tokens::Secret;
+use dyad_proto::clinic::v1 as pb;
+use dyad_proto::common::v1::{Group, Side};
+use dyad_proto::records::v1 as rpb;
+use tokio::sync::watch;
+use tokio::task::JoinHandle;
+use tonic::transport::Channel;
+
+/// One in-process service with its own stop switch.
+pub struct Running {
+    stop: watch::Sender<bool>,
+    task: JoinHandle<anyhow::Result<()>>,
+}
+
+impl Running {
+    /// Stops the service and waits for it; panics if it failed.
+    pub async fn stop(self) {
+        let _ = self.stop.send(true);
+        self.task.await.unwrap().unwrap();
+    }
+}
+
+/// Serves `service` on `listener` in this process, as `dyad serve` does.
+pub fn serve(
+    service: Service,
+    listener: tokio::net::TcpListener,
+    ctx: &Context,
+    limits: &Limits,
+) -> Running {
+    let (stop, mut rx) = watch::channel(false);
+    let (ctx, limits) = (ctx.clone(), limits.clone());
+    let task = tokio::spawn(async move {
+        let shutdown = async move {
+            let _ = rx.wait_for(|s| *s).await;
+        };
+        service.serve(listener, &ctx, &limits, shutdown).await
+    });
+    Running { stop, task }
+}
+
+/// A listener on 127.0.0.1 and a free port.
+pub async fn listener() -> tokio::net::TcpListener {
+    dyad_kit::server::bind(SocketAddr::from(([127, 0, 0, 1], 0)))
+        .await
+        .unwrap()
+}
+
+/// Runs the ignored test `child_test` of this test binary as a child process, with
+/// `env` set (its only way to know it was asked), and returns it with the address it
+/// prints on stdout once bound. The child's stderr is dropped.
+pub fn spawn_child(child_test: &str, env: (&str, &str)) -> (std::process::Child, SocketAddr) {
+    let mut child = std::process::Command::new(std::env::current_exe().unwrap())
+        .args(["--exact", child_test, "--ignored", "--nocapture"])
+        .args(["--test-threads", "1", "-q"])
+        .env(env.0, env.1)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut out = std::io::BufReader::new(child.stdout.take().unwrap());
+    let addr = loop {
+        let mut line = String::new();
+        assert!(
+            out.read_line(&mut line).unwrap() > 0,
+            "{child_test} exited before printing its address"
+        );
+        if let Ok(a) = line.trim().parse() {
+            break a;
+        }
+    };
+    (child, addr)
+}
+
+/// Who a test calls as: a test caller (the harness's trusted metadata) or a bearer token.
+pub enum As<'a> {
+    Caller(&'a Caller),
+    Token(&'a Secret),
+}
+
+impl As<'_> {
+    pub fn request<T>(&self, msg: T) -> tonic::Request<T> {
+        match self {
+            As::Caller(c) => c.request(msg),
+            As::Token(t) => bearer_request(t, msg),
+        }
+    }
+}
+
+/// The session's summary as `who` reads it.
+pub async fn summary(
+    c: &mut pb::clinic_client::ClinicClient<Channel>,
+    who: &As<'_>,
+    id: &str,
+) -> Result<pb::SessionSummary, tonic::Status> {
+    c.get_session_summary(who.request(pb::GetSessionSummaryRequest {
+        session_id: id.into(),
+        include_plan: false,
+    }))
+    .await
+    .map(tonic::Response::into_inner)
+}
+
+/// Polls the summary until `done` holds, or panics after `within`. A failed read (a
+/// service restarting) is retried until then.
+pub async fn wait_for(
+    c: &mut pb::clinic_client::ClinicClient<Channel>,
+    who: &As<'_>,
+    id: &str,
+    within: Duration,
+    done: impl Fn(&pb::SessionSummary) -> bool,
+) -> pb::SessionSummary {
+    let until = Instant::now() + within;
+    loop {
+        match summary(c, who, id).await {
+            Ok(s) if done(&s) => return s,
+            Ok(s) => assert!(
+                Instant::now() < until,
+                "gave up waiting: {} {} stored {}/{}",
+                s.state,
+                s.reason,
+                s.stored,
+                s.planned
+            ),
+            Err(e) => assert!(Instant::now() < until, "gave up waiting for a summary: {e}"),
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+}
+
+/// Enrols the able-bodied participant `participant` and starts `session` of `protocol_toml`
+/// for them with `seed`; returns the number of planned trials.
+pub async fn enrol_and_start(
+    c: &mut pb::clinic_client::ClinicClient<Channel>,
+    who: &As<'_>,
+    participant: &str,
+    session: &str,
+    protocol_toml: &str,
+    seed: u64,
+) -> usize {
+    c.enrol_participant(who.request(pb::EnrolParticipantRequest {
+        participant_id: participant.into(),
+        code: format!("C-{participant}"),
+        group: Group::AbleBodied as i32,
+        age: 40,
+        sex: String::new(),
+        dominant_hand: Side::Right as i32,
+        affected_side: 0,
+        years_since_stroke: 0.0,
+        ue_fma_total: 0,
+    }))
+    .await
+    .unwrap();
+    let s = c
+        .start_session(who.request(pb::RunSessionRequest {
+            session_id: session.into(),
+            participant_id: participant.into(),
+            seed,
+            protocol_toml: protocol_toml.into(),
+            ..Default::default()
+        }))
+        .await
+        .unwrap()
+        .into_inner();
+    s.planned as usize
+}
+
+/// Asserts that records at `records` holds `planned` trials of `session`, each ordinal
+/// once and each trial with exactly one score; returns the trials.
+pub async fn assert_each_trial_once_scored(
+    records: SocketAddr,
+    who: &As<'_>,
+    session: &str,
+    planned: usize,
+) -> Vec<rpb::Trial> {
+    let mut rec = rpb::records_client::RecordsClient::new(
+        Channel::from_shared(format!("http://{records}"))
+            .unwrap()
+            .connect()
+            .await
+            .unwrap(),
+    )
+    .max_decoding_message_size(dyad_kit::server::MAX_MESSAGE_BYTES);
+    let trials = rec
+        .list_trials(who.request(rpb::ListTrialsRequest {
+            session_id: session.into(),
+        }))
+        .await
+        .unwrap()
+        .into_inner()
+        .trials;
+    let scores = rec
+        .list_scores(who.request(rpb::ListScoresRequest {
+            trial_id: String::new(),
+            session_id: session.into(),
+        }))
+        .await
+        .unwrap()
+        .into_inner()
+        .scores;
+    assert_eq!(trials.len(), planned, "every planned trial is in records");
+    let ordinals: BTreeSet<u32> = trials.iter().map(|t| t.ordinal).collect();
+    assert_eq!(ordinals, (0..planned as u32).collect(), "each ordinal once");
+    for t in &trials {
+        let n = scores.iter().filter(|s| s.trial_id == t.trial_id).count();
+        assert_eq!(n, 1, "trial {} has {n} scores", t.trial_id);
+    }
+    assert_eq!(scores.len(), planned);
+    trials
+}
