@@ -52,6 +52,40 @@ pub fn sqlite_url(path: &Path) -> String {
     url
 }
 
+/// The database URL a store uses: the first line of `file` when given (a password stays out
+/// of the process list), else the environment variable `var`, else the SQLite file
+/// `default`. The URL is never a flag, since it can hold a password. An unreadable or empty
+/// file is an error naming the `what` store and the file, never the file's contents.
+pub fn choose(
+    file: Option<&Path>,
+    var: &str,
+    default: &Path,
+    what: &str,
+) -> anyhow::Result<String> {
+    if let Some(f) = file {
+        let text = std::fs::read_to_string(f).map_err(|e| {
+            anyhow::anyhow!(
+                "cannot read the {what} database URL file {}: {e}",
+                f.display()
+            )
+        })?;
+        let line = text.lines().next().unwrap_or_default().trim();
+        anyhow::ensure!(
+            !line.is_empty(),
+            "the {what} database URL file {} is empty",
+            f.display()
+        );
+        return Ok(line.to_string());
+    }
+    match std::env::var(var) {
+        Ok(u) if !u.trim().is_empty() => Ok(u.trim().to_string()),
+        _ => default
+            .to_str()
+            .map(str::to_string)
+            .ok_or_else(|| anyhow::anyhow!("{} is not UTF-8", default.display())),
+    }
+}
+
 /// `url` with any password replaced, for logs and errors.
 pub fn redacted(url: &str) -> String {
     let Some((scheme, rest)) = url.split_once("://") else {
@@ -65,5 +99,65 @@ pub fn redacted(url: &str) -> String {
             format!("{scheme}://{user}{hidden}@{host}{tail}")
         }
         None => url.to_string(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{choose, redacted, sqlite_url};
+    use std::path::Path;
+
+    #[test]
+    fn sqlite_urls_keep_odd_directory_names() {
+        assert_eq!(
+            sqlite_url(Path::new("/tmp/a b?#%/records.db")),
+            "sqlite:///tmp/a%20b%3F%23%25/records.db"
+        );
+    }
+
+    #[test]
+    fn a_url_file_comes_first_and_an_empty_one_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let f = dir.path().join("url");
+        std::fs::write(&f, "postgres://u:pw@h/db\nignored\n").unwrap();
+        let default = dir.path().join("x.db");
+        let var = "DYAD_KIT_TEST_UNSET_URL";
+        assert_eq!(
+            choose(Some(&f), var, &default, "test").unwrap(),
+            "postgres://u:pw@h/db"
+        );
+        assert_eq!(
+            choose(None, var, &default, "test").unwrap(),
+            default.to_str().unwrap()
+        );
+        std::fs::write(&f, "\n").unwrap();
+        let e = choose(Some(&f), var, &default, "test")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("test database URL file") && e.contains("empty"),
+            "{e}"
+        );
+        let missing = dir.path().join("missing");
+        let e = choose(Some(&missing), var, &default, "test")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("cannot read"), "{e}");
+    }
+
+    #[test]
+    fn passwords_never_reach_the_logs() {
+        assert_eq!(
+            redacted("postgres://dyad:s3cret@db.local:5432/records?sslmode=disable"),
+            "postgres://dyad:***@db.local:5432/records?sslmode=disable"
+        );
+        assert_eq!(
+            redacted("postgres://dyad@localhost/records"),
+            "postgres://dyad@localhost/records"
+        );
+        assert_eq!(
+            redacted("postgres:///records?host=/tmp/pg"),
+            "postgres:///records?host=/tmp/pg"
+        );
     }
 }

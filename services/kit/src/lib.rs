@@ -18,6 +18,8 @@ pub mod client;
 pub mod db_url;
 pub mod deadline;
 pub mod error;
+#[cfg(feature = "postgres")]
+pub mod postgres;
 pub mod progress;
 pub mod records;
 pub mod rng;

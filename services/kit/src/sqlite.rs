@@ -26,8 +26,9 @@ pub const BUSY_TIMEOUT: Duration = Duration::from_secs(5);
 /// list in step with its directory (each store's tests call it).
 pub type Migrations = &'static [(i64, &'static str, &'static str)];
 
+/// [`Migrations`] as sqlx's migrator reads them (the PostgreSQL stores' too).
 #[derive(Debug, Clone, Copy)]
-struct Embedded(Migrations);
+pub(crate) struct Embedded(pub(crate) Migrations);
 
 impl MigrationSource<'static> for Embedded {
     fn resolve(self) -> Pin<Box<dyn Future<Output = Result<Vec<Migration>, BoxDynError>> + Send>> {

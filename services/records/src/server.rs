@@ -356,28 +356,7 @@ pub const DATABASE_URL_ENV: &str = "DYAD_RECORDS_DATABASE_URL";
 /// `default_path` (the data directory's `records.db`). An unreadable or empty file is an
 /// error naming the file, never its contents.
 pub fn database_url(url_file: Option<&Path>, default_path: &Path) -> anyhow::Result<String> {
-    if let Some(file) = url_file {
-        let text = std::fs::read_to_string(file).map_err(|e| {
-            anyhow::anyhow!(
-                "cannot read the records database URL file {}: {e}",
-                file.display()
-            )
-        })?;
-        let url = text.lines().next().unwrap_or_default().trim();
-        anyhow::ensure!(
-            !url.is_empty(),
-            "the records database URL file {} is empty",
-            file.display()
-        );
-        return Ok(url.to_string());
-    }
-    match std::env::var(DATABASE_URL_ENV) {
-        Ok(url) if !url.trim().is_empty() => Ok(url.trim().to_string()),
-        _ => default_path
-            .to_str()
-            .map(str::to_string)
-            .ok_or_else(|| anyhow::anyhow!("{} is not UTF-8", default_path.display())),
-    }
+    dyad_kit::db_url::choose(url_file, DATABASE_URL_ENV, default_path, "records")
 }
 
 /// [`serve`] on the database `url` names ([`Store::connect`]: a SQLite path or

@@ -16,10 +16,9 @@ pub mod postgres;
 
 use std::path::Path;
 
-use anyhow::Context as _;
 use dyad_kit::Error;
-use sqlx::any::{AnyPoolOptions, AnyRow};
-use sqlx::{Any, AnyPool, Executor as _, Row, Transaction};
+use sqlx::any::AnyRow;
+use sqlx::{Any, AnyPool, Row, Transaction};
 
 pub use leases::{CancelOutcome, Lease};
 
@@ -175,7 +174,7 @@ fn row(r: &AnyRow) -> Result<RunRow, Error> {
 const COLUMNS: &str = "run_id, sweep_id, spec, config, state, steps_done, steps_total, seconds, \
                        stage, metrics, result, error, executor, owner, attempts, cancel";
 
-use dyad_kit::db_url::{Target, sqlite_url};
+use dyad_kit::db_url::Target;
 
 fn parse_url(url: &str) -> anyhow::Result<Target> {
     dyad_kit::db_url::parse(url, "comms")
@@ -185,21 +184,7 @@ fn parse_url(url: &str) -> anyhow::Result<Target> {
 /// `DYAD_COMMS_DATABASE_URL`, else the SQLite file `default` (the URL is never a flag: it
 /// can hold a password).
 pub fn database_url(file: Option<&Path>, default: &Path) -> anyhow::Result<String> {
-    if let Some(f) = file {
-        let text = std::fs::read_to_string(f)
-            .with_context(|| format!("cannot read the database URL file {}", f.display()))?;
-        let line = text.lines().next().unwrap_or_default().trim();
-        anyhow::ensure!(
-            !line.is_empty(),
-            "the database URL file {} is empty",
-            f.display()
-        );
-        return Ok(line.to_string());
-    }
-    match std::env::var(URL_VAR) {
-        Ok(u) if !u.trim().is_empty() => Ok(u.trim().to_string()),
-        _ => Ok(default.to_string_lossy().into_owned()),
-    }
+    dyad_kit::db_url::choose(file, URL_VAR, default, "comms")
 }
 
 impl Store {
@@ -213,32 +198,9 @@ impl Store {
     }
 
     async fn open_sqlite(path: &Path) -> anyhow::Result<Store> {
-        dyad_kit::sqlite::open(path, "comms", migrations::MIGRATIONS, 1)
-            .await?
-            .close()
-            .await;
-        sqlx::any::install_default_drivers();
-        let pool = AnyPoolOptions::new()
-            .max_connections(MAX_CONNECTIONS)
-            .after_connect(|conn, _meta| {
-                Box::pin(async move {
-                    conn.execute(
-                        format!(
-                            "PRAGMA foreign_keys = ON; PRAGMA synchronous = FULL; \
-                             PRAGMA busy_timeout = {};",
-                            dyad_kit::sqlite::BUSY_TIMEOUT.as_millis()
-                        )
-                        .as_str(),
-                    )
-                    .await
-                    .map(drop)
-                })
-            })
-            .connect(&sqlite_url(&std::fs::canonicalize(path).with_context(
-                || format!("cannot resolve comms database {}", path.display()),
-            )?))
-            .await
-            .with_context(|| format!("cannot open comms database {}", path.display()))?;
+        let pool =
+            dyad_kit::postgres::open_sqlite(path, "comms", migrations::MIGRATIONS, MAX_CONNECTIONS)
+                .await?;
         Ok(Store {
             pool,
             backend: Backend::Sqlite,

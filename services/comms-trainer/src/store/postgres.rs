@@ -2,17 +2,6 @@
 //! on a typed connection (under PostgreSQL's advisory lock, so a service and several workers
 //! starting together migrate once), then the `Any` pool the store's queries run on.
 
-use std::borrow::Cow;
-use std::future::Future;
-use std::pin::Pin;
-
-use anyhow::Context as _;
-use sqlx::AnyPool;
-use sqlx::any::AnyPoolOptions;
-use sqlx::error::BoxDynError;
-use sqlx::migrate::{Migration, MigrationSource, MigrationType, Migrator};
-use sqlx::postgres::PgPoolOptions;
-
 /// The migrations of `migrations/comms-trainer-postgres/`, in version order (the test below
 /// keeps the list in step with the files).
 pub(super) const MIGRATIONS: dyad_kit::sqlite::Migrations = &[(
@@ -21,52 +10,11 @@ pub(super) const MIGRATIONS: dyad_kit::sqlite::Migrations = &[(
     include_str!("../../../../migrations/comms-trainer-postgres/0001_init.sql"),
 )];
 
-/// [`MIGRATIONS`] as sqlx's migrator reads them.
-#[derive(Debug, Clone, Copy)]
-struct Embedded;
-
-impl MigrationSource<'static> for Embedded {
-    fn resolve(self) -> Pin<Box<dyn Future<Output = Result<Vec<Migration>, BoxDynError>> + Send>> {
-        let migrations = MIGRATIONS
-            .iter()
-            .map(|&(version, description, sql)| {
-                Migration::new(
-                    version,
-                    Cow::Borrowed(description),
-                    MigrationType::Simple,
-                    Cow::Borrowed(sql),
-                    false,
-                )
-            })
-            .collect();
-        Box::pin(async move { Ok(migrations) })
-    }
-}
-
 pub use dyad_kit::db_url::redacted;
 
 /// Brings the schema at `url` up to date, then opens the store's pool on it.
-pub(super) async fn open(url: &str, max_connections: u32) -> anyhow::Result<AnyPool> {
-    let shown = redacted(url);
-    let typed = PgPoolOptions::new()
-        .max_connections(1)
-        .connect(url)
-        .await
-        .with_context(|| format!("cannot connect to comms database {shown}"))?;
-    let migrated = async {
-        Migrator::new(Embedded).await?.run(&typed).await?;
-        anyhow::Ok(())
-    }
-    .await
-    .with_context(|| format!("cannot migrate comms database {shown}"));
-    typed.close().await;
-    migrated?;
-    sqlx::any::install_default_drivers();
-    AnyPoolOptions::new()
-        .max_connections(max_connections)
-        .connect(url)
-        .await
-        .with_context(|| format!("cannot open comms database {shown}"))
+pub(super) async fn open(url: &str, max_connections: u32) -> anyhow::Result<sqlx::AnyPool> {
+    dyad_kit::postgres::open(url, "comms", MIGRATIONS, max_connections).await
 }
 
 #[cfg(test)]
@@ -78,17 +26,5 @@ mod tests {
         let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
             .join("../../migrations/comms-trainer-postgres");
         dyad_kit::sqlite::check_directory(&dir, MIGRATIONS).unwrap();
-    }
-
-    #[test]
-    fn passwords_never_reach_the_logs() {
-        assert_eq!(
-            redacted("postgres://dyad:s3cret@db.local:5432/comms?sslmode=disable"),
-            "postgres://dyad:***@db.local:5432/comms?sslmode=disable"
-        );
-        assert_eq!(
-            redacted("postgres://dyad@localhost/comms"),
-            "postgres://dyad@localhost/comms"
-        );
     }
 }

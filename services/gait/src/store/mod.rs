@@ -14,11 +14,9 @@ pub mod postgres;
 
 use std::path::Path;
 
-use anyhow::Context as _;
 use dyad_kit::Error;
-use dyad_kit::db_url::{Target, sqlite_url};
-use sqlx::any::AnyPoolOptions;
-use sqlx::{AnyPool, Executor as _, Row};
+use dyad_kit::db_url::Target;
+use sqlx::{AnyPool, Row};
 use tracing::info;
 
 use crate::codec;
@@ -78,21 +76,7 @@ fn db(e: sqlx::Error) -> Error {
 /// `DYAD_GAIT_DATABASE_URL`, else the SQLite file `default` (the URL is never a flag: it can
 /// hold a password).
 pub fn database_url(file: Option<&Path>, default: &Path) -> anyhow::Result<String> {
-    if let Some(f) = file {
-        let text = std::fs::read_to_string(f)
-            .with_context(|| format!("cannot read the database URL file {}", f.display()))?;
-        let line = text.lines().next().unwrap_or_default().trim();
-        anyhow::ensure!(
-            !line.is_empty(),
-            "the database URL file {} is empty",
-            f.display()
-        );
-        return Ok(line.to_string());
-    }
-    match std::env::var(URL_VAR) {
-        Ok(u) if !u.trim().is_empty() => Ok(u.trim().to_string()),
-        _ => Ok(default.to_string_lossy().into_owned()),
-    }
+    dyad_kit::db_url::choose(file, URL_VAR, default, "gait")
 }
 
 /// Checks a model name: 1-128 of letters, digits, '-', '_', '.'.
@@ -142,32 +126,9 @@ impl Store {
     /// Opens (creating) the SQLite database at `path` and runs the migrations.
     pub async fn open(path: &Path) -> anyhow::Result<Store> {
         // The kit's opener creates the file, sets WAL (kept by the file) and migrates.
-        dyad_kit::sqlite::open(path, "gait", migrations::MIGRATIONS, 1)
-            .await?
-            .close()
-            .await;
-        sqlx::any::install_default_drivers();
-        let pool = AnyPoolOptions::new()
-            .max_connections(MAX_CONNECTIONS)
-            .after_connect(|conn, _meta| {
-                Box::pin(async move {
-                    conn.execute(
-                        format!(
-                            "PRAGMA foreign_keys = ON; PRAGMA synchronous = FULL; \
-                             PRAGMA busy_timeout = {};",
-                            dyad_kit::sqlite::BUSY_TIMEOUT.as_millis()
-                        )
-                        .as_str(),
-                    )
-                    .await
-                    .map(drop)
-                })
-            })
-            .connect(&sqlite_url(&std::fs::canonicalize(path).with_context(
-                || format!("cannot resolve gait database {}", path.display()),
-            )?))
-            .await
-            .with_context(|| format!("cannot open gait database {}", path.display()))?;
+        let pool =
+            dyad_kit::postgres::open_sqlite(path, "gait", migrations::MIGRATIONS, MAX_CONNECTIONS)
+                .await?;
         info!(path = %path.display(), "gait database open");
         Ok(Store {
             pool,

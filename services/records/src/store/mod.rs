@@ -12,12 +12,10 @@
 
 use std::path::Path;
 
-use anyhow::Context as _;
 use std::sync::Arc;
 
 use dyad_kit::Result;
-use sqlx::any::AnyPoolOptions;
-use sqlx::{Any, Executor, Transaction};
+use sqlx::{Any, Transaction};
 use sqlx::{AnyConnection, AnyPool};
 use tokio::sync::{Mutex, OwnedMutexGuard};
 use tracing::info;
@@ -92,7 +90,7 @@ pub struct Store {
     read_audit: audit::ReadAudit,
 }
 
-use dyad_kit::db_url::{Target, sqlite_url};
+use dyad_kit::db_url::Target;
 
 fn parse_url(url: &str) -> anyhow::Result<Target> {
     dyad_kit::db_url::parse(url, "records")
@@ -145,35 +143,13 @@ impl Store {
     pub async fn open(path: &Path) -> anyhow::Result<Store> {
         // The platform's one way to open a store's SQLite file: created with its directory,
         // WAL (which stays set in the file), and the migrations of `migrations/records`.
-        dyad_kit::sqlite::open(path, "records", migrations::MIGRATIONS, 1)
-            .await?
-            .close()
-            .await;
-        sqlx::any::install_default_drivers();
-        let pool = AnyPoolOptions::new()
-            .max_connections(MAX_CONNECTIONS)
-            // What dyad_kit::sqlite sets per connection (these do not persist in the file).
-            .after_connect(|conn, _meta| {
-                Box::pin(async move {
-                    conn.execute(
-                        format!(
-                            "PRAGMA foreign_keys = ON; PRAGMA synchronous = FULL; \
-                             PRAGMA busy_timeout = {};",
-                            dyad_kit::sqlite::BUSY_TIMEOUT.as_millis()
-                        )
-                        .as_str(),
-                    )
-                    .await
-                    .map(drop)
-                })
-            })
-            // Absolute and without `..`: the URL's parser would fold dot segments and read
-            // a relative path's first directory as a host.
-            .connect(&sqlite_url(&std::fs::canonicalize(path).with_context(
-                || format!("cannot resolve records database {}", path.display()),
-            )?))
-            .await
-            .with_context(|| format!("cannot open records database {}", path.display()))?;
+        let pool = dyad_kit::postgres::open_sqlite(
+            path,
+            "records",
+            migrations::MIGRATIONS,
+            MAX_CONNECTIONS,
+        )
+        .await?;
         info!(path = %path.display(), "records database open (SQLite)");
         Ok(Store::with_pool(pool, Backend::Sqlite))
     }
@@ -265,13 +241,5 @@ mod url_tests {
         assert!(e.contains("\"mysql\"") && !e.contains("secret"), "{e}");
         assert!(parse_url("sqlite://").is_err());
         assert!(parse_url("sqlite://x.db?mode=ro").is_err());
-    }
-
-    #[test]
-    fn sqlite_urls_keep_odd_directory_names() {
-        assert_eq!(
-            sqlite_url(Path::new("/tmp/a b?#%/records.db")),
-            "sqlite:///tmp/a%20b%3F%23%25/records.db"
-        );
     }
 }

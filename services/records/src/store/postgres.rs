@@ -2,17 +2,6 @@
 //! typed connection (it takes PostgreSQL's advisory lock, so several records services starting
 //! together migrate once), then the `Any` pool the store's queries run on.
 
-use std::borrow::Cow;
-use std::future::Future;
-use std::pin::Pin;
-
-use anyhow::Context as _;
-use sqlx::AnyPool;
-use sqlx::any::AnyPoolOptions;
-use sqlx::error::BoxDynError;
-use sqlx::migrate::{Migration, MigrationSource, MigrationType, Migrator};
-use sqlx::postgres::PgPoolOptions;
-
 /// The key of the transaction-scoped advisory lock every write holds (`dyadrec` in ASCII):
 /// writers of all records services on one database take turns, as SQLite's one writer does.
 pub(super) const WRITE_LOCK_KEY: i64 = 0x0064_7961_6472_6563;
@@ -25,52 +14,11 @@ pub(super) const MIGRATIONS: dyad_kit::sqlite::Migrations = &[(
     include_str!("../../../../migrations/records-postgres/0001_init.sql"),
 )];
 
-/// [`MIGRATIONS`] as sqlx's migrator reads them (checksums as `sqlx migrate` computes them).
-#[derive(Debug, Clone, Copy)]
-struct Embedded;
-
-impl MigrationSource<'static> for Embedded {
-    fn resolve(self) -> Pin<Box<dyn Future<Output = Result<Vec<Migration>, BoxDynError>> + Send>> {
-        let migrations = MIGRATIONS
-            .iter()
-            .map(|&(version, description, sql)| {
-                Migration::new(
-                    version,
-                    Cow::Borrowed(description),
-                    MigrationType::Simple,
-                    Cow::Borrowed(sql),
-                    false,
-                )
-            })
-            .collect();
-        Box::pin(async move { Ok(migrations) })
-    }
-}
-
 pub(super) use dyad_kit::db_url::redacted;
 
 /// Brings the schema at `url` up to date, then opens the store's pool on it.
-pub(super) async fn open(url: &str, max_connections: u32) -> anyhow::Result<AnyPool> {
-    let shown = redacted(url);
-    let typed = PgPoolOptions::new()
-        .max_connections(1)
-        .connect(url)
-        .await
-        .with_context(|| format!("cannot connect to records database {shown}"))?;
-    let migrated = async {
-        Migrator::new(Embedded).await?.run(&typed).await?;
-        anyhow::Ok(())
-    }
-    .await
-    .with_context(|| format!("cannot migrate records database {shown}"));
-    typed.close().await;
-    migrated?;
-    sqlx::any::install_default_drivers();
-    AnyPoolOptions::new()
-        .max_connections(max_connections)
-        .connect(url)
-        .await
-        .with_context(|| format!("cannot open records database {shown}"))
+pub(super) async fn open(url: &str, max_connections: u32) -> anyhow::Result<sqlx::AnyPool> {
+    dyad_kit::postgres::open(url, "records", MIGRATIONS, max_connections).await
 }
 
 #[cfg(test)]
@@ -82,21 +30,5 @@ mod tests {
         let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
             .join("../../migrations/records-postgres");
         dyad_kit::sqlite::check_directory(&dir, MIGRATIONS).unwrap();
-    }
-
-    #[test]
-    fn passwords_never_reach_the_logs() {
-        assert_eq!(
-            redacted("postgres://dyad:s3cret@db.local:5432/records?sslmode=disable"),
-            "postgres://dyad:***@db.local:5432/records?sslmode=disable"
-        );
-        assert_eq!(
-            redacted("postgres://dyad@localhost/records"),
-            "postgres://dyad@localhost/records"
-        );
-        assert_eq!(
-            redacted("postgres:///records?host=/tmp/pg"),
-            "postgres:///records?host=/tmp/pg"
-        );
     }
 }

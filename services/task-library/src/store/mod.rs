@@ -16,10 +16,9 @@ pub mod postgres;
 use std::path::Path;
 use std::sync::Arc;
 
-use anyhow::Context as _;
 use dyad_kit::{Error, Result};
-use sqlx::any::{AnyPoolOptions, AnyRow};
-use sqlx::{Any, AnyPool, Executor as _, Row, Transaction};
+use sqlx::any::AnyRow;
+use sqlx::{Any, AnyPool, Row, Transaction};
 use tokio::sync::{Mutex, OwnedMutexGuard};
 use tracing::info;
 
@@ -209,7 +208,7 @@ pub fn digest(parts: &[&[u8]]) -> String {
     format!("{:016x}{:016x}", h[0], h[1])
 }
 
-use dyad_kit::db_url::{Target, sqlite_url};
+use dyad_kit::db_url::Target;
 
 fn parse_url(url: &str) -> anyhow::Result<Target> {
     dyad_kit::db_url::parse(url, "task")
@@ -219,53 +218,15 @@ fn parse_url(url: &str) -> anyhow::Result<Target> {
 /// `DYAD_TASKS_DATABASE_URL`, else the SQLite file `default` (the URL is never a flag: it
 /// can hold a password).
 pub fn database_url(file: Option<&Path>, default: &Path) -> anyhow::Result<String> {
-    if let Some(f) = file {
-        let text = std::fs::read_to_string(f)
-            .with_context(|| format!("cannot read the database URL file {}", f.display()))?;
-        let line = text.lines().next().unwrap_or_default().trim();
-        anyhow::ensure!(
-            !line.is_empty(),
-            "the database URL file {} is empty",
-            f.display()
-        );
-        return Ok(line.to_string());
-    }
-    match std::env::var(URL_VAR) {
-        Ok(u) if !u.trim().is_empty() => Ok(u.trim().to_string()),
-        _ => Ok(default.to_string_lossy().into_owned()),
-    }
+    dyad_kit::db_url::choose(file, URL_VAR, default, "task")
 }
 
 impl Store {
     /// Opens (creating if missing) the SQLite database at `path` and migrates it.
     pub async fn open(path: &Path) -> anyhow::Result<Store> {
         // The kit's opener creates the file, sets WAL (kept by the file) and migrates.
-        dyad_kit::sqlite::open(path, "task", MIGRATIONS, 1)
-            .await?
-            .close()
-            .await;
-        sqlx::any::install_default_drivers();
-        let pool = AnyPoolOptions::new()
-            .max_connections(MAX_CONNECTIONS)
-            .after_connect(|conn, _meta| {
-                Box::pin(async move {
-                    conn.execute(
-                        format!(
-                            "PRAGMA foreign_keys = ON; PRAGMA synchronous = FULL; \
-                             PRAGMA busy_timeout = {};",
-                            dyad_kit::sqlite::BUSY_TIMEOUT.as_millis()
-                        )
-                        .as_str(),
-                    )
-                    .await
-                    .map(drop)
-                })
-            })
-            .connect(&sqlite_url(&std::fs::canonicalize(path).with_context(
-                || format!("cannot resolve task database {}", path.display()),
-            )?))
-            .await
-            .with_context(|| format!("cannot open task database {}", path.display()))?;
+        let pool =
+            dyad_kit::postgres::open_sqlite(path, "task", MIGRATIONS, MAX_CONNECTIONS).await?;
         info!(path = %path.display(), "task database open");
         Ok(Store {
             pool,
