@@ -722,9 +722,9 @@ mod tests {
         // (short runs to the mode before) dated it at the first lasting run of 1 (107);
         // splitting the flicker at its midpoint dates it at 100.
         let mut m: Vec<usize> = (0..200).map(|i| usize::from(i >= 100)).collect();
-        for i in 92..108 {
+        for (i, v) in m.iter_mut().enumerate().take(108).skip(92) {
             if i % 2 == 1 {
-                m[i] = 1 - m[i];
+                *v = 1 - *v;
             }
         }
         let mut f = m.clone();

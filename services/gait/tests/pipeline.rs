@@ -358,7 +358,7 @@ mod grpc {
             transitions.extend(r.transitions);
         }
         assert_eq!(modes.len(), n);
-        // Confirmed transitions are dated to the first sample of the new mode, as offline.
+        // Confirmed transitions are dated as offline (the midpoint of the flicker before them).
         let offline: Vec<(u64, u32, u32)> = fit
             .transitions
             .iter()
