@@ -20,6 +20,15 @@ use serde_json::json;
 
 const PI: f64 = std::f64::consts::PI;
 
+/// The cleaning task's coefficient order K (a property of its state space, issue 10). A basis
+/// of order K resolves features down to half a wavelength, `L / K`: 0.1 m at K = 10, the
+/// object's radius, so the hole at the object is about as wide again as the object. K = 20
+/// (0.05 m) was tried (`examples/tasks_clean_probe.rs`, docs/tasks-results.md): the hole's
+/// wall is sharper but the ring of Gibbs ripples around it and the metric's weights,
+/// `(1 + |k|^2)^(-3/2)`, which leave the sharp part of the hole almost free to cross, gave
+/// more posneg plans that touched the object, not fewer. K stays 10.
+const CLEAN_ORDER: usize = 10;
+
 fn summary(basis: &Basis, label: Label, t: &Trajectory) -> Summary {
     Summary {
         label,
@@ -316,10 +325,12 @@ fn main() {
                     mass_inverted += f * 0.8 * 1.5 / (cells * cells) as f64;
                 }
             }
-            let reached =
-                (0..r.times.len()).any(|j| inverted(r.states[j * 4], r.states[j * 4 + 1]));
+            let first_inverted = (0..r.times.len())
+                .find(|&j| inverted(r.states[j * 4], r.states[j * 4 + 1]))
+                .map(|j| r.times[j]);
             row[which] = json!({
-                "reached_inverted": reached,
+                "reached_inverted": first_inverted.is_some(),
+                "first_inverted_s": first_inverted,
                 "definition_mass_inverted": mass_inverted,
                 "time_inverted_s": time_inverted(&r.times, &r.states),
                 "ergodic_metric_vs_truth": metric,
@@ -442,6 +453,10 @@ fn main() {
             "participants_where_posneg_beats_best_demo": posneg_beats_best_demo,
             "negonly_runs_that_invert": negonly.iter().filter(|v| **v > 0.0).count(),
             "negonly_runs_that_reach_inverted": reached("negonly"),
+            "negonly_first_inverted_s_median": median(&people
+                .iter()
+                .filter_map(|p| p.0["negonly"]["first_inverted_s"].as_f64())
+                .collect::<Vec<_>>()),
             "posonly_runs_that_reach_inverted": reached("posonly"),
             "posneg_runs_that_reach_inverted": reached("posneg"),
             "negonly_runs": negonly.len(),
@@ -616,10 +631,18 @@ fn main() {
 
     // ---- table cleaning around an object --------------------------------------------------
     let clean = CleanScene::default();
+    let table = Basis::new(
+        Domain::boxed(&[(0.0, 1.0), (0.0, 1.0)]).unwrap(),
+        CLEAN_ORDER,
+    )
+    .unwrap();
     let mut noise = Noise::new(99);
     let pos: Vec<Summary> = (0..5)
-        .map(|_| summary(&plane, Label::Positive, &clean_positive(&clean, &mut noise)))
+        .map(|_| summary(&table, Label::Positive, &clean_positive(&clean, &mut noise)))
         .collect();
+    // Negatives and starts from streams of their own, so that a change to one kind of
+    // demonstration leaves the other and the starts as they were.
+    let mut noise = Noise::new(98);
     let neg_demos: Vec<Trajectory> = (0..2).map(|_| clean_negative(&clean, &mut noise)).collect();
     let neg_away: Vec<f64> = neg_demos
         .iter()
@@ -636,7 +659,7 @@ fn main() {
         .collect();
     let neg: Vec<Summary> = neg_demos
         .iter()
-        .map(|t| summary(&plane, Label::Negative, t))
+        .map(|t| summary(&table, Label::Negative, t))
         .collect();
     // The thesis's sets: posonly from 5 positives, negonly from 2 negatives, posneg from 3 + 2.
     let sets: [(&str, Vec<Summary>); 3] = [
@@ -647,6 +670,7 @@ fn main() {
             pos[..3].iter().chain(neg.iter()).cloned().collect(),
         ),
     ];
+    let mut noise = Noise::new(97);
     let clean_starts: Vec<[f64; 2]> = (0..10)
         .map(|_| {
             loop {
@@ -663,11 +687,11 @@ fn main() {
     let mut cleaning = serde_json::Map::new();
     let mut groups = Vec::new();
     for (which, set) in &sets {
-        let (phi, _) = combine(&plane, set, 0.5).unwrap();
+        let (phi, _) = combine(&table, set, 0.5).unwrap();
         let runs = par(clean_starts.len(), |i| {
             run(
                 &di,
-                &plane,
+                &table,
                 &phi,
                 &[clean_starts[i][0], clean_starts[i][1], 0.0, 0.0],
                 clean_steps,
@@ -683,7 +707,28 @@ fn main() {
                 )
             })
             .collect();
-        let img = marginal_image(&plane, &phi, (0, 1), 80, 80).unwrap();
+        // How near each run came to the object's centre, and how many 5 x 5 cells it visited.
+        let nearest: Vec<f64> = runs
+            .iter()
+            .map(|r| {
+                r.states
+                    .chunks(4)
+                    .map(|x| (x[0] - clean.object[0]).hypot(x[1] - clean.object[1]))
+                    .fold(f64::INFINITY, f64::min)
+            })
+            .collect();
+        let cells: Vec<usize> = runs
+            .iter()
+            .map(|r| {
+                let cell = |v: f64| (v * 5.0).floor().clamp(0.0, 4.0) as usize;
+                let mut seen = [false; 25];
+                for x in r.states.chunks(4) {
+                    seen[cell(x[1]) * 5 + cell(x[0])] = true;
+                }
+                seen.iter().filter(|s| **s).count()
+            })
+            .collect();
+        let img = marginal_image(&table, &phi, (0, 1), 80, 80).unwrap();
         let lines: Vec<Line> = runs
             .iter()
             .take(1)
@@ -707,7 +752,13 @@ fn main() {
         .unwrap();
         cleaning.insert(
             which.to_string(),
-            json!({"success": scores, "mean": mean(&scores), "median": median(&scores), "failures": scores.iter().filter(|s| **s == 0.0).count()}),
+            json!({
+                "success": scores, "mean": mean(&scores), "median": median(&scores),
+                "failures": scores.iter().filter(|s| **s == 0.0).count(),
+                "nearest_to_object_centre_m": nearest, "cells_visited": cells,
+                "fallbacks": runs.iter().map(|r| r.fallbacks).collect::<Vec<_>>(),
+                "solve_ms_median": median(&runs.iter().flat_map(|r| r.solve_seconds.iter().copied()).collect::<Vec<_>>()) * 1e3,
+            }),
         );
         groups.push((*which, scores));
     }

@@ -351,12 +351,22 @@ impl Default for CleanScene {
     }
 }
 
-/// A positive cleaning demonstration (40-50 s): back-and-forth sweeps over the table that
-/// mostly steer around the object but, being a novice's, sometimes wipe straight over it.
+/// A positive cleaning demonstration (40-50 s), cleaning around the object as the thesis's
+/// positives do (section 5.4.3: the task is "cleaning a surface around an object"; a positive
+/// is an attempt that is at least somewhat successful, section 5.3.1): back-and-forth rows
+/// over the table; on a row that would cross the object the user steers around it along its
+/// outline, on the row's side of it, 4-9 cm off its edge, so the table next to the object gets
+/// wiped too. Being a novice's, a detour is now and then (one in ten) cut too tight, and a
+/// wrong key can push the wipe onto the object's edge.
+///
+/// (Until 2026-12-15 the positives wiped straight over the object on half the rows near it and
+/// detoured 18 cm clear of it otherwise, so no positive showed the table beside the object
+/// being cleaned, and every posonly plan ran over the object.)
 pub fn clean_positive(scene: &CleanScene, noise: &mut Noise) -> Trajectory {
     let seconds = noise.uniform(40.0, 50.0);
     let mut kb = Keyboard::new();
     let rows = 6;
+    let o = scene.object;
     let mut waypoints = Vec::new();
     for r in 0..rows {
         let y = 0.08 + 0.84 * r as f64 / (rows - 1) as f64;
@@ -366,12 +376,21 @@ pub fn clean_positive(scene: &CleanScene, noise: &mut Noise) -> Trajectory {
             (0.94, 0.06)
         };
         waypoints.push([a, y]);
-        let near = (y - scene.object[1]).abs() < scene.object_radius + 0.05;
-        if near && noise.unit() < 0.5 {
-            // Around the object: a detour above it.
-            let side = scene.object[1] + scene.object_radius + 0.08;
-            waypoints.push([scene.object[0] - 0.2 * (b - a).signum(), side]);
-            waypoints.push([scene.object[0] + 0.2 * (b - a).signum(), side]);
+        let clearance = if noise.unit() < 0.1 {
+            noise.uniform(-0.02, 0.02)
+        } else {
+            noise.uniform(0.04, 0.09)
+        };
+        let rr = scene.object_radius + clearance;
+        if (y - o[1]).abs() < rr {
+            // Around the object on the row's side: a half circle from the side the row comes
+            // from to the other, in five keyboard waypoints.
+            let up = if y >= o[1] { 1.0 } else { -1.0 };
+            let dir = (b - a).signum();
+            for q in 0..=4 {
+                let ang = std::f64::consts::PI * q as f64 / 4.0;
+                waypoints.push([o[0] - dir * rr * ang.cos(), o[1] + up * rr * ang.sin()]);
+            }
         }
         waypoints.push([b, y]);
     }
@@ -382,10 +401,10 @@ pub fn clean_positive(scene: &CleanScene, noise: &mut Noise) -> Trajectory {
     while t <= seconds {
         record(&mut times, &mut states, t, p);
         let goal = waypoints[w % waypoints.len()];
-        if (p[0] - goal[0]).hypot(p[1] - goal[1]) < 0.05 {
+        if (p[0] - goal[0]).hypot(p[1] - goal[1]) < 0.04 {
             w += 1;
         }
-        kb.step(&mut p, goal, 0.03, noise);
+        kb.step(&mut p, goal, 0.02, noise);
         t += kb.dt;
     }
     Trajectory {
@@ -536,6 +555,42 @@ mod tests {
                 d.len()
             );
         }
+    }
+
+    #[test]
+    fn a_positive_wipe_goes_around_the_object_close_to_its_edge() {
+        // Thesis section 5.3.1: a positive is an attempt that is at least somewhat
+        // successful; cleaning around an object, the user steers around it, near its edge,
+        // and a novice now and then clips it.
+        let s = CleanScene::default();
+        let mut noise = Noise::new(3);
+        let (mut clipped, mut total_on, mut total_ring) = (0, 0, 0);
+        for _ in 0..8 {
+            let t = clean_positive(&s, &mut noise);
+            assert!((40.0..=50.1).contains(&t.duration()));
+            let d: Vec<f64> = t
+                .states
+                .chunks(2)
+                .map(|p| (p[0] - s.object[0]).hypot(p[1] - s.object[1]))
+                .collect();
+            let on = d.iter().filter(|d| **d < s.object_radius).count();
+            let ring = d
+                .iter()
+                .filter(|d| (s.object_radius..s.object_radius + 0.1).contains(*d))
+                .count();
+            // Around the object: its outline is traced, well over two seconds of samples
+            // (20 a second) within 0.1 m of its edge.
+            assert!(ring > 40, "{ring} samples near the object's edge");
+            clipped += usize::from(on > 0);
+            total_on += on;
+            total_ring += ring;
+        }
+        // Mostly clear of the object, sometimes not.
+        assert!((1..=4).contains(&clipped), "{clipped} of 8 clip the object");
+        assert!(
+            total_on * 5 < total_ring,
+            "{total_on} samples on the object, {total_ring} beside it"
+        );
     }
 
     #[test]
