@@ -5,7 +5,7 @@
 //!
 //! Same demonstrations (seeds 99, 98) and starts (seed 97) as the study. For each definition
 //! it prints the mean success m, then per start `m / nearest approach to the object's centre
-//! (m) / 5 x 5 cells visited / fallbacks`, and the definition's density averaged on circles
+//! (m) / 5 x 5 cells visited / fallbacks / median step time`, and the definition's density averaged on circles
 //! of radius r around the object. Runs two starts at a time.
 use dyad_task_library::basis::{Basis, Domain};
 use dyad_task_library::coefficients::{Trajectory, trajectory_coefficients};
@@ -102,9 +102,9 @@ fn main() {
             })
             .collect();
         let t0 = std::time::Instant::now();
-        let mut outs: Vec<(f64, f64, usize, usize)> = Vec::new();
+        let mut outs: Vec<(f64, f64, usize, usize, f64)> = Vec::new();
         for chunk in starts[..nstarts].chunks(2) {
-            let got: Vec<(f64, f64, usize, usize)> = std::thread::scope(|s| {
+            let got: Vec<(f64, f64, usize, usize, f64)> = std::thread::scope(|s| {
                 let hs: Vec<_> = chunk
                     .iter()
                     .map(|st| {
@@ -139,7 +139,9 @@ fn main() {
                                 seen[c(p[1]) * 5 + c(p[0])] = true;
                             }
                             let cells = seen.iter().filter(|s| **s).count();
-                            (m, md, cells, r.fallbacks)
+                            let mut solve = r.solve_seconds.clone();
+                            solve.sort_by(f64::total_cmp);
+                            (m, md, cells, r.fallbacks, solve[solve.len() / 2])
                         })
                     })
                     .collect();
@@ -152,7 +154,7 @@ fn main() {
         println!(
             "K{k} {secs}s {style} {which}: mean m {mean:.3} | {} | dens {} | {:.0}s",
             outs.iter()
-                .map(|o| format!("{:.2}/{:.3}/{}c/{}f", o.0, o.1, o.2, o.3))
+                .map(|o| format!("{:.2}/{:.3}/{}c/{}f/{:.2}ms", o.0, o.1, o.2, o.3, o.4 * 1e3))
                 .collect::<Vec<_>>()
                 .join(" "),
             ring.join(" "),
