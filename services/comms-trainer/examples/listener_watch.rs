@@ -42,6 +42,10 @@ fn main() {
             "table_lr" => c.table_lr = f as f32,
             "watkins" => c.watkins = f > 0.0,
             "leak" => c.listener_leak = f as f32,
+            "sleak" => c.speaker_leak = f as f32,
+            "replay" => c.replay = f as usize,
+            "oracle_speaker" => c.oracle_speaker = f > 0.0,
+            "oracle_listener" => c.oracle_listener = f > 0.0,
             "mscale" => c.message_scale = f as f32,
             "gate" => c.listener_gate = f > 0.0,
             "adam_eps" => c.adam_eps = f as f32,
@@ -63,9 +67,10 @@ fn main() {
         t.cfg.steps = done;
         let r = t.run(|_| Ok(true)).expect("run");
         let m = &r.metrics;
+        let (sd, ld) = t.dead_units();
         println!(
-            "steps {} mean_return {:.3} msgs {:.2}",
-            r.steps, m.mean_return, m.messages_per_episode
+            "steps {} mean_return {:.3} msgs {:.2} dead units speaker {:?} listener {:?}",
+            r.steps, m.mean_return, m.messages_per_episode, sd, ld
         );
         for (pos, h, name) in [((6, 4), 0, "corridor"), ((4, 4), 0, "junction")] {
             env.pos = pos;

@@ -32,6 +32,11 @@ pub trait QNetwork: Send {
     ) -> f32;
     /// Every parameter and optimizer moment, for checkpoints.
     fn save(&self) -> Vec<f32>;
+    /// Diagnostics: per hidden layer, the share of units dead over these inputs (none for
+    /// backends without hidden layers).
+    fn dead_units(&mut self, _obs: &[f32], _extra: &[f32], _batch: usize) -> Vec<f32> {
+        Vec::new()
+    }
     fn load(&mut self, data: &[f32]) -> anyhow::Result<()>;
 }
 
@@ -63,14 +68,26 @@ impl HandNet {
         n_actions: usize,
         rng: &mut Rng,
     ) -> Self {
+        Self::speaker_with(features, hidden, extra, n_actions, 0.0, rng)
+    }
+
+    /// The speaker's network with ReLUs of slope `leak` below 0 (0: plain ReLU).
+    pub fn speaker_with(
+        features: usize,
+        hidden: usize,
+        extra: usize,
+        n_actions: usize,
+        leak: f32,
+        rng: &mut Rng,
+    ) -> Self {
         let c = 8;
         let encoder = Sequential::new(vec![
             Box::new(Conv3x3::new(9, 9, 3, c, rng)),
-            Box::new(Relu::new(7 * 7 * c)),
+            Box::new(Relu::leaky(7 * 7 * c, leak)),
             Box::new(Conv3x3::new(7, 7, c, c, rng)),
-            Box::new(Relu::new(5 * 5 * c)),
+            Box::new(Relu::leaky(5 * 5 * c, leak)),
             Box::new(Dense::new(5 * 5 * c, features, 1.0, rng)),
-            Box::new(Relu::new(features)),
+            Box::new(Relu::leaky(features, leak)),
         ]);
         Self::build(
             encoder,
@@ -79,9 +96,30 @@ impl HandNet {
             hidden,
             extra,
             n_actions,
-            0.0,
+            leak,
             rng,
         )
+    }
+
+    /// Diagnostics: for each ReLU layer (encoder, then head), the share of its units that
+    /// are not positive for any of the `batch` inputs (dead units: no gradient reaches
+    /// them), after a forward pass over `obs`.
+    pub fn dead_units(&mut self, obs: &[f32], extra: &[f32], batch: usize) -> Vec<f32> {
+        self.forward(obs, extra, batch);
+        let mut out = Vec::new();
+        for seq in [&self.encoder, &self.head] {
+            for (i, l) in seq.layers.iter().enumerate() {
+                if l.params().is_empty() && i > 0 {
+                    let n = l.out_size();
+                    let y = seq.activation(i + 1);
+                    let dead = (0..n)
+                        .filter(|&u| (0..batch).all(|b| y[b * n + u] <= 0.0))
+                        .count();
+                    out.push(dead as f32 / n as f32);
+                }
+            }
+        }
+        out
     }
 
     /// The listener's network: dense encoder over its inputs, head to `n_actions`.
@@ -227,6 +265,10 @@ impl QNetwork for HandNet {
 
     fn q_values(&mut self, obs: &[f32], extra: &[f32], batch: usize) -> Vec<f32> {
         self.forward(obs, extra, batch)
+    }
+
+    fn dead_units(&mut self, obs: &[f32], extra: &[f32], batch: usize) -> Vec<f32> {
+        HandNet::dead_units(self, obs, extra, batch)
     }
 
     fn train_batch(

@@ -143,6 +143,25 @@ pub struct TrainArgs {
     /// to the JSON line as "greedy".
     #[arg(long, value_name = "N", default_value_t = 0)]
     pub greedy_eval: usize,
+    /// Experience replay: keep the last N rollouts and train each pass on one of them,
+    /// its lambda-returns recomputed from the current networks (0: off).
+    #[arg(long, value_name = "N")]
+    pub replay: Option<usize>,
+    /// Training passes per rollout (each on a replayed rollout with --replay).
+    #[arg(long, value_name = "N")]
+    pub epochs: Option<usize>,
+    /// Minibatches per pass.
+    #[arg(long, value_name = "N")]
+    pub minibatches: Option<usize>,
+    /// Target networks for the bootstrap values, refreshed every N steps (0: none).
+    #[arg(long, value_name = "N")]
+    pub target_every: Option<u64>,
+    /// Width of the fully connected head's hidden layer.
+    #[arg(long, value_name = "N")]
+    pub hidden: Option<usize>,
+    /// Slope below 0 of both agents' ReLUs (leaky ReLU; 0: plain).
+    #[arg(long, value_name = "X")]
+    pub leak: Option<f32>,
     /// With --output, write DIR/checkpoint.json every N steps (0: never).
     #[arg(long, value_name = "N", default_value_t = 50_000)]
     pub checkpoint_every: u64,
@@ -203,6 +222,25 @@ impl TrainArgs {
         }
         if let Some(t) = self.threshold {
             c.curriculum.threshold = t;
+        }
+        if let Some(r) = self.replay {
+            c.replay = r;
+        }
+        if let Some(e) = self.epochs {
+            c.epochs = e;
+        }
+        if let Some(m) = self.minibatches {
+            c.minibatches = m;
+        }
+        if let Some(t) = self.target_every {
+            c.target_every = t;
+        }
+        if let Some(h) = self.hidden {
+            c.hidden = h;
+        }
+        if let Some(l) = self.leak {
+            c.speaker_leak = l;
+            c.listener_leak = l;
         }
         c
     }

@@ -364,6 +364,10 @@ impl Sequential {
     pub fn zero_grads(&mut self) {
         self.layers.iter_mut().for_each(|l| l.zero_grads());
     }
+    /// The output of layer `i - 1` of the last forward pass (0: the input).
+    pub fn activation(&self, i: usize) -> &[f32] {
+        &self.acts[i]
+    }
     pub fn n_params(&self) -> usize {
         self.layers.iter().map(|l| l.params().len()).sum()
     }

@@ -493,6 +493,11 @@ async fn a_scripted_listener_follows_a_trained_speaker_to_the_goal() {
         gamma: Some(0.9),
         oracle_listener: true,
         speaker_table: true,
+        // The settings this test was written with (before session 8's defaults).
+        epsilon_start: Some(0.5),
+        epsilon_decay_steps: Some(100_000),
+        replay: Some(0),
+        epochs: Some(2),
         ..Default::default()
     };
     start_run(c, "speaker", spec).await;

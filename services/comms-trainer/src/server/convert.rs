@@ -114,6 +114,32 @@ pub fn config_of(field: &str, spec: &pb::RunSpec) -> Result<Config, Error> {
     c.oracle_listener = spec.oracle_listener;
     c.speaker_table = spec.speaker_table;
     c.listener_table = spec.listener_table;
+    if let Some(r) = spec.replay {
+        c.replay = r as usize;
+    }
+    if let Some(l) = spec.leak {
+        if !(l.is_finite() && (0.0..1.0).contains(&l)) {
+            return Err(Error::invalid(
+                &format!("{field}.leak"),
+                format!("{l}"),
+                "must be in [0, 1)",
+            ));
+        }
+        c.speaker_leak = l;
+        c.listener_leak = l;
+    }
+    if let Some(e) = spec.epochs {
+        c.epochs = e as usize;
+    }
+    if let Some(m) = spec.minibatches {
+        c.minibatches = m as usize;
+    }
+    if let Some(t) = spec.target_every {
+        c.target_every = t;
+    }
+    if let Some(h) = spec.hidden {
+        c.hidden = h as usize;
+    }
     c.validate()
         .map_err(|e| Error::InvalidArgument(format!("{field}: {e}")))?;
     Ok(c)
@@ -154,6 +180,12 @@ pub fn spec_of(c: &Config) -> pb::RunSpec {
         speaker_table: c.speaker_table,
         listener_table: c.listener_table,
         log_every: c.log_every,
+        replay: Some(c.replay as u32),
+        leak: Some(c.speaker_leak),
+        epochs: Some(c.epochs as u32),
+        minibatches: Some(c.minibatches as u32),
+        target_every: Some(c.target_every),
+        hidden: Some(c.hidden as u32),
     }
 }
 

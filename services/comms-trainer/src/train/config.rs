@@ -133,6 +133,9 @@ pub struct Config {
     /// Slope below 0 of the listener network's ReLUs (0: plain ReLU; runs stored before it).
     #[serde(default)]
     pub listener_leak: f32,
+    /// Slope below 0 of the speaker network's ReLUs (0: plain ReLU; runs stored before it).
+    #[serde(default)]
+    pub speaker_leak: f32,
     /// The value of the received symbol's one-hot input (1: runs stored before it).
     #[serde(default = "one")]
     pub message_scale: f32,
@@ -148,6 +151,14 @@ pub struct Config {
     /// this many steps (0: none, the acting networks bootstrap; runs stored before it).
     #[serde(default)]
     pub target_every: u64,
+    /// Experience replay (neural fitted Q): the last `replay` rollouts are kept (as the
+    /// worlds' states, actions and outcomes), and each of the `epochs` passes of an update
+    /// trains on one of them drawn at random, its observations rebuilt and its
+    /// lambda-returns recomputed from the current networks (or the target networks). The
+    /// situated and upfront speakers' decisions are not replayed. 0: off, every pass on the
+    /// fresh rollout with the targets seen while acting (runs stored before it).
+    #[serde(default)]
+    pub replay: usize,
 }
 
 fn adam_eps() -> f32 {
@@ -163,7 +174,11 @@ fn default_table_lr() -> f32 {
 }
 
 impl Config {
-    /// Settings that converge on the T-maze; `--steps` and the rest override them.
+    /// The trainer's defaults (session 8 of issue 9, `docs/comms.md`): leaky ReLUs (0.1) in
+    /// both networks, experience replay of the last 200 rollouts with 4 passes per rollout,
+    /// gamma 0.9, Adam lr 3e-4, exploration 1.0 -> 0.01 over 300k steps, 1M steps. With
+    /// them cheap talk converges on the T-maze and situated pairs for some seeds only
+    /// (`docs/comms-results.md`); `--steps` and the rest override them.
     pub fn new(env: EnvKind, regime: Regime, visibility: Visibility, seed: u64) -> Self {
         Config {
             env,
@@ -171,7 +186,7 @@ impl Config {
             visibility,
             memory: false,
             seed,
-            steps: 400_000,
+            steps: 1_000_000,
             penalty: 0.05,
             curriculum: Curriculum {
                 penalties: Curriculum::gradual(),
@@ -180,18 +195,18 @@ impl Config {
                 max_steps: 100_000,
             },
             upfront_tokens: 1,
-            gamma: 0.99,
+            gamma: 0.9,
             lambda: 0.9,
             epsilon: 0.01,
-            epsilon_start: 0.5,
-            epsilon_decay_steps: 100_000,
-            lr_speaker: 1e-3,
-            lr_listener: 1e-3,
+            epsilon_start: 1.0,
+            epsilon_decay_steps: 300_000,
+            lr_speaker: 3e-4,
+            lr_listener: 3e-4,
             features: 16,
             hidden: 32,
             n_envs: 32,
             rollout: 8,
-            epochs: 2,
+            epochs: 4,
             minibatches: 4,
             window: 1000,
             log_every: 10_000,
@@ -202,11 +217,13 @@ impl Config {
             listener_table: false,
             table_lr: default_table_lr(),
             watkins: false,
-            listener_leak: 0.0,
+            listener_leak: 0.1,
+            speaker_leak: 0.1,
             message_scale: 1.0,
             listener_gate: false,
             adam_eps: adam_eps(),
             target_every: 0,
+            replay: 200,
         }
     }
 
@@ -227,6 +244,14 @@ impl Config {
             unit("speaker_epsilon_start", e)?;
         }
         unit("curriculum threshold", self.curriculum.threshold)?;
+        for (name, v) in [
+            ("speaker_leak", self.speaker_leak),
+            ("listener_leak", self.listener_leak),
+        ] {
+            if !(v.is_finite() && (0.0..1.0).contains(&v)) {
+                return Err(format!("{name} must be in [0, 1), got {v}"));
+            }
+        }
         if self.memory {
             return Err("memory (the LSTM listener and speaker) is not built yet".into());
         }
@@ -270,6 +295,7 @@ impl Config {
             ("rollout", self.rollout, 1000),
             ("epochs", self.epochs, 100),
             ("window", self.window, 1_000_000),
+            ("replay", self.replay.max(1), 100_000),
         ] {
             if v == 0 || v > max {
                 return Err(format!("{name} must be in 1..={max}, got {v}"));

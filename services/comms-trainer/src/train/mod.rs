@@ -48,6 +48,9 @@ pub struct Checkpoint {
     speaker_target: Vec<u32>,
     #[serde(default)]
     listener_target: Vec<u32>,
+    /// The replayed rollouts (empty without replay).
+    #[serde(default)]
+    replay: Vec<Vec<u64>>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -131,6 +134,14 @@ pub struct Trainer {
     upfront_buf: (Vec<f32>, Vec<usize>, Vec<f32>),
     /// When set, every step's (env, step in episode, listener action, delivered message).
     pub trace: Option<Vec<TraceStep>>,
+    /// Experience replay (`cfg.replay` > 0): the last rollouts, each as one packed word per
+    /// environment and step ([`pack_state`], [`pack_outcome`]), step-major, with the
+    /// bootstrap step after the rollout's last.
+    replay: VecDeque<Vec<u64>>,
+    /// Tests: the last fresh rollout as seen while acting (listener observations, actions,
+    /// rewards, dones; speaker observations, actions, rewards).
+    #[cfg(test)]
+    last_rollout: Option<Replayed>,
 }
 
 /// What [`Trainer::evaluate_greedy`] measures.
@@ -186,6 +197,9 @@ impl Trainer {
             curve: Vec::new(),
             upfront_buf: (Vec::new(), Vec::new(), Vec::new()),
             trace: None,
+            replay: VecDeque::new(),
+            #[cfg(test)]
+            last_rollout: None,
         })
     }
 
@@ -199,11 +213,12 @@ impl Trainer {
             ))
         } else {
             Box::new(
-                HandNet::speaker(
+                HandNet::speaker_with(
                     cfg.features,
                     cfg.hidden,
                     cfg.speaker_extra(),
                     cfg.speaker_actions(),
+                    cfg.speaker_leak,
                     init,
                 )
                 .with_adam_eps(cfg.adam_eps),
@@ -328,6 +343,45 @@ impl Trainer {
         self.listener.q_values(&obs, &[], 1)
     }
 
+    /// Diagnostics: the share of dead units per hidden layer of the speaker and of the
+    /// listener over `episodes` greedy episodes' worth of fresh random states (every
+    /// cell, heading and goal the environments visit; messages: each symbol and none).
+    pub fn dead_units(&mut self) -> (Vec<f32>, Vec<f32>) {
+        let layout = self.venv.envs[0].layout.clone();
+        let mut env = self.venv.envs[0].clone();
+        let (mut s_obs, mut s_extra, mut l_obs) = (Vec::new(), Vec::new(), Vec::new());
+        let (mut sb, mut lb) = (0, 0);
+        let mut view = vec![0.0; SPEAKER_VIEW];
+        for r in 0..SIZE {
+            for c in 0..SIZE {
+                if layout.wall[r][c] {
+                    continue;
+                }
+                for h in 0..4 {
+                    for g in 0..layout.goals.len() {
+                        env.pos = (r, c);
+                        env.heading = crate::env::Heading::from_index(h);
+                        env.goal_index = g;
+                        env.speaker_view(&mut view);
+                        s_obs.extend_from_slice(&view);
+                        for _ in 0..self.cfg.speaker_extra() {
+                            s_extra.push(1.0);
+                        }
+                        sb += 1;
+                    }
+                    for m in std::iter::once(None).chain((0..N_SYMBOLS).map(Some)) {
+                        listener_input(&self.cfg, &env, m, &mut l_obs);
+                        lb += 1;
+                    }
+                }
+            }
+        }
+        (
+            self.speaker.dead_units(&s_obs, &s_extra, sb),
+            self.listener.dead_units(&l_obs, &[], lb),
+        )
+    }
+
     /// Runs until `cfg.steps`, calling `hook` after each update; stops early when the hook
     /// returns `Ok(false)` (cancel) or an error (returned).
     pub fn run(
@@ -404,6 +458,7 @@ impl Trainer {
                 .listener_target
                 .as_ref()
                 .map_or_else(Vec::new, |n| bits(n.save())),
+            replay: self.replay.iter().cloned().collect(),
         }
     }
 
@@ -451,6 +506,15 @@ impl Trainer {
         t.curve = ck.curve;
         t.next_log = ck.next_log;
         t.upfront_buf = (floats(&ck.upfront.0), ck.upfront.1, floats(&ck.upfront.2));
+        anyhow::ensure!(
+            ck.replay.len() <= t.cfg.replay
+                && ck
+                    .replay
+                    .iter()
+                    .all(|r| r.len() == (t.cfg.rollout + 1) * t.cfg.n_envs),
+            "checkpoint replay does not fit its config"
+        );
+        t.replay = ck.replay.into();
         Ok(t)
     }
 
@@ -569,6 +633,8 @@ impl Trainer {
 
         let mut obs = Vec::new();
         let mut extra = Vec::new();
+        // Replay: each step's world state, delivered message and outcome, packed.
+        let mut packed: Vec<u64> = Vec::new();
         for t in 0..=t_len {
             // The speaker's turn (its Q values on the last pass only bootstrap).
             self.speaker_obs(&mut obs, &mut extra);
@@ -601,6 +667,11 @@ impl Trainer {
                 None => q.clone(),
             };
             s_qt.extend_from_slice(&qt);
+            if self.cfg.replay > 0 {
+                for (i, e) in self.venv.envs.iter().enumerate() {
+                    packed.push(pack_state(e, self.slots[i].asked, delivered[i]));
+                }
+            }
             // The listener's turn.
             let start = l_obs.len();
             for (i, &d) in delivered.iter().enumerate() {
@@ -642,6 +713,7 @@ impl Trainer {
                 let r = if out.reached { 1.0 } else { 0.0 };
                 let slot = &mut self.slots[i];
                 let mut rs = r;
+                let mut nonnull = 0u64;
                 if let Some(m) = delivered[i] {
                     // Upfront: the episode's one message counts once, at its first step.
                     let counts = regime != Regime::Upfront || env.steps == 1;
@@ -658,6 +730,7 @@ impl Trainer {
                             slot.received.push((cell, s as u8));
                             if s != 0 {
                                 slot.messages += 1;
+                                nonnull += 1;
                                 rs -= penalty;
                             }
                         }
@@ -672,6 +745,17 @@ impl Trainer {
                         max_q: qi.iter().copied().fold(f32::MIN, f32::max),
                         greedy: s_is_greedy,
                     });
+                }
+                if self.cfg.replay > 0 {
+                    packed[t * n + i] |= pack_outcome(
+                        a,
+                        chosen[i],
+                        out.reached,
+                        out.done,
+                        *l_greedy.last().unwrap_or(&true),
+                        s_is_greedy,
+                        nonnull,
+                    );
                 }
                 s_act.push(chosen[i]);
                 s_rew.push(rs);
@@ -738,33 +822,6 @@ impl Trainer {
         self.steps_done += (t_len * n) as u64;
         self.stage_steps += (t_len * n) as u64;
 
-        // Lambda-returns per environment, then minibatch training.
-        let targets = |q: &[f32], acts: usize, rew: &[f32], greedy: &[bool]| -> Vec<f32> {
-            let mut out = vec![0.0; t_len * n];
-            for i in 0..n {
-                let r: Vec<f32> = (0..t_len).map(|t| rew[t * n + i]).collect();
-                let d: Vec<bool> = (0..t_len).map(|t| dones[t * n + i]).collect();
-                let nm: Vec<f32> = (0..t_len)
-                    .map(|t| {
-                        let o = ((t + 1) * n + i) * acts;
-                        q[o..o + acts].iter().copied().fold(f32::MIN, f32::max)
-                    })
-                    .collect();
-                // The action at step t + 1 (none after the rollout's last step).
-                let ng: Vec<bool> = (0..t_len)
-                    .map(|t| t + 1 >= t_len || greedy[(t + 1) * n + i])
-                    .collect();
-                let cut = self.cfg.watkins.then_some(&ng[..]);
-                let disc = vec![self.cfg.gamma; t_len];
-                let g = lambda_returns_cut(&r, &d, &nm, &disc, self.cfg.lambda, cut);
-                for t in 0..t_len {
-                    out[t * n + i] = g[t];
-                }
-            }
-            out
-        };
-        drop(l_q);
-        let l_targets = targets(&l_qt, N_ACTIONS, &l_rew, &l_greedy);
         let lr_l = if self.cfg.listener_table {
             self.cfg.table_lr
         } else {
@@ -775,24 +832,121 @@ impl Trainer {
         } else {
             self.cfg.lr_speaker
         };
+        // The speaker learns from every step, except in the situated and upfront regimes
+        // (their decisions, below).
+        let per_step_speaker = regime != Regime::Upfront && regime != Regime::Situated;
         let samples = t_len * n;
         let mut order: Vec<usize> = (0..samples).collect();
-        for _ in 0..self.cfg.epochs {
-            shuffle(&mut order, &mut self.rng);
-            train_minibatches(
-                self.listener.as_mut(),
-                &order,
-                self.cfg.minibatches,
-                &l_obs,
-                lw,
-                &[],
-                0,
-                &l_act,
-                &l_targets,
-                lr_l,
-            );
+        let watkins = self.cfg.watkins;
+        let (gamma, lambda) = (self.cfg.gamma, self.cfg.lambda);
+        let rt = |q: &[f32], acts: usize, rew: &[f32], dones: &[bool], greedy: &[bool]| {
+            rollout_targets(
+                q, acts, rew, dones, greedy, t_len, n, gamma, lambda, watkins,
+            )
+        };
+        drop(l_q);
+        #[cfg(test)]
+        {
+            self.last_rollout = Some(Replayed {
+                l_obs: l_obs.clone(),
+                s_obs: s_obs.clone(),
+                s_extra: s_extra.clone(),
+                l_act: l_act.clone(),
+                s_act: s_act.clone(),
+                l_rew: l_rew.clone(),
+                s_rew: s_rew.clone(),
+                dones: dones.clone(),
+                l_greedy: l_greedy.clone(),
+                s_greedy: s_greedy.clone(),
+            });
         }
-        if regime == Regime::Upfront || regime == Regime::Situated {
+        if self.cfg.replay > 0 {
+            // Neural fitted Q: each pass trains on a stored rollout (the fresh one among
+            // them), its targets recomputed from the networks as they are now.
+            self.replay.push_back(packed);
+            while self.replay.len() > self.cfg.replay {
+                self.replay.pop_front();
+            }
+            for _ in 0..self.cfg.epochs {
+                let k = self.rng.below(self.replay.len());
+                let r = self.unpack_rollout(k, penalty);
+                let q = match &mut self.listener_target {
+                    Some(tn) => tn.q_values(&r.l_obs, &[], (t_len + 1) * n),
+                    None => self.listener.q_values(&r.l_obs, &[], (t_len + 1) * n),
+                };
+                let g = rt(&q, N_ACTIONS, &r.l_rew, &r.dones, &r.l_greedy);
+                shuffle(&mut order, &mut self.rng);
+                train_minibatches(
+                    self.listener.as_mut(),
+                    &order,
+                    self.cfg.minibatches,
+                    &r.l_obs,
+                    lw,
+                    &[],
+                    0,
+                    &r.l_act,
+                    &g,
+                    lr_l,
+                );
+                if per_step_speaker {
+                    let q = match &mut self.speaker_target {
+                        Some(tn) => tn.q_values(&r.s_obs, &r.s_extra, (t_len + 1) * n),
+                        None => self.speaker.q_values(&r.s_obs, &r.s_extra, (t_len + 1) * n),
+                    };
+                    let g = rt(&q, sa, &r.s_rew, &r.dones, &r.s_greedy);
+                    shuffle(&mut order, &mut self.rng);
+                    train_minibatches(
+                        self.speaker.as_mut(),
+                        &order,
+                        self.cfg.minibatches,
+                        &r.s_obs,
+                        SPEAKER_VIEW,
+                        &r.s_extra,
+                        se,
+                        &r.s_act,
+                        &g,
+                        lr_s,
+                    );
+                }
+            }
+        } else {
+            // Lambda-returns per environment, then minibatch training.
+            let l_targets = rt(&l_qt, N_ACTIONS, &l_rew, &dones, &l_greedy);
+            for _ in 0..self.cfg.epochs {
+                shuffle(&mut order, &mut self.rng);
+                train_minibatches(
+                    self.listener.as_mut(),
+                    &order,
+                    self.cfg.minibatches,
+                    &l_obs,
+                    lw,
+                    &[],
+                    0,
+                    &l_act,
+                    &l_targets,
+                    lr_l,
+                );
+            }
+            if per_step_speaker {
+                let s_targets = rt(&s_qt, sa, &s_rew, &dones, &s_greedy);
+                for _ in 0..self.cfg.epochs {
+                    shuffle(&mut order, &mut self.rng);
+                    train_minibatches(
+                        self.speaker.as_mut(),
+                        &order,
+                        self.cfg.minibatches,
+                        &s_obs,
+                        SPEAKER_VIEW,
+                        &s_extra,
+                        se,
+                        &s_act,
+                        &s_targets,
+                        lr_s,
+                    );
+                }
+            }
+        }
+        if !per_step_speaker {
             // Train on the decisions of the episodes that ended, once at least one
             // minibatch's worth has come (the situated speaker's "asked" input is 1 on each).
             if self.upfront_buf.1.len() >= n {
@@ -816,25 +970,7 @@ impl Trainer {
                     );
                 }
             }
-        } else {
-            let s_targets = targets(&s_qt, sa, &s_rew, &s_greedy);
-            for _ in 0..self.cfg.epochs {
-                shuffle(&mut order, &mut self.rng);
-                train_minibatches(
-                    self.speaker.as_mut(),
-                    &order,
-                    self.cfg.minibatches,
-                    &s_obs,
-                    SPEAKER_VIEW,
-                    &s_extra,
-                    se,
-                    &s_act,
-                    &s_targets,
-                    lr_s,
-                );
-            }
         }
-
         // Refresh the target networks every `target_every` steps.
         let te = self.cfg.target_every;
         if te > 0 && self.steps_done / te != (self.steps_done - (t_len * n) as u64) / te {
@@ -895,6 +1031,148 @@ fn listener_input(cfg: &Config, env: &crate::env::Env, message: Option<usize>, o
             out[start + vw + k * N_SYMBOLS + m % N_SYMBOLS] = cfg.message_scale;
             m /= N_SYMBOLS;
         }
+    }
+}
+
+/// Lambda-returns of a rollout of `t_len` steps in `n` environments (step-major), from the
+/// Q values `q` of its `t_len + 1` steps (the last only bootstraps) over `acts` actions.
+#[allow(clippy::too_many_arguments)]
+fn rollout_targets(
+    q: &[f32],
+    acts: usize,
+    rew: &[f32],
+    dones: &[bool],
+    greedy: &[bool],
+    t_len: usize,
+    n: usize,
+    gamma: f32,
+    lambda: f32,
+    watkins: bool,
+) -> Vec<f32> {
+    let mut out = vec![0.0; t_len * n];
+    for i in 0..n {
+        let r: Vec<f32> = (0..t_len).map(|t| rew[t * n + i]).collect();
+        let d: Vec<bool> = (0..t_len).map(|t| dones[t * n + i]).collect();
+        let nm: Vec<f32> = (0..t_len)
+            .map(|t| {
+                let o = ((t + 1) * n + i) * acts;
+                q[o..o + acts].iter().copied().fold(f32::MIN, f32::max)
+            })
+            .collect();
+        // The action at step t + 1 (none after the rollout's last step).
+        let ng: Vec<bool> = (0..t_len)
+            .map(|t| t + 1 >= t_len || greedy[(t + 1) * n + i])
+            .collect();
+        let cut = watkins.then_some(&ng[..]);
+        let disc = vec![gamma; t_len];
+        let g = lambda_returns_cut(&r, &d, &nm, &disc, lambda, cut);
+        for t in 0..t_len {
+            out[t * n + i] = g[t];
+        }
+    }
+    out
+}
+
+/// A stored step's world: the listener's cell and heading, the goal, whether the listener
+/// asked on the previous step (situated) and the message delivered (none: 255), in the low
+/// 32 bits of a replay word.
+fn pack_state(e: &crate::env::Env, asked: bool, delivered: Option<usize>) -> u64 {
+    let m = delivered.map_or(255, |m| m.min(254)) as u64;
+    e.pos.0 as u64
+        | (e.pos.1 as u64) << 4
+        | (e.heading.index() as u64) << 8
+        | (e.goal_index as u64 & 0x3f) << 10
+        | u64::from(asked) << 16
+        | m << 17
+}
+
+/// What the step did, in the high 32 bits of a replay word.
+fn pack_outcome(
+    action: usize,
+    symbol: usize,
+    reached: bool,
+    done: bool,
+    l_greedy: bool,
+    s_greedy: bool,
+    nonnull: u64,
+) -> u64 {
+    ((action as u64 & 0x7)
+        | (symbol as u64 & 0x7f) << 3
+        | u64::from(reached) << 10
+        | u64::from(done) << 11
+        | u64::from(l_greedy) << 12
+        | u64::from(s_greedy) << 13
+        | nonnull.min(3) << 14)
+        << 32
+}
+
+/// A stored rollout rebuilt for training: observations of its `t_len + 1` steps, and the
+/// actions, rewards and flags of its `t_len` steps (step-major).
+struct Replayed {
+    l_obs: Vec<f32>,
+    s_obs: Vec<f32>,
+    s_extra: Vec<f32>,
+    l_act: Vec<usize>,
+    s_act: Vec<usize>,
+    l_rew: Vec<f32>,
+    s_rew: Vec<f32>,
+    dones: Vec<bool>,
+    l_greedy: Vec<bool>,
+    s_greedy: Vec<bool>,
+}
+
+impl Trainer {
+    /// Rebuilds the `k`-th stored rollout's observations from its packed states, charging
+    /// each non-null message `penalty` (the one in force now).
+    fn unpack_rollout(&self, k: usize, penalty: f32) -> Replayed {
+        let words = &self.replay[k];
+        let per_step_speaker =
+            self.cfg.regime != Regime::Upfront && self.cfg.regime != Regime::Situated;
+        let situated = self.cfg.regime == Regime::Situated;
+        let mut env = self.venv.envs[0].clone();
+        let steps = words.len();
+        let mut r = Replayed {
+            l_obs: Vec::with_capacity(steps * (self.cfg.view_width() + self.cfg.message_width())),
+            s_obs: Vec::new(),
+            s_extra: Vec::new(),
+            l_act: Vec::with_capacity(steps),
+            s_act: Vec::with_capacity(steps),
+            l_rew: Vec::with_capacity(steps),
+            s_rew: Vec::with_capacity(steps),
+            dones: Vec::with_capacity(steps),
+            l_greedy: Vec::with_capacity(steps),
+            s_greedy: Vec::with_capacity(steps),
+        };
+        let boot = steps - self.venv.len();
+        let mut view = vec![0.0; SPEAKER_VIEW];
+        for (j, &w) in words.iter().enumerate() {
+            env.pos = ((w & 0xf) as usize, ((w >> 4) & 0xf) as usize);
+            env.heading = crate::env::Heading::from_index(((w >> 8) & 0x3) as usize);
+            env.goal_index = (((w >> 10) & 0x3f) as usize).min(env.layout.goals.len() - 1);
+            let m = ((w >> 17) & 0xff) as usize;
+            listener_input(&self.cfg, &env, (m != 255).then_some(m), &mut r.l_obs);
+            if per_step_speaker {
+                env.speaker_view(&mut view);
+                r.s_obs.extend_from_slice(&view);
+                if situated {
+                    r.s_extra.push(f32::from(u8::from((w >> 16) & 1 == 1)));
+                }
+            }
+            if j >= boot {
+                continue;
+            }
+            let o = w >> 32;
+            let reached = (o >> 10) & 1 == 1;
+            let rew = if reached { 1.0 } else { 0.0 };
+            r.l_act.push((o & 0x7) as usize);
+            r.s_act.push(((o >> 3) & 0x7f) as usize);
+            r.l_rew.push(rew);
+            r.s_rew.push(rew - penalty * ((o >> 14) & 0x3) as f32);
+            r.dones.push((o >> 11) & 1 == 1);
+            r.l_greedy.push((o >> 12) & 1 == 1);
+            r.s_greedy.push((o >> 13) & 1 == 1);
+        }
+        r
     }
 }
 
@@ -1097,6 +1375,89 @@ mod tests {
             .unwrap();
         assert_eq!(rest.metrics, full.metrics);
         assert_eq!(rest.curve, full.curve);
+    }
+
+    #[test]
+    fn replayed_rollouts_rebuild_what_was_seen_while_acting() {
+        for regime in [
+            Regime::CheapTalk,
+            Regime::FixedPenalty,
+            Regime::Situated,
+            Regime::Upfront,
+        ] {
+            let mut c = Config::new(EnvKind::TMaze, regime, Visibility::Partial, 5);
+            c.n_envs = 4;
+            c.steps = 4 * 8 * 30;
+            c.replay = 50;
+            c.upfront_tokens = 2;
+            let mut t = Trainer::new(c).unwrap();
+            let mut checked = 0;
+            t.run(|tr| {
+                let fresh = tr.last_rollout.as_ref().unwrap();
+                let k = tr.replay.len() - 1;
+                let r = tr.unpack_rollout(k, tr.penalty());
+                let rows = tr.cfg.rollout * tr.cfg.n_envs;
+                let lw = tr.cfg.view_width() + tr.cfg.message_width();
+                // The bootstrap step's listener input too (its message was drawn then).
+                assert_eq!(r.l_obs, fresh.l_obs, "{regime:?}");
+                assert_eq!(r.l_obs.len(), (rows + tr.cfg.n_envs) * lw);
+                assert_eq!(r.l_act, fresh.l_act);
+                assert_eq!(r.l_rew, fresh.l_rew);
+                assert_eq!(r.dones, fresh.dones);
+                assert_eq!(r.l_greedy, fresh.l_greedy);
+                if regime == Regime::CheapTalk || regime == Regime::FixedPenalty {
+                    assert_eq!(r.s_obs[..rows * SPEAKER_VIEW], fresh.s_obs[..]);
+                    assert_eq!(r.s_act, fresh.s_act);
+                    assert_eq!(r.s_rew, fresh.s_rew);
+                    assert_eq!(r.s_greedy, fresh.s_greedy);
+                }
+                checked += 1;
+                Ok(true)
+            })
+            .unwrap();
+            assert_eq!(checked, 30);
+            assert_eq!(t.replay.len(), 30);
+        }
+    }
+
+    #[test]
+    fn a_run_with_replay_resumes_exactly() {
+        let cfg = || {
+            let mut c = situated_pair_trainer(11).cfg.clone();
+            c.regime = Regime::CheapTalk;
+            c.replay = 5;
+            c
+        };
+        let full = Trainer::new(cfg()).unwrap().run(|_| Ok(true)).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("ck.json");
+        let mut t = Trainer::new(cfg()).unwrap();
+        let mut updates = 0;
+        t.run(|tr| {
+            updates += 1;
+            if updates == 7 {
+                tr.save_checkpoint(&path)?;
+                return Ok(false);
+            }
+            Ok(true)
+        })
+        .unwrap();
+        assert_eq!(t.checkpoint().replay.len(), 5);
+        let rest = Trainer::load_checkpoint(&path)
+            .unwrap()
+            .run(|_| Ok(true))
+            .unwrap();
+        assert_eq!(rest.metrics, full.metrics);
+        assert_eq!(rest.curve, full.curve);
+        assert_eq!(rest.protocol, full.protocol);
+        // Replay changes the learning (more than the same run without it).
+        let mut c = cfg();
+        c.replay = 0;
+        let mut plain = Trainer::new(c).unwrap();
+        plain.run(|_| Ok(true)).unwrap();
+        let mut with = Trainer::new(cfg()).unwrap();
+        with.run(|_| Ok(true)).unwrap();
+        assert_ne!(plain.checkpoint().listener, with.checkpoint().listener);
     }
 
     #[test]

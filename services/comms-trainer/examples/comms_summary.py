@@ -1,0 +1,88 @@
+#!/usr/bin/env python3
+"""Tables of a study written by examples/comms_study.sh (docs/comms-results.md).
+
+    python3 services/comms-trainer/examples/comms_summary.py OUT [CONDITION ...]
+
+For each condition (default: every CONDITION-SEED.json in OUT), one row per seed (final
+metrics over the last 1000 episodes, the greedy evaluation, the first learning-curve point
+with mean_return >= 0.95, wall and CPU seconds from CONDITION-SEED.time), then one summary
+row: seeds, how many reached mean_return >= 0.95, mean +- standard error of the metrics.
+"""
+import csv
+import glob
+import json
+import math
+import os
+import re
+import sys
+
+
+def mean_se(xs):
+    n = len(xs)
+    if n == 0:
+        return "-"
+    m = sum(xs) / n
+    if n == 1:
+        return f"{m:.3f}"
+    sd = math.sqrt(sum((x - m) ** 2 for x in xs) / (n - 1))
+    return f"{m:.3f} +- {sd / math.sqrt(n):.3f}"
+
+
+def first_converged(d):
+    try:
+        with open(f"{d}/curve.csv") as f:
+            for r in csv.DictReader(f):
+                if float(r["mean_return"]) >= 0.95:
+                    return f"{int(r['steps']) // 1000}k"
+    except OSError:
+        pass
+    return "never"
+
+
+def main():
+    out = sys.argv[1]
+    runs = {}
+    for p in sorted(glob.glob(f"{out}/*.json")):
+        m = re.match(r"(.+)-(\d+)\.json$", os.path.basename(p))
+        if m:
+            runs.setdefault(m.group(1), []).append((int(m.group(2)), p))
+    conds = sys.argv[2:] or sorted(runs)
+    summary = []
+    print("| condition | seed | mean_return | reward_per_step | messages / episode | sparsity "
+          "| greedy success (mean steps) | first curve point >= 0.95 | wall s | CPU s |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for c in conds:
+        rows = []
+        for seed, p in sorted(runs.get(c, [])):
+            with open(p) as f:
+                d = json.load(f)
+            wall, cpu = "-", "-"
+            try:
+                with open(p[: -len(".json")] + ".time") as f:
+                    wall, cpu = f.read().split()[-2:]
+            except (OSError, ValueError):
+                pass
+            g = d.get("greedy", {})
+            print(f"| {c} | {seed} | {d['mean_return']:.3f} | {d['reward_per_step']:.3f} "
+                  f"| {d['messages_per_episode']:.2f} | {d['sparsity']:.2f} "
+                  f"| {g.get('success', 0):.2f} ({g.get('mean_steps', 0):.1f}) "
+                  f"| {first_converged(p[: -len('.json')])} | {wall} | {cpu} |")
+            rows.append(d)
+        conv = [d for d in rows if d["mean_return"] >= 0.95]
+        summary.append(
+            f"| {c} | {len(rows)} | {len(conv)} "
+            f"| {mean_se([d['mean_return'] for d in rows])} "
+            f"| {mean_se([d['reward_per_step'] for d in rows])} "
+            f"| {mean_se([d['messages_per_episode'] for d in rows])} "
+            f"({mean_se([d['messages_per_episode'] for d in conv])} over the converged) "
+            f"| {mean_se([d['sparsity'] for d in rows])} |")
+    print()
+    print("| condition | seeds | mean_return >= 0.95 | mean_return | reward_per_step "
+          "| messages / episode | sparsity |")
+    print("|---|---|---|---|---|---|---|")
+    for s in summary:
+        print(s)
+
+
+if __name__ == "__main__":
+    main()
