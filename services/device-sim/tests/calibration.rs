@@ -9,8 +9,8 @@
 //! ever saw: 101, 102 and 103, fixed before they were first run (issue 8). Held-out seeds
 //! show whether the trends are the model's or the tuning seeds'. All three hold every trend,
 //! including the mild survivors' nail-and-hammer comparisons added in issue 8; those miss on
-//! other seeds, though (5 of 1-30, see `sweep_thirty_seeds`, and docs/benchmarks.md for
-//! held-out seeds 104-123), so a pass here is not a pass on every seed.
+//! other seeds, though (2 of 1-30 with model v6, see `sweep_thirty_seeds`, and
+//! docs/benchmarks.md for held-out seeds 104-123), so a pass here is not a pass on every seed.
 
 mod support;
 
@@ -31,15 +31,14 @@ fn the_simulated_cohort_shows_the_thesis_trends_on_seeds_the_tuning_never_used()
 /// The sweep of the seeds seen while tuning (`cargo test -p dyad-device-sim --release --test
 /// calibration -- --ignored --nocapture`): prints every trend that misses, per seed.
 ///
-/// The trends checked before issue 8 held for 29 of seeds 1-30 (v4: seed 29 missed two bands
-/// narrowly; v5, whose haptic benefit fades with the ball's rhythm: seed 29 misses the
-/// nail-and-hammer gap only, by 0.001 Hz; docs/benchmarks.md), so those may miss on at most
-/// one seed. The mild survivors'
-/// nail-and-hammer comparisons, checked since issue 8 on a model tuned before, miss on 5 of
-/// seeds 1-30 (2026-12-14: seeds 3, 7, 12, 16 and 24, where the mild paretic median frequency
-/// is not significantly above the moderate-severe one at 5 %, and seed 12 also paired
-/// p = 0.046 against the nonparetic arm). That is reported as it is, not retuned here (the
-/// constants are another issue's work); the sweep asserts it gets no worse.
+/// The trends checked before issue 8 hold for all 30 of seeds 1-30 since model v6, whose
+/// hammering is timed by touch (v4 and v5: 29 of 30, seed 29's nail-and-hammer gap; v6's
+/// smallest gap is 0.55 Hz against the 0.2 checked; docs/benchmarks.md), so none may miss.
+/// The mild survivors' nail-and-hammer comparisons, checked since issue 8, missed on 5 of
+/// seeds 1-30 with v4 and v5 (seeds 3, 7, 12, 16 and 24: the mild paretic median frequency
+/// not significantly above the moderate-severe one at 5 %) and miss on 2 with v6 (seeds 20
+/// and 28: the mild paretic arms' median differs from the nonparetic arms', paired p 0.028
+/// and 0.021); the sweep asserts that gets no worse.
 #[test]
 #[ignore = "thirty whole cohorts: run in release"]
 fn sweep_thirty_seeds() {
@@ -74,6 +73,6 @@ fn sweep_thirty_seeds() {
     for (name, m, seed) in &worst {
         println!("  {m:>8.3}  seed {seed:>4}  {name}");
     }
-    assert!(trend_misses.len() <= 1, "{trend_misses:#?}");
-    assert!(mild_nail_misses.len() <= 5, "{mild_nail_misses:#?}");
+    assert!(trend_misses.is_empty(), "{trend_misses:#?}");
+    assert!(mild_nail_misses.len() <= 2, "{mild_nail_misses:#?}");
 }

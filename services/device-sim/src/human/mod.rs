@@ -28,7 +28,12 @@
 //!   `reach_frequency_hz`; thesis Fig. 2.4: with a still ball motion "largely centers around
 //!   1 Hz").
 //! - **Hammering**: feedforward ballistic strokes through the nail at the preferred rhythm
-//!   (soft-capped like every rhythm).
+//!   (soft-capped like every rhythm), aimed `hammer_follow_through_m` past the head, timed by
+//!   touch (each strike is felt on the rendered head: the haptic channel's phase diffusion,
+//!   as in the open-loop test). v5 timed them by vision: a phase diffusion of 8 rad^2/s per
+//!   Hz spreads the strokes' line over about +-1.3 Hz, so every arm's median frequency sat
+//!   near the middle of the 0-4 Hz band whatever its rhythm, and the paretic arm's slower
+//!   rhythm barely showed (seed 29: 1.70 against 1.90 Hz).
 //! - **Motor output.** Strength limits, signal-dependent noise (Harris & Wolpert 1998) and a
 //!   first-order low-pass at `motor_cutoff_hz`. The task behaviour updates at
 //!   [`CONTROL_RATE_HZ`]; noise, low-pass and the height hold run at the physics rate.
@@ -343,21 +348,25 @@ impl SimulatedParticipant {
             return [0.0, 0.0];
         };
         // Strike along the nail's axis: the hand tracks a point swinging between a stroke
-        // length behind the head and 1.5 cm past it (a strike through the nail,
-        // stopped by the rendered head), at the hammering rhythm.
+        // length behind the head and `hammer_follow_through_m` past it (a strike through the
+        // nail, stopped by the rendered head), at the hammering rhythm.
         let dt = obs.dt;
+        // The strokes are timed by touch: every strike is felt on the haptically rendered
+        // head (thesis §3.3.1), so the rhythm diffuses with the haptic channel's noise, as
+        // the open-loop test's does (v5 timed it by vision, 10x noisier).
         let rate = self.advance_rhythm(
             p.hammer_rhythm_hz,
-            p.phase_diffusion_visual * p.hammer_rhythm_hz,
+            p.phase_diffusion_haptic * p.hammer_rhythm_hz,
             dt,
         );
+        let follow = p.hammer_follow_through_m;
         let m = p.inertia_estimate_kg;
         let stroke = (2.0 * 0.8 * p.max_planar_force_n / (m * rate * rate)).min(0.04);
         let (u, nrm) = (nail.axis, [-nail.axis[1], nail.axis[0]]);
         let c = self.rhythm_phase.cos();
         let s = self.rhythm_phase.sin();
         let head_s = nail.head[0] * u[0] + nail.head[1] * u[1];
-        let s_cmd = head_s + 0.015 - stroke * (1.0 + c) / 2.0;
+        let s_cmd = head_s + follow - stroke * (1.0 + c) / 2.0;
         let v_cmd = stroke * rate * s / 2.0;
         let a_cmd = stroke * rate * rate * c / 2.0;
         let here = [obs.position[X], obs.position[Y]];

@@ -153,6 +153,9 @@ pub struct ArmParams {
     pub reach_radius_m: f64,
     /// Preferred hammering rhythm, Hz (before the soft cap).
     pub hammer_rhythm_hz: f64,
+    /// How far past the nail's head the hammer swing is aimed, m (1.5 cm: a strike through
+    /// the nail, stopped by the rendered head).
+    pub hammer_follow_through_m: f64,
     /// Motor noise floor after the low-pass, N per axis.
     pub noise_floor_n: f64,
     /// Signal-dependent noise: standard deviation as a fraction of the command.
@@ -212,6 +215,7 @@ impl ArmParams {
             arm_weight_n: t.arm_weight_n,
             reach_radius_m: t.reach_radius_m * (1.0 - 0.5 * impairment),
             hammer_rhythm_hz: t.hammer_rhythm_hz,
+            hammer_follow_through_m: 0.015,
             noise_floor_n: pop.noise_floor_n,
             noise_signal_fraction: pop.noise_signal_fraction
                 * (1.0 + pop.noise_impairment_gain * impairment),

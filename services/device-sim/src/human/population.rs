@@ -18,7 +18,9 @@ use serde::{Deserialize, Serialize};
 /// v5: the haptic timing benefit fades with the ball's rhythm (`haptic_bandwidth_hz` is the
 /// corner of a roll-off of order `haptic_rolloff_order`, no longer a switch) and grows with the
 /// rendered cue's strength; the two timing channels are combined by their precision.
-pub const MODEL_VERSION: &str = "human_operator_v5";
+/// v6: the hammering rhythm is timed by touch (`phase_diffusion_haptic`), not by vision;
+/// every parameter means what it meant in v5.
+pub const MODEL_VERSION: &str = "human_operator_v6";
 
 /// The shipped default population (hand-tuned; docs/sim-fidelity.md says why the fit is not).
 const DEFAULT_TOML: &str = include_str!("../../populations/default.toml");
@@ -393,6 +395,13 @@ mod tests {
         let e = Population::from_toml(&other_version).unwrap_err();
         assert!(
             e.contains("human_operator_v2") && e.contains(MODEL_VERSION),
+            "{e}"
+        );
+        // v5's hammer struck through the nail; a v5 file (same fields) is refused.
+        let v5 = good.replace(MODEL_VERSION, "human_operator_v5");
+        let e = Population::from_toml(&v5).unwrap_err();
+        assert!(
+            e.contains("human_operator_v5") && e.contains(MODEL_VERSION),
             "{e}"
         );
         // v4's haptic bandwidth was a switch; v5's is a roll-off's corner: a v4 file is refused.

@@ -158,6 +158,10 @@ pub struct CohortReport {
     /// Open-loop peak frequency per able-bodied person.
     pub open_loop_peaks_hz: Vec<f64>,
     pub trials: usize,
+    /// Every nail-and-hammer trial, in the order run.
+    pub nail_trials: Vec<NailTrial>,
+    /// Their spectra, in the same order.
+    pub nail_spectra: Vec<Spectrum>,
 }
 
 /// Runs `jobs` on two threads (the machine has 2 cores), keeping order.
@@ -230,6 +234,21 @@ pub fn run_cohort(seed: u64) -> CohortReport {
 
 /// One whole simulated study of `seed` with the participants drawn from `population`.
 pub fn run_cohort_with(seed: u64, population: &Population) -> CohortReport {
+    run_cohort_part(seed, population, false)
+}
+
+/// The nail-and-hammer trials of [`run_cohort_with`] only, with the same trial seeds (the
+/// nail fields of the report; the others are left empty): for tuning the hammering model
+/// (`examples/nail_probe.rs`).
+pub fn run_nail_only(seed: u64, population: &Population) -> CohortReport {
+    run_cohort_part(seed, population, true)
+}
+
+/// One nail-and-hammer trial of a cohort: who (index among the stroke survivors), UE-FMA,
+/// arm, loading, median frequency.
+pub type NailTrial = (usize, u32, ArmRole, f64, f64);
+
+fn run_cohort_part(seed: u64, population: &Population, nail_only: bool) -> CohortReport {
     let cohort = thesis_cohort(seed);
     let able: Vec<Member> = cohort
         .iter()
@@ -287,6 +306,7 @@ pub fn run_cohort_with(seed: u64, population: &Population) -> CohortReport {
         .into_iter()
         .enumerate()
         .map(|(i, j)| (trial_seed(i as u64), j))
+        .filter(|(_, j)| !nail_only || matches!(j, Job::Nail { .. }))
         .collect();
     let n = indexed.len();
     let results = par_map(indexed, |(s, job)| match job {
@@ -345,7 +365,7 @@ pub fn run_cohort_with(seed: u64, population: &Population) -> CohortReport {
             .expect("trial");
             let sc = score(&rec, 2.0, W_STROKE);
             let m = sc.median_frequency_hz;
-            (job, None, m)
+            (job, Some(sc), m)
         }
         Job::OpenLoop { who } => {
             let rec = run_trial(&spec(
@@ -397,6 +417,11 @@ pub fn run_cohort_with(seed: u64, population: &Population) -> CohortReport {
                 spectra[who][ri][f].push(sc.spectrum);
             }
             Job::Nail { who, role, loading } => {
+                if let Some(sc) = sc {
+                    r.nail_spectra.push(sc.spectrum);
+                }
+                r.nail_trials
+                    .push((who, stroke[who].ue_fma, role, loadings[loading], value));
                 if stroke[who].mild() {
                     let i = usize::from(role == ArmRole::Nonparetic);
                     nail_mild_pairs
@@ -425,6 +450,9 @@ pub fn run_cohort_with(seed: u64, population: &Population) -> CohortReport {
         r.able_still_e_at_r[f] = mean(&still[f]);
     }
     for (who, m) in stroke.iter().enumerate() {
+        if nail_only {
+            break;
+        }
         let mut loss = [0.0; 3];
         for (f, f0) in stroke_freqs.iter().enumerate() {
             let e = |ri: usize| pooled(&spectra[who][ri][f]).energy_within(*f0, W_STROKE);
