@@ -4,10 +4,12 @@
 //! level from the streaming energy@resonance), haptics always on (level 1) and always off.
 //!
 //! `cargo run --release -p dyad-device-sim --example assist_study -- [OUT_DIR] [NOMINAL_1.5HZ]
-//! [NOMINAL_2.5HZ] [DURATION_S] [WINDOW_S] [FRACTION] [KI] [KP] [COHORT]` (defaults `docs`,
-//! 0.5, 0.25, 60, 20, 0.75, 2, 0, 0). `COHORT` shifts every person and trial seed by
-//! 1000 x COHORT: another 13 simulated people with the same UE-FMA scores (a held-out check
-//! of settings chosen on cohort 0).
+//! [NOMINAL_2.5HZ] [DURATION_S] [WINDOW_S] [FRACTION] [KI] [KP] [COHORT] [PER_MAP_RANGE]
+//! [FIXED]` (defaults `docs`, 0.5, 0.25, 60, 20, 0.75, 2, 0, 0, 0, 0). `COHORT` shifts every
+//! person and trial seed by 1000 x COHORT: another 13 simulated people with the same UE-FMA
+//! scores (a held-out check of settings chosen on cohort 0). `PER_MAP_RANGE` 1 divides the
+//! gains by the person's map slope (`AssistConfig::gain_per_map_range`); `FIXED` 1 gives
+//! everyone the nominal targets instead of the per-person ones (the map still feeds forward).
 //!
 //! Each participant first plays a calibration block at each frequency: two 60 s trials with
 //! haptics on at level 0 and at level 1 (their own seeds), whose mean streaming
@@ -398,6 +400,14 @@ fn mean_metric(rec: &Recording, cfg: &AssistConfig, f0: f64) -> f64 {
     measure(rec, cfg, f0, Mode::On, "", 0).mean_metric
 }
 
+/// Whether a target lay within reach of the person in the study itself: within the band
+/// (0.05) of the span between their always-off and always-on trials' mean metric. Judged
+/// after the fact from the study's own fixed-level trials, for reading the results only (the
+/// controller never sees it).
+fn reachable(target: f64, on: f64, off: f64) -> bool {
+    target >= on.min(off) - BAND && target <= on.max(off) + BAND
+}
+
 /// Length of each calibration trial, s (as long as a study trial: a 30 s trial gives only 10 s
 /// of 20 s windows, whose mean still carries the first kick).
 const CALIBRATION_S: f64 = 60.0;
@@ -415,6 +425,8 @@ fn main() -> anyhow::Result<()> {
     let ki = arg(6, 2.0)?;
     let kp = arg(7, 0.0)?;
     let cohort = arg(8, 0.0)? as u64;
+    let per_map_range = arg(9, 0.0)? != 0.0;
+    let fixed_targets = arg(10, 0.0)? != 0.0;
     anyhow::ensure!(
         fraction > 0.0 && fraction < 1.0,
         "FRACTION = {fraction}: must be in (0, 1)"
@@ -423,6 +435,7 @@ fn main() -> anyhow::Result<()> {
         window_s,
         gain_per_s: ki,
         proportional_gain: kp,
+        gain_per_map_range: per_map_range,
         ..AssistConfig::default()
     };
     std::fs::create_dir_all(out.join("img"))?;
@@ -447,8 +460,12 @@ fn main() -> anyhow::Result<()> {
                 metric_at_min: cal(0.0, 8000 + seed)?,
                 metric_at_max: cal(1.0, 8500 + seed)?,
             };
-            let target = (map.metric_at_min + fraction * (map.metric_at_max - map.metric_at_min))
-                .clamp(0.01, 0.99);
+            let target = if fixed_targets {
+                nominal[fi]
+            } else {
+                (map.metric_at_min + fraction * (map.metric_at_max - map.metric_at_min))
+                    .clamp(0.01, 0.99)
+            };
             maps.push((f0, code.clone(), nominal[fi], map, target));
             let cfg = AssistConfig {
                 target,
@@ -478,10 +495,15 @@ fn main() -> anyhow::Result<()> {
     std::fs::write(out.join("img/assist-summary.svg"), summary_svg(&trials))?;
 
     println!(
-        "assist_study: {} trials of {duration_s} s and {} calibration trials of {CALIBRATION_S} s in {elapsed:.1} s; controller {} (target and feed-forward per person); target fraction {fraction}; cohort {cohort}",
+        "assist_study: {} trials of {duration_s} s and {} calibration trials of {CALIBRATION_S} s in {elapsed:.1} s; controller {} (feed-forward per person); targets {}; cohort {cohort}",
         trials.len(),
         2 * maps.len(),
-        serde_json::to_string(&cfg)?
+        serde_json::to_string(&cfg)?,
+        if fixed_targets {
+            format!("fixed (the nominal {} and {})", nominal[0], nominal[1])
+        } else {
+            format!("per person, fraction {fraction} of the map")
+        }
     );
     println!();
     println!(
@@ -507,9 +529,9 @@ fn main() -> anyhow::Result<()> {
     }
     println!();
     println!(
-        "| participant | UE-FMA | f0 (Hz) | target | within 0.05, assist | on | off | excluded windows, assist | mean metric assist / on / off | mean assistance, assist | changes |"
+        "| participant | UE-FMA | f0 (Hz) | target | within 0.05, assist | on | off | excluded windows, assist | mean metric assist / on / off | reachable | mean assistance, assist | changes |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
     let mut per = Vec::new();
     for a in trials.iter().filter(|t| t.mode == Mode::Assist) {
         let get = |m: Mode| {
@@ -519,8 +541,9 @@ fn main() -> anyhow::Result<()> {
                 .expect("trial")
         };
         let (on, off) = (get(Mode::On), get(Mode::Off));
+        let reachable = reachable(a.target, on.mean_metric, off.mean_metric);
         println!(
-            "| {} | {} | {} | {:.3} | {:.0}% | {:.0}% | {:.0}% | {:.0}% | {:.3} / {:.3} / {:.3} | {:.2} | {} |",
+            "| {} | {} | {} | {:.3} | {:.0}% | {:.0}% | {:.0}% | {:.0}% | {:.3} / {:.3} / {:.3} | {} | {:.2} | {} |",
             a.code,
             a.fma,
             a.f0,
@@ -532,6 +555,7 @@ fn main() -> anyhow::Result<()> {
             a.mean_metric,
             on.mean_metric,
             off.mean_metric,
+            if reachable { "yes" } else { "no" },
             a.mean_assistance,
             a.changes
         );
@@ -541,13 +565,14 @@ fn main() -> anyhow::Result<()> {
             "share_excluded_assist": a.share_excluded,
             "mean_metric": {"assist": a.mean_metric, "on": on.mean_metric, "off": off.mean_metric},
             "mean_assistance_assist": a.mean_assistance, "changes": a.changes,
+            "reachable": reachable,
         }));
     }
     println!();
     println!(
-        "| f0 (Hz) | trials with >50% within, assist / on / off | median share within, assist / on / off | mean assistance assist (median, max) | trials with less assistance than on |"
+        "| f0 (Hz) | trials with >50% within, assist / on / off | median share within, assist / on / off | mean assistance assist (median, max) | trials with less assistance than on | reachable targets | reachable trials with >50% within, assist |"
     );
-    println!("|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|");
     let mut summary = Vec::new();
     for f0 in [1.5, 2.5] {
         let sel = |m: Mode| -> Vec<&Trial> {
@@ -562,8 +587,21 @@ fn main() -> anyhow::Result<()> {
         let levels: Vec<f64> = assist.iter().map(|t| t.mean_assistance).collect();
         let max = levels.iter().cloned().fold(f64::NAN, f64::max);
         let less = levels.iter().filter(|l| **l < 1.0).count();
+        let reach: Vec<&&Trial> = assist
+            .iter()
+            .filter(|a| {
+                let get = |m: Mode| {
+                    trials
+                        .iter()
+                        .find(|t| t.f0 == f0 && t.code == a.code && t.mode == m)
+                        .map_or(f64::NAN, |t| t.mean_metric)
+                };
+                reachable(a.target, get(Mode::On), get(Mode::Off))
+            })
+            .collect();
+        let reach_held = reach.iter().filter(|t| t.share_within > 0.5).count();
         println!(
-            "| {f0} | {} / {} / {} of {} | {:.0}% / {:.0}% / {:.0}% | {:.2}, {:.2} | {less} of {} |",
+            "| {f0} | {} / {} / {} of {} | {:.0}% / {:.0}% / {:.0}% | {:.2}, {:.2} | {less} of {} | {} of {} | {reach_held} of {} |",
             most(Mode::Assist),
             most(Mode::On),
             most(Mode::Off),
@@ -573,12 +611,16 @@ fn main() -> anyhow::Result<()> {
             100.0 * med(Mode::Off),
             median(levels.clone()),
             max,
-            assist.len()
+            assist.len(),
+            reach.len(),
+            assist.len(),
+            reach.len()
         );
         summary.push(json!({"f0_hz": f0,
             "trials_over_half_within": {"assist": most(Mode::Assist), "on": most(Mode::On), "off": most(Mode::Off)},
             "median_share_within": {"assist": med(Mode::Assist), "on": med(Mode::On), "off": med(Mode::Off)},
-            "mean_assistance_assist_median": median(levels), "mean_assistance_assist_max": max}));
+            "mean_assistance_assist_median": median(levels), "mean_assistance_assist_max": max,
+            "reachable_targets": reach.len(), "reachable_trials_over_half_within": reach_held}));
     }
     println!();
     println!(

@@ -18,6 +18,10 @@
 //! map (energy@resonance at `min_level` and at `max_level`, measured in a calibration block,
 //! [`StaticMap`]) reaches the target, by linear interpolation; without a map it is 0 and the
 //! controller is the integral one of the first cut. No change within `deadband` of the target.
+//! With `gain_per_map_range` the gains are per unit of the person's map: `ki` and `kp` are
+//! divided by the map's slope (floored at [`MIN_MAP_SLOPE`]), so a person whose metric moves
+//! a lot with the level gets a gentler controller than one whose metric barely moves, and
+//! the loop (the window's lag included) behaves the same for both.
 //!
 //! So the assistance rises while energy@resonance is below the target and falls while above
 //! it, bounded and rate-limited; every change is logged with its time, old and new level and
@@ -46,6 +50,12 @@ pub struct AssistConfig {
     /// The person's static map from a calibration block, for the feed-forward (and the first
     /// level, which is then the feed-forward's instead of `initial_level`).
     pub feedforward: Option<StaticMap>,
+    /// Gains per unit of the map's range (a per-person gain schedule): with a map, `ki` and
+    /// `kp` are divided by the map's slope, `|metric_at_max - metric_at_min| / (max_level -
+    /// min_level)`, floored at [`MIN_MAP_SLOPE`], so that the loop gain (level change per
+    /// second per metric error, times the person's metric change per level) is `ki` for
+    /// everyone, whatever their range. Without a map it does nothing.
+    pub gain_per_map_range: bool,
     /// Largest level change per second (the rate limit).
     pub max_rate_per_s: f64,
     /// Bounds of the level, within [0, 1].
@@ -67,6 +77,7 @@ impl Default for AssistConfig {
             gain_per_s: 2.0,
             proportional_gain: 0.0,
             feedforward: None,
+            gain_per_map_range: false,
             max_rate_per_s: 0.5,
             min_level: 0.0,
             max_level: 1.0,
@@ -75,6 +86,12 @@ impl Default for AssistConfig {
         }
     }
 }
+
+/// The flattest map slope (metric change per unit level) the gain schedule divides by: a
+/// range of 0.05, the band's half-width, over the whole level range. A flatter map is within
+/// the band's width of any target everywhere, and dividing by its slope (noise, mostly)
+/// would only make the level chase that noise.
+pub const MIN_MAP_SLOPE: f64 = 0.05;
 
 /// A person's energy@resonance at the lowest and highest assistance level (`min_level`,
 /// `max_level`), measured over the controller's window in a calibration block: the static map
@@ -94,6 +111,13 @@ impl StaticMap {
             return if target > a { hi } else { lo };
         }
         (lo + (target - a) / (b - a) * (hi - lo)).clamp(lo, hi)
+    }
+
+    /// The map's slope, metric per unit level over `[lo, hi]`, in magnitude, floored at
+    /// [`MIN_MAP_SLOPE`] (the gain schedule's divisor).
+    pub fn slope(&self, lo: f64, hi: f64) -> f64 {
+        let span = (hi - lo).max(1e-9);
+        ((self.metric_at_max - self.metric_at_min).abs() / span).max(MIN_MAP_SLOPE)
     }
 }
 
@@ -207,6 +231,10 @@ pub struct Controller {
     integral: f64,
     /// The feed-forward level `ff`.
     feedforward: f64,
+    /// `ki` and `kp` as applied: the settings', divided by the map's slope when
+    /// `gain_per_map_range` is set and a map is given.
+    ki: f64,
+    kp: f64,
     changes: Vec<Change>,
     /// (time s, energy@resonance) of every update with a metric.
     metrics: Vec<(f64, f64)>,
@@ -243,10 +271,16 @@ impl Controller {
         } else {
             cfg.initial_level
         };
+        let scale = match cfg.feedforward {
+            Some(m) if cfg.gain_per_map_range => 1.0 / m.slope(cfg.min_level, cfg.max_level),
+            _ => 1.0,
+        };
         Ok(Controller {
             level,
             integral: level - feedforward,
             feedforward,
+            ki: cfg.gain_per_s * scale,
+            kp: cfg.proportional_gain * scale,
             cfg,
             estimator,
             fs: sample_rate_hz,
@@ -264,6 +298,11 @@ impl Controller {
         &self.cfg
     }
 
+    /// The integral and proportional gains as applied (after the gain schedule).
+    pub fn gains(&self) -> (f64, f64) {
+        (self.ki, self.kp)
+    }
+
     /// Takes one recorded sample (its forces, finite, and whether it is valid) and returns the
     /// change it caused, if any. `t_s` is the end of the sample's period.
     pub fn observe(&mut self, t_s: f64, fx: f64, fy: f64, valid: bool) -> Option<Change> {
@@ -279,14 +318,14 @@ impl Controller {
         }
         let hop_s = self.cfg.hop_samples as f64 / self.fs;
         let (lo, hi) = (self.cfg.min_level, self.cfg.max_level);
-        let pd = self.feedforward + self.cfg.proportional_gain * err;
+        let pd = self.feedforward + self.kp * err;
         // Conditional integration: not while the output is pinned at a bound that the error
         // pushes against.
         let pinned = (self.level >= hi && err > 0.0) || (self.level <= lo && err < 0.0);
         let integral = if pinned {
             self.integral
         } else {
-            self.integral + self.cfg.gain_per_s * err * hop_s
+            self.integral + self.ki * err * hop_s
         };
         let limit = self.cfg.max_rate_per_s * hop_s;
         let new = (pd + integral)
@@ -447,6 +486,69 @@ mod tests {
         assert!(first_above.is_some());
         assert!(c.changes().len() > pinned_changes);
         assert_eq!(c.level(), 0.0);
+    }
+
+    #[test]
+    fn the_gain_schedule_divides_the_gains_by_the_persons_map_slope() {
+        let fs = 20.0;
+        let map = |a: f64, b: f64| StaticMap {
+            metric_at_min: a,
+            metric_at_max: b,
+        };
+        let cfg = |m: Option<StaticMap>, on: bool| AssistConfig {
+            target: 0.4,
+            gain_per_s: 0.2,
+            proportional_gain: 0.1,
+            feedforward: m,
+            gain_per_map_range: on,
+            ..AssistConfig::default()
+        };
+        let gains = |c: AssistConfig| Controller::new(c, fs, 1.5).unwrap().gains();
+        // Off, or on without a map: the settings' gains.
+        assert_eq!(gains(cfg(Some(map(0.2, 0.6)), false)), (0.2, 0.1));
+        assert_eq!(gains(cfg(None, true)), (0.2, 0.1));
+        // On: divided by |range| / (max_level - min_level).
+        let (ki, kp) = gains(cfg(Some(map(0.2, 0.6)), true));
+        assert!((ki - 0.2 / 0.4).abs() < 1e-12 && (kp - 0.1 / 0.4).abs() < 1e-12);
+        let (ki, _) = gains(cfg(Some(map(0.5, 0.4)), true));
+        assert!(
+            (ki - 0.2 / 0.1).abs() < 1e-12,
+            "a falling map by its magnitude: {ki}"
+        );
+        // Over a narrower level range the same metric range is a steeper slope.
+        let narrow = AssistConfig {
+            min_level: 0.2,
+            max_level: 0.6,
+            initial_level: 0.4,
+            ..cfg(Some(map(0.2, 0.6)), true)
+        };
+        assert!((gains(narrow).0 - 0.2 / 1.0).abs() < 1e-12);
+        // A map flatter than the floor: divided by MIN_MAP_SLOPE, not by its own slope.
+        let (ki, _) = gains(cfg(Some(map(0.30, 0.31)), true));
+        assert!((ki - 0.2 / MIN_MAP_SLOPE).abs() < 1e-12, "{ki}");
+        // And the loop uses them: the first update's level is ff + (kp + ki hop) e, with the
+        // scheduled gains (motion off resonance: metric ~0, error ~0.4; no rate limit).
+        let fast = AssistConfig {
+            max_rate_per_s: 100.0,
+            ..cfg(Some(map(0.2, 0.6)), true)
+        };
+        let mut c = Controller::new(fast, fs, 1.5).unwrap();
+        let ff = c.level();
+        assert!((ff - 0.5).abs() < 1e-12);
+        let (ki, kp) = c.gains();
+        let mut first = None;
+        for i in 0..200 {
+            let t = (i + 1) as f64 / fs;
+            if let Some(ch) = c.observe(t, tone(t, 0.7), 0.3 * tone(t, 0.7), true) {
+                first = Some(ch);
+                break;
+            }
+        }
+        let ch = first.expect("a change after the first window");
+        let e = 0.4 - ch.metric;
+        assert!(e > 0.3, "{ch:?}");
+        let want = (ff + kp * e + ki * e / fs).clamp(0.0, 1.0);
+        assert!((ch.new - want).abs() < 1e-12, "{ch:?} want {want}");
     }
 
     #[test]

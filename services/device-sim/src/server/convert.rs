@@ -324,6 +324,7 @@ pub fn assist_from_proto(a: &pb::AssistConfig) -> crate::assist::AssistConfig {
             metric_at_min: m.metric_at_min,
             metric_at_max: m.metric_at_max,
         }),
+        gain_per_map_range: d.gain_per_map_range,
         max_rate_per_s: or(a.max_rate_per_s, d.max_rate_per_s),
         min_level: a.min_level.unwrap_or(d.min_level),
         max_level: a.max_level.unwrap_or(d.max_level),
