@@ -10,6 +10,8 @@ use crate::env::{EnvKind, SIZE};
 use crate::train::{Config, Curriculum, Regime, RunResult, Trainer, Visibility};
 
 #[derive(Debug, clap::Subcommand)]
+// Parsed once per process; boxing the train arguments would only change the callers.
+#[allow(clippy::large_enum_variant)]
 pub enum Command {
     /// Train one speaker-listener pair locally; prints the final metrics as one JSON line.
     Train(TrainArgs),

@@ -364,9 +364,7 @@ impl Trainer {
                         env.goal_index = g;
                         env.speaker_view(&mut view);
                         s_obs.extend_from_slice(&view);
-                        for _ in 0..self.cfg.speaker_extra() {
-                            s_extra.push(1.0);
-                        }
+                        s_extra.extend(std::iter::repeat_n(1.0, self.cfg.speaker_extra()));
                         sb += 1;
                     }
                     for m in std::iter::once(None).chain((0..N_SYMBOLS).map(Some)) {
