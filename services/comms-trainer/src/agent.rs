@@ -465,6 +465,38 @@ impl QNetwork for TableNet {
 mod tests {
     use super::*;
 
+    /// The dead-unit probe (what showed the speaker's CNN dying): units whose input is
+    /// negative for every sample count as dead; pushing the representation's biases far
+    /// below 0 kills that layer whole, and a leaky unit still passes a gradient there.
+    #[test]
+    fn dead_units_are_counted_per_layer() {
+        let mut rng = Rng::new(5);
+        let batch = 6;
+        let obs: Vec<f32> = (0..batch * 243)
+            .map(|_| f32::from(u8::from(rng.uniform() < 0.5)))
+            .collect();
+        for leak in [0.0, 0.1] {
+            let mut net = HandNet::speaker_with(16, 32, 0, 5, leak, &mut Rng::new(7));
+            let fresh = net.dead_units(&obs, &[], batch);
+            // conv, conv, representation (encoder), then the head's hidden layer.
+            assert_eq!(fresh.len(), 4);
+            assert!(fresh.iter().all(|&d| d < 1.0), "{fresh:?}");
+            // The representation layer: Dense(200 -> 16), its bias after the weights.
+            let dense = &mut net.encoder.layers[4];
+            let (p, _) = dense.params_and_grads();
+            let n = p.len();
+            p[n - 16..].iter_mut().for_each(|b| *b = -1e3);
+            let dead = net.dead_units(&obs, &[], batch);
+            assert_eq!(dead[2], 1.0, "{dead:?}");
+            assert_eq!(dead[..2], fresh[..2]);
+            // Gradients still reach the convolutions through leaky units only.
+            net.train_batch(&obs, &[], batch, &[0; 6], &[1.0; 6], 1e-3);
+            let (_, g) = net.encoder.layers[0].params_and_grads();
+            let reached = g.iter().any(|&x| x != 0.0);
+            assert_eq!(reached, leak > 0.0, "leak {leak}");
+        }
+    }
+
     /// Central differences of the mean squared TD loss through the gated listener: the
     /// backward pass through the outer product matches them, for every parameter.
     #[test]
