@@ -71,8 +71,10 @@ impl Assist {
             window_hz: self.window_hz,
             gain_per_s: self.gain_per_s,
             proportional_gain: self.proportional_gain,
-            // A protocol cannot know a person's calibration map.
+            // A protocol cannot know a person's calibration map, so neither the feed-forward
+            // nor the gain schedule that divides by its slope applies.
             feedforward: None,
+            gain_per_map_range: false,
             max_rate_per_s: self.max_rate_per_s,
             min_level: self.min_level,
             max_level: self.max_level,

@@ -324,7 +324,7 @@ pub fn assist_from_proto(a: &pb::AssistConfig) -> crate::assist::AssistConfig {
             metric_at_min: m.metric_at_min,
             metric_at_max: m.metric_at_max,
         }),
-        gain_per_map_range: d.gain_per_map_range,
+        gain_per_map_range: a.gain_per_map_range,
         max_rate_per_s: or(a.max_rate_per_s, d.max_rate_per_s),
         min_level: a.min_level.unwrap_or(d.min_level),
         max_level: a.max_level.unwrap_or(d.max_level),
@@ -384,5 +384,37 @@ pub fn chunk(rec: &Recording, index: usize, chunk_samples: usize) -> pb::TrialCh
         header,
         samples: Some(samples),
         summary,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn assist_settings_reach_the_controller() {
+        let off = assist_from_proto(&pb::AssistConfig {
+            target: 0.4,
+            ..Default::default()
+        });
+        assert!(!off.gain_per_map_range);
+        assert_eq!(
+            off.gain_per_s,
+            crate::assist::AssistConfig::default().gain_per_s
+        );
+        let on = assist_from_proto(&pb::AssistConfig {
+            target: 0.4,
+            gain_per_s: 0.2,
+            gain_per_map_range: true,
+            feedforward: Some(pb::AssistStaticMap {
+                metric_at_min: 0.2,
+                metric_at_max: 0.6,
+            }),
+            ..Default::default()
+        });
+        assert!(on.gain_per_map_range);
+        assert_eq!(on.gain_per_s, 0.2);
+        let map = on.feedforward.expect("the map is passed on");
+        assert_eq!((map.metric_at_min, map.metric_at_max), (0.2, 0.6));
     }
 }
