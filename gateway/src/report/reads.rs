@@ -3,15 +3,9 @@
 //! Every report read asks records for its session first: records audits the read, checks
 //! the caller's role, and answers NOT_FOUND once the session is erased. One records call per
 //! report read made that call the read's cost under load. Here the reads of one caller
-//! (actor and role) go together in `GetSessions` calls, one id per read, so records still
-//! writes one audit row per read and a read still sees an erasure at once.
-//!
-//! A caller has up to [`IN_FLIGHT`] calls under way at once; the reads that arrive while all
-//! of them are busy wait and go together in the next one. One call at a time made every
-//! read wait for the call before it and then its own: a records call is mostly the disk
-//! sync of its audit rows, and records group-commits the audit rows of concurrent calls
-//! into one transaction anyway, so calls in flight together share that sync. An idle
-//! caller's queue ends by itself.
+//! (actor and role) that arrive while a records call is under way wait and go together in
+//! the next `GetSessions` call, one id per read, so records still writes one audit row per
+//! read and a read still sees an erasure at once. An idle caller's queue ends by itself.
 
 use std::collections::HashMap;
 use std::net::SocketAddr;
@@ -33,17 +27,10 @@ const MAX_BATCH: usize = 256;
 /// Reads waiting per caller before a new read waits for room.
 const QUEUE: usize = 4096;
 
-/// `GetSessions` calls one caller may have under way at once.
-const IN_FLIGHT: usize = 4;
-
 /// How long a caller's queue lives without a read.
 const IDLE: Duration = Duration::from_secs(30);
 
 type Key = (String, &'static str);
-
-fn key_of(caller: &Caller) -> Key {
-    (caller.actor.clone(), caller.role.as_str())
-}
 
 /// One read waiting for its session.
 struct Read {
@@ -117,7 +104,7 @@ impl SessionReads {
     }
 
     fn queue(&self, caller: &Caller) -> mpsc::Sender<Read> {
-        let key = key_of(caller);
+        let key = (caller.actor.clone(), caller.role.as_str());
         let mut queues = self.queues.lock().unwrap_or_else(|p| p.into_inner());
         queues
             .entry(key)
@@ -131,17 +118,11 @@ impl SessionReads {
 
     /// Drops `caller`'s queue if it is still `queue`.
     fn forget(&self, caller: &Caller, queue: &mpsc::Sender<Read>) {
-        let key = key_of(caller);
+        let key = (caller.actor.clone(), caller.role.as_str());
         let mut queues = self.queues.lock().unwrap_or_else(|p| p.into_inner());
         if queues.get(&key).is_some_and(|q| q.same_channel(queue)) {
             queues.remove(&key);
         }
-    }
-
-    /// Drops `caller`'s queue, whichever it is (its worker is ending).
-    fn forget_key(&self, caller: &Caller) {
-        let mut queues = self.queues.lock().unwrap_or_else(|p| p.into_inner());
-        queues.remove(&key_of(caller));
     }
 
     /// One `GetSessions` call for `batch`, each read answered with its own session.
@@ -189,30 +170,21 @@ impl SessionReads {
     }
 }
 
-/// A caller's queue: waits for a free call slot and a read, takes every read already
-/// waiting, reads them in one call on its own task, answers each; ends after [`IDLE`]
-/// without a read (what is still queued then is served first, and the calls under way
-/// finish on their own).
+/// A caller's queue: waits for a read, takes every read already waiting, reads them in one
+/// call, answers each; ends after [`IDLE`] without a read (what is still queued then is
+/// served first).
 async fn run(reads: SessionReads, caller: Caller, mut rx: mpsc::Receiver<Read>) {
-    let slots = Arc::new(tokio::sync::Semaphore::new(IN_FLIGHT));
+    let mut batch = Vec::with_capacity(MAX_BATCH);
     loop {
-        let Ok(slot) = slots.clone().acquire_owned().await else {
-            return;
-        };
-        let mut batch = Vec::with_capacity(MAX_BATCH);
         match tokio::time::timeout(IDLE, rx.recv_many(&mut batch, MAX_BATCH)).await {
             Ok(0) => return,
-            Ok(_) => {
-                let reads = reads.clone();
-                let caller = caller.clone();
-                tokio::spawn(async move {
-                    reads.serve(&caller, &mut batch).await;
-                    drop(slot);
-                });
-            }
+            Ok(_) => reads.serve(&caller, &mut batch).await,
             Err(_) => {
-                drop(slot);
-                reads.forget_key(&caller);
+                {
+                    let key = (caller.actor.clone(), caller.role.as_str());
+                    let mut queues = reads.queues.lock().unwrap_or_else(|p| p.into_inner());
+                    queues.remove(&key);
+                }
                 // Senders still held give their reads back on send; those queued are served.
                 rx.close();
                 while rx.recv_many(&mut batch, MAX_BATCH).await > 0 {
