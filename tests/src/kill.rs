@@ -3,6 +3,11 @@
 //! process of the test binary so that it can be killed with SIGKILL, polling a session's
 //! summary, and the check that every planned trial is stored and scored exactly once.
 
+#![allow(
+    clippy::unwrap_used,
+    reason = "test support: a failed step fails the calling test, as an assert does"
+)]
+
 use std::collections::BTreeSet;
 use std::io::BufRead as _;
 use std::net::SocketAddr;
