@@ -1,53 +1,54 @@
 # The compose test's override: every container on the host's network, listening on loopback
-# only (58051-58057), so the test sends nothing to any other address.
+# only (28051-28057, below Linux's ephemeral range 32768-60999, so no outgoing connection
+# of the host can hold one of them), so the test sends nothing to any other address.
 version: "3.9"
 services:
   gateway:
     network_mode: host
     ports: []
     environment:
-      DYAD_ADDR: 127.0.0.1:58051
-      DYAD_DEVICE_ADDR: 127.0.0.1:58052
-      DYAD_RECORDS_ADDR: 127.0.0.1:58053
-      DYAD_ASSESSMENT_ADDR: 127.0.0.1:58054
+      DYAD_ADDR: 127.0.0.1:28051
+      DYAD_DEVICE_ADDR: 127.0.0.1:28052
+      DYAD_RECORDS_ADDR: 127.0.0.1:28053
+      DYAD_ASSESSMENT_ADDR: 127.0.0.1:28054
     healthcheck:
-      test: ["CMD", "dyad", "healthcheck", "--addr", "127.0.0.1:58051"]
+      test: ["CMD", "dyad", "healthcheck", "--addr", "127.0.0.1:28051"]
   device-sim:
     network_mode: host
     environment:
-      DYAD_ADDR: 127.0.0.1:58052
+      DYAD_ADDR: 127.0.0.1:28052
     healthcheck:
-      test: ["CMD", "dyad", "healthcheck", "--addr", "127.0.0.1:58052"]
+      test: ["CMD", "dyad", "healthcheck", "--addr", "127.0.0.1:28052"]
   records:
     network_mode: host
     environment:
-      DYAD_ADDR: 127.0.0.1:58053
+      DYAD_ADDR: 127.0.0.1:28053
     healthcheck:
-      test: ["CMD", "dyad", "healthcheck", "--addr", "127.0.0.1:58053"]
+      test: ["CMD", "dyad", "healthcheck", "--addr", "127.0.0.1:28053"]
   assessment:
     network_mode: host
     environment:
-      DYAD_ADDR: 127.0.0.1:58054
-      DYAD_RECORDS_ADDR: 127.0.0.1:58053
+      DYAD_ADDR: 127.0.0.1:28054
+      DYAD_RECORDS_ADDR: 127.0.0.1:28053
     healthcheck:
-      test: ["CMD", "dyad", "healthcheck", "--addr", "127.0.0.1:58054"]
+      test: ["CMD", "dyad", "healthcheck", "--addr", "127.0.0.1:28054"]
   comms-trainer:
     network_mode: host
     environment:
-      DYAD_ADDR: 127.0.0.1:58055
+      DYAD_ADDR: 127.0.0.1:28055
     healthcheck:
-      test: ["CMD", "dyad", "healthcheck", "--addr", "127.0.0.1:58055"]
+      test: ["CMD", "dyad", "healthcheck", "--addr", "127.0.0.1:28055"]
   task-library:
     network_mode: host
     environment:
-      DYAD_ADDR: 127.0.0.1:58056
+      DYAD_ADDR: 127.0.0.1:28056
     healthcheck:
-      test: ["CMD", "dyad", "healthcheck", "--addr", "127.0.0.1:58056"]
+      test: ["CMD", "dyad", "healthcheck", "--addr", "127.0.0.1:28056"]
   gait:
     network_mode: host
     environment:
-      DYAD_ADDR: 127.0.0.1:58057
+      DYAD_ADDR: 127.0.0.1:28057
     healthcheck:
-      test: ["CMD", "dyad", "healthcheck", "--addr", "127.0.0.1:58057"]
+      test: ["CMD", "dyad", "healthcheck", "--addr", "127.0.0.1:28057"]
   init:
     network_mode: none

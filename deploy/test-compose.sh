@@ -111,7 +111,7 @@ echo "   every service healthy"
 # The admin token `init` made, read from the data volume the way an operator would.
 gw=$("${compose[@]}" ps -q gateway)
 token=$(docker exec "$gw" sh -c 'cat "$DYAD_DATA_DIR/local-admin.token"')
-export DYAD_TEST_TOKEN=$token DYAD_TEST_GATEWAY=127.0.0.1:58051
+export DYAD_TEST_TOKEN=$token DYAD_TEST_GATEWAY=127.0.0.1:28051
 
 echo "-- a session through the gateway"
 python3 deploy/compose_session.py run compose-S1
