@@ -8,6 +8,7 @@
 use std::path::PathBuf;
 
 use dyad_gait::cli::{self, SegmentArgs};
+use dyad_gait::cluster::Selection;
 use dyad_gait::events::{self, Kind, Validation};
 use dyad_gait::walking::{self, GaitKind, Walking, WalkingParams};
 use dyad_gait::{Basis, NcdConfig, Series, ncd, plot};
@@ -54,12 +55,19 @@ fn excerpt(s: &Series, seconds: f64) -> Series {
     }
 }
 
-fn save_plot(dir: &std::path::Path, name: &str, w: &Walking, modes: &[usize], title: &str) {
+fn save_plot(
+    dir: &std::path::Path,
+    name: &str,
+    w: &Walking,
+    modes: &[usize],
+    title: &str,
+    kinds: &[Kind],
+) {
     let ex = excerpt(&w.series, 6.0);
     let n = ex.len();
     let hs: Vec<usize> = events::detect(&w.heel, &w.toe, 0.5)
         .iter()
-        .filter(|e| e.kind == Kind::HeelStrike && e.index < n)
+        .filter(|e| kinds.contains(&e.kind) && e.index < n)
         .map(|e| e.index)
         .collect();
     let svg = plot::segmentation_svg(&ex, &modes[..n], &hs, title);
@@ -81,7 +89,9 @@ fn main() {
     );
     println!("|---|---|---|---|---|---|---|");
     let w500 = walk(500.0, GaitKind::Normal, 1);
-    let mut by_modes: Vec<(usize, String, usize, Vec<usize>, Validation)> = Vec::new();
+    // (modes, basis, window, setting beyond basis and window, sample modes, validation)
+    type Candidate = (usize, String, usize, String, Vec<usize>, Validation);
+    let mut by_modes: Vec<Candidate> = Vec::new();
     for basis in [
         "linear",
         "quadratic",
@@ -118,39 +128,105 @@ fn main() {
                 fit.mode_count,
                 basis.to_string(),
                 window,
+                "defaults".to_string(),
                 fit.modes.clone(),
                 v,
             ));
         }
     }
 
+    // Settings beyond the main sweep, also candidates for the decompositions below: HDBSCAN's
+    // leaf selection (examples/phases_study) and a larger ridge λ with larger clusters
+    // (examples/ridge_study), window 40.
+    println!("\n## Beyond the sweep: leaf selection and the ridge (500 Hz, seed 1, window 40)\n");
+    println!(
+        "| basis | selection | ridge λ | min_cluster_size | min_samples | modes | noise windows | heel strikes within 50 ms | toe-offs within 50 ms | fit (s) |"
+    );
+    println!("|---|---|---|---|---|---|---|---|---|---|");
+    // (basis, selection, ridge, min_cluster_size, min_samples)
+    type Extra<'a> = (&'a str, Selection, f64, Option<usize>, Option<usize>);
+    let mut extra: Vec<Extra> = vec![
+        ("linear", Selection::Leaf, 1e-3, None, None),
+        ("cubic", Selection::Leaf, 1e-3, None, None),
+    ];
+    for ridge in [0.2, 0.3, 0.5] {
+        for mcs in [110, 125] {
+            extra.push(("linear", Selection::ExcessOfMass, ridge, Some(mcs), Some(5)));
+        }
+    }
+    for (basis, selection, ridge, mcs, ms) in extra {
+        let window = 40;
+        let cfg = NcdConfig {
+            basis: Basis::parse(basis).unwrap(),
+            window: Some(window),
+            cluster_selection: selection,
+            regularization: ridge,
+            min_cluster_size: mcs,
+            min_samples: ms,
+            ..NcdConfig::default()
+        };
+        let t0 = std::time::Instant::now();
+        let fit = ncd::fit(&w500.series, &cfg).unwrap();
+        let secs = t0.elapsed().as_secs_f64();
+        let v = validate(&w500, &fit.modes, &both, 50.0);
+        let noise = fit.window_labels.iter().filter(|&&l| l < 0).count();
+        let ms_name = ms.map_or("= min_cluster_size".to_string(), |m| m.to_string());
+        println!(
+            "| {basis} | {} | {ridge} | {} | {ms_name} | {} | {noise}/{} | {} | {} | {secs:.2} |",
+            selection.name(),
+            fit.resolved.cluster.min_cluster_size,
+            fit.mode_count,
+            fit.window_labels.len(),
+            kind_stats(&v, Kind::HeelStrike),
+            kind_stats(&v, Kind::ToeOff)
+        );
+        by_modes.push((
+            fit.mode_count,
+            basis.to_string(),
+            window,
+            format!(
+                "{}, λ {ridge}, min_cluster_size {}, min_samples {ms_name}",
+                selection.name(),
+                fit.resolved.cluster.min_cluster_size
+            ),
+            fit.modes.clone(),
+            v,
+        ));
+    }
+
     println!("\n## 2-, 4- and 6-phase decompositions\n");
     println!(
-        "For each number of phases, the setting of the sweep with that many modes that matches the most events, then with the smallest mean offset (the ground truth picks among the sweep's settings, as the thesis chose a basis per decomposition), validated against heel strikes (and toe-offs for 6 phases) with a 50 ms tolerance.\n"
+        "For each number of phases, the setting of the two tables above with that many modes that matches the most events, then with the smallest mean offset (the ground truth picks among the settings, as the thesis chose a basis per decomposition), validated against heel strikes (and toe-offs for 6 phases) with a 50 ms tolerance.\n"
     );
     println!(
-        "| phases | basis | window | events | classification | mean abs offset ± sd (ms) | target |"
+        "| phases | basis | window | setting | events | classification | mean abs offset ± sd (ms) | target |"
     );
-    println!("|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|");
     for (k, target) in [(2usize, 15.0), (4, 25.0), (6, 40.0)] {
         let kinds: &[Kind] = if k == 6 { &both } else { &[Kind::HeelStrike] };
         // Among the settings with k modes: most events matched, then smallest mean offset.
         let best = by_modes
             .iter()
             .filter(|(m, ..)| *m == k)
-            .map(|(_, basis, window, modes, _)| {
-                (basis, window, modes, validate(&w500, modes, kinds, 50.0))
+            .map(|(_, basis, window, setting, modes, _)| {
+                (
+                    basis,
+                    window,
+                    setting,
+                    modes,
+                    validate(&w500, modes, kinds, 50.0),
+                )
             })
             .min_by(|a, b| {
-                b.3.matched
-                    .cmp(&a.3.matched)
-                    .then(a.3.mean_abs_offset_ms.total_cmp(&b.3.mean_abs_offset_ms))
+                b.4.matched
+                    .cmp(&a.4.matched)
+                    .then(a.4.mean_abs_offset_ms.total_cmp(&b.4.mean_abs_offset_ms))
             });
         match best {
-            Some((basis, window, modes, v)) => {
+            Some((basis, window, setting, modes, v)) => {
                 let ok = v.classification_rate >= 1.0 && v.mean_abs_offset_ms <= target;
                 println!(
-                    "| {k} | {basis} | {window} | {} | {:.1} % | {:.1} ± {:.1} | 100 %, ≤ {target} ms: {} |",
+                    "| {k} | {basis} | {window} | {setting} | {} | {:.1} % | {:.1} ± {:.1} | 100 %, ≤ {target} ms: {} |",
                     if k == 6 {
                         "heel strike + toe-off"
                     } else {
@@ -167,11 +243,17 @@ fn main() {
                     &w500,
                     modes,
                     &format!(
-                        "{k} phases: basis {basis}, window {window} (first 6 s; ticks: heel strikes)"
+                        "{k} phases: basis {basis}, window {window}, {setting} (first 6 s; ticks: {})",
+                        if k == 6 {
+                            "heel strikes and toe-offs"
+                        } else {
+                            "heel strikes"
+                        }
                     ),
+                    kinds,
                 );
             }
-            None => println!("| {k} | none of the sweep | | | | | missed |"),
+            None => println!("| {k} | none of the settings | | | | | | missed |"),
         }
     }
 
@@ -214,6 +296,7 @@ fn main() {
                     "hemiparetic, {} modes (defaults; ticks: heel strikes)",
                     fit.mode_count
                 ),
+                &[Kind::HeelStrike],
             );
         }
     }
@@ -240,6 +323,7 @@ fn main() {
                 min_cluster_size: None,
                 min_samples: None,
                 cluster_selection: "eom".into(),
+                regularization: 1e-3,
                 plot: None,
             };
             let t0 = std::time::Instant::now();
@@ -268,6 +352,7 @@ fn main() {
                         "dyad gait segment defaults at {rate} Hz: {} modes",
                         out["mode_count"]
                     ),
+                    &[Kind::HeelStrike],
                 );
             }
         }

@@ -1,7 +1,7 @@
 //! 4 and 6 phases (issue 11): HDBSCAN's leaf selection and min_samples on generated
 //! walking (500 Hz, 30 s, seed 1), heel strikes and toe-offs within 50 ms.
 //!
-//!     cargo run --release -p dyad-gait --example phases_study
+//!     cargo run --release -p dyad-gait --example phases_study [BASIS:WINDOW:SELECTION:MCS:MS[:RIDGE] ...]
 use dyad_gait::cluster::Selection;
 use dyad_gait::events::{self, Kind, Validation};
 use dyad_gait::walking::{self, WalkingParams};
@@ -27,24 +27,65 @@ fn main() {
     let ev = events::detect(&w.heel, &w.toe, 0.5);
     let tol = (50.0 * w.series.rate_hz / 1000.0).round() as usize;
     println!(
-        "| basis | window | selection | min_cluster_size | min_samples | modes | noise windows | heel strikes | toe-offs |"
+        "| basis | window | selection | min_cluster_size | min_samples | ridge λ | modes | noise windows | heel strikes | toe-offs |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|");
-    for basis in ["linear", "quadratic", "cubic"] {
-        for window in [40usize, 60, 75] {
-            for selection in [Selection::ExcessOfMass, Selection::Leaf] {
-                for (mcs, ms) in [
-                    (None, None),
-                    (None, Some(1)),
-                    (None, Some(5)),
-                    (Some(60), Some(5)),
-                ] {
+    println!("|---|---|---|---|---|---|---|---|---|---|");
+    // Settings BASIS:WINDOW:SELECTION:MIN_CLUSTER_SIZE:MIN_SAMPLES[:RIDGE] ("-" for the
+    // default) on the command line replace the grid.
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    type Setting = (String, usize, Selection, Option<usize>, Option<usize>, f64);
+    let mut grid: Vec<Setting> = Vec::new();
+    let ridge_default = NcdConfig::default().regularization;
+    let opt = |s: &str| -> Option<usize> {
+        if s == "-" {
+            None
+        } else {
+            Some(s.parse().unwrap())
+        }
+    };
+    for a in &args {
+        let p: Vec<&str> = a.split(':').collect();
+        assert!(
+            p.len() == 5 || p.len() == 6,
+            "expected BASIS:WINDOW:SELECTION:MCS:MS[:RIDGE], got {a}"
+        );
+        grid.push((
+            p[0].to_string(),
+            p[1].parse().unwrap(),
+            Selection::parse(p[2]).unwrap(),
+            opt(p[3]),
+            opt(p[4]),
+            p.get(5).map_or(ridge_default, |r| r.parse().unwrap()),
+        ));
+    }
+    if grid.is_empty() {
+        for basis in ["linear", "quadratic", "cubic"] {
+            for window in [40usize, 60, 75] {
+                for selection in [Selection::ExcessOfMass, Selection::Leaf] {
+                    for (mcs, ms) in [
+                        (None, None),
+                        (None, Some(1)),
+                        (None, Some(5)),
+                        (Some(60), Some(5)),
+                    ] {
+                        grid.push((basis.to_string(), window, selection, mcs, ms, ridge_default));
+                    }
+                }
+            }
+        }
+    }
+    {
+        for (basis, window, selection, mcs, ms, ridge) in grid {
+            let basis = basis.as_str();
+            {
+                {
                     let cfg = NcdConfig {
                         basis: Basis::parse(basis).unwrap(),
                         window: Some(window),
                         cluster_selection: selection,
                         min_cluster_size: mcs,
                         min_samples: ms,
+                        regularization: ridge,
                         ..NcdConfig::default()
                     };
                     match ncd::fit(&w.series, &cfg) {
@@ -58,7 +99,7 @@ fn main() {
                             );
                             let noise = fit.window_labels.iter().filter(|&&l| l < 0).count();
                             println!(
-                                "| {basis} | {window} | {} | {} | {} | {} | {noise}/{} | {} | {} |",
+                                "| {basis} | {window} | {} | {} | {} | {ridge} | {} | {noise}/{} | {} | {} |",
                                 selection.name(),
                                 fit.resolved.cluster.min_cluster_size,
                                 ms.map_or("= min_cluster_size".to_string(), |m| m.to_string()),
@@ -69,7 +110,7 @@ fn main() {
                             );
                         }
                         Err(e) => println!(
-                            "| {basis} | {window} | {} | {mcs:?} | {ms:?} | {e} | | | |",
+                            "| {basis} | {window} | {} | {mcs:?} | {ms:?} | {ridge} | {e} | | | |",
                             selection.name()
                         ),
                     }

@@ -59,6 +59,12 @@ pub struct SegmentArgs {
         default_value = "eom"
     )]
     pub cluster_selection: String,
+    /// Ridge λ on each window's normalized G (K = A (G + λI)^-1), finite and >= 0; a
+    /// larger λ damps the poorly excited directions of short windows (with --window 40
+    /// --min-cluster-size 110 --min-samples 5 and λ 0.2-0.5 at 500 Hz it gave the 6-phase
+    /// decomposition of docs/gait-results.md).
+    #[arg(long, value_name = "LAMBDA", default_value_t = 1e-3)]
+    pub regularization: f64,
     /// Also draw the channels with the phases shaded to this SVG file.
     #[arg(long, value_name = "FILE.svg")]
     pub plot: Option<PathBuf>,
@@ -166,6 +172,12 @@ pub fn segment(a: &SegmentArgs) -> anyhow::Result<Value> {
     if !(a.rate.is_finite() && a.rate > 0.0) {
         bail!("--rate {}: must be a positive number of Hz", a.rate);
     }
+    if !(a.regularization.is_finite() && a.regularization >= 0.0) {
+        bail!(
+            "--regularization {}: must be finite and >= 0",
+            a.regularization
+        );
+    }
     let size = std::fs::metadata(&a.input)
         .with_context(|| format!("reading {}", a.input.display()))?
         .len();
@@ -184,6 +196,7 @@ pub fn segment(a: &SegmentArgs) -> anyhow::Result<Value> {
         overlap: a.overlap,
         min_cluster_size: a.min_cluster_size,
         min_samples: a.min_samples,
+        regularization: a.regularization,
         cluster_selection: crate::cluster::Selection::parse(&a.cluster_selection).map_err(
             |_| {
                 anyhow::anyhow!(
@@ -221,6 +234,7 @@ pub fn segment(a: &SegmentArgs) -> anyhow::Result<Value> {
         "min_cluster_size": fit.resolved.cluster.min_cluster_size,
         "min_samples": fit.resolved.cluster.min_samples,
         "cluster_selection": config.cluster_selection.name(),
+        "regularization": config.regularization,
         "windows": fit.window_labels.len(),
         "noise_windows": fit.window_labels.iter().filter(|&&l| l < 0).count(),
         "min_dwell": fit.resolved.min_dwell,

@@ -170,6 +170,26 @@ fn segment_takes_the_cluster_selection_and_min_samples() {
 }
 
 #[test]
+fn segment_takes_the_regularization() {
+    let parse = |extra: &[&str]| {
+        let mut argv = vec!["dyad-gait", "segment", "--input", "x.csv", "--rate", "500"];
+        argv.extend_from_slice(extra);
+        let dyad_gait::cli::Command::Segment(a) = Cli::parse_from(argv).cmd else {
+            panic!()
+        };
+        a
+    };
+    assert_eq!(
+        parse(&[]).regularization,
+        NcdConfig::default().regularization
+    );
+    assert_eq!(parse(&["--regularization", "0.3"]).regularization, 0.3);
+    // A negative ridge is refused, naming the flag and the value, before anything is read.
+    let e = dyad_gait::cli::segment(&parse(&["--regularization=-0.5"])).unwrap_err();
+    assert!(e.to_string().contains("--regularization -0.5"), "{e}");
+}
+
+#[test]
 fn cli_refuses_bad_csv() {
     let e = dyad_gait::cli::read_csv("t,label\n0,a\n1,b\n", 100.0).unwrap_err();
     assert!(e.to_string().contains("no numeric column"), "{e}");
