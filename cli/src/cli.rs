@@ -80,6 +80,26 @@ pub enum Command {
             value_delimiter = ','
         )]
         assessment_addr: Vec<String>,
+        /// Gateway only: gait's address, served on the gateway's port as an authenticated
+        /// pass-through (researchers and admins); several replicas as the flag repeated or a
+        /// comma-separated list (balanced, health checked; what moves to another replica
+        /// when one fails: deploy/README.md).
+        #[arg(
+            long,
+            env = "DYAD_GAIT_ADDR",
+            default_value = "127.0.0.1:50057",
+            value_delimiter = ','
+        )]
+        gait_addr: Vec<String>,
+        /// Gateway only: the task library's address (its planner and store), served on the
+        /// gateway's port as gait's is; replicas as for --gait-addr.
+        #[arg(
+            long,
+            env = "DYAD_TASKS_ADDR",
+            default_value = "127.0.0.1:50056",
+            value_delimiter = ','
+        )]
+        tasks_addr: Vec<String>,
         /// Records, comms-trainer, task-library and gait: a file whose first line is the
         /// served service's database URL (`postgres://...` or a SQLite path). Without it,
         /// DYAD_RECORDS_DATABASE_URL (DYAD_COMMS_DATABASE_URL, DYAD_TASKS_DATABASE_URL,
@@ -117,6 +137,16 @@ pub enum Command {
         #[arg(long, env = "DYAD_DEVICE_REPLICAS", default_value_t = 1,
             value_parser = clap::value_parser!(u16).range(1..=16))]
         device_replicas: u16,
+        /// Gait replicas to run (1 to 16) on one store; the gateway serves gait on its port,
+        /// balanced over them.
+        #[arg(long, env = "DYAD_GAIT_REPLICAS", default_value_t = 1,
+            value_parser = clap::value_parser!(u16).range(1..=16))]
+        gait_replicas: u16,
+        /// Task library replicas (its planner, on one store) to run (1 to 16); the gateway
+        /// serves the task library on its port, balanced over them.
+        #[arg(long, env = "DYAD_TASKS_REPLICAS", default_value_t = 1,
+            value_parser = clap::value_parser!(u16).range(1..=16))]
+        tasks_replicas: u16,
         /// Records' database: a file whose first line is the URL (`postgres://...` or a
         /// SQLite path). Without it, DYAD_RECORDS_DATABASE_URL; without that,
         /// DIR/records.db.
@@ -261,6 +291,8 @@ async fn run(cmd: Command) -> anyhow::Result<()> {
             device_addr,
             records_addr,
             assessment_addr,
+            gait_addr,
+            tasks_addr,
             database_url_file,
             mut limits,
         } => {
@@ -284,21 +316,35 @@ async fn run(cmd: Command) -> anyhow::Result<()> {
                 Some(_) => anyhow::bail!("--http-addr is for the gateway only"),
                 None => None,
             };
+            let mut down = clinic::Downstream::new(
+                SocketAddr::from(([127, 0, 0, 1], 0)),
+                resolve("--records-addr", &records_addr)?,
+                dyad_kit::client::Replicas::new(&resolve_all(
+                    "--assessment-addr",
+                    &assessment_addr,
+                )?)
+                .map_err(|e| anyhow::anyhow!("--assessment-addr: {e}"))?,
+            )
+            .with_device_replicas(
+                dyad_kit::client::Replicas::new(&resolve_all("--device-addr", &device_addr)?)
+                    .map_err(|e| anyhow::anyhow!("--device-addr: {e}"))?,
+            );
+            // Only the gateway calls gait and the task library (its pass-throughs); the
+            // names are resolved for it alone, so other services start without them.
+            if service == Service::Gateway {
+                down = down
+                    .with_gait_replicas(
+                        dyad_kit::client::Replicas::new(&resolve_all("--gait-addr", &gait_addr)?)
+                            .map_err(|e| anyhow::anyhow!("--gait-addr: {e}"))?,
+                    )
+                    .with_tasks_replicas(
+                        dyad_kit::client::Replicas::new(&resolve_all("--tasks-addr", &tasks_addr)?)
+                            .map_err(|e| anyhow::anyhow!("--tasks-addr: {e}"))?,
+                    );
+            }
             let ctx = platform::Context {
                 data_dir,
-                down: clinic::Downstream::new(
-                    SocketAddr::from(([127, 0, 0, 1], 0)),
-                    resolve("--records-addr", &records_addr)?,
-                    dyad_kit::client::Replicas::new(&resolve_all(
-                        "--assessment-addr",
-                        &assessment_addr,
-                    )?)
-                    .map_err(|e| anyhow::anyhow!("--assessment-addr: {e}"))?,
-                )
-                .with_device_replicas(
-                    dyad_kit::client::Replicas::new(&resolve_all("--device-addr", &device_addr)?)
-                        .map_err(|e| anyhow::anyhow!("--device-addr: {e}"))?,
-                ),
+                down,
                 records_database_url_file: database_url_file,
                 records_database_url: None,
             };
@@ -320,6 +366,8 @@ async fn run(cmd: Command) -> anyhow::Result<()> {
             addr_file,
             assessment_replicas,
             device_replicas,
+            gait_replicas,
+            tasks_replicas,
             database_url_file,
             limits,
         } => {
@@ -338,6 +386,8 @@ async fn run(cmd: Command) -> anyhow::Result<()> {
                     records_database_url: Some(records_database_url),
                     assessment_replicas: usize::from(assessment_replicas),
                     device_replicas: usize::from(device_replicas),
+                    gait_replicas: usize::from(gait_replicas),
+                    tasks_replicas: usize::from(tasks_replicas),
                     // DYAD_TASKS_DATABASE_URL / DYAD_GAIT_DATABASE_URL, else SQLite in DIR.
                     tasks_database_url: None,
                     gait_database_url: None,
@@ -358,6 +408,12 @@ async fn run(cmd: Command) -> anyhow::Result<()> {
             }
             for (i, a) in p.device_replicas.iter().enumerate().skip(1) {
                 println!("{:<14} {a}", format!("device-sim-{}", i + 1));
+            }
+            for (i, a) in p.gait_replicas.iter().enumerate().skip(1) {
+                println!("{:<14} {a}", format!("gait-{}", i + 1));
+            }
+            for (i, a) in p.tasks_replicas.iter().enumerate().skip(1) {
+                println!("{:<14} {a}", format!("task-library-{}", i + 1));
             }
             eprintln!("clinic page    {} (use a token)", p.page_url());
             println!(

@@ -97,6 +97,47 @@ impl Service {
             std::fs::create_dir_all(dir)
                 .map_err(|e| anyhow::anyhow!("cannot create data dir {}: {e}", dir.display()))?;
         }
+        // A store on PostgreSQL waits for its server first (bounded): started together, as
+        // compose's postgres profile starts them, the database may not accept connections
+        // yet. The services then open (and migrate) it as usual.
+        let url_file = ctx.records_database_url_file.as_deref();
+        let store_url = match self {
+            Service::TaskLibrary => Some((
+                "task library",
+                dyad_task_library::store::database_url(url_file, &dir.join("tasks.db"))?,
+            )),
+            Service::Gait => Some((
+                "gait",
+                dyad_gait::store::database_url(url_file, &dir.join("gait.db"))?,
+            )),
+            Service::CommsTrainer => Some((
+                "comms trainer",
+                dyad_comms_trainer::store::database_url(url_file, &dir.join("comms.db"))?,
+            )),
+            _ => None,
+        };
+        if let Some((what, url)) = &store_url {
+            wait_for_database(what, url, database_wait()).await?;
+            prepare_store(what, || async {
+                match self {
+                    Service::TaskLibrary => {
+                        dyad_task_library::store::Store::connect(url)
+                            .await?
+                            .close()
+                            .await
+                    }
+                    Service::Gait => dyad_gait::store::Store::connect(url).await?.close().await,
+                    _ => {
+                        dyad_comms_trainer::store::Store::connect(url)
+                            .await?
+                            .close()
+                            .await
+                    }
+                }
+                Ok(())
+            })
+            .await?;
+        }
         match self {
             Service::DeviceSim => dyad_device_sim::serve(listener, limits, shutdown).await,
             Service::Records => {
@@ -109,6 +150,12 @@ impl Service {
                         &dir.join(RECORDS_DB),
                     )?,
                 };
+                wait_for_database("records", &url, database_wait()).await?;
+                prepare_store("records", || async {
+                    dyad_records::Store::connect(&url).await?.close().await;
+                    Ok(())
+                })
+                .await?;
                 dyad_records::serve_url(listener, &url, limits, shutdown).await
             }
             Service::Assessment => {
@@ -145,6 +192,109 @@ impl Service {
                 dyad_gateway::http::serve_gateway(listener, http, ctx.down, &db, limits, shutdown)
                     .await
             }
+        }
+    }
+}
+
+/// The environment variable bounding how long a store waits for its PostgreSQL server at
+/// start-up, in seconds (default [`DEFAULT_DATABASE_WAIT`]; 0: try once).
+pub const DATABASE_WAIT_VAR: &str = "DYAD_DATABASE_WAIT_S";
+
+/// How long a store waits for its PostgreSQL server by default.
+pub const DEFAULT_DATABASE_WAIT: std::time::Duration = std::time::Duration::from_secs(120);
+
+fn database_wait() -> std::time::Duration {
+    std::env::var(DATABASE_WAIT_VAR)
+        .ok()
+        .and_then(|v| v.trim().parse::<u64>().ok())
+        .map_or(DEFAULT_DATABASE_WAIT, std::time::Duration::from_secs)
+}
+
+/// Whether a failed first connection to PostgreSQL may succeed later: the server is not up
+/// yet (refused, unreachable, its name not resolvable yet, a timeout) or says it is starting
+/// or shutting down (SQLSTATE class 57) or is full (53300). A wrong password, a database
+/// that does not exist or a bad URL fail at once.
+fn may_come_up(e: &sqlx::Error) -> bool {
+    match e {
+        sqlx::Error::Io(_) | sqlx::Error::PoolTimedOut => true,
+        sqlx::Error::Database(d) => d
+            .code()
+            .is_some_and(|c| c.starts_with("57") || c == "53300"),
+        _ => false,
+    }
+}
+
+/// Waits until the PostgreSQL server of `url` accepts a connection, trying again (0.5 s,
+/// doubling to 5 s) while it may still come up, for at most `within`; a log line per try
+/// names the store and the server (the URL without its password). Nothing to wait for on
+/// SQLite.
+pub async fn wait_for_database(
+    what: &str,
+    url: &str,
+    within: std::time::Duration,
+) -> anyhow::Result<()> {
+    use sqlx::Connection as _;
+    if !matches!(
+        dyad_kit::db_url::parse(url, what)?,
+        dyad_kit::db_url::Target::Postgres(_)
+    ) {
+        return Ok(());
+    }
+    let shown = dyad_kit::db_url::redacted(url);
+    let until = std::time::Instant::now() + within;
+    let mut pause = std::time::Duration::from_millis(500);
+    let mut tries = 0u32;
+    loop {
+        tries += 1;
+        let e = match sqlx::postgres::PgConnection::connect(url).await {
+            Ok(c) => {
+                let _ = c.close().await;
+                if tries > 1 {
+                    tracing::info!(store = what, server = %shown, tries, "database reachable");
+                }
+                return Ok(());
+            }
+            Err(e) => e,
+        };
+        let now = std::time::Instant::now();
+        if !may_come_up(&e) || now + pause > until {
+            anyhow::bail!(
+                "cannot connect to the {what} database {shown} after {tries} tries \
+                 (waited up to {} s, {DATABASE_WAIT_VAR}): {e}",
+                within.as_secs()
+            );
+        }
+        tracing::warn!(store = what, server = %shown, tries, error = %e, "waiting for the database");
+        tokio::time::sleep(pause).await;
+        pause = (pause * 2).min(std::time::Duration::from_secs(5));
+    }
+}
+
+/// How many times a store is opened before its service gives up (see [`prepare_store`]).
+pub const STORE_OPEN_TRIES: u32 = 5;
+
+/// Opens (creating and migrating) a store once before its service serves it, trying again
+/// up to [`STORE_OPEN_TRIES`] times (100 ms doubling): replicas that start together on one
+/// new SQLite file race to create its tables, since SQLite migrations take no lock, and the
+/// loser's migration fails (rolled back whole); its next try finds the tables made. The
+/// service's own open then has nothing to migrate.
+pub async fn prepare_store<F, Fut>(what: &str, mut open: F) -> anyhow::Result<()>
+where
+    F: FnMut() -> Fut,
+    Fut: Future<Output = anyhow::Result<()>>,
+{
+    let mut pause = std::time::Duration::from_millis(100);
+    let mut tries = 0;
+    loop {
+        tries += 1;
+        match open().await {
+            Ok(()) => return Ok(()),
+            Err(e) if tries < STORE_OPEN_TRIES => {
+                tracing::warn!(store = what, tries, error = %format!("{e:#}"), "cannot open the store yet; trying again");
+                tokio::time::sleep(pause).await;
+                pause *= 2;
+            }
+            Err(e) => return Err(e.context(format!("the {what} store, after {tries} tries"))),
         }
     }
 }
@@ -229,6 +379,13 @@ pub struct Config {
     /// [`dyad_kit::client::MAX_REPLICAS`]); the gateway balances trials over them. With
     /// `base_port` set, replicas after the first take ports after the assessment replicas'.
     pub device_replicas: usize,
+    /// How many gait replicas to run (default 1), all on gait's one store; the gateway
+    /// serves gait on its port, balanced over them. With `base_port` set, replicas after the
+    /// first take ports after the device simulator replicas'.
+    pub gait_replicas: usize,
+    /// How many task library replicas to run (default 1), all on its one store; the gateway
+    /// serves the task library on its port, balanced over them (ports after gait's).
+    pub tasks_replicas: usize,
     /// The task library's database (`postgres://...` or a SQLite path); `None` (the
     /// default): `DYAD_TASKS_DATABASE_URL`, else SQLite in `data_dir`.
     pub tasks_database_url: Option<String>,
@@ -249,6 +406,8 @@ impl Config {
             records_database_url: None,
             assessment_replicas: 1,
             device_replicas: 1,
+            gait_replicas: 1,
+            tasks_replicas: 1,
             tasks_database_url: None,
             gait_database_url: None,
         }
@@ -301,6 +460,10 @@ pub struct Platform {
     pub assessment_replicas: Vec<SocketAddr>,
     /// Every device simulator replica, the first being `addrs["device-sim"]`.
     pub device_replicas: Vec<SocketAddr>,
+    /// Every gait replica, the first being `addrs["gait"]`.
+    pub gait_replicas: Vec<SocketAddr>,
+    /// Every task library replica, the first being `addrs["task-library"]`.
+    pub tasks_replicas: Vec<SocketAddr>,
     /// The TLS the platform serves and calls with (both `None`: plaintext).
     pub tls: dyad_kit::tls::Tls,
     stop: watch::Sender<bool>,
@@ -475,6 +638,24 @@ pub async fn start(cfg: Config) -> anyhow::Result<Platform> {
     )
     .await?;
     listeners.extend(bound);
+    let (gait_replicas, bound) = bind_replicas(
+        &cfg,
+        Service::Gait,
+        addrs[Service::Gait.name()],
+        cfg.gait_replicas,
+        after_http + (cfg.assessment_replicas + cfg.device_replicas) as u16 - 2,
+    )
+    .await?;
+    listeners.extend(bound);
+    let (tasks_replicas, bound) = bind_replicas(
+        &cfg,
+        Service::TaskLibrary,
+        addrs[Service::TaskLibrary.name()],
+        cfg.tasks_replicas,
+        after_http + (cfg.assessment_replicas + cfg.device_replicas + cfg.gait_replicas) as u16 - 3,
+    )
+    .await?;
+    listeners.extend(bound);
     let (stop, rx) = watch::channel(false);
     let records_db = cfg.data_dir.join(RECORDS_DB);
     let records_url = match &cfg.records_database_url {
@@ -494,7 +675,9 @@ pub async fn start(cfg: Config) -> anyhow::Result<Platform> {
             addrs[Service::Records.name()],
             dyad_kit::client::Replicas::new(&assessment_replicas)?,
         )
-        .with_device_replicas(dyad_kit::client::Replicas::new(&device_replicas)?),
+        .with_device_replicas(dyad_kit::client::Replicas::new(&device_replicas)?)
+        .with_gait_replicas(dyad_kit::client::Replicas::new(&gait_replicas)?)
+        .with_tasks_replicas(dyad_kit::client::Replicas::new(&tasks_replicas)?),
         records_database_url_file: None,
         records_database_url: cfg.records_database_url.clone(),
     };
@@ -540,8 +723,54 @@ pub async fn start(cfg: Config) -> anyhow::Result<Platform> {
         records_url,
         assessment_replicas,
         device_replicas,
+        gait_replicas,
+        tasks_replicas,
         tls,
         stop,
         tasks,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::time::{Duration, Instant};
+
+    #[tokio::test]
+    async fn a_store_waits_for_its_database_within_the_bound() {
+        // Nothing to wait for on SQLite.
+        let t = Instant::now();
+        wait_for_database("gait", "/var/lib/dyad/gait.db", Duration::from_secs(30))
+            .await
+            .unwrap();
+        assert!(t.elapsed() < Duration::from_secs(1));
+        // A server that never comes up: tried again until the bound, then a clear error that
+        // names the store and the server, not the password.
+        let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+        let port = l.local_addr().unwrap().port();
+        drop(l);
+        let url = format!("postgres://dyad:hunter2@127.0.0.1:{port}/records");
+        let t = Instant::now();
+        let e = wait_for_database("records", &url, Duration::from_secs(2))
+            .await
+            .unwrap_err()
+            .to_string();
+        let waited = t.elapsed();
+        assert!(
+            waited >= Duration::from_millis(1400) && waited < Duration::from_secs(5),
+            "{waited:?}"
+        );
+        assert!(e.contains("records database"), "{e}");
+        assert!(e.contains(&format!("127.0.0.1:{port}")), "{e}");
+        assert!(!e.contains("hunter2"), "{e}");
+        assert!(e.contains("3 tries"), "{e}");
+        // A bad URL is not waited for.
+        let t = Instant::now();
+        assert!(
+            wait_for_database("records", "postgres://[bad", Duration::from_secs(30))
+                .await
+                .is_err()
+        );
+        assert!(t.elapsed() < Duration::from_secs(1));
+    }
 }

@@ -81,6 +81,12 @@ pub struct Downstream {
     /// that failed with UNAVAILABLE is retried (scoring a series is a pure computation and
     /// the score's id derives from the trial, so a retried score is stored once).
     pub assessment_replicas: dyad_kit::client::Replicas,
+    /// Gait replicas: when given, the gateway serves `dyad.gait.v1.Gait` as a pass-through
+    /// balanced over them ([`crate::research`]).
+    pub gait_replicas: Option<dyad_kit::client::Replicas>,
+    /// Task library replicas: when given, the gateway serves `dyad.tasks.v1.TaskLibrary` as
+    /// a pass-through balanced over them.
+    pub tasks_replicas: Option<dyad_kit::client::Replicas>,
 }
 
 impl Downstream {
@@ -96,7 +102,21 @@ impl Downstream {
             records,
             assessment: assessment.first(),
             assessment_replicas: assessment,
+            gait_replicas: None,
+            tasks_replicas: None,
         }
+    }
+
+    /// The same services, and gait's replicas for the gateway's pass-through.
+    pub fn with_gait_replicas(mut self, gait: dyad_kit::client::Replicas) -> Self {
+        self.gait_replicas = Some(gait);
+        self
+    }
+
+    /// The same services, and the task library's replicas for the gateway's pass-through.
+    pub fn with_tasks_replicas(mut self, tasks: dyad_kit::client::Replicas) -> Self {
+        self.tasks_replicas = Some(tasks);
+        self
     }
 
     /// The same services with these device simulator replicas (the first becomes `device`).

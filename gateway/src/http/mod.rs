@@ -348,12 +348,29 @@ pub async fn serve_gateway(
             None => tokio::spawn(serve_http(l, router, stopped)),
         }
     });
-    let routes = tonic::service::Routes::new(dyad_kit::with_message_limits!(
+    let mut routes = tonic::service::Routes::new(dyad_kit::with_message_limits!(
         pb::clinic_server::ClinicServer::new(clinic)
     ))
     .add_service(dyad_kit::with_message_limits!(
         pb::reports_server::ReportsServer::new(reports)
     ));
+    // Gait and the task library, when the gateway was given their replicas: authenticated
+    // pass-throughs (`crate::research`).
+    let mut names = vec![CLINIC, REPORTS];
+    if let Some(r) = down.gait_replicas {
+        routes = routes.add_service(dyad_kit::with_message_limits!(
+            dyad_proto::gait::v1::gait_server::GaitServer::new(crate::research::GaitProxy::new(r))
+        ));
+        names.push(dyad_proto::service_names::GAIT);
+    }
+    if let Some(r) = down.tasks_replicas {
+        routes = routes.add_service(dyad_kit::with_message_limits!(
+            dyad_proto::tasks::v1::task_library_server::TaskLibraryServer::new(
+                crate::research::TasksProxy::new(r)
+            )
+        ));
+        names.push(dyad_proto::service_names::TASKS);
+    }
     // gRPC stops on the shutdown or when the HTTP side fails; either way HTTP stops too.
     let (stop_ref, mut rx_grpc) = (&stop, rx.clone());
     let grpc_shutdown = async move {
@@ -363,8 +380,7 @@ pub async fn serve_gateway(
         }
         let _ = stop_ref.send(true);
     };
-    let grpc =
-        dyad_kit::server::serve_many(grpc, &[CLINIC, REPORTS], routes, limits, grpc_shutdown);
+    let grpc = dyad_kit::server::serve_many(grpc, &names, routes, limits, grpc_shutdown);
     let Some(mut http_task) = http_task else {
         return grpc.await;
     };
