@@ -11,6 +11,8 @@ services:
       DYAD_DEVICE_ADDR: 127.0.0.1:28052
       DYAD_RECORDS_ADDR: 127.0.0.1:28053
       DYAD_ASSESSMENT_ADDR: 127.0.0.1:28054
+      DYAD_GAIT_ADDR: 127.0.0.1:28057
+      DYAD_TASKS_ADDR: 127.0.0.1:28056
     healthcheck:
       test: ["CMD", "dyad", "healthcheck", "--addr", "127.0.0.1:28051"]
   device-sim:

@@ -29,9 +29,34 @@ if [ ${#need[@]} -gt 0 ]; then
         || { apt-get update -qq >/dev/null && apt-get install -y -qq "${need[@]}" >/dev/null; }
 fi
 
-echo "-- docker-compose config validates the stack, the PostgreSQL override and the test override"
+echo "-- docker-compose config validates the stack, its postgres profile and the test override"
 docker-compose -f deploy/docker-compose.yml config -q
-docker-compose -f deploy/docker-compose.yml -f deploy/postgres.yml config -q
+# The postgres profile as documented (its secrets are made by hand: placeholders here, in a
+# directory of their own, only for the check).
+pgcheck=$(mktemp -d)
+for f in pg-password records-url tasks-url gait-url comms-url; do echo placeholder >"$pgcheck/$f"; done
+env_for_check=$(mktemp)
+sed "s#\./secrets/#$pgcheck/#" deploy/postgres.env >"$env_for_check"
+docker-compose -f deploy/docker-compose.yml --env-file "$env_for_check" config -q
+# `config` lists every service whatever the profile: check what the profile switches.
+docker-compose -f deploy/docker-compose.yml --env-file "$env_for_check" config \
+    | /usr/bin/python3 -c '
+import sys, yaml
+doc = yaml.safe_load(sys.stdin)
+svc = doc["services"]
+for name in ("postgres", "comms-worker"):
+    assert svc[name].get("profiles") == ["postgres"], (name, svc[name].get("profiles"))
+for name, s in svc.items():
+    if name not in ("postgres", "comms-worker"):
+        assert not s.get("profiles"), f"{name} is in a profile"
+for store in ("records", "tasks", "gait", "comms"):
+    f = doc["secrets"][f"{store}-url"]["file"]
+    assert "/sqlite/" not in f, f"{store}: the postgres env file leaves its URL at {f}"
+assert svc["comms-trainer"]["environment"]["DYAD_COMMS_EXTERNAL_WORKERS"] == "1"
+'
+grep -qx 'COMPOSE_PROFILES=postgres' deploy/postgres.env \
+    || { echo "deploy/postgres.env does not switch the postgres profile on"; exit 1; }
+rm -rf "$pgcheck" "$env_for_check"
 DYAD_IMAGE=dyad:test docker-compose "${layers[@]}" config -q
 work=$(mktemp -d)
 # Compose merges port lists, so an override cannot take the gateway's published port away,
