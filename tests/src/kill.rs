@@ -1,7 +1,8 @@
-//! What the kill tests share (`session_faults`, `assessment_replicas`, `device_replicas`):
-//! services started in this process with their own stop switch, a service run as a child
-//! process of the test binary so that it can be killed with SIGKILL, polling a session's
-//! summary, and the check that every planned trial is stored and scored exactly once.
+//! What the kill tests share (`session_faults`, `assessment_replicas`, `device_replicas`,
+//! `gait_tasks_replicas`): services started in this process with their own stop switch, a
+//! service run as a child process of the test binary so that it can be killed with SIGKILL,
+//! polling a session's summary, and the check that every planned trial is stored and scored
+//! exactly once.
 
 #![allow(
     clippy::unwrap_used,
