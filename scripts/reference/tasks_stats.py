@@ -6,7 +6,8 @@ against scipy, recomputed from the per-person and per-start values in the same J
     python3 scripts/reference/tasks_stats.py [docs/tasks-results/results.json]
 
 Paired t-tests over the 24 simulated people (scipy.stats.ttest_rel) for the cart-pole,
-Welch's t-tests (scipy.stats.ttest_ind, equal_var=False) over the 10 starts for cleaning.
+Welch's t-tests (scipy.stats.ttest_ind, equal_var=False) over the 10 starts for cleaning,
+with the planner's negative-density penalty and without it.
 Exits non-zero when a statistic, degrees of freedom or p differs by more than 1e-9 relative.
 """
 import json
@@ -59,14 +60,19 @@ for name, (a, b) in checks.items():
     x, y = np.array(series[a]), np.array(series[b])
     compare(name, cp["t_tests"][name], stats.ttest_rel(x, y), len(x) - 1)
 
-cl = r["cleaning"]
-for name, (a, b) in {
-    "posneg_vs_negonly": ("posneg", "negonly"),
-    "posneg_vs_posonly": ("posneg", "posonly"),
-}.items():
-    x, y = np.array(cl[a]["success"]), np.array(cl[b]["success"])
-    res = stats.ttest_ind(x, y, equal_var=False)
-    va, vb = x.var(ddof=1) / len(x), y.var(ddof=1) / len(y)
-    df = (va + vb) ** 2 / (va**2 / (len(x) - 1) + vb**2 / (len(y) - 1))
-    compare("cleaning " + name, cl["t_tests"][name], res, df)
+# The cleaning runs with the planner's negative-density penalty, and (when the JSON has them)
+# the same runs with it off.
+blocks = [("cleaning ", r["cleaning"])]
+if "without_negative_density_penalty" in r["cleaning"]:
+    blocks.append(("cleaning (no penalty) ", r["cleaning"]["without_negative_density_penalty"]))
+for label, cl in blocks:
+    for name, (a, b) in {
+        "posneg_vs_negonly": ("posneg", "negonly"),
+        "posneg_vs_posonly": ("posneg", "posonly"),
+    }.items():
+        x, y = np.array(cl[a]["success"]), np.array(cl[b]["success"])
+        res = stats.ttest_ind(x, y, equal_var=False)
+        va, vb = x.var(ddof=1) / len(x), y.var(ddof=1) / len(y)
+        df = (va + vb) ** 2 / (va**2 / (len(x) - 1) + vb**2 / (len(y) - 1))
+        compare(label + name, cl["t_tests"][name], res, df)
 sys.exit(1 if bad else 0)

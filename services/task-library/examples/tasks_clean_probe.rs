@@ -1,7 +1,7 @@
 //! The cleaning study of `tasks_study` alone, with the basis order, run length and planner
 //! horizon as knobs, for the checks outside the study in docs/tasks-results.md:
 //!
-//! `[HORIZON=KNOTS] [QW=q] cargo run --release -p dyad-task-library --example tasks_clean_probe -- K SECONDS STARTS LABEL`
+//! `[HORIZON=KNOTS] [QW=q] [NEGW=w_n] cargo run --release -p dyad-task-library --example tasks_clean_probe -- K SECONDS STARTS LABEL`
 //!
 //! Same demonstrations (seeds 99, 98) and starts (seed 97) as the study. For each definition
 //! it prints the mean success m, then per start `m / nearest approach to the object's centre
@@ -120,6 +120,10 @@ fn main() {
                             }
                             if let Some(h) = std::env::var("QW").ok().and_then(|v| v.parse().ok()) {
                                 cfg.ergodic_weight = h;
+                            }
+                            if let Some(w) = std::env::var("NEGW").ok().and_then(|v| v.parse().ok())
+                            {
+                                cfg.negative_density_weight = w;
                             }
                             let mut p = Planner::new(di.clone(), plane, phi, cfg).unwrap();
                             let r = run_closed_loop(

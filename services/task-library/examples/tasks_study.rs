@@ -29,6 +29,13 @@ const PI: f64 = std::f64::consts::PI;
 /// more posneg plans that touched the object, not fewer. K stays 10.
 const CLEAN_ORDER: usize = 10;
 
+/// The cleaning task's planner penalty on time spent where the definition's density is
+/// negative (`PlannerConfig::negative_density_weight`, off by default for every model). The
+/// definition's hole at the object is shallow in the metric's eyes (a crossing is about 2 % of
+/// a 60 s time average); the penalty reads the same definition and makes the crossing itself
+/// cost. 10 and 100 were tried on 10 starts (`tasks_clean_probe`, docs/tasks-results.md).
+const CLEAN_NEGATIVE_DENSITY_WEIGHT: f64 = 100.0;
+
 fn summary(basis: &Basis, label: Label, t: &Trajectory) -> Summary {
     Summary {
         label,
@@ -56,9 +63,13 @@ fn run(
     x0: &[f64],
     steps: usize,
     obstacles: Vec<Obstacle>,
+    negative_density_weight: Option<f64>,
 ) -> ClosedLoop {
     let mut cfg = PlannerConfig::for_model(model);
     cfg.obstacles = obstacles;
+    if let Some(w) = negative_density_weight {
+        cfg.negative_density_weight = w;
+    }
     let mut p = Planner::new(model.clone(), basis.clone(), phi.to_vec(), cfg).unwrap();
     run_closed_loop(&mut p, x0, steps, |_, _, _| true).unwrap()
 }
@@ -293,7 +304,15 @@ fn main() {
                 continue;
             }
             let (phi, _) = combine(&cp_basis, &chosen, 0.5).unwrap();
-            let r = run(&cp, &cp_basis, &phi, &[PI, 0.0, 0.0, 0.0], cp_steps, vec![]);
+            let r = run(
+                &cp,
+                &cp_basis,
+                &phi,
+                &[PI, 0.0, 0.0, 0.0],
+                cp_steps,
+                vec![],
+                None,
+            );
             let tt = Trajectory::new(
                 2,
                 r.times.clone(),
@@ -559,6 +578,7 @@ fn main() {
                 &[starts[i][0], starts[i][1], 0.0, 0.0],
                 reach_steps,
                 obstacles.clone(),
+                None,
             )
         });
         let mut rows = Vec::new();
@@ -696,6 +716,7 @@ fn main() {
                 &[clean_starts[i][0], clean_starts[i][1], 0.0, 0.0],
                 clean_steps,
                 vec![],
+                Some(CLEAN_NEGATIVE_DENSITY_WEIGHT),
             )
         });
         let scores: Vec<f64> = runs
@@ -784,6 +805,74 @@ fn main() {
             "posneg_vs_negonly": welch_t(&score("posneg"), &score("negonly")),
             "posneg_vs_posonly": welch_t(&score("posneg"), &score("posonly")),
         }),
+    );
+    cleaning.insert(
+        "negative_density_weight".into(),
+        json!(CLEAN_NEGATIVE_DENSITY_WEIGHT),
+    );
+    // The same definitions and starts with the penalty off (the planner's default): what the
+    // term changes.
+    let mut without = serde_json::Map::new();
+    let mut groups_without = Vec::new();
+    for (which, set) in &sets {
+        let (phi, _) = combine(&table, set, 0.5).unwrap();
+        let runs = par(clean_starts.len(), |i| {
+            run(
+                &di,
+                &table,
+                &phi,
+                &[clean_starts[i][0], clean_starts[i][1], 0.0, 0.0],
+                clean_steps,
+                vec![],
+                None,
+            )
+        });
+        let scores: Vec<f64> = runs
+            .iter()
+            .map(|r| {
+                cleaning_success(
+                    &clean,
+                    &r.states.chunks(4).map(|x| [x[0], x[1]]).collect::<Vec<_>>(),
+                )
+            })
+            .collect();
+        let nearest: Vec<f64> = runs
+            .iter()
+            .map(|r| {
+                r.states
+                    .chunks(4)
+                    .map(|x| (x[0] - clean.object[0]).hypot(x[1] - clean.object[1]))
+                    .fold(f64::INFINITY, f64::min)
+            })
+            .collect();
+        without.insert(
+            which.to_string(),
+            json!({
+                "success": scores, "mean": mean(&scores), "median": median(&scores),
+                "failures": scores.iter().filter(|s| **s == 0.0).count(),
+                "nearest_to_object_centre_m": nearest,
+                "fallbacks": runs.iter().map(|r| r.fallbacks).collect::<Vec<_>>(),
+            }),
+        );
+        groups_without.push((*which, scores));
+    }
+    let score_without = |w: &str| -> Vec<f64> {
+        groups_without
+            .iter()
+            .find(|g| g.0 == w)
+            .map(|g| g.1.clone())
+            .unwrap()
+    };
+    without.insert(
+        "t_tests".into(),
+        json!({
+            "posneg_vs_negonly": welch_t(&score_without("posneg"), &score_without("negonly")),
+            "posneg_vs_posonly": welch_t(&score_without("posneg"), &score_without("posonly")),
+        }),
+    );
+    cleaning.insert(
+        "without_negative_density_penalty".into(),
+        serde_json::Value::Object(without),
     );
     // How much of each negative lies away from the object (beyond twice its radius).
     cleaning.insert(

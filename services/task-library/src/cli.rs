@@ -6,7 +6,7 @@
 //!   --bounds ... --order K [--wrap I,..] [--beta B]
 //! dyad tasks plan --model double-integrator|cart-pole --positive ... [--negative ...]
 //!   --steps N --output TRAJ.csv [--plot FILE.svg] [--bounds ...] [--order K]
-//!   [--initial-state A,B,C,D] [--obstacle X,Y,R] [--horizon H]
+//!   [--initial-state A,B,C,D] [--obstacle X,Y,R] [--horizon H] [--negative-density-weight W]
 //! ```
 //!
 //! CSV files have a `t` column and one column per dimension of the state space, in the
@@ -108,6 +108,10 @@ pub struct PlanArgs {
     /// Knots in the planning horizon (default: the model's).
     #[arg(long)]
     pub horizon: Option<usize>,
+    /// Weight of the planner's penalty on time spent where the definition's density is
+    /// negative (default: the model's, 0 = off).
+    #[arg(long)]
+    pub negative_density_weight: Option<f64>,
     #[command(flatten)]
     pub space: SpaceArgs,
 }
@@ -249,6 +253,9 @@ fn plan(a: &PlanArgs) -> anyhow::Result<serde_json::Value> {
     let mut config = PlannerConfig::for_model(&model);
     if let Some(h) = a.horizon {
         config.horizon = h;
+    }
+    if let Some(w) = a.negative_density_weight {
+        config.negative_density_weight = w;
     }
     for o in &a.obstacle {
         let v: Vec<f64> = o

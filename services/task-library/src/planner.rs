@@ -6,7 +6,14 @@
 //! (the running sum of the past, [`RunningSum`], plus the predicted future), a control cost,
 //! and a barrier that keeps the task coordinates inside the domain:
 //!
-//! `J(U) = q_eff sum_k Lambda_k (c_k(U) - phi_k)^2 + R dt_knot sum |u|^2 + w_b sum_t hinge^2`.
+//! `J(U) = q_eff sum_k Lambda_k (c_k(U) - phi_k)^2 + R dt_knot sum |u|^2 + w_b sum_t hinge^2
+//!        + w_n dt sum_t max(0, -rho(x_t))^2`.
+//!
+//! The last term is optional (`negative_density_weight`, 0 by default): `rho(x) = sum_k phi_k
+//! F_k(x)` is the definition's reconstructed density, which a definition with negative
+//! demonstrations makes negative where they went (SPEC section 5's `(P - beta N) / (1 - beta)`).
+//! The metric only matches coefficients, and a short visit to a small negative region moves
+//! them little, so the term penalizes the visit itself. It reads nothing but the definition.
 //!
 //! Every term is a sum of squared residuals, so each iteration is a Gauss-Newton step: the
 //! residuals are linearized in the inputs through the model's sensitivities and the step
@@ -56,6 +63,9 @@ pub struct PlannerConfig {
     pub barrier_weight: f64,
     /// The barrier starts this fraction of each non-wrapping dimension's length inside it.
     pub barrier_margin: f64,
+    /// `w_n`, the weight of the penalty on time spent where the definition's density is
+    /// negative (per second, on the squared negative part); 0 turns it off.
+    pub negative_density_weight: f64,
     /// Initial and largest trust-region radius on each input change.
     pub trust_radius: f64,
     /// Gauss-Newton iterations per control step.
@@ -76,6 +86,7 @@ impl PlannerConfig {
                 control_weight: 1e-3,
                 barrier_weight: 1e3,
                 barrier_margin: 0.02,
+                negative_density_weight: 0.0,
                 trust_radius: model.max_input(),
                 max_iterations: 2,
                 time_budget: Duration::from_millis(50),
@@ -88,6 +99,7 @@ impl PlannerConfig {
                 control_weight: 1e-3,
                 barrier_weight: 10.0,
                 barrier_margin: 0.1,
+                negative_density_weight: 0.0,
                 trust_radius: model.max_input(),
                 max_iterations: 2,
                 time_budget: Duration::from_millis(50),
@@ -123,6 +135,7 @@ impl PlannerConfig {
             ("control_weight", self.control_weight),
             ("barrier_weight", self.barrier_weight),
             ("trust_radius", self.trust_radius),
+            ("negative_density_weight", self.negative_density_weight),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(Error::invalid(name, v, "must be finite and >= 0"));
@@ -336,6 +349,12 @@ impl Planner {
         let mut barrier_rows: Vec<(f64, Vec<f64>)> = Vec::new();
         let dom = self.basis.domain().clone();
         let wb = self.config.barrier_weight.sqrt();
+        let wn = self.config.negative_density_weight;
+        // The cost samples every model step; the Jacobian pass samples knot ends only, each
+        // standing for its knot's `substeps` steps, as the metric's slope does.
+        let wn_step = (wn * dt).sqrt();
+        let wn_knot = (wn * dt * sub as f64).sqrt();
+        let mut grad_rho = vec![0.0; nd];
         for t in 1..=steps {
             let x = &ro.states[t * 4..t * 4 + 4];
             for (d, &c) in comps.iter().enumerate() {
@@ -345,12 +364,33 @@ impl Planner {
             // knot's `substeps` model steps: the Gauss-Newton model needs the slope, not the
             // exact quadrature (the line search checks every step against the true cost), and
             // it divides the dominant cost of a step by `substeps`.
-            if want_jac && t % sub == 0 {
+            let knot_end = want_jac && t % sub == 0;
+            if knot_end {
                 self.basis
                     .evaluate_with_gradient(&task, &mut value, &mut grad, &mut self.scratch);
                 let s = &ro.sens[(t - 1) * 4 * nv..t * 4 * nv];
                 // Inputs after this step's knot have not moved the state yet.
                 let cols = (t / sub) * m;
+                if wn > 0.0 {
+                    let rho: f64 = value.iter().zip(&self.phi).map(|(a, b)| a * b).sum();
+                    if rho < 0.0 {
+                        grad_rho.fill(0.0);
+                        for (k, p) in self.phi.iter().enumerate() {
+                            for (d, g) in grad_rho.iter_mut().enumerate() {
+                                *g += p * grad[k * nd + d];
+                            }
+                        }
+                        // r = wn_knot * (-rho), dr/dU = -wn_knot * grad rho . dx/dU.
+                        let mut row = vec![0.0; nv];
+                        for (d, &c) in comps.iter().enumerate() {
+                            let g = -wn_knot * grad_rho[d];
+                            for (r, sv) in row[..cols].iter_mut().zip(&s[c * nv..c * nv + cols]) {
+                                *r += g * sv;
+                            }
+                        }
+                        barrier_rows.push((-wn_knot * rho, row));
+                    }
+                }
                 for k in 0..nk {
                     let row = &mut dc[k * nv..k * nv + cols];
                     for (d, &c) in comps.iter().enumerate() {
@@ -366,6 +406,12 @@ impl Planner {
                 value.fill(0.0);
                 self.basis
                     .accumulate(&task, 1.0, &mut value, &mut self.scratch);
+                if wn > 0.0 && !want_jac {
+                    let rho: f64 = value.iter().zip(&self.phi).map(|(a, b)| a * b).sum();
+                    if rho < 0.0 {
+                        barrier_rows.push((-wn_step * rho, Vec::new()));
+                    }
+                }
             }
             for (acc, v) in integral.iter_mut().zip(&value) {
                 *acc += dt * v;
@@ -745,6 +791,93 @@ mod tests {
             "input bounds hold"
         );
         assert_eq!(run.fallbacks, 0);
+    }
+
+    /// `2 U - F(x0)`: twice the uniform density with a delta's reconstruction at `x0` taken
+    /// out, negative around `x0` (a negative-only definition of one point-like negative).
+    fn holed_definition(basis: &Basis, at: [f64; 2]) -> Vec<f64> {
+        basis
+            .uniform()
+            .iter()
+            .zip(basis.evaluate(&at))
+            .map(|(u, f)| 2.0 * u - f)
+            .collect()
+    }
+
+    fn density(basis: &Basis, phi: &[f64], x: &[f64]) -> f64 {
+        basis.evaluate(x).iter().zip(phi).map(|(a, b)| a * b).sum()
+    }
+
+    #[test]
+    fn the_negative_density_term_has_the_gradient_of_the_cost() {
+        let model = Model::from_name("double-integrator").unwrap();
+        let basis = Basis::new(Domain::boxed(&[(0.0, 1.0), (0.0, 1.0)]).unwrap(), 6).unwrap();
+        let phi = holed_definition(&basis, [0.5, 0.5]);
+        let mut cfg = PlannerConfig::for_model(&model);
+        cfg.negative_density_weight = 40.0;
+        let mut p = Planner::new(model, basis.clone(), phi.clone(), cfg).unwrap();
+        // A plan that drives from the left through the hole (the substeps are 1, so the
+        // Jacobian pass samples every step, as the cost does).
+        let x0 = [0.3, 0.48, 0.4, 0.05];
+        let plan: Vec<f64> = (0..40).map(|i| 0.3 * ((i as f64) * 0.7).sin()).collect();
+        let ro = p.rollout(&x0, &plan, false);
+        let inside = ro
+            .states
+            .chunks(4)
+            .filter(|x| density(&basis, &phi, &x[..2]) < 0.0)
+            .count();
+        assert!(inside >= 5, "the plan visits the hole ({inside} states)");
+        let ro = p.rollout(&x0, &plan, true);
+        let mut jac = Vec::new();
+        let r = p.residuals(&ro, &plan, Some(&mut jac));
+        let nv = plan.len();
+        let with = p.cost(&x0, &plan);
+        let rsq: f64 = r.iter().map(|v| v * v).sum();
+        assert!((rsq - with).abs() <= 1e-9 * with, "{rsq} against {with}");
+        p.config.negative_density_weight = 0.0;
+        let without = p.cost(&x0, &plan);
+        assert!(
+            with > without + 1e-6,
+            "the term adds cost: {with} {without}"
+        );
+        p.config.negative_density_weight = 40.0;
+        for v in [0, 3, 11, 25] {
+            let analytic: f64 = 2.0 * (0..r.len()).map(|i| jac[i * nv + v] * r[i]).sum::<f64>();
+            let h = 1e-6;
+            let mut up = plan.clone();
+            up[v] += h;
+            let mut down = plan.clone();
+            down[v] -= h;
+            let numeric = (p.cost(&x0, &up) - p.cost(&x0, &down)) / (2.0 * h);
+            assert!(
+                (analytic - numeric).abs() <= 1e-5 * (1.0 + numeric.abs()),
+                "input {v}: {analytic} against {numeric}"
+            );
+        }
+    }
+
+    #[test]
+    fn the_negative_density_term_keeps_plans_out_of_the_hole() {
+        let model = Model::from_name("double-integrator").unwrap();
+        let basis = Basis::new(Domain::boxed(&[(0.0, 1.0), (0.0, 1.0)]).unwrap(), 6).unwrap();
+        let phi = holed_definition(&basis, [0.5, 0.5]);
+        let time_in_hole = |w: f64| -> usize {
+            let mut cfg = PlannerConfig::for_model(&model);
+            cfg.negative_density_weight = w;
+            cfg.time_budget = Duration::from_secs(5);
+            let mut p = Planner::new(model.clone(), basis.clone(), phi.clone(), cfg).unwrap();
+            let run = run_closed_loop(&mut p, &[0.1, 0.5, 0.0, 0.0], 400, |_, _, _| true).unwrap();
+            run.states
+                .chunks(4)
+                .filter(|x| density(&basis, &phi, &x[..2]) < 0.0)
+                .count()
+        };
+        let off = time_in_hole(0.0);
+        let on = time_in_hole(100.0);
+        assert!(
+            on < off,
+            "steps in the hole: {on} with the term, {off} without"
+        );
     }
 
     #[test]

@@ -160,4 +160,19 @@ fn bad_arguments_fail_with_the_reason() {
         "0:1,0:1",
     ]);
     assert!(e.starts_with("horizon = 0"), "{e}");
+    let e = err(&[
+        "plan",
+        "--model",
+        "double-integrator",
+        "--positive",
+        &a,
+        "--steps",
+        "3",
+        "--output",
+        "/dev/null",
+        "--negative-density-weight=-1",
+        "--bounds",
+        "0:1,0:1",
+    ]);
+    assert!(e.starts_with("negative_density_weight = -1"), "{e}");
 }
