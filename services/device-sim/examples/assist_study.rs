@@ -5,7 +5,8 @@
 //!
 //! `cargo run --release -p dyad-device-sim --example assist_study -- [OUT_DIR] [NOMINAL_1.5HZ]
 //! [NOMINAL_2.5HZ] [DURATION_S] [WINDOW_S] [FRACTION] [KI] [KP] [COHORT] [PER_MAP_RANGE]
-//! [FIXED]` (defaults `docs`, 0.5, 0.25, 60, 20, 0.75, 2, 0, 0, 0, 0). `COHORT` shifts every
+//! [FIXED] [DEADBAND] [RATE]` (defaults `docs`, 0.5, 0.25, 60, 20, 0.75, 2, 0, 0, 0, 0, 0, 0.5).
+//! `DEADBAND` and `RATE` are the controller's `deadband` and `max_rate_per_s`. `COHORT` shifts every
 //! person and trial seed by 1000 x COHORT: another 13 simulated people with the same UE-FMA
 //! scores (a held-out check of settings chosen on cohort 0). `PER_MAP_RANGE` 1 divides the
 //! gains by the person's map slope (`AssistConfig::gain_per_map_range`); `FIXED` 1 gives
@@ -427,6 +428,8 @@ fn main() -> anyhow::Result<()> {
     let cohort = arg(8, 0.0)? as u64;
     let per_map_range = arg(9, 0.0)? != 0.0;
     let fixed_targets = arg(10, 0.0)? != 0.0;
+    let deadband = arg(11, 0.0)?;
+    let max_rate_per_s = arg(12, AssistConfig::default().max_rate_per_s)?;
     anyhow::ensure!(
         fraction > 0.0 && fraction < 1.0,
         "FRACTION = {fraction}: must be in (0, 1)"
@@ -436,6 +439,8 @@ fn main() -> anyhow::Result<()> {
         gain_per_s: ki,
         proportional_gain: kp,
         gain_per_map_range: per_map_range,
+        deadband,
+        max_rate_per_s,
         ..AssistConfig::default()
     };
     std::fs::create_dir_all(out.join("img"))?;
@@ -507,14 +512,15 @@ fn main() -> anyhow::Result<()> {
     );
     println!();
     println!(
-        "| participant | UE-FMA | f0 (Hz) | calibration: level 0 | level 1 | range | target | nominal target | nominal reachable (level 1 >= nominal - 0.05) |"
+        "| participant | UE-FMA | f0 (Hz) | calibration: level 0 | level 1 | range | target | feed-forward level | nominal target | nominal reachable (level 1 >= nominal - 0.05) |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
     let mut calib = Vec::new();
     for (i, (f0, code, nom, map, target)) in maps.iter().enumerate() {
         let reach = map.metric_at_max >= nom - BAND;
+        let ff = map.level_for(*target, cfg.min_level, cfg.max_level);
         println!(
-            "| {code} | {} | {f0} | {:.3} | {:.3} | {:+.3} | {target:.3} | {nom} | {} |",
+            "| {code} | {} | {f0} | {:.3} | {:.3} | {:+.3} | {target:.3} | {ff:.2} | {nom} | {} |",
             UE_FMA[i % UE_FMA.len()],
             map.metric_at_min,
             map.metric_at_max,
@@ -523,8 +529,8 @@ fn main() -> anyhow::Result<()> {
         );
         calib.push(
             json!({"participant": code, "f0_hz": f0, "metric_at_0": map.metric_at_min,
-            "metric_at_1": map.metric_at_max, "target": target, "nominal": nom,
-            "nominal_reachable": reach}),
+            "metric_at_1": map.metric_at_max, "target": target,
+            "feedforward_level": ff, "nominal": nom, "nominal_reachable": reach}),
         );
     }
     println!();
