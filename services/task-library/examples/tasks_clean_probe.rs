@@ -1,9 +1,10 @@
 //! The cleaning study of `tasks_study` alone, with the basis order, run length and planner
 //! horizon as knobs, for the checks outside the study in docs/tasks-results.md:
 //!
-//! `[HORIZON=KNOTS] [QW=q] [NEGW=w_n] cargo run --release -p dyad-task-library --example tasks_clean_probe -- K SECONDS STARTS LABEL`
+//! `[HORIZON=KNOTS] [QW=q] [NEGW=w_n] [STARTS_SEED=s] cargo run --release -p dyad-task-library --example tasks_clean_probe -- K SECONDS STARTS LABEL`
 //!
-//! Same demonstrations (seeds 99, 98) and starts (seed 97) as the study. For each definition
+//! Same demonstrations (seeds 99, 98) and, unless STARTS_SEED says otherwise, starts (seed 97)
+//! as the study. For each definition
 //! it prints the mean success m, then per start `m / nearest approach to the object's centre
 //! (m) / 5 x 5 cells visited / fallbacks / median step time`, and the definition's density averaged on circles
 //! of radius r around the object. Runs two starts at a time.
@@ -65,7 +66,13 @@ fn main() {
             pos[..3].iter().chain(neg.iter()).cloned().collect(),
         ),
     ];
-    let mut noise = Noise::new(97);
+    // STARTS_SEED draws other starts than the study's (a check held out from the seeds the
+    // study's settings were chosen on).
+    let starts_seed = std::env::var("STARTS_SEED")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(97);
+    let mut noise = Noise::new(starts_seed);
     let starts: Vec<[f64; 2]> = (0..10)
         .map(|_| {
             loop {
