@@ -1,7 +1,7 @@
 //! 4 and 6 phases (issue 11): HDBSCAN's leaf selection and min_samples on generated
 //! walking (500 Hz, 30 s, seed 1), heel strikes and toe-offs within 50 ms.
 //!
-//!     cargo run --release -p dyad-gait --example phases_study [BASIS:WINDOW:SELECTION:MCS:MS[:RIDGE] ...]
+//!     cargo run --release -p dyad-gait --example phases_study [seed=N] [BASIS:WINDOW:SELECTION:MCS:MS[:RIDGE] ...]
 use dyad_gait::cluster::Selection;
 use dyad_gait::events::{self, Kind, Validation};
 use dyad_gait::walking::{self, WalkingParams};
@@ -23,7 +23,16 @@ fn stats(v: &Validation, kind: Kind) -> String {
 }
 
 fn main() {
-    let w = walking::generate(&WalkingParams::default()).unwrap();
+    // `seed=N` among the arguments: walking seed N instead of 1.
+    let seed: u64 = std::env::args()
+        .skip(1)
+        .find_map(|a| a.strip_prefix("seed=").map(|n| n.parse().unwrap()))
+        .unwrap_or(1);
+    let w = walking::generate(&WalkingParams {
+        seed,
+        ..WalkingParams::default()
+    })
+    .unwrap();
     let ev = events::detect(&w.heel, &w.toe, 0.5);
     let tol = (50.0 * w.series.rate_hz / 1000.0).round() as usize;
     println!(
@@ -43,7 +52,7 @@ fn main() {
             Some(s.parse().unwrap())
         }
     };
-    for a in &args {
+    for a in args.iter().filter(|a| !a.starts_with("seed=")) {
         let p: Vec<&str> = a.split(':').collect();
         assert!(
             p.len() == 5 || p.len() == 6,
