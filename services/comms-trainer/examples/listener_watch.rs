@@ -1,7 +1,9 @@
 //! Diagnostic: trains a T-maze pair (partial visibility) in chunks and prints, after each
 //! chunk, the success rate over the metric window and the listener's Q values (up, down,
 //! right, left, stay) in the start corridor and at the first junction, with no message and
-//! with each symbol, so one sees when and how the listener's values collapse.
+//! with each symbol, and the speaker's greedy symbol there for each goal when asked, so one
+//! sees when and how the listener's values collapse. Keys `vis_none=1` (no visibility) and
+//! `sreplay=N` (the situated speaker's decision replay) besides the training settings.
 //!
 //! `cargo run --release -p dyad-comms-trainer --example listener_watch -- REGIME SEED STEPS CHUNK [train flags as KEY=VALUE: gamma, lr, speaker_lr, eps_start, eps_decay, epsilon]`
 use dyad_comms_trainer::env::{Env, EnvKind, Heading, Layout};
@@ -56,6 +58,14 @@ fn main() {
             "rollout" => c.rollout = f as usize,
             "epochs" => c.epochs = f as usize,
             "minibatches" => c.minibatches = f as usize,
+            "sreplay" => c.speaker_replay = f as usize,
+            "vis_none" => {
+                c.visibility = if f > 0.0 {
+                    Visibility::None
+                } else {
+                    Visibility::Partial
+                }
+            }
             _ => panic!("unknown key {k}"),
         }
     }
@@ -83,6 +93,14 @@ fn main() {
                     .collect();
                 println!("  {name} {msg:?}: {}", q.join(" "));
             }
+            // The speaker's greedy symbol here when asked, for each goal.
+            let symbols: Vec<usize> = (0..env.layout.goals.len())
+                .map(|g| {
+                    env.goal_index = g;
+                    t.greedy_message(&env, true)
+                })
+                .collect();
+            println!("  {name} speaker's symbol per goal when asked: {symbols:?}");
         }
     }
 }

@@ -149,6 +149,10 @@ pub struct TrainArgs {
     /// its lambda-returns recomputed from the current networks (0: off).
     #[arg(long, value_name = "N")]
     pub replay: Option<usize>,
+    /// The situated speaker's decision replay: keep the decisions of the last N episodes
+    /// and train on minibatches of them, their targets recomputed (0: off).
+    #[arg(long, value_name = "N")]
+    pub speaker_replay: Option<usize>,
     /// Training passes per rollout (each on a replayed rollout with --replay).
     #[arg(long, value_name = "N")]
     pub epochs: Option<usize>,
@@ -227,6 +231,9 @@ impl TrainArgs {
         }
         if let Some(r) = self.replay {
             c.replay = r;
+        }
+        if let Some(r) = self.speaker_replay {
+            c.speaker_replay = r;
         }
         if let Some(e) = self.epochs {
             c.epochs = e;

@@ -155,10 +155,18 @@ pub struct Config {
     /// worlds' states, actions and outcomes), and each of the `epochs` passes of an update
     /// trains on one of them drawn at random, its observations rebuilt and its
     /// lambda-returns recomputed from the current networks (or the target networks). The
-    /// situated and upfront speakers' decisions are not replayed. 0: off, every pass on the
+    /// situated and upfront speakers' decisions are not replayed here (the situated
+    /// speaker's: `speaker_replay`). 0: off, every pass on the
     /// fresh rollout with the targets seen while acting (runs stored before it).
     #[serde(default)]
     pub replay: usize,
+    /// The situated speaker's decision replay: the decisions (delivered messages) of the
+    /// last `speaker_replay` episodes are kept, and each update trains the speaker on
+    /// `epochs` minibatches of whole stored episodes, their targets recomputed from the
+    /// speaker as it is then. 0: off, each decision trained on in the `epochs` passes after
+    /// its episode ends and dropped (runs stored before it). Only the situated regime uses it.
+    #[serde(default)]
+    pub speaker_replay: usize,
 }
 
 fn adam_eps() -> f32 {
@@ -179,14 +187,21 @@ impl Config {
     /// gamma 0.9, Adam lr 3e-4, exploration 1.0 -> 0.01 over 300k steps, 1M steps. With
     /// them cheap talk converges on the T-maze and situated pairs for some seeds only
     /// (`docs/comms-results.md`); `--steps` and the rest override them.
+    ///
+    /// The situated regime with no visibility (session 9) also replays the speaker's
+    /// decisions (`speaker_replay` 2000 episodes) and trains 2M steps: at 1M steps without
+    /// replay no seed of 5 converged; with both, 2 of 5 ended at a success rate >= 0.95 and 4
+    /// of 5 reached it during training (without replay at 2M: 1 of 2). With partial
+    /// visibility it is off (5 of 10 seeds against 4 of 10, other seeds: no clear gain).
     pub fn new(env: EnvKind, regime: Regime, visibility: Visibility, seed: u64) -> Self {
+        let blind_situated = regime == Regime::Situated && visibility == Visibility::None;
         Config {
             env,
             regime,
             visibility,
             memory: false,
             seed,
-            steps: 1_000_000,
+            steps: if blind_situated { 2_000_000 } else { 1_000_000 },
             penalty: 0.05,
             curriculum: Curriculum {
                 penalties: Curriculum::gradual(),
@@ -224,6 +239,7 @@ impl Config {
             adam_eps: adam_eps(),
             target_every: 0,
             replay: 200,
+            speaker_replay: if blind_situated { 2000 } else { 0 },
         }
     }
 
@@ -296,6 +312,7 @@ impl Config {
             ("epochs", self.epochs, 100),
             ("window", self.window, 1_000_000),
             ("replay", self.replay.max(1), 100_000),
+            ("speaker_replay", self.speaker_replay.max(1), 1_000_000),
         ] {
             if v == 0 || v > max {
                 return Err(format!("{name} must be in 1..={max}, got {v}"));

@@ -5,7 +5,9 @@
 //! Each update collects `rollout` steps from `n_envs` environments with both agents acting
 //! epsilon-greedily, computes lambda-returns from the Q values seen while acting
 //! ([`crate::qlambda::lambda_returns`]), and takes `epochs` passes of minibatch Adam steps
-//! on the squared TD error (a fitted-Q variant of Q(lambda) without replay).
+//! on the squared TD error (a fitted-Q variant of Q(lambda)); with `replay` the passes run
+//! on stored rollouts, with `speaker_replay` the situated speaker's on stored decisions,
+//! their targets recomputed from the networks as they are then.
 
 mod config;
 mod metrics;
@@ -51,6 +53,9 @@ pub struct Checkpoint {
     /// The replayed rollouts (empty without replay).
     #[serde(default)]
     replay: Vec<Vec<u64>>,
+    /// The situated speaker's replayed episodes of decisions (empty without).
+    #[serde(default)]
+    speaker_replay: Vec<Vec<u64>>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -93,6 +98,9 @@ struct Ask {
     /// The symbol was the greedy one (not an exploratory pick): Watkins's trace cut.
     #[serde(default = "yes")]
     greedy: bool,
+    /// The world when it spoke ([`pack_state`]), for the speaker's decision replay.
+    #[serde(default)]
+    state: u64,
 }
 
 fn yes() -> bool {
@@ -138,6 +146,10 @@ pub struct Trainer {
     /// environment and step ([`pack_state`], [`pack_outcome`]), step-major, with the
     /// bootstrap step after the rollout's last.
     replay: VecDeque<Vec<u64>>,
+    /// The situated speaker's decision replay (`cfg.speaker_replay` > 0): the last episodes'
+    /// decisions, one word per delivered message ([`pack_decision`]) and a last word with
+    /// the episode's end ([`pack_episode_end`]).
+    speaker_replay: VecDeque<Vec<u64>>,
     /// Tests: the last fresh rollout as seen while acting (listener observations, actions,
     /// rewards, dones; speaker observations, actions, rewards).
     #[cfg(test)]
@@ -198,6 +210,7 @@ impl Trainer {
             upfront_buf: (Vec::new(), Vec::new(), Vec::new()),
             trace: None,
             replay: VecDeque::new(),
+            speaker_replay: VecDeque::new(),
             #[cfg(test)]
             last_rollout: None,
         })
@@ -457,6 +470,7 @@ impl Trainer {
                 .as_ref()
                 .map_or_else(Vec::new, |n| bits(n.save())),
             replay: self.replay.iter().cloned().collect(),
+            speaker_replay: self.speaker_replay.iter().cloned().collect(),
         }
     }
 
@@ -513,6 +527,12 @@ impl Trainer {
             "checkpoint replay does not fit its config"
         );
         t.replay = ck.replay.into();
+        anyhow::ensure!(
+            ck.speaker_replay.len() <= t.cfg.speaker_replay
+                && ck.speaker_replay.iter().all(|e| e.len() >= 2),
+            "checkpoint speaker replay does not fit its config"
+        );
+        t.speaker_replay = ck.speaker_replay.into();
         Ok(t)
     }
 
@@ -699,6 +719,7 @@ impl Trainer {
                 s_greedy.push(s_is_greedy);
                 let env = &mut self.venv.envs[i];
                 let cell = (env.pos.0 * SIZE + env.pos.1) as u8;
+                let before = pack_state(env, true, delivered[i]);
                 let out = env.step(a);
                 if let Some(tr) = &mut self.trace {
                     tr.push(TraceStep {
@@ -742,6 +763,7 @@ impl Trainer {
                         step: env.steps - 1,
                         max_q: qi.iter().copied().fold(f32::MIN, f32::max),
                         greedy: s_is_greedy,
+                        state: before,
                     });
                 }
                 if self.cfg.replay > 0 {
@@ -781,31 +803,37 @@ impl Trainer {
                     }
                     if regime == Regime::Situated && !slot.asks.is_empty() {
                         let asks = std::mem::take(&mut slot.asks);
-                        let k = asks.len();
-                        let gamma = self.cfg.gamma;
-                        let (mut rew, mut dn) = (vec![0.0; k], vec![false; k]);
-                        let (mut nm, mut disc) = (vec![0.0; k], vec![gamma; k]);
-                        for j in 0..k {
-                            if j + 1 < k {
-                                nm[j] = asks[j + 1].max_q;
-                                disc[j] = gamma.powi((asks[j + 1].step - asks[j].step) as i32);
-                            } else {
-                                // The last decision: the reward of 1 at the goal, discounted
-                                // over the steps from this decision to it; 0 at a timeout.
-                                dn[j] = true;
-                                if out.reached {
-                                    rew[j] = gamma.powi((env.steps - 1 - asks[j].step) as i32);
-                                }
+                        if self.cfg.speaker_replay > 0 {
+                            // Kept for replay; trained on below with targets from the
+                            // speaker as it is then.
+                            let mut words: Vec<u64> = asks
+                                .iter()
+                                .map(|a| pack_decision(a.state, a.symbol, a.step, a.greedy))
+                                .collect();
+                            words.push(pack_episode_end(env.steps, out.reached));
+                            self.speaker_replay.push_back(words);
+                            while self.speaker_replay.len() > self.cfg.speaker_replay {
+                                self.speaker_replay.pop_front();
                             }
-                        }
-                        let ng: Vec<bool> =
-                            (0..k).map(|j| j + 1 >= k || asks[j + 1].greedy).collect();
-                        let cut = self.cfg.watkins.then_some(&ng[..]);
-                        let g = lambda_returns_cut(&rew, &dn, &nm, &disc, self.cfg.lambda, cut);
-                        for (a, g) in asks.into_iter().zip(g) {
-                            self.upfront_buf.0.extend_from_slice(&a.obs);
-                            self.upfront_buf.1.push(a.symbol);
-                            self.upfront_buf.2.push(g);
+                        } else {
+                            let steps: Vec<u32> = asks.iter().map(|a| a.step).collect();
+                            let max_q: Vec<f32> = asks.iter().map(|a| a.max_q).collect();
+                            let greedy: Vec<bool> = asks.iter().map(|a| a.greedy).collect();
+                            let g = decision_returns(
+                                &steps,
+                                &max_q,
+                                &greedy,
+                                env.steps,
+                                out.reached,
+                                self.cfg.gamma,
+                                self.cfg.lambda,
+                                self.cfg.watkins,
+                            );
+                            for (a, g) in asks.into_iter().zip(g) {
+                                self.upfront_buf.0.extend_from_slice(&a.obs);
+                                self.upfront_buf.1.push(a.symbol);
+                                self.upfront_buf.2.push(g);
+                            }
                         }
                     }
                     *slot = Slot::default();
@@ -944,7 +972,9 @@ impl Trainer {
                 }
             }
         }
-        if !per_step_speaker {
+        if regime == Regime::Situated && self.cfg.speaker_replay > 0 {
+            self.train_speaker_replay(lr_s);
+        } else if !per_step_speaker {
             // Train on the decisions of the episodes that ended, once at least one
             // minibatch's worth has come (the situated speaker's "asked" input is 1 on each).
             if self.upfront_buf.1.len() >= n {
@@ -1084,6 +1114,13 @@ fn pack_state(e: &crate::env::Env, asked: bool, delivered: Option<usize>) -> u64
         | m << 17
 }
 
+/// Puts `env` in the world of a packed state ([`pack_state`]): cell, heading, goal.
+fn set_world(env: &mut crate::env::Env, w: u64) {
+    env.pos = ((w & 0xf) as usize, ((w >> 4) & 0xf) as usize);
+    env.heading = crate::env::Heading::from_index(((w >> 8) & 0x3) as usize);
+    env.goal_index = (((w >> 10) & 0x3f) as usize).min(env.layout.goals.len() - 1);
+}
+
 /// What the step did, in the high 32 bits of a replay word.
 fn pack_outcome(
     action: usize,
@@ -1144,9 +1181,7 @@ impl Trainer {
         let boot = steps - self.venv.len();
         let mut view = vec![0.0; SPEAKER_VIEW];
         for (j, &w) in words.iter().enumerate() {
-            env.pos = ((w & 0xf) as usize, ((w >> 4) & 0xf) as usize);
-            env.heading = crate::env::Heading::from_index(((w >> 8) & 0x3) as usize);
-            env.goal_index = (((w >> 10) & 0x3f) as usize).min(env.layout.goals.len() - 1);
+            set_world(&mut env, w);
             let m = ((w >> 17) & 0xff) as usize;
             listener_input(&self.cfg, &env, (m != 255).then_some(m), &mut r.l_obs);
             if per_step_speaker {
@@ -1171,6 +1206,124 @@ impl Trainer {
             r.s_greedy.push((o >> 13) & 1 == 1);
         }
         r
+    }
+}
+
+/// The situated speaker's Q(lambda) targets over one episode's decisions (a semi-Markov
+/// chain: decision j bootstraps on decision j + 1's max Q, discounted by gamma to the power
+/// of the steps between them; the last one gets the goal's reward of 1 discounted over the
+/// steps to the episode's end at `end_steps`, 0 at a timeout). `steps[j]` is the 0-based
+/// episode step of decision j, `max_q[j]` max over symbols of the speaker's Q there,
+/// `greedy[j]` whether its symbol was the greedy one (Watkins's cut).
+#[allow(clippy::too_many_arguments)]
+fn decision_returns(
+    steps: &[u32],
+    max_q: &[f32],
+    greedy: &[bool],
+    end_steps: u32,
+    reached: bool,
+    gamma: f32,
+    lambda: f32,
+    watkins: bool,
+) -> Vec<f32> {
+    let k = steps.len();
+    let (mut rew, mut dn) = (vec![0.0; k], vec![false; k]);
+    let (mut nm, mut disc) = (vec![0.0; k], vec![gamma; k]);
+    for j in 0..k {
+        if j + 1 < k {
+            nm[j] = max_q[j + 1];
+            disc[j] = gamma.powi(steps[j + 1].saturating_sub(steps[j]) as i32);
+        } else {
+            dn[j] = true;
+            if reached {
+                rew[j] = gamma.powi(end_steps.saturating_sub(1 + steps[j]) as i32);
+            }
+        }
+    }
+    let ng: Vec<bool> = (0..k).map(|j| j + 1 >= k || greedy[j + 1]).collect();
+    let cut = watkins.then_some(&ng[..]);
+    lambda_returns_cut(&rew, &dn, &nm, &disc, lambda, cut)
+}
+
+/// A replayed situated decision: the world when the speaker spoke ([`pack_state`], low 32
+/// bits), its symbol, the episode step and whether the symbol was the greedy one.
+fn pack_decision(state: u64, symbol: usize, step: u32, greedy: bool) -> u64 {
+    (state & 0xffff_ffff)
+        | (symbol as u64 & 0xff) << 32
+        | (u64::from(step) & 0xffff) << 40
+        | u64::from(greedy) << 56
+}
+
+/// The last word of a replayed episode of decisions: its length in steps and whether it
+/// reached the goal.
+fn pack_episode_end(steps: u32, reached: bool) -> u64 {
+    u64::from(steps) & 0xffff | u64::from(reached) << 16
+}
+
+impl Trainer {
+    /// The situated speaker's decision replay: `epochs` minibatches, each of whole episodes
+    /// drawn at random from the stored ones until it holds at least `n_envs` decisions,
+    /// their observations rebuilt from the stored worlds and their targets recomputed from
+    /// the speaker (or its target network) as it is now. Nothing until the store holds
+    /// `n_envs` decisions.
+    fn train_speaker_replay(&mut self, lr: f32) {
+        let n = self.venv.len();
+        let stored: usize = self.speaker_replay.iter().map(|e| e.len() - 1).sum();
+        if stored < n {
+            return;
+        }
+        let se = self.cfg.speaker_extra();
+        let mut env = self.venv.envs[0].clone();
+        let mut view = vec![0.0; SPEAKER_VIEW];
+        for _ in 0..self.cfg.epochs {
+            let (mut obs, mut acts, mut steps, mut greedy, mut ends) =
+                (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+            while acts.len() < n {
+                let e = &self.speaker_replay[self.rng.below(self.speaker_replay.len())];
+                let (last, decisions) = e.split_last().unwrap_or((&0, &[]));
+                ends.push((acts.len(), decisions.len(), *last));
+                for &w in decisions {
+                    set_world(&mut env, w);
+                    env.speaker_view(&mut view);
+                    obs.extend_from_slice(&view);
+                    acts.push(((w >> 32) & 0xff) as usize);
+                    steps.push(((w >> 40) & 0xffff) as u32);
+                    greedy.push((w >> 56) & 1 == 1);
+                }
+            }
+            let m = acts.len();
+            let ones = vec![1.0; m * se];
+            let q = match &mut self.speaker_target {
+                Some(tn) => tn.q_values(&obs, &ones, m),
+                None => self.speaker.q_values(&obs, &ones, m),
+            };
+            let sa = self.speaker.n_actions();
+            let max_q: Vec<f32> = (0..m)
+                .map(|j| {
+                    q[j * sa..(j + 1) * sa]
+                        .iter()
+                        .copied()
+                        .fold(f32::MIN, f32::max)
+                })
+                .collect();
+            let mut targets = vec![0.0; m];
+            for &(start, len, last) in &ends {
+                let r = start..start + len;
+                let g = decision_returns(
+                    &steps[r.clone()],
+                    &max_q[r.clone()],
+                    &greedy[r.clone()],
+                    (last & 0xffff) as u32,
+                    (last >> 16) & 1 == 1,
+                    self.cfg.gamma,
+                    self.cfg.lambda,
+                    self.cfg.watkins,
+                );
+                targets[r].copy_from_slice(&g);
+            }
+            self.speaker
+                .train_batch(&obs, &ones, m, &acts, &targets, lr);
+        }
     }
 }
 
@@ -1456,6 +1609,131 @@ mod tests {
         let mut with = Trainer::new(cfg()).unwrap();
         with.run(|_| Ok(true)).unwrap();
         assert_ne!(plain.checkpoint().listener, with.checkpoint().listener);
+    }
+
+    #[test]
+    fn situated_decision_targets_match_a_hand_computed_episode() {
+        // Decisions at steps 2 and 5 (0-based), the goal reached at the end of step 9:
+        // the last decision earns 0.9^(9 - 1 - 5), the first bootstraps on the second's
+        // max Q (0.5) and its return across the 3 steps between them.
+        let g = decision_returns(
+            &[2, 5],
+            &[0.3, 0.5],
+            &[true, true],
+            9,
+            true,
+            0.9,
+            0.9,
+            false,
+        );
+        let last = 0.9f32.powi(3);
+        assert!((g[1] - last).abs() < 1e-6, "{g:?}");
+        let first = 0.9f32.powi(3) * (0.1 * 0.5 + 0.9 * last);
+        assert!((g[0] - first).abs() < 1e-6, "{g:?}");
+        // A timeout: no reward, the last decision's target is 0.
+        let g = decision_returns(
+            &[2, 5],
+            &[0.3, 0.5],
+            &[true, true],
+            100,
+            false,
+            0.9,
+            0.9,
+            false,
+        );
+        assert_eq!(g[1], 0.0);
+        // Watkins: an exploratory second symbol cuts the trace, the first bootstraps fully.
+        let g = decision_returns(
+            &[2, 5],
+            &[0.3, 0.5],
+            &[true, false],
+            9,
+            true,
+            0.9,
+            0.9,
+            true,
+        );
+        assert!((g[0] - 0.9f32.powi(3) * 0.5).abs() < 1e-6, "{g:?}");
+    }
+
+    fn speaker_replay_cfg(seed: u64) -> Config {
+        let mut c = situated_pair_trainer(seed).cfg.clone();
+        c.steps = 4 * 8 * 200;
+        c.speaker_replay = 40;
+        c
+    }
+
+    #[test]
+    fn replayed_decisions_rebuild_what_the_speaker_saw() {
+        let mut t = Trainer::new(speaker_replay_cfg(3)).unwrap();
+        let mut checked = 0;
+        t.run(|tr| {
+            let mut env = tr.venv.envs[0].clone();
+            let mut view = vec![0.0; SPEAKER_VIEW];
+            for slot in &tr.slots {
+                for a in &slot.asks {
+                    set_world(&mut env, a.state);
+                    env.speaker_view(&mut view);
+                    assert_eq!(view, a.obs);
+                    let w = pack_decision(a.state, a.symbol, a.step, a.greedy);
+                    assert_eq!(((w >> 32) & 0xff) as usize, a.symbol);
+                    assert_eq!(((w >> 40) & 0xffff) as u32, a.step);
+                    assert_eq!((w >> 56) & 1 == 1, a.greedy);
+                    checked += 1;
+                }
+            }
+            Ok(true)
+        })
+        .unwrap();
+        assert!(checked > 0);
+        // Whole episodes are kept, each ending with its end word, at most 40 of them.
+        assert_eq!(t.speaker_replay.len(), 40);
+        for e in &t.speaker_replay {
+            let (last, decisions) = e.split_last().unwrap();
+            assert!(!decisions.is_empty());
+            let steps = (last & 0xffff) as u32;
+            assert!((1..=100).contains(&steps));
+            for w in decisions {
+                assert!((((w >> 40) & 0xffff) as u32) < steps);
+            }
+        }
+    }
+
+    #[test]
+    fn a_run_with_speaker_replay_resumes_exactly() {
+        let full = Trainer::new(speaker_replay_cfg(9))
+            .unwrap()
+            .run(|_| Ok(true))
+            .unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("ck.json");
+        let mut t = Trainer::new(speaker_replay_cfg(9)).unwrap();
+        let mut updates = 0;
+        t.run(|tr| {
+            updates += 1;
+            if updates == 20 {
+                tr.save_checkpoint(&path)?;
+                return Ok(false);
+            }
+            Ok(true)
+        })
+        .unwrap();
+        assert!(!t.checkpoint().speaker_replay.is_empty());
+        let rest = Trainer::load_checkpoint(&path)
+            .unwrap()
+            .run(|_| Ok(true))
+            .unwrap();
+        assert_eq!(rest.metrics, full.metrics);
+        assert_eq!(rest.curve, full.curve);
+        assert_eq!(rest.protocol, full.protocol);
+        // The decision replay changes the speaker's learning.
+        let mut c = speaker_replay_cfg(9);
+        c.speaker_replay = 0;
+        let mut plain = Trainer::new(c).unwrap();
+        plain.run(|_| Ok(true)).unwrap();
+        let mut with = Trainer::new(speaker_replay_cfg(9)).unwrap();
+        with.run(|_| Ok(true)).unwrap();
+        assert_ne!(plain.checkpoint().speaker, with.checkpoint().speaker);
     }
 
     #[test]
