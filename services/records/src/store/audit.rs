@@ -5,17 +5,24 @@
 //! durable: a read that cannot be audited is refused (UNAVAILABLE), never answered unaudited.
 //! Read audit rows are group-committed: a worker takes every read waiting at that moment
 //! (up to [`READ_BATCH`]) and writes them in one transaction, so a burst of reads shares one
-//! disk sync instead of queueing one each behind the writers.
+//! disk sync instead of queueing one each behind the writers. The worker keeps one pooled
+//! connection for this, and a read of sessions (the clinic's hot read) is also answered from
+//! that transaction: the sessions are selected after their audit rows are inserted and handed
+//! back once the commit is durable. Such a read takes no connection of its own; each pool
+//! checkout and return is a ping to SQLite's worker thread, which cost more than the read.
 
 use dyad_kit::auth::Caller;
 use dyad_kit::{Error, Result};
-use sqlx::AnyConnection;
+use std::collections::HashMap;
+
 use sqlx::any::AnyRow;
+use sqlx::pool::PoolConnection;
+use sqlx::{Any, AnyConnection};
 use tokio::sync::{mpsc, oneshot};
 
 use super::rows::{db, get};
-use super::{Backend, Store, begin_immediate};
-use crate::model::AuditEntry;
+use super::{Backend, Store, begin_immediate_on, sessions};
+use crate::model::{AuditEntry, Session};
 
 /// ListAudit's default and largest page (records.proto).
 const AUDIT_DEFAULT_LIMIT: u32 = 100;
@@ -46,12 +53,26 @@ impl Access {
     }
 }
 
-/// A read waiting for its audit row, and where to say it is written.
+/// What a read takes from the audit batch's transaction besides its audit row.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Fetch {
+    /// Nothing: the caller reads the data itself once the row is durable.
+    Nothing,
+    /// The session whose id is the access's entity id (`None` when there is no such session).
+    Session,
+}
+
+/// The sessions selected in one batch's transaction, by id.
+type Found = HashMap<String, Session>;
+
+/// A read waiting for its audit row, and where to say it is written (with its session, for
+/// a [`Fetch::Session`] found).
 struct Pending {
     actor: String,
     role: &'static str,
     access: Access,
-    done: oneshot::Sender<std::result::Result<(), ()>>,
+    fetch: Fetch,
+    done: oneshot::Sender<std::result::Result<Option<Session>, ()>>,
 }
 
 /// The queue of reads waiting to be audited. Cheap to clone.
@@ -147,8 +168,10 @@ impl ReadAudit {
 }
 
 /// The worker: waits for a read, takes every other read already waiting, writes them all in
-/// one transaction (in this process's write queue), then answers each. It ends when the last
-/// store clone is dropped.
+/// one transaction (in this process's write queue) on its own connection, selects the
+/// sessions those reads asked for in the same transaction, commits, then answers each. It
+/// ends when the last store clone is dropped. The connection is given back when the pool is
+/// closed (so that closing does not wait for it) and replaced after a failed batch.
 async fn run(
     pool: sqlx::AnyPool,
     backend: Backend,
@@ -156,8 +179,23 @@ async fn run(
     mut rx: mpsc::Receiver<Pending>,
 ) {
     let mut batch = Vec::with_capacity(READ_BATCH);
-    while rx.recv_many(&mut batch, READ_BATCH).await > 0 {
-        let mut written = write_batch(&pool, backend, &write_lock, &batch).await;
+    let mut conn: Option<PoolConnection<Any>> = None;
+    loop {
+        let n = if conn.is_some() {
+            tokio::select! {
+                n = rx.recv_many(&mut batch, READ_BATCH) => n,
+                () = pool.close_event() => {
+                    conn = None;
+                    continue;
+                }
+            }
+        } else {
+            rx.recv_many(&mut batch, READ_BATCH).await
+        };
+        if n == 0 {
+            return;
+        }
+        let mut written = write_batch(&pool, &mut conn, backend, &write_lock, &batch).await;
         // A busy database (a lock held past the busy timeout, a pool that timed out) is
         // retried a few times before the reads are failed: each read's caller would only
         // retry the same write.
@@ -166,14 +204,24 @@ async fn run(
                 break;
             }
             tokio::time::sleep(std::time::Duration::from_millis(backoff_ms)).await;
-            written = write_batch(&pool, backend, &write_lock, &batch).await;
+            written = write_batch(&pool, &mut conn, backend, &write_lock, &batch).await;
         }
         if let Err(e) = &written {
             tracing::error!(error = %e, reads = batch.len(), "could not audit reads");
         }
+        if pool.is_closed() {
+            conn = None;
+        }
         for p in batch.drain(..) {
+            let answer = match &written {
+                Ok(found) => Ok(match p.fetch {
+                    Fetch::Nothing => None,
+                    Fetch::Session => found.get(&p.access.entity_id).cloned(),
+                }),
+                Err(_) => Err(()),
+            };
             // The reader may have gone (deadline, client gone): nothing to answer then.
-            let _ = p.done.send(written.as_ref().map(|_| ()).map_err(|_| ()));
+            let _ = p.done.send(answer);
         }
     }
 }
@@ -181,18 +229,51 @@ async fn run(
 /// Pauses before the retries of a batch whose database was busy (about 1 s in all).
 const READ_RETRY_BACKOFF_MS: [u64; 3] = [50, 250, 700];
 
+/// One batch's transaction on the worker's connection (checked out first if it has none):
+/// the audit rows, then the sessions asked for. A failed batch drops the connection, which
+/// may be broken; the next batch checks out another.
 async fn write_batch(
     pool: &sqlx::AnyPool,
+    conn: &mut Option<PoolConnection<Any>>,
     backend: Backend,
     write_lock: &tokio::sync::Mutex<()>,
     batch: &[Pending],
-) -> Result<()> {
+) -> Result<Found> {
     let _turn = write_lock.lock().await;
-    let mut tx = begin_immediate(pool, backend).await?;
+    let c = match conn {
+        Some(c) => c,
+        None => conn.insert(pool.acquire().await.map_err(db)?),
+    };
+    let written = write_batch_on(c, backend, batch).await;
+    if written.is_err() {
+        *conn = None;
+    }
+    written
+}
+
+async fn write_batch_on(
+    conn: &mut AnyConnection,
+    backend: Backend,
+    batch: &[Pending],
+) -> Result<Found> {
+    let mut tx = begin_immediate_on(conn, backend).await?;
     for rows in batch.chunks(READ_ROWS_PER_INSERT) {
         insert_reads(&mut tx, rows).await?;
     }
-    tx.commit().await.map_err(db)
+    let mut seen = std::collections::HashSet::new();
+    let ids: Vec<&str> = batch
+        .iter()
+        .filter(|p| p.fetch == Fetch::Session)
+        .map(|p| p.access.entity_id.as_str())
+        .filter(|id| seen.insert(*id))
+        .collect();
+    let found = if ids.is_empty() {
+        Found::new()
+    } else {
+        sessions::select_sessions(&mut tx, &ids).await?
+    };
+    tx.commit().await.map_err(db)?;
+    Ok(found)
 }
 
 /// Read audit rows written by one multi-row INSERT (5 bound values each, far under
@@ -241,6 +322,33 @@ impl Store {
     /// Audits several reads by `caller` (one row each), returning once every row is
     /// durable. The rows are queued together, so they are written in the same batch.
     pub async fn audit_reads(&self, caller: &Caller, accesses: Vec<Access>) -> Result<()> {
+        self.queue_reads(caller, accesses, Fetch::Nothing)
+            .await
+            .map(drop)
+    }
+
+    /// Audits a read of each session in `ids` (one `read_session` row each, an id given twice
+    /// is two reads) and reads them in the same transaction: each id's session, `None` for
+    /// an id that names none, in the order of `ids`, once every row is durable.
+    pub(super) async fn audit_session_reads(
+        &self,
+        caller: &Caller,
+        ids: &[&str],
+    ) -> Result<Vec<Option<Session>>> {
+        let accesses = ids
+            .iter()
+            .map(|id| Access::new("read_session", "session", id))
+            .collect();
+        self.queue_reads(caller, accesses, Fetch::Session).await
+    }
+
+    /// Queues one audit row per access for the worker and waits until all are durable.
+    async fn queue_reads(
+        &self,
+        caller: &Caller,
+        accesses: Vec<Access>,
+        fetch: Fetch,
+    ) -> Result<Vec<Option<Session>>> {
         for access in &accesses {
             if access.entity_id != ALL {
                 dyad_kit::validate::client_id(&format!("{}_id", access.entity), &access.entity_id)?;
@@ -257,19 +365,21 @@ impl Store {
                     actor: caller.actor.clone(),
                     role: caller.role.as_str(),
                     access,
+                    fetch,
                     done,
                 })
                 .await
                 .map_err(|_| unavailable())?;
             written.push(rx);
         }
+        let mut fetched = Vec::with_capacity(written.len());
         for rx in written {
             match rx.await {
-                Ok(Ok(())) => {}
+                Ok(Ok(found)) => fetched.push(found),
                 _ => return Err(unavailable()),
             }
         }
-        Ok(())
+        Ok(fetched)
     }
 
     /// The newest audit entries first; `limit` 0 means 100, and more than 10000 is capped.

@@ -47,7 +47,8 @@ use rows::db;
 // failing UNAVAILABLE; writers inside this process queue on [`Store::write_lock`] instead and
 // never hit it.
 /// Connections in the pool: WAL lets readers run beside the one writer; the machine has 2 cores.
-const MAX_CONNECTIONS: u32 = 4;
+/// One of them is held by the read-audit worker ([`audit`]), so four serve everything else.
+const MAX_CONNECTIONS: u32 = 5;
 
 /// The store's tables (tests check that refused requests write nothing in any of them).
 #[cfg(test)]
@@ -109,6 +110,26 @@ async fn begin_immediate(pool: &AnyPool, backend: Backend) -> Result<Transaction
         Backend::Sqlite => pool.begin_with("BEGIN IMMEDIATE").await.map_err(db),
         Backend::Postgres => {
             let mut tx = pool.begin().await.map_err(db)?;
+            sqlx::query("SELECT pg_advisory_xact_lock($1)")
+                .bind(postgres::WRITE_LOCK_KEY)
+                .execute(&mut *tx)
+                .await
+                .map_err(db)?;
+            Ok(tx)
+        }
+    }
+}
+
+/// [`begin_immediate`] on a connection already checked out (the read-audit worker's).
+async fn begin_immediate_on(
+    conn: &mut AnyConnection,
+    backend: Backend,
+) -> Result<Transaction<'_, Any>> {
+    use sqlx::Connection as _;
+    match backend {
+        Backend::Sqlite => conn.begin_with("BEGIN IMMEDIATE").await.map_err(db),
+        Backend::Postgres => {
+            let mut tx = conn.begin().await.map_err(db)?;
             sqlx::query("SELECT pg_advisory_xact_lock($1)")
                 .bind(postgres::WRITE_LOCK_KEY)
                 .execute(&mut *tx)

@@ -1,6 +1,8 @@
 //! Sessions: opening one for an enrolled participant, reading and listing them, and the
 //! status changes (open -> completed / aborted).
 
+use std::collections::HashMap;
+
 use dyad_kit::auth::Caller;
 use dyad_kit::{Error, Result};
 use sqlx::AnyConnection;
@@ -38,6 +40,35 @@ fn session_from_row(row: &AnyRow) -> Result<Session> {
         status: get(row, "status")?,
         created_at: get(row, "created_at")?,
     })
+}
+
+/// The sessions of `ids` (distinct) that exist, by id: the read-audit worker's select, in the
+/// transaction of the reads' audit rows.
+pub(super) async fn select_sessions(
+    conn: &mut AnyConnection,
+    ids: &[&str],
+) -> Result<HashMap<String, Session>> {
+    let mut found = HashMap::with_capacity(ids.len());
+    for chunk in ids.chunks(SESSIONS_PER_SELECT) {
+        let marks: Vec<String> = (1..=chunk.len()).map(|i| format!("${i}")).collect();
+        let sql = format!(
+            concat!(
+                "SELECT ",
+                session_columns!(),
+                " FROM sessions WHERE session_id IN ({})"
+            ),
+            marks.join(", ")
+        );
+        let mut q = sqlx::query(&sql);
+        for id in chunk {
+            q = q.bind(*id);
+        }
+        for row in q.fetch_all(&mut *conn).await.map_err(db)? {
+            let s = session_from_row(&row)?;
+            found.insert(s.session_id.clone(), s);
+        }
+    }
+    Ok(found)
 }
 
 impl Create for Session {
@@ -91,11 +122,13 @@ impl Store {
         self.create(caller, s).await
     }
 
-    /// Reads one session (audited).
+    /// Reads one session (audited; read in the transaction of its audit row).
     pub async fn get_session(&self, caller: &Caller, id: &str) -> Result<Session> {
-        self.audit_read(caller, Access::new("read_session", "session", id))
-            .await?;
-        require_by_key(&self.pool, SELECT_SESSION, "session", id, session_from_row).await
+        self.audit_session_reads(caller, &[id])
+            .await?
+            .pop()
+            .flatten()
+            .ok_or_else(|| Error::not_found("session", id))
     }
 
     /// Reads several sessions, each id audited as one read (an id given twice is two
@@ -123,43 +156,16 @@ impl Store {
         for id in ids {
             dyad_kit::validate::client_id("session_ids", id)?;
         }
-        self.audit_reads(
-            caller,
-            ids.iter()
-                .map(|id| Access::new("read_session", "session", id))
-                .collect(),
-        )
-        .await?;
+        let ids: Vec<&str> = ids.iter().map(String::as_str).collect();
+        let read = self.audit_session_reads(caller, &ids).await?;
         let mut seen = std::collections::HashSet::new();
-        let unique: Vec<&str> = ids
-            .iter()
-            .map(String::as_str)
-            .filter(|id| seen.insert(*id))
-            .collect();
-        let mut found = std::collections::HashMap::new();
-        for chunk in unique.chunks(SESSIONS_PER_SELECT) {
-            let marks: Vec<String> = (1..=chunk.len()).map(|i| format!("${i}")).collect();
-            let sql = format!(
-                concat!(
-                    "SELECT ",
-                    session_columns!(),
-                    " FROM sessions WHERE session_id IN ({})"
-                ),
-                marks.join(", ")
-            );
-            let mut q = sqlx::query(&sql);
-            for id in chunk {
-                q = q.bind(*id);
-            }
-            for row in q.fetch_all(&self.pool).await.map_err(db)? {
-                let s = session_from_row(&row)?;
-                found.insert(s.session_id.clone(), s);
-            }
-        }
-        let mut sessions = Vec::with_capacity(found.len());
+        let mut sessions = Vec::new();
         let mut missing = Vec::new();
-        for id in unique {
-            match found.remove(id) {
+        for (id, session) in ids.into_iter().zip(read) {
+            if !seen.insert(id) {
+                continue;
+            }
+            match session {
                 Some(s) => sessions.push(s),
                 None => missing.push(id.to_string()),
             }

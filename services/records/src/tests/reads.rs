@@ -308,3 +308,34 @@ async fn get_sessions_refuses_no_ids_too_many_ids_and_a_malformed_id_and_audits_
     }
     assert!(audit_since(svc, start).await.is_empty());
 }
+
+#[tokio::test]
+async fn a_store_that_has_served_session_reads_closes_and_then_refuses_reads() {
+    // The read-audit worker keeps a connection between batches; closing the store must not
+    // wait for it, and a read after the close is refused (never answered unaudited).
+    let f = fixture().await;
+    let svc = &f.svc;
+    seed_p1_s1_t1(svc).await;
+    let r = researcher();
+    let read = || {
+        svc.get_session(r.request(pb::GetSessionRequest {
+            session_id: "S1".into(),
+        }))
+    };
+    assert_eq!(read().await.unwrap().into_inner().session_id, "S1");
+    let before = last_audit_id(svc).await;
+    tokio::time::timeout(std::time::Duration::from_secs(10), svc.store().close())
+        .await
+        .expect("close waits for no connection the audit worker kept");
+    let e = tokio::time::timeout(std::time::Duration::from_secs(10), read())
+        .await
+        .expect("a read after close is answered")
+        .unwrap_err();
+    assert_eq!(e.code(), Code::Unavailable, "{e:?}");
+    let reopened = RecordsService::new(Store::connect(&f.url).await.expect("reopen"));
+    assert_eq!(
+        last_audit_id(&reopened).await,
+        before,
+        "no row for the refused read"
+    );
+}
