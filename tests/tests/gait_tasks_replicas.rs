@@ -191,6 +191,7 @@ fn plan_request() -> tpb::PlanRequest {
         steps: PLAN_STEPS,
         horizon: Some(8),
         obstacles: vec![],
+        negative_density_weight: None,
     }
 }
 

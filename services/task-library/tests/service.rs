@@ -231,6 +231,7 @@ async fn tasks_demonstrations_definitions_plan_and_evaluate() {
             steps: 5,
             horizon: Some(8),
             obstacles: vec![],
+            negative_density_weight: None,
         })
         .await
         .unwrap()
@@ -240,6 +241,30 @@ async fn tasks_demonstrations_definitions_plan_and_evaluate() {
         assert_eq!(step.index, n);
         assert_eq!((step.state.len(), step.control.len()), (4, 2));
         assert!(step.solve_seconds > 0.0);
+        n += 1;
+    }
+    assert_eq!(n, 5);
+
+    // The same with the negative-density penalty on (the cleaning study's weight): the
+    // request carries it to the planner, which plans every step.
+    let mut stream = c
+        .plan(pb::PlanRequest {
+            task_id: "reach-1".into(),
+            version: 0,
+            model: "double-integrator".into(),
+            initial_state: vec![0.2, 0.2, 0.0, 0.0],
+            steps: 5,
+            horizon: Some(8),
+            obstacles: vec![],
+            negative_density_weight: Some(100.0),
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    let mut n = 0;
+    while let Some(step) = stream.message().await.unwrap() {
+        assert_eq!(step.index, n);
+        assert!(step.state.iter().all(|x| x.is_finite()));
         n += 1;
     }
     assert_eq!(n, 5);
@@ -320,6 +345,7 @@ async fn bad_input_is_refused_and_nothing_is_stored() {
         steps,
         horizon,
         obstacles: vec![],
+        negative_density_weight: None,
     };
     let e = c
         .plan(plan("double-integrator", None, 3))
@@ -349,6 +375,21 @@ async fn bad_input_is_refused_and_nothing_is_stored() {
         .unwrap_err();
     assert_eq!(e.code(), Code::InvalidArgument);
     assert!(e.message().starts_with("horizon = 0"), "{}", e.message());
+    for w in [-1.0, f64::NAN, f64::INFINITY] {
+        let e = c
+            .plan(pb::PlanRequest {
+                negative_density_weight: Some(w),
+                ..plan("double-integrator", None, 3)
+            })
+            .await
+            .unwrap_err();
+        assert_eq!(e.code(), Code::InvalidArgument);
+        assert!(
+            e.message().starts_with("negative_density_weight = "),
+            "{}",
+            e.message()
+        );
+    }
     let e = c
         .plan(plan("double-integrator", None, 0))
         .await

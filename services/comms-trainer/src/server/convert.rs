@@ -140,6 +140,9 @@ pub fn config_of(field: &str, spec: &pb::RunSpec) -> Result<Config, Error> {
     if let Some(h) = spec.hidden {
         c.hidden = h as usize;
     }
+    if let Some(r) = spec.speaker_replay {
+        c.speaker_replay = r as usize;
+    }
     c.validate()
         .map_err(|e| Error::InvalidArgument(format!("{field}: {e}")))?;
     Ok(c)
@@ -186,6 +189,7 @@ pub fn spec_of(c: &Config) -> pb::RunSpec {
         minibatches: Some(c.minibatches as u32),
         target_every: Some(c.target_every),
         hidden: Some(c.hidden as u32),
+        speaker_replay: Some(c.speaker_replay as u32),
     }
 }
 
@@ -277,7 +281,9 @@ pub fn spec_json(s: &pb::RunSpec) -> String {
         "epsilon_start": s.epsilon_start, "epsilon_decay_steps": s.epsilon_decay_steps,
         "oracle_speaker": s.oracle_speaker, "oracle_listener": s.oracle_listener,
         "speaker_table": s.speaker_table, "listener_table": s.listener_table,
-        "log_every": s.log_every,
+        "log_every": s.log_every, "replay": s.replay, "leak": s.leak, "epochs": s.epochs,
+        "minibatches": s.minibatches, "target_every": s.target_every, "hidden": s.hidden,
+        "speaker_replay": s.speaker_replay,
     })
     .to_string()
 }
@@ -300,7 +306,7 @@ mod tests {
     fn bad_specs_are_refused_by_field() {
         assert!(config_of("spec", &spec()).is_ok());
         type Edit = fn(&mut pb::RunSpec);
-        let cases: [(Edit, &str); 11] = [
+        let cases: [(Edit, &str); 12] = [
             (|s| s.env = "maze".into(), "spec.env = \"maze\""),
             (|s| s.regime = "chatty".into(), "spec.regime = \"chatty\""),
             (|s| s.visibility = "full".into(), "spec.visibility"),
@@ -321,6 +327,10 @@ mod tests {
                 "epsilon must be in [0, 1], got 2",
             ),
             (|s| s.envs = 5000, "n_envs must be in 1..=4096, got 5000"),
+            (
+                |s| s.speaker_replay = Some(2_000_000),
+                "speaker_replay must be in 1..=1000000, got 2000000",
+            ),
         ];
         for (edit, want) in cases {
             let mut s = spec();
@@ -340,10 +350,22 @@ mod tests {
         let mut s = spec();
         s.lr = Some(3e-4);
         s.steps = 5000;
+        s.speaker_replay = Some(300);
         let c = config_of("spec", &s).unwrap();
+        assert_eq!(c.speaker_replay, 300);
         let full = spec_of(&c);
         assert_eq!(full.lr, Some(3e-4));
         assert_eq!(full.steps, 5000);
+        assert_eq!(full.speaker_replay, Some(300));
         assert_eq!(config_of("spec", &full).unwrap(), c);
+        // The request as asked for keeps every field it set.
+        let j: serde_json::Value = serde_json::from_str(&spec_json(&s)).unwrap();
+        assert_eq!(j["speaker_replay"], 300);
+        assert_eq!(j["steps"], 5000);
+        // Absent, the condition's default: on for situated with no visibility only.
+        let mut blind = spec();
+        blind.visibility = "none".into();
+        assert_eq!(config_of("spec", &blind).unwrap().speaker_replay, 2000);
+        assert_eq!(config_of("spec", &spec()).unwrap().speaker_replay, 0);
     }
 }

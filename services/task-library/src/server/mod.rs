@@ -347,6 +347,17 @@ impl pb::task_library_server::TaskLibrary for Service {
             }
             config.horizon = h as usize;
         }
+        if let Some(w) = r.negative_density_weight {
+            if !(w.is_finite() && w >= 0.0) {
+                return Err(Error::invalid(
+                    "negative_density_weight",
+                    w,
+                    "must be finite and >= 0",
+                )
+                .into());
+            }
+            config.negative_density_weight = w;
+        }
         config.obstacles = r
             .obstacles
             .iter()
