@@ -222,20 +222,17 @@ async fn tasks_demonstrations_definitions_plan_and_evaluate() {
     assert!(m.ergodic_metric.abs() < 1e-20, "{}", m.ergodic_metric);
 
     // Plan: one message per step, each with a state, a control and a solve time.
-    let mut stream = c
-        .plan(pb::PlanRequest {
-            task_id: "reach-1".into(),
-            version: 0,
-            model: "double-integrator".into(),
-            initial_state: vec![0.2, 0.2, 0.0, 0.0],
-            steps: 5,
-            horizon: Some(8),
-            obstacles: vec![],
-            negative_density_weight: None,
-        })
-        .await
-        .unwrap()
-        .into_inner();
+    let plan = pb::PlanRequest {
+        task_id: "reach-1".into(),
+        version: 0,
+        model: "double-integrator".into(),
+        initial_state: vec![0.2, 0.2, 0.0, 0.0],
+        steps: 5,
+        horizon: Some(8),
+        obstacles: vec![],
+        negative_density_weight: None,
+    };
+    let mut stream = c.plan(plan.clone()).await.unwrap().into_inner();
     let mut n = 0;
     while let Some(step) = stream.message().await.unwrap() {
         assert_eq!(step.index, n);
@@ -249,14 +246,8 @@ async fn tasks_demonstrations_definitions_plan_and_evaluate() {
     // request carries it to the planner, which plans every step.
     let mut stream = c
         .plan(pb::PlanRequest {
-            task_id: "reach-1".into(),
-            version: 0,
-            model: "double-integrator".into(),
-            initial_state: vec![0.2, 0.2, 0.0, 0.0],
-            steps: 5,
-            horizon: Some(8),
-            obstacles: vec![],
             negative_density_weight: Some(100.0),
+            ..plan
         })
         .await
         .unwrap()
