@@ -1,8 +1,8 @@
 //! What the kill tests share (`session_faults`, `assessment_replicas`, `device_replicas`,
 //! `gait_tasks_replicas`): services started in this process with their own stop switch, a
 //! service run as a child process of the test binary so that it can be killed with SIGKILL,
-//! polling a session's summary, and the check that every planned trial is stored and scored
-//! exactly once.
+//! polling a session's summary, a session killed into mid-way, and the check that every
+//! planned trial is stored and scored exactly once.
 
 #![allow(
     clippy::unwrap_used,
@@ -57,11 +57,13 @@ pub fn serve(
     Running { stop, task }
 }
 
+/// 127.0.0.1 with port 0: any free port.
+pub const ANY_PORT: SocketAddr =
+    SocketAddr::new(std::net::IpAddr::V4(std::net::Ipv4Addr::LOCALHOST), 0);
+
 /// A listener on 127.0.0.1 and a free port.
 pub async fn listener() -> tokio::net::TcpListener {
-    dyad_kit::server::bind(SocketAddr::from(([127, 0, 0, 1], 0)))
-        .await
-        .unwrap()
+    dyad_kit::server::bind(ANY_PORT).await.unwrap()
 }
 
 /// Runs the ignored test `child_test` of this test binary as a child process, with
@@ -88,6 +90,128 @@ pub fn spawn_child(child_test: &str, env: (&str, &str)) -> (std::process::Child,
         }
     };
     (child, addr)
+}
+
+/// Serves `service` in this (child) process on `addr` (port 0 for any free port), prints
+/// the bound address on stdout for [`spawn_child`], and runs until killed. `ctx` gets the
+/// bound address (for services that call nothing, it stands in for every downstream).
+pub fn serve_child(
+    service: Service,
+    addr: SocketAddr,
+    ctx: impl FnOnce(SocketAddr) -> Context + Send + 'static,
+) {
+    tokio::runtime::Runtime::new()
+        .unwrap()
+        .block_on(async move {
+            dyad_kit::telemetry::init();
+            let l = dyad_kit::server::bind(addr).await.unwrap();
+            let addr = l.local_addr().unwrap();
+            println!("{addr}");
+            let ctx = ctx(addr);
+            service
+                .serve(l, &ctx, &Limits::default(), std::future::pending())
+                .await
+                .unwrap();
+        });
+}
+
+/// A block of `ONE_ARM_BLOCK_TRIALS` ball-in-bowl trials of one arm (30 s each, the four
+/// resonances, haptics on), named `name`.
+pub fn one_arm_block(name: &str) -> String {
+    format!(
+        r#"name = "{name}"
+window_hz = 0.4
+[[visit]]
+max_minutes = 30
+arms = "one-random"
+[[visit.step]]
+kind = "trials"
+task = "ball-in-bowl"
+duration_s = 30
+resonances_hz = [0.5, 1.0, 1.5, 2.5]
+sets = 1
+per_set = 4
+conditions = [ {{ ball = "moving", haptics = true }} ]
+"#
+    )
+}
+
+/// The number of trials [`one_arm_block`] plans.
+pub const ONE_ARM_BLOCK_TRIALS: usize = 16;
+
+/// Device simulator, records, assessment and the gateway served in this process, with a
+/// clinic client on the gateway.
+pub struct Clinic {
+    pub client: pb::clinic_client::ClinicClient<Channel>,
+    services: Vec<Running>,
+}
+
+impl Clinic {
+    /// Serves the four services on their listeners (device, records, assessment, gateway,
+    /// in that order) with `ctx`, and connects to the gateway.
+    pub async fn serve(listeners: [tokio::net::TcpListener; 4], ctx: &Context) -> Self {
+        let gateway = listeners[3].local_addr().unwrap();
+        let services = [
+            Service::DeviceSim,
+            Service::Records,
+            Service::Assessment,
+            Service::Gateway,
+        ]
+        .into_iter()
+        .zip(listeners)
+        .map(|(service, l)| serve(service, l, ctx, &Limits::default()))
+        .collect();
+        let ch = Channel::from_shared(format!("http://{gateway}"))
+            .unwrap()
+            .connect()
+            .await
+            .unwrap();
+        let client = pb::clinic_client::ClinicClient::new(ch);
+        Self { client, services }
+    }
+
+    /// Drops the client, then stops every service.
+    pub async fn stop(self) {
+        drop(self.client);
+        for s in self.services {
+            s.stop().await;
+        }
+    }
+}
+
+/// Waits until `session` has `kill_after` trials stored, kills `child` (SIGKILL) while the
+/// session is still under way, and waits for the session to end; asserts that it finished
+/// with `planned` trials stored and returns its summary. `what` names the killed service in
+/// the failure messages.
+pub async fn kill_mid_session(
+    c: &mut pb::clinic_client::ClinicClient<Channel>,
+    who: &As<'_>,
+    session: &str,
+    (kill_after, planned): (u32, usize),
+    child: &mut std::process::Child,
+    what: &str,
+) -> pb::SessionSummary {
+    let mid = wait_for(c, who, session, Duration::from_secs(120), |s| {
+        s.stored >= kill_after
+    })
+    .await;
+    assert!(
+        (mid.stored as usize) < planned,
+        "the session finished before {what} was killed"
+    );
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let done = wait_for(c, who, session, Duration::from_secs(240), |s| {
+        matches!(s.state.as_str(), "finished" | "aborted" | "paused")
+    })
+    .await;
+    assert_eq!(
+        done.state, "finished",
+        "the session completes without {what} ({})",
+        done.reason
+    );
+    assert_eq!(done.stored as usize, planned);
+    done
 }
 
 /// Who a test calls as: a test caller (the harness's trusted metadata) or a bearer token.

@@ -15,30 +15,13 @@ use std::time::Duration;
 use dyad_cli::platform::{Context, Service};
 use dyad_gateway::clinic::Downstream;
 use dyad_kit::client::Replicas;
-use dyad_kit::server::Limits;
 use dyad_proto::clinic::v1 as pb;
 use dyad_tests::kill::{
-    As, assert_each_trial_once_scored, enrol_and_start, listener, serve, spawn_child, wait_for,
+    ANY_PORT, As, Clinic, ONE_ARM_BLOCK_TRIALS, assert_each_trial_once_scored, enrol_and_start,
+    kill_mid_session, listener, one_arm_block, serve_child, spawn_child, wait_for,
 };
 use dyad_tests::{PgDatabase, clinician, pg_server};
-use tonic::transport::Channel;
 
-/// 16 ball-in-bowl trials of one arm.
-const BLOCK: &str = r#"name = "device-replica-block"
-window_hz = 0.4
-[[visit]]
-max_minutes = 30
-arms = "one-random"
-[[visit.step]]
-kind = "trials"
-task = "ball-in-bowl"
-duration_s = 30
-resonances_hz = [0.5, 1.0, 1.5, 2.5]
-sets = 1
-per_set = 4
-conditions = [ { ball = "moving", haptics = true } ]
-"#;
-const PLANNED: usize = 16;
 /// Trials stored before replica B is killed.
 const KILL_AFTER: u32 = 4;
 
@@ -52,27 +35,14 @@ fn device_replica_child() {
     if std::env::var(CHILD_ENV).is_err() {
         panic!("run by session_completes_when_a_device_replica_is_killed only");
     }
-    tokio::runtime::Runtime::new()
-        .unwrap()
-        .block_on(async move {
-            dyad_kit::telemetry::init();
-            let l = listener().await;
-            println!("{}", l.local_addr().unwrap());
-            let dir = tempfile::tempdir().unwrap();
-            let any = l.local_addr().unwrap();
-            let ctx = Context {
-                data_dir: dir.path().to_path_buf(),
-                // The device simulator calls nothing.
-                down: Downstream::new(any, any, Replicas::one(any)),
-                records_database_url_file: None,
-                records_database_url: None,
-            };
-            // Runs until killed.
-            Service::DeviceSim
-                .serve(l, &ctx, &Limits::default(), std::future::pending())
-                .await
-                .unwrap();
-        });
+    let dir = tempfile::tempdir().unwrap();
+    serve_child(Service::DeviceSim, ANY_PORT, move |any| Context {
+        data_dir: dir.keep(),
+        // The device simulator calls nothing.
+        down: Downstream::new(any, any, Replicas::one(any)),
+        records_database_url_file: None,
+        records_database_url: None,
+    });
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -100,51 +70,23 @@ async fn session_completes_when_a_device_replica_is_killed() {
         records_database_url_file: None,
         records_database_url: pg.as_ref().map(|d| d.url.clone()),
     };
-    let gateway_addr = lg.local_addr().unwrap();
-    let services = vec![
-        serve(Service::DeviceSim, ld, &ctx, &Limits::default()),
-        serve(Service::Records, lr, &ctx, &Limits::default()),
-        serve(Service::Assessment, la, &ctx, &Limits::default()),
-        serve(Service::Gateway, lg, &ctx, &Limits::default()),
-    ];
-    let ch = Channel::from_shared(format!("http://{gateway_addr}"))
-        .unwrap()
-        .connect()
-        .await
-        .unwrap();
-    let mut c = pb::clinic_client::ClinicClient::new(ch.clone());
+    let mut clinic = Clinic::serve([ld, lr, la, lg], &ctx).await;
+    let c = &mut clinic.client;
     let clinician = clinician();
     let who = As::Caller(&clinician);
     let session = "S-DEVICE-REPLICA";
-    let planned = enrol_and_start(&mut c, &who, "V01", session, BLOCK, 11).await;
-    assert_eq!(planned, PLANNED);
+    let block = one_arm_block("device-replica-block");
+    let planned = enrol_and_start(c, &who, "V01", session, &block, 11).await;
+    assert_eq!(planned, ONE_ARM_BLOCK_TRIALS);
 
     // Mid-session: SIGKILL replica B once a few trials are stored and scored (B plays about
-    // half of the recordings, so one is likely under way on it).
-    let mid = wait_for(&mut c, &who, session, Duration::from_secs(120), |s| {
-        s.stored >= KILL_AFTER
-    })
-    .await;
-    assert!(
-        (mid.stored as usize) < PLANNED,
-        "the session finished before the kill"
-    );
-    child.kill().unwrap();
-    child.wait().unwrap();
-
-    let done = wait_for(&mut c, &who, session, Duration::from_secs(240), |s| {
-        matches!(s.state.as_str(), "finished" | "aborted" | "paused")
-    })
-    .await;
-    assert_eq!(
-        done.state, "finished",
-        "the session completes on the surviving device replica ({})",
-        done.reason
-    );
-    assert_eq!(done.stored as usize, PLANNED);
+    // half of the recordings, so one is likely under way on it); the session completes on
+    // the surviving device replica.
+    let limits = (KILL_AFTER, planned);
+    let done = kill_mid_session(c, &who, session, limits, &mut child, "device replica B").await;
 
     // Records: every planned trial once, each with exactly one score.
-    assert_each_trial_once_scored(records, &who, session, PLANNED).await;
+    assert_each_trial_once_scored(records, &who, session, planned).await;
 
     // The same session undisturbed (same participant and seed, so the same trials and
     // seeds), on replica A alone: every trial's outcome is the same.
@@ -153,12 +95,12 @@ async fn session_completes_when_a_device_replica_is_killed() {
         session_id: reference.into(),
         participant_id: "V01".into(),
         seed: 11,
-        protocol_toml: BLOCK.into(),
+        protocol_toml: block,
         ..Default::default()
     }))
     .await
     .unwrap();
-    let undisturbed = wait_for(&mut c, &who, reference, Duration::from_secs(240), |s| {
+    let undisturbed = wait_for(c, &who, reference, Duration::from_secs(240), |s| {
         matches!(s.state.as_str(), "finished" | "aborted" | "paused")
     })
     .await;
@@ -182,10 +124,7 @@ async fn session_completes_when_a_device_replica_is_killed() {
         );
     }
 
-    drop(ch);
-    for s in services {
-        s.stop().await;
-    }
+    clinic.stop().await;
     if let Some(db) = pg {
         db.drop_now().await.unwrap();
     }

@@ -34,7 +34,7 @@ use dyad_kit::client::Replicas;
 use dyad_kit::server::Limits;
 use dyad_proto::gait::v1 as gpb;
 use dyad_proto::tasks::v1 as tpb;
-use dyad_tests::kill::{listener, serve, spawn_child};
+use dyad_tests::kill::{listener, serve, serve_child, spawn_child};
 use tonic::transport::Channel;
 
 type Gait = gpb::gait_client::GaitClient<Channel>;
@@ -57,24 +57,13 @@ fn research_replica_child() {
     let service = Service::from_name(a[0]).unwrap();
     let addr: SocketAddr = a[1].parse().unwrap();
     let dir = PathBuf::from(a[2]);
-    tokio::runtime::Runtime::new()
-        .unwrap()
-        .block_on(async move {
-            dyad_kit::telemetry::init();
-            let l = dyad_kit::server::bind(addr).await.unwrap();
-            println!("{}", l.local_addr().unwrap());
-            let ctx = Context {
-                data_dir: dir,
-                // Gait and the task library call nothing.
-                down: Downstream::new(addr, addr, Replicas::one(addr)),
-                records_database_url_file: None,
-                records_database_url: None,
-            };
-            service
-                .serve(l, &ctx, &Limits::default(), std::future::pending())
-                .await
-                .unwrap();
-        });
+    serve_child(service, addr, move |addr| Context {
+        data_dir: dir,
+        // Gait and the task library call nothing.
+        down: Downstream::new(addr, addr, Replicas::one(addr)),
+        records_database_url_file: None,
+        records_database_url: None,
+    });
 }
 
 fn researcher() -> Caller {
