@@ -115,30 +115,6 @@ pub fn serve_child(
         });
 }
 
-/// A block of `ONE_ARM_BLOCK_TRIALS` ball-in-bowl trials of one arm (30 s each, the four
-/// resonances, haptics on), named `name`.
-pub fn one_arm_block(name: &str) -> String {
-    format!(
-        r#"name = "{name}"
-window_hz = 0.4
-[[visit]]
-max_minutes = 30
-arms = "one-random"
-[[visit.step]]
-kind = "trials"
-task = "ball-in-bowl"
-duration_s = 30
-resonances_hz = [0.5, 1.0, 1.5, 2.5]
-sets = 1
-per_set = 4
-conditions = [ {{ ball = "moving", haptics = true }} ]
-"#
-    )
-}
-
-/// The number of trials [`one_arm_block`] plans.
-pub const ONE_ARM_BLOCK_TRIALS: usize = 16;
-
 /// Device simulator, records, assessment and the gateway served in this process, with a
 /// clinic client on the gateway.
 pub struct Clinic {

@@ -136,6 +136,30 @@ impl Drop for PgDatabase {
 }
 
 /// A clinician, the role that runs sessions.
+/// A protocol of one visit with `4 * per_set` ball-in-bowl trials of one arm (30 s each, the
+/// four resonances, the ball moving, haptics on), named `name`, with an optional title.
+pub fn ball_in_bowl_block(name: &str, title: Option<&str>, per_set: u32) -> String {
+    let title = title
+        .map(|t| format!("title = \"{t}\"\n"))
+        .unwrap_or_default();
+    format!(
+        r#"name = "{name}"
+{title}window_hz = 0.4
+[[visit]]
+max_minutes = 30
+arms = "one-random"
+[[visit.step]]
+kind = "trials"
+task = "ball-in-bowl"
+duration_s = 30
+resonances_hz = [0.5, 1.0, 1.5, 2.5]
+sets = 1
+per_set = {per_set}
+conditions = [ {{ ball = "moving", haptics = true }} ]
+"#
+    )
+}
+
 pub fn clinician() -> Caller {
     Caller {
         actor: "test-clinician".into(),

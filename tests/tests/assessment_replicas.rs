@@ -14,10 +14,10 @@ use dyad_cli::platform::{Context, Service};
 use dyad_gateway::clinic::Downstream;
 use dyad_kit::client::Replicas;
 use dyad_tests::kill::{
-    ANY_PORT, As, Clinic, ONE_ARM_BLOCK_TRIALS, assert_each_trial_once_scored, enrol_and_start,
-    kill_mid_session, listener, one_arm_block, serve_child, spawn_child,
+    ANY_PORT, As, Clinic, assert_each_trial_once_scored, enrol_and_start, kill_mid_session,
+    listener, serve_child, spawn_child,
 };
-use dyad_tests::{PgDatabase, clinician, pg_server};
+use dyad_tests::{PgDatabase, ball_in_bowl_block, clinician, pg_server};
 
 /// Trials stored before replica B is killed.
 const KILL_AFTER: u32 = 4;
@@ -77,9 +77,9 @@ async fn session_completes_when_an_assessment_replica_is_killed() {
     let clinician = clinician();
     let who = As::Caller(&clinician);
     let session = "S-REPLICA";
-    let block = one_arm_block("replica-block");
+    let block = ball_in_bowl_block("replica-block", None, 4);
     let planned = enrol_and_start(c, &who, "R01", session, &block, 11).await;
-    assert_eq!(planned, ONE_ARM_BLOCK_TRIALS);
+    assert_eq!(planned, 16);
 
     // Mid-session: SIGKILL replica B once a few trials are stored and scored; the session
     // completes on the surviving replica.

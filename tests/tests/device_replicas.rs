@@ -17,10 +17,10 @@ use dyad_gateway::clinic::Downstream;
 use dyad_kit::client::Replicas;
 use dyad_proto::clinic::v1 as pb;
 use dyad_tests::kill::{
-    ANY_PORT, As, Clinic, ONE_ARM_BLOCK_TRIALS, assert_each_trial_once_scored, enrol_and_start,
-    kill_mid_session, listener, one_arm_block, serve_child, spawn_child, wait_for,
+    ANY_PORT, As, Clinic, assert_each_trial_once_scored, enrol_and_start, kill_mid_session,
+    listener, serve_child, spawn_child, wait_for,
 };
-use dyad_tests::{PgDatabase, clinician, pg_server};
+use dyad_tests::{PgDatabase, ball_in_bowl_block, clinician, pg_server};
 
 /// Trials stored before replica B is killed.
 const KILL_AFTER: u32 = 4;
@@ -75,9 +75,9 @@ async fn session_completes_when_a_device_replica_is_killed() {
     let clinician = clinician();
     let who = As::Caller(&clinician);
     let session = "S-DEVICE-REPLICA";
-    let block = one_arm_block("device-replica-block");
+    let block = ball_in_bowl_block("device-replica-block", None, 4);
     let planned = enrol_and_start(c, &who, "V01", session, &block, 11).await;
-    assert_eq!(planned, ONE_ARM_BLOCK_TRIALS);
+    assert_eq!(planned, 16);
 
     // Mid-session: SIGKILL replica B once a few trials are stored and scored (B plays about
     // half of the recordings, so one is likely under way on it); the session completes on

@@ -8,7 +8,7 @@ use dyad_proto::clinic::v1 as pb;
 use dyad_proto::common::v1::{BallMotion, Group, Side, Task};
 use dyad_proto::device::v1 as dpb;
 use dyad_proto::records::v1 as rpb;
-use dyad_tests::{Harness, clinician};
+use dyad_tests::{Harness, ball_in_bowl_block, clinician};
 use tonic::Code;
 
 fn enrol(id: &str, group: Group) -> pb::EnrolParticipantRequest {
@@ -43,21 +43,9 @@ fn protocol_run(
 }
 
 /// A short user-written protocol: 4 ball-in-bowl trials of one arm, no calibration.
-const SHORT: &str = r#"name = "short-block"
-title = "Four ball-in-bowl trials (tests)"
-window_hz = 0.4
-[[visit]]
-max_minutes = 30
-arms = "one-random"
-[[visit.step]]
-kind = "trials"
-task = "ball-in-bowl"
-duration_s = 30
-resonances_hz = [0.5, 1.0, 1.5, 2.5]
-sets = 1
-per_set = 1
-conditions = [ { ball = "moving", haptics = true } ]
-"#;
+fn short() -> String {
+    ball_in_bowl_block("short-block", Some("Four ball-in-bowl trials (tests)"), 1)
+}
 
 /// What a RunSession stream showed: the stored rows in order, the other steps, the states.
 #[derive(Default, Debug)]
@@ -482,7 +470,7 @@ async fn a_scripted_robot_plays_a_block_and_its_trials_are_stored_and_scored_lik
         session_id: "S-SIM".into(),
         participant_id: "DV01".into(),
         seed: 21,
-        protocol_toml: SHORT.into(),
+        protocol_toml: short(),
         ..Default::default()
     };
     let (sim, _) = run(&h, sim_req.clone()).await;
@@ -644,7 +632,7 @@ async fn bad_input_is_refused_clearly() {
         async move { c.start_session(clinician().request(req)).await }
     };
     // An invalid protocol file: refused with its line and reason, nothing stored.
-    let bad = SHORT.replace("window_hz = 0.4", "window_hz = 9");
+    let bad = short().replace("window_hz = 0.4", "window_hz = 9");
     let e = start(pb::RunSessionRequest {
         session_id: "S-BAD".into(),
         participant_id: "BI01".into(),
@@ -733,7 +721,7 @@ async fn bad_input_is_refused_clearly() {
     let short = pb::RunSessionRequest {
         session_id: "S-DONE".into(),
         participant_id: "BI01".into(),
-        protocol_toml: SHORT.into(),
+        protocol_toml: short(),
         ..Default::default()
     };
     let (done, _) = run(&h, short.clone()).await;

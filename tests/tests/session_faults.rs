@@ -19,24 +19,14 @@ use dyad_kit::server::Limits;
 use dyad_kit::tokens::Secret;
 use dyad_proto::clinic::v1 as pb;
 use dyad_proto::records::v1 as rpb;
+use dyad_tests::ball_in_bowl_block;
 use dyad_tests::kill::{As, Running, enrol_and_start, listener, serve, summary, wait_for};
 use tonic::transport::Channel;
 
 /// 12 ball-in-bowl trials of one arm.
-const BLOCK: &str = r#"name = "fault-block"
-window_hz = 0.4
-[[visit]]
-max_minutes = 30
-arms = "one-random"
-[[visit.step]]
-kind = "trials"
-task = "ball-in-bowl"
-duration_s = 30
-resonances_hz = [0.5, 1.0, 1.5, 2.5]
-sets = 1
-per_set = 3
-conditions = [ { ball = "moving", haptics = true } ]
-"#;
+fn block() -> String {
+    ball_in_bowl_block("fault-block", None, 3)
+}
 const PLANNED: usize = 12;
 
 const CHILD_ENV: &str = "DYAD_FAULT_GATEWAY";
@@ -268,7 +258,7 @@ async fn gateway_killed_mid_session_resumes_after_restart() {
     let mut c = clinic(addr).await;
     let token = b.clinician.clone();
     assert_eq!(
-        enrol_and_start(&mut c, &As::Token(&token), "F01", "S-KILL", BLOCK, 5).await,
+        enrol_and_start(&mut c, &As::Token(&token), "F01", "S-KILL", &block(), 5).await,
         PLANNED
     );
     let before = wait_for(
@@ -319,7 +309,7 @@ async fn assessment_stopped_mid_session_the_session_completes_once_it_is_back() 
     let mut c = clinic(addr).await;
     let token = b.clinician.clone();
     assert_eq!(
-        enrol_and_start(&mut c, &As::Token(&token), "F01", "S-ASSESS", BLOCK, 5).await,
+        enrol_and_start(&mut c, &As::Token(&token), "F01", "S-ASSESS", &block(), 5).await,
         PLANNED
     );
     wait_for(
