@@ -5,74 +5,28 @@
 //!
 //!     cargo run --release -p dyad-gait --example gait_study -- docs/gait
 
+mod common;
+
 use std::path::PathBuf;
 
 use dyad_gait::cli::{self, SegmentArgs};
 use dyad_gait::cluster::Selection;
 use dyad_gait::events::{self, Kind, Validation};
-use dyad_gait::walking::{self, GaitKind, Walking, WalkingParams};
-use dyad_gait::{Basis, NcdConfig, Series, ncd, plot};
+use dyad_gait::walking::{GaitKind, Walking};
+use dyad_gait::{Basis, NcdConfig, ncd};
 
 fn walk(rate: f64, kind: GaitKind, seed: u64) -> Walking {
-    walking::generate(&WalkingParams {
-        rate_hz: rate,
-        kind,
-        seed,
-        ..WalkingParams::default()
-    })
-    .unwrap()
+    common::walk_at(rate, kind, seed).0
 }
 
 fn validate(w: &Walking, modes: &[usize], kinds: &[Kind], tol_ms: f64) -> Validation {
     let ev = events::detect(&w.heel, &w.toe, 0.5);
-    let tol = (tol_ms * w.series.rate_hz / 1000.0).round() as usize;
-    events::validate(&ev, &ncd::transitions(modes), kinds, tol, w.series.rate_hz)
+    common::validate(w, &ev, modes, kinds, tol_ms)
 }
 
-fn kind_stats(v: &Validation, kind: Kind) -> String {
-    let g: Vec<_> = v.groups.iter().filter(|g| g.kind == kind).collect();
-    let events: usize = g.iter().map(|g| g.events).sum();
-    let matched: usize = g.iter().map(|g| g.matched).sum();
-    let abs: Vec<f64> = g
-        .iter()
-        .flat_map(|g| g.offsets_ms.iter().map(|v| v.abs()))
-        .collect();
-    if abs.is_empty() {
-        return format!("{matched}/{events}");
-    }
-    let m = abs.iter().sum::<f64>() / abs.len() as f64;
-    let sd =
-        (abs.iter().map(|v| (v - m) * (v - m)).sum::<f64>() / (abs.len().max(2) - 1) as f64).sqrt();
-    format!("{matched}/{events}, {m:.1} ± {sd:.1} ms")
-}
+use common::stats_sd as kind_stats;
 
-fn excerpt(s: &Series, seconds: f64) -> Series {
-    let n = ((seconds * s.rate_hz) as usize).min(s.len());
-    Series {
-        rate_hz: s.rate_hz,
-        names: s.names.clone(),
-        channels: s.channels.iter().map(|c| c[..n].to_vec()).collect(),
-    }
-}
-
-fn save_plot(
-    dir: &std::path::Path,
-    name: &str,
-    w: &Walking,
-    modes: &[usize],
-    title: &str,
-    kinds: &[Kind],
-) {
-    let ex = excerpt(&w.series, 6.0);
-    let n = ex.len();
-    let hs: Vec<usize> = events::detect(&w.heel, &w.toe, 0.5)
-        .iter()
-        .filter(|e| kinds.contains(&e.kind) && e.index < n)
-        .map(|e| e.index)
-        .collect();
-    let svg = plot::segmentation_svg(&ex, &modes[..n], &hs, title);
-    std::fs::write(dir.join(name), svg).unwrap();
-}
+use common::save_plot;
 
 fn main() {
     let dir = PathBuf::from(

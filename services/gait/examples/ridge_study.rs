@@ -6,34 +6,15 @@
 //! gait cycle.
 //!
 //!     cargo run --release -p dyad-gait --example ridge_study
-use dyad_gait::events::{self, Event, Kind, Side, Validation};
-use dyad_gait::walking::{self, Walking, WalkingParams};
+mod common;
+
+use common::{matched_all, stats, walk};
+use dyad_gait::events::{self, Event, Kind, Validation};
+use dyad_gait::walking::Walking;
 use dyad_gait::{Basis, NcdConfig, ncd};
 
 const BASIS: &str = "linear";
 const WINDOW: usize = 40;
-
-fn stats(v: &Validation, kind: Kind) -> String {
-    let g: Vec<_> = v.groups.iter().filter(|g| g.kind == kind).collect();
-    let events: usize = g.iter().map(|g| g.events).sum();
-    let matched: usize = g.iter().map(|g| g.matched).sum();
-    let abs: Vec<f64> = g
-        .iter()
-        .flat_map(|g| g.offsets_ms.iter().map(|v| v.abs()))
-        .collect();
-    if abs.is_empty() {
-        return format!("{matched}/{events}");
-    }
-    let m = abs.iter().sum::<f64>() / abs.len() as f64;
-    format!("{matched}/{events}, {m:.1} ms")
-}
-
-fn matched_all(v: &Validation, kind: Kind) -> bool {
-    v.groups
-        .iter()
-        .filter(|g| g.kind == kind)
-        .all(|g| g.matched == g.events && g.events > 0)
-}
 
 struct Run {
     modes: usize,
@@ -71,16 +52,6 @@ fn config(ridge: f64, mcs: Option<usize>, ms: Option<usize>) -> NcdConfig {
         min_samples: ms,
         ..NcdConfig::default()
     }
-}
-
-fn walk(seed: u64) -> (Walking, Vec<Event>) {
-    let w = walking::generate(&WalkingParams {
-        seed,
-        ..WalkingParams::default()
-    })
-    .unwrap();
-    let ev = events::detect(&w.heel, &w.toe, 0.5);
-    (w, ev)
 }
 
 fn opt(v: Option<usize>) -> String {
@@ -195,82 +166,10 @@ fn describe(
     ms: Option<usize>,
 ) {
     let r = run(w, ev, &config(ridge, mcs, ms)).unwrap();
-    let rhs: Vec<usize> = ev
-        .iter()
-        .filter(|e| e.side == Side::Right && e.kind == Kind::HeelStrike)
-        .map(|e| e.index)
-        .collect();
-    let phase_of = |i: usize| -> Option<f64> {
-        let j = rhs.partition_point(|&h| h <= i);
-        if j == 0 || j >= rhs.len() {
-            return None;
-        }
-        Some(100.0 * (i - rhs[j - 1]) as f64 / (rhs[j] - rhs[j - 1]) as f64)
-    };
     println!(
         "\n## {phases} phases: where the transitions of λ = {ridge}, min_cluster_size {}, min_samples {} fall (seed 1)\n",
         opt(mcs),
         opt(ms)
     );
-    println!("Events, as % of the right leg's cycle (0 = right heel strike):");
-    for (side, kind) in [
-        (Side::Left, Kind::ToeOff),
-        (Side::Left, Kind::HeelStrike),
-        (Side::Right, Kind::ToeOff),
-    ] {
-        let p: Vec<f64> = ev
-            .iter()
-            .filter(|e| e.side == side && e.kind == kind)
-            .filter_map(|e| phase_of(e.index))
-            .collect();
-        println!(
-            "- {side:?} {kind:?}: {:.1} %",
-            p.iter().sum::<f64>() / p.len().max(1) as f64
-        );
-    }
-    println!("\n| transition (from → to) | count | mean % of the right cycle | sd | matched as |");
-    println!("|---|---|---|---|---|");
-    let tr = ncd::transitions(&r.fit_modes);
-    let mut types: Vec<(usize, usize)> = tr.iter().map(|t| (t.from, t.to)).collect();
-    types.sort_unstable();
-    types.dedup();
-    for ty in types {
-        let p: Vec<f64> = tr
-            .iter()
-            .filter(|t| (t.from, t.to) == ty)
-            .filter_map(|t| phase_of(t.index))
-            .collect();
-        let count = tr.iter().filter(|t| (t.from, t.to) == ty).count();
-        // Circular mean, so a transition near 0 % / 100 % is not averaged to 50 %.
-        let (s, c) = p.iter().fold((0.0, 0.0), |(s, c), x| {
-            let a = x / 100.0 * std::f64::consts::TAU;
-            (s + a.sin(), c + a.cos())
-        });
-        let mean = (s.atan2(c) / std::f64::consts::TAU * 100.0).rem_euclid(100.0);
-        let sd = if p.is_empty() {
-            0.0
-        } else {
-            let d: Vec<f64> = p
-                .iter()
-                .map(|x| {
-                    let e = (x - mean).rem_euclid(100.0);
-                    if e > 50.0 { e - 100.0 } else { e }
-                })
-                .collect();
-            (d.iter().map(|e| e * e).sum::<f64>() / d.len() as f64).sqrt()
-        };
-        let matched: Vec<String> = r
-            .both
-            .groups
-            .iter()
-            .filter(|g| g.transition == Some(ty))
-            .map(|g| format!("{:?} {:?} ({}/{})", g.side, g.kind, g.matched, g.events))
-            .collect();
-        println!(
-            "| {} → {} | {count} | {mean:.1} | {sd:.1} | {} |",
-            ty.0,
-            ty.1,
-            matched.join(", ")
-        );
-    }
+    common::describe_transitions(ev, &r.fit_modes, &r.both);
 }

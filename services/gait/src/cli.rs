@@ -51,11 +51,13 @@ pub struct SegmentArgs {
     /// HDBSCAN's min_samples (default: equal to the smallest cluster).
     #[arg(long = "min-samples", value_name = "N")]
     pub min_samples: Option<usize>,
-    /// HDBSCAN's cluster selection: eom (excess of mass) or leaf (finer phases; with
-    /// --window 40 at 500 Hz it gave the 4-phase decomposition of docs/gait-results.md).
+    /// HDBSCAN's cluster selection: eom (excess of mass), leaf (the condensed tree's
+    /// leaves) or count:N (exactly N phases: the N clusters that cover the condensed tree
+    /// with the most stability; docs/gait-results.md uses it for the 4- and 6-phase
+    /// decompositions).
     #[arg(
         long = "cluster-selection",
-        value_name = "eom|leaf",
+        value_name = "eom|leaf|count:N",
         default_value = "eom"
     )]
     pub cluster_selection: String,
@@ -200,7 +202,7 @@ pub fn segment(a: &SegmentArgs) -> anyhow::Result<Value> {
         cluster_selection: crate::cluster::Selection::parse(&a.cluster_selection).map_err(
             |_| {
                 anyhow::anyhow!(
-                    "--cluster-selection {:?}: expected eom or leaf",
+                    "--cluster-selection {:?}: expected eom, leaf or count:N (N >= 1)",
                     a.cluster_selection
                 )
             },

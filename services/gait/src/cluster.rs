@@ -28,27 +28,38 @@ pub enum Selection {
     ExcessOfMass,
     /// The leaves of the condensed tree: many small, homogeneous clusters.
     Leaf,
+    /// Exactly this many clusters: of the ways to cover the condensed tree with that many
+    /// clusters (every leaf under exactly one of them, as excess of mass covers it), the one
+    /// with the largest total stability. With the count excess of mass finds, it returns
+    /// excess of mass's clusters; with another count it is excess of mass constrained to
+    /// "decompose into N phases". Text form `count:N`.
+    Count(usize),
 }
 
 impl Selection {
-    /// Parses `eom` or `leaf`.
+    /// Parses `eom`, `leaf` or `count:N` (N >= 1).
     pub fn parse(name: &str) -> Result<Selection, Error> {
-        match name.trim().to_ascii_lowercase().as_str() {
+        let lower = name.trim().to_ascii_lowercase();
+        match lower.as_str() {
             "" | "eom" | "excess_of_mass" => Ok(Selection::ExcessOfMass),
             "leaf" => Ok(Selection::Leaf),
-            _ => Err(Error::invalid(
-                "cluster_selection",
-                format!("{name:?}"),
-                "expected eom or leaf",
-            )),
+            other => match other.strip_prefix("count:").map(str::parse::<usize>) {
+                Some(Ok(k)) if k >= 1 => Ok(Selection::Count(k)),
+                _ => Err(Error::invalid(
+                    "cluster_selection",
+                    format!("{name:?}"),
+                    "expected eom, leaf or count:N with N >= 1",
+                )),
+            },
         }
     }
 
     /// The name `parse` reads back.
-    pub fn name(&self) -> &'static str {
+    pub fn name(&self) -> String {
         match self {
-            Selection::ExcessOfMass => "eom",
-            Selection::Leaf => "leaf",
+            Selection::ExcessOfMass => "eom".to_string(),
+            Selection::Leaf => "leaf".to_string(),
+            Selection::Count(k) => format!("count:{k}"),
         }
     }
 }
@@ -173,7 +184,7 @@ pub fn hdbscan_precomputed(d: &[Vec<f32>], params: &ClusterParams) -> Result<Vec
     let mst = prim_mst(d, &core);
     let linkage = single_linkage(n, mst);
     let condensed = condense(n, &linkage, params.min_cluster_size);
-    Ok(label_points(n, &condensed, params))
+    label_points(n, &condensed, params)
 }
 
 /// The distance from each point to its `k`-th nearest other point (the point itself is at
@@ -367,7 +378,7 @@ fn condense(n: usize, merges: &[Merge], min_cluster_size: usize) -> Vec<Condense
 }
 
 /// Stability of each cluster, cluster selection and point labels.
-fn label_points(n: usize, tree: &[Condensed], params: &ClusterParams) -> Vec<i32> {
+fn label_points(n: usize, tree: &[Condensed], params: &ClusterParams) -> Result<Vec<i32>, Error> {
     let clusters = tree
         .iter()
         .map(|r| r.child + 1)
@@ -427,6 +438,21 @@ fn label_points(n: usize, tree: &[Condensed], params: &ClusterParams) -> Vec<i32
                 selected[0] = true;
             }
         }
+        Selection::Count(k) => {
+            selected = best_cover(&stability, &children, k, params.allow_single_cluster)
+                .ok_or_else(|| {
+                    // The finest cover is the leaves (the root only if it may be one).
+                    let most = (first..clusters).filter(|&c| children[c].is_empty()).count();
+                    Error::invalid(
+                        "cluster_selection",
+                        format!("\"count:{k}\""),
+                        &format!(
+                            "the condensed tree at min_cluster_size {} cannot be cut into exactly {k} clusters (at most {most}); lower min_cluster_size or ask for another count",
+                            params.min_cluster_size
+                        ),
+                    )
+                })?;
+        }
     }
     // Label map in cluster order; each point takes its nearest selected ancestor.
     let mut label = vec![-1i32; clusters];
@@ -467,7 +493,66 @@ fn label_points(n: usize, tree: &[Condensed], params: &ClusterParams) -> Vec<i32
             owner[c]
         };
     }
-    out
+    Ok(out)
+}
+
+/// The cover of the condensed tree by exactly `k` clusters with the largest total stability
+/// (`None` when no cover has `k` clusters), by dynamic programming from the leaves: for each
+/// cluster c and count j, best[c][j] is the largest stability of j clusters at or under c that
+/// cover c's leaves; j = 1 is c itself, j >= 2 splits j between c's two children. Children
+/// have larger indices than their parents. The root (index 0) is a candidate only when a single cluster is allowed.
+fn best_cover(
+    stability: &[f64],
+    children: &[Vec<usize>],
+    k: usize,
+    allow_single_cluster: bool,
+) -> Option<Vec<bool>> {
+    let clusters = stability.len();
+    if k == 0 || clusters == 0 {
+        return None;
+    }
+    const NONE: f64 = f64::NEG_INFINITY;
+    // best[c][j] for j in 0..=k (j = 0 is never a cover) and, for j >= 2, the count given to
+    // the first child.
+    let mut best = vec![vec![NONE; k + 1]; clusters];
+    let mut split = vec![vec![0usize; k + 1]; clusters];
+    for c in (0..clusters).rev() {
+        match children[c].as_slice() {
+            [a, b] => {
+                for j in 2..=k {
+                    for ja in 1..j {
+                        let v = best[*a][ja] + best[*b][j - ja];
+                        if v > best[c][j] {
+                            best[c][j] = v;
+                            split[c][j] = ja;
+                        }
+                    }
+                }
+            }
+            [] => {}
+            // The condensed tree splits a cluster into two children or not at all.
+            _ => return None,
+        }
+        if c > 0 || allow_single_cluster {
+            // One cluster covering c's leaves is c itself (a split needs one per child).
+            best[c][1] = stability[c];
+        }
+    }
+    if best[0][k] == NONE {
+        return None;
+    }
+    let mut selected = vec![false; clusters];
+    let mut stack = vec![(0usize, k)];
+    while let Some((c, j)) = stack.pop() {
+        if j == 1 {
+            selected[c] = true;
+        } else {
+            let ja = split[c][j];
+            stack.push((children[c][0], ja));
+            stack.push((children[c][1], j - ja));
+        }
+    }
+    Some(selected)
 }
 
 /// Renumbers cluster labels by first appearance (noise stays -1), so mode 0 is the first
@@ -539,6 +624,73 @@ mod tests {
             relabel_by_first_appearance(&[3, 3, -1, 1, 3]),
             (vec![0, 0, -1, 1, 0], 2)
         );
+    }
+
+    /// Every cover of the tree (`children`) under cluster `c`, as lists of clusters.
+    fn covers(children: &[Vec<usize>], c: usize, root_allowed: bool) -> Vec<Vec<usize>> {
+        let mut out = Vec::new();
+        if c > 0 || root_allowed {
+            out.push(vec![c]);
+        }
+        if let [a, b] = children[c].as_slice() {
+            for x in covers(children, *a, true) {
+                for y in covers(children, *b, true) {
+                    out.push([x.clone(), y].concat());
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn best_cover_is_the_most_stable_cover_of_that_size() {
+        // 0 → (1, 2), 1 → (3, 4), 2 → (5, 6), 4 → (7, 8): leaves 3, 5, 6, 7, 8.
+        let children = vec![
+            vec![1, 2],
+            vec![3, 4],
+            vec![5, 6],
+            vec![],
+            vec![7, 8],
+            vec![],
+            vec![],
+            vec![],
+            vec![],
+        ];
+        let mut rng = crate::rng::Rng::new(7);
+        for _ in 0..50 {
+            let stability: Vec<f64> = (0..9).map(|_| rng.normal().abs() * 10.0).collect();
+            for single in [false, true] {
+                for k in 1..=6 {
+                    let mut all = covers(&children, 0, single);
+                    all.iter_mut().for_each(|c| c.sort_unstable());
+                    let best = all
+                        .iter()
+                        .filter(|c| c.len() == k)
+                        .map(|c| c.iter().map(|&i| stability[i]).sum::<f64>())
+                        .fold(f64::NEG_INFINITY, f64::max);
+                    match best_cover(&stability, &children, k, single) {
+                        None => assert_eq!(best, f64::NEG_INFINITY, "k {k}"),
+                        Some(sel) => {
+                            let chosen: Vec<usize> = (0..9).filter(|&i| sel[i]).collect();
+                            assert!(all.contains(&chosen), "{chosen:?} is not a cover");
+                            assert_eq!(chosen.len(), k);
+                            let got: f64 = chosen.iter().map(|&i| stability[i]).sum();
+                            assert!((got - best).abs() < 1e-9, "k {k}: {got} vs {best}");
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn count_selection_parses_and_names() {
+        assert_eq!(Selection::parse("count:6").unwrap(), Selection::Count(6));
+        assert_eq!(Selection::Count(6).name(), "count:6");
+        for bad in ["count:0", "count:", "count:x", "biggest"] {
+            let e = Selection::parse(bad).unwrap_err().to_string();
+            assert!(e.contains("cluster_selection") && e.contains(bad), "{e}");
+        }
     }
 
     #[test]
