@@ -5,7 +5,9 @@
 //!
 //! `cargo run --release -p dyad-device-sim --example assist_study -- [OUT_DIR] [NOMINAL_1.5HZ]
 //! [NOMINAL_2.5HZ] [DURATION_S] [WINDOW_S] [FRACTION] [KI] [KP] [COHORT] [PER_MAP_RANGE]
-//! [FIXED] [DEADBAND] [RATE]` (defaults `docs`, 0.5, 0.25, 60, 20, 0.75, 2, 0, 0, 0, 0, 0, 0.5).
+//! [FIXED] [DEADBAND] [RATE] [CTRL_WINDOW_S] [MAP] [MAP_TRIALS] [MAP_TRIAL_S] [FLAT] [HOLD]
+//! [HINDSIGHT]` (defaults `docs`, 0.5, 0.25, 60, 20, 0.75, 2, 0, 0, 0, 0, 0, 0.5, 0, 0, 2, 60,
+//! 0.05, 0, 0).
 //! `DEADBAND` and `RATE` are the controller's `deadband` and `max_rate_per_s`. `COHORT` shifts every
 //! person and trial seed by 1000 x COHORT: another 13 simulated people with the same UE-FMA
 //! scores (a held-out check of settings chosen on cohort 0). `PER_MAP_RANGE` 1 divides the
@@ -20,6 +22,21 @@
 //! only reported against the map (which people could reach them at all). The controller
 //! runs PI (`KI` per s, `KP`) with the map as feed-forward, the window `WINDOW_S` s, an
 //! update every sample.
+//!
+//! Variants of the controller's inputs (the scored metric, its `WINDOW_S` window and the
+//! target rule stay as above): `CTRL_WINDOW_S` > 0 gives the controller a shorter window of
+//! its own (its map and set-point are then the same rule on its window's metric); `MAP` 1
+//! adds a multi-level calibration map (levels 0.125, 0.25 and 0.5 and `MAP_TRIALS` - 1 more
+//! trials at 0 and 1, `MAP_TRIALS` trials of `MAP_TRIAL_S` s per level, pooled by level) and
+//! sends the controller the segment holding the set-point: its bounds are the lowest
+//! calibrated level whose mean reaches the set-point and the one below it, its map their
+//! means (so the feed-forward is the piecewise-linear crossing and the gain schedule divides
+//! by the local slope); `MAP` 2 the same with the lower bound at 0. A map whose calibrated
+//! means span less than `FLAT` keeps the two-point map over [0, 1]; `HOLD` 1 pins such a
+//! person's level at the feed-forward (bounds equal to it: no authority, so no control).
+//! `HINDSIGHT` 1 also plays each study trial's seed at fixed levels 0, 0.125, 0.25, 0.5, 0.75
+//! and 1 and reports the best of them per trial, known only afterwards: what a constant level
+//! could have held on that trial's noise, a bound for reading the controller's misses.
 //!
 //! Writes `OUT_DIR/img/assist-timelines-1.5hz.svg`, `OUT_DIR/img/assist-timelines-2.5hz.svg`
 //! (per participant: the assistance level beside the streaming metric, with the person's
@@ -131,6 +148,7 @@ fn channel<'a>(rec: &'a Recording, name: &str) -> &'a [f64] {
 fn measure(
     rec: &Recording,
     cfg: &AssistConfig,
+    m: &Measure,
     f0: f64,
     mode: Mode,
     code: &str,
@@ -141,7 +159,7 @@ fn measure(
     let (lifted, green) = (channel(rec, "lifted"), channel(rec, "green"));
     let mut e = Estimator::new(StreamConfig {
         sample_rate_hz: fs,
-        window_samples: (cfg.window_s * fs).round() as usize,
+        window_samples: (m.window_s * fs).round() as usize,
         hop_samples: cfg.hop_samples,
         params: Params::resonant(f0, cfg.window_hz),
     })
@@ -160,7 +178,7 @@ fn measure(
     let n = metric.len().max(1) as f64;
     let within = metric
         .iter()
-        .filter(|(_, m)| m.is_some_and(|m| (m - cfg.target).abs() <= BAND))
+        .filter(|(_, v)| v.is_some_and(|v| (v - m.target).abs() <= BAND))
         .count() as f64;
     let excluded = metric.iter().filter(|(_, m)| m.is_none()).count() as f64;
     let scored: Vec<f64> = metric.iter().filter_map(|(_, m)| *m).collect();
@@ -168,7 +186,12 @@ fn measure(
     let duration_s = fx.len() as f64 / fs;
     let (level, changes) = match (&rec.summary.assist, mode) {
         (Some(log), _) => {
-            let mut l = vec![(0.0, log.config.initial_level)];
+            // The first level: the feed-forward's with a map, `initial_level` without.
+            let c = &log.config;
+            let first = c.feedforward.map_or(c.initial_level, |m| {
+                m.level_for(c.target, c.min_level, c.max_level)
+            });
+            let mut l = vec![(0.0, first)];
             l.extend(log.changes.iter().map(|c| (c.t_s, c.new)));
             (l, log.changes.len())
         }
@@ -180,7 +203,7 @@ fn measure(
         fma,
         f0,
         mode,
-        target: cfg.target,
+        target: m.target,
         metric,
         level,
         share_within: within / n,
@@ -396,9 +419,21 @@ fn summary_svg(trials: &[Trial]) -> String {
     s
 }
 
-/// Mean of the windows' energy@resonance of a recording (excluded windows left out).
-fn mean_metric(rec: &Recording, cfg: &AssistConfig, f0: f64) -> f64 {
-    measure(rec, cfg, f0, Mode::On, "", 0).mean_metric
+/// How a recording is scored: the window of the measured metric (the study's, whatever the
+/// controller's own window) and the person's target.
+struct Measure {
+    window_s: f64,
+    target: f64,
+}
+
+/// Mean of the windows' energy@resonance of a recording over `window_s` windows (excluded
+/// windows left out).
+fn mean_metric(rec: &Recording, cfg: &AssistConfig, window_s: f64, f0: f64) -> f64 {
+    let m = Measure {
+        window_s,
+        target: 0.5,
+    };
+    measure(rec, cfg, &m, f0, Mode::On, "", 0).mean_metric
 }
 
 /// Whether a target lay within reach of the person in the study itself: within the band
@@ -412,6 +447,12 @@ fn reachable(target: f64, on: f64, off: f64) -> bool {
 /// Length of each calibration trial, s (as long as a study trial: a 30 s trial gives only 10 s
 /// of 20 s windows, whose mean still carries the first kick).
 const CALIBRATION_S: f64 = 60.0;
+
+/// The levels between 0 and 1 of the multi-level calibration map.
+const MAP_LEVELS: [f64; 3] = [0.125, 0.25, 0.5];
+
+/// The fixed levels `HINDSIGHT` 1 plays on each study trial's seed.
+const HINDSIGHT_LEVELS: [f64; 6] = [0.0, 0.125, 0.25, 0.5, 0.75, 1.0];
 
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -430,12 +471,22 @@ fn main() -> anyhow::Result<()> {
     let fixed_targets = arg(10, 0.0)? != 0.0;
     let deadband = arg(11, 0.0)?;
     let max_rate_per_s = arg(12, AssistConfig::default().max_rate_per_s)?;
+    let ctrl_window_s = match arg(13, 0.0)? {
+        w if w > 0.0 => w,
+        _ => window_s,
+    };
+    let map_mode = arg(14, 0.0)? as u32;
+    let map_trials = arg(15, 2.0)? as u64;
+    let map_trial_s = arg(16, CALIBRATION_S)?;
+    let flat = arg(17, 0.05)?;
+    let hold_flat = arg(18, 0.0)? != 0.0;
+    let hindsight = arg(19, 0.0)? != 0.0;
     anyhow::ensure!(
         fraction > 0.0 && fraction < 1.0,
         "FRACTION = {fraction}: must be in (0, 1)"
     );
     let base = AssistConfig {
-        window_s,
+        window_s: ctrl_window_s,
         gain_per_s: ki,
         proportional_gain: kp,
         gain_per_map_range: per_map_range,
@@ -446,8 +497,10 @@ fn main() -> anyhow::Result<()> {
     std::fs::create_dir_all(out.join("img"))?;
     let started = std::time::Instant::now();
     let mut trials = Vec::new();
-    // (f0, code, nominal target, map, target) per participant and frequency.
+    // (f0, code, nominal target, map, target, feed-forward level) per participant and frequency.
     let mut maps = Vec::new();
+    // (f0, code, best share within, its level) of the fixed levels in hindsight.
+    let mut best_fixed = Vec::new();
     for (fi, f0) in [1.5, 2.5].into_iter().enumerate() {
         for (i, fma) in UE_FMA.iter().enumerate() {
             let code = format!("P{}", i + 1);
@@ -457,13 +510,22 @@ fn main() -> anyhow::Result<()> {
                 target: 0.5,
                 ..base
             };
-            let cal = |level: f64, trial_seed: u64| -> anyhow::Result<f64> {
-                let sp = spec_seeded(f0, *fma, true, seed, trial_seed, CALIBRATION_S);
-                Ok(mean_metric(&run_at_level(&sp, level)?, &probe, f0))
+            // (mean metric over the study's windows, over the controller's windows).
+            let cal = |level: f64, trial_seed: u64, len: f64| -> anyhow::Result<(f64, f64)> {
+                let sp = spec_seeded(f0, *fma, true, seed, trial_seed, len);
+                let rec = run_at_level(&sp, level)?;
+                Ok((
+                    mean_metric(&rec, &probe, window_s, f0),
+                    mean_metric(&rec, &probe, ctrl_window_s, f0),
+                ))
             };
+            let (c0, c1) = (
+                cal(0.0, 8000 + seed, CALIBRATION_S)?,
+                cal(1.0, 8500 + seed, CALIBRATION_S)?,
+            );
             let map = StaticMap {
-                metric_at_min: cal(0.0, 8000 + seed)?,
-                metric_at_max: cal(1.0, 8500 + seed)?,
+                metric_at_min: c0.0,
+                metric_at_max: c1.0,
             };
             let target = if fixed_targets {
                 nominal[fi]
@@ -471,19 +533,112 @@ fn main() -> anyhow::Result<()> {
                 (map.metric_at_min + fraction * (map.metric_at_max - map.metric_at_min))
                     .clamp(0.01, 0.99)
             };
-            maps.push((f0, code.clone(), nominal[fi], map, target));
-            let cfg = AssistConfig {
-                target,
-                feedforward: Some(map),
+            // The controller's set-point on its own window: the same rule on its window's map.
+            let ctrl_target = if fixed_targets || ctrl_window_s == window_s {
+                target
+            } else {
+                (c0.1 + fraction * (c1.1 - c0.1)).clamp(0.01, 0.99)
+            };
+            // The map the controller gets: the two-point one, or the multi-level one's segment.
+            let mut points = vec![(0.0, vec![c0.1]), (1.0, vec![c1.1])];
+            if map_mode > 0 {
+                // `MAP_TRIALS` trials at `level` from trial `first` on (their own seeds), the
+                // controller's window's mean metric of each.
+                let more = |level: f64, seeds: u64, first: u64| -> anyhow::Result<Vec<f64>> {
+                    (first..map_trials)
+                        .map(|j| Ok(cal(level, seeds + 20_000 * j + seed, map_trial_s)?.1))
+                        .collect()
+                };
+                for (k, l) in [0.0, 1.0].into_iter().enumerate() {
+                    let v = more(l, 1_000_000 + 100_000 * k as u64, 1)?;
+                    points[k].1.extend(v);
+                }
+                for (k, l) in MAP_LEVELS.into_iter().enumerate() {
+                    points.push((l, more(l, 1_300_000 + 100_000 * k as u64, 0)?));
+                }
+                points.sort_by(|a, b| a.0.total_cmp(&b.0));
+            }
+            let pts: Vec<(f64, f64)> = points
+                .iter()
+                .map(|(l, v)| (*l, v.iter().sum::<f64>() / v.len() as f64))
+                .collect();
+            let (mut lo, mut hi, mut cmap) = (
+                0.0,
+                1.0,
+                StaticMap {
+                    metric_at_min: pts[0].1,
+                    metric_at_max: pts[pts.len() - 1].1,
+                },
+            );
+            let spread = pts.iter().map(|p| p.1).fold(f64::NEG_INFINITY, f64::max)
+                - pts.iter().map(|p| p.1).fold(f64::INFINITY, f64::min);
+            if map_mode > 0 && spread >= flat {
+                let n = pts.len();
+                let i = pts
+                    .iter()
+                    .position(|p| p.1 >= ctrl_target)
+                    .unwrap_or(n - 1)
+                    .max(1);
+                let a = if map_mode == 2 { 0 } else { i - 1 };
+                lo = pts[a].0;
+                hi = pts[i].0;
+                cmap = StaticMap {
+                    metric_at_min: pts[a].1,
+                    metric_at_max: pts[i].1,
+                };
+            }
+            let mut cfg = AssistConfig {
+                target: ctrl_target,
+                feedforward: Some(cmap),
+                min_level: lo,
+                max_level: hi,
+                // Unused with a map (the controller starts at the feed-forward); set to it so
+                // that the record's settings say where the level starts.
+                initial_level: cmap.level_for(ctrl_target, lo, hi),
                 ..base
             };
+            if hold_flat && spread < flat {
+                let ff = cfg.initial_level;
+                cfg.min_level = ff;
+                cfg.max_level = ff;
+                cfg.initial_level = ff;
+            }
+            maps.push((
+                f0,
+                code.clone(),
+                nominal[fi],
+                map,
+                target,
+                cfg.initial_level,
+            ));
+            let scoring = Measure { window_s, target };
             for mode in [Mode::Assist, Mode::On, Mode::Off] {
                 let sp = spec(f0, *fma, mode != Mode::Off, seed, duration_s);
                 let rec = match mode {
                     Mode::Assist => run_trial_with_assist(&sp, cfg)?,
                     _ => run_trial(&sp)?,
                 };
-                trials.push(measure(&rec, &cfg, f0, mode, &code, *fma));
+                trials.push(measure(&rec, &cfg, &scoring, f0, mode, &code, *fma));
+            }
+            if hindsight {
+                // The same trial seed at fixed levels: the best of them, known only afterwards.
+                let mut best = (f64::NEG_INFINITY, 0.0);
+                for l in HINDSIGHT_LEVELS {
+                    let sp = spec(f0, *fma, true, seed, duration_s);
+                    let t = measure(
+                        &run_at_level(&sp, l)?,
+                        &cfg,
+                        &scoring,
+                        f0,
+                        Mode::On,
+                        &code,
+                        *fma,
+                    );
+                    if t.share_within > best.0 {
+                        best = (t.share_within, l);
+                    }
+                }
+                best_fixed.push((f0, code.clone(), best.0, best.1));
             }
         }
     }
@@ -516,9 +671,8 @@ fn main() -> anyhow::Result<()> {
     );
     println!("|---|---|---|---|---|---|---|---|---|---|");
     let mut calib = Vec::new();
-    for (i, (f0, code, nom, map, target)) in maps.iter().enumerate() {
+    for (i, (f0, code, nom, map, target, ff)) in maps.iter().enumerate() {
         let reach = map.metric_at_max >= nom - BAND;
-        let ff = map.level_for(*target, cfg.min_level, cfg.max_level);
         println!(
             "| {code} | {} | {f0} | {:.3} | {:.3} | {:+.3} | {target:.3} | {ff:.2} | {nom} | {} |",
             UE_FMA[i % UE_FMA.len()],
@@ -627,6 +781,18 @@ fn main() -> anyhow::Result<()> {
             "median_share_within": {"assist": med(Mode::Assist), "on": med(Mode::On), "off": med(Mode::Off)},
             "mean_assistance_assist_median": median(levels), "mean_assistance_assist_max": max,
             "reachable_targets": reach.len(), "reachable_trials_over_half_within": reach_held}));
+    }
+    if hindsight {
+        println!();
+        println!("| participant | f0 (Hz) | best fixed level in hindsight | its share within |");
+        println!("|---|---|---|---|");
+        for (f0, code, share, level) in &best_fixed {
+            println!("| {code} | {f0} | {level} | {:.0}% |", 100.0 * share);
+        }
+        for f0 in [1.5, 2.5] {
+            let held = best_fixed.iter().filter(|b| b.0 == f0 && b.2 > 0.5).count();
+            println!("hindsight {f0} Hz: {held} of 13 trials held by their best fixed level");
+        }
     }
     println!();
     println!(
