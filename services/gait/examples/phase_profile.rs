@@ -5,16 +5,15 @@
 //! strike). Dense stretches separated by high core distances are what HDBSCAN can split.
 //!
 //!     cargo run --release -p dyad-gait --example phase_profile -- [BASIS WINDOW [RIDGE]]
-use dyad_gait::events::{self, Kind, Side};
-use dyad_gait::walking::{self, WalkingParams};
+mod common;
+
 use dyad_gait::{Basis, NcdConfig, cluster, ncd};
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let basis = args.first().map_or("linear", |s| s.as_str());
     let window: usize = args.get(1).map_or(40, |s| s.parse().unwrap());
-    let w = walking::generate(&WalkingParams::default()).unwrap();
-    let ev = events::detect(&w.heel, &w.toe, 0.5);
+    let (w, ev) = common::walk(1);
     let cfg = NcdConfig {
         basis: Basis::parse(basis).unwrap(),
         window: Some(window),
@@ -32,34 +31,8 @@ fn main() {
             r[k] as f64
         })
         .collect();
-    let rhs: Vec<usize> = ev
-        .iter()
-        .filter(|e| e.side == Side::Right && e.kind == Kind::HeelStrike)
-        .map(|e| e.index)
-        .collect();
-    let phase_of = |i: usize| -> Option<f64> {
-        let j = rhs.partition_point(|&h| h <= i);
-        if j == 0 || j >= rhs.len() {
-            return None;
-        }
-        Some((i - rhs[j - 1]) as f64 / (rhs[j] - rhs[j - 1]) as f64)
-    };
-    // Mean event phases.
-    for (side, kind) in [
-        (Side::Left, Kind::HeelStrike),
-        (Side::Left, Kind::ToeOff),
-        (Side::Right, Kind::ToeOff),
-    ] {
-        let p: Vec<f64> = ev
-            .iter()
-            .filter(|e| e.side == side && e.kind == kind)
-            .filter_map(|e| phase_of(e.index))
-            .collect();
-        println!(
-            "{side:?} {kind:?}: at {:.1} % of the right cycle",
-            100.0 * p.iter().sum::<f64>() / p.len() as f64
-        );
-    }
+    let phase_of = common::right_cycle(&ev);
+    common::print_event_positions(&ev);
     let bins = 50;
     let mut sum = vec![0.0; bins];
     let mut cnt = vec![0usize; bins];

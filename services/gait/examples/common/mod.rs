@@ -138,10 +138,9 @@ pub fn right_cycle(ev: &[Event]) -> impl Fn(usize) -> Option<f64> + '_ {
     }
 }
 
-/// Markdown table of where each transition type (from → to) of `modes` falls in the right
-/// leg's cycle (circular mean and sd, %), the events it matched in `v`, after the events'
-/// own mean positions.
-pub fn describe_transitions(ev: &[Event], modes: &[usize], v: &Validation) {
+/// Prints the mean position of the left heel strike and both toe-offs in the right leg's
+/// cycle, as a list.
+pub fn print_event_positions(ev: &[Event]) {
     let phase_of = right_cycle(ev);
     println!("Events, as % of the right leg's cycle (0 = right heel strike):");
     for (side, kind) in [
@@ -159,6 +158,14 @@ pub fn describe_transitions(ev: &[Event], modes: &[usize], v: &Validation) {
             100.0 * p.iter().sum::<f64>() / p.len().max(1) as f64
         );
     }
+}
+
+/// Markdown table of where each transition type (from → to) of `modes` falls in the right
+/// leg's cycle (circular mean and sd, %), the events it matched in `v`, after the events'
+/// own mean positions.
+pub fn describe_transitions(ev: &[Event], modes: &[usize], v: &Validation) {
+    let phase_of = right_cycle(ev);
+    print_event_positions(ev);
     println!("\n| transition (from → to) | count | mean % of the right cycle | sd | matched as |");
     println!("|---|---|---|---|---|");
     let tr = ncd::transitions(modes);
