@@ -1,16 +1,19 @@
 #!/usr/bin/env python3
 """numpy/scipy reference of the task library's ergodic MPC step (the same controller as
 services/task-library/src/planner.rs: same models, basis, cost, Gauss-Newton QP solved by
-Clarabel's Python build, line search, memory and barrier), for the planning-time benchmark.
+Clarabel's Python build, line search, memory, barrier and negative-density term), for the
+planning-time benchmark.
 
 Written as a numpy user would: basis values and gradients for every horizon state at once,
 the metric's Jacobian by one einsum, the QP as scipy.sparse CSC matrices. The model
 rollout with its sensitivities is a Python loop over time (each step depends on the last).
 
 Reads a JSON case from stdin ({"model", "phi", "order", "lo", "hi", "wraps", "x0",
-"steps", config...}) as written by the Rust benchmark, runs the closed loop for `steps`
-control steps, and prints {"solve_seconds": [...], "cpu_seconds": [...], "first_control": [...]} on stdout
-(wall-clock and this thread's CPU time per plan step).
+"steps", config...}; config's "negative_density_weight" is the resolved w_n, 0 or absent
+for off) as written by the Rust benchmark, runs the closed loop for `steps`
+control steps, and prints {"solve_seconds": [...], "cpu_seconds": [...], "first_control": [...],
+"controls": [[...], ...]} on stdout (wall-clock and this thread's CPU time per plan step, and
+every step's control).
 """
 import json
 import sys
@@ -110,6 +113,8 @@ class Planner:
         self.integral = np.zeros(len(self.phi))
         self.duration = 0.0
         self.last = None
+        # whether a cost evaluated during the current plan step met negative density
+        self.penalized = False
 
     def observe(self, t, x):
         f = self.basis.values(np.array([x[:2]]))[0]
@@ -170,6 +175,20 @@ class Planner:
             if S is not None:
                 rows.append(np.concatenate([wb * S[above, d, :], -wb * S[below, d, :]]))
         r.append(np.concatenate(bars) if bars else np.zeros(0))
+        # The negative-density term w_n dt sum_t max(0, -rho(x_t))^2, rho = F phi: every model
+        # step in the cost, knot ends only (each standing for its knot) in the Jacobian pass.
+        wn = self.cfg.get("negative_density_weight", 0.0)
+        if wn > 0 and S is None:
+            rho = F @ self.phi
+            r.append(np.sqrt(wn * dt) * -rho[rho < 0])
+            self.penalized = self.penalized or bool(np.any(rho < 0))
+        if wn > 0 and S is not None:
+            rho = F[ends] @ self.phi
+            neg = rho < 0
+            wk = np.sqrt(wn * dt * sub)
+            r.append(wk * -rho[neg])
+            grad_rho = np.einsum("tkd,k->td", dF[neg], self.phi)
+            rows.append(-wk * np.einsum("td,tdv->tv", grad_rho, S[ends][neg, :2, :]))
         r = np.concatenate(r)
         if S is None:
             return r, None
@@ -233,18 +252,24 @@ def main():
     times = []
     cpu = []
     first = None
+    controls = []
+    penalized = 0
     for i in range(case["steps"]):
         c0 = time.thread_time_ns()
+        p.penalized = False
         u, secs = p.plan_step(x)
+        penalized += p.penalized
         cpu.append((time.thread_time_ns() - c0) * 1e-9)
         if first is None:
             first = u.tolist()
         times.append(secs)
+        controls.append(u.tolist())
         for _ in range(case["config"]["substeps"]):
             x, _, _ = step(case["model"], x, u, False)
             t += case["model"]["dt"]
             p.observe(t, x)
-    json.dump({"solve_seconds": times, "cpu_seconds": cpu, "first_control": first}, sys.stdout)
+    json.dump({"solve_seconds": times, "cpu_seconds": cpu, "first_control": first,
+               "controls": controls, "steps_meeting_negative_density": penalized}, sys.stdout)
 
 
 if __name__ == "__main__":

@@ -7,7 +7,8 @@ against scipy, recomputed from the per-person and per-start values in the same J
 
 Paired t-tests over the 24 simulated people (scipy.stats.ttest_rel) for the cart-pole,
 Welch's t-tests (scipy.stats.ttest_ind, equal_var=False) over the 10 starts for cleaning,
-with the planner's negative-density penalty and without it.
+with the planner's negative-density penalty and without it (and, for the cart-pole, the runs
+without it when the JSON has them).
 Exits non-zero when a statistic, degrees of freedom or p differs by more than 1e-9 relative.
 """
 import json
@@ -59,6 +60,21 @@ def compare(name, ours, res, df):
 for name, (a, b) in checks.items():
     x, y = np.array(series[a]), np.array(series[b])
     compare(name, cp["t_tests"][name], stats.ttest_rel(x, y), len(x) - 1)
+
+# The cart-pole runs with the planner's default (the negative-density term off), when the JSON
+# has them beside the runs with the scale-free rule.
+if "without_negative_density_penalty" in cp:
+    off = {w: [p[w + "_without_penalty"]["time_inverted_s"] for p in people] for w in ("posneg", "negonly")}
+    on_negonly = [p["negonly"]["time_inverted_s"] for p in people]
+    for name, (x, y) in {
+        "time_inverted_posneg_vs_posonly": (off["posneg"], series["posonly_t"]),
+        "time_inverted_posneg_vs_best_demo": (off["posneg"], series["best_t"]),
+        "time_inverted_posneg_with_vs_without_penalty": (series["posneg_t"], off["posneg"]),
+        "time_inverted_negonly_with_vs_without_penalty": (on_negonly, off["negonly"]),
+    }.items():
+        x, y = np.array(x), np.array(y)
+        compare("cart-pole (no penalty) " + name, cp["without_negative_density_penalty"]["t_tests"][name],
+                stats.ttest_rel(x, y), len(x) - 1)
 
 # The cleaning runs with the planner's negative-density penalty, and (when the JSON has them)
 # the same runs with it off.

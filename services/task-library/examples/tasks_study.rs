@@ -7,6 +7,8 @@
 
 use std::path::PathBuf;
 
+mod shared;
+
 use dyad_task_library::basis::{Basis, Domain};
 use dyad_task_library::coefficients::{Trajectory, trajectory_coefficients};
 use dyad_task_library::definition::{Label, Summary, combine};
@@ -17,6 +19,7 @@ use dyad_task_library::models::Model;
 use dyad_task_library::planner::*;
 use dyad_task_library::plot::{Line, density_svg, groups_svg};
 use serde_json::json;
+use shared::{Cleaning, Penalty, config, median, run, summary};
 
 const PI: f64 = std::f64::consts::PI;
 
@@ -29,22 +32,6 @@ const PI: f64 = std::f64::consts::PI;
 /// more posneg plans that touched the object, not fewer. K stays 10.
 const CLEAN_ORDER: usize = 10;
 
-/// The cleaning task's planner penalty on time spent where the definition's density is
-/// negative (`PlannerConfig::negative_density_weight`, off by default for every model). The
-/// definition's hole at the object is shallow in the metric's eyes (a crossing is about 2 % of
-/// a 60 s time average); the penalty reads the same definition and makes the crossing itself
-/// cost. 10 and 100 were tried on 10 starts (`tasks_clean_probe`, docs/tasks-results.md).
-const CLEAN_NEGATIVE_DENSITY_WEIGHT: f64 = 100.0;
-
-fn summary(basis: &Basis, label: Label, t: &Trajectory) -> Summary {
-    Summary {
-        label,
-        weight: 1.0,
-        duration: t.duration(),
-        coefficients: trajectory_coefficients(basis, t).unwrap(),
-    }
-}
-
 fn pick(all: &[Summary], which: &str) -> Vec<Summary> {
     all.iter()
         .filter(|s| match which {
@@ -56,38 +43,8 @@ fn pick(all: &[Summary], which: &str) -> Vec<Summary> {
         .collect()
 }
 
-fn run(
-    model: &Model,
-    basis: &Basis,
-    phi: &[f64],
-    x0: &[f64],
-    steps: usize,
-    obstacles: Vec<Obstacle>,
-    negative_density_weight: Option<f64>,
-) -> ClosedLoop {
-    let mut cfg = PlannerConfig::for_model(model);
-    cfg.obstacles = obstacles;
-    if let Some(w) = negative_density_weight {
-        cfg.negative_density_weight = w;
-    }
-    let mut p = Planner::new(model.clone(), basis.clone(), phi.to_vec(), cfg).unwrap();
-    run_closed_loop(&mut p, x0, steps, |_, _, _| true).unwrap()
-}
-
 fn mean(v: &[f64]) -> f64 {
     v.iter().sum::<f64>() / v.len().max(1) as f64
-}
-
-fn median(v: &[f64]) -> f64 {
-    let mut s = v.to_vec();
-    s.sort_by(f64::total_cmp);
-    if s.is_empty() {
-        f64::NAN
-    } else if s.len() % 2 == 1 {
-        s[s.len() / 2]
-    } else {
-        0.5 * (s[s.len() / 2 - 1] + s[s.len() / 2])
-    }
 }
 
 /// `ln Gamma(x)` for `x > 0` (Lanczos, g = 7, nine terms; about 1e-15 relative).
@@ -297,21 +254,29 @@ fn main() {
             "demo_time_inverted_s": demo_up, "demo_ergodic_metric_vs_truth": demo_metric,
         });
         let mut traj = None;
-        for which in ["posonly", "posneg", "negonly"] {
+        // Each definition with the scale-free negative-density rule (the term on for the two
+        // with negatives, off for posonly), and the two with negatives again with the
+        // planner's default (the term off).
+        for (which, key, weight) in [
+            ("posonly", "posonly", Penalty::Rule),
+            ("posneg", "posneg", Penalty::Rule),
+            ("negonly", "negonly", Penalty::Rule),
+            ("posneg", "posneg_without_penalty", Penalty::Default),
+            ("negonly", "negonly_without_penalty", Penalty::Default),
+        ] {
             let chosen = pick(&sums, which);
             if chosen.is_empty() {
-                row[which] = json!(null);
+                row[key] = json!(null);
                 continue;
             }
-            let (phi, _) = combine(&cp_basis, &chosen, 0.5).unwrap();
-            let r = run(
+            let (phi, kind) = combine(&cp_basis, &chosen, 0.5).unwrap();
+            let (r, wn) = run(
                 &cp,
                 &cp_basis,
                 &phi,
                 &[PI, 0.0, 0.0, 0.0],
                 cp_steps,
-                vec![],
-                None,
+                config(&cp, kind, vec![], weight),
             );
             let tt = Trajectory::new(
                 2,
@@ -347,7 +312,8 @@ fn main() {
             let first_inverted = (0..r.times.len())
                 .find(|&j| inverted(r.states[j * 4], r.states[j * 4 + 1]))
                 .map(|j| r.times[j]);
-            row[which] = json!({
+            row[key] = json!({
+                "negative_density_weight": wn,
                 "reached_inverted": first_inverted.is_some(),
                 "first_inverted_s": first_inverted,
                 "definition_mass_inverted": mass_inverted,
@@ -356,7 +322,7 @@ fn main() {
                 "fallbacks": r.fallbacks,
                 "solve_ms_median": median(&r.solve_seconds) * 1e3,
             });
-            if which == "posneg" {
+            if key == "posneg" {
                 traj = Some((phi, r));
             }
         }
@@ -393,6 +359,10 @@ fn main() {
         })
         .collect();
     let (posonly, posneg, negonly) = (get("posonly"), get("posneg"), get("negonly"));
+    let (posneg_off, negonly_off) = (
+        get("posneg_without_penalty"),
+        get("negonly_without_penalty"),
+    );
     let paired = |a: &str, b: &str| -> usize {
         people
             .iter()
@@ -418,6 +388,14 @@ fn main() {
             .iter()
             .filter_map(|p| p.0[which]["ergodic_metric_vs_truth"].as_f64())
             .collect()
+    };
+    let first_inverted_median = |which: &str| -> f64 {
+        median(
+            &people
+                .iter()
+                .filter_map(|p| p.0[which]["first_inverted_s"].as_f64())
+                .collect::<Vec<_>>(),
+        )
     };
     let negonly_mass: Vec<f64> = people
         .iter()
@@ -472,10 +450,7 @@ fn main() {
             "participants_where_posneg_beats_best_demo": posneg_beats_best_demo,
             "negonly_runs_that_invert": negonly.iter().filter(|v| **v > 0.0).count(),
             "negonly_runs_that_reach_inverted": reached("negonly"),
-            "negonly_first_inverted_s_median": median(&people
-                .iter()
-                .filter_map(|p| p.0["negonly"]["first_inverted_s"].as_f64())
-                .collect::<Vec<_>>()),
+            "negonly_first_inverted_s_median": first_inverted_median("negonly"),
             "posonly_runs_that_reach_inverted": reached("posonly"),
             "posneg_runs_that_reach_inverted": reached("posneg"),
             "negonly_runs": negonly.len(),
@@ -490,6 +465,23 @@ fn main() {
                 "ergodic_metric_posneg_vs_posonly": paired_t(&metric("posneg"), &metric("posonly")),
                 "ergodic_metric_posneg_vs_best_demo": paired_t(&metric("posneg"), &demo_best_metric),
                 "ergodic_metric_posonly_vs_best_demo": paired_t(&metric("posonly"), &demo_best_metric),
+            },
+            // The same definitions with the planner's default (the negative-density term off),
+            // in the same run.
+            "without_negative_density_penalty": {
+                "mean_time_inverted_s": {"posneg": mean(&posneg_off), "negonly": mean(&negonly_off)},
+                "median_time_inverted_s": {"posneg": median(&posneg_off), "negonly": median(&negonly_off)},
+                "participants_where_posneg_beats_posonly": paired("posneg_without_penalty", "posonly"),
+                "posneg_runs_that_reach_inverted": reached("posneg_without_penalty"),
+                "negonly_runs_that_reach_inverted": reached("negonly_without_penalty"),
+                "negonly_first_inverted_s_median": first_inverted_median("negonly_without_penalty"),
+                "negonly_time_inverted_max_s": negonly_off.iter().cloned().fold(0.0, f64::max),
+                "t_tests": {
+                    "time_inverted_posneg_vs_posonly": paired_t(&posneg_off, &posonly),
+                    "time_inverted_posneg_vs_best_demo": paired_t(&posneg_off, &demo_best),
+                    "time_inverted_posneg_with_vs_without_penalty": paired_t(&posneg, &posneg_off),
+                    "time_inverted_negonly_with_vs_without_penalty": paired_t(&negonly, &negonly_off),
+                },
             },
         }),
     );
@@ -555,13 +547,16 @@ fn main() {
         .collect();
     let reach_steps = (15.0 / di.dt()).round() as usize;
     let mut reach = serde_json::Map::new();
-    for (which, constrained) in [
-        ("posneg", true),
-        ("posonly", true),
-        ("posneg", false),
-        ("posonly", false),
+    // The scale-free negative-density rule for each kind, and posneg once more with the
+    // planner's default (the term off).
+    for (which, constrained, weight) in [
+        ("posneg", true, Penalty::Rule),
+        ("posonly", true, Penalty::Rule),
+        ("posneg", false, Penalty::Rule),
+        ("posonly", false, Penalty::Rule),
+        ("posneg", true, Penalty::Default),
     ] {
-        let (phi, _) = combine(&plane, &pick(&sums, which), 0.5).unwrap();
+        let (phi, kind) = combine(&plane, &pick(&sums, which), 0.5).unwrap();
         let obstacles = if constrained {
             vec![Obstacle {
                 center: scene.obstacle,
@@ -577,13 +572,12 @@ fn main() {
                 &phi,
                 &[starts[i][0], starts[i][1], 0.0, 0.0],
                 reach_steps,
-                obstacles.clone(),
-                None,
+                config(&di, kind, obstacles.clone(), weight),
             )
         });
         let mut rows = Vec::new();
         let mut lines = Vec::new();
-        for r in &runs {
+        for (r, _) in &runs {
             let pos: Vec<[f64; 2]> = r.states.chunks(4).map(|x| [x[0], x[1]]).collect();
             let dist = |p: &[f64; 2], c: [f64; 2]| (p[0] - c[0]).hypot(p[1] - c[1]);
             let collided = pos
@@ -609,14 +603,19 @@ fn main() {
             .filter(|r| r["success"].as_bool() == Some(true))
             .count();
         let key = format!(
-            "{which}{}",
+            "{which}{}{}",
             if constrained {
                 ""
             } else {
                 "_no_obstacle_constraint"
+            },
+            if weight == Penalty::Default {
+                "_without_penalty"
+            } else {
+                ""
             }
         );
-        if constrained || which == "posneg" {
+        if weight == Penalty::Rule && (constrained || which == "posneg") {
             let img = marginal_image(&plane, &phi, (0, 1), 80, 80).unwrap();
             std::fs::write(
                 out.join(format!("reach_{key}.svg")),
@@ -644,236 +643,121 @@ fn main() {
             )
             .unwrap();
         }
-        reach.insert(key, json!({"runs": rows, "successes": ok}));
+        reach.insert(
+            key,
+            json!({"runs": rows, "successes": ok, "negative_density_weight": runs[0].1}),
+        );
     }
     results.insert("reaching".into(), serde_json::Value::Object(reach));
     eprintln!("reaching done in {:.0} s", started.elapsed().as_secs_f64());
 
     // ---- table cleaning around an object --------------------------------------------------
-    let clean = CleanScene::default();
-    let table = Basis::new(
-        Domain::boxed(&[(0.0, 1.0), (0.0, 1.0)]).unwrap(),
-        CLEAN_ORDER,
-    )
-    .unwrap();
-    let mut noise = Noise::new(99);
-    let pos: Vec<Summary> = (0..5)
-        .map(|_| summary(&table, Label::Positive, &clean_positive(&clean, &mut noise)))
-        .collect();
-    // Negatives and starts from streams of their own, so that a change to one kind of
-    // demonstration leaves the other and the starts as they were.
-    let mut noise = Noise::new(98);
-    let neg_demos: Vec<Trajectory> = (0..2).map(|_| clean_negative(&clean, &mut noise)).collect();
-    let neg_away: Vec<f64> = neg_demos
+    let cl = Cleaning::new(CLEAN_ORDER, 97);
+    let clean = &cl.scene;
+    let neg_away: Vec<f64> = cl
+        .negatives
         .iter()
         .map(|t| {
             t.states
                 .chunks(2)
-                .filter(|p| {
-                    (p[0] - clean.object[0]).hypot(p[1] - clean.object[1])
-                        > 2.0 * clean.object_radius
-                })
+                .filter(|p| cl.distance_to_object(p) > 2.0 * clean.object_radius)
                 .count() as f64
                 / t.len() as f64
         })
         .collect();
-    let neg: Vec<Summary> = neg_demos
-        .iter()
-        .map(|t| summary(&table, Label::Negative, t))
-        .collect();
-    // The thesis's sets: posonly from 5 positives, negonly from 2 negatives, posneg from 3 + 2.
-    let sets: [(&str, Vec<Summary>); 3] = [
-        ("posonly", pos.clone()),
-        ("negonly", neg.clone()),
-        (
-            "posneg",
-            pos[..3].iter().chain(neg.iter()).cloned().collect(),
-        ),
-    ];
-    let mut noise = Noise::new(97);
-    let clean_starts: Vec<[f64; 2]> = (0..10)
-        .map(|_| {
-            loop {
-                let p = [noise.uniform(0.05, 0.95), noise.uniform(0.05, 0.95)];
-                if (p[0] - clean.object[0]).hypot(p[1] - clean.object[1])
-                    > 2.0 * clean.object_radius
-                {
-                    break p;
-                }
-            }
-        })
-        .collect();
     let clean_steps = (60.0 / di.dt()).round() as usize;
+    // The scale-free negative-density rule (the term on for negonly and posneg), then the
+    // same definitions and starts with the planner's default (the term off).
     let mut cleaning = serde_json::Map::new();
-    let mut groups = Vec::new();
-    for (which, set) in &sets {
-        let (phi, _) = combine(&table, set, 0.5).unwrap();
-        let runs = par(clean_starts.len(), |i| {
-            run(
-                &di,
-                &table,
-                &phi,
-                &[clean_starts[i][0], clean_starts[i][1], 0.0, 0.0],
-                clean_steps,
-                vec![],
-                Some(CLEAN_NEGATIVE_DENSITY_WEIGHT),
-            )
-        });
-        let scores: Vec<f64> = runs
-            .iter()
-            .map(|r| {
-                cleaning_success(
-                    &clean,
-                    &r.states.chunks(4).map(|x| [x[0], x[1]]).collect::<Vec<_>>(),
+    for (variant, weight) in [("rule", Penalty::Rule), ("off", Penalty::Default)] {
+        let mut block = serde_json::Map::new();
+        let mut groups = Vec::new();
+        for (which, set) in &cl.sets {
+            let (phi, kind) = cl.definition(set);
+            let runs = par(cl.starts.len(), |i| {
+                run(
+                    &di,
+                    &cl.table,
+                    &phi,
+                    &[cl.starts[i][0], cl.starts[i][1], 0.0, 0.0],
+                    clean_steps,
+                    config(&di, kind, vec![], weight),
                 )
-            })
-            .collect();
-        // How near each run came to the object's centre, and how many 5 x 5 cells it visited.
-        let nearest: Vec<f64> = runs
-            .iter()
-            .map(|r| {
-                r.states
-                    .chunks(4)
-                    .map(|x| (x[0] - clean.object[0]).hypot(x[1] - clean.object[1]))
-                    .fold(f64::INFINITY, f64::min)
-            })
-            .collect();
-        let cells: Vec<usize> = runs
-            .iter()
-            .map(|r| {
-                let cell = |v: f64| (v * 5.0).floor().clamp(0.0, 4.0) as usize;
-                let mut seen = [false; 25];
-                for x in r.states.chunks(4) {
-                    seen[cell(x[1]) * 5 + cell(x[0])] = true;
-                }
-                seen.iter().filter(|s| **s).count()
-            })
-            .collect();
-        let img = marginal_image(&table, &phi, (0, 1), 80, 80).unwrap();
-        let lines: Vec<Line> = runs
-            .iter()
-            .take(1)
-            .map(|r| Line {
-                points: r.states.chunks(4).map(|x| [x[0], x[1]]).collect(),
-                color: "white",
-                width: 1.0,
-            })
-            .collect();
-        std::fs::write(
-            out.join(format!("clean_{which}.svg")),
-            density_svg(
-                &img,
-                [0.0, 1.0, 0.0, 1.0],
-                &lines,
-                &[(clean.object[0], clean.object[1], clean.object_radius, "red")],
-                &format!("Cleaning, {which}: median success {:.2}", median(&scores)),
-                ("x (m)", "y (m)"),
-            ),
-        )
-        .unwrap();
-        cleaning.insert(
-            which.to_string(),
+            });
+            let measured: Vec<(f64, f64, usize)> = runs.iter().map(|r| cl.measure(&r.0)).collect();
+            let scores: Vec<f64> = measured.iter().map(|m| m.0).collect();
+            if variant == "rule" {
+                let img = marginal_image(&cl.table, &phi, (0, 1), 80, 80).unwrap();
+                let lines: Vec<Line> = runs
+                    .iter()
+                    .take(1)
+                    .map(|r| Line {
+                        points: r.0.states.chunks(4).map(|x| [x[0], x[1]]).collect(),
+                        color: "white",
+                        width: 1.0,
+                    })
+                    .collect();
+                std::fs::write(
+                    out.join(format!("clean_{which}.svg")),
+                    density_svg(
+                        &img,
+                        [0.0, 1.0, 0.0, 1.0],
+                        &lines,
+                        &[(clean.object[0], clean.object[1], clean.object_radius, "red")],
+                        &format!("Cleaning, {which}: median success {:.2}", median(&scores)),
+                        ("x (m)", "y (m)"),
+                    ),
+                )
+                .unwrap();
+            }
+            block.insert(
+                which.to_string(),
+                json!({
+                    "success": scores, "mean": mean(&scores), "median": median(&scores),
+                    "failures": scores.iter().filter(|s| **s == 0.0).count(),
+                    "nearest_to_object_centre_m": measured.iter().map(|m| m.1).collect::<Vec<_>>(),
+                    "cells_visited": measured.iter().map(|m| m.2).collect::<Vec<_>>(),
+                    "negative_density_weight": runs[0].1,
+                    "fallbacks": runs.iter().map(|r| r.0.fallbacks).collect::<Vec<_>>(),
+                    "solve_ms_median": median(&runs.iter().flat_map(|r| r.0.solve_seconds.iter().copied()).collect::<Vec<_>>()) * 1e3,
+                }),
+            );
+            groups.push((*which, scores));
+        }
+        if variant == "rule" {
+            std::fs::write(
+                out.join("clean_success.svg"),
+                groups_svg(
+                    "Table cleaning: success m (10 random starts each)",
+                    "success",
+                    &groups,
+                ),
+            )
+            .unwrap();
+        }
+        let score = |w: &str| -> Vec<f64> {
+            groups
+                .iter()
+                .find(|g| g.0 == w)
+                .map(|g| g.1.clone())
+                .unwrap()
+        };
+        block.insert(
+            "t_tests".into(),
             json!({
-                "success": scores, "mean": mean(&scores), "median": median(&scores),
-                "failures": scores.iter().filter(|s| **s == 0.0).count(),
-                "nearest_to_object_centre_m": nearest, "cells_visited": cells,
-                "fallbacks": runs.iter().map(|r| r.fallbacks).collect::<Vec<_>>(),
-                "solve_ms_median": median(&runs.iter().flat_map(|r| r.solve_seconds.iter().copied()).collect::<Vec<_>>()) * 1e3,
+                "posneg_vs_negonly": welch_t(&score("posneg"), &score("negonly")),
+                "posneg_vs_posonly": welch_t(&score("posneg"), &score("posonly")),
             }),
         );
-        groups.push((*which, scores));
+        if variant == "rule" {
+            cleaning = block;
+        } else {
+            cleaning.insert(
+                "without_negative_density_penalty".into(),
+                serde_json::Value::Object(block),
+            );
+        }
     }
-    std::fs::write(
-        out.join("clean_success.svg"),
-        groups_svg(
-            "Table cleaning: success m (10 random starts each)",
-            "success",
-            &groups,
-        ),
-    )
-    .unwrap();
-    let score = |w: &str| -> Vec<f64> {
-        groups
-            .iter()
-            .find(|g| g.0 == w)
-            .map(|g| g.1.clone())
-            .unwrap()
-    };
-    cleaning.insert(
-        "t_tests".into(),
-        json!({
-            "posneg_vs_negonly": welch_t(&score("posneg"), &score("negonly")),
-            "posneg_vs_posonly": welch_t(&score("posneg"), &score("posonly")),
-        }),
-    );
-    cleaning.insert(
-        "negative_density_weight".into(),
-        json!(CLEAN_NEGATIVE_DENSITY_WEIGHT),
-    );
-    // The same definitions and starts with the penalty off (the planner's default): what the
-    // term changes.
-    let mut without = serde_json::Map::new();
-    let mut groups_without = Vec::new();
-    for (which, set) in &sets {
-        let (phi, _) = combine(&table, set, 0.5).unwrap();
-        let runs = par(clean_starts.len(), |i| {
-            run(
-                &di,
-                &table,
-                &phi,
-                &[clean_starts[i][0], clean_starts[i][1], 0.0, 0.0],
-                clean_steps,
-                vec![],
-                None,
-            )
-        });
-        let scores: Vec<f64> = runs
-            .iter()
-            .map(|r| {
-                cleaning_success(
-                    &clean,
-                    &r.states.chunks(4).map(|x| [x[0], x[1]]).collect::<Vec<_>>(),
-                )
-            })
-            .collect();
-        let nearest: Vec<f64> = runs
-            .iter()
-            .map(|r| {
-                r.states
-                    .chunks(4)
-                    .map(|x| (x[0] - clean.object[0]).hypot(x[1] - clean.object[1]))
-                    .fold(f64::INFINITY, f64::min)
-            })
-            .collect();
-        without.insert(
-            which.to_string(),
-            json!({
-                "success": scores, "mean": mean(&scores), "median": median(&scores),
-                "failures": scores.iter().filter(|s| **s == 0.0).count(),
-                "nearest_to_object_centre_m": nearest,
-                "fallbacks": runs.iter().map(|r| r.fallbacks).collect::<Vec<_>>(),
-            }),
-        );
-        groups_without.push((*which, scores));
-    }
-    let score_without = |w: &str| -> Vec<f64> {
-        groups_without
-            .iter()
-            .find(|g| g.0 == w)
-            .map(|g| g.1.clone())
-            .unwrap()
-    };
-    without.insert(
-        "t_tests".into(),
-        json!({
-            "posneg_vs_negonly": welch_t(&score_without("posneg"), &score_without("negonly")),
-            "posneg_vs_posonly": welch_t(&score_without("posneg"), &score_without("posonly")),
-        }),
-    );
-    cleaning.insert(
-        "without_negative_density_penalty".into(),
-        serde_json::Value::Object(without),
-    );
     // How much of each negative lies away from the object (beyond twice its radius).
     cleaning.insert(
         "negatives_fraction_away_from_object".into(),

@@ -25,7 +25,7 @@ use crate::density::marginal_image;
 use crate::formats;
 use crate::metric::ergodic_metric;
 use crate::models::Model;
-use crate::planner::{Obstacle, Planner, PlannerConfig, run_closed_loop};
+use crate::planner::{NegativeDensityWeight, Obstacle, Planner, PlannerConfig, run_closed_loop};
 use crate::plot::{Line, density_svg};
 
 #[derive(Debug, clap::Subcommand)]
@@ -108,8 +108,8 @@ pub struct PlanArgs {
     /// Knots in the planning horizon (default: the model's).
     #[arg(long)]
     pub horizon: Option<usize>,
-    /// Weight of the planner's penalty on time spent where the definition's density is
-    /// negative (default: the model's, 0 = off).
+    /// Weight `w_n` of the planner's penalty on time spent where the definition's density is
+    /// negative, per second (default: the model's, 0 = off).
     #[arg(long)]
     pub negative_density_weight: Option<f64>,
     #[command(flatten)]
@@ -255,7 +255,7 @@ fn plan(a: &PlanArgs) -> anyhow::Result<serde_json::Value> {
         config.horizon = h;
     }
     if let Some(w) = a.negative_density_weight {
-        config.negative_density_weight = w;
+        config.negative_density_weight = NegativeDensityWeight::Absolute(w);
     }
     for o in &a.obstacle {
         let v: Vec<f64> = o
@@ -351,6 +351,7 @@ fn plan(a: &PlanArgs) -> anyhow::Result<serde_json::Value> {
         "solve_ms_median": q(0.5),
         "solve_ms_p99": q(0.99),
         "fallbacks": run.fallbacks,
+        "negative_density_weight": planner.negative_density_weight(),
         "output": a.output.display().to_string(),
     });
     if let Model::CartPole(_) = model {

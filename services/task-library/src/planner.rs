@@ -9,11 +9,19 @@
 //! `J(U) = q_eff sum_k Lambda_k (c_k(U) - phi_k)^2 + R dt_knot sum |u|^2 + w_b sum_t hinge^2
 //!        + w_n dt sum_t max(0, -rho(x_t))^2`.
 //!
-//! The last term is optional (`negative_density_weight`, 0 by default): `rho(x) = sum_k phi_k
-//! F_k(x)` is the definition's reconstructed density, which a definition with negative
-//! demonstrations makes negative where they went (SPEC section 5's `(P - beta N) / (1 - beta)`).
-//! The metric only matches coefficients, and a short visit to a small negative region moves
-//! them little, so the term penalizes the visit itself. It reads nothing but the definition.
+//! The last term is optional, off by default: `rho(x) = sum_k phi_k F_k(x)` is the definition's
+//! reconstructed density, which negative demonstrations make negative where they went (SPEC
+//! section 5's `(P - beta N) / (1 - beta)`). The metric only matches coefficients, and a short
+//! visit to a small negative region moves them little, so the term penalizes the visit itself.
+//! It reads nothing but the definition. Its weight is given as `w_n` itself or relative to the
+//! ergodic term ([`NegativeDensityWeight::Relative`]): `w_n = c q V / T_h` makes the term
+//! `c q V <(rho^-)^2>_h`, the ergodic weight times the horizon's time average of the squared
+//! negative density in the metric's own unit (a squared density times the domain's volume
+//! `V`), the same for any domain size, horizon length or `q`.
+//! [`PlannerConfig::with_negative_density_rule`] applies `c = 1` to a definition with negative
+//! demonstrations (a positive-only one's negative lobes are only the truncation's ripples). It
+//! is not the default: with it the cart-pole's posneg plans stopped inverting the pole
+//! (docs/tasks-results.md, 2026-12-15).
 //!
 //! Every term is a sum of squared residuals, so each iteration is a Gauss-Newton step: the
 //! residuals are linearized in the inputs through the model's sensitivities and the step
@@ -36,6 +44,7 @@ use dyad_kit::{Error, Result};
 
 use crate::basis::{Basis, Scratch};
 use crate::coefficients::RunningSum;
+use crate::definition::Kind;
 use crate::models::Model;
 
 /// Largest horizon in knots (the QP is dense in the knots).
@@ -64,8 +73,8 @@ pub struct PlannerConfig {
     /// The barrier starts this fraction of each non-wrapping dimension's length inside it.
     pub barrier_margin: f64,
     /// `w_n`, the weight of the penalty on time spent where the definition's density is
-    /// negative (per second, on the squared negative part); 0 turns it off.
-    pub negative_density_weight: f64,
+    /// negative.
+    pub negative_density_weight: NegativeDensityWeight,
     /// Initial and largest trust-region radius on each input change.
     pub trust_radius: f64,
     /// Gauss-Newton iterations per control step.
@@ -75,8 +84,42 @@ pub struct PlannerConfig {
     pub obstacles: Vec<Obstacle>,
 }
 
+/// The relative weight `c` of [`PlannerConfig::with_negative_density_rule`]: `w_n = 1 * q V /
+/// T_h` (module documentation).
+pub const NEGATIVE_DENSITY_RULE_RELATIVE_WEIGHT: f64 = 1.0;
+
+/// How the planner weighs time spent where the definition's density is negative.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum NegativeDensityWeight {
+    /// `w_n` itself (per second, on the squared negative part); 0 turns the term off.
+    Absolute(f64),
+    /// `w_n = c q V / T_h`: `c` times the ergodic weight `q`, with the task domain's volume `V`
+    /// (the product of its dimensions' lengths) and the horizon's length `T_h` in seconds.
+    Relative(f64),
+}
+
+impl NegativeDensityWeight {
+    fn value(self) -> f64 {
+        match self {
+            NegativeDensityWeight::Absolute(v) | NegativeDensityWeight::Relative(v) => v,
+        }
+    }
+}
+
 impl PlannerConfig {
-    /// Defaults that suit each model (section "Planner" of docs/tasks-results.md).
+    /// The scale-free negative-density rule: the term on with relative weight
+    /// [`NEGATIVE_DENSITY_RULE_RELATIVE_WEIGHT`] when the definition has negative
+    /// demonstrations, the configuration unchanged for a positive-only one.
+    pub fn with_negative_density_rule(mut self, kind: Kind) -> PlannerConfig {
+        if kind != Kind::PosOnly {
+            self.negative_density_weight =
+                NegativeDensityWeight::Relative(NEGATIVE_DENSITY_RULE_RELATIVE_WEIGHT);
+        }
+        self
+    }
+
+    /// Defaults that suit each model (section "Planner" of docs/tasks-results.md), with the
+    /// negative-density term off.
     pub fn for_model(model: &Model) -> PlannerConfig {
         match model {
             Model::DoubleIntegrator(_) => PlannerConfig {
@@ -86,7 +129,7 @@ impl PlannerConfig {
                 control_weight: 1e-3,
                 barrier_weight: 1e3,
                 barrier_margin: 0.02,
-                negative_density_weight: 0.0,
+                negative_density_weight: NegativeDensityWeight::Absolute(0.0),
                 trust_radius: model.max_input(),
                 max_iterations: 2,
                 time_budget: Duration::from_millis(50),
@@ -99,7 +142,7 @@ impl PlannerConfig {
                 control_weight: 1e-3,
                 barrier_weight: 10.0,
                 barrier_margin: 0.1,
-                negative_density_weight: 0.0,
+                negative_density_weight: NegativeDensityWeight::Absolute(0.0),
                 trust_radius: model.max_input(),
                 max_iterations: 2,
                 time_budget: Duration::from_millis(50),
@@ -135,7 +178,10 @@ impl PlannerConfig {
             ("control_weight", self.control_weight),
             ("barrier_weight", self.barrier_weight),
             ("trust_radius", self.trust_radius),
-            ("negative_density_weight", self.negative_density_weight),
+            (
+                "negative_density_weight",
+                self.negative_density_weight.value(),
+            ),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(Error::invalid(name, v, "must be finite and >= 0"));
@@ -195,6 +241,8 @@ pub struct Planner {
     memory: RunningSum,
     plan: Vec<f64>,
     trust: f64,
+    /// `w_n` resolved against the domain and the horizon.
+    wn: f64,
     scratch: Scratch,
 }
 
@@ -236,6 +284,15 @@ impl Planner {
         let memory = RunningSum::new(&basis);
         let plan = vec![0.0; config.horizon * model.input_dim()];
         let trust = config.trust_radius;
+        let wn = match config.negative_density_weight {
+            NegativeDensityWeight::Absolute(w) => w,
+            NegativeDensityWeight::Relative(c) => {
+                let d = basis.domain();
+                let volume: f64 = (0..d.dims()).map(|i| d.length(i)).product();
+                let t_h = (config.horizon * config.substeps) as f64 * model.dt();
+                c * config.ergodic_weight * volume / t_h
+            }
+        };
         Ok(Planner {
             model,
             basis,
@@ -244,6 +301,7 @@ impl Planner {
             memory,
             plan,
             trust,
+            wn,
             scratch: Scratch::default(),
         })
     }
@@ -254,6 +312,11 @@ impl Planner {
 
     pub fn config(&self) -> &PlannerConfig {
         &self.config
+    }
+
+    /// `w_n`, the negative-density term's weight per second (0 when it is off).
+    pub fn negative_density_weight(&self) -> f64 {
+        self.wn
     }
 
     /// Seconds per knot.
@@ -349,7 +412,7 @@ impl Planner {
         let mut barrier_rows: Vec<(f64, Vec<f64>)> = Vec::new();
         let dom = self.basis.domain().clone();
         let wb = self.config.barrier_weight.sqrt();
-        let wn = self.config.negative_density_weight;
+        let wn = self.wn;
         // The cost samples every model step; the Jacobian pass samples knot ends only, each
         // standing for its knot's `substeps` steps, as the metric's slope does.
         let wn_step = (wn * dt).sqrt();
@@ -814,7 +877,7 @@ mod tests {
         let basis = Basis::new(Domain::boxed(&[(0.0, 1.0), (0.0, 1.0)]).unwrap(), 6).unwrap();
         let phi = holed_definition(&basis, [0.5, 0.5]);
         let mut cfg = PlannerConfig::for_model(&model);
-        cfg.negative_density_weight = 40.0;
+        cfg.negative_density_weight = NegativeDensityWeight::Absolute(40.0);
         let mut p = Planner::new(model, basis.clone(), phi.clone(), cfg).unwrap();
         // A plan that drives from the left through the hole (the substeps are 1, so the
         // Jacobian pass samples every step, as the cost does).
@@ -834,13 +897,13 @@ mod tests {
         let with = p.cost(&x0, &plan);
         let rsq: f64 = r.iter().map(|v| v * v).sum();
         assert!((rsq - with).abs() <= 1e-9 * with, "{rsq} against {with}");
-        p.config.negative_density_weight = 0.0;
+        p.wn = 0.0;
         let without = p.cost(&x0, &plan);
         assert!(
             with > without + 1e-6,
             "the term adds cost: {with} {without}"
         );
-        p.config.negative_density_weight = 40.0;
+        p.wn = 40.0;
         for v in [0, 3, 11, 25] {
             let analytic: f64 = 2.0 * (0..r.len()).map(|i| jac[i * nv + v] * r[i]).sum::<f64>();
             let h = 1e-6;
@@ -863,7 +926,7 @@ mod tests {
         let phi = holed_definition(&basis, [0.5, 0.5]);
         let time_in_hole = |w: f64| -> usize {
             let mut cfg = PlannerConfig::for_model(&model);
-            cfg.negative_density_weight = w;
+            cfg.negative_density_weight = NegativeDensityWeight::Absolute(w);
             cfg.time_budget = Duration::from_secs(5);
             let mut p = Planner::new(model.clone(), basis.clone(), phi.clone(), cfg).unwrap();
             let run = run_closed_loop(&mut p, &[0.1, 0.5, 0.0, 0.0], 400, |_, _, _| true).unwrap();
@@ -877,6 +940,64 @@ mod tests {
         assert!(
             on < off,
             "steps in the hole: {on} with the term, {off} without"
+        );
+    }
+
+    #[test]
+    fn the_rule_weighs_negative_density_only_with_negatives_and_by_scale() {
+        let unit = Basis::new(Domain::boxed(&[(0.0, 1.0), (0.0, 1.0)]).unwrap(), 4).unwrap();
+        let wide = Basis::new(Domain::boxed(&[(0.0, 3.0), (-1.0, 1.0)]).unwrap(), 4).unwrap();
+        let di = Model::from_name("double-integrator").unwrap();
+        let cp = Model::from_name("cart-pole").unwrap();
+        let resolved = |model: &Model, basis: &Basis, cfg: PlannerConfig| -> f64 {
+            Planner::new(model.clone(), basis.clone(), basis.uniform(), cfg)
+                .unwrap()
+                .negative_density_weight()
+        };
+        let posonly = PlannerConfig::for_model(&di).with_negative_density_rule(Kind::PosOnly);
+        assert_eq!(resolved(&di, &unit, posonly), 0.0);
+        for kind in [Kind::PosNeg, Kind::NegOnly] {
+            let cfg = PlannerConfig::for_model(&di).with_negative_density_rule(kind);
+            // q = 50, V = 1 m^2, T_h = 20 knots of 0.05 s.
+            assert!((resolved(&di, &unit, cfg.clone()) - 50.0).abs() < 1e-12);
+            // Six times the area: six times the weight, so that V <rho^2> is unchanged.
+            assert!((resolved(&di, &wide, cfg.clone()) - 300.0).abs() < 1e-12);
+            // Half the horizon: twice the weight (a time average over the horizon).
+            let mut short = cfg.clone();
+            short.horizon = 10;
+            assert!((resolved(&di, &unit, short) - 100.0).abs() < 1e-12);
+            let mut q = cfg;
+            q.ergodic_weight = 5.0;
+            assert!((resolved(&di, &unit, q) - 5.0).abs() < 1e-12);
+        }
+        // The cart-pole's task space, 2 pi rad x 14 rad/s, over 30 knots of 0.05 s.
+        let cp_basis = Basis::new(
+            Domain::new(
+                vec![-std::f64::consts::PI, -7.0],
+                vec![std::f64::consts::PI, 7.0],
+                vec![true, false],
+            )
+            .unwrap(),
+            4,
+        )
+        .unwrap();
+        let w = resolved(
+            &cp,
+            &cp_basis,
+            PlannerConfig::for_model(&cp).with_negative_density_rule(Kind::NegOnly),
+        );
+        let want = 50.0 * std::f64::consts::TAU * 14.0 / 1.5;
+        assert!((w - want).abs() < 1e-9 * want, "{w} against {want}");
+        // An explicit weight is taken as given.
+        let mut abs = PlannerConfig::for_model(&di).with_negative_density_rule(Kind::PosNeg);
+        abs.negative_density_weight = NegativeDensityWeight::Absolute(7.0);
+        assert_eq!(resolved(&di, &wide, abs), 7.0);
+        let mut bad = PlannerConfig::for_model(&di);
+        bad.negative_density_weight = NegativeDensityWeight::Relative(f64::NAN);
+        let e = Planner::new(di.clone(), unit.clone(), unit.uniform(), bad).unwrap_err();
+        assert!(
+            e.to_string().starts_with("negative_density_weight = NaN"),
+            "{e}"
         );
     }
 

@@ -16,7 +16,9 @@ use crate::density::marginal_image;
 use crate::formats;
 use crate::metric::ergodic_metric;
 use crate::models::Model;
-use crate::planner::{MAX_HORIZON, Obstacle, Planner, PlannerConfig, run_closed_loop};
+use crate::planner::{
+    MAX_HORIZON, NegativeDensityWeight, Obstacle, Planner, PlannerConfig, run_closed_loop,
+};
 use crate::store::{self, Store};
 
 /// Most control steps one Plan call runs.
@@ -356,7 +358,7 @@ impl pb::task_library_server::TaskLibrary for Service {
                 )
                 .into());
             }
-            config.negative_density_weight = w;
+            config.negative_density_weight = NegativeDensityWeight::Absolute(w);
         }
         config.obstacles = r
             .obstacles
