@@ -152,19 +152,56 @@ fn segment_takes_the_cluster_selection_and_min_samples() {
     let dir = tempfile::tempdir().unwrap();
     let csv = dir.path().join("walk.csv");
     std::fs::write(&csv, "t,a\n0,1\n").unwrap();
-    let cli = Cli::parse_from([
-        "dyad-gait",
-        "segment",
-        "--input",
-        csv.to_str().unwrap(),
-        "--rate",
-        "500",
-        "--cluster-selection",
-        "biggest",
-    ]);
-    let e = dyad_gait::cli::run(&cli.cmd).unwrap_err();
+    for bad in ["biggest", "count:0", "count:many"] {
+        let cli = Cli::parse_from([
+            "dyad-gait",
+            "segment",
+            "--input",
+            csv.to_str().unwrap(),
+            "--rate",
+            "500",
+            "--cluster-selection",
+            bad,
+        ]);
+        let e = dyad_gait::cli::run(&cli.cmd).unwrap_err();
+        assert!(
+            e.to_string().contains(&format!(
+                "--cluster-selection {bad:?}: expected eom, leaf or count:N"
+            )),
+            "{e}"
+        );
+    }
+}
+
+#[test]
+fn count_selection_gives_the_number_of_modes_asked_for() {
+    let w = dyad_gait::walking::generate(&dyad_gait::walking::WalkingParams {
+        rate_hz: 100.0,
+        duration_s: 20.0,
+        ..Default::default()
+    })
+    .unwrap();
+    let cfg = |k| dyad_gait::NcdConfig {
+        cluster_selection: dyad_gait::cluster::Selection::Count(k),
+        min_cluster_size: Some(5),
+        min_samples: Some(5),
+        ..Default::default()
+    };
+    for k in [2, 3, 4] {
+        let fit = dyad_gait::ncd::fit(&w.series, &cfg(k)).unwrap();
+        assert_eq!(fit.mode_count, k);
+        let found: std::collections::BTreeSet<i32> = fit
+            .window_labels
+            .iter()
+            .copied()
+            .filter(|&l| l >= 0)
+            .collect();
+        assert_eq!(found.len(), k);
+    }
+    // More clusters than the condensed tree has leaves: refused by name, nothing fitted.
+    let e = dyad_gait::ncd::fit(&w.series, &cfg(1000)).unwrap_err();
     assert!(
-        e.to_string().contains("--cluster-selection \"biggest\""),
+        e.to_string().contains("cluster_selection") && e.to_string().contains("count:1000"),
         "{e}"
     );
 }
