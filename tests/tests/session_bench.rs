@@ -28,6 +28,16 @@ fn sessions() -> usize {
         .filter(|&n: &usize| n > 0)
         .unwrap_or(SESSIONS)
 }
+
+/// Whether the h2load phase of the call named `key` runs: all of them unless
+/// `DYAD_BENCH_CALLS` names some, comma-separated (`health`, `summary`, `report`,
+/// `report_json`, `report_html`, `records`), e.g. `DYAD_BENCH_CALLS=summary` to profile one.
+fn call_selected(key: &str) -> bool {
+    match std::env::var("DYAD_BENCH_CALLS") {
+        Ok(v) if !v.trim().is_empty() => v.split(',').any(|k| k.trim() == key),
+        _ => true,
+    }
+}
 const STREAMS: (u32, u32) = (4, 16);
 /// Requests per h2load run.
 const REQUESTS: u32 = 20_000;
@@ -251,38 +261,45 @@ async fn bench_clinic_sessions() {
     let rows = tokio::task::spawn_blocking(move || {
         [
             (
+                "health",
                 "grpc.health.v1.Health/Check",
                 "/grpc.health.v1.Health/Check",
                 health,
             ),
             (
+                "summary",
                 "dyad.clinic.v1.Clinic/GetSessionSummary (80 trials)",
                 "/dyad.clinic.v1.Clinic/GetSessionSummary",
                 summary,
             ),
             (
+                "report",
                 "dyad.clinic.v1.Reports/GetSessionReport (80 trials, JSON and HTML)",
                 "/dyad.clinic.v1.Reports/GetSessionReport",
                 report,
             ),
             (
+                "report_json",
                 "dyad.clinic.v1.Reports/GetSessionReport (80 trials, JSON only)",
                 "/dyad.clinic.v1.Reports/GetSessionReport",
                 report_json,
             ),
             (
+                "report_html",
                 "dyad.clinic.v1.Reports/GetSessionReport (80 trials, HTML only)",
                 "/dyad.clinic.v1.Reports/GetSessionReport",
                 report_html,
             ),
             (
+                "records",
                 "dyad.records.v1.Records/GetSession (the audited read behind a report read)",
                 "/dyad.records.v1.Records/GetSession",
                 records_read,
             ),
         ]
         .into_iter()
-        .map(|(label, path, body)| {
+        .filter(|(key, ..)| call_selected(key))
+        .map(|(_, label, path, body)| {
             let n = REQUESTS;
             let target = if path.contains("records") { &records_url } else { &url };
             let before = audited_session_reads(&d);
