@@ -203,6 +203,9 @@ MEANING = {
     "settle_dwell_cycles": "ball periods the ball must look green before turning to the targets",
     "motor_cutoff_ratio": "motor output low-pass cutoff over the arm's rhythm cap (bandwidth)",
     "reach_smoothing_s": "time constant of the reach plan's lag toward a new target, s",
+    "strength_spread": "v7: person-to-person spread of that strength (log sd of a per-person factor)",
+    "push_harmonic": "v7: third harmonic of the settling push at slow ball rhythms, over its fundamental",
+    "push_harmonic_corner_hz": "v7: ball rhythm at which that harmonic has fallen to half, Hz",
 }
 
 

@@ -202,6 +202,18 @@ fn an_fma_outside_0_to_66_is_refused_with_its_line_and_value() {
     assert!(!out.exists());
 }
 
+/// The hand-tuned population as a file of an older model `version`, without the parameters
+/// whose names start with one of `added_since` (those the older model did not have).
+fn older_version(version: &str, added_since: &[&str]) -> String {
+    Population::thesis_tuned()
+        .to_toml()
+        .replace(MODEL_VERSION, version)
+        .lines()
+        .filter(|l| !added_since.iter().any(|p| l.starts_with(p)))
+        .map(|l| format!("{l}\n"))
+        .collect()
+}
+
 #[test]
 fn a_population_file_from_another_model_version_is_refused_by_name() {
     let dir = tempfile::tempdir().unwrap();
@@ -209,13 +221,10 @@ fn a_population_file_from_another_model_version_is_refused_by_name() {
     let old = dir.path().join("old.toml");
     // A population written for the previous model (before the motor cutoff and the reach
     // plan's lag were parameters).
-    let text = Population::thesis_tuned()
-        .to_toml()
-        .replace(MODEL_VERSION, "human_operator_v3")
-        .lines()
-        .filter(|l| !l.starts_with("motor_cutoff_ratio") && !l.starts_with("reach_smoothing_s"))
-        .map(|l| format!("{l}\n"))
-        .collect::<String>();
+    let text = older_version(
+        "human_operator_v3",
+        &["motor_cutoff_ratio", "reach_smoothing_s"],
+    );
     std::fs::write(&old, text).unwrap();
     let e = compare_error(dir.path(), Some(old.clone()));
     assert!(
@@ -249,6 +258,25 @@ fn a_population_file_from_another_model_version_is_refused_by_name() {
     let good = dir.path().join("good.toml");
     std::fs::write(&good, Population::thesis_tuned().to_toml()).unwrap();
     assert!(Population::load(&good).is_ok());
+}
+
+#[test]
+fn a_v6_population_file_is_refused_as_another_model_version() {
+    // v6 files have every field but v7's push harmonic and strength spread; their numbers
+    // would run, but as another model: the commands refuse them by version.
+    let dir = tempfile::tempdir().unwrap();
+    good_data(dir.path());
+    let old = dir.path().join("v6.toml");
+    let text = older_version("human_operator_v6", &["strength_spread", "push_harmonic"]);
+    std::fs::write(&old, text).unwrap();
+    let e = compare_error(dir.path(), Some(old));
+    assert!(
+        e.contains("--population")
+            && e.contains("v6.toml")
+            && e.contains("human_operator_v6")
+            && e.contains(MODEL_VERSION),
+        "{e}"
+    );
 }
 
 #[test]

@@ -47,7 +47,7 @@ macro_rules! fitted {
 }
 
 /// The parameters the fit estimates, with bounds that keep them physiological.
-pub const FITTED: [Fitted; 18] = [
+pub const FITTED: [Fitted; 21] = [
     fitted!(visual_delay_s, 0.12, 0.35),
     fitted!(prediction_fraction, 0.3, 1.0),
     fitted!(tempo_bias, 0.0, 0.3),
@@ -66,6 +66,10 @@ pub const FITTED: [Fitted; 18] = [
     fitted!(settle_dwell_cycles, 0.2, 3.0),
     fitted!(motor_cutoff_ratio, 0.3, 2.0),
     fitted!(reach_smoothing_s, 0.0, 0.5),
+    // v7: the person-to-person spread of strength and the settling push's shape.
+    fitted!(strength_spread, 0.0, 0.8),
+    fitted!(push_harmonic, 0.0, 1.5),
+    fitted!(push_harmonic_corner_hz, 0.3, 3.0),
 ];
 
 /// How a fit runs.

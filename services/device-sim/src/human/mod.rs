@@ -24,6 +24,14 @@
 //!   limited perception bandwidth for haptic feedback") and in proportion to the rendered
 //!   level (a modelling choice: no data here says how people use a partial cue). The delay
 //!   moves from the visual to the haptic one with the share.
+//! - **The settling push** (v7). The oscillator drives the bowl with the ball's predicted
+//!   velocity, `u = k h w0 A (sin(psi) - a3 sin(3 psi))`: with `a3 = 0` a sinusoid (v6), with
+//!   `a3 > 0` a pulse concentrated around the ball's fastest moment, whose third harmonic
+//!   `a3` ([`push_third_harmonic`]) fades as the ball's rhythm rises above
+//!   `push_harmonic_corner_hz` (the recorded 0.5 and 1 Hz spectra have a second peak at three
+//!   times the first). The harmonic removes no net energy from the linear pendulum per cycle;
+//!   the drain, `ball_damping_per_cycle`, varies from person to person by
+//!   `exp(strength_spread strength_z)`.
 //! - **Target reaching** at a rhythm near 1 Hz (a PD with natural frequency
 //!   `reach_frequency_hz`; thesis Fig. 2.4: with a still ball motion "largely centers around
 //!   1 Hz").
@@ -72,6 +80,17 @@ pub fn haptic_share(p: &ArmParams, f0_hz: f64, level: f64) -> f64 {
     let rolloff = 1.0 / (1.0 + (f0_hz / p.haptic_bandwidth_hz).powf(2.0 * p.haptic_rolloff_order));
     let cue = level.min(1.0);
     rolloff * cue
+}
+
+/// The settling push's third harmonic, relative to its fundamental, at ball rhythm `f0_hz`:
+/// `push_harmonic / (1 + (f0 / push_harmonic_corner_hz)^2)` (module docs). 0 when the
+/// population's `push_harmonic` is 0 (v6's sinusoidal push).
+pub fn push_third_harmonic(p: &ArmParams, f0_hz: f64) -> f64 {
+    if p.push_harmonic == 0.0 {
+        return 0.0;
+    }
+    let r = f0_hz / p.push_harmonic_corner_hz;
+    p.push_harmonic / (1.0 + r * r)
 }
 
 /// The timing the settling oscillator runs on: the haptic share, the combined delay, s, and
@@ -303,6 +322,7 @@ impl SimulatedParticipant {
         let h = GRAVITY_M_PER_S2 / (w0 * w0);
         let k = p.ball_damping_per_cycle * b.resonance_hz;
         let cap = std::f64::consts::TAU * p.rhythm_cap_hz;
+        let a3 = push_third_harmonic(&p, b.resonance_hz);
         let dt = obs.dt;
         let mut f = [0.0; 2];
         for axis in 0..2 {
@@ -319,7 +339,12 @@ impl SimulatedParticipant {
             // up, and phase noise makes it slip more often backwards than forwards.
             let rate = soft_cap(w0 * (1.0 - p.tempo_bias) + p.lock_gain_per_s * err, cap);
             self.ball.psi[axis] += rate * dt + (2.0 * diffusion * dt).sqrt() * self.rng.normal();
-            let u = -k * h * w0 * amplitude * self.ball.psi[axis].sin();
+            let psi = self.ball.psi[axis];
+            let u = if a3 == 0.0 {
+                -k * h * w0 * amplitude * psi.sin()
+            } else {
+                -k * h * w0 * amplitude * (psi.sin() - a3 * (3.0 * psi).sin())
+            };
             f[axis] = p.inertia_estimate_kg * u - p.hold_damping_n_s_per_m * vel[axis];
         }
         self.ball.stabilising = true;
@@ -567,6 +592,76 @@ mod tests {
         assert!(s[0] > 0.999 && s[1] > 0.99, "{s:?}");
         assert!((s[2] - 1.0 / (1.0 + 0.75f64.powi(8))).abs() < 1e-12);
         assert!((s[3] - 1.0 / (1.0 + 1.25f64.powi(8))).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_push_harmonic_fades_with_the_rhythm_and_is_off_at_zero() {
+        let mut p = arm();
+        // The shipped default: a sinusoidal push (v6) at every rhythm.
+        for f in [0.5, 1.0, 1.5, 2.5] {
+            assert_eq!(push_third_harmonic(&p, f), 0.0);
+        }
+        p.push_harmonic = 0.8;
+        p.push_harmonic_corner_hz = 0.75;
+        // Against the closed form, half at the corner, falling with the rhythm.
+        for f in [0.5, 1.0, 1.5, 2.5] {
+            let want = 0.8 / (1.0 + (f / 0.75f64).powi(2));
+            assert!((push_third_harmonic(&p, f) - want).abs() < 1e-12, "{f} Hz");
+        }
+        assert!((push_third_harmonic(&p, 0.75) - 0.4).abs() < 1e-12);
+        assert!(push_third_harmonic(&p, 0.5) > push_third_harmonic(&p, 1.0));
+        // The pulse drains no net energy: sin(3 psi) is orthogonal to the ball's velocity
+        // sin(psi) over a cycle, so the mean of the push times sin(psi) is the sinusoid's 1/2.
+        let a3 = push_third_harmonic(&p, 0.5);
+        let n = 10_000;
+        let work: f64 = (0..n)
+            .map(|i| {
+                let psi = std::f64::consts::TAU * (i as f64 + 0.5) / n as f64;
+                (psi.sin() - a3 * (3.0 * psi).sin()) * psi.sin()
+            })
+            .sum::<f64>()
+            / n as f64;
+        assert!((work - 0.5).abs() < 1e-9, "{work}");
+    }
+
+    #[test]
+    fn strength_varies_from_person_to_person_only_with_a_spread() {
+        let profile = |seed| Profile {
+            group: Group::Stroke,
+            ue_fma: 40,
+            arm_role: ArmRole::Paretic,
+            loading_fraction: 0.0,
+            traits: PersonTraits::drawn(seed),
+        };
+        let mut pop = Population::default().params;
+        assert_eq!(pop.strength_spread, 0.0);
+        for seed in 0..20 {
+            let a = ArmParams::derive_with(&profile(seed), &pop);
+            assert_eq!(a.ball_damping_per_cycle, pop.ball_damping_per_cycle);
+        }
+        pop.strength_spread = 0.3;
+        let mut logs = Vec::new();
+        for seed in 0..400 {
+            let pr = profile(seed);
+            let a = ArmParams::derive_with(&pr, &pop);
+            let want = pop.ball_damping_per_cycle * (0.3 * pr.traits.strength_z).exp();
+            assert!((a.ball_damping_per_cycle - want).abs() < 1e-15);
+            logs.push((a.ball_damping_per_cycle / pop.ball_damping_per_cycle).ln());
+        }
+        // log-normal around the population's strength: log sd near the spread.
+        let m = logs.iter().sum::<f64>() / logs.len() as f64;
+        let sd = (logs.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / logs.len() as f64).sqrt();
+        assert!(
+            m.abs() < 0.05 && (sd - 0.3).abs() < 0.04,
+            "mean {m}, sd {sd}"
+        );
+        // The typical person has the population's strength whatever the spread.
+        let typical = Profile {
+            traits: PersonTraits::typical(),
+            ..profile(0)
+        };
+        let a = ArmParams::derive_with(&typical, &pop);
+        assert_eq!(a.ball_damping_per_cycle, pop.ball_damping_per_cycle);
     }
 
     #[test]

@@ -38,6 +38,11 @@ pub struct PersonTraits {
     pub max_abduction_force_n: f64,
     /// Weight of the arm on the robot, N (20-30).
     pub arm_weight_n: f64,
+    /// The person's strength, a standard-normal draw: their settling drive is the
+    /// population's times `exp(strength_spread strength_z)` (0 for the typical person; with
+    /// the population's spread 0, as in v6, it changes nothing). Drawn after every other
+    /// trait, so the others are v6's draws exactly.
+    pub strength_z: f64,
 }
 
 impl PersonTraits {
@@ -53,6 +58,7 @@ impl PersonTraits {
             reach_radius_m: 0.2,
             max_abduction_force_n: 40.0,
             arm_weight_n: 25.0,
+            strength_z: 0.0,
         }
     }
 
@@ -67,6 +73,7 @@ impl PersonTraits {
             reach_radius_m: rng.range(0.18, 0.22),
             max_abduction_force_n: rng.range(35.0, 45.0),
             arm_weight_n: rng.range(20.0, 30.0),
+            strength_z: rng.normal(),
         }
     }
 }
@@ -122,8 +129,14 @@ pub struct ArmParams {
     /// Adler coupling of the oscillator to the predicted ball phase, rad/s per rad.
     pub lock_gain_per_s: f64,
     /// Fraction of the ball's energy removed per ball cycle when locked (the linear limit of
-    /// `u = k h theta_dot`, `k = this f0`).
+    /// `u = k h theta_dot`, `k = this f0`): the population's, times the person's strength
+    /// `exp(strength_spread strength_z)`.
     pub ball_damping_per_cycle: f64,
+    /// Third harmonic of the settling push at slow ball rhythms, relative to the fundamental
+    /// (see `PopulationParams::push_harmonic`; 0: a sinusoidal push).
+    pub push_harmonic: f64,
+    /// Ball rhythm at which that harmonic has fallen to half, Hz.
+    pub push_harmonic_corner_hz: f64,
     /// How long, in ball periods, the ball must look green before the participant turns to
     /// the targets (the lab's energy formula flickers near the threshold when both axes swing).
     pub settle_dwell_cycles: f64,
@@ -201,7 +214,10 @@ impl ArmParams {
             phase_diffusion_visual: pop.phase_diffusion_visual * t.timing_noise_scale,
             phase_diffusion_haptic: pop.phase_diffusion_haptic * t.timing_noise_scale,
             lock_gain_per_s: std::f64::consts::TAU * pop.lock_gain_hz,
-            ball_damping_per_cycle: pop.ball_damping_per_cycle,
+            ball_damping_per_cycle: pop.ball_damping_per_cycle
+                * (pop.strength_spread * t.strength_z).exp(),
+            push_harmonic: pop.push_harmonic,
+            push_harmonic_corner_hz: pop.push_harmonic_corner_hz,
             settle_dwell_cycles: pop.settle_dwell_cycles,
             inertia_estimate_kg: 4.0,
             hold_damping_n_s_per_m: 15.0,

@@ -20,7 +20,11 @@ use serde::{Deserialize, Serialize};
 /// rendered cue's strength; the two timing channels are combined by their precision.
 /// v6: the hammering rhythm is timed by touch (`phase_diffusion_haptic`), not by vision;
 /// every parameter means what it meant in v5.
-pub const MODEL_VERSION: &str = "human_operator_v6";
+/// v7: three parameters more, each of which reproduces v6 exactly at its neutral value: the
+/// settling push's third harmonic (`push_harmonic`, fading with the ball's rhythm above
+/// `push_harmonic_corner_hz`; 0 is v6's sinusoidal push) and the person-to-person spread of
+/// strength (`strength_spread`; 0 is v6's one strength for everyone).
+pub const MODEL_VERSION: &str = "human_operator_v7";
 
 /// The shipped default population (hand-tuned; docs/sim-fidelity.md says why the fit is not).
 const DEFAULT_TOML: &str = include_str!("../../populations/default.toml");
@@ -77,8 +81,24 @@ pub struct PopulationParams {
     /// Fraction of the paretic arm's impairment the nonparetic arm shares (0: unaffected).
     pub nonparetic_share: f64,
     // Strength and task behaviour.
-    /// Fraction of the ball's energy the settling drive removes per ball cycle.
+    /// Fraction of the ball's energy the settling drive removes per ball cycle (the
+    /// population's median person; see `strength_spread`).
     pub ball_damping_per_cycle: f64,
+    /// Person-to-person spread of that strength: a person's settling drive is
+    /// `ball_damping_per_cycle exp(strength_spread z)` with z the person's standard-normal
+    /// strength trait (log-normal, median the population's; 0: one strength for everyone,
+    /// as in v6).
+    pub strength_spread: f64,
+    /// Third harmonic of the settling push, relative to its fundamental, at slow ball
+    /// rhythms: the push is `sin(psi) - a3 sin(3 psi)` of the oscillator's phase, a pulse
+    /// concentrated around the ball's fastest moment rather than a sinusoid (the recorded
+    /// 0.5 and 1 Hz spectra have a second peak at three times the first). It adds no net
+    /// drain of the ball's energy per cycle. 0: the sinusoidal push of v6.
+    pub push_harmonic: f64,
+    /// Ball rhythm, Hz, at which that harmonic has fallen to half:
+    /// `a3 = push_harmonic / (1 + (f0 / push_harmonic_corner_hz)^2)` (slow bowls get pulsed
+    /// pushes, fast ones near-sinusoidal drives).
+    pub push_harmonic_corner_hz: f64,
     /// Ball periods the ball must look green before the participant turns to the targets.
     pub settle_dwell_cycles: f64,
     /// Natural frequency of target reaching, Hz (SPEC §1: a rhythm near 1 Hz).
@@ -121,6 +141,9 @@ impl PopulationParams {
             min_rhythm_cap_hz: 1.15,
             nonparetic_share: 0.0,
             ball_damping_per_cycle: 0.2,
+            strength_spread: 0.0,
+            push_harmonic: 0.0,
+            push_harmonic_corner_hz: 1.0,
             settle_dwell_cycles: 0.6,
             reach_frequency_hz: 1.0,
             reach_slowing: 0.3,
@@ -154,6 +177,9 @@ impl PopulationParams {
             ("min_rhythm_cap_hz", p.min_rhythm_cap_hz),
             ("nonparetic_share", p.nonparetic_share),
             ("ball_damping_per_cycle", p.ball_damping_per_cycle),
+            ("strength_spread", p.strength_spread),
+            ("push_harmonic", p.push_harmonic),
+            ("push_harmonic_corner_hz", p.push_harmonic_corner_hz),
             ("settle_dwell_cycles", p.settle_dwell_cycles),
             ("reach_frequency_hz", p.reach_frequency_hz),
             ("reach_slowing", p.reach_slowing),
@@ -169,7 +195,7 @@ impl PopulationParams {
         let unit = |v: f64| (0.0..=1.0).contains(&v);
         let positive = |v: f64| v > 0.0;
         type Rule<'a> = (&'a str, f64, fn(f64) -> bool, &'a str);
-        let rules: [Rule; 12] = [
+        let rules: [Rule; 15] = [
             (
                 "motor_cutoff_ratio",
                 self.motor_cutoff_ratio,
@@ -224,6 +250,24 @@ impl PopulationParams {
             (
                 "max_planar_force_n",
                 self.max_planar_force_n,
+                positive,
+                "> 0",
+            ),
+            (
+                "strength_spread",
+                self.strength_spread,
+                |v| (0.0..=1.0).contains(&v),
+                "in [0, 1]",
+            ),
+            (
+                "push_harmonic",
+                self.push_harmonic,
+                |v| (0.0..=2.0).contains(&v),
+                "in [0, 2]",
+            ),
+            (
+                "push_harmonic_corner_hz",
+                self.push_harmonic_corner_hz,
                 positive,
                 "> 0",
             ),
@@ -397,6 +441,50 @@ mod tests {
             e.contains("human_operator_v2") && e.contains(MODEL_VERSION),
             "{e}"
         );
+        // v6 had no push harmonic and no strength spread: a v6 file (without those fields) is
+        // refused as another version, not as missing fields.
+        let v6 = good
+            .replace(MODEL_VERSION, "human_operator_v6")
+            .lines()
+            .filter(|l| !l.starts_with("strength_spread") && !l.starts_with("push_harmonic"))
+            .map(|l| format!("{l}\n"))
+            .collect::<String>();
+        let e = Population::from_toml(&v6).unwrap_err();
+        assert!(
+            e.contains("human_operator_v6") && e.contains(MODEL_VERSION) && e.contains("refit"),
+            "{e}"
+        );
+        // v7's fields: missing, not finite or out of range, each refused by name.
+        for (line, bad, want) in [
+            (
+                "strength_spread = 0.0",
+                ["-0.1", "1.5", "nan", "inf"],
+                "strength_spread",
+            ),
+            (
+                "push_harmonic = 0.0",
+                ["-0.5", "2.5", "nan", "-inf"],
+                "push_harmonic",
+            ),
+            (
+                "push_harmonic_corner_hz = 1.0",
+                ["0.0", "-1.0", "nan", "inf"],
+                "push_harmonic_corner_hz",
+            ),
+        ] {
+            assert!(good.contains(&format!("{line}\n")), "{line}");
+            let e = Population::from_toml(&good.replace(&format!("{line}\n"), "")).unwrap_err();
+            assert!(
+                e.contains(want) && e.contains("missing"),
+                "{want} missing: {e}"
+            );
+            for v in bad {
+                let key = line.split(" = ").next().unwrap_or_default();
+                let text = good.replace(line, &format!("{key} = {v}"));
+                let e = Population::from_toml(&text).unwrap_err();
+                assert!(e.contains(&format!("params.{want} =")), "{want} = {v}: {e}");
+            }
+        }
         // v5's hammer struck through the nail; a v5 file (same fields) is refused.
         let v5 = good.replace(MODEL_VERSION, "human_operator_v5");
         let e = Population::from_toml(&v5).unwrap_err();
