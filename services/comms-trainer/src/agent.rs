@@ -8,9 +8,13 @@
 //!
 //! Listener: its view is at most 3 pixels (9 numbers), too small for a 3x3 convolution, so
 //! its encoder is one dense layer over the view concatenated with the one-hot message(s),
-//! then the same fully connected head. Memory (the LSTM) is not built yet.
+//! then the same fully connected head.
+//!
+//! Listener with memory ([`LstmNet`]): the same dense encoder, an LSTM layer over the
+//! episode's steps, then the head; its recurrent state is carried from step to step and
+//! zeroed at each episode's start.
 
-use crate::nn::{Adam, Conv3x3, Dense, Layer, Relu, Sequential};
+use crate::nn::{Adam, Conv3x3, Dense, Layer, Lstm, Relu, Sequential};
 use crate::rng::Rng;
 
 /// A Q-function over batches of observations: what the trainer needs from a backend.
@@ -38,6 +42,125 @@ pub trait QNetwork: Send {
         Vec::new()
     }
     fn load(&mut self, data: &[f32]) -> anyhow::Result<()>;
+    /// Numbers of recurrent state per sample (0: a network without memory).
+    fn state_size(&self) -> usize {
+        0
+    }
+    /// One step of `batch` sequences from their recurrent states (`state`, batch x
+    /// `state_size`, updated in place); without memory the same as `q_values`.
+    fn q_step(&mut self, obs: &[f32], extra: &[f32], batch: usize, _state: &mut [f32]) -> Vec<f32> {
+        self.q_values(obs, extra, batch)
+    }
+    /// Q values of every step of `seq`; without memory the same as `q_values` over all
+    /// its rows.
+    fn q_sequence(&mut self, seq: Sequences) -> Vec<f32> {
+        self.q_values(seq.obs, &[], seq.steps * seq.batch)
+    }
+    /// One Adam step on the mean of 0.5 (Q(s, a) - target)^2 over every step of `seq`,
+    /// backpropagated through time (without memory: `train_batch` over its rows).
+    fn train_sequence(
+        &mut self,
+        seq: Sequences,
+        actions: &[usize],
+        targets: &[f32],
+        lr: f32,
+    ) -> f32 {
+        let rows = seq.steps * seq.batch;
+        self.train_batch(seq.obs, &[], rows, actions, targets, lr)
+    }
+}
+
+/// `steps` steps of `batch` sequences of observations (step-major: step, then sequence),
+/// each starting from its recurrent state in `state0` (batch x `state_size`; empty: zeros)
+/// and restarting from zero at the steps where `reset` (steps x batch; empty: none) is set.
+#[derive(Debug, Clone, Copy)]
+pub struct Sequences<'a> {
+    pub obs: &'a [f32],
+    pub steps: usize,
+    pub batch: usize,
+    pub state0: &'a [f32],
+    pub reset: &'a [bool],
+}
+
+impl<'a> Sequences<'a> {
+    /// One step of `batch` sequences from a zero state (episodes' first steps).
+    pub fn first_steps(obs: &'a [f32], batch: usize) -> Self {
+        Sequences {
+            obs,
+            steps: 1,
+            batch,
+            state0: &[],
+            reset: &[],
+        }
+    }
+}
+
+/// The squared TD loss's gradient at the Q values: (Q(s, a) - target) / batch at the taken
+/// action, 0 elsewhere; returns it with the mean loss.
+fn td_gradient(q: &[f32], n_actions: usize, actions: &[usize], targets: &[f32]) -> (Vec<f32>, f32) {
+    let batch = actions.len();
+    let mut dq = vec![0.0; batch * n_actions];
+    let mut loss = 0.0;
+    for b in 0..batch {
+        let err = q[b * n_actions + actions[b]] - targets[b];
+        loss += 0.5 * err * err;
+        dq[b * n_actions + actions[b]] = err / batch as f32;
+    }
+    (dq, loss / batch.max(1) as f32)
+}
+
+/// The global gradient norm's clip factor, then one Adam step over `layers`' parameters.
+fn clipped_adam_step<'a>(
+    adam: &mut Adam,
+    lr: f32,
+    clip: f32,
+    grads: impl Iterator<Item = (&'a mut [f32], &'a mut [f32])>,
+) {
+    let pairs: Vec<(&mut [f32], &mut [f32])> = grads.collect();
+    let sq: f64 = pairs
+        .iter()
+        .map(|(_, g)| g.iter().map(|&x| x as f64 * x as f64).sum::<f64>())
+        .sum();
+    let norm = sq.sqrt() as f32;
+    let scale = if norm > clip { clip / norm } else { 1.0 };
+    adam.step(lr, scale, pairs.into_iter());
+}
+
+/// Every parameter, then Adam's moments and its step count (two exact 24-bit halves).
+fn save_params<'a>(params: impl Iterator<Item = &'a [f32]>, adam: &Adam) -> Vec<f32> {
+    let mut out = Vec::new();
+    for p in params {
+        out.extend_from_slice(p);
+    }
+    out.extend_from_slice(&adam.m);
+    out.extend_from_slice(&adam.v);
+    out.push((adam.t & 0xFF_FFFF) as f32);
+    out.push((adam.t >> 24) as f32);
+    out
+}
+
+/// The inverse of [`save_params`]; refuses data of the wrong length.
+fn load_params<'a>(
+    data: &[f32],
+    params: impl Iterator<Item = &'a mut [f32]>,
+    adam: &mut Adam,
+) -> anyhow::Result<()> {
+    let n = adam.m.len();
+    anyhow::ensure!(
+        data.len() == 3 * n + 2,
+        "checkpoint holds {} numbers, this network needs {}",
+        data.len(),
+        3 * n + 2
+    );
+    let mut off = 0;
+    for p in params {
+        p.copy_from_slice(&data[off..off + p.len()]);
+        off += p.len();
+    }
+    adam.m.copy_from_slice(&data[n..2 * n]);
+    adam.v.copy_from_slice(&data[2 * n..3 * n]);
+    adam.t = data[3 * n] as u64 | ((data[3 * n + 1] as u64) << 24);
+    Ok(())
 }
 
 /// Optional encoder, then the head, on the hand-written backend.
@@ -281,14 +404,7 @@ impl QNetwork for HandNet {
         lr: f32,
     ) -> f32 {
         let q = self.forward(obs, extra, batch);
-        let a = self.n_actions;
-        let mut dq = vec![0.0; batch * a];
-        let mut loss = 0.0;
-        for b in 0..batch {
-            let err = q[b * a + actions[b]] - targets[b];
-            loss += 0.5 * err * err;
-            dq[b * a + actions[b]] = err / batch as f32;
-        }
+        let (dq, loss) = td_gradient(&q, self.n_actions, &actions[..batch], &targets[..batch]);
         self.encoder.zero_grads();
         self.head.zero_grads();
         let dj = self.head.backward(&dq, batch).to_vec();
@@ -310,54 +426,223 @@ impl QNetwork for HandNet {
         }
         self.encoder.backward(&ds, batch);
         // Clip the global gradient norm (a guard against rare large TD errors).
-        let mut sq = 0.0f64;
-        for l in self.layers_mut() {
-            let (_, g) = l.params_and_grads();
-            sq += g.iter().map(|&x| x as f64 * x as f64).sum::<f64>();
-        }
-        let norm = sq.sqrt() as f32;
-        let scale = if norm > self.grad_clip {
-            self.grad_clip / norm
-        } else {
-            1.0
-        };
         let mut adam = std::mem::replace(&mut self.adam, Adam::new(0));
-        adam.step(lr, scale, self.layers_mut().map(|l| l.params_and_grads()));
+        let clip = self.grad_clip;
+        clipped_adam_step(
+            &mut adam,
+            lr,
+            clip,
+            self.layers_mut().map(|l| l.params_and_grads()),
+        );
         self.adam = adam;
-        loss / batch as f32
+        loss
     }
 
     fn save(&self) -> Vec<f32> {
-        let mut out = Vec::new();
-        for l in self.encoder.layers.iter().chain(self.head.layers.iter()) {
-            out.extend_from_slice(l.params());
-        }
-        out.extend_from_slice(&self.adam.m);
-        out.extend_from_slice(&self.adam.v);
-        // t as two exact f32 halves of 24 bits each is enough for 2^48 updates.
-        out.push((self.adam.t & 0xFF_FFFF) as f32);
-        out.push((self.adam.t >> 24) as f32);
-        out
+        save_params(
+            self.encoder
+                .layers
+                .iter()
+                .chain(self.head.layers.iter())
+                .map(|l| l.params()),
+            &self.adam,
+        )
     }
 
     fn load(&mut self, data: &[f32]) -> anyhow::Result<()> {
-        let n = self.adam.m.len();
-        anyhow::ensure!(
-            data.len() == 3 * n + 2,
-            "checkpoint holds {} numbers, this network needs {}",
-            data.len(),
-            3 * n + 2
+        let mut adam = std::mem::replace(&mut self.adam, Adam::new(0));
+        let r = load_params(
+            data,
+            self.layers_mut().map(|l| l.params_and_grads().0),
+            &mut adam,
         );
-        let mut off = 0;
-        for l in self.layers_mut() {
-            let (p, _) = l.params_and_grads();
-            p.copy_from_slice(&data[off..off + p.len()]);
-            off += p.len();
+        self.adam = adam;
+        r
+    }
+}
+
+/// The listener with memory: a dense encoder over its inputs (leaky ReLU), an LSTM layer of
+/// `memory` units over the episode's steps, then the fully connected head. Its recurrent
+/// state per sample is the LSTM's h then c (2 x `memory` numbers); `q_values` is one step
+/// from a zero state (an episode's first step).
+#[derive(Debug)]
+pub struct LstmNet {
+    encoder: Sequential,
+    lstm: Lstm,
+    head: Sequential,
+    obs_size: usize,
+    n_actions: usize,
+    adam: Adam,
+    grad_clip: f32,
+}
+
+impl LstmNet {
+    pub fn new(
+        inputs: usize,
+        features: usize,
+        memory: usize,
+        hidden: usize,
+        n_actions: usize,
+        leak: f32,
+        rng: &mut Rng,
+    ) -> Self {
+        let encoder = Sequential::new(vec![
+            Box::new(Dense::new(inputs, features, 1.0, rng)),
+            Box::new(Relu::leaky(features, leak)),
+        ]);
+        let lstm = Lstm::new(features, memory, rng);
+        let head = Sequential::new(vec![
+            Box::new(Dense::new(memory, hidden, 1.0, rng)),
+            Box::new(Relu::leaky(hidden, leak)),
+            Box::new(Dense::new(hidden, n_actions, 0.1, rng)),
+        ]);
+        let n = encoder.n_params() + lstm.p.len() + head.n_params();
+        LstmNet {
+            encoder,
+            lstm,
+            head,
+            obs_size: inputs,
+            n_actions,
+            adam: Adam::new(n),
+            grad_clip: 10.0,
         }
-        self.adam.m.copy_from_slice(&data[n..2 * n]);
-        self.adam.v.copy_from_slice(&data[2 * n..3 * n]);
-        self.adam.t = data[3 * n] as u64 | ((data[3 * n + 1] as u64) << 24);
-        Ok(())
+    }
+
+    pub fn with_adam_eps(mut self, eps: f32) -> Self {
+        self.adam.eps = eps;
+        self
+    }
+
+    /// The state's h and c halves of `batch` samples (empty: zeros).
+    fn split_state(&self, state: &[f32], batch: usize) -> (Vec<f32>, Vec<f32>) {
+        let m = self.lstm.n_hidden;
+        let (mut h, mut c) = (vec![0.0; batch * m], vec![0.0; batch * m]);
+        if state.len() >= batch * 2 * m {
+            for b in 0..batch {
+                h[b * m..(b + 1) * m].copy_from_slice(&state[b * 2 * m..b * 2 * m + m]);
+                c[b * m..(b + 1) * m].copy_from_slice(&state[b * 2 * m + m..(b + 1) * 2 * m]);
+            }
+        }
+        (h, c)
+    }
+
+    /// Q values of the sequences, and their last h and c.
+    fn forward_seq(&mut self, seq: Sequences) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+        let Sequences {
+            obs,
+            steps,
+            batch,
+            state0,
+            reset,
+        } = seq;
+        let rows = steps * batch;
+        let feats = self
+            .encoder
+            .forward(&obs[..rows * self.obs_size], rows)
+            .to_vec();
+        let (mut h, mut c) = self.split_state(state0, batch);
+        let hs = self
+            .lstm
+            .forward_seq(&feats, steps, batch, &mut h, &mut c, reset);
+        let q = self.head.forward(&hs, rows).to_vec();
+        (q, h, c)
+    }
+
+    fn params_and_grads(&mut self) -> impl Iterator<Item = (&mut [f32], &mut [f32])> {
+        let lstm = std::iter::once((&mut self.lstm.p[..], &mut self.lstm.g[..]));
+        self.encoder
+            .layers
+            .iter_mut()
+            .map(|l| l.params_and_grads())
+            .chain(lstm)
+            .chain(self.head.layers.iter_mut().map(|l| l.params_and_grads()))
+    }
+}
+
+impl QNetwork for LstmNet {
+    fn n_actions(&self) -> usize {
+        self.n_actions
+    }
+
+    fn q_values(&mut self, obs: &[f32], _extra: &[f32], batch: usize) -> Vec<f32> {
+        self.forward_seq(Sequences::first_steps(obs, batch)).0
+    }
+
+    fn train_batch(
+        &mut self,
+        obs: &[f32],
+        _extra: &[f32],
+        batch: usize,
+        actions: &[usize],
+        targets: &[f32],
+        lr: f32,
+    ) -> f32 {
+        self.train_sequence(Sequences::first_steps(obs, batch), actions, targets, lr)
+    }
+
+    fn save(&self) -> Vec<f32> {
+        let lstm = std::iter::once(&self.lstm.p[..]);
+        save_params(
+            self.encoder
+                .layers
+                .iter()
+                .map(|l| l.params())
+                .chain(lstm)
+                .chain(self.head.layers.iter().map(|l| l.params())),
+            &self.adam,
+        )
+    }
+
+    fn load(&mut self, data: &[f32]) -> anyhow::Result<()> {
+        let mut adam = std::mem::replace(&mut self.adam, Adam::new(0));
+        let r = load_params(data, self.params_and_grads().map(|(p, _)| p), &mut adam);
+        self.adam = adam;
+        r
+    }
+
+    fn state_size(&self) -> usize {
+        2 * self.lstm.n_hidden
+    }
+
+    fn q_step(&mut self, obs: &[f32], _extra: &[f32], batch: usize, state: &mut [f32]) -> Vec<f32> {
+        let seq = Sequences {
+            state0: state,
+            ..Sequences::first_steps(obs, batch)
+        };
+        let (q, h, c) = self.forward_seq(seq);
+        let m = self.lstm.n_hidden;
+        for b in 0..batch.min(state.len() / (2 * m)) {
+            state[b * 2 * m..b * 2 * m + m].copy_from_slice(&h[b * m..(b + 1) * m]);
+            state[b * 2 * m + m..(b + 1) * 2 * m].copy_from_slice(&c[b * m..(b + 1) * m]);
+        }
+        q
+    }
+
+    fn q_sequence(&mut self, seq: Sequences) -> Vec<f32> {
+        self.forward_seq(seq).0
+    }
+
+    fn train_sequence(
+        &mut self,
+        seq: Sequences,
+        actions: &[usize],
+        targets: &[f32],
+        lr: f32,
+    ) -> f32 {
+        let rows = seq.steps * seq.batch;
+        let (q, _, _) = self.forward_seq(seq);
+        let (dq, loss) = td_gradient(&q, self.n_actions, &actions[..rows], &targets[..rows]);
+        self.encoder.zero_grads();
+        self.head.zero_grads();
+        self.lstm.g.iter_mut().for_each(|g| *g = 0.0);
+        let dhs = self.head.backward(&dq, rows).to_vec();
+        let dfeat = self.lstm.backward_seq(&dhs);
+        self.encoder.backward(&dfeat, rows);
+        let mut adam = std::mem::replace(&mut self.adam, Adam::new(0));
+        let clip = self.grad_clip;
+        clipped_adam_step(&mut adam, lr, clip, self.params_and_grads());
+        self.adam = adam;
+        loss
     }
 }
 
@@ -574,6 +859,107 @@ mod tests {
         // Each message has its own head weights: changing only the message changes Q.
         let q = net.q_values(&obs, &[], batch);
         assert_ne!(q[5..10], q[10..15]);
+    }
+
+    /// The memory listener's squared TD loss over 4 steps of 2 sequences (one reset),
+    /// from a non-zero state: the gradient backpropagated through time matches central
+    /// differences for every parameter (encoder, LSTM, head), and one step of train_sequence
+    /// lowers the loss. A recall task: a cue at step 0 only, the target at step 3 its sign.
+    #[test]
+    fn lstm_listener_gradients_and_recall() {
+        let mut rng = Rng::new(21);
+        let (inputs, steps, batch) = (4, 4, 2);
+        let mut net = LstmNet::new(inputs, 5, 6, 7, 3, 0.1, &mut rng);
+        let obs: Vec<f32> = (0..steps * batch * inputs).map(|_| rng.normal()).collect();
+        let state0: Vec<f32> = (0..batch * 12).map(|_| 0.5 * rng.normal()).collect();
+        let mut reset = vec![false; steps * batch];
+        reset[2 * batch] = true;
+        let actions: Vec<usize> = (0..steps * batch).map(|k| k % 3).collect();
+        let targets: Vec<f32> = (0..steps * batch).map(|_| rng.normal()).collect();
+        let seq = Sequences {
+            obs: &obs,
+            steps,
+            batch,
+            state0: &state0,
+            reset: &reset,
+        };
+        let loss = |net: &mut LstmNet| -> f64 {
+            let q = net.q_sequence(seq);
+            (0..steps * batch)
+                .map(|k| 0.5 * f64::from(q[k * 3 + actions[k]] - targets[k]).powi(2))
+                .sum::<f64>()
+                / (steps * batch) as f64
+        };
+        // The analytic gradient: train_sequence's, read back before its Adam step is undone.
+        let before = net.save();
+        net.train_sequence(seq, &actions, &targets, 1e-9);
+        let analytic: Vec<f32> = net
+            .params_and_grads()
+            .flat_map(|(_, g)| g.to_vec())
+            .collect();
+        net.load(&before).unwrap();
+        let n = analytic.len();
+        let h = 1e-3f32;
+        for i in 0..n {
+            let set = |net: &mut LstmNet, v: f32| {
+                let mut k = i;
+                for (p, _) in net.params_and_grads() {
+                    if k < p.len() {
+                        p[k] = v;
+                        return;
+                    }
+                    k -= p.len();
+                }
+            };
+            let p0 = before[i];
+            set(&mut net, p0 + h);
+            let up = loss(&mut net);
+            set(&mut net, p0 - h);
+            let down = loss(&mut net);
+            set(&mut net, p0);
+            let numeric = (up - down) / (2.0 * f64::from(h));
+            let a = f64::from(analytic[i]);
+            assert!(
+                (a - numeric).abs() < 5e-3 * (1.0 + numeric.abs()),
+                "param {i} of {n}: analytic {a} numeric {numeric}"
+            );
+        }
+        // Recall: the cue (+1 or -1 on input 0) comes at step 0, the Q target of action 0
+        // at step 3 is the cue; only the recurrent state can carry it.
+        let mut net = LstmNet::new(2, 8, 8, 8, 1, 0.1, &mut Rng::new(2));
+        let (steps, batch) = (4, 8);
+        let mut obs = vec![0.0f32; steps * batch * 2];
+        let mut targets = vec![0.0f32; steps * batch];
+        for b in 0..batch {
+            let cue = if b % 2 == 0 { 1.0 } else { -1.0 };
+            obs[b * 2] = cue;
+            for t in 0..steps {
+                obs[(t * batch + b) * 2 + 1] = 1.0;
+            }
+            targets[3 * batch + b] = cue;
+        }
+        let actions = vec![0usize; steps * batch];
+        let seq = Sequences {
+            obs: &obs,
+            steps,
+            batch,
+            state0: &[],
+            reset: &[],
+        };
+        let first = net.train_sequence(seq, &actions, &targets, 1e-2);
+        let mut last = first;
+        for _ in 0..400 {
+            last = net.train_sequence(seq, &actions, &targets, 1e-2);
+        }
+        assert!(last < 0.02 * first, "loss {first} -> {last}");
+        // Stepping one step at a time with the carried state gives the sequence's Q values.
+        let q_seq = net.q_sequence(seq);
+        let mut state = vec![0.0; batch * net.state_size()];
+        let mut q_steps = Vec::new();
+        for t in 0..steps {
+            q_steps.extend(net.q_step(&obs[t * batch * 2..], &[], batch, &mut state));
+        }
+        assert_eq!(q_seq, q_steps);
     }
 
     #[test]

@@ -63,6 +63,13 @@ pub enum CurriculumPreset {
     Steep,
 }
 
+/// The listener's memory.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum MemoryKind {
+    None,
+    Lstm,
+}
+
 /// Arguments of `dyad comms train`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct TrainArgs {
@@ -76,9 +83,11 @@ pub struct TrainArgs {
     /// What the listener sees: nothing, or the 3 pixels ahead.
     #[arg(long, value_enum)]
     pub visibility: Visibility,
-    /// Agents with memory (an LSTM); not built yet, refused.
-    #[arg(long)]
-    pub memory: bool,
+    /// The listener with memory: `--memory` or `--memory lstm` (an LSTM between its
+    /// encoder and its head, its state carried over an episode's steps), `--memory none`
+    /// (the default: feed-forward).
+    #[arg(long, value_enum, num_args = 0..=1, default_missing_value = "lstm", value_name = "KIND")]
+    pub memory: Option<MemoryKind>,
     #[arg(long)]
     pub seed: u64,
     /// Environment steps in total (default: enough to converge on the T-maze).
@@ -176,7 +185,7 @@ pub struct TrainArgs {
 impl TrainArgs {
     pub fn config(&self) -> Config {
         let mut c = Config::new(self.env, self.regime, self.visibility, self.seed);
-        c.memory = self.memory;
+        c.memory = self.memory == Some(MemoryKind::Lstm);
         if let Some(s) = self.steps {
             c.steps = s;
         }

@@ -1,5 +1,5 @@
-//! A small hand-written numeric backend: dense and 3x3 convolution layers, ReLU, a
-//! sequential container and Adam, all on f32 batches in row-major order (images height by
+//! A small hand-written numeric backend: dense and 3x3 convolution layers, ReLU, an LSTM
+//! layer over sequences, a sequential container and Adam, all on f32 batches in row-major order (images height by
 //! width by channel). Written by hand instead of burn or candle to keep the build small;
 //! every layer's backward pass is checked against central finite differences in the tests.
 
@@ -373,6 +373,216 @@ impl Sequential {
     }
 }
 
+fn sigmoid(x: f32) -> f32 {
+    1.0 / (1.0 + (-x).exp())
+}
+
+/// One LSTM layer over sequences (Hochreiter and Schmidhuber 1997, with a forget gate):
+/// for each step t, gates a = W x_t + U h_(t-1) + b in the order input, forget, cell,
+/// output, then c_t = f c_(t-1) + i g and h_t = o tanh(c_t). Inputs and outputs are
+/// step-major (t, then the batch); a sequence whose `reset` is set at step t starts that
+/// step from a zero state (an episode's first step). Parameters: W (4H x in), U (4H x H),
+/// then b (4H; the forget gate's starts at 1). `backward_seq` is backpropagation through
+/// the whole sequence of the last `forward_seq` (truncated at its start and at resets).
+#[derive(Debug, Clone)]
+pub struct Lstm {
+    pub n_in: usize,
+    pub n_hidden: usize,
+    pub p: Vec<f32>,
+    pub g: Vec<f32>,
+    // The last forward pass, per step: inputs, the state entering it, gates, c and tanh(c).
+    x: Vec<f32>,
+    h_prev: Vec<f32>,
+    c_prev: Vec<f32>,
+    gates: Vec<f32>,
+    c: Vec<f32>,
+    tc: Vec<f32>,
+    reset: Vec<bool>,
+    steps: usize,
+    batch: usize,
+}
+
+impl Lstm {
+    pub fn new(n_in: usize, n_hidden: usize, rng: &mut Rng) -> Self {
+        let h4 = 4 * n_hidden;
+        let sx = (1.0 / n_in.max(1) as f32).sqrt();
+        let sh = (1.0 / n_hidden as f32).sqrt();
+        let mut p: Vec<f32> = (0..h4 * n_in).map(|_| rng.normal() * sx).collect();
+        p.extend((0..h4 * n_hidden).map(|_| rng.normal() * sh));
+        p.extend((0..h4).map(|k| {
+            if (n_hidden..2 * n_hidden).contains(&k) {
+                1.0
+            } else {
+                0.0
+            }
+        }));
+        Lstm {
+            n_in,
+            n_hidden,
+            g: vec![0.0; p.len()],
+            p,
+            x: Vec::new(),
+            h_prev: Vec::new(),
+            c_prev: Vec::new(),
+            gates: Vec::new(),
+            c: Vec::new(),
+            tc: Vec::new(),
+            reset: Vec::new(),
+            steps: 0,
+            batch: 0,
+        }
+    }
+
+    /// Runs `steps` steps of `batch` sequences from the states `h0`, `c0` (batch x H each;
+    /// empty: zeros), `reset` (steps x batch; empty: none) zeroing a sequence's state before
+    /// a step; returns every step's h (steps x batch x H) and leaves the last h and c in
+    /// `h0` and `c0`.
+    pub fn forward_seq(
+        &mut self,
+        x: &[f32],
+        steps: usize,
+        batch: usize,
+        h0: &mut Vec<f32>,
+        c0: &mut Vec<f32>,
+        reset: &[bool],
+    ) -> Vec<f32> {
+        let (hn, ni) = (self.n_hidden, self.n_in);
+        let h4 = 4 * hn;
+        let bh = batch * hn;
+        h0.resize(bh, 0.0);
+        c0.resize(bh, 0.0);
+        self.x.clear();
+        self.x.extend_from_slice(&x[..steps * batch * ni]);
+        self.reset.clear();
+        self.reset
+            .extend((0..steps * batch).map(|k| reset.get(k).copied().unwrap_or(false)));
+        self.h_prev.resize(steps * bh, 0.0);
+        self.c_prev.resize(steps * bh, 0.0);
+        self.gates.resize(steps * batch * h4, 0.0);
+        self.c.resize(steps * bh, 0.0);
+        self.tc.resize(steps * bh, 0.0);
+        self.steps = steps;
+        self.batch = batch;
+        let mut out = vec![0.0; steps * bh];
+        let zero_bias = vec![0.0; h4];
+        let mut rec = vec![0.0; batch * h4];
+        let (mut h, mut c) = (h0.clone(), c0.clone());
+        for t in 0..steps {
+            for b in 0..batch {
+                if self.reset[t * batch + b] {
+                    h[b * hn..(b + 1) * hn].iter_mut().for_each(|v| *v = 0.0);
+                    c[b * hn..(b + 1) * hn].iter_mut().for_each(|v| *v = 0.0);
+                }
+            }
+            self.h_prev[t * bh..(t + 1) * bh].copy_from_slice(&h);
+            self.c_prev[t * bh..(t + 1) * bh].copy_from_slice(&c);
+            let (w, rest) = self.p.split_at(h4 * ni);
+            let (u, bias) = rest.split_at(h4 * hn);
+            let a = &mut self.gates[t * batch * h4..(t + 1) * batch * h4];
+            affine_forward(&x[t * batch * ni..], w, bias, ni, batch, a);
+            affine_forward(&h, u, &zero_bias, hn, batch, &mut rec);
+            for b in 0..batch {
+                let ab = &mut a[b * h4..(b + 1) * h4];
+                let rb = &rec[b * h4..(b + 1) * h4];
+                for k in 0..hn {
+                    let i = sigmoid(ab[k] + rb[k]);
+                    let f = sigmoid(ab[hn + k] + rb[hn + k]);
+                    let g = (ab[2 * hn + k] + rb[2 * hn + k]).tanh();
+                    let o = sigmoid(ab[3 * hn + k] + rb[3 * hn + k]);
+                    ab[k] = i;
+                    ab[hn + k] = f;
+                    ab[2 * hn + k] = g;
+                    ab[3 * hn + k] = o;
+                    let j = b * hn + k;
+                    let cj = f * c[j] + i * g;
+                    c[j] = cj;
+                    let tcj = cj.tanh();
+                    h[j] = o * tcj;
+                    self.c[t * bh + j] = cj;
+                    self.tc[t * bh + j] = tcj;
+                }
+            }
+            out[t * bh..(t + 1) * bh].copy_from_slice(&h);
+        }
+        *h0 = h;
+        *c0 = c;
+        out
+    }
+
+    /// Gradients of the last `forward_seq` given `dh` (steps x batch x H, the loss's
+    /// gradient at every step's output): parameter gradients are added to `g`; returns the
+    /// gradient at the inputs (steps x batch x in).
+    pub fn backward_seq(&mut self, dh: &[f32]) -> Vec<f32> {
+        let (hn, ni, steps, batch) = (self.n_hidden, self.n_in, self.steps, self.batch);
+        let h4 = 4 * hn;
+        let bh = batch * hn;
+        let mut dx = vec![0.0; steps * batch * ni];
+        let (mut dh_next, mut dc_next) = (vec![0.0; bh], vec![0.0; bh]);
+        let mut da = vec![0.0; batch * h4];
+        let mut dh_prev = vec![0.0; bh];
+        let mut scratch = vec![0.0; h4];
+        let nw = h4 * ni;
+        let nu = h4 * hn;
+        for t in (0..steps).rev() {
+            let gt = &self.gates[t * batch * h4..(t + 1) * batch * h4];
+            for b in 0..batch {
+                for k in 0..hn {
+                    let j = b * hn + k;
+                    let gb = &gt[b * h4..(b + 1) * h4];
+                    let (i, f, g, o) = (gb[k], gb[hn + k], gb[2 * hn + k], gb[3 * hn + k]);
+                    let tc = self.tc[t * bh + j];
+                    let dhj = dh[t * bh + j] + dh_next[j];
+                    let dc = dhj * o * (1.0 - tc * tc) + dc_next[j];
+                    let dab = &mut da[b * h4..(b + 1) * h4];
+                    dab[k] = dc * g * i * (1.0 - i);
+                    dab[hn + k] = dc * self.c_prev[t * bh + j] * f * (1.0 - f);
+                    dab[2 * hn + k] = dc * i * (1.0 - g * g);
+                    dab[3 * hn + k] = dhj * tc * o * (1.0 - o);
+                    dc_next[j] = dc * f;
+                }
+            }
+            let (w, rest) = self.p.split_at(nw);
+            let u = &rest[..nu];
+            let (gw, grest) = self.g.split_at_mut(nw);
+            let (gu, gb) = grest.split_at_mut(nu);
+            affine_backward(
+                &self.x[t * batch * ni..(t + 1) * batch * ni],
+                w,
+                &da,
+                ni,
+                h4,
+                batch,
+                gw,
+                gb,
+                &mut dx[t * batch * ni..(t + 1) * batch * ni],
+            );
+            scratch.iter_mut().for_each(|v| *v = 0.0);
+            affine_backward(
+                &self.h_prev[t * bh..(t + 1) * bh],
+                u,
+                &da,
+                hn,
+                h4,
+                batch,
+                gu,
+                &mut scratch,
+                &mut dh_prev,
+            );
+            for b in 0..batch {
+                let cut = self.reset[t * batch + b];
+                for k in 0..hn {
+                    let j = b * hn + k;
+                    dh_next[j] = if cut { 0.0 } else { dh_prev[j] };
+                    if cut {
+                        dc_next[j] = 0.0;
+                    }
+                }
+            }
+        }
+        dx
+    }
+}
+
 /// Adam (Kingma and Ba 2015) over any list of parameter slices, with its moments in one
 /// flat vector in the order the slices are visited.
 #[derive(Debug, Clone, PartialEq)]
@@ -590,6 +800,102 @@ pub(crate) mod tests {
             checked += 1;
         }
         assert_eq!(checked, 150);
+    }
+
+    /// Central differences of L = sum(c * h_t) over 5 steps of 3 sequences (one reset in
+    /// the middle, a non-zero starting state) against `backward_seq`: every parameter (the
+    /// input weights, the recurrent weights and the biases of all four gates) and every input.
+    #[test]
+    #[allow(clippy::needless_range_loop)]
+    fn lstm_gradients_through_time() {
+        let mut rng = Rng::new(11);
+        let (ni, hn, steps, batch) = (3, 4, 5, 3);
+        let mut l = Lstm::new(ni, hn, &mut rng);
+        l.p.iter_mut().for_each(|p| *p += 0.05 * rng.normal());
+        let x = random_input(steps * batch * ni, &mut rng);
+        let h0 = random_input(batch * hn, &mut rng);
+        let c0 = random_input(batch * hn, &mut rng);
+        let mut reset = vec![false; steps * batch];
+        reset[2 * batch + 1] = true;
+        let c: Vec<f32> = random_input(steps * batch * hn, &mut rng);
+        let loss = |l: &mut Lstm, x: &[f32]| -> f64 {
+            let (mut h, mut cc) = (h0.clone(), c0.clone());
+            let y = l.forward_seq(x, steps, batch, &mut h, &mut cc, &reset);
+            y.iter().zip(&c).map(|(&a, &b)| a as f64 * b as f64).sum()
+        };
+        let (mut h, mut cc) = (h0.clone(), c0.clone());
+        l.forward_seq(&x, steps, batch, &mut h, &mut cc, &reset);
+        l.g.iter_mut().for_each(|v| *v = 0.0);
+        let dx = l.backward_seq(&c);
+        let analytic = l.g.clone();
+        let h = 1e-2f32;
+        let close = |num: f64, ana: f64, what: &str| {
+            assert!(
+                (num - ana).abs() < 1e-2 * (1.0 + num.abs().max(ana.abs())),
+                "{what}: numeric {num} analytic {ana}"
+            );
+        };
+        for i in 0..l.p.len() {
+            let p0 = l.p[i];
+            l.p[i] = p0 + h;
+            let lp = loss(&mut l, &x);
+            l.p[i] = p0 - h;
+            let lm = loss(&mut l, &x);
+            l.p[i] = p0;
+            close(
+                (lp - lm) / (2.0 * h as f64),
+                analytic[i] as f64,
+                &format!("dp[{i}]"),
+            );
+        }
+        let mut xp = x.clone();
+        for i in 0..x.len() {
+            let x0 = xp[i];
+            xp[i] = x0 + h;
+            let lp = loss(&mut l, &xp);
+            xp[i] = x0 - h;
+            let lm = loss(&mut l, &xp);
+            xp[i] = x0;
+            close(
+                (lp - lm) / (2.0 * h as f64),
+                dx[i] as f64,
+                &format!("dx[{i}]"),
+            );
+        }
+        // Every gate's block of W, U and b gets a gradient, and the recurrent weights
+        // matter: the gradient reaches step 0's input from the loss at later steps only.
+        let (nw, nu) = (4 * hn * ni, 4 * hn * hn);
+        for gate in 0..4 {
+            for (off, n_cols) in [(0, ni), (nw, hn)] {
+                let block = &analytic[off + gate * hn * n_cols..off + (gate + 1) * hn * n_cols];
+                assert!(block.iter().any(|&v| v.abs() > 1e-4), "gate {gate}");
+            }
+            let bias = &analytic[nw + nu + gate * hn..nw + nu + (gate + 1) * hn];
+            assert!(bias.iter().any(|&v| v.abs() > 1e-4), "gate {gate} bias");
+        }
+        let mut only_last = vec![0.0; c.len()];
+        only_last[(steps - 1) * batch * hn..].copy_from_slice(&c[(steps - 1) * batch * hn..]);
+        let (mut h, mut cc) = (h0.clone(), c0.clone());
+        l.forward_seq(&x, steps, batch, &mut h, &mut cc, &reset);
+        let dx_last = l.backward_seq(&only_last);
+        assert!(dx_last[..ni].iter().any(|&v| v.abs() > 1e-6), "{dx_last:?}");
+        // Sequence 1 was reset at step 2: nothing flows back past it.
+        assert!(dx_last[ni..2 * ni].iter().all(|&v| v == 0.0), "{dx_last:?}");
+        // The state is carried: two calls of 2 and 3 steps equal one of 5.
+        let (mut h1, mut c1) = (h0.clone(), c0.clone());
+        let full = l.forward_seq(&x, steps, batch, &mut h1, &mut c1, &reset);
+        let (mut h2, mut c2) = (h0.clone(), c0.clone());
+        let a = l.forward_seq(&x, 2, batch, &mut h2, &mut c2, &reset[..2 * batch]);
+        let b = l.forward_seq(
+            &x[2 * batch * ni..],
+            3,
+            batch,
+            &mut h2,
+            &mut c2,
+            &reset[2 * batch..],
+        );
+        assert_eq!([a, b].concat(), full);
+        assert_eq!((h1, c1), (h2, c2));
     }
 
     #[test]

@@ -102,13 +102,21 @@ fn bad_input_is_refused_clearly() {
         e.to_string().contains("epsilon_start must be in [0, 1]"),
         "{e}"
     );
-    let cli = parse(&with(
+    // The listener's memory: a bare --memory is the LSTM, an unknown kind is refused by name.
+    let e = parse(&with(
         &base,
-        &["--env", "tmaze", "--regime", "situated", "--memory"],
+        &["--env", "tmaze", "--regime", "situated", "--memory", "gru"],
     ))
-    .unwrap();
-    let e = run(&cli.command).unwrap_err();
-    assert!(e.to_string().contains("memory"), "{e}");
+    .unwrap_err();
+    assert!(
+        e.to_string().contains("gru") && e.to_string().contains("--memory"),
+        "{e}"
+    );
+    for extra in [&["--memory"][..], &["--memory", "lstm"][..]] {
+        let mut args = vec!["--env", "tmaze", "--regime", "situated"];
+        args.extend_from_slice(extra);
+        assert!(parse(&with(&base, &args)).is_ok(), "{extra:?}");
+    }
     let cli = parse(&with(
         &base,
         &[

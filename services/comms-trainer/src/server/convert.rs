@@ -55,7 +55,22 @@ pub fn config_of(field: &str, spec: &pb::RunSpec) -> Result<Config, Error> {
         }
     };
     let mut c = Config::new(env, regime, visibility, spec.seed);
-    c.memory = spec.memory;
+    c.memory = match (spec.memory_kind.as_str(), spec.memory) {
+        ("", m) => m,
+        ("lstm", _) => true,
+        ("none", false) => false,
+        (v, m) => {
+            return Err(Error::invalid(
+                &format!("{field}.memory_kind"),
+                format!("{v:?}"),
+                if m {
+                    "must be lstm or empty when memory is set"
+                } else {
+                    "must be none, lstm or empty"
+                },
+            ));
+        }
+    };
     if spec.steps > 0 {
         c.steps = spec.steps;
     }
@@ -159,6 +174,7 @@ pub fn spec_of(c: &Config) -> pb::RunSpec {
         }
         .into(),
         memory: c.memory,
+        memory_kind: if c.memory { "lstm" } else { "none" }.into(),
         seed: c.seed,
         steps: c.steps,
         penalty: Some(c.penalty),
@@ -283,7 +299,7 @@ pub fn spec_json(s: &pb::RunSpec) -> String {
         "speaker_table": s.speaker_table, "listener_table": s.listener_table,
         "log_every": s.log_every, "replay": s.replay, "leak": s.leak, "epochs": s.epochs,
         "minibatches": s.minibatches, "target_every": s.target_every, "hidden": s.hidden,
-        "speaker_replay": s.speaker_replay,
+        "speaker_replay": s.speaker_replay, "memory_kind": s.memory_kind,
     })
     .to_string()
 }
@@ -306,7 +322,25 @@ mod tests {
     fn bad_specs_are_refused_by_field() {
         assert!(config_of("spec", &spec()).is_ok());
         type Edit = fn(&mut pb::RunSpec);
-        let cases: [(Edit, &str); 12] = [
+        let cases: [(Edit, &str); 15] = [
+            (
+                |s| s.memory_kind = "gru".into(),
+                "spec.memory_kind = \"gru\"",
+            ),
+            (
+                |s| {
+                    s.memory = true;
+                    s.memory_kind = "none".into();
+                },
+                "spec.memory_kind = \"none\"",
+            ),
+            (
+                |s| {
+                    s.memory_kind = "lstm".into();
+                    s.target_every = Some(1000);
+                },
+                "memory (the LSTM listener) does not combine with target_every",
+            ),
             (|s| s.env = "maze".into(), "spec.env = \"maze\""),
             (|s| s.regime = "chatty".into(), "spec.regime = \"chatty\""),
             (|s| s.visibility = "full".into(), "spec.visibility"),
@@ -339,6 +373,22 @@ mod tests {
             assert_eq!(e.code(), tonic::Code::InvalidArgument);
             assert!(e.to_string().contains(want), "{e} lacks {want}");
         }
+        // Memory by either field, and the stored spec keeps it.
+        for edit in [(|s: &mut pb::RunSpec| s.memory = true) as Edit, |s| {
+            s.memory_kind = "lstm".into()
+        }] {
+            let mut s = spec();
+            edit(&mut s);
+            let c = config_of("spec", &s).unwrap();
+            assert!(c.memory);
+            assert_eq!(spec_of(&c).memory_kind, "lstm");
+            let json: serde_json::Value = serde_json::from_str(&spec_json(&s)).unwrap();
+            assert!(
+                json["memory"] == true || json["memory_kind"] == "lstm",
+                "{json}"
+            );
+        }
+        assert!(!config_of("spec", &spec()).unwrap().memory);
         assert!(check_id("run_id", "a-b_c.1").is_ok());
         for bad in ["", ".hidden", "a/b", &"x".repeat(129)] {
             assert!(check_id("run_id", bad).is_err(), "{bad}");

@@ -76,6 +76,8 @@ pub struct Config {
     pub env: EnvKind,
     pub regime: Regime,
     pub visibility: Visibility,
+    /// The listener with memory: an LSTM of `hidden` units between its encoder and its
+    /// head, its state carried across an episode's steps (false: feed-forward).
     pub memory: bool,
     pub seed: u64,
     /// Environment steps in total (summed over the parallel environments).
@@ -269,7 +271,19 @@ impl Config {
             }
         }
         if self.memory {
-            return Err("memory (the LSTM listener and speaker) is not built yet".into());
+            // The LSTM is the listener's (the speaker sees the whole maze: its view is
+            // already the world's state).
+            for (on, what) in [
+                (self.listener_table, "listener_table"),
+                (self.listener_gate, "listener_gate"),
+                (self.target_every > 0, "target_every > 0"),
+            ] {
+                if on {
+                    return Err(format!(
+                        "memory (the LSTM listener) does not combine with {what}"
+                    ));
+                }
+            }
         }
         if !(self.penalty.is_finite() && self.penalty >= 0.0) {
             return Err(format!("penalty must be >= 0, got {}", self.penalty));

@@ -19,7 +19,7 @@ use std::collections::VecDeque;
 
 use serde::{Deserialize, Serialize};
 
-use crate::agent::{HandNet, QNetwork, TableNet};
+use crate::agent::{HandNet, LstmNet, QNetwork, Sequences, TableNet};
 use crate::env::{N_ACTIONS, SIZE, SPEAKER_VIEW, STAY, VecEnv};
 use crate::qlambda::lambda_returns_cut;
 use crate::rng::Rng;
@@ -56,6 +56,12 @@ pub struct Checkpoint {
     /// The situated speaker's replayed episodes of decisions (empty without).
     #[serde(default)]
     speaker_replay: Vec<Vec<u64>>,
+    /// The memory listener's recurrent state per environment, and the state each replayed
+    /// rollout started from (empty without memory).
+    #[serde(default)]
+    listener_state: Vec<u32>,
+    #[serde(default)]
+    replay_state: Vec<Vec<u32>>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -150,6 +156,13 @@ pub struct Trainer {
     /// decisions, one word per delivered message ([`pack_decision`]) and a last word with
     /// the episode's end ([`pack_episode_end`]).
     speaker_replay: VecDeque<Vec<u64>>,
+    /// The memory listener's recurrent state, `listener.state_size()` numbers per
+    /// environment, zeroed at each episode's start (empty without memory).
+    l_state: Vec<f32>,
+    /// With memory and replay: the listener's state at the start of each stored rollout.
+    replay_state: VecDeque<Vec<f32>>,
+    /// Play (`greedy_action`): the memory listener's state in the played episode.
+    play_state: Vec<f32>,
     /// Tests: the last fresh rollout as seen while acting (listener observations, actions,
     /// rewards, dones; speaker observations, actions, rewards).
     #[cfg(test)]
@@ -192,7 +205,11 @@ impl Trainer {
             (None, None)
         };
         let venv = VecEnv::new(cfg.env, cfg.n_envs, dyad_kit::rng::derive_seed(cfg.seed, 2));
+        let l_state = vec![0.0; cfg.n_envs * listener.state_size()];
         Ok(Trainer {
+            l_state,
+            replay_state: VecDeque::new(),
+            play_state: Vec::new(),
             slots: vec![Slot::default(); cfg.n_envs],
             rng: Rng::new(dyad_kit::rng::derive_seed(cfg.seed, 3)),
             next_log: cfg.log_every,
@@ -240,6 +257,19 @@ impl Trainer {
         let listener_inputs = cfg.view_width() + cfg.message_width();
         let listener: Box<dyn QNetwork> = if cfg.listener_table {
             Box::new(TableNet::new(listener_inputs, 0, N_ACTIONS))
+        } else if cfg.memory {
+            Box::new(
+                LstmNet::new(
+                    listener_inputs,
+                    cfg.features,
+                    cfg.hidden,
+                    cfg.hidden,
+                    N_ACTIONS,
+                    cfg.listener_leak,
+                    init,
+                )
+                .with_adam_eps(cfg.adam_eps),
+            )
         } else {
             Box::new(
                 HandNet::listener_with(
@@ -345,7 +375,12 @@ impl Trainer {
         }
         let mut obs = Vec::new();
         listener_input(&self.cfg, env, message, &mut obs);
-        argmax(&self.listener.q_values(&obs, &[], 1))
+        // A listener with memory carries its state through the played episode.
+        let k = self.listener.state_size();
+        if env.steps == 0 || self.play_state.len() != k {
+            self.play_state = vec![0.0; k];
+        }
+        argmax(&self.listener.q_step(&obs, &[], 1, &mut self.play_state))
     }
 
     /// The listener's Q values (up, down, right, left, stay) in `env` given the message it
@@ -471,6 +506,12 @@ impl Trainer {
                 .map_or_else(Vec::new, |n| bits(n.save())),
             replay: self.replay.iter().cloned().collect(),
             speaker_replay: self.speaker_replay.iter().cloned().collect(),
+            listener_state: self.l_state.iter().map(|x| x.to_bits()).collect(),
+            replay_state: self
+                .replay_state
+                .iter()
+                .map(|v| v.iter().map(|x| x.to_bits()).collect())
+                .collect(),
         }
     }
 
@@ -533,6 +574,18 @@ impl Trainer {
             "checkpoint speaker replay does not fit its config"
         );
         t.speaker_replay = ck.speaker_replay.into();
+        let k = t.listener.state_size() * t.venv.len();
+        let memory_replay = if k > 0 { t.replay.len() } else { 0 };
+        anyhow::ensure!(
+            (k == 0 || ck.listener_state.len() == k)
+                && ck.replay_state.len() == memory_replay
+                && ck.replay_state.iter().all(|v| v.len() == k),
+            "checkpoint listener state does not fit its config"
+        );
+        if k > 0 {
+            t.l_state = floats(&ck.listener_state);
+        }
+        t.replay_state = ck.replay_state.iter().map(|v| floats(v)).collect();
         Ok(t)
     }
 
@@ -568,6 +621,8 @@ impl Trainer {
         let mut ev = GreedyEval::default();
         let sa = self.speaker.n_actions();
         let (mut obs, mut extra) = (Vec::new(), Vec::new());
+        let k = self.listener.state_size();
+        let mut l_state = vec![0.0; n * k];
         let mut finished = 0;
         while finished < episodes {
             self.speaker_obs(&mut obs, &mut extra);
@@ -589,7 +644,7 @@ impl Trainer {
                 };
                 self.listener_obs(i, *d, &mut l_obs);
             }
-            let ql = self.listener.q_values(&l_obs, &[], n);
+            let ql = self.listener.q_step(&l_obs, &[], n, &mut l_state);
             for i in 0..n {
                 let a = if self.cfg.oracle_listener {
                     delivered[i].map_or(0, |m| if m == 0 { 0 } else { (m - 1) % N_ACTIONS })
@@ -608,6 +663,9 @@ impl Trainer {
                     }
                     self.slots[i] = Slot::default();
                     self.venv.envs[i].reset();
+                    l_state[i * k..(i + 1) * k]
+                        .iter_mut()
+                        .for_each(|x| *x = 0.0);
                 }
             }
         }
@@ -653,6 +711,10 @@ impl Trainer {
         let mut extra = Vec::new();
         // Replay: each step's world state, delivered message and outcome, packed.
         let mut packed: Vec<u64> = Vec::new();
+        // The memory listener's state when the rollout starts (replay and training start
+        // its sequences there).
+        let l_state0 = self.l_state.clone();
+        let lk = self.listener.state_size();
         for t in 0..=t_len {
             // The speaker's turn (its Q values on the last pass only bootstrap).
             self.speaker_obs(&mut obs, &mut extra);
@@ -695,7 +757,14 @@ impl Trainer {
             for (i, &d) in delivered.iter().enumerate() {
                 self.listener_obs(i, d, &mut l_obs);
             }
-            let ql = self.listener.q_values(&l_obs[start..], &[], n);
+            // The bootstrap step is the next rollout's first: its state update is not kept.
+            let ql = if t < t_len {
+                self.listener
+                    .q_step(&l_obs[start..], &[], n, &mut self.l_state)
+            } else {
+                let mut scratch = self.l_state.clone();
+                self.listener.q_step(&l_obs[start..], &[], n, &mut scratch)
+            };
             l_q.extend_from_slice(&ql);
             match &mut self.listener_target {
                 Some(tn) => l_qt.extend(tn.q_values(&l_obs[start..], &[], n)),
@@ -838,6 +907,9 @@ impl Trainer {
                     }
                     *slot = Slot::default();
                     env.reset();
+                    self.l_state[i * lk..(i + 1) * lk]
+                        .iter_mut()
+                        .for_each(|x| *x = 0.0);
                     self.history.push_back(ep);
                     if self.history.len() > self.cfg.window {
                         self.history.pop_front();
@@ -890,30 +962,50 @@ impl Trainer {
             // Neural fitted Q: each pass trains on a stored rollout (the fresh one among
             // them), its targets recomputed from the networks as they are now.
             self.replay.push_back(packed);
+            if lk > 0 {
+                self.replay_state.push_back(l_state0.clone());
+            }
             while self.replay.len() > self.cfg.replay {
                 self.replay.pop_front();
+                self.replay_state.pop_front();
             }
             for _ in 0..self.cfg.epochs {
                 let k = self.rng.below(self.replay.len());
                 let r = self.unpack_rollout(k, penalty);
-                let q = match &mut self.listener_target {
-                    Some(tn) => tn.q_values(&r.l_obs, &[], (t_len + 1) * n),
-                    None => self.listener.q_values(&r.l_obs, &[], (t_len + 1) * n),
-                };
-                let g = rt(&q, N_ACTIONS, &r.l_rew, &r.dones, &r.l_greedy);
-                shuffle(&mut order, &mut self.rng);
-                train_minibatches(
-                    self.listener.as_mut(),
-                    &order,
-                    self.cfg.minibatches,
-                    &r.l_obs,
-                    lw,
-                    &[],
-                    0,
-                    &r.l_act,
-                    &g,
-                    lr_l,
-                );
+                if lk > 0 {
+                    // The memory listener: its sequences from the stored state, the
+                    // targets from its Q values along them, trained through time.
+                    let state0 = self.replay_state[k].clone();
+                    let resets = sequence_resets(&r.dones, t_len, n);
+                    let q = self.listener.q_sequence(Sequences {
+                        obs: &r.l_obs,
+                        steps: t_len + 1,
+                        batch: n,
+                        state0: &state0,
+                        reset: &resets,
+                    });
+                    let g = rt(&q, N_ACTIONS, &r.l_rew, &r.dones, &r.l_greedy);
+                    self.train_listener_sequences(&r.l_obs, &state0, &r.dones, &r.l_act, &g, lr_l);
+                } else {
+                    let q = match &mut self.listener_target {
+                        Some(tn) => tn.q_values(&r.l_obs, &[], (t_len + 1) * n),
+                        None => self.listener.q_values(&r.l_obs, &[], (t_len + 1) * n),
+                    };
+                    let g = rt(&q, N_ACTIONS, &r.l_rew, &r.dones, &r.l_greedy);
+                    shuffle(&mut order, &mut self.rng);
+                    train_minibatches(
+                        self.listener.as_mut(),
+                        &order,
+                        self.cfg.minibatches,
+                        &r.l_obs,
+                        lw,
+                        &[],
+                        0,
+                        &r.l_act,
+                        &g,
+                        lr_l,
+                    );
+                }
                 if per_step_speaker {
                     let q = match &mut self.speaker_target {
                         Some(tn) => tn.q_values(&r.s_obs, &r.s_extra, (t_len + 1) * n),
@@ -939,6 +1031,12 @@ impl Trainer {
             // Lambda-returns per environment, then minibatch training.
             let l_targets = rt(&l_qt, N_ACTIONS, &l_rew, &dones, &l_greedy);
             for _ in 0..self.cfg.epochs {
+                if lk > 0 {
+                    self.train_listener_sequences(
+                        &l_obs, &l_state0, &dones, &l_act, &l_targets, lr_l,
+                    );
+                    continue;
+                }
                 shuffle(&mut order, &mut self.rng);
                 train_minibatches(
                     self.listener.as_mut(),
@@ -1327,6 +1425,63 @@ impl Trainer {
     }
 }
 
+/// Where a rollout's sequences restart from a zero state: step t + 1 of an environment
+/// whose episode ended at step t (`dones` over `t_len` steps, the result over `t_len + 1`).
+fn sequence_resets(dones: &[bool], t_len: usize, n: usize) -> Vec<bool> {
+    let mut r = vec![false; (t_len + 1) * n];
+    r[n..].copy_from_slice(&dones[..t_len * n]);
+    r
+}
+
+impl Trainer {
+    /// One pass of the memory listener over a rollout: the environments shuffled into
+    /// `minibatches` groups, each group's sequences of the rollout's `rollout` steps
+    /// (from `state0`, restarting after each episode's end) one Adam step through time.
+    /// `obs` holds the rollout's steps and may hold its bootstrap step after them.
+    fn train_listener_sequences(
+        &mut self,
+        obs: &[f32],
+        state0: &[f32],
+        dones: &[bool],
+        actions: &[usize],
+        targets: &[f32],
+        lr: f32,
+    ) {
+        let (n, t_len) = (self.venv.len(), self.cfg.rollout);
+        let lw = self.cfg.view_width() + self.cfg.message_width();
+        let k = self.listener.state_size();
+        let resets = sequence_resets(dones, t_len, n);
+        let mut envs: Vec<usize> = (0..n).collect();
+        shuffle(&mut envs, &mut self.rng);
+        let size = n.div_ceil(self.cfg.minibatches.min(n)).max(1);
+        for group in envs.chunks(size) {
+            let b = group.len();
+            let (mut o, mut s0, mut rs) = (Vec::new(), Vec::new(), Vec::new());
+            let (mut a, mut g) = (Vec::new(), Vec::new());
+            for &i in group {
+                s0.extend_from_slice(&state0[i * k..(i + 1) * k]);
+            }
+            for t in 0..t_len {
+                for &i in group {
+                    let row = t * n + i;
+                    o.extend_from_slice(&obs[row * lw..(row + 1) * lw]);
+                    rs.push(resets[row]);
+                    a.push(actions[row]);
+                    g.push(targets[row]);
+                }
+            }
+            let seq = Sequences {
+                obs: &o,
+                steps: t_len,
+                batch: b,
+                state0: &s0,
+                reset: &rs,
+            };
+            self.listener.train_sequence(seq, &a, &g, lr);
+        }
+    }
+}
+
 fn shuffle(v: &mut [usize], rng: &mut Rng) {
     for i in (1..v.len()).rev() {
         let j = rng.below(i + 1);
@@ -1505,27 +1660,11 @@ mod tests {
         assert_ne!(p.checkpoint().listener, t.checkpoint().listener);
         // The copy is in the checkpoint: stopped after the 3rd update (between two
         // refreshes) and resumed, the run ends as the uninterrupted one.
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("ck.json");
-        let mut t = with_target(9);
-        let mut updates = 0;
-        t.run(|tr| {
-            updates += 1;
-            if updates == 3 {
-                tr.save_checkpoint(&path)?;
-                return Ok(false);
-            }
-            Ok(true)
-        })
-        .unwrap();
+        let (again, t, rest) = stop_and_resume(|| with_target(9), 3);
+        assert_same_run(&again, &full);
         assert!(!t.checkpoint().listener_target.is_empty());
         assert_ne!(t.checkpoint().listener_target, t.checkpoint().listener);
-        let rest = Trainer::load_checkpoint(&path)
-            .unwrap()
-            .run(|_| Ok(true))
-            .unwrap();
-        assert_eq!(rest.metrics, full.metrics);
-        assert_eq!(rest.curve, full.curve);
+        assert_same_run(&rest, &full);
     }
 
     #[test]
@@ -1579,28 +1718,9 @@ mod tests {
             c.replay = 5;
             c
         };
-        let full = Trainer::new(cfg()).unwrap().run(|_| Ok(true)).unwrap();
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("ck.json");
-        let mut t = Trainer::new(cfg()).unwrap();
-        let mut updates = 0;
-        t.run(|tr| {
-            updates += 1;
-            if updates == 7 {
-                tr.save_checkpoint(&path)?;
-                return Ok(false);
-            }
-            Ok(true)
-        })
-        .unwrap();
+        let (full, t, rest) = stop_and_resume(|| Trainer::new(cfg()).unwrap(), 7);
         assert_eq!(t.checkpoint().replay.len(), 5);
-        let rest = Trainer::load_checkpoint(&path)
-            .unwrap()
-            .run(|_| Ok(true))
-            .unwrap();
-        assert_eq!(rest.metrics, full.metrics);
-        assert_eq!(rest.curve, full.curve);
-        assert_eq!(rest.protocol, full.protocol);
+        assert_same_run(&rest, &full);
         // Replay changes the learning (more than the same run without it).
         let mut c = cfg();
         c.replay = 0;
@@ -1701,31 +1821,9 @@ mod tests {
 
     #[test]
     fn a_run_with_speaker_replay_resumes_exactly() {
-        let full = Trainer::new(speaker_replay_cfg(9))
-            .unwrap()
-            .run(|_| Ok(true))
-            .unwrap();
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("ck.json");
-        let mut t = Trainer::new(speaker_replay_cfg(9)).unwrap();
-        let mut updates = 0;
-        t.run(|tr| {
-            updates += 1;
-            if updates == 20 {
-                tr.save_checkpoint(&path)?;
-                return Ok(false);
-            }
-            Ok(true)
-        })
-        .unwrap();
+        let (full, t, rest) = stop_and_resume(|| Trainer::new(speaker_replay_cfg(9)).unwrap(), 20);
         assert!(!t.checkpoint().speaker_replay.is_empty());
-        let rest = Trainer::load_checkpoint(&path)
-            .unwrap()
-            .run(|_| Ok(true))
-            .unwrap();
-        assert_eq!(rest.metrics, full.metrics);
-        assert_eq!(rest.curve, full.curve);
-        assert_eq!(rest.protocol, full.protocol);
+        assert_same_run(&rest, &full);
         // The decision replay changes the speaker's learning.
         let mut c = speaker_replay_cfg(9);
         c.speaker_replay = 0;
@@ -1738,15 +1836,27 @@ mod tests {
 
     #[test]
     fn a_resumed_run_matches_an_uninterrupted_one() {
-        let full = situated_pair_trainer(8).run(|_| Ok(true)).unwrap();
         // Stop after the 3rd update, save, rebuild from the file, finish.
+        let (full, t, rest) = stop_and_resume(|| situated_pair_trainer(8), 3);
+        assert_eq!(t.steps_done, 3 * 8 * 4);
+        assert_same_run(&rest, &full);
+    }
+
+    /// Runs `make()`'s trainer to its end, and another of `make()` stopped after `after`
+    /// updates, checkpointed to a file and resumed from it to the end: returns the
+    /// uninterrupted result, the stopped trainer and the resumed run's result.
+    fn stop_and_resume(
+        make: impl Fn() -> Trainer,
+        after: usize,
+    ) -> (RunResult, Trainer, RunResult) {
+        let full = make().run(|_| Ok(true)).unwrap();
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("ck.json");
-        let mut t = situated_pair_trainer(8);
+        let mut t = make();
         let mut updates = 0;
         t.run(|tr| {
             updates += 1;
-            if updates == 3 {
+            if updates == after {
                 tr.save_checkpoint(&path)?;
                 return Ok(false);
             }
@@ -1754,10 +1864,68 @@ mod tests {
         })
         .unwrap();
         let mut resumed = Trainer::load_checkpoint(&path).unwrap();
-        assert_eq!(resumed.steps_done, 3 * 8 * 4);
+        assert_eq!(resumed.steps_done, t.steps_done);
         let rest = resumed.run(|_| Ok(true)).unwrap();
-        assert_eq!(rest.metrics, full.metrics);
-        assert_eq!(rest.curve, full.curve);
-        assert_eq!(rest.protocol, full.protocol);
+        (full, t, rest)
+    }
+
+    /// The same metrics, learning curve and protocol (the wall time aside).
+    fn assert_same_run(a: &RunResult, b: &RunResult) {
+        assert_eq!(a.metrics, b.metrics);
+        assert_eq!(a.curve, b.curve);
+        assert_eq!(a.protocol, b.protocol);
+    }
+
+    fn memory_cfg(seed: u64, replay: usize) -> Config {
+        let mut c = situated_pair_trainer(seed).cfg.clone();
+        c.env = EnvKind::DeadEnds;
+        c.memory = true;
+        c.replay = replay;
+        c.steps = 640;
+        c
+    }
+
+    /// The memory listener: its state is carried within an episode and zeroed at the next
+    /// one's start, replay keeps the state each rollout started from, and a run stopped and
+    /// resumed (state and stored states in the checkpoint) ends as the uninterrupted one,
+    /// with and without replay; the memory changes the learning.
+    #[test]
+    fn a_run_with_memory_carries_its_state_and_resumes_exactly() {
+        for replay in [0, 5] {
+            let (full, t, rest) =
+                stop_and_resume(|| Trainer::new(memory_cfg(4, replay)).unwrap(), 6);
+            assert_same_run(&rest, &full);
+            let k = t.listener.state_size();
+            assert_eq!(k, 2 * t.cfg.hidden);
+            assert_eq!(t.l_state.len(), t.cfg.n_envs * k);
+            assert_eq!(t.replay_state.len(), t.replay.len());
+            for (i, e) in t.venv.envs.iter().enumerate() {
+                let s = &t.l_state[i * k..(i + 1) * k];
+                // An environment at its episode's start has a zero state, one mid-episode
+                // (it has seen a step) a state that is not.
+                assert_eq!(s.iter().all(|&x| x == 0.0), e.steps == 0, "env {i}");
+            }
+        }
+        let mut plain = memory_cfg(4, 5);
+        plain.memory = false;
+        let mut a = Trainer::new(plain).unwrap();
+        a.run(|_| Ok(true)).unwrap();
+        assert!(a.l_state.is_empty() && a.replay_state.is_empty());
+        let mut b = Trainer::new(memory_cfg(4, 5)).unwrap();
+        b.run(|_| Ok(true)).unwrap();
+        // The carried state enters the Q values: the same input from a mid-episode state
+        // and from a zero state (an episode's first step) gives other values.
+        let k = b.listener.state_size();
+        let i = (0..b.venv.len())
+            .find(|&i| b.venv.envs[i].steps > 0)
+            .unwrap();
+        let mut obs = Vec::new();
+        b.listener_obs(i, Some(1), &mut obs);
+        let mut state = b.l_state[i * k..(i + 1) * k].to_vec();
+        let carried = b.listener.q_step(&obs, &[], 1, &mut state);
+        assert_ne!(carried, b.listener.q_values(&obs, &[], 1));
+        // Greedy play of the memory pair runs whole episodes.
+        let ev = b.evaluate_greedy(10, 3);
+        assert_eq!(ev.episodes, 10);
     }
 }
