@@ -126,7 +126,9 @@ async fn details(c: &mut CommsTrainerClient<Channel>, id: &str) -> pb::Run {
 async fn a_run_is_watched_cancelled_resumed_and_ends_like_an_uninterrupted_one() {
     let mut s = start(limits(1)).await;
     let c = &mut s.client;
-    const STEPS: u64 = 1920;
+    // A release build steps about ten times faster: the run is longer there, so that the
+    // cancel below still lands while the run is under way.
+    const STEPS: u64 = if cfg!(debug_assertions) { 1920 } else { 19_200 };
     // The uninterrupted run.
     let r = start_run(c, "whole", small(7, STEPS)).await;
     assert_eq!((r.state.as_str(), r.steps_total), ("queued", STEPS));
@@ -144,7 +146,11 @@ async fn a_run_is_watched_cancelled_resumed_and_ends_like_an_uninterrupted_one()
     let steps: Vec<u64> = updates.iter().map(|u| u.steps_done).collect();
     assert!(steps.windows(2).all(|w| w[0] <= w[1]), "{steps:?}");
     let whole = details(c, "whole").await;
-    assert_eq!(whole.curve.len(), 6, "a point every 320 steps");
+    assert_eq!(
+        whole.curve.len() as u64,
+        STEPS / 320,
+        "a point every 320 steps"
+    );
     assert!(!whole.protocol.is_empty());
     assert_eq!(whole.metrics, last.metrics);
 
@@ -564,7 +570,9 @@ async fn a_scripted_listener_follows_a_trained_speaker_to_the_goal() {
 /// test binary run again as a child process.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_served_run_killed_with_its_server_resumes_to_the_uninterrupted_result() {
-    const STEPS: u64 = 1920;
+    // A release build steps about ten times faster: the run is longer there, so that the
+    // cancel below still lands while the run is under way.
+    const STEPS: u64 = if cfg!(debug_assertions) { 1920 } else { 19_200 };
     if let Ok(dir) = std::env::var("COMMS_CHILD_SERVER_DIR") {
         // The child: serve on a free port, say which, and train until killed.
         let dir = std::path::PathBuf::from(dir);
