@@ -4,6 +4,7 @@
 use super::*;
 
 use super::trial::Who;
+use crate::report::wire::{Encoded, FastMethod};
 
 type EventStream = Pin<Box<dyn Stream<Item = Result<pb::SessionEvent, Status>> + Send>>;
 type GatewayStream = Pin<Box<dyn Stream<Item = Result<pb::GatewayMessage, Status>> + Send>>;
@@ -332,6 +333,31 @@ impl Clinic {
         }
     }
 
+    /// What a GetSessionSummary call answers, once its read is audited: a session the gateway
+    /// runs from memory, any other from records.
+    async fn summary_for(
+        &self,
+        req: Request<pb::GetSessionSummaryRequest>,
+    ) -> Result<Summary, Status> {
+        let (caller, deadline) = caller_of(&req)?;
+        let r = req.into_inner();
+        dyad_kit::validate::client_id("session_id", &r.session_id)?;
+        Ok(match self.registry.get(&r.session_id) {
+            Some(live) => {
+                self.audit_live_read(&caller, deadline, &live).await?;
+                if r.include_plan {
+                    Summary::Message(Box::new(live.summary_with_plan()))
+                } else {
+                    Summary::Live(live)
+                }
+            }
+            None => Summary::Message(Box::new(
+                self.summary_from_records(&caller, deadline, &r.session_id)
+                    .await?,
+            )),
+        })
+    }
+
     async fn summary_from_records(
         &self,
         caller: &Caller,
@@ -386,6 +412,48 @@ impl Clinic {
             protocol: session.protocol,
             ..Default::default()
         })
+    }
+}
+
+/// A summary to answer with: a live session's current one (shared, with its encoding made
+/// once per version) or one built for this call.
+enum Summary {
+    Live(Arc<Live>),
+    Message(Box<pb::SessionSummary>),
+}
+
+impl Summary {
+    fn message(self) -> pb::SessionSummary {
+        match self {
+            Summary::Live(live) => (*live.summary()).clone(),
+            Summary::Message(m) => *m,
+        }
+    }
+
+    fn encoded(self) -> Encoded {
+        match self {
+            Summary::Live(live) => live.summary_encoded(),
+            Summary::Message(m) => Encoded::of(&*m),
+        }
+    }
+}
+
+/// GetSessionSummary on the gRPC listener, answered from the summary's shared encoding
+/// ([`crate::report::wire`]); the same checks and audited read as the generated method.
+#[derive(Clone)]
+pub(crate) struct SummaryRoute(pub(crate) Clinic);
+
+impl FastMethod for SummaryRoute {
+    type Req = pb::GetSessionSummaryRequest;
+    const SERVICE: &'static str = dyad_proto::service_names::CLINIC;
+    const PATH: &'static str = "/dyad.clinic.v1.Clinic/GetSessionSummary";
+
+    fn call(
+        &self,
+        req: Request<Self::Req>,
+    ) -> Pin<Box<dyn Future<Output = Result<Response<Encoded>, Status>> + Send + 'static>> {
+        let clinic = self.0.clone();
+        Box::pin(async move { Ok(Response::new(clinic.summary_for(req).await?.encoded())) })
     }
 }
 
@@ -598,24 +666,7 @@ impl pb::clinic_server::Clinic for Clinic {
         &self,
         req: Request<pb::GetSessionSummaryRequest>,
     ) -> Result<Response<pb::SessionSummary>, Status> {
-        let (caller, deadline) = caller_of(&req)?;
-        let r = req.into_inner();
-        dyad_kit::validate::client_id("session_id", &r.session_id)?;
-        let summary = match self.registry.get(&r.session_id) {
-            Some(live) => {
-                self.audit_live_read(&caller, deadline, &live).await?;
-                if r.include_plan {
-                    live.summary_with_plan()
-                } else {
-                    (*live.summary()).clone()
-                }
-            }
-            None => {
-                self.summary_from_records(&caller, deadline, &r.session_id)
-                    .await?
-            }
-        };
-        Ok(Response::new(summary))
+        Ok(Response::new(self.summary_for(req).await?.message()))
     }
 
     async fn list_protocols(

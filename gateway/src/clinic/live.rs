@@ -11,6 +11,7 @@ use tokio::sync::{Notify, watch};
 
 use super::store::{SessionRow, State, StepRow};
 use crate::protocol::plan::{Step, trial_count};
+use crate::report::wire::Encoded;
 
 /// A request to a session's runner.
 #[derive(Debug, Clone, PartialEq)]
@@ -35,6 +36,9 @@ pub(super) struct LiveState {
     /// A runner task owns the session.
     pub(super) running: bool,
     summary: Arc<pb::SessionSummary>,
+    /// `summary`'s protobuf encoding, made at the first read that sends it and dropped with
+    /// it (every change of the summary builds a new one).
+    summary_bytes: Option<Encoded>,
 }
 
 /// One session, shared by its runner, its watchers and its readers.
@@ -76,6 +80,7 @@ impl Live {
             control: None,
             running: false,
             summary: Arc::new(pb::SessionSummary::default()),
+            summary_bytes: None,
         };
         let live = Live {
             row,
@@ -86,7 +91,7 @@ impl Live {
         };
         {
             let mut g = lock(&live.inner);
-            g.summary = Arc::new(live.build_summary(&g));
+            live.refresh_summary(&mut g);
         }
         live
     }
@@ -114,6 +119,23 @@ impl Live {
             steps_total: r.plan.len() as u32,
             plan: Vec::new(),
         }
+    }
+
+    /// Rebuilds the summary after a change (its encoding is made again when read).
+    fn refresh_summary(&self, g: &mut LiveState) {
+        g.summary = Arc::new(self.build_summary(g));
+        g.summary_bytes = None;
+    }
+
+    /// The current summary's protobuf encoding, made once per version of the summary.
+    pub(super) fn summary_encoded(&self) -> Encoded {
+        let mut g = self.lock();
+        if let Some(b) = &g.summary_bytes {
+            return b.clone();
+        }
+        let b = Encoded::of(&*g.summary);
+        g.summary_bytes = Some(b.clone());
+        b
     }
 
     /// The current summary (shared; readers clone what they send).
@@ -156,7 +178,7 @@ impl Live {
         let len = {
             let mut g = self.lock();
             apply(&mut g);
-            g.summary = Arc::new(self.build_summary(&g));
+            self.refresh_summary(&mut g);
             let ev = event(&g);
             g.events.push(ev);
             g.events.len()
@@ -370,5 +392,50 @@ impl Registry {
                     && (l.state().is_active() || l.lock().running)
             })
             .map(|l| l.row.session_id.clone())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row() -> SessionRow {
+        SessionRow {
+            session_id: "S-1".into(),
+            participant_id: "P-1".into(),
+            protocol: "stroke-assessment".into(),
+            protocol_toml: String::new(),
+            visit: 1,
+            seed: 7,
+            device_id: String::new(),
+            wait_breaks: false,
+            window_hz: 0.0,
+            deadline_s: 0.0,
+            actor: "staff-1".into(),
+            role: "clinician".into(),
+            group: 0,
+            ue_fma: 20,
+            plan: Vec::new(),
+            state: State::Scheduled,
+            reason: String::new(),
+        }
+    }
+
+    #[test]
+    fn the_shared_encoding_follows_every_change_of_the_summary() {
+        let live = Live::new(row(), &[]);
+        let first = live.summary_encoded();
+        assert_eq!(first, Encoded::of(&*live.summary()));
+        assert_eq!(live.summary().state, "scheduled");
+        live.set_state(State::Paused, "device unplugged");
+        let after = live.summary_encoded();
+        assert_ne!(
+            after, first,
+            "a changed summary is never answered with old bytes"
+        );
+        assert_eq!(after, Encoded::of(&*live.summary()));
+        assert_eq!(live.summary().reason, "device unplugged");
+        // Read again without a change: the same bytes.
+        assert_eq!(live.summary_encoded(), after);
     }
 }

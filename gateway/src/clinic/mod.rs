@@ -226,6 +226,7 @@ fn caller_of<T>(req: &Request<T>) -> Result<(Caller, Option<Instant>), Status> {
     Ok((caller, dyad_kit::deadline::from_metadata(req.metadata())))
 }
 
+pub(crate) use api::SummaryRoute;
 pub use api::serve;
 
 /// What [`erase_offline`] removed: the gateway's sessions of the participant, their done

@@ -348,11 +348,15 @@ pub async fn serve_gateway(
             None => tokio::spawn(serve_http(l, router, stopped)),
         }
     });
-    let mut routes = tonic::service::Routes::new(dyad_kit::with_message_limits!(
-        pb::clinic_server::ClinicServer::new(clinic)
+    // The hot reads (a session's summary, a report) answer from their shared encodings.
+    use crate::report::wire::Fast;
+    let mut routes = tonic::service::Routes::new(Fast::new(
+        dyad_kit::with_message_limits!(pb::clinic_server::ClinicServer::new(clinic.clone())),
+        crate::clinic::SummaryRoute(clinic),
     ))
-    .add_service(dyad_kit::with_message_limits!(
-        pb::reports_server::ReportsServer::new(reports)
+    .add_service(Fast::new(
+        dyad_kit::with_message_limits!(pb::reports_server::ReportsServer::new(reports.clone())),
+        crate::report::ReportRoute(reports),
     ));
     // Gait and the task library, when the gateway was given their replicas: authenticated
     // pass-throughs (`crate::research`).

@@ -14,7 +14,9 @@ pub mod model;
 mod reads;
 mod service;
 pub mod spectrum;
+pub(crate) mod wire;
 
+pub(crate) use service::ReportRoute;
 pub use service::{ASSESSMENT_TIMEOUT, Reports, Sources, report_path};
 
 use std::future::Future;

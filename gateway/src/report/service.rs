@@ -2,9 +2,11 @@
 //! assessment), the `dyad.clinic.v1.Reports` gRPC service, and the report files.
 
 use std::collections::{HashMap, VecDeque};
+use std::future::Future;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
-use std::sync::{Arc, Mutex};
+use std::pin::Pin;
+use std::sync::{Arc, Mutex, OnceLock};
 use std::time::{Duration, Instant};
 
 use dyad_kit::Error;
@@ -21,6 +23,7 @@ use super::html;
 use super::model::{self, METHOD, Report, ReportInput, Scope, SessionInput, TrialInput};
 use super::reads::SessionReads;
 use super::spectrum::Spectrum;
+use super::wire::{Encoded, FastMethod};
 
 type AssessmentClient = apb::assessment_client::AssessmentClient<Channel>;
 
@@ -338,6 +341,8 @@ struct Rendered {
     html: String,
     trials: u32,
     included: u32,
+    /// The reply's encoding per format (both, JSON, HTML), made at the first read of each.
+    encoded: [OnceLock<Encoded>; 3],
 }
 
 impl Rendered {
@@ -347,6 +352,7 @@ impl Rendered {
             html: html::render(report),
             trials: report.counts.trials as u32,
             included: report.counts.included as u32,
+            encoded: Default::default(),
         })
     }
 
@@ -362,11 +368,24 @@ impl Rendered {
             included: count("included")?,
             json,
             html,
+            encoded: Default::default(),
         })
     }
 
     fn bytes(&self) -> usize {
         self.json.len() + self.html.len()
+    }
+
+    /// [`Rendered::reply`] encoded, made once per format.
+    fn encoded(&self, format: pb::ReportFormat) -> Encoded {
+        let slot = match parts(format) {
+            (true, true) => 0,
+            (true, false) => 1,
+            _ => 2,
+        };
+        self.encoded[slot]
+            .get_or_init(|| Encoded::of(&self.reply(format)))
+            .clone()
     }
 
     fn reply(&self, format: pb::ReportFormat) -> pb::Report {
@@ -634,6 +653,46 @@ impl Reports {
     }
 }
 
+impl Reports {
+    /// What a GetSessionReport call answers, once its read is audited, and in which format.
+    async fn report_for(
+        &self,
+        req: Request<pb::GetSessionReportRequest>,
+    ) -> Result<(Arc<Rendered>, pb::ReportFormat), Status> {
+        let (caller, deadline) = caller_of(&req)?;
+        let r = req.into_inner();
+        dyad_kit::validate::client_id("session_id", &r.session_id)?;
+        // Refuse a bad format before reading anything.
+        let format = report_format(r.format)?;
+        let rendered = self
+            .session_report(&caller, deadline, &r.session_id, r.rebuild)
+            .await?;
+        Ok((rendered, format))
+    }
+}
+
+/// GetSessionReport on the gRPC listener, answered from the rendered report's shared
+/// encoding ([`super::wire`]); the same checks and audited read as the generated method.
+#[derive(Clone)]
+pub(crate) struct ReportRoute(pub(crate) Reports);
+
+impl FastMethod for ReportRoute {
+    type Req = pb::GetSessionReportRequest;
+    const SERVICE: &'static str = dyad_proto::service_names::REPORTS;
+    const PATH: &'static str = "/dyad.clinic.v1.Reports/GetSessionReport";
+
+    fn call(
+        &self,
+        req: Request<Self::Req>,
+    ) -> Pin<Box<dyn Future<Output = Result<Response<Encoded>, Status>> + Send + 'static>> {
+        let reports = self.0.clone();
+        Box::pin(async move {
+            let (rendered, format) = reports.report_for(req).await?;
+            Ok(Response::new(rendered.encoded(format)))
+        })
+    }
+}
+
 fn caller_of<T>(req: &Request<T>) -> Result<(Caller, Option<Instant>), Status> {
     let caller = Caller::from_metadata(req.metadata())?;
     caller.require(
@@ -677,14 +736,7 @@ impl pb::reports_server::Reports for Reports {
         &self,
         req: Request<pb::GetSessionReportRequest>,
     ) -> Result<Response<pb::Report>, Status> {
-        let (caller, deadline) = caller_of(&req)?;
-        let r = req.into_inner();
-        dyad_kit::validate::client_id("session_id", &r.session_id)?;
-        // Refuse a bad format before reading anything.
-        let format = report_format(r.format)?;
-        let rendered = self
-            .session_report(&caller, deadline, &r.session_id, r.rebuild)
-            .await?;
+        let (rendered, format) = self.report_for(req).await?;
         Ok(Response::new(rendered.reply(format)))
     }
 

@@ -21,7 +21,7 @@ use sqlx::{Any, AnyConnection};
 use tokio::sync::{mpsc, oneshot};
 
 use super::rows::{db, get};
-use super::{Backend, Store, begin_immediate_on, sessions};
+use super::{Backend, Store, begin_immediate, sessions};
 use crate::model::{AuditEntry, Session};
 
 /// ListAudit's default and largest page (records.proto).
@@ -256,9 +256,9 @@ async fn write_batch_on(
     backend: Backend,
     batch: &[Pending],
 ) -> Result<Found> {
-    let mut tx = begin_immediate_on(conn, backend).await?;
+    let mut tx = begin_immediate(conn, backend).await?;
     for rows in batch.chunks(READ_ROWS_PER_INSERT) {
-        insert_reads(&mut tx, rows).await?;
+        insert_reads(&mut tx, backend, rows).await?;
     }
     let mut seen = std::collections::HashSet::new();
     let ids: Vec<&str> = batch
@@ -282,23 +282,26 @@ const READ_ROWS_PER_INSERT: usize = 128;
 
 /// The audit rows of `rows` in one statement: a statement per row cost the read path most
 /// of its time under load (each is a round trip to the database's worker).
-async fn insert_reads(conn: &mut AnyConnection, rows: &[Pending]) -> Result<()> {
+///
+/// On SQLite the values are anonymous `?` placeholders, bound in order: sqlx asks SQLite
+/// for every placeholder's name when it binds, and SQLite finds a name by scanning the
+/// statement's list of names, so 640 numbered ones cost a scan each (a profile of the
+/// clinic's reads had 2 % of all samples there). PostgreSQL needs `$n`.
+async fn insert_reads(conn: &mut AnyConnection, backend: Backend, rows: &[Pending]) -> Result<()> {
     let mut sql = String::from(
         "INSERT INTO audit_log (actor, role, action, entity, entity_id, details_json) VALUES ",
     );
     for i in 0..rows.len() {
-        let n = i * 5;
         if i > 0 {
             sql.push_str(", ");
         }
-        sql.push_str(&format!(
-            "(${}, ${}, ${}, ${}, ${}, '')",
-            n + 1,
-            n + 2,
-            n + 3,
-            n + 4,
-            n + 5
-        ));
+        let marks: Vec<String> = (1..=5)
+            .map(|k| match backend {
+                Backend::Sqlite => "?".to_string(),
+                Backend::Postgres => format!("${}", i * 5 + k),
+            })
+            .collect();
+        sql.push_str(&format!("({}, '')", marks.join(", ")));
     }
     let mut q = sqlx::query(&sql);
     for p in rows {

@@ -10,7 +10,9 @@
 //! validated ([`crate::validate`]) before the transaction opens, so a refused request writes
 //! nothing. The five creates share one helper, [`create`].
 
+use std::future::Future;
 use std::path::Path;
+use std::pin::Pin;
 
 use std::sync::Arc;
 
@@ -97,39 +99,60 @@ fn parse_url(url: &str) -> anyhow::Result<Target> {
     dyad_kit::db_url::parse(url, "records")
 }
 
-/// Opens a write transaction that holds the database's write lock from its first statement,
-/// so two writers never both read and then both try to write.
+/// Where a transaction can be opened: the pool (a connection is checked out for it and goes
+/// back when the transaction ends) or a connection already held (the read-audit worker's).
+trait Begin<'c> {
+    /// Opens a transaction with `statement` (sqlx's own `BEGIN` when `None`).
+    fn begin_tx(
+        self,
+        statement: Option<&'static str>,
+    ) -> Pin<Box<dyn Future<Output = sqlx::Result<Transaction<'c, Any>>> + Send + 'c>>;
+}
+
+impl Begin<'static> for &AnyPool {
+    fn begin_tx(
+        self,
+        statement: Option<&'static str>,
+    ) -> Pin<Box<dyn Future<Output = sqlx::Result<Transaction<'static, Any>>> + Send + 'static>>
+    {
+        // A clone shares the pool; the transaction owns its checked-out connection.
+        let pool = self.clone();
+        Box::pin(async move {
+            match statement {
+                Some(s) => pool.begin_with(s).await,
+                None => pool.begin().await,
+            }
+        })
+    }
+}
+
+impl<'c> Begin<'c> for &'c mut AnyConnection {
+    fn begin_tx(
+        self,
+        statement: Option<&'static str>,
+    ) -> Pin<Box<dyn Future<Output = sqlx::Result<Transaction<'c, Any>>> + Send + 'c>> {
+        use sqlx::Connection as _;
+        match statement {
+            Some(s) => self.begin_with(s),
+            None => self.begin(),
+        }
+    }
+}
+
+/// Opens a write transaction on `on` (the pool or a held connection) that holds the
+/// database's write lock from its first statement, so two writers never both read and then
+/// both try to write.
 ///
 /// SQLite: BEGIN IMMEDIATE takes the write lock at BEGIN (a deferred transaction that read
 /// first and upgraded later could fail with SQLITE_BUSY mid-way, which busy_timeout cannot
 /// retry). PostgreSQL: a transaction-scoped advisory lock does the same for every records
 /// service sharing the database, so the check-then-insert of an idempotent create never
 /// races another replica's; it is released at COMMIT or ROLLBACK.
-async fn begin_immediate(pool: &AnyPool, backend: Backend) -> Result<Transaction<'static, Any>> {
+async fn begin_immediate<'c>(on: impl Begin<'c>, backend: Backend) -> Result<Transaction<'c, Any>> {
     match backend {
-        Backend::Sqlite => pool.begin_with("BEGIN IMMEDIATE").await.map_err(db),
+        Backend::Sqlite => on.begin_tx(Some("BEGIN IMMEDIATE")).await.map_err(db),
         Backend::Postgres => {
-            let mut tx = pool.begin().await.map_err(db)?;
-            sqlx::query("SELECT pg_advisory_xact_lock($1)")
-                .bind(postgres::WRITE_LOCK_KEY)
-                .execute(&mut *tx)
-                .await
-                .map_err(db)?;
-            Ok(tx)
-        }
-    }
-}
-
-/// [`begin_immediate`] on a connection already checked out (the read-audit worker's).
-async fn begin_immediate_on(
-    conn: &mut AnyConnection,
-    backend: Backend,
-) -> Result<Transaction<'_, Any>> {
-    use sqlx::Connection as _;
-    match backend {
-        Backend::Sqlite => conn.begin_with("BEGIN IMMEDIATE").await.map_err(db),
-        Backend::Postgres => {
-            let mut tx = conn.begin().await.map_err(db)?;
+            let mut tx = on.begin_tx(None).await.map_err(db)?;
             sqlx::query("SELECT pg_advisory_xact_lock($1)")
                 .bind(postgres::WRITE_LOCK_KEY)
                 .execute(&mut *tx)
