@@ -8,25 +8,14 @@ use dyad_kit::auth::{Caller, Role};
 use dyad_proto::clinic::v1 as pb;
 use dyad_proto::common::v1::{Group, Side};
 use dyad_proto::records::v1 as rpb;
-use dyad_tests::{Harness, admin, clinician};
+use dyad_tests::{Harness, admin, ball_in_bowl_block, clinician};
 use pb::reports_server::Reports as _;
 use tonic::Code;
 
-const SHORT: &str = r#"name = "short-block"
-title = "Four ball-in-bowl trials (tests)"
-window_hz = 0.4
-[[visit]]
-max_minutes = 30
-arms = "one-random"
-[[visit.step]]
-kind = "trials"
-task = "ball-in-bowl"
-duration_s = 30
-resonances_hz = [0.5, 1.0, 1.5, 2.5]
-sets = 1
-per_set = 1
-conditions = [ { ball = "moving", haptics = true } ]
-"#;
+/// 4 ball-in-bowl trials of one arm.
+fn short() -> String {
+    ball_in_bowl_block("short-block", Some("Four ball-in-bowl trials (tests)"), 1)
+}
 
 /// Concurrent report reads in the burst check (under the 64 a connection may have in flight).
 const BURST: usize = 60;
@@ -68,7 +57,7 @@ async fn finished_session(h: &Harness, participant: &str, session: &str) {
             session_id: session.into(),
             participant_id: participant.into(),
             seed: 3,
-            protocol_toml: SHORT.into(),
+            protocol_toml: short(),
             ..Default::default()
         }))
         .await
