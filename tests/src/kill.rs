@@ -66,6 +66,18 @@ pub async fn listener() -> tokio::net::TcpListener {
     dyad_kit::server::bind(ANY_PORT).await.unwrap()
 }
 
+/// `N` listeners on 127.0.0.1, each on a free port.
+pub async fn listeners<const N: usize>() -> [tokio::net::TcpListener; N] {
+    let mut all = Vec::with_capacity(N);
+    for _ in 0..N {
+        all.push(listener().await);
+    }
+    match all.try_into() {
+        Ok(all) => all,
+        Err(_) => unreachable!("N listeners were bound"),
+    }
+}
+
 /// Runs the ignored test `child_test` of this test binary as a child process, with
 /// `env` set (its only way to know it was asked), and returns it with the address it
 /// prints on stdout once bound. The child's stderr is dropped.

@@ -64,6 +64,15 @@ fn with_database(url: &str, db: &str) -> anyhow::Result<String> {
     })
 }
 
+/// A fresh database on the PostgreSQL server `DYAD_TEST_PG_URL` names, or `None` when it
+/// is unset (the harness then runs records on SQLite).
+pub async fn pg_database() -> anyhow::Result<Option<PgDatabase>> {
+    Ok(match pg_server() {
+        Some(server) => Some(PgDatabase::create(&server).await?),
+        None => None,
+    })
+}
+
 impl PgDatabase {
     /// Creates a fresh, empty database on `server`.
     pub async fn create(server: &str) -> anyhow::Result<PgDatabase> {

@@ -15,9 +15,9 @@ use dyad_gateway::clinic::Downstream;
 use dyad_kit::client::Replicas;
 use dyad_tests::kill::{
     ANY_PORT, As, Clinic, assert_each_trial_once_scored, enrol_and_start, kill_mid_session,
-    listener, serve_child, spawn_child,
+    listeners, serve_child, spawn_child,
 };
-use dyad_tests::{PgDatabase, ball_in_bowl_block, clinician, pg_server};
+use dyad_tests::{ball_in_bowl_block, clinician, pg_database};
 
 /// Trials stored before replica B is killed.
 const KILL_AFTER: u32 = 4;
@@ -47,16 +47,8 @@ fn replica_child() {
 async fn session_completes_when_an_assessment_replica_is_killed() {
     dyad_kit::telemetry::init();
     let dir = tempfile::tempdir().unwrap();
-    let pg = match pg_server() {
-        Some(server) => Some(PgDatabase::create(&server).await.unwrap()),
-        None => None,
-    };
-    let (ld, lr, la, lg) = (
-        listener().await,
-        listener().await,
-        listener().await,
-        listener().await,
-    );
+    let pg = pg_database().await.unwrap();
+    let [ld, lr, la, lg] = listeners().await;
     let records = lr.local_addr().unwrap();
     // Replica B, in a child process.
     let child_args = format!("{records} {}", dir.path().display());

@@ -18,9 +18,8 @@ use dyad_kit::client::Replicas;
 use dyad_kit::server::Limits;
 use dyad_proto::clinic::v1 as pb;
 use dyad_proto::common::v1::{Group, Side};
-use dyad_tests::{PgDatabase, clinician, pg_server};
-use tokio::sync::watch;
-use tokio::task::JoinHandle;
+use dyad_tests::kill::{self, Running, listener};
+use dyad_tests::{clinician, pg_database};
 use tonic::codegen::{BoxFuture, http};
 use tonic::transport::Channel;
 
@@ -110,29 +109,9 @@ async fn slow<N: Named + 'static>(delay: Duration) -> (SocketAddr, Arc<Mutex<Vec
     (addr, seen)
 }
 
-struct Running {
-    stop: watch::Sender<bool>,
-    task: JoinHandle<anyhow::Result<()>>,
-}
-
+/// Serves `service` on `listener` in this process with the default limits.
 fn serve(service: Service, listener: tokio::net::TcpListener, ctx: &Context) -> Running {
-    let (stop, mut rx) = watch::channel(false);
-    let ctx = ctx.clone();
-    let task = tokio::spawn(async move {
-        let shutdown = async move {
-            let _ = rx.wait_for(|s| *s).await;
-        };
-        service
-            .serve(listener, &ctx, &Limits::default(), shutdown)
-            .await
-    });
-    Running { stop, task }
-}
-
-async fn listener() -> tokio::net::TcpListener {
-    dyad_kit::server::bind(SocketAddr::from(([127, 0, 0, 1], 0)))
-        .await
-        .unwrap()
+    kill::serve(service, listener, ctx, &Limits::default())
 }
 
 async fn clinic(addr: SocketAddr) -> pb::clinic_client::ClinicClient<Channel> {
@@ -233,8 +212,7 @@ async fn a_short_client_deadline_bounds_the_gateway_call_to_records() {
     assert_eq!(calls[0].timeout, Some(dyad_kit::records::REQUEST_TIMEOUT));
 
     for r in [g, g2] {
-        let _ = r.stop.send(true);
-        r.task.await.unwrap().unwrap();
+        r.stop().await;
     }
 }
 
@@ -246,10 +224,7 @@ async fn session_against_slow_device(
     deadline_s: f64,
 ) -> (Duration, String, Vec<Seen>, Instant) {
     let dir = tempfile::tempdir().unwrap();
-    let pg = match pg_server() {
-        Some(server) => Some(PgDatabase::create(&server).await.unwrap()),
-        None => None,
-    };
+    let pg = pg_database().await.unwrap();
     let (device, seen) = slow::<DeviceName>(delay).await;
     let (lr, la, lg) = (listener().await, listener().await, listener().await);
     let records = lr.local_addr().unwrap();
@@ -307,8 +282,7 @@ async fn session_against_slow_device(
     let took = started.elapsed();
     let calls = seen.lock().unwrap().clone();
     for s in services {
-        let _ = s.stop.send(true);
-        s.task.await.unwrap().unwrap();
+        s.stop().await;
     }
     if let Some(db) = pg {
         db.drop_now().await.unwrap();

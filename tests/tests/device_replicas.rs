@@ -18,9 +18,9 @@ use dyad_kit::client::Replicas;
 use dyad_proto::clinic::v1 as pb;
 use dyad_tests::kill::{
     ANY_PORT, As, Clinic, assert_each_trial_once_scored, enrol_and_start, kill_mid_session,
-    listener, serve_child, spawn_child, wait_for,
+    listeners, serve_child, spawn_child, wait_for,
 };
-use dyad_tests::{PgDatabase, ball_in_bowl_block, clinician, pg_server};
+use dyad_tests::{ball_in_bowl_block, clinician, pg_database};
 
 /// Trials stored before replica B is killed.
 const KILL_AFTER: u32 = 4;
@@ -49,16 +49,8 @@ fn device_replica_child() {
 async fn session_completes_when_a_device_replica_is_killed() {
     dyad_kit::telemetry::init();
     let dir = tempfile::tempdir().unwrap();
-    let pg = match pg_server() {
-        Some(server) => Some(PgDatabase::create(&server).await.unwrap()),
-        None => None,
-    };
-    let (ld, lr, la, lg) = (
-        listener().await,
-        listener().await,
-        listener().await,
-        listener().await,
-    );
+    let pg = pg_database().await.unwrap();
+    let [ld, lr, la, lg] = listeners().await;
     let records = lr.local_addr().unwrap();
     // Replica B, in a child process.
     let (mut child, b) = spawn_child("device_replica_child", (CHILD_ENV, "1"));

@@ -61,6 +61,14 @@ fn check(what: &str, ours: f64, r: f64, worst: &mut f64) {
     }
 }
 
+/// `check` for each (what, ours, R's) of one case, labelled with the case's name.
+#[track_caller]
+fn check_each(name: &str, rows: &[(&str, f64, f64)], worst: &mut f64) {
+    for &(what, ours, r) in rows {
+        check(&format!("{name} {what}"), ours, r, worst);
+    }
+}
+
 /// rstatix's `round_value(x, 3)`: round to 3 decimals, or 3 significant digits below 0.001.
 fn rstatix_round(x: f64) -> f64 {
     if x.abs() > 1e-3 {
@@ -82,67 +90,56 @@ fn check_printed(what: &str, ours: f64, printed: f64) {
     );
 }
 
+/// Checks every case of one fixture table: `computed` gives, per case, what we computed as
+/// (label, our value, the key of R's value in that case).
+fn check_cases(
+    section: &Value,
+    name: &str,
+    worst: &mut f64,
+    computed: impl Fn(&Value) -> Vec<(String, f64, &'static str)>,
+) {
+    for c in cases(section, name) {
+        for (what, ours, key) in computed(c) {
+            check(&what, ours, num(&c[key]), worst);
+        }
+    }
+}
+
 #[test]
 fn distribution_functions_match_r() {
     let f = load();
     let d = &f["distributions"];
     let mut worst = 0.0f64;
-    for c in cases(&d["pt"], "pt") {
+    check_cases(&d["pt"], "pt", &mut worst, |c| {
         let (x, df) = (num(&c["x"]), num(&c["df"]));
         let (lo, up) = special::pt(x, df);
-        check(&format!("pt({x}, {df})"), lo, num(&c["lower"]), &mut worst);
-        check(
-            &format!("pt({x}, {df}, upper)"),
-            up,
-            num(&c["upper"]),
-            &mut worst,
-        );
-    }
-    for c in cases(&d["pf"], "pf") {
+        vec![
+            (format!("pt({x}, {df})"), lo, "lower"),
+            (format!("pt({x}, {df}, upper)"), up, "upper"),
+        ]
+    });
+    check_cases(&d["pf"], "pf", &mut worst, |c| {
         let (x, a, b) = (num(&c["x"]), num(&c["df1"]), num(&c["df2"]));
-        check(
-            &format!("pf({x}, {a}, {b}, upper)"),
-            special::pf_upper(x, a, b),
-            num(&c["upper"]),
-            &mut worst,
-        );
-    }
-    for c in cases(&d["pchisq"], "pchisq") {
+        let up = special::pf_upper(x, a, b);
+        vec![(format!("pf({x}, {a}, {b}, upper)"), up, "upper")]
+    });
+    check_cases(&d["pchisq"], "pchisq", &mut worst, |c| {
         let (x, k) = (num(&c["x"]), num(&c["df"]));
-        check(
-            &format!("pchisq({x}, {k}, upper)"),
-            special::pchisq_upper(x, k),
-            num(&c["upper"]),
-            &mut worst,
-        );
-    }
-    for c in cases(&d["pnorm"], "pnorm") {
+        let up = special::pchisq_upper(x, k);
+        vec![(format!("pchisq({x}, {k}, upper)"), up, "upper")]
+    });
+    check_cases(&d["pnorm"], "pnorm", &mut worst, |c| {
         let x = num(&c["x"]);
-        check(
-            &format!("pnorm({x})"),
-            special::pnorm(x).0,
-            num(&c["lower"]),
-            &mut worst,
-        );
-    }
-    for c in cases(&d["qt"], "qt") {
+        vec![(format!("pnorm({x})"), special::pnorm(x).0, "lower")]
+    });
+    check_cases(&d["qt"], "qt", &mut worst, |c| {
         let (p, df) = (num(&c["p"]), num(&c["df"]));
-        check(
-            &format!("qt({p}, {df})"),
-            special::qt(p, df),
-            num(&c["q"]),
-            &mut worst,
-        );
-    }
-    for c in cases(&d["qnorm"], "qnorm") {
+        vec![(format!("qt({p}, {df})"), special::qt(p, df), "q")]
+    });
+    check_cases(&d["qnorm"], "qnorm", &mut worst, |c| {
         let p = num(&c["p"]);
-        check(
-            &format!("qnorm({p})"),
-            special::qnorm(p),
-            num(&c["q"]),
-            &mut worst,
-        );
-    }
+        vec![(format!("qnorm({p})"), special::qnorm(p), "q")]
+    });
     eprintln!("distribution functions: worst relative error {worst:e}");
 }
 
@@ -155,9 +152,12 @@ fn correlations_match_cor_test() {
         let (x, y) = (nums(&c["x"]), nums(&c["y"]));
         let p = pearson(&x, &y, 0.95).unwrap();
         let rp = &c["pearson"];
-        check(&format!("{name} r"), p.r, num(&rp["r"]), &mut worst);
-        check(&format!("{name} t"), p.t, num(&rp["t"]), &mut worst);
-        check(&format!("{name} pearson p"), p.p, num(&rp["p"]), &mut worst);
+        let pearson_rows = [
+            ("r", p.r, num(&rp["r"])),
+            ("t", p.t, num(&rp["t"])),
+            ("pearson p", p.p, num(&rp["p"])),
+        ];
+        check_each(name, &pearson_rows, &mut worst);
         match (p.conf_int, rp["conf_int"][0].as_f64()) {
             (Some((lo, hi)), Some(_)) => {
                 let ci = nums(&rp["conf_int"]);
@@ -169,14 +169,12 @@ fn correlations_match_cor_test() {
         }
         let s = spearman(&x, &y).unwrap();
         let rs = &c["spearman"];
-        check(&format!("{name} rho"), s.rho, num(&rs["rho"]), &mut worst);
-        check(&format!("{name} S"), s.s, num(&rs["s"]), &mut worst);
-        check(
-            &format!("{name} spearman p"),
-            s.p,
-            num(&rs["p"]),
-            &mut worst,
-        );
+        let spearman_rows = [
+            ("rho", s.rho, num(&rs["rho"])),
+            ("S", s.s, num(&rs["s"])),
+            ("spearman p", s.p, num(&rs["p"])),
+        ];
+        check_each(name, &spearman_rows, &mut worst);
         assert_eq!(s.ties, rs["ties"].as_bool().unwrap(), "{name} ties");
         assert_eq!(
             s.method != SpearmanMethod::TApproximation,
@@ -202,18 +200,16 @@ fn t_tests_match_t_test() {
             (false, false) => TTestKind::Welch,
         };
         let r = t_test(kind, &nums(&c["x"]), &nums(&c["y"]), 0.95).unwrap();
-        check(&format!("{name} t"), r.t, num(&c["t"]), &mut worst);
-        check(&format!("{name} df"), r.df, num(&c["df"]), &mut worst);
-        check(&format!("{name} p"), r.p, num(&c["p"]), &mut worst);
         let ci = nums(&c["conf_int"]);
-        check(&format!("{name} ci low"), r.conf_int.0, ci[0], &mut worst);
-        check(&format!("{name} ci high"), r.conf_int.1, ci[1], &mut worst);
-        check(
-            &format!("{name} stderr"),
-            r.stderr,
-            num(&c["stderr"]),
-            &mut worst,
-        );
+        let rows = [
+            ("t", r.t, num(&c["t"])),
+            ("df", r.df, num(&c["df"])),
+            ("p", r.p, num(&c["p"])),
+            ("ci low", r.conf_int.0, ci[0]),
+            ("ci high", r.conf_int.1, ci[1]),
+            ("stderr", r.stderr, num(&c["stderr"])),
+        ];
+        check_each(name, &rows, &mut worst);
         let est = nums(&c["estimate"]);
         if kind == TTestKind::Paired {
             check(
@@ -278,6 +274,20 @@ fn paired<'a, A, B>(
         theirs.len()
     );
     ours.iter().zip(theirs)
+}
+
+/// Checks `keys` of our JSON rows against R's rows, one to one.
+fn check_rows(what: &str, ours: &[Value], theirs: &[&Value], keys: &[&str], worst: &mut f64) {
+    for (i, (o, r)) in paired(what, ours, theirs).enumerate() {
+        for k in keys {
+            check(
+                &format!("{what} row {i} {k}"),
+                num(&o[*k]),
+                num(&r[*k]),
+                worst,
+            );
+        }
+    }
 }
 
 #[test]
@@ -526,42 +536,30 @@ fn cli_matches_r_on_the_csv_fixtures() {
         .collect();
     for (ours, r) in paired("cli effects", v["effects"].as_array().unwrap(), &effects) {
         assert_eq!(ours["effect"], r["effect"]);
-        for k in ["dfn", "dfd", "f", "p", "ges"] {
-            check(
-                &format!("cli {} {k}", r["effect"]),
-                num(&ours[k]),
-                num(&r[k]),
-                &mut worst,
-            );
-        }
     }
-    for (ours, r) in paired(
-        "cli mauchly",
-        v["mauchly"].as_array().unwrap(),
-        c["mauchly"].as_array().unwrap(),
-    ) {
-        for k in ["w", "p"] {
-            check(
-                &format!("cli mauchly {k}"),
-                num(&ours[k]),
-                num(&r[k]),
-                &mut worst,
-            );
-        }
-    }
-    for (ours, r) in paired(
-        "cli sphericity",
-        v["sphericity"].as_array().unwrap(),
-        c["sphericity"].as_array().unwrap(),
-    ) {
-        for k in ["gg_epsilon", "p_gg", "hf_epsilon", "p_hf"] {
-            check(
-                &format!("cli sphericity {k}"),
-                num(&ours[k]),
-                num(&r[k]),
-                &mut worst,
-            );
-        }
+    check_rows(
+        "cli effects",
+        v["effects"].as_array().unwrap(),
+        &effects,
+        &["dfn", "dfd", "f", "p", "ges"],
+        &mut worst,
+    );
+    for (what, keys) in [
+        ("mauchly", &["w", "p"][..]),
+        (
+            "sphericity",
+            &["gg_epsilon", "p_gg", "hf_epsilon", "p_hf"][..],
+        ),
+    ] {
+        let theirs: Vec<&Value> = c[what].as_array().unwrap().iter().collect();
+        let label = format!("cli {what}");
+        check_rows(
+            &label,
+            v[what].as_array().unwrap(),
+            &theirs,
+            keys,
+            &mut worst,
+        );
     }
 
     let csv = fixtures().join("stats_r_corr.csv");
@@ -580,29 +578,14 @@ fn cli_matches_r_on_the_csv_fixtures() {
         .iter()
         .find(|c| c["name"] == "n24_edgeworth")
         .unwrap();
-    check(
-        "cli pearson r",
-        num(&v["pearson"]["r"]),
-        num(&c["pearson"]["r"]),
-        &mut worst,
-    );
-    check(
-        "cli pearson p",
-        num(&v["pearson"]["p"]),
-        num(&c["pearson"]["p"]),
-        &mut worst,
-    );
-    check(
-        "cli spearman rho",
-        num(&v["spearman"]["rho"]),
-        num(&c["spearman"]["rho"]),
-        &mut worst,
-    );
-    check(
-        "cli spearman p",
-        num(&v["spearman"]["p"]),
-        num(&c["spearman"]["p"]),
-        &mut worst,
-    );
+    for (test, key) in [
+        ("pearson", "r"),
+        ("pearson", "p"),
+        ("spearman", "rho"),
+        ("spearman", "p"),
+    ] {
+        let (ours, r) = (num(&v[test][key]), num(&c[test][key]));
+        check(&format!("cli {test} {key}"), ours, r, &mut worst);
+    }
     eprintln!("cli: worst relative error {worst:e}");
 }

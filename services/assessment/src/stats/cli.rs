@@ -357,6 +357,26 @@ mod tests {
             .cmd
     }
 
+    /// `stats anova` on a CSV with columns subject and value, within `within`.
+    fn anova(csv: &str, within: &str) -> StatsCommand {
+        parse(&[
+            "anova",
+            "--csv",
+            csv,
+            "--subject",
+            "subject",
+            "--within",
+            within,
+            "--value",
+            "value",
+        ])
+    }
+
+    /// `stats correlate` of columns x and y of a CSV.
+    fn correlate(csv: &str) -> StatsCommand {
+        parse(&["correlate", "--csv", csv, "--x", "x", "--y", "y"])
+    }
+
     const ONEWAY: &str = "subject,res,value\n\
         s1,0.5,1.0\ns1,1,2.0\ns1,1.5,4.0\n\
         s2,0.5,2.0\ns2,1,2.5\ns2,1.5,5.0\n\
@@ -367,17 +387,7 @@ mod tests {
     fn anova_prints_contract_keys() {
         let f = file(ONEWAY);
         let path = f.path().to_str().unwrap();
-        let cmd = parse(&[
-            "anova",
-            "--csv",
-            path,
-            "--subject",
-            "subject",
-            "--within",
-            "res",
-            "--value",
-            "value",
-        ]);
+        let cmd = anova(path, "res");
         let v = run(&cmd).unwrap();
         let e = &v["effects"][0];
         for k in ["effect", "dfn", "dfd", "f", "p", "ges"] {
@@ -420,15 +430,7 @@ mod tests {
         assert!(c[0]["p"].as_f64().unwrap() <= 1.0);
 
         let g = file("x,y\n1,2\n2,1\n3,4\n4,3.5\n5,6\n");
-        let cmd = parse(&[
-            "correlate",
-            "--csv",
-            g.path().to_str().unwrap(),
-            "--x",
-            "x",
-            "--y",
-            "y",
-        ]);
+        let cmd = correlate(g.path().to_str().unwrap());
         let v = run(&cmd).unwrap();
         assert!(v["pearson"]["r"].as_f64().unwrap() > 0.8);
         assert!(v["pearson"]["p"].as_f64().is_some());
@@ -440,48 +442,20 @@ mod tests {
     fn bad_input_names_the_problem() {
         let f = file(ONEWAY);
         let path = f.path().to_str().unwrap();
-        let cmd = parse(&[
-            "anova",
-            "--csv",
-            path,
-            "--subject",
-            "subject",
-            "--within",
-            "arm",
-            "--value",
-            "value",
-        ]);
+        let cmd = anova(path, "arm");
         let e = run(&cmd).unwrap_err();
         assert!(
             format!("{e:#}").contains("\"arm\": unknown column"),
             "{e:#}"
         );
         let g = file(&ONEWAY.replace("s4,1.5,3.0\n", ""));
-        let cmd = parse(&[
-            "anova",
-            "--csv",
-            g.path().to_str().unwrap(),
-            "--subject",
-            "subject",
-            "--within",
-            "res",
-            "--value",
-            "value",
-        ]);
+        let cmd = anova(g.path().to_str().unwrap(), "res");
         let e = run(&cmd).unwrap_err();
         assert!(
             format!("{e:#}").contains("subject \"s4\" has no value at res=1.5"),
             "{e:#}"
         );
-        let cmd = parse(&[
-            "correlate",
-            "--csv",
-            "/nonexistent/x.csv",
-            "--x",
-            "x",
-            "--y",
-            "y",
-        ]);
+        let cmd = correlate("/nonexistent/x.csv");
         assert!(format!("{:#}", run(&cmd).unwrap_err()).contains("/nonexistent/x.csv"));
     }
 

@@ -125,6 +125,21 @@ async fn correlate_t_test_and_percent_loss_inline() {
     assert!(ci.lower <= ci.estimate && ci.estimate <= ci.upper);
 }
 
+fn anova_request(data: pb::StudyData, within: &[&str]) -> pb::RepeatedMeasuresAnovaRequest {
+    pb::RepeatedMeasuresAnovaRequest {
+        data: Some(data),
+        within: within.iter().map(|w| w.to_string()).collect(),
+    }
+}
+
+/// The status an ANOVA request is refused with (it must be refused).
+async fn anova_refusal(
+    svc: &StatsService,
+    req: Request<pb::RepeatedMeasuresAnovaRequest>,
+) -> tonic::Status {
+    svc.repeated_measures_anova(req).await.unwrap_err()
+}
+
 #[tokio::test]
 async fn bad_input_is_invalid_argument_naming_the_field() {
     let svc = StatsService::default();
@@ -132,13 +147,7 @@ async fn bad_input_is_invalid_argument_naming_the_field() {
     if let Some(pb::study_data::Source::Table(t)) = &mut data.source {
         t.rows[4].value = f64::NAN;
     }
-    let e = svc
-        .repeated_measures_anova(Request::new(pb::RepeatedMeasuresAnovaRequest {
-            data: Some(data),
-            within: vec![],
-        }))
-        .await
-        .unwrap_err();
+    let e = anova_refusal(&svc, Request::new(anova_request(data, &[]))).await;
     assert_eq!(e.code(), tonic::Code::InvalidArgument);
     assert!(
         e.message().starts_with("data.table.rows[4].value"),
@@ -150,13 +159,7 @@ async fn bad_input_is_invalid_argument_naming_the_field() {
     if let Some(pb::study_data::Source::Table(t)) = &mut data.source {
         t.rows.pop();
     }
-    let e = svc
-        .repeated_measures_anova(Request::new(pb::RepeatedMeasuresAnovaRequest {
-            data: Some(data),
-            within: vec![],
-        }))
-        .await
-        .unwrap_err();
+    let e = anova_refusal(&svc, Request::new(anova_request(data, &[]))).await;
     assert_eq!(e.code(), tonic::Code::InvalidArgument);
     assert!(
         e.message()
@@ -165,13 +168,7 @@ async fn bad_input_is_invalid_argument_naming_the_field() {
         e.message()
     );
 
-    let e = svc
-        .repeated_measures_anova(Request::new(pb::RepeatedMeasuresAnovaRequest {
-            data: Some(oneway()),
-            within: vec!["arm".into()],
-        }))
-        .await
-        .unwrap_err();
+    let e = anova_refusal(&svc, Request::new(anova_request(oneway(), &["arm"]))).await;
     assert!(e.message().contains("unknown factor"), "{}", e.message());
 }
 
@@ -187,36 +184,21 @@ async fn stored_scores_need_a_caller_and_records() {
         })),
         duplicates: 0,
     };
-    let req = || pb::RepeatedMeasuresAnovaRequest {
-        data: Some(data.clone()),
-        within: vec![],
-    };
-    let e = svc
-        .repeated_measures_anova(Request::new(req()))
-        .await
-        .unwrap_err();
+    let req = || anova_request(data.clone(), &[]);
+    let e = anova_refusal(&svc, Request::new(req())).await;
     assert_eq!(e.code(), tonic::Code::Unauthenticated);
     let caller = Caller {
         actor: "staff-1".into(),
         role: dyad_kit::auth::Role::Researcher,
     };
-    let e = svc
-        .repeated_measures_anova(caller.request(req()))
-        .await
-        .unwrap_err();
+    let e = anova_refusal(&svc, caller.request(req())).await;
     assert_eq!(e.code(), tonic::Code::FailedPrecondition, "{}", e.message());
 
     let mut bad = data.clone();
     if let Some(pb::study_data::Source::Stored(s)) = &mut bad.source {
         s.factors = vec![0];
     }
-    let e = svc
-        .repeated_measures_anova(caller.request(pb::RepeatedMeasuresAnovaRequest {
-            data: Some(bad),
-            within: vec![],
-        }))
-        .await
-        .unwrap_err();
+    let e = anova_refusal(&svc, caller.request(anova_request(bad, &[]))).await;
     assert_eq!(e.code(), tonic::Code::InvalidArgument);
     assert!(
         e.message().starts_with("data.stored.factors[0]"),
