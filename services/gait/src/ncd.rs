@@ -310,14 +310,17 @@ pub fn transitions(modes: &[usize]) -> Vec<Transition> {
         .collect()
 }
 
-/// Offline dwell filter. A run of at least `min_dwell` samples lasts (so does the first run,
-/// whatever its length); the shorter runs between two lasting runs are flicker. Flicker
+/// Offline dwell filter. A run of at least `min_dwell` samples lasts, and so do the first and
+/// the last run whatever their length: a run cut off by the start or the end of the recording
+/// is truncated by the data, and the part of it that is seen does not show it to be short
+/// (a mode that begins 14 ms before the end of a recording is not a 14 ms blip). The shorter
+/// runs between two lasting runs are flicker. Flicker
 /// between two lasting runs of the same mode takes that mode; flicker between lasting runs of
 /// modes `a` and `b` is split at its midpoint, the first half to `a` and the rest to `b`, so
 /// the transition falls at the centre of the ambiguous stretch rather than at its end (giving
-/// the whole stretch to the old mode delayed every transition by half the flicker). Flicker
-/// after the last lasting run takes its mode. The streaming [`Classifier`] dates its
-/// confirmed transitions the same way.
+/// the whole stretch to the old mode delayed every transition by half the flicker). The
+/// streaming [`Classifier`] dates its confirmed transitions the same way, and
+/// [`Classifier::finish`] gives the transition into a run the end of the stream cut short.
 pub fn dwell_filter(modes: &mut [usize], min_dwell: usize) {
     if min_dwell <= 1 || modes.is_empty() {
         return;
@@ -330,7 +333,7 @@ pub fn dwell_filter(modes: &mut [usize], min_dwell: usize) {
         while j < modes.len() && modes[j] == modes[i] {
             j += 1;
         }
-        if j - i >= min_dwell || i == 0 {
+        if j - i >= min_dwell || i == 0 || j == modes.len() {
             lasting.push((i, j, modes[i]));
         }
         i = j;
@@ -344,9 +347,6 @@ pub fn dwell_filter(modes: &mut [usize], min_dwell: usize) {
         };
         modes[end..mid].fill(a);
         modes[mid..start].fill(b);
-    }
-    if let Some(&(_, end, a)) = lasting.last() {
-        modes[end..].fill(a);
     }
 }
 
@@ -679,6 +679,23 @@ impl Classifier<'_> {
             transition,
         })
     }
+
+    /// At the end of a stream: the transition into the run the end cut short, if that run's
+    /// mode differs from the mode in force (a run shorter than `min_dwell` that was still
+    /// unconfirmed), dated as the offline [`dwell_filter`] dates it, since a run cut off by
+    /// the end of the data lasts there. `None` when the last run is the mode in force or was
+    /// confirmed already. Pushing more samples afterwards continues the stream as before.
+    pub fn finish(&self) -> Option<Transition> {
+        let cur = self.current?;
+        (self.candidate != cur).then(|| {
+            let start = (self.index - self.run as u64) as usize;
+            Transition {
+                index: flicker_midpoint(self.settled_end as usize, start),
+                from: cur,
+                to: self.candidate,
+            }
+        })
+    }
 }
 
 #[cfg(test)]
@@ -687,11 +704,11 @@ mod tests {
 
     #[test]
     fn dwell_filter_merges_short_runs() {
-        let mut m = vec![0, 0, 0, 1, 0, 0, 2, 2, 2, 2, 1, 1, 1, 0];
+        let mut m = vec![0, 0, 0, 1, 0, 0, 2, 2, 2, 2, 1, 1, 1, 0, 1, 1, 1];
         dwell_filter(&mut m, 3);
         // The flicker 3..6 between the lasting runs of 0 (0..3) and 2 (6..10) is split at
-        // its midpoint 4; the trailing short run takes the last lasting mode.
-        assert_eq!(m, vec![0, 0, 0, 0, 2, 2, 2, 2, 2, 2, 1, 1, 1, 1]);
+        // its midpoint 4; the short run of 0 at 13 between two lasting runs of 1 is theirs.
+        assert_eq!(m, vec![0, 0, 0, 0, 2, 2, 2, 2, 2, 2, 1, 1, 1, 1, 1, 1, 1]);
         let t = transitions(&m);
         assert_eq!(
             t,
@@ -713,6 +730,69 @@ mod tests {
         let mut m = vec![1, 0, 0, 0, 1, 0, 0, 0];
         dwell_filter(&mut m, 3);
         assert_eq!(m, vec![1, 0, 0, 0, 0, 0, 0, 0]);
+    }
+
+    #[test]
+    fn a_mode_cut_off_by_the_end_of_the_recording_is_kept() {
+        // 200 samples of mode 0, then mode 1 from sample 195: 5 samples before the end,
+        // shorter than the dwell of 10. The end of the data cuts the run, so it lasts, and
+        // the transition is at 195 (the old filter gave the run to mode 0 and lost it).
+        let n = 200;
+        let mut m: Vec<usize> = (0..n).map(|i| usize::from(i >= 195)).collect();
+        dwell_filter(&mut m, 10);
+        assert_eq!(
+            transitions(&m),
+            vec![Transition {
+                index: 195,
+                from: 0,
+                to: 1
+            }]
+        );
+        // With flicker before it (raw 1 at 190 and 192), the transition is dated at the
+        // midpoint of the flicker, 190 + (194 - 190) / 2 = 192, as between two lasting runs.
+        let mut m: Vec<usize> = (0..n).map(|i| usize::from(i >= 194)).collect();
+        m[190] = 1;
+        m[192] = 1;
+        dwell_filter(&mut m, 10);
+        assert_eq!(
+            transitions(&m),
+            vec![Transition {
+                index: 192,
+                from: 0,
+                to: 1
+            }]
+        );
+        // Flicker back into the mode in force at the end is that mode: no transition.
+        let mut m = vec![0; n];
+        m[196] = 1;
+        m[198] = 1;
+        dwell_filter(&mut m, 10);
+        assert!(m.iter().all(|&v| v == 0));
+        // A short run in the middle (not touching either end) is still flicker.
+        let mut m = vec![0; n];
+        m[100..105].fill(1);
+        dwell_filter(&mut m, 10);
+        assert!(m.iter().all(|&v| v == 0));
+        // The streaming classifier reports the same transition when the stream ends.
+        let model = integer_model(2, 10);
+        let mut cl = model.classifier();
+        let mut online = Vec::new();
+        for i in 0..n {
+            online.extend(
+                cl.push(&[f64::from(u8::from(i >= 195))])
+                    .unwrap()
+                    .transition,
+            );
+        }
+        assert!(online.is_empty(), "5 samples of mode 1 do not confirm it");
+        assert_eq!(
+            cl.finish(),
+            Some(Transition {
+                index: 195,
+                from: 0,
+                to: 1
+            })
+        );
     }
 
     #[test]
@@ -788,6 +868,7 @@ mod tests {
                 assert_eq!(step.raw_mode, m);
                 online.extend(step.transition);
             }
+            online.extend(cl.finish());
             assert_eq!(online, transitions(&offline), "dwell {dwell}");
             assert!(dwell == 1 || online.len() < transitions(&raw).len());
         }
