@@ -6,8 +6,8 @@
 //! `cargo run --release -p dyad-device-sim --example assist_study -- [OUT_DIR] [NOMINAL_1.5HZ]
 //! [NOMINAL_2.5HZ] [DURATION_S] [WINDOW_S] [FRACTION] [KI] [KP] [COHORT] [PER_MAP_RANGE]
 //! [FIXED] [DEADBAND] [RATE] [CTRL_WINDOW_S] [MAP] [MAP_TRIALS] [MAP_TRIAL_S] [FLAT] [HOLD]
-//! [HINDSIGHT]` (defaults `docs`, 0.5, 0.25, 60, 20, 0.75, 2, 0, 0, 0, 0, 0, 0.5, 0, 0, 2, 60,
-//! 0.05, 0, 0).
+//! [HINDSIGHT] [FORGET_S] [PRIOR_S] [FLOOR] [CEIL] [RUN_IN_S]` (defaults `docs`, 0.5, 0.25, 60,
+//! 20, 0.75, 2, 0, 0, 0, 0, 0, 0.5, 0, 0, 2, 60, 0.05, 0, 0, 0, 20, 0.05, 1, 0).
 //! `DEADBAND` and `RATE` are the controller's `deadband` and `max_rate_per_s`. `COHORT` shifts every
 //! person and trial seed by 1000 x COHORT: another 13 simulated people with the same UE-FMA
 //! scores (a held-out check of settings chosen on cohort 0). `PER_MAP_RANGE` 1 divides the
@@ -37,6 +37,11 @@
 //! `HINDSIGHT` 1 also plays each study trial's seed at fixed levels 0, 0.125, 0.25, 0.5, 0.75
 //! and 1 and reports the best of them per trial, known only afterwards: what a constant level
 //! could have held on that trial's noise, a bound for reading the controller's misses.
+//! `FORGET_S` > 0 turns on the online slope estimate (`AssistConfig::online_slope`:
+//! forgetting `FORGET_S` s, the map as `PRIOR_S` s of prior, the gains' divisor clamped to
+//! [`FLOOR`, `CEIL`]). `RUN_IN_S` > 0 is a protocol change: every study trial (all three
+//! conditions) is `RUN_IN_S` longer and only its windows ending from `RUN_IN_S` + `WINDOW_S` on
+//! are scored (the controller runs from the start).
 //!
 //! Writes `OUT_DIR/img/assist-timelines-1.5hz.svg`, `OUT_DIR/img/assist-timelines-2.5hz.svg`
 //! (per participant: the assistance level beside the streaming metric, with the person's
@@ -55,7 +60,7 @@ use std::path::PathBuf;
 use dyad_assessment::Params;
 use dyad_assessment::stream::{Estimator, StreamConfig};
 use dyad_device_sim::Participant;
-use dyad_device_sim::assist::{AssistConfig, StaticMap};
+use dyad_device_sim::assist::{AssistConfig, OnlineSlope, StaticMap};
 use dyad_device_sim::trial::{
     ArmRole, BallMotion, Conditions, Group, ParticipantSpec, Recording, Side, TaskKind, TrialRun,
     TrialSpec, run_trial, run_trial_with_assist, simulated_setup,
@@ -91,6 +96,8 @@ struct Trial {
     mean_assistance: f64,
     changes: usize,
     duration_s: f64,
+    /// The controller's online slope estimate at the trial's end (with `online_slope`).
+    final_slope: Option<f64>,
 }
 
 fn spec(f0: f64, fma: u32, haptics: bool, seed: u64, duration_s: f64) -> TrialSpec {
@@ -167,12 +174,16 @@ fn measure(
     let mut metric = Vec::new();
     for i in 0..fx.len() {
         if let Some(u) = e.push(fx[i], fy[i], lifted[i] == 1.0 && green[i] == 0.0) {
-            let m = if u.excluded.is_some() {
+            let v = if u.excluded.is_some() {
                 None
             } else {
                 u.energy_at_resonance
             };
-            metric.push(((i + 1) as f64 / fs, m));
+            // Windows from the first full one after the run-in (the first full one without).
+            let t = (i + 1) as f64 / fs;
+            if t >= m.from_s + m.window_s - 0.5 / fs {
+                metric.push((t, v));
+            }
         }
     }
     let n = metric.len().max(1) as f64;
@@ -212,6 +223,7 @@ fn measure(
         mean_assistance: rec.summary.mean_assistance,
         changes,
         duration_s,
+        final_slope: rec.summary.assist.as_ref().and_then(|l| l.final_slope),
     }
 }
 
@@ -424,6 +436,8 @@ fn summary_svg(trials: &[Trial]) -> String {
 struct Measure {
     window_s: f64,
     target: f64,
+    /// Windows ending before `from_s + window_s` are not scored (a run-in; 0: every window).
+    from_s: f64,
 }
 
 /// Mean of the windows' energy@resonance of a recording over `window_s` windows (excluded
@@ -432,6 +446,7 @@ fn mean_metric(rec: &Recording, cfg: &AssistConfig, window_s: f64, f0: f64) -> f
     let m = Measure {
         window_s,
         target: 0.5,
+        from_s: 0.0,
     };
     measure(rec, cfg, &m, f0, Mode::On, "", 0).mean_metric
 }
@@ -481,6 +496,18 @@ fn main() -> anyhow::Result<()> {
     let flat = arg(17, 0.05)?;
     let hold_flat = arg(18, 0.0)? != 0.0;
     let hindsight = arg(19, 0.0)? != 0.0;
+    let slope_d = OnlineSlope::default();
+    let online_slope = match arg(20, 0.0)? {
+        f if f > 0.0 => Some(OnlineSlope {
+            forgetting_s: f,
+            prior_s: arg(21, slope_d.prior_s)?,
+            slope_floor: arg(22, slope_d.slope_floor)?,
+            slope_ceiling: arg(23, slope_d.slope_ceiling)?,
+        }),
+        _ => None,
+    };
+    let run_in_s = arg(24, 0.0)?;
+    anyhow::ensure!(run_in_s >= 0.0, "RUN_IN_S = {run_in_s}: must be >= 0");
     anyhow::ensure!(
         fraction > 0.0 && fraction < 1.0,
         "FRACTION = {fraction}: must be in (0, 1)"
@@ -492,6 +519,7 @@ fn main() -> anyhow::Result<()> {
         gain_per_map_range: per_map_range,
         deadband,
         max_rate_per_s,
+        online_slope,
         ..AssistConfig::default()
     };
     std::fs::create_dir_all(out.join("img"))?;
@@ -611,9 +639,13 @@ fn main() -> anyhow::Result<()> {
                 target,
                 cfg.initial_level,
             ));
-            let scoring = Measure { window_s, target };
+            let scoring = Measure {
+                window_s,
+                target,
+                from_s: run_in_s,
+            };
             for mode in [Mode::Assist, Mode::On, Mode::Off] {
-                let sp = spec(f0, *fma, mode != Mode::Off, seed, duration_s);
+                let sp = spec(f0, *fma, mode != Mode::Off, seed, run_in_s + duration_s);
                 let rec = match mode {
                     Mode::Assist => run_trial_with_assist(&sp, cfg)?,
                     _ => run_trial(&sp)?,
@@ -624,7 +656,7 @@ fn main() -> anyhow::Result<()> {
                 // The same trial seed at fixed levels: the best of them, known only afterwards.
                 let mut best = (f64::NEG_INFINITY, 0.0);
                 for l in HINDSIGHT_LEVELS {
-                    let sp = spec(f0, *fma, true, seed, duration_s);
+                    let sp = spec(f0, *fma, true, seed, run_in_s + duration_s);
                     let t = measure(
                         &run_at_level(&sp, l)?,
                         &cfg,
@@ -727,6 +759,16 @@ fn main() -> anyhow::Result<()> {
             "mean_assistance_assist": a.mean_assistance, "changes": a.changes,
             "reachable": reachable,
         }));
+    }
+    if online_slope.is_some() {
+        for f0 in [1.5, 2.5] {
+            let v: Vec<String> = trials
+                .iter()
+                .filter(|t| t.f0 == f0 && t.mode == Mode::Assist)
+                .map(|t| t.final_slope.map_or("-".into(), |b| format!("{b:+.3}")))
+                .collect();
+            println!("online slope at the end, {f0} Hz: {}", v.join(" "));
+        }
     }
     println!();
     println!(

@@ -65,6 +65,10 @@ pub struct AssistConfig {
     pub initial_level: f64,
     /// No change while |target - metric| is within this.
     pub deadband: f64,
+    /// An online estimate of the local slope of the metric against the level, which then
+    /// schedules the gains in place of the map's end-to-end slope ([`OnlineSlope`]; needs
+    /// `feedforward`, its prior). `None`: the gains are fixed (the controller of session 8).
+    pub online_slope: Option<OnlineSlope>,
 }
 
 impl Default for AssistConfig {
@@ -83,6 +87,39 @@ impl Default for AssistConfig {
             max_level: 1.0,
             initial_level: 0.5,
             deadband: 0.0,
+            online_slope: None,
+        }
+    }
+}
+
+/// The online estimate of the metric's local slope against the level: weighted least squares
+/// of each update's energy@resonance `m` on `(1, L)`, with `L` the mean level over the
+/// window's valid samples (the level the window's metric answers to, so the window's lag is
+/// in the regressor, not in the slope), past updates weighted `exp(-age / forgetting_s)` (the
+/// recursive least squares with exponential forgetting, solved from its 2 x 2 normal
+/// equations each update), plus the calibration map as a prior that is not forgotten: its two
+/// ends as pseudo-updates of weight `prior_s / 2` seconds of updates each. The gains are then
+/// `ki / s` and `kp / s` with `s` the estimate's slope magnitude clamped to
+/// `[slope_floor, slope_ceiling]` (a flat or noisy estimate cannot blow the gain up, nor a
+/// steep one freeze it).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct OnlineSlope {
+    /// Time constant of the forgetting, s.
+    pub forgetting_s: f64,
+    /// Weight of the calibration map, in seconds of updates.
+    pub prior_s: f64,
+    /// Bounds of the slope magnitude the gains are divided by, metric per unit level.
+    pub slope_floor: f64,
+    pub slope_ceiling: f64,
+}
+
+impl Default for OnlineSlope {
+    fn default() -> Self {
+        OnlineSlope {
+            forgetting_s: 20.0,
+            prior_s: 20.0,
+            slope_floor: MIN_MAP_SLOPE,
+            slope_ceiling: 1.0,
         }
     }
 }
@@ -184,6 +221,39 @@ impl AssistConfig {
         if !(0.0..0.5).contains(&self.deadband) {
             return bad("deadband", self.deadband, "must be in [0, 0.5)");
         }
+        if let Some(o) = self.online_slope {
+            if self.feedforward.is_none() {
+                return Err(Error::invalid(
+                    "assist.online_slope",
+                    "set",
+                    "needs feedforward: the calibration map is the estimate's prior",
+                ));
+            }
+            if !(o.forgetting_s.is_finite() && o.forgetting_s > 0.0) {
+                return bad(
+                    "online_slope.forgetting_s",
+                    o.forgetting_s,
+                    "must be finite and > 0",
+                );
+            }
+            if !(o.prior_s.is_finite() && o.prior_s > 0.0) {
+                return bad("online_slope.prior_s", o.prior_s, "must be finite and > 0");
+            }
+            if !(o.slope_floor.is_finite() && o.slope_floor > 0.0) {
+                return bad(
+                    "online_slope.slope_floor",
+                    o.slope_floor,
+                    "must be finite and > 0",
+                );
+            }
+            if !(o.slope_ceiling.is_finite() && o.slope_ceiling >= o.slope_floor) {
+                return bad(
+                    "online_slope.slope_ceiling",
+                    o.slope_ceiling,
+                    "must be finite and >= slope_floor",
+                );
+            }
+        }
         if self.hop_samples == 0 {
             return Err(Error::invalid(
                 "assist.hop_samples",
@@ -218,6 +288,102 @@ pub struct AssistLog {
     /// them within 0.05 of the target.
     pub updates: usize,
     pub share_within_0_05: f64,
+    /// The online slope estimate at the end of the trial (with `online_slope`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub final_slope: Option<f64>,
+}
+
+/// The running sums of [`OnlineSlope`]'s weighted least squares: weight, `w L`, `w L^2`, `w m`,
+/// `w L m`.
+type Sums = [f64; 5];
+
+fn add_point(s: &mut Sums, w: f64, l: f64, m: f64) {
+    s[0] += w;
+    s[1] += w * l;
+    s[2] += w * l * l;
+    s[3] += w * m;
+    s[4] += w * l * m;
+}
+
+/// The online slope estimate of one trial.
+#[derive(Debug, Clone)]
+struct SlopeEstimate {
+    cfg: OnlineSlope,
+    /// Per-update forgetting factor, `exp(-hop / forgetting_s)`.
+    decay: f64,
+    /// The map's pseudo-updates (never forgotten) and the forgotten sums of the updates.
+    prior: Sums,
+    sums: Sums,
+    /// (level, valid) of the window's samples, oldest first.
+    window: std::collections::VecDeque<(f64, bool)>,
+    window_samples: usize,
+    /// The current estimate: metric per unit level, signed.
+    slope: f64,
+}
+
+impl SlopeEstimate {
+    fn new(cfg: OnlineSlope, map: StaticMap, lo: f64, hi: f64, hop_s: f64, window: usize) -> Self {
+        let mut prior = [0.0; 5];
+        let w = 0.5 * cfg.prior_s / hop_s;
+        add_point(&mut prior, w, lo, map.metric_at_min);
+        add_point(&mut prior, w, hi, map.metric_at_max);
+        let mut e = SlopeEstimate {
+            cfg,
+            decay: (-hop_s / cfg.forgetting_s).exp(),
+            prior,
+            sums: [0.0; 5],
+            window: std::collections::VecDeque::with_capacity(window + 1),
+            window_samples: window,
+            slope: 0.0,
+        };
+        e.slope = e.solve().unwrap_or(0.0);
+        e
+    }
+
+    /// Records the level a sample was recorded at.
+    fn sample(&mut self, level: f64, valid: bool) {
+        self.window.push_back((level, valid));
+        if self.window.len() > self.window_samples {
+            self.window.pop_front();
+        }
+    }
+
+    /// The slope of the weighted least-squares line; `None` when the levels seen do not
+    /// determine it (a zero-width level range).
+    fn solve(&self) -> Option<f64> {
+        let s: Vec<f64> = (0..5).map(|i| self.prior[i] + self.sums[i]).collect();
+        let det = s[0] * s[2] - s[1] * s[1];
+        if det <= 1e-12 * s[0] * s[0] {
+            return None;
+        }
+        Some((s[0] * s[4] - s[1] * s[3]) / det)
+    }
+
+    /// Takes an update's metric against the window's mean level over its valid samples.
+    fn update(&mut self, metric: f64) {
+        let (sum, n) = self
+            .window
+            .iter()
+            .filter(|(_, v)| *v)
+            .fold((0.0, 0usize), |(s, n), (l, _)| (s + l, n + 1));
+        if n == 0 {
+            return;
+        }
+        for v in &mut self.sums {
+            *v *= self.decay;
+        }
+        add_point(&mut self.sums, 1.0, sum / n as f64, metric);
+        if let Some(b) = self.solve() {
+            self.slope = b;
+        }
+    }
+
+    /// The divisor of the gains.
+    fn gain_divisor(&self) -> f64 {
+        self.slope
+            .abs()
+            .clamp(self.cfg.slope_floor, self.cfg.slope_ceiling)
+    }
 }
 
 /// The assist-as-needed controller of one trial.
@@ -235,6 +401,8 @@ pub struct Controller {
     /// `gain_per_map_range` is set and a map is given.
     ki: f64,
     kp: f64,
+    /// The online slope estimate, with `online_slope`.
+    slope: Option<SlopeEstimate>,
     changes: Vec<Change>,
     /// (time s, energy@resonance) of every update with a metric.
     metrics: Vec<(f64, f64)>,
@@ -271,8 +439,22 @@ impl Controller {
         } else {
             cfg.initial_level
         };
-        let scale = match cfg.feedforward {
-            Some(m) if cfg.gain_per_map_range => 1.0 / m.slope(cfg.min_level, cfg.max_level),
+        let slope = match (cfg.online_slope, cfg.feedforward) {
+            (Some(o), Some(m)) => Some(SlopeEstimate::new(
+                o,
+                m,
+                cfg.min_level,
+                cfg.max_level,
+                cfg.hop_samples as f64 / sample_rate_hz,
+                window_samples,
+            )),
+            _ => None,
+        };
+        let scale = match (&slope, cfg.feedforward) {
+            (Some(e), _) => 1.0 / e.gain_divisor(),
+            (None, Some(m)) if cfg.gain_per_map_range => {
+                1.0 / m.slope(cfg.min_level, cfg.max_level)
+            }
             _ => 1.0,
         };
         Ok(Controller {
@@ -281,6 +463,7 @@ impl Controller {
             feedforward,
             ki: cfg.gain_per_s * scale,
             kp: cfg.proportional_gain * scale,
+            slope,
             cfg,
             estimator,
             fs: sample_rate_hz,
@@ -303,15 +486,29 @@ impl Controller {
         (self.ki, self.kp)
     }
 
+    /// The online slope estimate now (metric per unit level, signed), with `online_slope`.
+    pub fn slope_estimate(&self) -> Option<f64> {
+        self.slope.as_ref().map(|e| e.slope)
+    }
+
     /// Takes one recorded sample (its forces, finite, and whether it is valid) and returns the
     /// change it caused, if any. `t_s` is the end of the sample's period.
     pub fn observe(&mut self, t_s: f64, fx: f64, fy: f64, valid: bool) -> Option<Change> {
+        if let Some(e) = &mut self.slope {
+            e.sample(self.level, valid);
+        }
         let u = self.estimator.push(fx, fy, valid)?;
         if u.excluded.is_some() {
             return None;
         }
         let metric = u.energy_at_resonance?;
         self.metrics.push((t_s, metric));
+        if let Some(e) = &mut self.slope {
+            e.update(metric);
+            let scale = 1.0 / e.gain_divisor();
+            self.ki = self.cfg.gain_per_s * scale;
+            self.kp = self.cfg.proportional_gain * scale;
+        }
         let err = self.cfg.target - metric;
         if err.abs() <= self.cfg.deadband {
             return None;
@@ -376,6 +573,7 @@ impl Controller {
             } else {
                 within as f64 / self.metrics.len() as f64
             },
+            final_slope: self.slope_estimate(),
         }
     }
 }
@@ -394,6 +592,13 @@ mod tests {
 
     fn tone(t: f64, f: f64) -> f64 {
         (std::f64::consts::TAU * f * t).sin()
+    }
+
+    fn test_map(metric_at_min: f64, metric_at_max: f64) -> StaticMap {
+        StaticMap {
+            metric_at_min,
+            metric_at_max,
+        }
     }
 
     #[test]
@@ -552,7 +757,107 @@ mod tests {
     }
 
     #[test]
+    fn the_online_slope_is_the_forgetting_weighted_least_squares_with_the_map_as_prior() {
+        // Window of 4 samples, hop 0.05 s, forgetting 0.5 s (factor exp(-0.1) per update), the
+        // map (0, 0.3) and (1, 0.5) as 0.2 s of updates (weight 2 at each end). Expected values
+        // from numpy: np.polyfit over the map's two points (weight 2) and each update's
+        // (window mean level, metric) weighted exp(-0.1)^age, w = sqrt(weights).
+        let cfg = OnlineSlope {
+            forgetting_s: 0.5,
+            prior_s: 0.2,
+            slope_floor: 0.05,
+            slope_ceiling: 1.0,
+        };
+        let map = test_map(0.3, 0.5);
+        let mut e = SlopeEstimate::new(cfg, map, 0.0, 1.0, 0.05, 4);
+        assert!(
+            (e.slope - 0.2).abs() < 1e-12,
+            "the prior alone: the map's line"
+        );
+        let levels = [0.5, 0.5, 0.6, 0.7, 0.8, 0.6, 0.4, 0.4, 0.5, 0.9];
+        let metrics = [0.60, 0.62, 0.58, 0.50, 0.45, 0.47, 0.55];
+        for (k, l) in levels.iter().enumerate() {
+            e.sample(*l, true);
+            if k >= 3 {
+                e.update(metrics[k - 3]);
+            }
+        }
+        assert!(
+            (e.slope - 0.227_847_310_580_551_27).abs() < 1e-12,
+            "{}",
+            e.slope
+        );
+        // An invalid sample leaves the window's mean level to the valid ones; a window with
+        // none leaves the estimate alone.
+        let mut f = SlopeEstimate::new(cfg, map, 0.0, 1.0, 0.05, 2);
+        f.sample(0.9, false);
+        f.sample(0.9, false);
+        f.update(0.1);
+        assert!((f.slope - 0.2).abs() < 1e-12);
+        // The divisor is clamped to [floor, ceiling].
+        f.slope = -0.01;
+        assert_eq!(f.gain_divisor(), 0.05);
+        f.slope = -3.0;
+        assert_eq!(f.gain_divisor(), 1.0);
+    }
+
+    #[test]
+    fn the_online_slope_schedules_the_gains_each_update() {
+        let fs = 20.0;
+        let map = test_map(0.2, 0.6);
+        let base = AssistConfig {
+            target: 0.4,
+            gain_per_s: 0.2,
+            feedforward: Some(map),
+            ..AssistConfig::default()
+        };
+        let on = AssistConfig {
+            online_slope: Some(OnlineSlope::default()),
+            ..base
+        };
+        // Before any update the estimate is the map's slope, so the gains are the static
+        // schedule's.
+        let c = Controller::new(on, fs, 1.5).unwrap();
+        assert!((c.slope_estimate().unwrap() - 0.4).abs() < 1e-12);
+        assert!((c.gains().0 - 0.2 / 0.4).abs() < 1e-12);
+        assert_eq!(
+            Controller::new(base, fs, 1.5).unwrap().slope_estimate(),
+            None
+        );
+        // Off resonance the metric (~0) lies far below the map's line: every change is made
+        // with ki / clamp(|slope|) of the estimate at that update.
+        let mut c = Controller::new(on, fs, 1.5).unwrap();
+        let mut checked = 0;
+        for i in 0..400 {
+            let t = (i + 1) as f64 / fs;
+            let before = c.level();
+            let (ki, _) = c.gains();
+            if let Some(ch) = c.observe(t, tone(t, 0.7), 0.3 * tone(t, 0.7), true) {
+                let b = c.slope_estimate().unwrap();
+                let (ki_now, _) = c.gains();
+                assert!((ki_now - 0.2 / b.abs().clamp(MIN_MAP_SLOPE, 1.0)).abs() < 1e-12);
+                assert!(checked > 0 || (ki - 0.5).abs() < 1e-12);
+                let want = (before + ki_now * (0.4 - ch.metric) / fs)
+                    .clamp(before - 0.5 / fs, before + 0.5 / fs);
+                assert!((ch.new - want.clamp(0.0, 1.0)).abs() < 1e-12, "{ch:?}");
+                checked += 1;
+            }
+        }
+        assert!(checked > 20, "{checked}");
+        // The level rose to 1 while the metric stayed near 0, far below the map's line there:
+        // the line through the map's ends and those updates is flatter than the map's.
+        let b = c.slope_estimate().unwrap();
+        assert!(b < 0.4 - 0.05, "{b}");
+        assert_eq!(c.log(0.5).final_slope, Some(b));
+    }
+
+    #[test]
     fn bad_settings_are_refused_by_name() {
+        let with_slope = |o: OnlineSlope| AssistConfig {
+            feedforward: Some(test_map(0.2, 0.6)),
+            online_slope: Some(o),
+            ..Default::default()
+        };
         let cases = [
             (
                 AssistConfig {
@@ -620,6 +925,42 @@ mod tests {
                     ..Default::default()
                 },
                 "assist.hop_samples = 0",
+            ),
+            (
+                AssistConfig {
+                    online_slope: Some(OnlineSlope::default()),
+                    ..Default::default()
+                },
+                "assist.online_slope = set: needs feedforward",
+            ),
+            (
+                with_slope(OnlineSlope {
+                    forgetting_s: 0.0,
+                    ..OnlineSlope::default()
+                }),
+                "assist.online_slope.forgetting_s = 0",
+            ),
+            (
+                with_slope(OnlineSlope {
+                    prior_s: f64::INFINITY,
+                    ..OnlineSlope::default()
+                }),
+                "assist.online_slope.prior_s = inf",
+            ),
+            (
+                with_slope(OnlineSlope {
+                    slope_floor: -0.1,
+                    ..OnlineSlope::default()
+                }),
+                "assist.online_slope.slope_floor = -0.1",
+            ),
+            (
+                with_slope(OnlineSlope {
+                    slope_floor: 0.2,
+                    slope_ceiling: 0.1,
+                    ..OnlineSlope::default()
+                }),
+                "assist.online_slope.slope_ceiling = 0.1",
             ),
         ];
         for (cfg, needle) in cases {

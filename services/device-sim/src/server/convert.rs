@@ -330,6 +330,8 @@ pub fn assist_from_proto(a: &pb::AssistConfig) -> crate::assist::AssistConfig {
         max_level: a.max_level.unwrap_or(d.max_level),
         initial_level: a.initial_level.unwrap_or(d.initial_level),
         deadband: a.deadband,
+        // Not on the wire yet (docs/assist-results.md, session 11): the committed controller.
+        online_slope: None,
     }
 }
 
