@@ -229,22 +229,14 @@ impl AssistConfig {
                     "needs feedforward: the calibration map is the estimate's prior",
                 ));
             }
-            if !(o.forgetting_s.is_finite() && o.forgetting_s > 0.0) {
-                return bad(
-                    "online_slope.forgetting_s",
-                    o.forgetting_s,
-                    "must be finite and > 0",
-                );
-            }
-            if !(o.prior_s.is_finite() && o.prior_s > 0.0) {
-                return bad("online_slope.prior_s", o.prior_s, "must be finite and > 0");
-            }
-            if !(o.slope_floor.is_finite() && o.slope_floor > 0.0) {
-                return bad(
-                    "online_slope.slope_floor",
-                    o.slope_floor,
-                    "must be finite and > 0",
-                );
+            for (field, v) in [
+                ("online_slope.forgetting_s", o.forgetting_s),
+                ("online_slope.prior_s", o.prior_s),
+                ("online_slope.slope_floor", o.slope_floor),
+            ] {
+                if !(v.is_finite() && v > 0.0) {
+                    return bad(field, v, "must be finite and > 0");
+                }
             }
             if !(o.slope_ceiling.is_finite() && o.slope_ceiling >= o.slope_floor) {
                 return bad(
