@@ -42,6 +42,32 @@ pub fn demo_token(data_dir: &std::path::Path) -> anyhow::Result<(PathBuf, Secret
 }
 
 /// An arm as the table shows it: its side, and its role when it has one ("left (paretic)").
+/// The enrolment of a simulated participant: right-handed, 58 years old; a stroke survivor
+/// is affected on the left, 4 years since the stroke, with upper-extremity FMA `fma`.
+pub fn simulated_enrolment(
+    participant_id: &str,
+    code: &str,
+    group: Group,
+    fma: u32,
+) -> pb::EnrolParticipantRequest {
+    let stroke = group == Group::Stroke;
+    pb::EnrolParticipantRequest {
+        participant_id: participant_id.to_string(),
+        code: code.to_string(),
+        group: group as i32,
+        age: 58,
+        sex: String::new(),
+        dominant_hand: Side::Right as i32,
+        affected_side: if stroke {
+            Side::Left as i32
+        } else {
+            Side::Unspecified as i32
+        },
+        years_since_stroke: if stroke { 4.0 } else { 0.0 },
+        ue_fma_total: if stroke { fma } else { 0 },
+    }
+}
+
 fn arm_label(side: i32, role: i32) -> String {
     match ArmRole::try_from(role) {
         Ok(ArmRole::Unaffected) => Side::name_of(side).to_string(),
@@ -138,33 +164,21 @@ async fn drive(
 ) -> anyhow::Result<pb::SessionSummary> {
     let mut clinic = pb::clinic_client::ClinicClient::connect(p.url("gateway")).await?;
     let participant_id = format!("demo-{}", opts.participant_code);
-    let stroke = opts.group == Group::Stroke;
+    let request = simulated_enrolment(
+        &participant_id,
+        &opts.participant_code,
+        opts.group,
+        opts.ue_fma,
+    );
     let enrol = clinic
-        .enrol_participant(bearer_request(
-            token,
-            pb::EnrolParticipantRequest {
-                participant_id: participant_id.clone(),
-                code: opts.participant_code.clone(),
-                group: opts.group as i32,
-                age: 58,
-                sex: String::new(),
-                dominant_hand: Side::Right as i32,
-                affected_side: if stroke {
-                    Side::Left as i32
-                } else {
-                    Side::Unspecified as i32
-                },
-                years_since_stroke: if stroke { 4.0 } else { 0.0 },
-                ue_fma_total: if stroke { opts.ue_fma } else { 0 },
-            },
-        ))
+        .enrol_participant(bearer_request(token, request))
         .await?
         .into_inner();
     let mut stdout = std::io::stdout();
     writeln!(
         stdout,
         "participant {participant_id} ({}){}",
-        if stroke {
+        if opts.group == Group::Stroke {
             format!("{}, UE-FMA {}", opts.group.name(), opts.ue_fma)
         } else {
             opts.group.name().to_string()

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use dyad_kit::auth::{Role, bearer_request};
 use dyad_kit::tokens::Secret;
 use dyad_proto::clinic::v1 as pb;
-use dyad_proto::common::v1::{Group, Side};
+use dyad_proto::common::v1::Group;
 use dyad_proto::names::Named;
 
 use crate::platform;
@@ -124,26 +124,14 @@ async fn drive(
     token: &Secret,
 ) -> anyhow::Result<pb::SessionSummary> {
     let mut clinic = pb::clinic_client::ClinicClient::connect(p.url("gateway")).await?;
-    let stroke = args.group == Group::Stroke;
+    let enrol = crate::demo::simulated_enrolment(
+        &args.participant,
+        &args.participant,
+        args.group,
+        args.fma,
+    );
     clinic
-        .enrol_participant(bearer_request(
-            token,
-            pb::EnrolParticipantRequest {
-                participant_id: args.participant.clone(),
-                code: args.participant.clone(),
-                group: args.group as i32,
-                age: 58,
-                sex: String::new(),
-                dominant_hand: Side::Right as i32,
-                affected_side: if stroke {
-                    Side::Left as i32
-                } else {
-                    Side::Unspecified as i32
-                },
-                years_since_stroke: if stroke { 4.0 } else { 0.0 },
-                ue_fma_total: if stroke { args.fma } else { 0 },
-            },
-        ))
+        .enrol_participant(bearer_request(token, enrol))
         .await?;
     // A new session's id: unique per run, so a crash can be resumed with --session.
     let session_id = args.session.clone().unwrap_or_else(|| {
