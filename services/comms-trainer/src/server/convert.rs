@@ -412,10 +412,18 @@ mod tests {
         let j: serde_json::Value = serde_json::from_str(&spec_json(&s)).unwrap();
         assert_eq!(j["speaker_replay"], 300);
         assert_eq!(j["steps"], 5000);
-        // Absent, the condition's default: on for situated with no visibility only.
+        // Absent, the condition's default: on for the situated regime (either visibility),
+        // off for the others.
         let mut blind = spec();
         blind.visibility = "none".into();
         assert_eq!(config_of("spec", &blind).unwrap().speaker_replay, 2000);
-        assert_eq!(config_of("spec", &spec()).unwrap().speaker_replay, 0);
+        assert_eq!(config_of("spec", &spec()).unwrap().speaker_replay, 2000);
+        let mut cheap = spec();
+        cheap.regime = "cheap-talk".into();
+        assert_eq!(config_of("spec", &cheap).unwrap().speaker_replay, 0);
+        // And the step budget: situated 2M steps with a view, 4M without, the others 1M.
+        assert_eq!(config_of("spec", &spec()).unwrap().steps, 2_000_000);
+        assert_eq!(config_of("spec", &blind).unwrap().steps, 4_000_000);
+        assert_eq!(config_of("spec", &cheap).unwrap().steps, 1_000_000);
     }
 }

@@ -190,20 +190,26 @@ impl Config {
     /// them cheap talk converges on the T-maze and situated pairs for some seeds only
     /// (`docs/comms-results.md`); `--steps` and the rest override them.
     ///
-    /// The situated regime with no visibility (session 9) also replays the speaker's
-    /// decisions (`speaker_replay` 2000 episodes) and trains 2M steps: at 1M steps without
-    /// replay no seed of 5 converged; with both, 2 of 5 ended at a success rate >= 0.95 and 4
-    /// of 5 reached it during training (without replay at 2M: 1 of 2). With partial
-    /// visibility it is off (5 of 10 seeds against 4 of 10, other seeds: no clear gain).
+    /// The situated regime (sessions 9 and 11) also replays the speaker's decisions
+    /// (`speaker_replay` 2000 episodes) and trains longer, 2M steps with partial visibility
+    /// and 4M with none: its pairs find their protocol later than cheap-talk pairs, many
+    /// after 1M steps (without a view, after 1.2-2.3M). T-maze, partial visibility, with the
+    /// replay: 5 of 10 seeds ended at a success rate >= 0.95 at 1M steps, 9 of 10 at 2M
+    /// (the same runs continued); no visibility: 2 of 5 at 2M, 5 of 5 at 4M
+    /// (`docs/comms-results.md`, session 11).
     pub fn new(env: EnvKind, regime: Regime, visibility: Visibility, seed: u64) -> Self {
-        let blind_situated = regime == Regime::Situated && visibility == Visibility::None;
+        let situated = regime == Regime::Situated;
         Config {
             env,
             regime,
             visibility,
             memory: false,
             seed,
-            steps: if blind_situated { 2_000_000 } else { 1_000_000 },
+            steps: match (situated, visibility) {
+                (true, Visibility::None) => 4_000_000,
+                (true, Visibility::Partial) => 2_000_000,
+                (false, _) => 1_000_000,
+            },
             penalty: 0.05,
             curriculum: Curriculum {
                 penalties: Curriculum::gradual(),
@@ -241,7 +247,7 @@ impl Config {
             adam_eps: adam_eps(),
             target_every: 0,
             replay: 200,
-            speaker_replay: if blind_situated { 2000 } else { 0 },
+            speaker_replay: if situated { 2000 } else { 0 },
         }
     }
 

@@ -350,6 +350,11 @@ impl Trainer {
         listener_input(&self.cfg, &self.venv.envs[i], message, out);
     }
 
+    /// The maze the run trains in.
+    pub fn venv_layout(&self) -> std::sync::Arc<crate::env::Layout> {
+        self.venv.envs[0].layout.clone()
+    }
+
     /// The trained speaker's greedy symbol (a joint index for upfront messages) for `env`;
     /// `asked`: the listener stayed on the previous step (the situated regime's input).
     /// An oracle speaker (the sanity check) sends 1 + a shortest-path action.
