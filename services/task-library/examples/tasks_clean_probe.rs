@@ -8,9 +8,12 @@
 //! negative-density term off) unless NEGW gives its weight `w_n` itself or RULE=1 asks for the
 //! scale-free rule (`PlannerConfig::with_negative_density_rule`). For each
 //! definition it prints the mean success m, then per start `m / nearest approach to the
-//! object's centre (m) / 5 x 5 cells visited / fallbacks / median step time`, the weight used,
-//! and the definition's density averaged on circles of radius r around the object. Runs two
-//! starts at a time.
+//! object's centre (m) / 5 x 5 cells visited / fallbacks / median step time / time of the first
+//! contact with the object (s, NaN when none)`, the weight used, and the definition's density
+//! averaged on circles of radius r around the object. Runs two starts at a time. `BUDGET_MS`
+//! sets the planner's time budget per step (50 ms by default), `DUMP=DIR` writes the
+//! demonstrations, each definition's density on a 101 x 101 grid and each planned path as CSV
+//! files into DIR (for `scripts/reference/tasks_clean_plots.py`).
 mod shared;
 
 use dyad_task_library::models::Model;
@@ -47,6 +50,17 @@ fn main() {
             dyad_task_library::demonstrators::cleaning_success(&cl.scene, &pts)
         );
     }
+    let dump = std::env::var("DUMP").ok().map(std::path::PathBuf::from);
+    if let Some(dir) = &dump {
+        std::fs::create_dir_all(dir).unwrap();
+        let names = ["x".to_string(), "y".to_string()];
+        for (label, demos) in [("positive", &cl.positives), ("negative", &cl.negatives)] {
+            for (i, t) in demos.iter().enumerate() {
+                let csv = dyad_task_library::formats::to_csv(t, &names);
+                std::fs::write(dir.join(format!("{label}_{i}.csv")), csv).unwrap();
+            }
+        }
+    }
     let di = Model::from_name("double-integrator").unwrap();
     let steps = (secs / di.dt()).round() as usize;
     // NEGW gives w_n itself; RULE=1 the scale-free rule; else the planner's default (off).
@@ -79,14 +93,24 @@ fn main() {
                 format!("r{r}:{m:.2}")
             })
             .collect();
+        if let Some(dir) = &dump {
+            let mut grid = String::from("x,y,density\n");
+            for i in 0..=100 {
+                for j in 0..=100 {
+                    let (x, y) = (j as f64 / 100.0, i as f64 / 100.0);
+                    grid.push_str(&format!("{x},{y},{}\n", dens([x, y])));
+                }
+            }
+            std::fs::write(dir.join(format!("density_{which}.csv")), grid).unwrap();
+        }
         let t0 = std::time::Instant::now();
-        let mut outs: Vec<(f64, f64, usize, usize, f64, f64)> = Vec::new();
+        let mut outs: Vec<(f64, f64, usize, usize, f64, f64, f64)> = Vec::new();
         for chunk in cl.starts[..nstarts].chunks(2) {
             let got: Vec<_> = std::thread::scope(|s| {
                 let hs: Vec<_> = chunk
                     .iter()
                     .map(|st| {
-                        let (phi, di, cl) = (&phi, &di, &cl);
+                        let (phi, di, cl, dump) = (&phi, &di, &cl, &dump);
                         s.spawn(move || {
                             let mut cfg = shared::config(di, kind, vec![], penalty);
                             if let Some(h) = env("HORIZON") {
@@ -95,10 +119,35 @@ fn main() {
                             if let Some(q) = env("QW") {
                                 cfg.ergodic_weight = q;
                             }
+                            if let Some(b) = env("BUDGET_MS") {
+                                cfg.time_budget = std::time::Duration::from_secs_f64(b * 1e-3);
+                            }
                             let (r, wn) =
                                 run(di, &cl.table, phi, &[st[0], st[1], 0.0, 0.0], steps, cfg);
                             let (m, md, cells) = cl.measure(&r);
-                            (m, md, cells, r.fallbacks, median(&r.solve_seconds), wn)
+                            let contact = r
+                                .times
+                                .iter()
+                                .zip(r.states.chunks(4))
+                                .find(|(_, x)| cl.distance_to_object(x) < cl.scene.object_radius)
+                                .map_or(f64::NAN, |(t, _)| *t);
+                            if let Some(dir) = dump {
+                                let mut csv = String::from("t,x,y\n");
+                                for (t, x) in r.times.iter().zip(r.states.chunks(4)) {
+                                    csv.push_str(&format!("{t},{},{}\n", x[0], x[1]));
+                                }
+                                let name = format!("plan_{which}_{:.3}_{:.3}.csv", st[0], st[1]);
+                                std::fs::write(dir.join(name), csv).unwrap();
+                            }
+                            (
+                                m,
+                                md,
+                                cells,
+                                r.fallbacks,
+                                median(&r.solve_seconds),
+                                wn,
+                                contact,
+                            )
                         })
                     })
                     .collect();
@@ -111,7 +160,15 @@ fn main() {
         println!(
             "K{k} {secs}s {style} {which}: mean m {mean:.3} | {} | w_n {:.1} | dens {} | {:.0}s",
             outs.iter()
-                .map(|o| format!("{:.2}/{:.3}/{}c/{}f/{:.2}ms", o.0, o.1, o.2, o.3, o.4 * 1e3))
+                .map(|o| format!(
+                    "{:.2}/{:.3}/{}c/{}f/{:.2}ms/{:.1}s",
+                    o.0,
+                    o.1,
+                    o.2,
+                    o.3,
+                    o.4 * 1e3,
+                    o.6
+                ))
                 .collect::<Vec<_>>()
                 .join(" "),
             outs.first().map(|o| o.5).unwrap_or(0.0),

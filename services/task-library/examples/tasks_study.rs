@@ -11,7 +11,7 @@ mod shared;
 
 use dyad_task_library::basis::{Basis, Domain};
 use dyad_task_library::coefficients::{Trajectory, trajectory_coefficients};
-use dyad_task_library::definition::{Label, Summary, combine};
+use dyad_task_library::definition::{Label, combine};
 use dyad_task_library::demonstrators::*;
 use dyad_task_library::density::marginal_image;
 use dyad_task_library::metric::ergodic_metric;
@@ -19,7 +19,9 @@ use dyad_task_library::models::Model;
 use dyad_task_library::planner::*;
 use dyad_task_library::plot::{Line, density_svg, groups_svg};
 use serde_json::json;
-use shared::{Cleaning, Penalty, config, median, run, summary};
+use shared::{
+    Cleaning, Penalty, cartpole_basis, cartpole_people, config, median, par, pick, run, summary,
+};
 
 const PI: f64 = std::f64::consts::PI;
 
@@ -31,17 +33,6 @@ const PI: f64 = std::f64::consts::PI;
 /// `(1 + |k|^2)^(-3/2)`, which leave the sharp part of the hole almost free to cross, gave
 /// more posneg plans that touched the object, not fewer. K stays 10.
 const CLEAN_ORDER: usize = 10;
-
-fn pick(all: &[Summary], which: &str) -> Vec<Summary> {
-    all.iter()
-        .filter(|s| match which {
-            "posneg" => true,
-            "posonly" => s.label == Label::Positive,
-            _ => s.label == Label::Negative,
-        })
-        .cloned()
-        .collect()
-}
 
 fn mean(v: &[f64]) -> f64 {
     v.iter().sum::<f64>() / v.len().max(1) as f64
@@ -149,33 +140,6 @@ fn welch_t(a: &[f64], b: &[f64]) -> serde_json::Value {
     t_json(t, df, a, b, "welch")
 }
 
-/// Runs `f` over `0..n` on all cores, results in index order.
-fn par<T: Send>(n: usize, f: impl Fn(usize) -> T + Sync) -> Vec<T> {
-    let threads = std::thread::available_parallelism()
-        .map(|t| t.get())
-        .unwrap_or(1);
-    let next = std::sync::atomic::AtomicUsize::new(0);
-    let mut out: Vec<(usize, T)> = std::thread::scope(|s| {
-        let hs: Vec<_> = (0..threads)
-            .map(|_| {
-                s.spawn(|| {
-                    let mut mine = Vec::new();
-                    loop {
-                        let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                        if i >= n {
-                            break mine;
-                        }
-                        mine.push((i, f(i)));
-                    }
-                })
-            })
-            .collect();
-        hs.into_iter().flat_map(|h| h.join().unwrap()).collect()
-    });
-    out.sort_by_key(|p| p.0);
-    out.into_iter().map(|p| p.1).collect()
-}
-
 fn main() {
     let out = PathBuf::from(
         std::env::args()
@@ -188,32 +152,13 @@ fn main() {
 
     // ---- cart-pole inversion, 24 simulated novices ---------------------------------------
     let cp = Model::from_name("cart-pole").unwrap();
-    let cp_basis = Basis::new(
-        Domain::new(vec![-PI, -7.0], vec![PI, 7.0], vec![true, false]).unwrap(),
-        10,
-    )
-    .unwrap();
+    let cp_basis = cartpole_basis();
     // The true task (thesis section 5.3.2): a delta at the upright, theta = theta_dot = 0.
     let truth = cp_basis.evaluate(&[0.0, 0.0]);
     let seconds = 30.0;
     let cp_steps =
         (seconds / (PlannerConfig::for_model(&cp).substeps as f64 * cp.dt())).round() as usize;
-    // Inclusion, as in the lab study where every participant gave 3 positive and 3 negative
-    // demonstrations: simulated candidates (skills spread over the lower 60 % of the
-    // simulated range) are drawn in seed order, and the first 24 whose 30 + 30 attempts hold
-    // at least 3 successes in the last set and 3 failures in the first are included.
-    let candidates = 72;
-    let drawn = par(candidates, |c| {
-        let skill = 0.6 * ((c * 7) % 24) as f64 / 23.0;
-        let demos = cartpole_participant(skill, 3, 1000 + c as u64);
-        (c, skill, demos)
-    });
-    let included: Vec<_> = drawn
-        .into_iter()
-        .filter(|(_, _, d)| d.positives.len() == 3 && d.negatives.len() == 3)
-        .take(24)
-        .collect();
-    let candidates_drawn = included.last().map(|l| l.0 + 1).unwrap_or(candidates);
+    let (included, candidates_drawn) = cartpole_people();
     let people = par(included.len(), |i| {
         let (c, skill, demos) = (included[i].0, included[i].1, included[i].2.clone());
         let task = |t: &Trajectory| t.select(&[0, 1]).unwrap();
@@ -322,7 +267,8 @@ fn main() {
                 "fallbacks": r.fallbacks,
                 "solve_ms_median": median(&r.solve_seconds) * 1e3,
             });
-            if key == "posneg" {
+            // The plot shows a run with the planner's default.
+            if key == "posneg_without_penalty" {
                 traj = Some((phi, r));
             }
         }
@@ -494,8 +440,8 @@ fn main() {
                 ("demos (mean)", demo_mean.clone()),
                 ("demos (best)", demo_best.clone()),
                 ("posonly", posonly.clone()),
-                ("posneg", posneg.clone()),
-                ("negonly", negonly.clone()),
+                ("posneg", posneg_off.clone()),
+                ("negonly", negonly_off.clone()),
             ],
         ),
     )
@@ -686,7 +632,7 @@ fn main() {
             });
             let measured: Vec<(f64, f64, usize)> = runs.iter().map(|r| cl.measure(&r.0)).collect();
             let scores: Vec<f64> = measured.iter().map(|m| m.0).collect();
-            if variant == "rule" {
+            if variant == "off" {
                 let img = marginal_image(&cl.table, &phi, (0, 1), 80, 80).unwrap();
                 let lines: Vec<Line> = runs
                     .iter()
@@ -724,7 +670,7 @@ fn main() {
             );
             groups.push((*which, scores));
         }
-        if variant == "rule" {
+        if variant == "off" {
             std::fs::write(
                 out.join("clean_success.svg"),
                 groups_svg(

@@ -351,54 +351,71 @@ impl Default for CleanScene {
     }
 }
 
-/// A positive cleaning demonstration (40-50 s), cleaning around the object as the thesis's
-/// positives do (section 5.4.3: the task is "cleaning a surface around an object"; a positive
-/// is an attempt that is at least somewhat successful, section 5.3.1): back-and-forth rows
-/// over the table; on a row that would cross the object the user steers around it along its
-/// outline, on the row's side of it, 4-9 cm off its edge, so the table next to the object gets
-/// wiped too. Being a novice's, a detour is now and then (one in ten) cut too tight, and a
-/// wrong key can push the wipe onto the object's edge.
+/// A positive cleaning demonstration (40-50 s) by the thesis's one expert participant (chapter
+/// 1's contributions: the arm tasks use "data from one expert participant"), cleaning around the object
+/// (section 5.4.3): back-and-forth rows over the table, one along each row of the 5 x 5 grid
+/// the success is measured on; on the row that would cross the object the user steers around
+/// it along its outline, on one side of it, 4-9 cm off its edge, so the table next to the object
+/// gets wiped too, and after the last row around its other side. The demonstration ends there
+/// (or at 50 s). Wrong keys
+/// (the keyboard's 8 %) can still push the wipe toward the object.
 ///
-/// (Until 2026-12-15 the positives wiped straight over the object on half the rows near it and
-/// detoured 18 cm clear of it otherwise, so no positive showed the table beside the object
-/// being cleaned, and every posonly plan ran over the object.)
+/// (Until 2026-12-15 16:00 the wipe had six rows and ended at a drawn time of 40-50 s, before
+/// the top row was wiped, and one detour in ten was cut onto the object. Before that the
+/// positives wiped straight over the object on half the rows near it.)
 pub fn clean_positive(scene: &CleanScene, noise: &mut Noise) -> Trajectory {
-    let seconds = noise.uniform(40.0, 50.0);
-    let mut kb = Keyboard::new();
-    let rows = 6;
+    let seconds = 50.0;
+    let rows = 5;
     let o = scene.object;
     let mut waypoints = Vec::new();
+    // A half circle around the object at `rr` on the `up` side, from `dir`'s side to the other,
+    // in nine keyboard waypoints.
+    let half_circle = |waypoints: &mut Vec<[f64; 2]>, rr: f64, up: f64, dir: f64| {
+        for q in 0..=8 {
+            let ang = std::f64::consts::PI * q as f64 / 8.0;
+            waypoints.push([o[0] - dir * rr * ang.cos(), o[1] + up * rr * ang.sin()]);
+        }
+    };
+    let mut detoured = 1.0;
     for r in 0..rows {
-        let y = 0.08 + 0.84 * r as f64 / (rows - 1) as f64;
+        let y = 0.1 + 0.8 * r as f64 / (rows - 1) as f64;
         let (a, b) = if r % 2 == 0 {
             (0.06, 0.94)
         } else {
             (0.94, 0.06)
         };
         waypoints.push([a, y]);
-        let clearance = if noise.unit() < 0.1 {
-            noise.uniform(-0.02, 0.02)
-        } else {
-            noise.uniform(0.04, 0.09)
-        };
-        let rr = scene.object_radius + clearance;
+        let rr = scene.object_radius + noise.uniform(0.04, 0.09);
         if (y - o[1]).abs() < rr {
-            // Around the object on the row's side: a half circle from the side the row comes
-            // from to the other, in five keyboard waypoints.
-            let up = if y >= o[1] { 1.0 } else { -1.0 };
-            let dir = (b - a).signum();
-            for q in 0..=4 {
-                let ang = std::f64::consts::PI * q as f64 / 4.0;
-                waypoints.push([o[0] - dir * rr * ang.cos(), o[1] + up * rr * ang.sin()]);
-            }
+            // Around the object on one side.
+            detoured = if noise.unit() < 0.5 { 1.0 } else { -1.0 };
+            half_circle(&mut waypoints, rr, detoured, (b - a).signum());
         }
         waypoints.push([b, y]);
     }
-    let mut p = waypoints[0];
+    // Last, around the object's other side, from the right.
+    let rr = scene.object_radius + noise.uniform(0.04, 0.09);
+    half_circle(&mut waypoints, rr, -detoured, -1.0);
+    let start = waypoints[0];
+    wipe(start, &waypoints, seconds, false, noise)
+}
+
+/// A keyboard wipe from `start` through `waypoints` (each reached within 4 cm) for at most
+/// `seconds`: once through them (ending at the last) or, `cyclic`, round them again until the
+/// time is up.
+fn wipe(
+    start: [f64; 2],
+    waypoints: &[[f64; 2]],
+    seconds: f64,
+    cyclic: bool,
+    noise: &mut Noise,
+) -> Trajectory {
+    let mut kb = Keyboard::new();
+    let mut p = start;
     let (mut times, mut states) = (Vec::new(), Vec::new());
     let mut t = 0.0;
     let mut w = 0;
-    while t <= seconds {
+    while t <= seconds && (cyclic || w < waypoints.len()) {
         record(&mut times, &mut states, t, p);
         let goal = waypoints[w % waypoints.len()];
         if (p[0] - goal[0]).hypot(p[1] - goal[1]) < 0.04 {
@@ -414,27 +431,28 @@ pub fn clean_positive(scene: &CleanScene, noise: &mut Noise) -> Trajectory {
     }
 }
 
-/// A negative cleaning demonstration (18-25 s): what not to do, wiping over and around the
-/// object. A keyboard user shows it as they would wipe the table carelessly: strokes across the
-/// table straight through the object, in a new direction each time, now and then a loop
-/// around it. The strokes carry the negative's mass out over the table along their lines, as
-/// a real careless wipe does, not only onto the object.
+/// A negative cleaning demonstration (18-25 s): what not to do, wiping the object (the thesis's
+/// posneg definition "highlighting the region to avoid while still representing the rest of
+/// the cleaning task", section 5.4.3): short strokes across the object in a new direction each
+/// time, ending at most 7 cm past its edge, now and then a loop over it.
+///
+/// (Until 2026-12-15 16:00 the strokes reached 0.25-0.4 m to either side of the object, so
+/// about half of a negative's time lay on the table that is to be cleaned, and posneg
+/// definitions were negative over most of the cells next to the object.)
 pub fn clean_negative(scene: &CleanScene, noise: &mut Noise) -> Trajectory {
     let seconds = noise.uniform(18.0, 25.0);
-    let mut kb = Keyboard::new();
     let o = scene.object;
-    let on_table = |v: f64| v.clamp(TABLE.0 + 0.05, TABLE.1 - 0.05);
     let mut waypoints = Vec::new();
     let mut angle = noise.uniform(0.0, std::f64::consts::PI);
     for _ in 0..12 {
-        // A stroke through the object: from one side of it to the other.
-        let reach = noise.uniform(0.25, 0.4);
+        // A stroke across the object: from one side of it to the other.
+        let reach = scene.object_radius + noise.uniform(0.0, 0.07);
         let (dx, dy) = (reach * angle.cos(), reach * angle.sin());
-        waypoints.push([on_table(o[0] - dx), on_table(o[1] - dy)]);
-        waypoints.push([on_table(o[0] + dx), on_table(o[1] + dy)]);
+        waypoints.push([o[0] - dx, o[1] - dy]);
+        waypoints.push([o[0] + dx, o[1] + dy]);
         if noise.unit() < 0.4 {
-            // A loop around the object.
-            let r = scene.object_radius * noise.uniform(0.8, 1.3);
+            // A loop over the object.
+            let r = scene.object_radius * noise.uniform(0.4, 1.0);
             let a0 = angle;
             for q in 1..=8 {
                 let a = a0 + std::f64::consts::TAU * q as f64 / 8.0;
@@ -443,27 +461,11 @@ pub fn clean_negative(scene: &CleanScene, noise: &mut Noise) -> Trajectory {
         }
         angle += noise.uniform(0.5, 1.3);
     }
-    let mut p = [
-        o[0] + noise.uniform(-0.15, 0.15),
-        o[1] + noise.uniform(-0.15, 0.15),
+    let start = [
+        o[0] + noise.uniform(-0.1, 0.1),
+        o[1] + noise.uniform(-0.1, 0.1),
     ];
-    let (mut times, mut states) = (Vec::new(), Vec::new());
-    let mut t = 0.0;
-    let mut w = 0;
-    while t <= seconds {
-        record(&mut times, &mut states, t, p);
-        let goal = waypoints[w % waypoints.len()];
-        if (p[0] - goal[0]).hypot(p[1] - goal[1]) < 0.04 {
-            w += 1;
-        }
-        kb.step(&mut p, goal, 0.02, noise);
-        t += kb.dt;
-    }
-    Trajectory {
-        dims: 2,
-        times,
-        states,
-    }
+    wipe(start, &waypoints, seconds, true, noise)
 }
 
 /// Cleaning success (thesis section 5.3.2): 0 if the path comes within the object's radius,
@@ -535,7 +537,9 @@ mod tests {
     }
 
     #[test]
-    fn a_careless_wipe_crosses_the_object_and_the_table() {
+    fn a_negative_wipe_scrubs_the_object() {
+        // What not to do when cleaning around an object: wiping the object itself, and not
+        // the table that is to be cleaned.
         let s = CleanScene::default();
         let mut noise = Noise::new(5);
         for _ in 0..4 {
@@ -548,29 +552,29 @@ mod tests {
                 .collect();
             let on = d.iter().filter(|d| **d < s.object_radius).count();
             let away = d.iter().filter(|d| **d > 2.0 * s.object_radius).count();
-            assert!(on > 0, "wipes over the object");
             assert!(
-                away as f64 > 0.2 * d.len() as f64,
-                "{away} of {} samples away from the object",
+                on * 2 > d.len(),
+                "{on} of {} samples on the object",
                 d.len()
             );
+            assert!(away == 0, "{away} samples more than 0.2 m from the object");
         }
     }
 
     #[test]
-    fn a_positive_wipe_goes_around_the_object_close_to_its_edge() {
-        // Thesis section 5.3.1: a positive is an attempt that is at least somewhat
-        // successful; cleaning around an object, the user steers around it, near its edge,
-        // and a novice now and then clips it.
+    fn a_positive_wipe_cleans_the_table_around_the_object_close_to_its_edge() {
+        // Thesis sections 5.3.1 and 5.4.3: a positive is an attempt that is at least somewhat
+        // successful, here an expert's: the rows cover every cell of the 5 x 5 grid but the
+        // object's, and the object's outline is traced near its edge.
         let s = CleanScene::default();
         let mut noise = Noise::new(3);
-        let (mut clipped, mut total_on, mut total_ring) = (0, 0, 0);
+        let (mut total_on, mut total_ring) = (0, 0);
         for _ in 0..8 {
             let t = clean_positive(&s, &mut noise);
-            assert!((40.0..=50.1).contains(&t.duration()));
-            let d: Vec<f64> = t
-                .states
-                .chunks(2)
+            assert!((40.0..=50.1).contains(&t.duration()), "{} s", t.duration());
+            let pts: Vec<[f64; 2]> = t.states.chunks(2).map(|p| [p[0], p[1]]).collect();
+            let d: Vec<f64> = pts
+                .iter()
                 .map(|p| (p[0] - s.object[0]).hypot(p[1] - s.object[1]))
                 .collect();
             let on = d.iter().filter(|d| **d < s.object_radius).count();
@@ -578,17 +582,24 @@ mod tests {
                 .iter()
                 .filter(|d| (s.object_radius..s.object_radius + 0.1).contains(*d))
                 .count();
-            // Around the object: its outline is traced, well over two seconds of samples
-            // (20 a second) within 0.1 m of its edge.
+            // Well over two seconds of samples (20 a second) within 0.1 m of its edge.
             assert!(ring > 40, "{ring} samples near the object's edge");
-            clipped += usize::from(on > 0);
+            let cleared: Vec<[f64; 2]> = pts
+                .iter()
+                .zip(&d)
+                .filter(|(_, d)| **d >= s.object_radius)
+                .map(|(p, _)| *p)
+                .collect();
+            assert!(
+                cleaning_success(&s, &cleared) >= 0.96,
+                "cells wiped: {}",
+                cleaning_success(&s, &cleared)
+            );
             total_on += on;
             total_ring += ring;
         }
-        // Mostly clear of the object, sometimes not.
-        assert!((1..=4).contains(&clipped), "{clipped} of 8 clip the object");
         assert!(
-            total_on * 5 < total_ring,
+            total_on * 20 < total_ring,
             "{total_on} samples on the object, {total_ring} beside it"
         );
     }

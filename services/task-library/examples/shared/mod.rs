@@ -175,3 +175,74 @@ pub fn median(v: &[f64]) -> f64 {
         0.5 * (s[s.len() / 2 - 1] + s[s.len() / 2])
     }
 }
+
+/// The demonstrations of `which` definition ("posonly", "negonly" or "posneg") among `all`.
+pub fn pick(all: &[Summary], which: &str) -> Vec<Summary> {
+    all.iter()
+        .filter(|s| match which {
+            "posneg" => true,
+            "posonly" => s.label == Label::Positive,
+            _ => s.label == Label::Negative,
+        })
+        .cloned()
+        .collect()
+}
+
+/// Runs `f` over `0..n` on all cores, results in index order.
+pub fn par<T: Send>(n: usize, f: impl Fn(usize) -> T + Sync) -> Vec<T> {
+    let threads = std::thread::available_parallelism()
+        .map(|t| t.get())
+        .unwrap_or(1);
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let mut out: Vec<(usize, T)> = std::thread::scope(|s| {
+        let hs: Vec<_> = (0..threads)
+            .map(|_| {
+                s.spawn(|| {
+                    let mut mine = Vec::new();
+                    loop {
+                        let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                        if i >= n {
+                            break mine;
+                        }
+                        mine.push((i, f(i)));
+                    }
+                })
+            })
+            .collect();
+        hs.into_iter().flat_map(|h| h.join().unwrap()).collect()
+    });
+    out.sort_by_key(|p| p.0);
+    out.into_iter().map(|p| p.1).collect()
+}
+
+/// The cart-pole task's state space: theta in [-pi, pi) wrapping, theta_dot in [-7, 7] rad/s,
+/// K = 10.
+pub fn cartpole_basis() -> Basis {
+    let pi = std::f64::consts::PI;
+    Basis::new(
+        Domain::new(vec![-pi, -7.0], vec![pi, 7.0], vec![true, false]).unwrap(),
+        10,
+    )
+    .unwrap()
+}
+
+/// The cart-pole study's people as (candidate, skill, demonstrations), and how many candidates
+/// were drawn for them. Inclusion, as in the lab study where every participant gave 3 positive
+/// and 3 negative demonstrations: simulated candidates (skills spread over the lower 60 % of
+/// the simulated range) are drawn in seed order, and the first 24 whose 30 + 30 attempts hold
+/// at least 3 successes in the last set and 3 failures in the first are included.
+pub fn cartpole_people() -> (Vec<(usize, f64, CartPoleDemos)>, usize) {
+    let candidates = 72;
+    let drawn = par(candidates, |c| {
+        let skill = 0.6 * ((c * 7) % 24) as f64 / 23.0;
+        let demos = cartpole_participant(skill, 3, 1000 + c as u64);
+        (c, skill, demos)
+    });
+    let included: Vec<_> = drawn
+        .into_iter()
+        .filter(|(_, _, d)| d.positives.len() == 3 && d.negatives.len() == 3)
+        .take(24)
+        .collect();
+    let drawn = included.last().map(|l| l.0 + 1).unwrap_or(candidates);
+    (included, drawn)
+}
