@@ -360,7 +360,7 @@ impl Default for CleanScene {
 /// (or at 50 s). Wrong keys
 /// (the keyboard's 8 %) can still push the wipe toward the object.
 ///
-/// (Until 2026-12-15 16:00 the wipe had six rows and ended at a drawn time of 40-50 s, before
+/// (Until 2026-12-15 19:00 the wipe had six rows and ended at a drawn time of 40-50 s, before
 /// the top row was wiped, and one detour in ten was cut onto the object. Before that the
 /// positives wiped straight over the object on half the rows near it.)
 pub fn clean_positive(scene: &CleanScene, noise: &mut Noise) -> Trajectory {
@@ -436,7 +436,7 @@ fn wipe(
 /// the cleaning task", section 5.4.3): short strokes across the object in a new direction each
 /// time, ending at most 7 cm past its edge, now and then a loop over it.
 ///
-/// (Until 2026-12-15 16:00 the strokes reached 0.25-0.4 m to either side of the object, so
+/// (Until 2026-12-15 19:00 the strokes reached 0.25-0.4 m to either side of the object, so
 /// about half of a negative's time lay on the table that is to be cleaned, and posneg
 /// definitions were negative over most of the cells next to the object.)
 pub fn clean_negative(scene: &CleanScene, noise: &mut Noise) -> Trajectory {
