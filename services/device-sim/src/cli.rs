@@ -15,11 +15,11 @@
 //!
 //! ```text
 //! dyad simulate fit --data DIR --output PARAMS.toml [--seed N] [--evaluations N]
-//!   [--trials N] [--from PARAMS.toml] [--name NAME] [--report REPORT.json]
+//!   [--trials N] [--from PARAMS.toml] [--trends] [--name NAME] [--report REPORT.json]
 //! dyad simulate compare --data DIR [--population PARAMS.toml] [--seed N] [--trials N]
 //!   --output REPORT.json
 //! dyad simulate cross-validate --data DIR [--seed N] [--evaluations N] [--trials N]
-//!   [--check-trials N] --output FOLDS.json
+//!   [--check-trials N] [--from PARAMS.toml] [--trends] --output FOLDS.json
 //! ```
 //!
 //! `fit` estimates a population from the lab's recorded ball-in-bowl metrics (the
@@ -162,6 +162,13 @@ pub struct CrossValidateArgs {
     /// Simulated trials per condition for the person left out (fresh seeds).
     #[arg(long, default_value_t = 9)]
     pub check_trials: usize,
+    /// Start every fold from this population instead of the hand-tuned constants (one that
+    /// saw no recording, so that no fold starts from numbers fitted to the person left out).
+    #[arg(long)]
+    pub from: Option<PathBuf>,
+    /// Fit every fold to the thesis's trends too (as `fit --trends`).
+    #[arg(long)]
+    pub trends: bool,
     /// Where to write the folds (JSON).
     #[arg(long)]
     pub output: PathBuf,
@@ -189,6 +196,10 @@ pub struct FitArgs {
     /// Start from this population (default: the hand-tuned constants).
     #[arg(long)]
     pub from: Option<PathBuf>,
+    /// Also fit to the thesis's trends this data does not measure (chapter 2's open-loop
+    /// peak in 3-5 Hz, chapter 3's percent loss bands), with room inside each band.
+    #[arg(long)]
+    pub trends: bool,
     /// Name of the fitted population.
     #[arg(long, default_value = "dynamictasks-fit")]
     pub name: String,
@@ -367,6 +378,7 @@ pub fn fit_command(a: &FitArgs) -> anyhow::Result<()> {
         seed: a.seed,
         max_evaluations: a.evaluations,
         stroke_trials: a.trials,
+        trends: a.trends,
         ..FitOptions::default()
     };
     let started = std::time::Instant::now();
@@ -376,11 +388,15 @@ pub fn fit_command(a: &FitArgs) -> anyhow::Result<()> {
     .map_err(|e| anyhow::anyhow!("{e}"))?;
     result.population.name = a.name.clone();
     result.population.source = format!(
-        "dyad simulate fit --data {} --seed {} --evaluations {} --trials {} (loss {:.4} from {:.4}, {} evaluations, {:.0} s)",
+        "dyad simulate fit --data {} --seed {} --evaluations {} --trials {}{}{} (loss {:.4} from {:.4}, {} evaluations, {:.0} s)",
         a.data.display(),
         a.seed,
         a.evaluations,
         a.trials,
+        if a.trends { " --trends" } else { "" },
+        a.from
+            .as_ref()
+            .map_or(String::new(), |p| format!(" --from {}", p.display())),
         result.loss,
         result.start_loss,
         result.evaluations,
@@ -425,20 +441,22 @@ pub fn cross_validate_command(a: &CrossValidateArgs) -> anyhow::Result<()> {
         seed: a.seed,
         max_evaluations: a.evaluations,
         stroke_trials: a.trials,
+        trends: a.trends,
         ..FitOptions::default()
+    };
+    let start = match &a.from {
+        Some(p) => load_population(Some(p), "--from")?,
+        None => Population::thesis_tuned(),
     };
     let check = FitOptions {
         seed: a.seed.wrapping_add(1000),
         stroke_trials: a.check_trials,
+        trends: false,
         ..fold.clone()
     };
-    let folds = fit::leave_one_out(
-        &data,
-        &Population::thesis_tuned(),
-        &fold,
-        &check,
-        &mut |s, i, l| tracing::info!(left_out = s, evaluation = i, loss = l, "fold"),
-    )
+    let folds = fit::leave_one_out(&data, &start, &fold, &check, &mut |s, i, l| {
+        tracing::info!(left_out = s, evaluation = i, loss = l, "fold")
+    })
     .map_err(|e| anyhow::anyhow!("{e}"))?;
     let errors: Vec<f64> = folds.iter().map(|f| f.median_error).collect();
     let json = serde_json::json!({
@@ -470,9 +488,11 @@ pub fn compare_command(a: &CompareArgs) -> anyhow::Result<()> {
         seed: a.seed,
         stroke_trials: a.trials,
         able_trials: a.trials,
+        // The trend trials run after the others and leave their seeds as they were.
+        trends: true,
         ..FitOptions::default()
     };
-    let c = fit::compare(&data, &population, &options);
+    let (c, trends) = fit::compare_with_trends(&data, &population, &options);
     let json = serde_json::json!({
         "population": population.id(),
         "params": population.params,
@@ -484,6 +504,7 @@ pub fn compare_command(a: &CompareArgs) -> anyhow::Result<()> {
         "peaks_off_by_more_than_a_bin": c.peaks_off_by_more_than_a_bin(),
         "worst_able_ratio_error": c.worst_able_ratio_error(),
         "comparison": c,
+        "trends": trends,
     });
     let text = serde_json::to_string_pretty(&json)?;
     write_file(&a.output, |w| w.write_all(text.as_bytes()))?;
@@ -496,6 +517,10 @@ pub fn compare_command(a: &CompareArgs) -> anyhow::Result<()> {
         100.0 * c.worst_spectrum_error(),
         c.peaks_off_by_more_than_a_bin(),
         100.0 * c.worst_able_ratio_error()
+    );
+    println!(
+        "open-loop peaks {:.2?} Hz; median percent loss at 1, 1.5, 2.5 Hz: moderate-severe {:.1?} %, mild {:.1?} %",
+        trends.open_loop_peaks_hz, trends.loss_moderate_severe, trends.loss_mild
     );
     Ok(())
 }

@@ -9,7 +9,9 @@
 
 use std::path::{Path, PathBuf};
 
-use dyad_device_sim::cli::{CompareArgs, FitArgs, compare_command, fit_command};
+use dyad_device_sim::cli::{
+    CompareArgs, CrossValidateArgs, FitArgs, compare_command, cross_validate_command, fit_command,
+};
 use dyad_device_sim::fit::data::{
     ABLE_BODIED_FILE, LabData, STROKE_ENERGY_FILE, STROKE_SPECTRA_FILE,
 };
@@ -243,7 +245,8 @@ fn a_population_file_from_another_model_version_is_refused_by_name() {
         seed: 1,
         evaluations: 40,
         trials: 1,
-        from: Some(old),
+        from: Some(old.clone()),
+        trends: false,
         name: "x".into(),
         report: None,
     })
@@ -254,6 +257,25 @@ fn a_population_file_from_another_model_version_is_refused_by_name() {
         "{e}"
     );
     assert!(!out.exists());
+    // So does leave-one-out as its folds' start, before any fold runs.
+    let folds = dir.path().join("folds.json");
+    let e = cross_validate_command(&CrossValidateArgs {
+        data: dir.path().to_path_buf(),
+        seed: 1,
+        evaluations: 40,
+        trials: 1,
+        check_trials: 1,
+        from: Some(old),
+        trends: true,
+        output: folds.clone(),
+    })
+    .unwrap_err();
+    let e = format!("{e:#}");
+    assert!(
+        e.contains("--from") && e.contains("old.toml") && e.contains("human_operator_v3"),
+        "{e}"
+    );
+    assert!(!folds.exists());
     // The current version reads.
     let good = dir.path().join("good.toml");
     std::fs::write(&good, Population::thesis_tuned().to_toml()).unwrap();

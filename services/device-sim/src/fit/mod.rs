@@ -84,6 +84,10 @@ pub struct FitOptions {
     /// Simulated able-bodied people and attempts per condition.
     pub able_people: usize,
     pub able_trials: usize,
+    /// Also fit to the thesis's trends this data does not measure (chapter 2's open-loop
+    /// peak, chapter 3's percent loss: [`stats::trend_terms`]), so that a fit can hold the
+    /// 30-seed sweep.
+    pub trends: bool,
 }
 
 impl Default for FitOptions {
@@ -94,6 +98,7 @@ impl Default for FitOptions {
             stroke_trials: 2,
             able_people: 4,
             able_trials: 1,
+            trends: false,
         }
     }
 }
@@ -130,6 +135,7 @@ pub fn design(subjects: Vec<Subject>, o: &FitOptions) -> Design {
         able_people: o.able_people,
         able_trials: o.able_trials,
         seed: o.seed,
+        trends: o.trends,
     }
 }
 
@@ -208,9 +214,42 @@ pub fn fit(
 /// Simulates the data's design with `population` on fresh seeds (`seed`, with
 /// `stroke_trials` per condition) and compares it with the recordings.
 pub fn compare(data: &LabData, population: &Population, o: &FitOptions) -> Comparison {
+    compare_with_trends(data, population, o).0
+}
+
+/// The simulated trends beyond the data (a design run with `trends`).
+#[derive(Debug, Clone, Serialize)]
+pub struct Trends {
+    /// Chapter 2's open-loop peak per simulated able-bodied person, Hz.
+    pub open_loop_peaks_hz: Vec<f64>,
+    /// Chapter 3's median percent loss at 1, 1.5, 2.5 Hz (haptics on).
+    pub loss_moderate_severe: [f64; 3],
+    pub loss_mild: [f64; 3],
+    /// Their loss term ([`stats::trend_terms`]).
+    pub loss_term: f64,
+}
+
+impl Trends {
+    pub fn of(sim: &Observed) -> Trends {
+        let loss = |mild: bool| std::array::from_fn(|r| stats::percent_loss_median(sim, mild, r));
+        Trends {
+            open_loop_peaks_hz: sim.open_loop_peaks_hz.clone(),
+            loss_moderate_severe: loss(false),
+            loss_mild: loss(true),
+            loss_term: stats::trend_terms(sim),
+        }
+    }
+}
+
+/// [`compare`], and the design's trends (run when `o.trends`).
+pub fn compare_with_trends(
+    data: &LabData,
+    population: &Population,
+    o: &FitOptions,
+) -> (Comparison, Trends) {
     let real = Observed::from_lab(data);
     let sim = design(data.subjects(), o).run(population);
-    Comparison::new(&real, &sim, &|_| true)
+    (Comparison::new(&real, &sim, &|_| true), Trends::of(&sim))
 }
 
 /// One fold of leave-one-person-out: the error on the person left out.

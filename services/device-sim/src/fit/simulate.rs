@@ -20,6 +20,8 @@ use crate::trial::{Conditions, ParticipantSpec, Recording, TrialSpec, run_trial}
 pub const STROKE_WINDOW_HZ: f64 = 0.6;
 /// Window of the able-bodied study (+-0.2 Hz).
 pub const ABLE_WINDOW_HZ: f64 = dyad_proto::study::DEFAULT_WINDOW_HZ;
+/// The resonances of chapter 3's percent loss (the thesis's stroke study, haptics on).
+pub const CHAPTER3_RESONANCES_HZ: [f64; 3] = [1.0, 1.5, 2.5];
 
 /// What to simulate.
 #[derive(Debug, Clone)]
@@ -33,6 +35,12 @@ pub struct Design {
     pub able_trials: usize,
     /// Seeds every person and trial (common random numbers across candidates).
     pub seed: u64,
+    /// Also run what the thesis's trend sweep checks beyond this data (`docs/benchmarks.md`,
+    /// "Calibration sweep"): chapter 2's open-loop test for every simulated able-bodied
+    /// person, and chapter 3's haptics-on ball-in-bowl at 1, 1.5 and 2.5 Hz (one trial per
+    /// arm and loading) for every stroke survivor, for its percent loss. These trials come
+    /// after the others, whose seeds they leave as they were.
+    pub trends: bool,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -48,6 +56,15 @@ enum Job {
         condition: AbleCondition,
         resonance: usize,
     },
+    OpenLoop {
+        who: usize,
+    },
+    Chapter3 {
+        who: usize,
+        arm: usize,
+        loading: usize,
+        resonance: usize,
+    },
 }
 
 enum Outcome {
@@ -56,6 +73,37 @@ enum Outcome {
         spectrum: Option<dyad_assessment::Spectrum>,
     },
     Able(Option<f64>),
+    OpenLoop(Option<f64>),
+    Chapter3(Option<dyad_assessment::Spectrum>),
+}
+
+/// Peak frequency of a recording's x force over (0.5, 10] Hz by a direct DFT at the
+/// recording's own resolution (the assessment's band stops at 4 Hz; the open-loop ceiling
+/// may lie above it); 0 for an empty recording.
+pub fn peak_frequency(rec: &Recording) -> f64 {
+    let fx = rec.channel("fx").unwrap_or_default();
+    let n = fx.len();
+    let fs = rec.sample_rate_hz;
+    let m = fx.iter().sum::<f64>() / n as f64;
+    let df = fs / n as f64;
+    let (mut best, mut best_f) = (0.0, 0.0);
+    let mut k = (0.5 / df).ceil() as usize;
+    while k as f64 * df <= 10.0 {
+        let (mut re, mut im) = (0.0, 0.0);
+        let w = std::f64::consts::TAU * k as f64 / n as f64;
+        for (j, v) in fx.iter().enumerate() {
+            let ph = w * j as f64;
+            re += (v - m) * ph.cos();
+            im -= (v - m) * ph.sin();
+        }
+        let p = re * re + im * im;
+        if p > best {
+            best = p;
+            best_f = k as f64 * df;
+        }
+        k += 1;
+    }
+    best_f
 }
 
 /// Runs `jobs` on every core (at most 8), keeping their order.
@@ -125,7 +173,15 @@ fn spec(
 
 /// Scores a recording as the lab's pipeline does (`dynamictasks`, x and y force, not-lifted
 /// samples removed); `None` when the method excludes the trial.
-fn score(rec: &Recording, f0: f64, w: f64, method: Method) -> Option<dyad_assessment::Score> {
+/// With `green`, the recording's green-ball channel goes to the method too (as the thesis
+/// cohort's checks score their trials).
+fn score(
+    rec: &Recording,
+    f0: f64,
+    w: f64,
+    method: Method,
+    green: bool,
+) -> Option<dyad_assessment::Score> {
     let fx = rec.channel("fx")?;
     let fy = rec.channel("fy")?;
     let lifted = rec.channel("lifted");
@@ -134,10 +190,19 @@ fn score(rec: &Recording, f0: f64, w: f64, method: Method) -> Option<dyad_assess
         fx,
         fy,
         lifted,
-        green: None,
+        green: if green { rec.channel("green") } else { None },
     };
     let s = dyad_assessment::score(&input, &Params::resonant(f0, w), method).ok()?;
     s.excluded.is_none().then_some(s)
+}
+
+/// Arm 0 is the paretic one, 1 the nonparetic.
+fn role_of(arm: usize) -> ArmRole {
+    if arm == 0 {
+        ArmRole::Paretic
+    } else {
+        ArmRole::Nonparetic
+    }
 }
 
 impl Design {
@@ -176,6 +241,25 @@ impl Design {
                 }
             }
         }
+        if self.trends {
+            for who in 0..self.able_people {
+                jobs.push(Job::OpenLoop { who });
+            }
+            for who in 0..self.subjects.len() {
+                for arm in 0..2 {
+                    for loading in 0..LOADINGS.len() {
+                        for resonance in 0..CHAPTER3_RESONANCES_HZ.len() {
+                            jobs.push(Job::Chapter3 {
+                                who,
+                                arm,
+                                loading,
+                                resonance,
+                            });
+                        }
+                    }
+                }
+            }
+        }
         jobs.into_iter()
             .enumerate()
             .map(|(i, j)| (derive_seed(self.seed ^ 0x7717, i as u64), j))
@@ -189,8 +273,15 @@ impl Design {
 
     /// Number of trials the design runs.
     pub fn trials(&self) -> usize {
+        let trends = if self.trends {
+            self.able_people
+                + self.subjects.len() * 2 * LOADINGS.len() * CHAPTER3_RESONANCES_HZ.len()
+        } else {
+            0
+        };
         self.subjects.len() * 2 * LOADINGS.len() * STROKE_RESONANCES_HZ.len() * self.stroke_trials
             + self.able_people * 3 * STROKE_RESONANCES_HZ.len() * self.able_trials
+            + trends
     }
 
     /// Runs the design with `population`, on every core.
@@ -202,6 +293,9 @@ impl Design {
             ..Default::default()
         };
         let mut spectra: std::collections::BTreeMap<_, Vec<dyad_assessment::Spectrum>> =
+            Default::default();
+        // Chapter 3's spectra per (person, resonance, arm), both loadings.
+        let mut chapter3: std::collections::BTreeMap<_, Vec<dyad_assessment::Spectrum>> =
             Default::default();
         for ((_, job), out) in jobs.iter().zip(outcomes) {
             match (job, out) {
@@ -230,7 +324,39 @@ impl Design {
                     },
                     Outcome::Able(Some(e)),
                 ) => o.able.entry((*condition, *resonance)).or_default().push(e),
+                (Job::OpenLoop { .. }, Outcome::OpenLoop(Some(p))) => o.open_loop_peaks_hz.push(p),
+                (
+                    Job::Chapter3 {
+                        who,
+                        arm,
+                        resonance,
+                        ..
+                    },
+                    Outcome::Chapter3(Some(s)),
+                ) => chapter3
+                    .entry((*who, *resonance, *arm))
+                    .or_default()
+                    .push(s),
                 _ => {}
+            }
+        }
+        // Percent loss per person and resonance, as chapter 3 computes it: the paretic arm's
+        // energy within the window of its pooled spectrum (both loadings) against the
+        // nonparetic arm's, (np - p) / np x 100.
+        for who in 0..self.subjects.len() {
+            for (r, f0) in CHAPTER3_RESONANCES_HZ.iter().enumerate() {
+                let energy = |arm: usize| {
+                    chapter3
+                        .get(&(who, r, arm))
+                        .and_then(|l| combine("spectra", l).ok())
+                        .map(|s| s.energy_within(*f0, STROKE_WINDOW_HZ))
+                };
+                if let (Some(p), Some(np)) = (energy(0), energy(1))
+                    && np > 0.0
+                {
+                    o.percent_loss
+                        .insert((self.subjects[who].code.clone(), r), (np - p) / np * 100.0);
+                }
             }
         }
         for (key, list) in spectra {
@@ -247,6 +373,40 @@ impl Design {
         o
     }
 
+    /// One ball-in-bowl trial of stroke survivor `who` with `arm` at `loading` (indices),
+    /// scored: the data's study (haptics off, scored as the lab's `dynamictasks` pipeline) or
+    /// chapter 3's (haptics on, the standard method with the green-ball channel, as the
+    /// calibration sweep scores it).
+    fn stroke_trial(
+        &self,
+        population: &Population,
+        seed: u64,
+        (who, arm, loading): (usize, usize, usize),
+        f0: f64,
+        haptics: bool,
+    ) -> Option<dyad_assessment::Score> {
+        let s = spec(
+            population,
+            Group::Stroke,
+            self.subjects[who].ue_fma,
+            role_of(arm),
+            f0,
+            haptics,
+            BallMotion::Moving,
+            LOADINGS[loading],
+            self.person_seed(true, who),
+            seed,
+        );
+        let method = if haptics {
+            Method::Standard
+        } else {
+            Method::DynamicTasks
+        };
+        run_trial(&s)
+            .ok()
+            .and_then(|rec| score(&rec, f0, STROKE_WINDOW_HZ, method, haptics))
+    }
+
     fn run_one(&self, population: &Population, seed: u64, job: Job) -> Outcome {
         match job {
             Job::Stroke {
@@ -256,26 +416,7 @@ impl Design {
                 resonance,
             } => {
                 let f0 = STROKE_RESONANCES_HZ[resonance];
-                let role = if arm == 0 {
-                    ArmRole::Paretic
-                } else {
-                    ArmRole::Nonparetic
-                };
-                let s = spec(
-                    population,
-                    Group::Stroke,
-                    self.subjects[who].ue_fma,
-                    role,
-                    f0,
-                    false,
-                    BallMotion::Moving,
-                    LOADINGS[loading],
-                    self.person_seed(true, who),
-                    seed,
-                );
-                let sc = run_trial(&s)
-                    .ok()
-                    .and_then(|rec| score(&rec, f0, STROKE_WINDOW_HZ, Method::DynamicTasks));
+                let sc = self.stroke_trial(population, seed, (who, arm, loading), f0, false);
                 match sc {
                     Some(sc) => Outcome::Stroke {
                         energy: sc.energy_at_resonance,
@@ -313,9 +454,35 @@ impl Design {
                 );
                 let e = run_trial(&s)
                     .ok()
-                    .and_then(|rec| score(&rec, f0, ABLE_WINDOW_HZ, Method::Standard))
+                    .and_then(|rec| score(&rec, f0, ABLE_WINDOW_HZ, Method::Standard, false))
                     .and_then(|sc| sc.energy_at_resonance);
                 Outcome::Able(e)
+            }
+            Job::OpenLoop { who } => {
+                let mut s = spec(
+                    population,
+                    Group::AbleBodied,
+                    dyad_proto::study::MAX_UE_FMA,
+                    ArmRole::Unaffected,
+                    0.0,
+                    false,
+                    BallMotion::Moving,
+                    0.0,
+                    self.person_seed(false, who),
+                    seed,
+                );
+                s.conditions.task = TaskKind::OpenLoop;
+                Outcome::OpenLoop(run_trial(&s).ok().map(|rec| peak_frequency(&rec)))
+            }
+            Job::Chapter3 {
+                who,
+                arm,
+                loading,
+                resonance,
+            } => {
+                let f0 = CHAPTER3_RESONANCES_HZ[resonance];
+                let sc = self.stroke_trial(population, seed, (who, arm, loading), f0, true);
+                Outcome::Chapter3(sc.map(|sc| sc.spectrum))
             }
         }
     }

@@ -7,6 +7,7 @@ use std::collections::BTreeMap;
 use serde::Serialize;
 
 use crate::fit::data::{AbleCondition, LabData, SPECTRUM_BINS, STROKE_RESONANCES_HZ, Subject};
+use crate::fit::simulate::CHAPTER3_RESONANCES_HZ;
 
 /// Key of one person's condition: (subject, arm 0 paretic / 1 nonparetic, loading index,
 /// resonance index).
@@ -22,6 +23,11 @@ pub struct Observed {
     pub spectra: BTreeMap<CellKey, [f64; SPECTRUM_BINS]>,
     /// Able-bodied energy at the trial's resonance per condition and resonance index.
     pub able: BTreeMap<(AbleCondition, usize), Vec<f64>>,
+    /// Simulated only, with the design's trends: chapter 2's open-loop peak per able-bodied
+    /// person, Hz, and chapter 3's percent loss per stroke survivor and resonance index of
+    /// [`CHAPTER3_RESONANCES_HZ`] (haptics on).
+    pub open_loop_peaks_hz: Vec<f64>,
+    pub percent_loss: BTreeMap<(String, usize), f64>,
 }
 
 impl Observed {
@@ -335,9 +341,91 @@ impl Comparison {
     }
 }
 
+/// The fit's objective by kind: each the mean of its squared errors over their targets.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct LossParts {
+    /// Median and IQR of energy@resonance per severity x arm x loading x resonance.
+    pub medians: f64,
+    /// Mean normalized spectra and their centroids near the resonance.
+    pub spectra: f64,
+    /// The able-bodied haptic and still-ball ratios (weighted 0.5 in the total).
+    pub able: f64,
+    /// The thesis's trends beyond this data ([`trend_terms`]; 0 when the design ran none).
+    pub trends: f64,
+}
+
+impl LossParts {
+    /// The objective: `medians + spectra + 0.5 able + trends`.
+    pub fn total(&self) -> f64 {
+        // Without trends (+ 0) the sum is the earlier objective's to the bit.
+        self.medians + self.spectra + 0.5 * self.able + self.trends
+    }
+}
+
+/// The bands the 30-seed sweep checks (`tests/support/cohort_eval.rs`, `check_trends`) that
+/// this data does not measure, each with the room the fit asks for inside it: chapter 2's
+/// open-loop peak per person in [3, 5] Hz, and chapter 3's median percent loss of the
+/// moderate-severe survivors in [-10, 10], [0, 25], [25, 60] % at 1, 1.5, 2.5 Hz and of the
+/// mild ones within +-15 %.
+pub const OPEN_LOOP_BAND_HZ: (f64, f64) = (3.0, 5.0);
+pub const MOD_SEVERE_LOSS_BANDS: [(f64, f64); 3] = [(-10.0, 10.0), (0.0, 25.0), (25.0, 60.0)];
+pub const MILD_LOSS_BAND: (f64, f64) = (-15.0, 15.0);
+/// Room asked for inside each band, and the scale of a shortfall: 0.5 Hz and 0.2 Hz for the
+/// open-loop peak, 5 % and 3 % for a percent loss.
+pub const OPEN_LOOP_ROOM: (f64, f64) = (0.5, 0.2);
+pub const LOSS_ROOM: (f64, f64) = (5.0, 3.0);
+
+/// A hinge: 0 inside `band` shrunk by `room`, else the squared distance over `scale`; 100
+/// when `x` is not finite.
+fn outside(x: f64, band: (f64, f64), (room, scale): (f64, f64)) -> f64 {
+    if !x.is_finite() {
+        return 100.0;
+    }
+    let d = ((band.0 + room) - x).max(x - (band.1 - room)).max(0.0) / scale;
+    d * d
+}
+
+/// The trends' loss terms (the mean of the open-loop term and the percent-loss terms), or 0
+/// when `sim` has no trend trials.
+pub fn trend_terms(sim: &Observed) -> f64 {
+    if sim.open_loop_peaks_hz.is_empty() && sim.percent_loss.is_empty() {
+        return 0.0;
+    }
+    let open: Vec<f64> = sim
+        .open_loop_peaks_hz
+        .iter()
+        .map(|p| outside(*p, OPEN_LOOP_BAND_HZ, OPEN_LOOP_ROOM))
+        .collect();
+    let mut terms = vec![if open.is_empty() { 100.0 } else { mean(&open) }];
+    for (r, band) in MOD_SEVERE_LOSS_BANDS.iter().enumerate() {
+        for (mild, band) in [(false, *band), (true, MILD_LOSS_BAND)] {
+            terms.push(outside(percent_loss_median(sim, mild, r), band, LOSS_ROOM));
+        }
+    }
+    mean(&terms)
+}
+
+/// Median percent loss of the mild (or moderate-severe) survivors at resonance index `r` of
+/// [`CHAPTER3_RESONANCES_HZ`]; NaN when none.
+pub fn percent_loss_median(sim: &Observed, mild: bool, r: usize) -> f64 {
+    debug_assert!(r < CHAPTER3_RESONANCES_HZ.len());
+    let v: Vec<f64> = sim
+        .percent_loss
+        .iter()
+        .filter(|((s, ri), _)| *ri == r && sim.mild_of(s) == Some(mild))
+        .map(|(_, l)| *l)
+        .collect();
+    quantile(&v, 0.5)
+}
+
 /// The fit's objective: squared errors over their targets, averaged per kind (module docs of
 /// `fit`). Finer than the checks: medians and IQRs per loading as well.
 pub fn loss(real: &Observed, sim: &Observed, who: &dyn Fn(&str) -> bool) -> f64 {
+    loss_parts(real, sim, who).total()
+}
+
+/// [`loss`] by kind.
+pub fn loss_parts(real: &Observed, sim: &Observed, who: &dyn Fn(&str) -> bool) -> LossParts {
     let mut median_terms = Vec::new();
     for (_, mild) in SEVERITIES {
         for arm in 0..2 {
@@ -390,7 +478,12 @@ pub fn loss(real: &Observed, sim: &Observed, who: &dyn Fn(&str) -> bool) -> f64 
             }
         }
     }
-    mean(&median_terms) + mean(&spectrum_terms) + 0.5 * mean(&able_terms).max(0.0)
+    LossParts {
+        medians: mean(&median_terms),
+        spectra: mean(&spectrum_terms),
+        able: mean(&able_terms).max(0.0),
+        trends: trend_terms(sim),
+    }
 }
 
 #[cfg(test)]
@@ -405,6 +498,45 @@ mod tests {
         assert!((quantile(&v, 0.5) - 2.5).abs() < 1e-12);
         assert!((quantile(&v, 0.75) - 3.25).abs() < 1e-12);
         assert!(quantile(&[], 0.5).is_nan());
+    }
+
+    #[test]
+    fn the_trend_terms_are_zero_with_room_to_spare_and_grow_outside_it() {
+        let mild = Subject {
+            code: "M".into(),
+            ue_fma: 60,
+        };
+        let severe = Subject {
+            code: "S".into(),
+            ue_fma: 20,
+        };
+        let mut o = Observed {
+            subjects: vec![mild, severe],
+            ..Default::default()
+        };
+        // No trend trials: no term (the objective without trends).
+        assert_eq!(trend_terms(&o), 0.0);
+        o.open_loop_peaks_hz = vec![4.0, 4.0];
+        for (r, loss) in [0.0, 12.0, 40.0].into_iter().enumerate() {
+            o.percent_loss.insert(("S".into(), r), loss);
+            o.percent_loss.insert(("M".into(), r), 0.0);
+        }
+        assert_eq!(trend_terms(&o), 0.0);
+        // One of two peaks 0.2 Hz below the band's room (3.5 Hz): (0.2 / 0.2)^2 / 2 on the
+        // open-loop term, averaged over the seven terms.
+        o.open_loop_peaks_hz = vec![3.3, 4.0];
+        assert!(
+            (trend_terms(&o) - 0.5 / 7.0).abs() < 1e-12,
+            "{}",
+            trend_terms(&o)
+        );
+        // The moderate-severe loss at 1 Hz 3 % above its room (10 - 5): one more term of 1.
+        o.percent_loss.insert(("S".into(), 0), 8.0);
+        assert!((trend_terms(&o) - 1.5 / 7.0).abs() < 1e-12);
+        assert!((percent_loss_median(&o, false, 0) - 8.0).abs() < 1e-12);
+        // A missing group or a non-finite peak is a large term, never a silent 0.
+        o.percent_loss.remove(&("M".into(), 2));
+        assert!(trend_terms(&o) > 10.0);
     }
 
     #[test]

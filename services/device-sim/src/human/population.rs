@@ -192,84 +192,50 @@ impl PopulationParams {
 
     /// The first field whose value is outside what the model can run, named.
     pub fn check(&self) -> Result<(), String> {
-        let unit = |v: f64| (0.0..=1.0).contains(&v);
-        let positive = |v: f64| v > 0.0;
-        type Rule<'a> = (&'a str, f64, fn(f64) -> bool, &'a str);
-        let rules: [Rule; 15] = [
-            (
-                "motor_cutoff_ratio",
-                self.motor_cutoff_ratio,
-                positive,
-                "> 0",
-            ),
+        use Range::{Closed, ClosedOpen, Positive};
+        let rules: [(&str, f64, Range); 15] = [
+            ("motor_cutoff_ratio", self.motor_cutoff_ratio, Positive),
             (
                 "visual_delay_s",
                 self.visual_delay_s,
-                |v| (0.0..=1.0).contains(&v),
-                "in [0, 1] s",
+                Closed(0.0, 1.0, " s"),
             ),
             (
                 "haptic_delay_s",
                 self.haptic_delay_s,
-                |v| (0.0..=1.0).contains(&v),
-                "in [0, 1] s",
+                Closed(0.0, 1.0, " s"),
             ),
             (
                 "prediction_fraction",
                 self.prediction_fraction,
-                unit,
-                "in [0, 1]",
+                Closed(0.0, 1.0, ""),
             ),
+            ("tempo_bias", self.tempo_bias, ClosedOpen(0.0, 0.9)),
             (
-                "tempo_bias",
-                self.tempo_bias,
-                |v| (0.0..0.9).contains(&v),
-                "in [0, 0.9)",
+                "nonparetic_share",
+                self.nonparetic_share,
+                Closed(0.0, 1.0, ""),
             ),
-            ("nonparetic_share", self.nonparetic_share, unit, "in [0, 1]"),
-            ("lock_gain_hz", self.lock_gain_hz, positive, "> 0"),
-            (
-                "haptic_bandwidth_hz",
-                self.haptic_bandwidth_hz,
-                positive,
-                "> 0",
-            ),
+            ("lock_gain_hz", self.lock_gain_hz, Positive),
+            ("haptic_bandwidth_hz", self.haptic_bandwidth_hz, Positive),
             (
                 "haptic_rolloff_order",
                 self.haptic_rolloff_order,
-                |v| (0.5..=100.0).contains(&v),
-                "in [0.5, 100]",
+                Closed(0.5, 100.0, ""),
             ),
-            ("min_rhythm_cap_hz", self.min_rhythm_cap_hz, positive, "> 0"),
-            (
-                "reach_frequency_hz",
-                self.reach_frequency_hz,
-                positive,
-                "> 0",
-            ),
-            (
-                "max_planar_force_n",
-                self.max_planar_force_n,
-                positive,
-                "> 0",
-            ),
+            ("min_rhythm_cap_hz", self.min_rhythm_cap_hz, Positive),
+            ("reach_frequency_hz", self.reach_frequency_hz, Positive),
+            ("max_planar_force_n", self.max_planar_force_n, Positive),
             (
                 "strength_spread",
                 self.strength_spread,
-                |v| (0.0..=1.0).contains(&v),
-                "in [0, 1]",
+                Closed(0.0, 1.0, ""),
             ),
-            (
-                "push_harmonic",
-                self.push_harmonic,
-                |v| (0.0..=2.0).contains(&v),
-                "in [0, 2]",
-            ),
+            ("push_harmonic", self.push_harmonic, Closed(0.0, 2.0, "")),
             (
                 "push_harmonic_corner_hz",
                 self.push_harmonic_corner_hz,
-                positive,
-                "> 0",
+                Positive,
             ),
         ];
         for (name, v) in self.fields() {
@@ -277,9 +243,9 @@ impl PopulationParams {
                 return Err(format!("params.{name} = {v}: must be finite"));
             }
         }
-        for (name, v, ok, want) in rules {
-            if !ok(v) {
-                return Err(format!("params.{name} = {v}: must be {want}"));
+        for (name, v, range) in rules {
+            if !range.holds(v) {
+                return Err(format!("params.{name} = {v}: must be {}", range.describe()));
             }
         }
         for (name, v) in self.fields() {
@@ -294,6 +260,35 @@ impl PopulationParams {
             ));
         }
         Ok(())
+    }
+}
+
+/// What a parameter may hold ([`PopulationParams::check`]).
+#[derive(Debug, Clone, Copy)]
+enum Range {
+    /// > 0.
+    Positive,
+    /// In [lo, hi], with the unit the message names.
+    Closed(f64, f64, &'static str),
+    /// In [lo, hi).
+    ClosedOpen(f64, f64),
+}
+
+impl Range {
+    fn holds(self, v: f64) -> bool {
+        match self {
+            Range::Positive => v > 0.0,
+            Range::Closed(lo, hi, _) => (lo..=hi).contains(&v),
+            Range::ClosedOpen(lo, hi) => (lo..hi).contains(&v),
+        }
+    }
+
+    fn describe(self) -> String {
+        match self {
+            Range::Positive => "> 0".into(),
+            Range::Closed(lo, hi, unit) => format!("in [{lo}, {hi}]{unit}"),
+            Range::ClosedOpen(lo, hi) => format!("in [{lo}, {hi})"),
+        }
     }
 }
 

@@ -100,33 +100,9 @@ pub fn mean(v: &[f64]) -> f64 {
     v.iter().sum::<f64>() / v.len().max(1) as f64
 }
 
-/// Peak frequency of the x force over (0.5, 10] Hz by a direct DFT (the assessment's band
-/// stops at 4 Hz; the open-loop ceiling may lie above it).
-pub fn peak_frequency(rec: &Recording) -> f64 {
-    let fx = rec.channel("fx").unwrap_or_default();
-    let n = fx.len();
-    let fs = rec.sample_rate_hz;
-    let m = fx.iter().sum::<f64>() / n as f64;
-    let df = fs / n as f64;
-    let (mut best, mut best_f) = (0.0, 0.0);
-    let mut k = (0.5 / df).ceil() as usize;
-    while k as f64 * df <= 10.0 {
-        let (mut re, mut im) = (0.0, 0.0);
-        let w = std::f64::consts::TAU * k as f64 / n as f64;
-        for (j, v) in fx.iter().enumerate() {
-            let ph = w * j as f64;
-            re += (v - m) * ph.cos();
-            im -= (v - m) * ph.sin();
-        }
-        let p = re * re + im * im;
-        if p > best {
-            best = p;
-            best_f = k as f64 * df;
-        }
-        k += 1;
-    }
-    best_f
-}
+/// Peak frequency of the x force over (0.5, 10] Hz (the population fit's, so its open-loop
+/// term and these checks read the same number).
+pub use dyad_device_sim::fit::simulate::peak_frequency;
 
 /// Every number the calibration test checks, for one cohort seed.
 #[derive(Debug, Clone, Default)]
