@@ -10,6 +10,15 @@
 //! that transaction: the sessions are selected after their audit rows are inserted and handed
 //! back once the commit is durable. Such a read takes no connection of its own; each pool
 //! checkout and return is a ping to SQLite's worker thread, which cost more than the read.
+//!
+//! On SQLite the worker's connection never checkpoints the WAL itself. SQLite's automatic
+//! checkpoint runs inside the commit that takes the log past 1000 pages, so every few hundred
+//! batches one batch's readers waited for the pages to be copied into the database file and
+//! that file's sync as well. A checkpointer task on a connection of its own does it instead,
+//! at most every [`CHECKPOINT_EVERY`] while reads are audited (a passive checkpoint: it never
+//! blocks the worker's commits). A committed row is exactly as durable as before: the commit
+//! still syncs the log (`synchronous=FULL`); a checkpoint only moves committed pages from the
+//! log into the database file.
 
 use dyad_kit::auth::Caller;
 use dyad_kit::{Error, Result};
@@ -31,6 +40,8 @@ const AUDIT_MAX_LIMIT: u32 = 10_000;
 const READ_BATCH: usize = 512;
 /// Reads waiting for their audit row before new ones wait for room.
 const READ_QUEUE: usize = 4096;
+/// Least time between two of the checkpointer's checkpoints (SQLite).
+const CHECKPOINT_EVERY: std::time::Duration = std::time::Duration::from_millis(200);
 
 /// The entity id of a read that is not of one record (listing every session).
 pub const ALL: &str = "*";
@@ -162,8 +173,53 @@ impl ReadAudit {
         write_lock: std::sync::Arc<tokio::sync::Mutex<()>>,
     ) -> ReadAudit {
         let (queue, rx) = mpsc::channel(READ_QUEUE);
-        tokio::spawn(run(pool, backend, write_lock, rx));
+        let committed = match backend {
+            Backend::Sqlite => {
+                // One signal waiting is enough: commits while a checkpoint runs ask for one more.
+                let (committed, signals) = mpsc::channel(1);
+                tokio::spawn(checkpointer(pool.clone(), signals));
+                Some(committed)
+            }
+            Backend::Postgres => None,
+        };
+        tokio::spawn(run(pool, backend, write_lock, rx, committed));
         ReadAudit { queue }
+    }
+}
+
+/// SQLite's WAL checkpoints for the audit worker, whose connection does none (module docs):
+/// after a batch is committed, a passive checkpoint on a pooled connection, at most one per
+/// [`CHECKPOINT_EVERY`]. Ends with the worker or when the pool closes.
+async fn checkpointer(pool: sqlx::AnyPool, mut committed: mpsc::Receiver<()>) {
+    loop {
+        tokio::select! {
+            signal = committed.recv() => if signal.is_none() {
+                return;
+            },
+            () = pool.close_event() => return,
+        }
+        let started = std::time::Instant::now();
+        // (busy, frames in the log, frames checkpointed)
+        let done: std::result::Result<(i64, i64, i64), _> =
+            sqlx::query_as("PRAGMA wal_checkpoint(PASSIVE)")
+                .fetch_one(&pool)
+                .await;
+        match done {
+            Ok((busy, log, copied)) => tracing::debug!(
+                busy,
+                log,
+                copied,
+                took_us = started.elapsed().as_micros() as u64,
+                "WAL checkpoint"
+            ),
+            // The next commit asks again; SQLite's own limit does not apply to this log's
+            // other writers, so a failing checkpoint only lets the log grow meanwhile.
+            Err(e) => tracing::warn!(error = %e, "WAL checkpoint failed"),
+        }
+        tokio::select! {
+            () = tokio::time::sleep(CHECKPOINT_EVERY) => {}
+            () = pool.close_event() => return,
+        }
     }
 }
 
@@ -177,6 +233,7 @@ async fn run(
     backend: Backend,
     write_lock: std::sync::Arc<tokio::sync::Mutex<()>>,
     mut rx: mpsc::Receiver<Pending>,
+    committed: Option<mpsc::Sender<()>>,
 ) {
     let mut batch = Vec::with_capacity(READ_BATCH);
     let mut conn: Option<PoolConnection<Any>> = None;
@@ -206,8 +263,14 @@ async fn run(
             tokio::time::sleep(std::time::Duration::from_millis(backoff_ms)).await;
             written = write_batch(&pool, &mut conn, backend, &write_lock, &batch).await;
         }
-        if let Err(e) = &written {
-            tracing::error!(error = %e, reads = batch.len(), "could not audit reads");
+        match &written {
+            Err(e) => tracing::error!(error = %e, reads = batch.len(), "could not audit reads"),
+            Ok(_) => {
+                if let Some(c) = &committed {
+                    // Full: a checkpoint is asked for already.
+                    let _ = c.try_send(());
+                }
+            }
         }
         if pool.is_closed() {
             conn = None;
@@ -230,7 +293,7 @@ async fn run(
 const READ_RETRY_BACKOFF_MS: [u64; 3] = [50, 250, 700];
 
 /// One batch's transaction on the worker's connection (checked out first if it has none):
-/// the audit rows, then the sessions asked for. A failed batch drops the connection, which
+/// the audit rows, then the sessions asked for. A failed batch closes the connection, which
 /// may be broken; the next batch checks out another.
 async fn write_batch(
     pool: &sqlx::AnyPool,
@@ -242,11 +305,24 @@ async fn write_batch(
     let _turn = write_lock.lock().await;
     let c = match conn {
         Some(c) => c,
-        None => conn.insert(pool.acquire().await.map_err(db)?),
+        None => {
+            let mut c = pool.acquire().await.map_err(db)?;
+            if backend == Backend::Sqlite {
+                // The checkpointer does this connection's checkpoints (module docs).
+                sqlx::query("PRAGMA wal_autocheckpoint=0")
+                    .execute(&mut *c)
+                    .await
+                    .map_err(db)?;
+            }
+            conn.insert(c)
+        }
     };
     let written = write_batch_on(c, backend, batch).await;
     if written.is_err() {
-        *conn = None;
+        // Not back into the pool: it may be broken, and it does no checkpoints of its own.
+        if let Some(c) = conn.take() {
+            drop(c.detach());
+        }
     }
     written
 }
