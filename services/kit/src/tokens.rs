@@ -5,7 +5,9 @@
 //! (a pseudonymous staff id, written into audit logs as the actor). The file is
 //! `DATA_DIR/tokens.tsv`, one token per line, readable by its owner only; a running service
 //! rereads it when it changes, so a token created with `dyad token create` works at once, and
-//! one removed from the file stops working at once.
+//! one removed from the file (`dyad token revoke`) stops working within [`RECHECK`] (0.1 s):
+//! a check looks at the file's size and time only when the last look is older than that, or
+//! when the token is not one it knows.
 //!
 //! The platform's own processes (the gateway calling records, assessment reading scores) call
 //! each other with the *service token*: a secret shared through a file (`DATA_DIR/service.token`
@@ -18,7 +20,7 @@ use std::fmt;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::{Mutex, OnceLock};
-use std::time::SystemTime;
+use std::time::{Duration, Instant, SystemTime};
 
 use sha2::{Digest, Sha256};
 
@@ -34,6 +36,11 @@ pub const SERVICE_TOKEN_ENV: &str = "DYAD_SERVICE_TOKEN_FILE";
 /// First line of the token store, naming its format.
 const HEADER: &str = "# dyad tokens v1: id\trole\tlabel\tcreated_unix\tsha256";
 const PREFIX: &str = "dyad_";
+/// How long a token check trusts its last look at the token file. A check within this time
+/// of the last look does not `stat` the file (a stat per call was most of the check's cost
+/// under load), so a revoked token stops working within this time; an unknown token always
+/// makes the check look again, so a new token works at once.
+pub const RECHECK: Duration = Duration::from_millis(100);
 
 /// A secret token. Its `Debug` and `Display` never show it.
 #[derive(Clone, PartialEq, Eq)]
@@ -287,6 +294,30 @@ struct Loaded {
     modified: Option<SystemTime>,
     len: u64,
     map: HashMap<[u8; 32], Entry>,
+    /// When the file's size and time were last looked at.
+    looked: Instant,
+}
+
+impl Loaded {
+    /// Looks at the file at `path` and rereads it when its size or time changed.
+    fn refresh(&mut self, path: &Path) {
+        self.looked = Instant::now();
+        let (modified, len) = stamp(path);
+        if modified == self.modified && len == self.len {
+            return;
+        }
+        match read_file(path) {
+            Ok(map) => {
+                self.modified = modified;
+                self.len = len;
+                self.map = map;
+            }
+            // A half-written or hand-broken file: keep what was last read, and say so.
+            Err(e) => {
+                tracing::warn!(error = %e, "token store unreadable; keeping the last one read")
+            }
+        }
+    }
 }
 
 impl fmt::Debug for TokenStore {
@@ -306,7 +337,12 @@ impl TokenStore {
         Ok(TokenStore {
             path,
             service,
-            loaded: Mutex::new(Loaded { modified, len, map }),
+            loaded: Mutex::new(Loaded {
+                modified,
+                len,
+                map,
+                looked: Instant::now(),
+            }),
         })
     }
 
@@ -318,17 +354,16 @@ impl TokenStore {
         }
         let digest = token.digest();
         let mut loaded = self.loaded.lock().unwrap_or_else(|p| p.into_inner());
-        let (modified, len) = stamp(&self.path);
-        if modified != loaded.modified || len != loaded.len {
-            match read_file(&self.path) {
-                Ok(map) => {
-                    *loaded = Loaded { modified, len, map };
-                }
-                // A half-written or hand-broken file: keep what was last read, and say so.
-                Err(e) => {
-                    tracing::warn!(error = %e, "token store unreadable; keeping the last one read")
-                }
-            }
+        let recent = loaded.looked.elapsed() < RECHECK;
+        if !recent {
+            loaded.refresh(&self.path);
+        }
+        if let Some(entry) = loaded.map.get(&digest) {
+            return Some(Identity::User(entry.clone()));
+        }
+        // Unknown as of a recent look: perhaps created since.
+        if recent {
+            loaded.refresh(&self.path);
         }
         loaded.map.get(&digest).cloned().map(Identity::User)
     }
@@ -411,8 +446,35 @@ mod tests {
         assert!(text.contains(&hex_digest(&tok.digest())));
         assert_eq!(list(dir.path()).unwrap(), vec![entry.clone()]);
         assert!(revoke(dir.path(), &entry.id).unwrap());
+        // Refused once the last look at the file is older than RECHECK.
+        std::thread::sleep(RECHECK + Duration::from_millis(20));
         assert_eq!(store.verify(tok.expose()), None);
         assert!(!revoke(dir.path(), &entry.id).unwrap());
+    }
+
+    #[test]
+    fn a_new_token_works_at_once_and_a_revoked_one_stops_within_the_recheck_time() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = TokenStore::open(dir.path(), Secret::generate()).unwrap();
+        let (a, entry_a) = create(dir.path(), Role::Clinician, "staff-a").unwrap();
+        assert!(store.verify(a.expose()).is_some());
+        // Created right after a check (within RECHECK of its look): known at once, because
+        // an unknown token makes the check look again.
+        let (b, entry_b) = create(dir.path(), Role::Admin, "staff-b").unwrap();
+        assert_eq!(store.verify(b.expose()), Some(Identity::User(entry_b)));
+        assert!(revoke(dir.path(), &entry_a.id).unwrap());
+        let revoked = Instant::now();
+        // Polled until refused: that must come within RECHECK of the revocation (plus this
+        // machine's scheduling slack), never later.
+        while store.verify(a.expose()).is_some() {
+            assert!(
+                revoked.elapsed() < RECHECK + Duration::from_millis(500),
+                "a revoked token still verified {:?} after its revocation",
+                revoked.elapsed()
+            );
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        assert!(store.verify(b.expose()).is_some());
     }
 
     #[test]
