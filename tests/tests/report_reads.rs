@@ -11,6 +11,7 @@ use dyad_proto::records::v1 as rpb;
 use dyad_tests::{Harness, admin, ball_in_bowl_block, clinician};
 use pb::reports_server::Reports as _;
 use tonic::Code;
+use tonic::codec::CompressionEncoding;
 
 /// 4 ball-in-bowl trials of one arm.
 fn short() -> String {
@@ -83,6 +84,11 @@ fn fresh_reports(h: &Harness) -> Reports {
     )
 }
 
+/// The `grpc-encoding` a reply was sent with.
+fn reply_encoding(md: &tonic::metadata::MetadataMap) -> Option<&str> {
+    md.get("grpc-encoding").and_then(|v| v.to_str().ok())
+}
+
 async fn read_audit(h: &Harness) -> Vec<rpb::AuditEntry> {
     h.records()
         .await
@@ -113,6 +119,52 @@ async fn a_finished_sessions_report_is_served_as_stored_audited_by_view_and_gone
     assert_eq!(r.json, stored_json);
     assert!(r.html.is_empty(), "only the JSON was asked for");
     assert_eq!((r.trials, r.included), (4, 4));
+
+    // A caller that accepts gzip, as grpcio and gRPC C-core clients do, gets each reply
+    // gzip-compressed, and it decodes to the same message; a refused read is still a status.
+    let mut zipped = client.clone().accept_compressed(CompressionEncoding::Gzip);
+    for format in [
+        pb::ReportFormat::Unspecified,
+        pb::ReportFormat::Json,
+        pb::ReportFormat::Html,
+    ] {
+        let plain = client
+            .get_session_report(clinician().request(ask("S-RR01", format, false)))
+            .await
+            .unwrap();
+        assert_eq!(plain.metadata().get("grpc-encoding"), None, "{format:?}");
+        // Twice: the compressed copy made at the first read is the one served again.
+        for _ in 0..2 {
+            let z = zipped
+                .get_session_report(clinician().request(ask("S-RR01", format, false)))
+                .await
+                .unwrap();
+            assert_eq!(reply_encoding(z.metadata()), Some("gzip"), "{format:?}");
+            assert_eq!(&z.into_inner(), plain.get_ref(), "{format:?}");
+        }
+    }
+    let mut clinic = h.clinic().await.unwrap();
+    let ask_summary = || {
+        clinician().request(pb::GetSessionSummaryRequest {
+            session_id: "S-RR01".into(),
+            include_plan: false,
+        })
+    };
+    let plain = clinic.get_session_summary(ask_summary()).await.unwrap();
+    let z = clinic
+        .clone()
+        .accept_compressed(CompressionEncoding::Gzip)
+        .get_session_summary(ask_summary())
+        .await
+        .unwrap();
+    assert_eq!(reply_encoding(z.metadata()), Some("gzip"));
+    assert_eq!(z.get_ref(), plain.get_ref());
+    assert_eq!(z.get_ref().stored, 4);
+    let e = zipped
+        .get_session_report(clinician().request(ask("S-NONE", pb::ReportFormat::Json, false)))
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::NotFound, "{e:?}");
 
     // A gateway with nothing in memory serves the file: a mark put into the stored page
     // comes back, so the report was not built again.

@@ -4,7 +4,7 @@
 use super::*;
 
 use super::trial::Who;
-use crate::report::wire::{Encoded, FastMethod};
+use crate::report::wire::{BoxFuture, Encoded, FastMethod};
 
 type EventStream = Pin<Box<dyn Stream<Item = Result<pb::SessionEvent, Status>> + Send>>;
 type GatewayStream = Pin<Box<dyn Stream<Item = Result<pb::GatewayMessage, Status>> + Send>>;
@@ -448,10 +448,7 @@ impl FastMethod for SummaryRoute {
     const SERVICE: &'static str = dyad_proto::service_names::CLINIC;
     const PATH: &'static str = "/dyad.clinic.v1.Clinic/GetSessionSummary";
 
-    fn call(
-        &self,
-        req: Request<Self::Req>,
-    ) -> Pin<Box<dyn Future<Output = Result<Response<Encoded>, Status>> + Send + 'static>> {
+    fn call(&self, req: Request<Self::Req>) -> BoxFuture<Result<Response<Encoded>, Status>> {
         let clinic = self.0.clone();
         Box::pin(async move { Ok(Response::new(clinic.summary_for(req).await?.encoded())) })
     }

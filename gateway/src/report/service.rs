@@ -2,10 +2,8 @@
 //! assessment), the `dyad.clinic.v1.Reports` gRPC service, and the report files.
 
 use std::collections::{HashMap, VecDeque};
-use std::future::Future;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
-use std::pin::Pin;
 use std::sync::{Arc, Mutex, OnceLock};
 use std::time::{Duration, Instant};
 
@@ -23,7 +21,7 @@ use super::html;
 use super::model::{self, METHOD, Report, ReportInput, Scope, SessionInput, TrialInput};
 use super::reads::SessionReads;
 use super::spectrum::Spectrum;
-use super::wire::{Encoded, FastMethod};
+use super::wire::{BoxFuture, Encoded, FastMethod};
 
 type AssessmentClient = apb::assessment_client::AssessmentClient<Channel>;
 
@@ -681,10 +679,7 @@ impl FastMethod for ReportRoute {
     const SERVICE: &'static str = dyad_proto::service_names::REPORTS;
     const PATH: &'static str = "/dyad.clinic.v1.Reports/GetSessionReport";
 
-    fn call(
-        &self,
-        req: Request<Self::Req>,
-    ) -> Pin<Box<dyn Future<Output = Result<Response<Encoded>, Status>> + Send + 'static>> {
+    fn call(&self, req: Request<Self::Req>) -> BoxFuture<Result<Response<Encoded>, Status>> {
         let reports = self.0.clone();
         Box::pin(async move {
             let (rendered, format) = reports.report_for(req).await?;
