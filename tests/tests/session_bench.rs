@@ -6,7 +6,12 @@
 //! 2. h2load at 64 concurrent streams (4 connections x 16 streams) on the clinic API's read
 //!    calls (GetSessionSummary, Reports/GetSessionReport) and, in the same run, on
 //!    grpc.health.v1.Health/Check; prints requests/s and latency percentiles computed from
-//!    h2load's per-request log.
+//!    h2load's per-request log. The report reads run twice: as before, and with
+//!    `grpc-accept-encoding: gzip` (what grpcio and gRPC C-core clients send), which the
+//!    gateway answers gzip-compressed.
+//!
+//! `DYAD_BENCH_LOG_DIR=DIR` keeps each phase's h2load log there (`<phase>.log`: start time in
+//! µs since the epoch, HTTP status, µs to the end of the reply), for latency over time.
 //!
 //! The platform requires bearer tokens, as `dyad up` does; h2load sends a clinician's.
 
@@ -31,7 +36,8 @@ fn sessions() -> usize {
 
 /// Whether the h2load phase of the call named `key` runs: all of them unless
 /// `DYAD_BENCH_CALLS` names some, comma-separated (`health`, `summary`, `report`,
-/// `report_json`, `report_html`, `records`), e.g. `DYAD_BENCH_CALLS=summary` to profile one.
+/// `report_json`, `report_html`, `report_gzip`, `report_json_gzip`, `report_html_gzip`,
+/// `records`), e.g. `DYAD_BENCH_CALLS=summary` to profile one.
 fn call_selected(key: &str) -> bool {
     match std::env::var("DYAD_BENCH_CALLS") {
         Ok(v) if !v.trim().is_empty() => v.split(',').any(|k| k.trim() == key),
@@ -102,16 +108,45 @@ struct H2 {
     p50_ms: f64,
     p99_ms: f64,
     mean_ms: f64,
+    /// Bytes of DATA frames per reply (h2load's "data" traffic over the requests).
+    reply_bytes: u64,
 }
 
-/// Runs h2load against `path` with `body`; the rate from its summary, the latencies from its
-/// per-request log.
-fn h2load(dir: &Path, url: &str, path: &str, body: &[u8], token: &str, n: u32) -> H2 {
-    let name = path.rsplit('/').next().unwrap();
-    let data = dir.join(format!("{name}.bin"));
-    let log = dir.join(format!("{name}.log"));
+/// A report phase's label: which formats, and how the reply is sent.
+fn report_label(formats: &str, how: &str) -> String {
+    format!("dyad.clinic.v1.Reports/GetSessionReport (80 trials, {formats}{how})")
+}
+
+/// One h2load phase: its key, label, path, request body and extra request headers.
+type Phase = (
+    &'static str,
+    String,
+    &'static str,
+    Vec<u8>,
+    &'static [&'static str],
+);
+
+/// The request header of a caller that accepts gzip-compressed replies.
+const ACCEPT_GZIP: &str = "grpc-accept-encoding: gzip";
+
+/// Runs h2load against `path` with `body` (and `extra` request headers); the rate from its
+/// summary, the latencies from its per-request log (written as `<key>.log`).
+fn h2load(
+    dir: &Path,
+    key: &str,
+    (url, path, body): (&str, &str, &[u8]),
+    extra: &[&str],
+    token: &str,
+    n: u32,
+) -> H2 {
+    let data = dir.join(format!("{key}.bin"));
+    let log = dir.join(format!("{key}.log"));
     std::fs::write(&data, body).unwrap();
-    let out = std::process::Command::new("h2load")
+    let mut cmd = std::process::Command::new("h2load");
+    for h in extra {
+        cmd.args(["-H", h]);
+    }
+    let out = cmd
         .args([
             "-n",
             &n.to_string(),
@@ -143,6 +178,12 @@ fn h2load(dir: &Path, url: &str, path: &str, body: &[u8], token: &str, n: u32) -
         .and_then(|l| l.split_whitespace().nth(2))
         .and_then(|s| s.parse().ok())
         .unwrap_or(0);
+    // "traffic: ... total, ... headers (...), 2.44MB (2560000) data"
+    let data_bytes: u64 = text
+        .lines()
+        .find(|l| l.starts_with("traffic:"))
+        .and_then(|l| l.rsplit_once('(')?.1.split_once(')')?.0.parse().ok())
+        .unwrap_or(0);
     // Log lines: start time (µs), HTTP status, elapsed (µs).
     let mut us: Vec<f64> = std::fs::read_to_string(&log)
         .unwrap()
@@ -158,7 +199,26 @@ fn h2load(dir: &Path, url: &str, path: &str, body: &[u8], token: &str, n: u32) -
         p50_ms: pct(0.50),
         p99_ms: pct(0.99),
         mean_ms: us.iter().sum::<f64>() / us.len() as f64 / 1000.0,
+        reply_bytes: data_bytes / u64::from(n.max(1)),
     }
+}
+
+/// The benchmarked session's report in both formats, read through `client`.
+async fn read_report(
+    mut client: pb::reports_client::ReportsClient<tonic::transport::Channel>,
+    token: &dyad_kit::tokens::Secret,
+) -> tonic::Response<pb::Report> {
+    client
+        .get_session_report(bearer_request(
+            token,
+            pb::GetSessionReportRequest {
+                session_id: "S-B00".into(),
+                format: pb::ReportFormat::Unspecified as i32,
+                rebuild: false,
+            },
+        ))
+        .await
+        .unwrap()
 }
 
 #[tokio::test(flavor = "multi_thread")]
@@ -249,7 +309,7 @@ async fn bench_clinic_sessions() {
     let url = p.url("gateway");
     // GetSessionSummaryRequest and GetSessionReportRequest {session_id}; HealthCheckRequest {}.
     let summary = frame("S-B00");
-    let report = frame("S-B00");
+    let report_body = frame("S-B00");
     let report_json = frame_with("S-B00", pb::ReportFormat::Json as u8);
     let report_html = frame_with("S-B00", pb::ReportFormat::Html as u8);
     let health = frame("");
@@ -258,64 +318,100 @@ async fn bench_clinic_sessions() {
     let records_read = frame("S-B00");
     let secret = token.expose().to_string();
     let d = dir.path().to_path_buf();
+    let keep_logs = std::env::var_os("DYAD_BENCH_LOG_DIR").map(std::path::PathBuf::from);
     let rows = tokio::task::spawn_blocking(move || {
-        [
+        let report = "/dyad.clinic.v1.Reports/GetSessionReport";
+        let phases: [Phase; 9] = [
             (
                 "health",
-                "grpc.health.v1.Health/Check",
+                "grpc.health.v1.Health/Check".into(),
                 "/grpc.health.v1.Health/Check",
                 health,
+                &[],
             ),
             (
                 "summary",
-                "dyad.clinic.v1.Clinic/GetSessionSummary (80 trials)",
+                "dyad.clinic.v1.Clinic/GetSessionSummary (80 trials)".into(),
                 "/dyad.clinic.v1.Clinic/GetSessionSummary",
                 summary,
+                &[],
             ),
             (
                 "report",
-                "dyad.clinic.v1.Reports/GetSessionReport (80 trials, JSON and HTML)",
-                "/dyad.clinic.v1.Reports/GetSessionReport",
+                report_label("JSON and HTML", ""),
                 report,
+                report_body.clone(),
+                &[],
             ),
             (
                 "report_json",
-                "dyad.clinic.v1.Reports/GetSessionReport (80 trials, JSON only)",
-                "/dyad.clinic.v1.Reports/GetSessionReport",
-                report_json,
+                report_label("JSON only", ""),
+                report,
+                report_json.clone(),
+                &[],
             ),
             (
                 "report_html",
-                "dyad.clinic.v1.Reports/GetSessionReport (80 trials, HTML only)",
-                "/dyad.clinic.v1.Reports/GetSessionReport",
+                report_label("HTML only", ""),
+                report,
+                report_html.clone(),
+                &[],
+            ),
+            (
+                "report_gzip",
+                report_label("JSON and HTML", ", gzip"),
+                report,
+                report_body,
+                &[ACCEPT_GZIP],
+            ),
+            (
+                "report_json_gzip",
+                report_label("JSON only", ", gzip"),
+                report,
+                report_json,
+                &[ACCEPT_GZIP],
+            ),
+            (
+                "report_html_gzip",
+                report_label("HTML only", ", gzip"),
+                report,
                 report_html,
+                &[ACCEPT_GZIP],
             ),
             (
                 "records",
-                "dyad.records.v1.Records/GetSession (the audited read behind a report read)",
+                "dyad.records.v1.Records/GetSession (the audited read behind a report read)"
+                    .into(),
                 "/dyad.records.v1.Records/GetSession",
                 records_read,
+                &[],
             ),
-        ]
-        .into_iter()
-        .filter(|(key, ..)| call_selected(key))
-        .map(|(_, label, path, body)| {
-            let n = REQUESTS;
-            let target = if path.contains("records") { &records_url } else { &url };
-            let before = audited_session_reads(&d);
-            let mut r = h2load(&d, target, path, &body, &secret, n);
-            let audited = (audited_session_reads(&d) - before) as u64;
-            if !path.contains("Health") {
-                r.served = audited;
-            }
-            // Printed as it comes, so a slow call still leaves the others' numbers.
-            println!(
-                "h2load -n {n}: {label}: {:.0} req/s, {} HTTP 200, {} served (audited), mean {:.2} ms, p50 {:.2} ms, p99 {:.2} ms",
-                r.rps, r.ok, r.served, r.mean_ms, r.p50_ms, r.p99_ms
-            );
-            (label, r)
-        })
-        .collect::<Vec<_>>()
+        ];
+        phases
+            .into_iter()
+            .filter(|(key, ..)| call_selected(key))
+            .map(|(key, label, path, body, extra)| {
+                let n = REQUESTS;
+                let target = if path.contains("records") { &records_url } else { &url };
+                let before = audited_session_reads(&d);
+                let mut r = h2load(&d, key, (target, path, &body), extra, &secret, n);
+                let audited = (audited_session_reads(&d) - before) as u64;
+                if !path.contains("Health") {
+                    r.served = audited;
+                }
+                if let Some(to) = &keep_logs {
+                    std::fs::create_dir_all(to).unwrap();
+                    std::fs::copy(d.join(format!("{key}.log")), to.join(format!("{key}.log")))
+                        .unwrap();
+                }
+                // Printed as it comes, so a slow call still leaves the others' numbers.
+                println!(
+                    "h2load -n {n}: {label}: {:.0} req/s, {} HTTP 200, {} served (audited), mean {:.2} ms, p50 {:.2} ms, p99 {:.2} ms, {} reply bytes",
+                    r.rps, r.ok, r.served, r.mean_ms, r.p50_ms, r.p99_ms, r.reply_bytes
+                );
+                (label, r)
+            })
+            .collect::<Vec<_>>()
     })
     .await
     .unwrap();
@@ -323,12 +419,14 @@ async fn bench_clinic_sessions() {
         "h2load -c {} -m {} (64 concurrent streams), loopback:",
         STREAMS.0, STREAMS.1
     );
-    println!("| call | req/s | HTTP 200 | served (gRPC OK) | mean ms | p50 ms | p99 ms |");
-    println!("|---|---:|---:|---:|---:|---:|---:|");
+    println!(
+        "| call | req/s | HTTP 200 | served (gRPC OK) | mean ms | p50 ms | p99 ms | bytes a reply |"
+    );
+    println!("|---|---:|---:|---:|---:|---:|---:|---:|");
     for (label, r) in &rows {
         println!(
-            "| {label} | {:.0} | {} | {} | {:.2} | {:.2} | {:.2} |",
-            r.rps, r.ok, r.served, r.mean_ms, r.p50_ms, r.p99_ms
+            "| {label} | {:.0} | {} | {} | {:.2} | {:.2} | {:.2} | {} |",
+            r.rps, r.ok, r.served, r.mean_ms, r.p50_ms, r.p99_ms, r.reply_bytes
         );
     }
     // The same call through tonic answers OK (h2load sees HTTP status, not grpc-status).
@@ -345,24 +443,27 @@ async fn bench_clinic_sessions() {
         .unwrap()
         .into_inner();
     assert_eq!(s.stored, 80);
-    let r = pb::reports_client::ReportsClient::new(ch.clone())
-        .max_decoding_message_size(dyad_kit::server::MAX_MESSAGE_BYTES)
-        .get_session_report(bearer_request(
-            &token,
-            pb::GetSessionReportRequest {
-                session_id: "S-B00".into(),
-                format: pb::ReportFormat::Unspecified as i32,
-                rebuild: false,
-            },
-        ))
-        .await
-        .unwrap()
-        .into_inner();
+    let reports = pb::reports_client::ReportsClient::new(ch.clone())
+        .max_decoding_message_size(dyad_kit::server::MAX_MESSAGE_BYTES);
+    let r = read_report(reports.clone(), &token).await.into_inner();
     assert_eq!(r.trials, 80);
     println!(
         "report reply: {} bytes of JSON, {} bytes of HTML",
         r.json.len(),
         r.html.len()
     );
+    // Asked with gzip accepted, as h2load's gzip phases asked: the same report, compressed.
+    let z = read_report(
+        reports.accept_compressed(tonic::codec::CompressionEncoding::Gzip),
+        &token,
+    )
+    .await;
+    assert_eq!(
+        z.metadata()
+            .get("grpc-encoding")
+            .and_then(|v| v.to_str().ok()),
+        Some("gzip")
+    );
+    assert_eq!(z.get_ref(), &r);
     p.stop().await.unwrap();
 }
