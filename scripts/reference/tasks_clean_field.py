@@ -38,18 +38,13 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from tasks_clean_plots import OBJECT, RADIUS, grid_axes, load  # noqa: E402
 from tasks_numpy import coefficients, lam, multi_indices  # noqa: E402
 
-OBJECT = np.array([0.5, 0.5])
-RADIUS = 0.1
 K = 10
 LO, HI, WRAPS = [0.0, 0.0], [1.0, 1.0], [False, False]
 # The eight cells around the object's cell (row, column), row 0 at y in [0, 0.2).
 NEIGHBOURS = [(r, c) for r in (1, 2, 3) for c in (1, 2, 3) if (r, c) != (2, 2)]
-
-
-def load(path):
-    return np.genfromtxt(path, delimiter=",", names=True)
 
 
 def coeffs(traj):
@@ -205,13 +200,7 @@ def main():
                    colors="green", linewidths=1.2)
         ax.plot(p["x"], p["y"], "k-", lw=0.4)
         ax.plot(p["x"][0], p["y"][0], "go")
-        for t in np.linspace(0, 1, 6):
-            ax.axhline(t, color="0.5", lw=0.6)
-            ax.axvline(t, color="0.5", lw=0.6)
-        ax.add_patch(plt.Circle(OBJECT, RADIUS, color="red", fill=False, lw=1.5))
-        ax.set_xlim(0, 1)
-        ax.set_ylim(0, 1)
-        ax.set_aspect("equal")
+        grid_axes(ax)
         ax.set_title(title, fontsize=9)
     ax = axes[3]
     bins = np.arange(0.0, 0.5, 0.02)
