@@ -7,7 +7,7 @@ use anyhow::Context;
 use serde_json::json;
 
 use crate::env::{EnvKind, SIZE};
-use crate::train::{Config, Curriculum, Regime, RunResult, Trainer, Visibility};
+use crate::train::{Config, Curriculum, NullAnswer, Regime, RunResult, Trainer, Visibility};
 
 #[derive(Debug, clap::Subcommand)]
 // Parsed once per process; boxing the train arguments would only change the callers.
@@ -162,6 +162,10 @@ pub struct TrainArgs {
     /// and train on minibatches of them, their targets recomputed (0: off).
     #[arg(long, value_name = "N")]
     pub speaker_replay: Option<usize>,
+    /// Situated: what a delivered null symbol is to the listener: silence (the same input
+    /// as no message; the situated default) or word (a symbol of its own).
+    #[arg(long, value_enum, value_name = "KIND")]
+    pub null_answer: Option<NullAnswer>,
     /// Training passes per rollout (each on a replayed rollout with --replay).
     #[arg(long, value_name = "N")]
     pub epochs: Option<usize>,
@@ -243,6 +247,9 @@ impl TrainArgs {
         }
         if let Some(r) = self.speaker_replay {
             c.speaker_replay = r;
+        }
+        if let Some(n) = self.null_answer {
+            c.null_answer = n;
         }
         if let Some(e) = self.epochs {
             c.epochs = e;

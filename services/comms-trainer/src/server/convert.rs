@@ -5,7 +5,7 @@ use dyad_proto::comms::v1 as pb;
 
 use crate::env::{EnvKind, SIZE};
 use crate::store::RunRow;
-use crate::train::{Config, Curriculum, Metrics, Regime, RunResult, Visibility};
+use crate::train::{Config, Curriculum, Metrics, NullAnswer, Regime, RunResult, Visibility};
 
 /// Checks a run or sweep id: 1-128 of letters, digits, '-', '_', '.', not starting with '.'
 /// (it names a directory).
@@ -158,6 +158,20 @@ pub fn config_of(field: &str, spec: &pb::RunSpec) -> Result<Config, Error> {
     if let Some(r) = spec.speaker_replay {
         c.speaker_replay = r as usize;
     }
+    if !spec.null_answer.is_empty() {
+        let refuse = |why| {
+            Error::invalid(
+                &format!("{field}.null_answer"),
+                format!("{:?}", spec.null_answer),
+                why,
+            )
+        };
+        c.null_answer = NullAnswer::from_name(&spec.null_answer)
+            .ok_or_else(|| refuse("must be silence, word or empty"))?;
+        if c.null_answer == NullAnswer::Silence && regime != Regime::Situated {
+            return Err(refuse("silence is for the situated regime only"));
+        }
+    }
     c.validate()
         .map_err(|e| Error::InvalidArgument(format!("{field}: {e}")))?;
     Ok(c)
@@ -206,6 +220,7 @@ pub fn spec_of(c: &Config) -> pb::RunSpec {
         target_every: Some(c.target_every),
         hidden: Some(c.hidden as u32),
         speaker_replay: Some(c.speaker_replay as u32),
+        null_answer: c.null_answer.name().into(),
     }
 }
 
@@ -300,6 +315,7 @@ pub fn spec_json(s: &pb::RunSpec) -> String {
         "log_every": s.log_every, "replay": s.replay, "leak": s.leak, "epochs": s.epochs,
         "minibatches": s.minibatches, "target_every": s.target_every, "hidden": s.hidden,
         "speaker_replay": s.speaker_replay, "memory_kind": s.memory_kind,
+        "null_answer": s.null_answer,
     })
     .to_string()
 }
@@ -322,7 +338,18 @@ mod tests {
     fn bad_specs_are_refused_by_field() {
         assert!(config_of("spec", &spec()).is_ok());
         type Edit = fn(&mut pb::RunSpec);
-        let cases: [(Edit, &str); 15] = [
+        let cases: [(Edit, &str); 17] = [
+            (
+                |s| s.null_answer = "quiet".into(),
+                "spec.null_answer = \"quiet\"",
+            ),
+            (
+                |s| {
+                    s.regime = "cheap-talk".into();
+                    s.null_answer = "silence".into();
+                },
+                "spec.null_answer = \"silence\"",
+            ),
             (
                 |s| s.memory_kind = "gru".into(),
                 "spec.memory_kind = \"gru\"",
@@ -425,5 +452,21 @@ mod tests {
         assert_eq!(config_of("spec", &spec()).unwrap().steps, 2_000_000);
         assert_eq!(config_of("spec", &blind).unwrap().steps, 4_000_000);
         assert_eq!(config_of("spec", &cheap).unwrap().steps, 1_000_000);
+        // A null answer: silence for the situated regime, a word for the others; "word"
+        // asked for explicitly round-trips.
+        assert_eq!(
+            config_of("spec", &spec()).unwrap().null_answer,
+            NullAnswer::Silence
+        );
+        assert_eq!(
+            config_of("spec", &cheap).unwrap().null_answer,
+            NullAnswer::Word
+        );
+        let mut word = spec();
+        word.null_answer = "word".into();
+        let c = config_of("spec", &word).unwrap();
+        assert_eq!(c.null_answer, NullAnswer::Word);
+        assert_eq!(spec_of(&c).null_answer, "word");
+        assert_eq!(config_of("spec", &spec_of(&c)).unwrap(), c);
     }
 }

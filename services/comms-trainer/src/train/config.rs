@@ -46,6 +46,38 @@ pub enum Visibility {
     Partial,
 }
 
+/// What a delivered null symbol is to a situated listener.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, clap::ValueEnum, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum NullAnswer {
+    /// A symbol of its own: the listener's input tells "the speaker answered null" from
+    /// "nothing was delivered", so null can carry an answer for free (runs stored before
+    /// the option; the other regimes, where a symbol arrives every step, always read it so).
+    #[default]
+    Word,
+    /// No message: a null answer to an ask reaches the listener as the same input as a
+    /// step without one, so only a non-null symbol informs and every informative answer is
+    /// counted in `messages_per_episode`. Thesis section 4.5 calls symbol 0 the null
+    /// message, and section 4.6.3's optima for a listener without memory (9 messages per
+    /// episode with no view, 2 with partial visibility, counted as non-null messages)
+    /// hold only if a null answer tells the listener nothing.
+    Silence,
+}
+
+impl NullAnswer {
+    pub fn name(self) -> &'static str {
+        match self {
+            NullAnswer::Word => "word",
+            NullAnswer::Silence => "silence",
+        }
+    }
+    pub fn from_name(s: &str) -> Option<Self> {
+        [NullAnswer::Word, NullAnswer::Silence]
+            .into_iter()
+            .find(|n| n.name() == s)
+    }
+}
+
 /// The penalty curriculum (section 4.5): a penalty per stage, and a stage advances once it
 /// has lasted `min_steps` and the success rate over the metric window reaches `threshold`,
 /// or once it has lasted `max_steps`.
@@ -169,6 +201,11 @@ pub struct Config {
     /// its episode ends and dropped (runs stored before it). Only the situated regime uses it.
     #[serde(default)]
     pub speaker_replay: usize,
+    /// Situated only: what a delivered null symbol is to the listener (`NullAnswer`);
+    /// `Silence` by default for the situated regime, `Word` otherwise and for runs stored
+    /// before the option.
+    #[serde(default)]
+    pub null_answer: NullAnswer,
 }
 
 fn adam_eps() -> f32 {
@@ -196,7 +233,8 @@ impl Config {
     /// after 1M steps (without a view, after 1.2-2.3M). T-maze, partial visibility, with the
     /// replay: 5 of 10 seeds ended at a success rate >= 0.95 at 1M steps, 9 of 10 at 2M
     /// (the same runs continued); no visibility: 2 of 5 at 2M, 5 of 5 at 4M
-    /// (`docs/comms-results.md`, session 11).
+    /// (`docs/comms-results.md`, session 11). Since session 12 a situated listener reads a
+    /// null answer as no message (`null_answer` silence, `NullAnswer`).
     pub fn new(env: EnvKind, regime: Regime, visibility: Visibility, seed: u64) -> Self {
         let situated = regime == Regime::Situated;
         Config {
@@ -248,6 +286,11 @@ impl Config {
             target_every: 0,
             replay: 200,
             speaker_replay: if situated { 2000 } else { 0 },
+            null_answer: if situated {
+                NullAnswer::Silence
+            } else {
+                NullAnswer::Word
+            },
         }
     }
 
@@ -290,6 +333,12 @@ impl Config {
                     ));
                 }
             }
+        }
+        if self.null_answer == NullAnswer::Silence && self.regime != Regime::Situated {
+            return Err(format!(
+                "null_answer silence is for the situated regime only, got regime {}",
+                self.regime.name()
+            ));
         }
         if !(self.penalty.is_finite() && self.penalty >= 0.0) {
             return Err(format!("penalty must be >= 0, got {}", self.penalty));

@@ -1144,8 +1144,12 @@ impl Trainer {
 
 /// Appends the listener's input: its view (if any), then the received symbol(s) one-hot.
 /// No delivered message (situated, before asking) leaves the message part all zeros, so
-/// that "nothing arrived" differs from the null symbol.
+/// that "nothing arrived" differs from the null symbol, unless `cfg.null_answer` is
+/// `Silence` (the situated default), when a delivered null reads as nothing arrived too.
 fn listener_input(cfg: &Config, env: &crate::env::Env, message: Option<usize>, out: &mut Vec<f32>) {
+    let message = message.filter(|&m| {
+        !(m == 0 && cfg.regime == Regime::Situated && cfg.null_answer == NullAnswer::Silence)
+    });
     let vw = cfg.view_width();
     let start = out.len();
     out.resize(start + vw + cfg.message_width(), 0.0);
@@ -1613,6 +1617,58 @@ mod tests {
     }
 
     #[test]
+    fn a_situated_null_answer_reads_as_no_message_unless_it_is_a_word() {
+        let c = Config::new(EnvKind::TMaze, Regime::Situated, Visibility::None, 1);
+        assert_eq!(c.null_answer, NullAnswer::Silence);
+        let env = VecEnv::new(EnvKind::TMaze, 1, 1).envs[0].clone();
+        let obs = |cfg: &Config, m: Option<usize>| {
+            let mut v = Vec::new();
+            listener_input(cfg, &env, m, &mut v);
+            v
+        };
+        // Silence: a delivered null is the all-zero input of a step without a message;
+        // every other symbol is its one-hot.
+        assert_eq!(obs(&c, Some(0)), vec![0.0; N_SYMBOLS]);
+        assert_eq!(obs(&c, Some(0)), obs(&c, None));
+        for m in 1..N_SYMBOLS {
+            let mut want = vec![0.0; N_SYMBOLS];
+            want[m] = 1.0;
+            assert_eq!(obs(&c, Some(m)), want);
+        }
+        // With a view, the view is kept and only the message part is silent.
+        let mut p = c.clone();
+        p.visibility = Visibility::Partial;
+        assert_eq!(obs(&p, Some(0)), obs(&p, None));
+        assert_eq!(
+            obs(&p, Some(0)).len(),
+            crate::env::LISTENER_VIEW + N_SYMBOLS
+        );
+        // A word: the null symbol's one-hot, told from nothing.
+        let mut w = c.clone();
+        w.null_answer = NullAnswer::Word;
+        assert_eq!(obs(&w, Some(0)), vec![1.0, 0.0, 0.0, 0.0, 0.0]);
+        assert_ne!(obs(&w, Some(0)), obs(&w, None));
+        // The other regimes deliver a symbol every step: null is a word there, and silence
+        // is refused by name.
+        let mut ct = Config::new(EnvKind::TMaze, Regime::CheapTalk, Visibility::None, 1);
+        assert_eq!(ct.null_answer, NullAnswer::Word);
+        assert_eq!(obs(&ct, Some(0)), vec![1.0, 0.0, 0.0, 0.0, 0.0]);
+        ct.null_answer = NullAnswer::Silence;
+        assert!(ct.validate().unwrap_err().contains("null_answer"));
+        // A config stored before the option reads as a word (what it trained with).
+        let mut j = serde_json::to_value(&c).unwrap();
+        j.as_object_mut().unwrap().remove("null_answer");
+        let old: Config = serde_json::from_value(j).unwrap();
+        assert_eq!(old.null_answer, NullAnswer::Word);
+        // A trained pair: the listener acts on a null answer as on no message at all.
+        let mut t = situated_pair_trainer(5);
+        t.run(|_| Ok(true)).unwrap();
+        for e in &t.venv.envs.clone() {
+            assert_eq!(t.greedy_action(e, Some(0)), t.greedy_action(e, None));
+        }
+    }
+
+    #[test]
     fn greedy_evaluation_counts_whole_episodes_and_leaves_training_state_alone() {
         let mut t = situated_pair_trainer(6);
         let before = t.checkpoint();
@@ -1720,6 +1776,7 @@ mod tests {
         let cfg = || {
             let mut c = situated_pair_trainer(11).cfg.clone();
             c.regime = Regime::CheapTalk;
+            c.null_answer = NullAnswer::Word;
             c.replay = 5;
             c
         };
