@@ -278,6 +278,7 @@ fn main() {
                 min_samples: None,
                 cluster_selection: "eom".into(),
                 regularization: 1e-3,
+                symmetric: false,
                 plot: None,
             };
             let t0 = std::time::Instant::now();

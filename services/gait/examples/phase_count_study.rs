@@ -5,7 +5,12 @@
 //! ≤ 25 ms; N = 6: 6 modes, every heel strike and toe-off, mean offset over both ≤ 40 ms).
 //! With `--describe`, where each transition of the first seed's fit falls in the cycle.
 //!
-//!     cargo run --release -p dyad-gait --example phase_count_study -- [seeds=A-B] [--describe] [plot=DIR] SETTING...
+//!     cargo run --release -p dyad-gait --example phase_count_study -- [seeds=A-B] [--describe] [--symmetric] [--mirror-windows] [plot=DIR] SETTING...
+//!
+//! `--symmetric` fits every setting with mirror-symmetric scaling and features
+//! (`NcdConfig.symmetric`; the basis column then reads e.g. `quadratic (symmetric)`);
+//! `--mirror-windows` also clusters each window's mirror image (`NcdConfig.mirror_windows`,
+//! `quadratic (mirrored windows)`).
 //!
 //! `plot=DIR` writes DIR/phases-N-count.svg (the first 6 s of the first seed, phases shaded,
 //! ticks at the target's events).
@@ -59,6 +64,11 @@ fn main() {
                 .map_or("= min_cluster_size".into(), |m| m.to_string()),
             cfg.regularization
         );
+        let label = match (cfg.symmetric, cfg.mirror_windows) {
+            (_, true) => label.replacen(" |", " (mirrored windows) |", 1),
+            (true, false) => label.replacen(" |", " (symmetric) |", 1),
+            _ => label,
+        };
         let mut met_seeds = Vec::new();
         for (&seed, (w, ev)) in seeds.iter().zip(&walks) {
             let t0 = Instant::now();

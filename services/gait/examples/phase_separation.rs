@@ -6,7 +6,8 @@
 //! divided by the root-mean-square distance of a window to its group's mean, says how far
 //! apart the dynamics before and after the event are against their spread (0: no change).
 //! The same ratio for two groups one window length apart in the middle of single support
-//! (40 % of the right cycle, no event) is the baseline.
+//! (40 % of the right cycle, no event) is the baseline. Foot clearance is taken at 73 % of
+//! each leg's own cycle, where the generator puts the swing knee's peak flexion.
 //!
 //!     cargo run --release -p dyad-gait --example phase_separation -- [SETTING] [seeds=1-5]
 //!
@@ -72,9 +73,9 @@ fn main() {
         cfg.regularization
     );
     println!(
-        "| seed | strides (right) | stride mean ± sd (s) | L heel strike | R heel strike | L toe-off | R toe-off | mid single support (no event) |"
+        "| seed | strides (right) | stride mean ± sd (s) | L heel strike | R heel strike | L toe-off | R toe-off | L foot clearance | R foot clearance | mid single support (no event) |"
     );
-    println!("|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
     for seed in seeds {
         let (w, ev) = common::walk(seed);
         let (f, bounds) = ncd::clustering_features(&w.series, &cfg).unwrap();
@@ -108,12 +109,19 @@ fn main() {
             let (b, a) = groups(&of(side, kind));
             cells.push(format!("{:.2}", separation(&f, &b, &a)));
         }
+        // Foot clearance: 73 % of each leg's own cycle (its swing knee peak; the swing leg
+        // passes the stance leg), then the no-event baseline.
+        let at = |hs: &[usize], frac: f64| -> Vec<usize> {
+            hs.windows(2)
+                .map(|p| p[0] + (frac * (p[1] - p[0]) as f64) as usize)
+                .collect()
+        };
         let rhs = of(Side::Right, Kind::HeelStrike);
-        let mid: Vec<usize> = rhs
-            .windows(2)
-            .map(|p| p[0] + (0.4 * (p[1] - p[0]) as f64) as usize)
-            .collect();
-        let (b, a) = groups(&mid);
+        for side in [Side::Left, Side::Right] {
+            let (b, a) = groups(&at(&of(side, Kind::HeelStrike), 0.73));
+            cells.push(format!("{:.2}", separation(&f, &b, &a)));
+        }
+        let (b, a) = groups(&at(&rhs, 0.4));
         cells.push(format!("{:.2}", separation(&f, &b, &a)));
         let strides: Vec<f64> = rhs
             .windows(2)

@@ -132,20 +132,48 @@ pub struct Scaler {
 impl Scaler {
     /// Fits the scaling to `channels` (one slice per channel, all of equal length > 0).
     pub fn fit(channels: &[Vec<f64>]) -> Scaler {
-        let mut mean = Vec::with_capacity(channels.len());
-        let mut scale = Vec::with_capacity(channels.len());
-        for c in channels {
-            let n = c.len().max(1) as f64;
-            let m = c.iter().sum::<f64>() / n;
-            let var = c.iter().map(|v| (v - m) * (v - m)).sum::<f64>() / n;
+        Scaler::fit_paired(channels, None)
+    }
+
+    /// As [`Scaler::fit`], but channel `i` and channel `partner[i]` (the same quantity on the
+    /// other leg) share one mean and one standard deviation, those of their samples pooled;
+    /// a channel that is its own partner is scaled alone. `partner` must be an involution on
+    /// the channel indices.
+    pub fn fit_paired(channels: &[Vec<f64>], partner: Option<&[usize]>) -> Scaler {
+        let mut mean = vec![0.0; channels.len()];
+        let mut scale = vec![1.0; channels.len()];
+        for i in 0..channels.len() {
+            let p = partner.map_or(i, |m| m[i]);
+            if p < i {
+                continue; // done with its partner
+            }
+            let group: &[usize] = if p == i { &[i] } else { &[i, p] };
+            let n = group
+                .iter()
+                .map(|&c| channels[c].len())
+                .sum::<usize>()
+                .max(1) as f64;
+            let m = group
+                .iter()
+                .map(|&c| channels[c].iter().sum::<f64>())
+                .sum::<f64>()
+                / n;
+            let var = group
+                .iter()
+                .map(|&c| channels[c].iter().map(|v| (v - m) * (v - m)).sum::<f64>())
+                .sum::<f64>()
+                / n;
             let sd = var.sqrt();
-            mean.push(m);
             // A constant channel carries no dynamics; scale 1 keeps it finite (all zeros).
-            scale.push(if sd > 1e-12 * (1.0 + m.abs()) {
+            let sd = if sd > 1e-12 * (1.0 + m.abs()) {
                 sd
             } else {
                 1.0
-            });
+            };
+            for &c in group {
+                mean[c] = m;
+                scale[c] = sd;
+            }
         }
         Scaler { mean, scale }
     }
@@ -212,5 +240,14 @@ mod tests {
         let mut x = [3.0, 5.0];
         s.apply(&mut x);
         assert_eq!(x, [1.0, 0.0]);
+        // Paired: channels 0 and 1 pooled (mean 3.5, sd of [1, 3, 5, 5]), channel 2 alone.
+        let p = Scaler::fit_paired(
+            &[vec![1.0, 3.0], vec![5.0, 5.0], vec![2.0, 6.0]],
+            Some(&[1, 0, 2]),
+        );
+        let sd = ((2.5f64.powi(2) + 0.5f64.powi(2) + 2.0 * 1.5f64.powi(2)) / 4.0).sqrt();
+        assert_eq!(p.mean, vec![3.5, 3.5, 4.0]);
+        assert!((p.scale[0] - sd).abs() < 1e-12 && p.scale[1] == p.scale[0]);
+        assert_eq!(p.scale[2], 2.0);
     }
 }

@@ -67,6 +67,12 @@ pub struct SegmentArgs {
     /// decomposition of docs/gait-results.md).
     #[arg(long, value_name = "LAMBDA", default_value_t = 1e-3)]
     pub regularization: f64,
+    /// Treat the legs alike: channels whose names differ only in a side marker (_l/_r,
+    /// _left/_right, or as a prefix) share one scaling and each window-operator entry is
+    /// standardized with its mirror image, so swapping the legs' columns changes no
+    /// distance (refused if a channel with a side marker has no partner).
+    #[arg(long)]
+    pub symmetric: bool,
     /// Also draw the channels with the phases shaded to this SVG file.
     #[arg(long, value_name = "FILE.svg")]
     pub plot: Option<PathBuf>,
@@ -199,6 +205,7 @@ pub fn segment(a: &SegmentArgs) -> anyhow::Result<Value> {
         min_cluster_size: a.min_cluster_size,
         min_samples: a.min_samples,
         regularization: a.regularization,
+        symmetric: a.symmetric,
         cluster_selection: crate::cluster::Selection::parse(&a.cluster_selection).map_err(
             |_| {
                 anyhow::anyhow!(
@@ -237,6 +244,7 @@ pub fn segment(a: &SegmentArgs) -> anyhow::Result<Value> {
         "min_samples": fit.resolved.cluster.min_samples,
         "cluster_selection": config.cluster_selection.name(),
         "regularization": config.regularization,
+        "symmetric": config.symmetric,
         "windows": fit.window_labels.len(),
         "noise_windows": fit.window_labels.iter().filter(|&&l| l < 0).count(),
         "min_dwell": fit.resolved.min_dwell,

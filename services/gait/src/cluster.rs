@@ -67,14 +67,40 @@ impl Selection {
 /// Standardizes each feature column to zero mean and unit variance (constant columns become
 /// 0), so that every operator entry weighs the same in the distance.
 pub fn standardize_columns(f: &mut DMatrix<f64>) {
+    standardize_column_pairs(f, None);
+}
+
+/// As [`standardize_columns`], but column `j` and column `partner[j]` share one mean and one
+/// standard deviation, those of their values pooled (`partner` is an involution: a column
+/// that is its own partner is standardized alone). With `partner` the mirror image of each
+/// operator entry under swapping the legs' channels, swapping them permutes the standardized
+/// columns exactly, so every distance between windows is unchanged.
+pub fn standardize_column_pairs(f: &mut DMatrix<f64>, partner: Option<&[usize]>) {
     let rows = f.nrows().max(1) as f64;
-    for mut col in f.column_iter_mut() {
-        let mean = col.sum() / rows;
-        let var = col.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / rows;
+    for j in 0..f.ncols() {
+        let p = partner.map_or(j, |m| m[j]);
+        if p < j {
+            continue; // done with its partner
+        }
+        let cols: &[usize] = if p == j { &[j] } else { &[j, p] };
+        let n = rows * cols.len() as f64;
+        let mean = cols.iter().map(|&c| f.column(c).sum()).sum::<f64>() / n;
+        let var = cols
+            .iter()
+            .flat_map(|&c| {
+                f.column(c)
+                    .iter()
+                    .map(|v| (v - mean) * (v - mean))
+                    .collect::<Vec<_>>()
+            })
+            .sum::<f64>()
+            / n;
         let sd = var.sqrt();
         let inv = if sd > 1e-12 { 1.0 / sd } else { 0.0 };
-        for v in col.iter_mut() {
-            *v = (*v - mean) * inv;
+        for &c in cols {
+            for v in f.column_mut(c).iter_mut() {
+                *v = (*v - mean) * inv;
+            }
         }
     }
 }

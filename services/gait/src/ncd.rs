@@ -138,6 +138,22 @@ pub struct NcdConfig {
     pub min_dwell: Option<usize>,
     /// The SVM's penalty C.
     pub svm_c: f64,
+    /// Mirror symmetry of the two legs (thesis section 6.4.2: states and basis functions
+    /// chosen symmetrically for right and left). Channels whose names differ only in a side
+    /// marker (`_l`/`_r`, `_left`/`_right`, or the same as a prefix) share one input scaling,
+    /// and each window-operator entry is standardized together with its mirror image, so
+    /// that swapping the legs' channels only permutes the features: every distance between
+    /// windows, and so the clustering, is the same for the data and their mirror image.
+    /// No number of phases per side is imposed. A channel with a side marker but no
+    /// partner is refused.
+    pub symmetric: bool,
+    /// Cluster every window together with its mirror image (its operator with the legs'
+    /// channels swapped: its features permuted by [`mirror_features`]). The point set
+    /// HDBSCAN sees is then closed under the mirror, so each pattern of one leg is as dense
+    /// as its image on the other and the condensed tree is mirror-symmetric; only the data's
+    /// own windows label samples. Implies `symmetric`. The default `min_cluster_size` is
+    /// 1 % of the clustered windows (twice the data's); `min_samples` is as set.
+    pub mirror_windows: bool,
 }
 
 impl Default for NcdConfig {
@@ -153,6 +169,8 @@ impl Default for NcdConfig {
             cluster_selection: Selection::ExcessOfMass,
             min_dwell: None,
             svm_c: 1.0,
+            symmetric: false,
+            mirror_windows: false,
         }
     }
 }
@@ -229,7 +247,7 @@ impl NcdConfig {
             // A phase recurs once per stride: a cluster holds about (windows per stride) ×
             // (phase fraction) × strides windows. 1 % of the windows, at least 5, keeps
             // phases of a tenth of the cycle over ~10 strides and rejects one-off transients.
-            None => (count / 100).max(5),
+            None => (count * (1 + usize::from(self.mirror_windows)) / 100).max(5),
         };
         let min_dwell = match self.min_dwell {
             Some(0) => return Err(Error::invalid("min_dwell", 0, "must be at least 1 sample")),
@@ -356,6 +374,134 @@ fn flicker_midpoint(end: usize, start: usize) -> usize {
     end + (start - end) / 2
 }
 
+/// The other leg's name of a channel name with a side marker (`knee_angle_l` →
+/// `knee_angle_r`, `left_hip` → `right_hip`), `None` without one.
+fn other_side(name: &str) -> Option<String> {
+    const SUFFIXES: [(&str, &str); 4] = [
+        ("_l", "_r"),
+        ("_r", "_l"),
+        ("_left", "_right"),
+        ("_right", "_left"),
+    ];
+    const PREFIXES: [(&str, &str); 4] = [
+        ("l_", "r_"),
+        ("r_", "l_"),
+        ("left_", "right_"),
+        ("right_", "left_"),
+    ];
+    let lower = name.to_ascii_lowercase();
+    for (a, b) in SUFFIXES {
+        if let Some(stem) = lower.strip_suffix(a) {
+            return Some(format!("{stem}{b}"));
+        }
+    }
+    for (a, b) in PREFIXES {
+        if let Some(stem) = lower.strip_prefix(a) {
+            return Some(format!("{b}{stem}"));
+        }
+    }
+    None
+}
+
+/// The mirror image of each channel under swapping the legs: `partner[i]` is the channel
+/// whose name is channel `i`'s with the other side marker, `i` itself for a channel with no
+/// side marker. Refused when a channel with a marker has no partner or no channel has one.
+pub fn mirror_channels(names: &[String]) -> Result<Vec<usize>, Error> {
+    let lower: Vec<String> = names.iter().map(|n| n.to_ascii_lowercase()).collect();
+    let mut partner = Vec::with_capacity(names.len());
+    for (i, name) in names.iter().enumerate() {
+        match other_side(name) {
+            None => partner.push(i),
+            Some(other) => match lower.iter().position(|n| *n == other) {
+                Some(j) => partner.push(j),
+                None => {
+                    return Err(Error::invalid(
+                        "symmetric",
+                        format!("{name:?}"),
+                        &format!("channel {name:?} has no mirror channel {other:?}"),
+                    ));
+                }
+            },
+        }
+    }
+    if partner.iter().enumerate().all(|(i, &p)| i == p) {
+        return Err(Error::invalid(
+            "symmetric",
+            "true",
+            "no left/right channel pairs (names ending in _l/_r or _left/_right)",
+        ));
+    }
+    Ok(partner)
+}
+
+/// The mirror image of each window-operator feature (entry (r, c) of K, r ≥ 1, flattened as
+/// [`edmd::operator_features`]) under the channel permutation `channel_partner`: every block
+/// of the basis (linear, quadratic, ...) holds one function per channel in channel order, so
+/// function 1 + b·C + i maps to 1 + b·C + partner[i] and the constant to itself.
+pub fn mirror_features(channel_partner: &[usize], basis: Basis) -> Vec<usize> {
+    let c = channel_partner.len();
+    let nb = basis.len(c);
+    let f = |j: usize| {
+        if j == 0 {
+            0
+        } else {
+            1 + (j - 1) / c * c + channel_partner[(j - 1) % c]
+        }
+    };
+    (1..nb)
+        .flat_map(|r| (0..nb).map(move |col| (f(r) - 1) * nb + f(col)))
+        .collect()
+}
+
+/// What clustering needs from a series: its scaling, its lifted state and the standardized
+/// operator features of its windows (steps 1-4 of Algorithm 2 up to the distances).
+struct Lifted {
+    scaler: Scaler,
+    psi: DMatrix<f64>,
+    features: DMatrix<f64>,
+    bounds: Vec<(usize, usize)>,
+    /// The mirror image of each feature column, when the fit is symmetric.
+    feature_partner: Option<Vec<usize>>,
+}
+
+/// The rows of `f` followed by their mirror images (row r with column j taken from column
+/// `partner[j]`): a point set closed under the mirror.
+pub fn with_mirror_images(f: &DMatrix<f64>, partner: &[usize]) -> DMatrix<f64> {
+    let n = f.nrows();
+    DMatrix::from_fn(2 * n, f.ncols(), |r, j| {
+        if r < n {
+            f[(r, j)]
+        } else {
+            f[(r - n, partner[j])]
+        }
+    })
+}
+
+fn lift_and_window(
+    series: &Series,
+    config: &NcdConfig,
+    resolved: &Resolved,
+) -> Result<Lifted, Error> {
+    let partner = if config.symmetric || config.mirror_windows {
+        Some(mirror_channels(&series.names)?)
+    } else {
+        None
+    };
+    let scaler = Scaler::fit_paired(&series.channels, partner.as_deref());
+    let psi = lifted(series, &scaler, config.basis);
+    let bounds = resolved.windows.bounds(series.len());
+    let mut features = window_features(&psi, &bounds, config.regularization)?;
+    let feature_partner = partner.map(|p| mirror_features(&p, config.basis));
+    cluster::standardize_column_pairs(&mut features, feature_partner.as_deref());
+    Ok(Lifted {
+        scaler,
+        psi,
+        features,
+        bounds,
+        feature_partner,
+    })
+}
+
 /// The lifted, scaled series: samples by basis functions.
 fn lifted(series: &Series, scaler: &Scaler, basis: Basis) -> DMatrix<f64> {
     let c = series.channels.len();
@@ -417,14 +563,9 @@ pub type WindowFeatures = (DMatrix<f64>, Vec<(usize, usize)>);
 /// clusters), with the window bounds.
 pub fn clustering_features(series: &Series, config: &NcdConfig) -> Result<WindowFeatures, Error> {
     series.validate()?;
-    let n = series.len();
-    let resolved = config.resolve(n, series.channels.len(), series.rate_hz)?;
-    let scaler = Scaler::fit(&series.channels);
-    let psi = lifted(series, &scaler, config.basis);
-    let bounds = resolved.windows.bounds(n);
-    let mut f = window_features(&psi, &bounds, config.regularization)?;
-    cluster::standardize_columns(&mut f);
-    Ok((f, bounds))
+    let resolved = config.resolve(series.len(), series.channels.len(), series.rate_hz)?;
+    let l = lift_and_window(series, config, &resolved)?;
+    Ok((l.features, l.bounds))
 }
 
 /// Fits NCD to `series`.
@@ -433,17 +574,23 @@ pub fn fit(series: &Series, config: &NcdConfig) -> Result<Fit, Error> {
     let n = series.len();
     let c = series.channels.len();
     let resolved = config.resolve(n, c, series.rate_hz)?;
-    let scaler = Scaler::fit(&series.channels);
-    let psi = lifted(series, &scaler, config.basis);
-
-    let bounds = resolved.windows.bounds(n);
-    let mut features = window_features(&psi, &bounds, config.regularization)?;
-    // Step 4: cluster the operators.
-    cluster::standardize_columns(&mut features);
+    let Lifted {
+        scaler,
+        psi,
+        features,
+        bounds,
+        feature_partner,
+    } = lift_and_window(series, config, &resolved)?;
+    // Step 4: cluster the operators (standardized above), with their mirror images if asked.
+    let features = match (&feature_partner, config.mirror_windows) {
+        (Some(p), true) => with_mirror_images(&features, p),
+        _ => features,
+    };
     let d = cluster::distance_matrix(&features);
     drop(features);
-    let raw = cluster::hdbscan_precomputed(&d, &resolved.cluster)?;
+    let mut raw = cluster::hdbscan_precomputed(&d, &resolved.cluster)?;
     drop(d);
+    raw.truncate(bounds.len());
     let (window_labels, mode_count) = cluster::relabel_by_first_appearance(&raw);
     if mode_count == 0 {
         return Err(Error::FailedPrecondition(format!(
@@ -969,5 +1116,135 @@ mod tests {
         let e = cfg.resolve(1000, 12, 500.0).unwrap_err();
         assert!(e.to_string().contains("window = 20"), "{e}");
         assert!(e.to_string().contains("25 basis functions"), "{e}");
+    }
+
+    #[test]
+    fn mirror_channels_pair_the_legs_and_refuse_an_unpaired_side() {
+        let names = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+        let p = mirror_channels(&names(&[
+            "knee_l",
+            "trunk",
+            "KNEE_R",
+            "left_hip",
+            "right_hip",
+        ]))
+        .unwrap();
+        assert_eq!(p, vec![2, 1, 0, 4, 3]);
+        let e = mirror_channels(&names(&["knee_l", "hip_r"])).unwrap_err();
+        assert!(
+            e.to_string().contains("\"knee_l\" has no mirror channel"),
+            "{e}"
+        );
+        let e = mirror_channels(&names(&["a", "b"])).unwrap_err();
+        assert!(e.to_string().contains("no left/right channel pairs"), "{e}");
+        // Quadratic basis on 2 channels swapped: functions [1, x0, x1, x0², x1²] map to
+        // [1, x1, x0, x1², x0²]; entry (r, c) of K to (f(r), f(c)).
+        let m = mirror_features(&[1, 0], Basis::parse("quadratic").unwrap());
+        assert_eq!(m.len(), 4 * 5);
+        assert_eq!(m[0], 5); // K[1][0] -> K[2][0]
+        assert_eq!(m[1], 7); // K[1][1] -> K[2][2]
+        assert_eq!(m[3 * 5 + 4], 2 * 5 + 3); // K[4][4] -> K[3][3]
+        assert!((0..m.len()).all(|j| m[m[j]] == j));
+    }
+
+    /// Swapping the legs' channels permutes the features by `mirror_features` (with or
+    /// without `symmetric`: every scaling is per channel and per column); with `symmetric` a
+    /// channel and its mirror share one scaling, and each feature column and its mirror one
+    /// standardization, so the scaling commutes with the mirror itself (what mirrored windows
+    /// rely on); without it they differ.
+    #[test]
+    fn symmetric_features_are_mirror_equivariant() {
+        let w = crate::walking::generate(&crate::walking::WalkingParams {
+            rate_hz: 100.0,
+            duration_s: 6.0,
+            ..crate::walking::WalkingParams::default()
+        })
+        .unwrap();
+        let partner = mirror_channels(&w.series.names).unwrap();
+        let mirrored = Series {
+            rate_hz: w.series.rate_hz,
+            names: w.series.names.clone(),
+            channels: partner
+                .iter()
+                .map(|&p| w.series.channels[p].clone())
+                .collect(),
+        };
+        for symmetric in [true, false] {
+            let cfg = NcdConfig {
+                basis: Basis::parse("quadratic").unwrap(),
+                window: Some(30),
+                regularization: 0.5,
+                symmetric,
+                ..NcdConfig::default()
+            };
+            let (f, bounds) = clustering_features(&w.series, &cfg).unwrap();
+            let (g, bounds_m) = clustering_features(&mirrored, &cfg).unwrap();
+            assert_eq!(bounds, bounds_m);
+            let m = mirror_features(&partner, cfg.basis);
+            let worst = (0..f.nrows())
+                .flat_map(|r| (0..f.ncols()).map(move |j| (r, j)))
+                .map(|(r, j)| (g[(r, j)] - f[(r, m[j])]).abs())
+                .fold(0.0, f64::max);
+            assert!(worst < 1e-9, "{worst}");
+            let s = Scaler::fit_paired(&w.series.channels, symmetric.then_some(&partner[..]));
+            let alike = partner
+                .iter()
+                .enumerate()
+                .all(|(i, &p)| s.mean[i] == s.mean[p] && s.scale[i] == s.scale[p]);
+            assert_eq!(alike, symmetric);
+        }
+        // Pooled standardization of a column pair, by hand: values 1, 3 | 5, 5 pool to mean
+        // 3.5 and variance (6.25 + 0.25 + 2.25 + 2.25) / 4; the third column alone.
+        let sd = 2.75f64.sqrt();
+        let mut x = DMatrix::from_row_slice(2, 3, &[1.0, 5.0, 2.0, 3.0, 5.0, 6.0]);
+        cluster::standardize_column_pairs(&mut x, Some(&[1, 0, 2]));
+        let want =
+            DMatrix::from_row_slice(2, 3, &[-2.5 / sd, 1.5 / sd, -1.0, -0.5 / sd, 1.5 / sd, 1.0]);
+        assert!((x - want).abs().max() < 1e-12);
+        let bad = Series {
+            names: (0..12).map(|i| format!("c{i}")).collect(),
+            ..w.series.clone()
+        };
+        let cfg = NcdConfig {
+            symmetric: true,
+            ..NcdConfig::default()
+        };
+        let e = fit(&bad, &cfg).unwrap_err();
+        assert!(e.to_string().contains("symmetric"), "{e}");
+    }
+
+    #[test]
+    fn mirror_images_close_the_point_set() {
+        let f = DMatrix::from_row_slice(2, 3, &[1.0, 2.0, 3.0, 4.0, 5.0, 6.0]);
+        let g = with_mirror_images(&f, &[2, 1, 0]);
+        assert_eq!(
+            g,
+            DMatrix::from_row_slice(
+                4,
+                3,
+                &[1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 3.0, 2.0, 1.0, 6.0, 5.0, 4.0]
+            )
+        );
+        // A fit with mirrored windows labels the data's own windows only, and its default
+        // min_cluster_size counts the clustered windows.
+        let w = crate::walking::generate(&crate::walking::WalkingParams {
+            rate_hz: 100.0,
+            duration_s: 20.0,
+            ..crate::walking::WalkingParams::default()
+        })
+        .unwrap();
+        let cfg = NcdConfig {
+            overlap: 0.8,
+            mirror_windows: true,
+            ..NcdConfig::default()
+        };
+        let fit = fit(&w.series, &cfg).unwrap();
+        let plain = cfg.resolve(w.series.len(), 12, 100.0).unwrap();
+        assert_eq!(fit.window_labels.len(), fit.window_bounds.len());
+        assert_eq!(
+            plain.cluster.min_cluster_size,
+            (2 * fit.window_bounds.len() / 100).max(5)
+        );
+        assert_eq!(fit.modes.len(), w.series.len());
     }
 }

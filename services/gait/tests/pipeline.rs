@@ -328,6 +328,127 @@ mod grpc {
         panic!("gait server did not start");
     }
 
+    /// Streams `prefix` samples of `kin` to `model_id` in batches of 50 and returns every
+    /// transition the stream sent, with the number of messages that carried no modes.
+    async fn stream_prefix(
+        c: &mut pb::gait_client::GaitClient<tonic::transport::Channel>,
+        model_id: &str,
+        kin: &dyad_proto::common::v1::TimeSeries,
+        prefix: usize,
+    ) -> (Vec<(u64, u32, u32)>, usize) {
+        let mut reqs = vec![pb::ClassifyRequest {
+            kind: Some(pb::classify_request::Kind::Start(pb::ClassifyStart {
+                model_id: model_id.into(),
+            })),
+        }];
+        for b in (0..prefix).step_by(50) {
+            let values = (b..(b + 50).min(prefix))
+                .flat_map(|i| kin.channels.iter().map(move |ch| ch.values[i]))
+                .collect();
+            reqs.push(pb::ClassifyRequest {
+                kind: Some(pb::classify_request::Kind::Samples(pb::SampleBatch {
+                    values,
+                })),
+            });
+        }
+        let mut stream = c
+            .classify(tokio_stream::iter(reqs))
+            .await
+            .unwrap()
+            .into_inner();
+        let (mut seen, mut empty, mut out) = (0u64, 0, Vec::new());
+        while let Some(r) = stream.message().await.unwrap() {
+            assert_eq!(r.first_index, seen);
+            seen += r.modes.len() as u64;
+            empty += usize::from(r.modes.is_empty());
+            out.extend(r.transitions.iter().map(|t| (t.index, t.from, t.to)));
+        }
+        assert_eq!(seen as usize, prefix);
+        (out, empty)
+    }
+
+    /// When the client closes its stream, the server sends `Classifier::finish`'s transition
+    /// (the run the end cut short lasts, as offline) in a last message with no modes: the
+    /// stream's transitions then equal the library classifier's followed by `finish`, for
+    /// streams that end just around each of the first transitions of the fit.
+    #[tokio::test]
+    async fn classify_stream_sends_the_transition_the_end_cut_short() {
+        let (mut c, _stop, _dir) = start().await;
+        let kin = c
+            .generate_walking(pb::GenerateWalkingRequest {
+                sample_rate_hz: 100.0,
+                duration_s: 30.0,
+                ..Default::default()
+            })
+            .await
+            .unwrap()
+            .into_inner()
+            .kinematics
+            .unwrap();
+        let fit = c
+            .fit(pb::FitRequest {
+                name: "walker".into(),
+                series: Some(kin.clone()),
+                params: Some(pb::FitParams {
+                    overlap: Some(0.8),
+                    ..Default::default()
+                }),
+            })
+            .await
+            .unwrap()
+            .into_inner();
+        // The same fit in process (the fit is deterministic), for the expected stream.
+        let series = ncd::Series {
+            rate_hz: kin.sample_rate_hz,
+            names: kin.channels.iter().map(|c| c.name.clone()).collect(),
+            channels: kin.channels.iter().map(|c| c.values.clone()).collect(),
+        };
+        let local = ncd::fit(
+            &series,
+            &NcdConfig {
+                overlap: 0.8,
+                ..NcdConfig::default()
+            },
+        )
+        .unwrap();
+        assert_eq!(local.modes.len(), fit.modes.len());
+        assert!(
+            local
+                .modes
+                .iter()
+                .zip(&fit.modes)
+                .all(|(a, &b)| *a as u32 == b)
+        );
+        let mut finished = 0;
+        for t in fit.transitions.iter().take(3) {
+            let at = t.index as usize;
+            for prefix in at.saturating_sub(2).max(1)..=at + 3 {
+                let mut cl = local.model.classifier();
+                let mut want = Vec::new();
+                for i in 0..prefix {
+                    let x: Vec<f64> = series.channels.iter().map(|ch| ch[i]).collect();
+                    if let Some(t) = cl.push(&x).unwrap().transition {
+                        want.push((t.index as u64, t.from as u32, t.to as u32));
+                    }
+                }
+                let end = cl.finish();
+                if let Some(t) = end {
+                    want.push((t.index as u64, t.from as u32, t.to as u32));
+                }
+                let (got, empty) = stream_prefix(&mut c, "walker@1", &kin, prefix).await;
+                assert_eq!(got, want, "stream of {prefix} samples");
+                assert_eq!(
+                    empty,
+                    usize::from(end.is_some()),
+                    "stream of {prefix} samples"
+                );
+                finished += usize::from(end.is_some());
+            }
+        }
+        // Some of these streams end inside a run too short to be confirmed.
+        assert!(finished > 0);
+    }
+
     #[tokio::test]
     async fn fit_classify_validate_and_refuse() {
         let (mut c, _stop, _dir) = start().await;

@@ -113,11 +113,19 @@ pub fn parse_setting(a: &str) -> NcdConfig {
 }
 
 /// The settings among the arguments (those with a `:`; `seed=N`, `seeds=A-B` and flags are
-/// not settings).
+/// not settings); with the flag `--symmetric`, every setting is mirror-symmetric
+/// (`NcdConfig.symmetric`), with `--mirror-windows` it also clusters the windows' mirror
+/// images (`NcdConfig.mirror_windows`).
 pub fn settings(args: &[String]) -> Vec<NcdConfig> {
+    let symmetric = args.iter().any(|a| a == "--symmetric");
+    let mirror_windows = args.iter().any(|a| a == "--mirror-windows");
     args.iter()
         .filter(|a| a.contains(':') && !a.contains('='))
-        .map(|a| parse_setting(a))
+        .map(|a| NcdConfig {
+            symmetric,
+            mirror_windows,
+            ..parse_setting(a)
+        })
         .collect()
 }
 

@@ -1,5 +1,7 @@
 //! The gRPC face of the gait service: protobuf <-> domain conversion only. Fits run on the
-//! blocking pool; the classify stream owns its model and answers one message per batch.
+//! blocking pool; the classify stream owns its model and answers one message per batch, and
+//! when the client closes its side, one last message with no modes carrying the transition
+//! into the run the end cut short (`Classifier::finish`), if there is one.
 
 use dyad_kit::Error;
 use dyad_proto::common::v1 as common;
@@ -62,6 +64,9 @@ fn config_from_proto(p: Option<pb::FitParams>) -> Result<NcdConfig, Error> {
         cluster_selection: crate::cluster::Selection::parse(&p.cluster_selection)?,
         min_dwell: nz(p.min_dwell),
         svm_c: p.svm_c.unwrap_or(d.svm_c),
+        // FitParams has no fields for them (yet): fits over gRPC are not mirror-symmetric.
+        symmetric: false,
+        mirror_windows: false,
     })
 }
 
@@ -165,7 +170,20 @@ impl pb::gait_server::Gait for Service {
             loop {
                 let msg = match input.message().await {
                     Ok(Some(m)) => m,
-                    Ok(None) => break,
+                    Ok(None) => {
+                        // The client closed its side: the run the end cut short lasts, as
+                        // in the offline fit, so its transition is sent in a last message
+                        // with no modes.
+                        if let Some(t) = classifier.finish() {
+                            let last = pb::ClassifyResponse {
+                                first_index: next_index,
+                                modes: Vec::new(),
+                                transitions: vec![transition_pb(&t)],
+                            };
+                            let _ = tx.send(Ok(last)).await;
+                        }
+                        break;
+                    }
                     Err(e) => {
                         tracing::debug!(error = %e, "classify stream ended by the client");
                         break;
