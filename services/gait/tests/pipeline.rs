@@ -505,44 +505,10 @@ mod grpc {
         // Stream: the start message, then batches of 50 samples; the dwell-filtered causal
         // stream agrees with the offline labels once each transition is confirmed.
         let n = kin.channels[0].values.len();
-        let mut reqs = vec![pb::ClassifyRequest {
-            kind: Some(pb::classify_request::Kind::Start(pb::ClassifyStart {
-                model_id: "walker@1".into(),
-            })),
-        }];
-        for b in (0..n).step_by(50) {
-            let mut values = Vec::new();
-            for i in b..(b + 50).min(n) {
-                for ch in &kin.channels {
-                    values.push(ch.values[i]);
-                }
-            }
-            reqs.push(pb::ClassifyRequest {
-                kind: Some(pb::classify_request::Kind::Samples(pb::SampleBatch {
-                    values,
-                })),
-            });
-        }
-        let mut stream = c
-            .classify(tokio_stream::iter(reqs))
-            .await
-            .unwrap()
-            .into_inner();
-        let mut modes = Vec::new();
-        let mut transitions = Vec::new();
-        while let Some(r) = stream.message().await.unwrap() {
-            assert_eq!(r.first_index as usize, modes.len());
-            modes.extend(r.modes);
-            transitions.extend(r.transitions);
-        }
-        assert_eq!(modes.len(), n);
+        let (online, _) = stream_prefix(&mut c, "walker@1", &kin, n).await;
         // Confirmed transitions are dated as offline (the midpoint of the flicker before them).
         let offline: Vec<(u64, u32, u32)> = fit
             .transitions
-            .iter()
-            .map(|t| (t.index, t.from, t.to))
-            .collect();
-        let online: Vec<(u64, u32, u32)> = transitions
             .iter()
             .map(|t| (t.index, t.from, t.to))
             .collect();
