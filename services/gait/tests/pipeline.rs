@@ -328,6 +328,39 @@ mod grpc {
         panic!("gait server did not start");
     }
 
+    /// 30 s of generated walking at 100 Hz, over gRPC.
+    async fn generate_30s(
+        c: &mut pb::gait_client::GaitClient<tonic::transport::Channel>,
+    ) -> pb::GenerateWalkingResponse {
+        c.generate_walking(pb::GenerateWalkingRequest {
+            sample_rate_hz: 100.0,
+            duration_s: 30.0,
+            ..Default::default()
+        })
+        .await
+        .unwrap()
+        .into_inner()
+    }
+
+    /// Fits `kin` as model "walker" with 80 % overlap (which keeps the debug build quick;
+    /// the defaults have their own test).
+    async fn fit_walker(
+        c: &mut pb::gait_client::GaitClient<tonic::transport::Channel>,
+        kin: &dyad_proto::common::v1::TimeSeries,
+    ) -> pb::FitResponse {
+        c.fit(pb::FitRequest {
+            name: "walker".into(),
+            series: Some(kin.clone()),
+            params: Some(pb::FitParams {
+                overlap: Some(0.8),
+                ..Default::default()
+            }),
+        })
+        .await
+        .unwrap()
+        .into_inner()
+    }
+
     /// Streams `prefix` samples of `kin` to `model_id` in batches of 50 and returns every
     /// transition the stream sent, with the number of messages that carried no modes.
     async fn stream_prefix(
@@ -374,29 +407,8 @@ mod grpc {
     #[tokio::test]
     async fn classify_stream_sends_the_transition_the_end_cut_short() {
         let (mut c, _stop, _dir) = start().await;
-        let kin = c
-            .generate_walking(pb::GenerateWalkingRequest {
-                sample_rate_hz: 100.0,
-                duration_s: 30.0,
-                ..Default::default()
-            })
-            .await
-            .unwrap()
-            .into_inner()
-            .kinematics
-            .unwrap();
-        let fit = c
-            .fit(pb::FitRequest {
-                name: "walker".into(),
-                series: Some(kin.clone()),
-                params: Some(pb::FitParams {
-                    overlap: Some(0.8),
-                    ..Default::default()
-                }),
-            })
-            .await
-            .unwrap()
-            .into_inner();
+        let kin = generate_30s(&mut c).await.kinematics.unwrap();
+        let fit = fit_walker(&mut c, &kin).await;
         // The same fit in process (the fit is deterministic), for the expected stream.
         let series = ncd::Series {
             rate_hz: kin.sample_rate_hz,
@@ -452,30 +464,10 @@ mod grpc {
     #[tokio::test]
     async fn fit_classify_validate_and_refuse() {
         let (mut c, _stop, _dir) = start().await;
-        let generated = c
-            .generate_walking(pb::GenerateWalkingRequest {
-                sample_rate_hz: 100.0,
-                duration_s: 30.0,
-                ..Default::default()
-            })
-            .await
-            .unwrap()
-            .into_inner();
+        let generated = generate_30s(&mut c).await;
         let kin = generated.kinematics.unwrap();
         assert_eq!(kin.channels.len(), 12);
-        let fit = c
-            .fit(pb::FitRequest {
-                name: "walker".into(),
-                series: Some(kin.clone()),
-                // 80 % overlap keeps the debug build quick; the defaults have their own test.
-                params: Some(pb::FitParams {
-                    overlap: Some(0.8),
-                    ..Default::default()
-                }),
-            })
-            .await
-            .unwrap()
-            .into_inner();
+        let fit = fit_walker(&mut c, &kin).await;
         let info = fit.model.unwrap();
         assert_eq!(info.model_id, "walker@1");
         assert_eq!(fit.modes.len(), 3000);
