@@ -4,7 +4,7 @@
 
     python3 scripts/fidelity/plots.py --data /work/shared/data/dynamictasks \
         --compare fitted.json [--before hand-tuned.json] [--folds loo.json] \
-        --out docs/img
+        [--width] --out docs/img
 
 Needs numpy and matplotlib (pip install matplotlib). Writes docs/img/fidelity-*.png and
 prints the markdown tables of the report.
@@ -151,6 +151,61 @@ def spectra_plot(groups, path, title):
     plt.close(fig)
 
 
+def bands(a, b, f0):
+    """Where sim b's error against real a lies (percent of the real level, signed): bins more
+    than a bin below f0, within a bin of it, within a bin of 3 f0, the rest above (as the Rust
+    side's stats::spectrum_error_bands; recomputed here independently)."""
+    d = (np.asarray(b) - np.asarray(a)) / np.sum(a) * 100
+    peak = np.abs(BINS - f0) <= 0.15 + 1e-9
+    harm = (np.abs(BINS - 3 * f0) <= 0.15 + 1e-9) & ~peak
+    below = (BINS < f0) & ~peak
+    above = ~(peak | harm | below)
+    return {k: (float(np.sum(np.abs(d[m]))), float(np.sum(d[m])))
+            for k, m in [("below", below), ("peak", peak), ("3f0", harm), ("above", above)]}
+
+
+def width_table(groups, label):
+    print(f"\n### Where the spectrum error lies: {label} (|sim - real| per band, % of the real level; signed in brackets)\n")
+    print("| group | error | below f0 - 1 bin | f0 +- 1 bin | 3 f0 +- 1 bin | above (rest) | real / sim peak height |")
+    print("|---|---|---|---|---|---|---|")
+    for g in groups:
+        if not g["sim_spectrum"]:
+            continue
+        a, b = np.array(g["real_spectrum"]), np.array(g["sim_spectrum"])
+        bd = bands(a, b, g["resonance_hz"])
+        cells = " | ".join(f"{bd[k][0]:.1f} ({bd[k][1]:+.1f})" for k in ["below", "peak", "3f0", "above"])
+        print(f"| {g['severity']} {g['arm']} {g['resonance_hz']} Hz | {100 * g['spectrum_error']:.1f} % | {cells} | "
+              f"{a.max():.2f} / {b.max():.2f} |")
+
+
+def width_plot(groups, path, title):
+    """Simulated minus recorded mean normalized spectrum per group, per resonance."""
+    fig, axes = plt.subplots(1, 4, figsize=(16, 4.2), sharey=True)
+    styles = {("mild", "paretic"): "-", ("mild", "nonparetic"): "--",
+              ("mod-severe", "paretic"): "-.", ("mod-severe", "nonparetic"): ":"}
+    for k, f0 in enumerate(RES):
+        ax = axes[k]
+        for g in groups:
+            if g["resonance_hz"] != f0 or not g["sim_spectrum"]:
+                continue
+            d = np.array(g["sim_spectrum"]) - np.array(g["real_spectrum"])
+            ax.plot(BINS, d, styles[(g["severity"], g["arm"])], marker="o", ms=2.5,
+                    label=f"{g['severity']} {g['arm']}")
+        ax.axhline(0, color="k", lw=0.6)
+        ax.axvspan(f0 - 0.15, f0 + 0.15, color="grey", alpha=0.2)
+        if 3 * f0 < 3.7:
+            ax.axvspan(3 * f0 - 0.15, 3 * f0 + 0.15, color="green", alpha=0.12)
+        ax.set_title(f"{f0} Hz bowl (grey: f0 +- 1 bin, green: 3 f0)", fontsize=9)
+        ax.set_xlabel("Hz")
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("simulated - recorded amplitude")
+    axes[0].legend(fontsize=7)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
 def table(rep, label):
     c = rep["comparison"]
     print(f"\n### {label}: {rep['population']} (seed {rep['seed']}, {rep['trials_per_condition']} trials per condition)\n")
@@ -242,6 +297,8 @@ def main():
     ap.add_argument("--params", help="the fitted population file")
     ap.add_argument("--start", help="the hand-tuned population file")
     ap.add_argument("--out", required=True)
+    ap.add_argument("--width", action="store_true",
+                    help="also plot simulated minus recorded spectra and print where the error lies")
     a = ap.parse_args()
     if a.params and a.start:
         params_table(a.params, a.start)
@@ -257,6 +314,9 @@ def main():
         boxplots(rep["comparison"]["groups"], os.path.join(a.out, f"fidelity-boxplots{stem}.png"), title)
         spectra_plot(rep["comparison"]["groups"], os.path.join(a.out, f"fidelity-spectra{stem}.png"), title)
         table(rep, label)
+        if a.width:
+            width_plot(rep["comparison"]["groups"], os.path.join(a.out, f"fidelity-spectra-diff{stem}.png"), title)
+            width_table(rep["comparison"]["groups"], label)
     if a.folds:
         f = json.load(open(a.folds))
         print("\n### Leave one person out\n")

@@ -15,11 +15,11 @@
 //!
 //! ```text
 //! dyad simulate fit --data DIR --output PARAMS.toml [--seed N] [--evaluations N]
-//!   [--trials N] [--from PARAMS.toml] [--trends] [--name NAME] [--report REPORT.json]
+//!   [--trials N] [--seeds N] [--from PARAMS.toml] [--trends] [--name NAME] [--report REPORT.json]
 //! dyad simulate compare --data DIR [--population PARAMS.toml] [--seed N] [--trials N]
 //!   --output REPORT.json
 //! dyad simulate cross-validate --data DIR [--seed N] [--evaluations N] [--trials N]
-//!   [--check-trials N] [--from PARAMS.toml] [--trends] --output FOLDS.json
+//!   [--check-trials N] [--seeds N] [--from PARAMS.toml] [--trends] --output FOLDS.json
 //! ```
 //!
 //! `fit` estimates a population from the lab's recorded ball-in-bowl metrics (the
@@ -162,6 +162,9 @@ pub struct CrossValidateArgs {
     /// Simulated trials per condition for the person left out (fresh seeds).
     #[arg(long, default_value_t = 9)]
     pub check_trials: usize,
+    /// Designs each fold's objective averages over (as `fit --seeds`).
+    #[arg(long, default_value_t = 1)]
+    pub seeds: usize,
     /// Start every fold from this population instead of the hand-tuned constants (one that
     /// saw no recording, so that no fold starts from numbers fitted to the person left out).
     #[arg(long)]
@@ -193,6 +196,10 @@ pub struct FitArgs {
     /// Simulated trials per person and condition while fitting.
     #[arg(long, default_value_t = 2)]
     pub trials: usize,
+    /// Designs the objective averages over (seeds `--seed`, `--seed` + 1, ...: other
+    /// simulated people and noise each); 1 is the single design of earlier fits.
+    #[arg(long, default_value_t = 1)]
+    pub seeds: usize,
     /// Start from this population (default: the hand-tuned constants).
     #[arg(long)]
     pub from: Option<PathBuf>,
@@ -374,11 +381,15 @@ pub fn fit_command(a: &FitArgs) -> anyhow::Result<()> {
         Some(p) => load_population(Some(p), "--from")?,
         None => Population::thesis_tuned(),
     };
+    if a.seeds == 0 {
+        anyhow::bail!("--seeds 0: must be at least 1");
+    }
     let options = FitOptions {
         seed: a.seed,
         max_evaluations: a.evaluations,
         stroke_trials: a.trials,
         trends: a.trends,
+        seeds: a.seeds,
         ..FitOptions::default()
     };
     let started = std::time::Instant::now();
@@ -388,11 +399,16 @@ pub fn fit_command(a: &FitArgs) -> anyhow::Result<()> {
     .map_err(|e| anyhow::anyhow!("{e}"))?;
     result.population.name = a.name.clone();
     result.population.source = format!(
-        "dyad simulate fit --data {} --seed {} --evaluations {} --trials {}{}{} (loss {:.4} from {:.4}, {} evaluations, {:.0} s)",
+        "dyad simulate fit --data {} --seed {} --evaluations {} --trials {}{}{}{} (loss {:.4} from {:.4}, {} evaluations, {:.0} s)",
         a.data.display(),
         a.seed,
         a.evaluations,
         a.trials,
+        if a.seeds > 1 {
+            format!(" --seeds {}", a.seeds)
+        } else {
+            String::new()
+        },
         if a.trends { " --trends" } else { "" },
         a.from
             .as_ref()
@@ -437,11 +453,15 @@ pub fn cross_validate_command(a: &CrossValidateArgs) -> anyhow::Result<()> {
     if a.trials == 0 || a.check_trials == 0 {
         anyhow::bail!("--trials, --check-trials: must be at least 1");
     }
+    if a.seeds == 0 {
+        anyhow::bail!("--seeds 0: must be at least 1");
+    }
     let fold = FitOptions {
         seed: a.seed,
         max_evaluations: a.evaluations,
         stroke_trials: a.trials,
         trends: a.trends,
+        seeds: a.seeds,
         ..FitOptions::default()
     };
     let start = match &a.from {

@@ -88,6 +88,42 @@ fn compare_error(data: &Path, population: Option<PathBuf>) -> String {
     format!("{e:#}")
 }
 
+/// `dyad simulate fit`'s arguments on `data` writing `out`, from `from`, over `seeds` designs.
+fn fit_args(data: &Path, out: &Path, from: Option<PathBuf>, seeds: usize) -> FitArgs {
+    FitArgs {
+        data: data.to_path_buf(),
+        output: out.to_path_buf(),
+        seed: 1,
+        evaluations: 40,
+        trials: 1,
+        seeds,
+        from,
+        trends: false,
+        name: "x".into(),
+        report: None,
+    }
+}
+
+/// `dyad simulate cross-validate`'s arguments on `data` writing `folds`.
+fn cross_validate_args(
+    data: &Path,
+    folds: &Path,
+    from: Option<PathBuf>,
+    seeds: usize,
+) -> CrossValidateArgs {
+    CrossValidateArgs {
+        data: data.to_path_buf(),
+        seed: 1,
+        evaluations: 40,
+        trials: 1,
+        check_trials: 1,
+        seeds,
+        from,
+        trends: true,
+        output: folds.to_path_buf(),
+    }
+}
+
 #[test]
 fn the_real_data_reads() {
     let dir = tempfile::tempdir().unwrap();
@@ -239,18 +275,7 @@ fn a_population_file_from_another_model_version_is_refused_by_name() {
     );
     // The fit refuses it as a starting point too, and writes no output.
     let out = dir.path().join("fitted.toml");
-    let e = fit_command(&FitArgs {
-        data: dir.path().to_path_buf(),
-        output: out.clone(),
-        seed: 1,
-        evaluations: 40,
-        trials: 1,
-        from: Some(old.clone()),
-        trends: false,
-        name: "x".into(),
-        report: None,
-    })
-    .unwrap_err();
+    let e = fit_command(&fit_args(dir.path(), &out, Some(old.clone()), 1)).unwrap_err();
     let e = format!("{e:#}");
     assert!(
         e.contains("--from") && e.contains("human_operator_v3"),
@@ -259,17 +284,8 @@ fn a_population_file_from_another_model_version_is_refused_by_name() {
     assert!(!out.exists());
     // So does leave-one-out as its folds' start, before any fold runs.
     let folds = dir.path().join("folds.json");
-    let e = cross_validate_command(&CrossValidateArgs {
-        data: dir.path().to_path_buf(),
-        seed: 1,
-        evaluations: 40,
-        trials: 1,
-        check_trials: 1,
-        from: Some(old),
-        trends: true,
-        output: folds.clone(),
-    })
-    .unwrap_err();
+    let e =
+        cross_validate_command(&cross_validate_args(dir.path(), &folds, Some(old), 1)).unwrap_err();
     let e = format!("{e:#}");
     assert!(
         e.contains("--from") && e.contains("old.toml") && e.contains("human_operator_v3"),
@@ -280,6 +296,22 @@ fn a_population_file_from_another_model_version_is_refused_by_name() {
     let good = dir.path().join("good.toml");
     std::fs::write(&good, Population::thesis_tuned().to_toml()).unwrap();
     assert!(Population::load(&good).is_ok());
+}
+
+#[test]
+fn a_fit_averaged_over_no_seeds_is_refused_by_name() {
+    let dir = tempfile::tempdir().unwrap();
+    good_data(dir.path());
+    let out = dir.path().join("fitted.toml");
+    let e = fit_command(&fit_args(dir.path(), &out, None, 0)).unwrap_err();
+    let e = format!("{e:#}");
+    assert!(e.contains("--seeds 0") && e.contains("at least 1"), "{e}");
+    assert!(!out.exists());
+    let folds = dir.path().join("folds.json");
+    let e = cross_validate_command(&cross_validate_args(dir.path(), &folds, None, 0)).unwrap_err();
+    let e = format!("{e:#}");
+    assert!(e.contains("--seeds 0") && e.contains("at least 1"), "{e}");
+    assert!(!folds.exists());
 }
 
 #[test]

@@ -88,6 +88,11 @@ pub struct FitOptions {
     /// peak, chapter 3's percent loss: [`stats::trend_terms`]), so that a fit can hold the
     /// 30-seed sweep.
     pub trends: bool,
+    /// Designs the objective averages over: the loss is the mean of the losses of designs
+    /// seeded `seed`, `seed + 1`, ... (other simulated people and noise each), so that the
+    /// search is not chasing one draw's noise. 1 is the single design of earlier fits, to
+    /// the bit.
+    pub seeds: usize,
 }
 
 impl Default for FitOptions {
@@ -99,6 +104,7 @@ impl Default for FitOptions {
             able_people: 4,
             able_trials: 1,
             trends: false,
+            seeds: 1,
         }
     }
 }
@@ -139,6 +145,33 @@ pub fn design(subjects: Vec<Subject>, o: &FitOptions) -> Design {
     }
 }
 
+/// The designs a fit's objective averages over ([`FitOptions::seeds`]): the first is
+/// [`design`]'s, the k-th seeded `seed + k`.
+pub fn designs(subjects: &[Subject], o: &FitOptions) -> Vec<Design> {
+    (0..o.seeds.max(1))
+        .map(|k| {
+            let mut one = o.clone();
+            one.seed = o.seed.wrapping_add(k as u64);
+            design(subjects.to_vec(), &one)
+        })
+        .collect()
+}
+
+/// The fit's objective for `population`: the mean over `designs` of [`stats::loss`] (one
+/// design: its loss exactly).
+pub fn objective(real: &Observed, designs: &[Design], population: &Population) -> f64 {
+    let everyone = |_: &str| true;
+    let losses: Vec<f64> = designs
+        .iter()
+        .map(|d| stats::loss(real, &d.run(population), &everyone))
+        .collect();
+    if losses.len() == 1 {
+        losses[0]
+    } else {
+        stats::mean(&losses)
+    }
+}
+
 /// Fits the population to `data`, starting from `start`. `progress` sees every evaluation
 /// (its number and loss).
 pub fn fit(
@@ -157,15 +190,16 @@ pub fn fit(
     if o.stroke_trials == 0 {
         return Err("stroke trials per condition: must be at least 1".into());
     }
+    if o.seeds == 0 {
+        return Err("seeds: must be at least 1".into());
+    }
     let real = Observed::from_lab(data);
-    let d = design(data.subjects(), o);
+    let ds = designs(&data.subjects(), o);
     let base = start.params;
-    let everyone = |_: &str| true;
     let evaluate = |x: &[f64]| {
         let mut pop = start.clone();
         pop.params = from_unit(&base, x);
-        let sim = d.run(&pop);
-        stats::loss(&real, &sim, &everyone)
+        objective(&real, &ds, &pop)
     };
     let x0 = to_unit(&base);
     let start_loss = evaluate(&x0);
@@ -306,6 +340,31 @@ pub fn leave_one_out(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_objective_averages_over_designs_seeded_one_after_the_other() {
+        let subjects = vec![Subject {
+            code: "S".into(),
+            ue_fma: 40,
+        }];
+        let one = FitOptions::default();
+        let ds = designs(&subjects, &one);
+        // One seed: the single design of earlier fits, seeded as before.
+        assert_eq!(ds.len(), 1);
+        assert_eq!(ds[0].seed, one.seed);
+        let d = design(subjects.clone(), &one);
+        assert_eq!(
+            (ds[0].stroke_trials, ds[0].able_people, ds[0].trends),
+            (d.stroke_trials, d.able_people, d.trends)
+        );
+        let three = FitOptions {
+            seed: 7,
+            seeds: 3,
+            ..FitOptions::default()
+        };
+        let seeds: Vec<u64> = designs(&subjects, &three).iter().map(|d| d.seed).collect();
+        assert_eq!(seeds, vec![7, 8, 9]);
+    }
 
     #[test]
     fn the_unit_map_round_trips_inside_the_bounds() {

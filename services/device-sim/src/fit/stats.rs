@@ -186,6 +186,61 @@ pub fn spectrum_error(sim: &[f64; SPECTRUM_BINS], real: &[f64; SPECTRUM_BINS]) -
     if level > 0.0 { diff / level } else { f64::NAN }
 }
 
+/// Where a group's spectrum error lies: bins more than a bin below the resonance f0, within
+/// a bin of it, within a bin of its third harmonic 3 f0, and the other bins above. Each is
+/// the sum of (sim - real) over its bins over the real spectrum's level: with `absolute`
+/// the absolute differences (the four add up to [`spectrum_error`]), else the signed ones
+/// (positive: the simulated spectrum has more there).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct ErrorBands {
+    pub below: f64,
+    pub peak: f64,
+    pub harmonic: f64,
+    pub above: f64,
+}
+
+impl ErrorBands {
+    /// The four in the order below, peak, harmonic, above.
+    pub fn as_array(&self) -> [f64; 4] {
+        [self.below, self.peak, self.harmonic, self.above]
+    }
+}
+
+/// [`ErrorBands`] of `sim` against `real` at resonance `resonance_hz`.
+pub fn spectrum_error_bands(
+    sim: &[f64; SPECTRUM_BINS],
+    real: &[f64; SPECTRUM_BINS],
+    resonance_hz: f64,
+    absolute: bool,
+) -> ErrorBands {
+    let level: f64 = real.iter().sum::<f64>();
+    let mut b = ErrorBands::default();
+    if level <= 0.0 {
+        return ErrorBands {
+            below: f64::NAN,
+            peak: f64::NAN,
+            harmonic: f64::NAN,
+            above: f64::NAN,
+        };
+    }
+    let one_bin = 0.15 + 1e-9;
+    for (j, (s, r)) in sim.iter().zip(real).enumerate() {
+        let f = bin_hz(j);
+        let d = if absolute { (s - r).abs() } else { s - r } / level;
+        let slot = if (f - resonance_hz).abs() <= one_bin {
+            &mut b.peak
+        } else if f < resonance_hz {
+            &mut b.below
+        } else if (f - 3.0 * resonance_hz).abs() <= one_bin {
+            &mut b.harmonic
+        } else {
+            &mut b.above
+        };
+        *slot += d;
+    }
+    b
+}
+
 /// One severity x arm x resonance group, recorded against simulated.
 #[derive(Debug, Clone, Serialize)]
 pub struct GroupRow {
@@ -537,6 +592,35 @@ mod tests {
         // A missing group or a non-finite peak is a large term, never a silent 0.
         o.percent_loss.remove(&("M".into(), 2));
         assert!(trend_terms(&o) > 10.0);
+    }
+
+    #[test]
+    fn the_error_bands_split_the_spectrum_error_by_where_it_lies() {
+        let real = [1.0; SPECTRUM_BINS];
+        let mut sim = real;
+        sim[0] = 1.5; // 0.15 Hz: below a 1 Hz resonance
+        sim[6] = 0.8; // 1.05 Hz: within a bin of it
+        sim[19] = 0.9; // 3.0 Hz: its third harmonic
+        sim[23] = 1.2; // 3.6 Hz: above
+        let a = spectrum_error_bands(&sim, &real, 1.0, true);
+        let level = SPECTRUM_BINS as f64;
+        for (got, want) in a.as_array().iter().zip([0.5, 0.2, 0.1, 0.2]) {
+            assert!((got - want / level).abs() < 1e-12, "{a:?}");
+        }
+        let total: f64 = a.as_array().iter().sum();
+        assert!((total - spectrum_error(&sim, &real)).abs() < 1e-12);
+        let s = spectrum_error_bands(&sim, &real, 1.0, false);
+        for (got, want) in s.as_array().iter().zip([0.5, -0.2, -0.1, 0.2]) {
+            assert!((got - want / level).abs() < 1e-12, "{s:?}");
+        }
+        // At 2.5 Hz the third harmonic (7.5 Hz) is outside the bins: nothing lands there.
+        let b = spectrum_error_bands(&sim, &real, 2.5, true);
+        assert_eq!(b.harmonic, 0.0);
+        assert!(
+            spectrum_error_bands(&sim, &[0.0; SPECTRUM_BINS], 1.0, true)
+                .peak
+                .is_nan()
+        );
     }
 
     #[test]
