@@ -6,8 +6,9 @@
 //! `cargo run --release -p dyad-device-sim --example assist_study -- [OUT_DIR] [NOMINAL_1.5HZ]
 //! [NOMINAL_2.5HZ] [DURATION_S] [WINDOW_S] [FRACTION] [KI] [KP] [COHORT] [PER_MAP_RANGE]
 //! [FIXED] [DEADBAND] [RATE] [CTRL_WINDOW_S] [MAP] [MAP_TRIALS] [MAP_TRIAL_S] [FLAT] [HOLD]
-//! [HINDSIGHT] [FORGET_S] [PRIOR_S] [FLOOR] [CEIL] [RUN_IN_S]` (defaults `docs`, 0.5, 0.25, 60,
-//! 20, 0.75, 2, 0, 0, 0, 0, 0, 0.5, 0, 0, 2, 60, 0.05, 0, 0, 0, 20, 0.05, 1, 0).
+//! [HINDSIGHT] [FORGET_S] [PRIOR_S] [FLOOR] [CEIL] [RUN_IN_S] [SERIES] [CEILING]
+//! [CEILING_LEVEL]` (defaults `docs`, 0.5, 0.25, 60, 20, 0.75, 2, 0, 0, 0, 0, 0, 0.5, 0, 0, 2,
+//! 60, 0.05, 0, 0, 0, 20, 0.05, 1, 0, 0, 0, 1).
 //! `DEADBAND` and `RATE` are the controller's `deadband` and `max_rate_per_s`. `COHORT` shifts every
 //! person and trial seed by 1000 x COHORT: another 13 simulated people with the same UE-FMA
 //! scores (a held-out check of settings chosen on cohort 0). `PER_MAP_RANGE` 1 divides the
@@ -41,7 +42,12 @@
 //! forgetting `FORGET_S` s, the map as `PRIOR_S` s of prior, the gains' divisor clamped to
 //! [`FLOOR`, `CEIL`]). `RUN_IN_S` > 0 is a protocol change: every study trial (all three
 //! conditions) is `RUN_IN_S` longer and only its windows ending from `RUN_IN_S` + `WINDOW_S` on
-//! are scored (the controller runs from the start).
+//! are scored (the controller runs from the start). `SERIES` 1 writes every study trial's
+//! metric and level timelines (and the `HINDSIGHT` trials') to `OUT_DIR/assist-series.json`.
+//! `CEILING` N > 1 measures the noise ceiling of a fixed level on target: each person plays N
+//! more trials at `CEILING_LEVEL` (their own trial seeds), each scored against the mean metric
+//! of the other N - 1 (the target a fixed level at the person's own mean would have), and the
+//! share of those trials held is printed per person.
 //!
 //! Writes `OUT_DIR/img/assist-timelines-1.5hz.svg`, `OUT_DIR/img/assist-timelines-2.5hz.svg`
 //! (per participant: the assistance level beside the streaming metric, with the person's
@@ -459,6 +465,102 @@ fn reachable(target: f64, on: f64, off: f64) -> bool {
     target >= on.min(off) - BAND && target <= on.max(off) + BAND
 }
 
+/// A trial's timelines for `SERIES`: the metric per scored window and the level's steps.
+fn series_json(t: &Trial, fixed_level: Option<f64>) -> serde_json::Value {
+    let mode = match (t.mode, fixed_level) {
+        (_, Some(_)) => "fixed",
+        (Mode::Assist, _) => "assist",
+        (Mode::On, _) => "on",
+        (Mode::Off, _) => "off",
+    };
+    json!({"participant": t.code, "f0_hz": t.f0, "mode": mode, "fixed_level": fixed_level,
+        "target": t.target, "share_within": t.share_within,
+        "metric": t.metric, "level": t.level})
+}
+
+/// `CEILING` N: what a fixed level holds when its mean is exactly on the target. Each person
+/// plays N trials at `level` (their own trial seeds); each trial is scored against the mean
+/// of the other N - 1 trials' mean metric (leave one out), the target a fixed level at the
+/// person's own mean would have. The share of trials with more than half of their windows
+/// within 0.05 of it is the noise ceiling of a fixed level on target.
+fn noise_ceiling(
+    base: &AssistConfig,
+    cohort: u64,
+    n: u64,
+    level: f64,
+    // The study trials' scoring: window, run-in and scored length, s.
+    (window_s, run_in_s, duration_s): (f64, f64, f64),
+) -> anyhow::Result<()> {
+    println!();
+    println!(
+        "| participant | UE-FMA | f0 (Hz) | noise ceiling at level {level}: trials > 50 % within 0.05 of the leave-one-out mean, of {n} | median share within | SD of the trial means |"
+    );
+    println!("|---|---|---|---|---|---|");
+    for f0 in [1.5, 2.5] {
+        let (mut held_all, mut p_all13) = (0, 1.0);
+        for (i, fma) in UE_FMA.iter().enumerate() {
+            let seed = i as u64 + 1000 * cohort;
+            let probe = Measure {
+                window_s,
+                target: 0.5,
+                from_s: run_in_s,
+            };
+            let runs: Vec<Trial> = (0..n)
+                .map(|j| {
+                    let sp = spec_seeded(
+                        f0,
+                        *fma,
+                        true,
+                        seed,
+                        60_000 + 1000 * j + seed,
+                        run_in_s + duration_s,
+                    );
+                    Ok(measure(
+                        &run_at_level(&sp, level)?,
+                        base,
+                        &probe,
+                        f0,
+                        Mode::On,
+                        "",
+                        *fma,
+                    ))
+                })
+                .collect::<anyhow::Result<_>>()?;
+            let means: Vec<f64> = runs.iter().map(|t| t.mean_metric).collect();
+            let total: f64 = means.iter().sum();
+            let shares: Vec<f64> = runs
+                .iter()
+                .zip(&means)
+                .map(|(t, m)| {
+                    let loo = (total - m) / (n - 1) as f64;
+                    let within = t
+                        .metric
+                        .iter()
+                        .filter(|(_, v)| v.is_some_and(|v| (v - loo).abs() <= BAND))
+                        .count();
+                    within as f64 / t.metric.len().max(1) as f64
+                })
+                .collect();
+            let held = shares.iter().filter(|s| **s > 0.5).count();
+            held_all += held;
+            p_all13 *= held as f64 / n as f64;
+            let mu = total / n as f64;
+            let sd = (means.iter().map(|m| (m - mu).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt();
+            println!(
+                "| P{} | {fma} | {f0} | {held} | {:.0}% | {sd:.3} |",
+                i + 1,
+                100.0 * median(shares)
+            );
+        }
+        println!(
+            "noise ceiling {f0} Hz: {held_all} of {} trials held; 13 of 13 expected for {:.1} % of cohorts (the product of the per-person rates)",
+            13 * n,
+            100.0 * p_all13
+        );
+    }
+    Ok(())
+}
+
 /// Length of each calibration trial, s (as long as a study trial: a 30 s trial gives only 10 s
 /// of 20 s windows, whose mean still carries the first kick).
 const CALIBRATION_S: f64 = 60.0;
@@ -507,6 +609,13 @@ fn main() -> anyhow::Result<()> {
         _ => None,
     };
     let run_in_s = arg(24, 0.0)?;
+    let series = arg(25, 0.0)? != 0.0;
+    let ceiling_trials = arg(26, 0.0)? as u64;
+    let ceiling_level = arg(27, 1.0)?;
+    anyhow::ensure!(
+        (0.0..=1.0).contains(&ceiling_level),
+        "CEILING_LEVEL = {ceiling_level}: must be in [0, 1]"
+    );
     anyhow::ensure!(run_in_s >= 0.0, "RUN_IN_S = {run_in_s}: must be >= 0");
     anyhow::ensure!(
         fraction > 0.0 && fraction < 1.0,
@@ -529,6 +638,9 @@ fn main() -> anyhow::Result<()> {
     let mut maps = Vec::new();
     // (f0, code, best share within, its level) of the fixed levels in hindsight.
     let mut best_fixed = Vec::new();
+    // With `SERIES` 1: every scored trial's metric and level timelines (the fixed levels in
+    // hindsight included), for plotting.
+    let mut dumped = Vec::new();
     for (fi, f0) in [1.5, 2.5].into_iter().enumerate() {
         for (i, fma) in UE_FMA.iter().enumerate() {
             let code = format!("P{}", i + 1);
@@ -669,6 +781,9 @@ fn main() -> anyhow::Result<()> {
                     if t.share_within > best.0 {
                         best = (t.share_within, l);
                     }
+                    if series {
+                        dumped.push(series_json(&t, Some(l)));
+                    }
                 }
                 best_fixed.push((f0, code.clone(), best.0, best.1));
             }
@@ -676,6 +791,13 @@ fn main() -> anyhow::Result<()> {
     }
     let cfg = base;
     let elapsed = started.elapsed().as_secs_f64();
+    if series {
+        dumped.extend(trials.iter().map(|t| series_json(t, None)));
+        std::fs::write(
+            out.join("assist-series.json"),
+            serde_json::to_string(&dumped)?,
+        )?;
+    }
     std::fs::write(
         out.join("img/assist-timelines-1.5hz.svg"),
         timelines_svg(&trials, 1.5),
@@ -835,6 +957,15 @@ fn main() -> anyhow::Result<()> {
             let held = best_fixed.iter().filter(|b| b.0 == f0 && b.2 > 0.5).count();
             println!("hindsight {f0} Hz: {held} of 13 trials held by their best fixed level");
         }
+    }
+    if ceiling_trials > 1 {
+        noise_ceiling(
+            &base,
+            cohort,
+            ceiling_trials,
+            ceiling_level,
+            (window_s, run_in_s, duration_s),
+        )?;
     }
     println!();
     println!(
