@@ -9,7 +9,9 @@
 # measure the reads alone); DYAD_BENCH_CALLS=summary[,health,report,report_json,report_html,
 # report_gzip,report_json_gzip,report_html_gzip,records] runs only those h2load phases
 # (default: all), e.g. to profile one call; DYAD_BENCH_LOG_DIR=DIR keeps each phase's h2load
-# per-request log there (<phase>.log), for latency over time.
+# per-request log there (<phase>.log), for latency over time; DYAD_BENCH_REQUESTS=N runs N
+# requests per phase instead of 20000 (a steadier p99). h2load runs under /usr/bin/time (Debian:
+# time) when it is there, and each phase also prints h2load's own CPU time a request.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 command -v h2load >/dev/null || { echo "h2load not found: apt-get install nghttp2-client" >&2; exit 1; }

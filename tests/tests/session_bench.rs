@@ -12,6 +12,8 @@
 //!
 //! `DYAD_BENCH_LOG_DIR=DIR` keeps each phase's h2load log there (`<phase>.log`: start time in
 //! µs since the epoch, HTTP status, µs to the end of the reply), for latency over time.
+//! `DYAD_BENCH_REQUESTS=N` runs N requests per phase instead of 20,000. h2load runs under
+//! `/usr/bin/time` when it is installed, and each phase prints h2load's own CPU time a request.
 //!
 //! The platform requires bearer tokens, as `dyad up` does; h2load sends a clinician's.
 
@@ -45,8 +47,17 @@ fn call_selected(key: &str) -> bool {
     }
 }
 const STREAMS: (u32, u32) = (4, 16);
-/// Requests per h2load run.
+/// Requests per h2load run, unless `DYAD_BENCH_REQUESTS` says otherwise (a longer phase, e.g.
+/// 100000, gives a steadier p99: one descheduling of the host moves the p99 of a 1 s phase).
 const REQUESTS: u32 = 20_000;
+
+fn requests() -> u32 {
+    std::env::var("DYAD_BENCH_REQUESTS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .filter(|n| *n > 0)
+        .unwrap_or(REQUESTS)
+}
 
 /// One gRPC message frame (uncompressed flag, big-endian length, the message) of a request
 /// whose only field is string field 1 (`session_id`; empty: the empty message).
@@ -110,6 +121,9 @@ struct H2 {
     mean_ms: f64,
     /// Bytes of DATA frames per reply (h2load's "data" traffic over the requests).
     reply_bytes: u64,
+    /// h2load's own CPU time (user + system) per request, in microseconds, as `/usr/bin/time`
+    /// measured it (it shares the machine's cores with the servers); `None` without it.
+    client_cpu_us: Option<f64>,
 }
 
 /// A report phase's label: which formats, and how the reply is sent.
@@ -142,7 +156,15 @@ fn h2load(
     let data = dir.join(format!("{key}.bin"));
     let log = dir.join(format!("{key}.log"));
     std::fs::write(&data, body).unwrap();
-    let mut cmd = std::process::Command::new("h2load");
+    // h2load under /usr/bin/time when there is one, for the client's CPU time per phase.
+    let timed = Path::new(TIME).exists();
+    let mut cmd = if timed {
+        let mut c = std::process::Command::new(TIME);
+        c.args(["-f", "h2load-cpu %U %S", "h2load"]);
+        c
+    } else {
+        std::process::Command::new("h2load")
+    };
     for h in extra {
         cmd.args(["-H", h]);
     }
@@ -165,6 +187,15 @@ fn h2load(
         .expect("h2load (Debian's nghttp2-client) installed");
     let text = String::from_utf8_lossy(&out.stdout).to_string();
     assert!(out.status.success(), "h2load failed: {text}");
+    // "h2load-cpu 0.52 0.31": user and system seconds.
+    let client_cpu_us = String::from_utf8_lossy(&out.stderr)
+        .lines()
+        .find_map(|l| l.strip_prefix("h2load-cpu "))
+        .and_then(|l| {
+            let mut t = l.split_whitespace().map(|x| x.parse::<f64>().ok());
+            Some(t.next()?? + t.next()??)
+        })
+        .map(|s| s * 1e6 / f64::from(n.max(1)));
     let rps = text
         .lines()
         .find(|l| l.starts_with("finished in"))
@@ -200,7 +231,16 @@ fn h2load(
         p99_ms: pct(0.99),
         mean_ms: us.iter().sum::<f64>() / us.len() as f64 / 1000.0,
         reply_bytes: data_bytes / u64::from(n.max(1)),
+        client_cpu_us,
     }
+}
+
+/// GNU time, for h2load's CPU time.
+const TIME: &str = "/usr/bin/time";
+
+/// h2load's CPU time a request, or "-" when it was not measured.
+fn cpu(us: Option<f64>) -> String {
+    us.map_or_else(|| "-".into(), |us| format!("{us:.1}"))
 }
 
 /// The benchmarked session's report in both formats, read through `client`.
@@ -391,7 +431,7 @@ async fn bench_clinic_sessions() {
             .into_iter()
             .filter(|(key, ..)| call_selected(key))
             .map(|(key, label, path, body, extra)| {
-                let n = REQUESTS;
+                let n = requests();
                 let target = if path.contains("records") { &records_url } else { &url };
                 let before = audited_session_reads(&d);
                 let mut r = h2load(&d, key, (target, path, &body), extra, &secret, n);
@@ -406,8 +446,9 @@ async fn bench_clinic_sessions() {
                 }
                 // Printed as it comes, so a slow call still leaves the others' numbers.
                 println!(
-                    "h2load -n {n}: {label}: {:.0} req/s, {} HTTP 200, {} served (audited), mean {:.2} ms, p50 {:.2} ms, p99 {:.2} ms, {} reply bytes",
-                    r.rps, r.ok, r.served, r.mean_ms, r.p50_ms, r.p99_ms, r.reply_bytes
+                    "h2load -n {n}: {label}: {:.0} req/s, {} HTTP 200, {} served (audited), mean {:.2} ms, p50 {:.2} ms, p99 {:.2} ms, {} reply bytes, h2load CPU {} us a request",
+                    r.rps, r.ok, r.served, r.mean_ms, r.p50_ms, r.p99_ms, r.reply_bytes,
+                    cpu(r.client_cpu_us)
                 );
                 (label, r)
             })
@@ -420,13 +461,20 @@ async fn bench_clinic_sessions() {
         STREAMS.0, STREAMS.1
     );
     println!(
-        "| call | req/s | HTTP 200 | served (gRPC OK) | mean ms | p50 ms | p99 ms | bytes a reply |"
+        "| call | req/s | HTTP 200 | served (gRPC OK) | mean ms | p50 ms | p99 ms | bytes a reply | h2load CPU us a request |"
     );
-    println!("|---|---:|---:|---:|---:|---:|---:|---:|");
+    println!("|---|---:|---:|---:|---:|---:|---:|---:|---:|");
     for (label, r) in &rows {
         println!(
-            "| {label} | {:.0} | {} | {} | {:.2} | {:.2} | {:.2} | {} |",
-            r.rps, r.ok, r.served, r.mean_ms, r.p50_ms, r.p99_ms, r.reply_bytes
+            "| {label} | {:.0} | {} | {} | {:.2} | {:.2} | {:.2} | {} | {} |",
+            r.rps,
+            r.ok,
+            r.served,
+            r.mean_ms,
+            r.p50_ms,
+            r.p99_ms,
+            r.reply_bytes,
+            cpu(r.client_cpu_us)
         );
     }
     // The same call through tonic answers OK (h2load sees HTTP status, not grpc-status).
